@@ -138,15 +138,14 @@ def ingest_many_sqlite(config: Config) -> list[Row]:
 
 
 def ingest_many_postgres(config: Config) -> list[Row]:
+    target = ">= 150,000 rows/s"
     if not harness.postgres_available():
-        return [
-            Row("ingest distinct keys, PostgreSQL", ">= 100,000 rows/s", "skipped", "no PostgreSQL", "", None)
-        ]
+        return [Row("ingest distinct keys, PostgreSQL", target, "skipped", "no PostgreSQL", "", None)]
     observations, q = many_key_q(config.rows)
 
-    def floor_once(r: int) -> float:
+    def floor_once(shape: str) -> float:
         with harness.postgres_store() as url:
-            return floors.postgres_ingest(url, observations, q)
+            return floors.postgres_ingest(url, observations, q, shape)
 
     def submit(r: int) -> float:
         with (
@@ -157,17 +156,18 @@ def ingest_many_postgres(config: Config) -> list[Row]:
             c.create_domain("many", ACTIONS)
             return timed(lambda: c.submit_q_function("many", q, observations))
 
-    floor = repeat(config, floor_once)
+    floor = repeat(config, lambda r: floor_once("copy"))
+    unnest = repeat(config, lambda r: floor_once("unnest"))
     seconds = repeat(config, submit)
-    rate, floor_rate = config.rows / seconds, config.rows / floor
+    rate, floor_rate, unnest_rate = (config.rows / s for s in (seconds, floor, unnest))
     return [
         Row(
             f"ingest {config.rows:,} distinct keys, PostgreSQL",
-            ">= 100,000 rows/s",
+            target,
             f"{rate:,.0f} rows/s",
-            f"floor {floor_rate:,.0f} rows/s",
+            f"floor (COPY + upsert) {floor_rate:,.0f} rows/s; unnest upsert {unnest_rate:,.0f}",
             f"{rate / floor_rate:.2f}x floor",
-            rate >= 100_000,
+            rate >= 150_000,
         )
     ]
 

@@ -18,9 +18,14 @@ SQLITE_UPSERT = (
     "INSERT INTO counts (obs_key, action, count) VALUES (?, ?, ?) "
     "ON CONFLICT (obs_key, action) DO UPDATE SET count = count + excluded.count"
 )
-PG_UPSERT = (
+PG_UNNEST_UPSERT = (
     "INSERT INTO counts (obs_key, action, count) "
     "SELECT k, a, c FROM unnest(%s::text[], %s::int[], %s::float8[]) AS t(k, a, c) "
+    "ON CONFLICT (obs_key, action) DO UPDATE SET count = counts.count + excluded.count"
+)
+PG_STAGING = "CREATE TEMPORARY TABLE staging (obs_key text, action int, count float8)"
+PG_COPY_UPSERT = (
+    "INSERT INTO counts SELECT obs_key, action, count FROM staging "
     "ON CONFLICT (obs_key, action) DO UPDATE SET count = counts.count + excluded.count"
 )
 COUNTS_TABLE = "CREATE TABLE counts (obs_key VARCHAR(512), action INTEGER, count DOUBLE PRECISION, {})"
@@ -67,14 +72,22 @@ def sqlite_ingest(path: str, observations: list[str], q: np.ndarray) -> float:
     return elapsed
 
 
-def postgres_ingest(url: str, observations: list[str], q: np.ndarray) -> float:
-    """Seconds to count a Q-function into an empty PostgreSQL table with one unnest upsert."""
+def postgres_ingest(url: str, observations: list[str], q: np.ndarray, shape: str = "copy") -> float:
+    """Seconds to count a Q-function into an empty PostgreSQL table: COPY into a temporary
+    table then one upsert from it (``shape="copy"``), or one unnest upsert (``"unnest"``)."""
     with psycopg.connect(url.replace("postgresql+psycopg", "postgresql")) as con:
         con.execute(COUNTS_TABLE.format("PRIMARY KEY (obs_key, action)"))
         con.commit()
         started = time.perf_counter()
         keys, actions, amounts = cells(observations, q)
-        con.execute(PG_UPSERT, (keys, actions, amounts))
+        if shape == "unnest":
+            con.execute(PG_UNNEST_UPSERT, (keys, actions, amounts))
+        else:
+            con.execute(PG_STAGING)
+            with con.cursor().copy("COPY staging FROM STDIN") as copy:
+                for row in zip(keys, actions, amounts, strict=True):
+                    copy.write_row(row)
+            con.execute(PG_COPY_UPSERT)
         con.commit()
         return time.perf_counter() - started
 
