@@ -21,6 +21,7 @@ import actionpriors.envs  # noqa: F401  (registers the ids)
 import floors
 import harness
 import load
+import peer
 from actionpriors.client import PriorClient
 from actionpriors.encoders import Occupancy8Encoder
 from actionpriors.learner import QLearner, QLearnerConfig
@@ -168,6 +169,35 @@ def ingest_many_postgres(config: Config) -> list[Row]:
             f"floor (COPY + upsert) {floor_rate:,.0f} rows/s; unnest upsert {unnest_rate:,.0f}",
             f"{rate / floor_rate:.2f}x floor",
             rate >= 150_000,
+        )
+    ]
+
+
+def ingest_into_large(config: Config) -> list[Row]:
+    """1M new distinct keys into a domain already holding 1e7, against the same into an empty
+    domain of the same store, on SQLite; the two alternate so both see the same neighbours."""
+    stored = config.rows * 10
+    with harness.sqlite_store() as db, harness.priorstore(db) as (url, _), PriorClient(base_url=url) as c:
+        c.create_domain("large", ACTIONS)
+        for part in range(10):  # even numbers: the new keys below interleave with them in key order
+            keys = [f"k{2 * (part * config.rows + i)}" for i in range(config.rows)]
+            c.submit_q_function("large", np.random.default_rng(part).normal(size=(config.rows, 4)), keys)
+        new_keys = [f"k{2 * i + 1}" for i in np.random.default_rng(10).permutation(stored)[: config.rows]]
+        q = np.random.default_rng(11).normal(size=(config.rows, 4))
+        empty, large = [], []
+        for r in range(config.repeats):
+            c.create_domain(f"empty-{r}", ACTIONS)
+            empty.append(timed(lambda r=r: c.submit_q_function(f"empty-{r}", q, new_keys)))
+            large.append(timed(lambda: c.submit_q_function("large", q, new_keys)))
+    rate_empty, rate_large = config.rows / median(empty), config.rows / median(large)
+    return [
+        Row(
+            f"ingest {config.rows:,} distinct keys into {stored:,} stored, SQLite",
+            ">= 0.7x the rate into an empty domain",
+            f"{rate_large:,.0f} rows/s",
+            f"empty domain {rate_empty:,.0f} rows/s",
+            f"{rate_large / rate_empty:.2f}x empty",
+            rate_large >= 0.7 * rate_empty,
         )
     ]
 
@@ -404,13 +434,58 @@ def _timed_floor(env: gym.Env, q_config: QLearnerConfig, episodes: int) -> tuple
     return steps, time.perf_counter() - started
 
 
+def redis_peer(config: Config) -> list[Row]:
+    """Our distinct-key ingest and 10k-key read against the Redis peer, in the same run."""
+    redis = peer.connect()
+    if redis is None:
+        return [Row("peer: Redis HINCRBYFLOAT", "informational", "peer skipped", peer.REDIS_URL, "", None)]
+    prefix = f"priorstore-bench-{time.time_ns()}:"
+    observations, q = many_key_q(config.rows)
+    asked = observations[:10_000]
+    try:
+        peer_ingest = repeat(config, lambda r: peer.ingest(redis, f"{prefix}{r}:", observations, q))
+        peer_read = median([peer.lookup(redis, f"{prefix}0:", asked, 4) for _ in range(15)])
+    finally:
+        for key in redis.scan_iter(f"{prefix}*", count=10_000):
+            redis.delete(key)
+    with harness.sqlite_store() as db, harness.priorstore(db) as (url, _), PriorClient(base_url=url) as c:
+
+        def submit(r: int) -> float:
+            c.create_domain(f"peer-{r}", ACTIONS)
+            return timed(lambda: c.submit_q_function(f"peer-{r}", q, observations))
+
+        ours_ingest = repeat(config, submit)
+        c.priors("peer-0", asked)  # warm
+        ours_read = median([timed(lambda: c.priors("peer-0", asked)) for _ in range(15)])
+    return [
+        Row(
+            f"peer: {config.rows:,} distinct keys, Redis HINCRBYFLOAT",
+            "informational",
+            f"ours (SQLite) {config.rows / ours_ingest:,.0f} rows/s",
+            f"Redis {config.rows / peer_ingest:,.0f} rows/s",
+            f"{peer_ingest / ours_ingest:.2f}x Redis",
+            None,
+        ),
+        Row(
+            "peer: 10,000-key read, Redis HGETALL",
+            "informational",
+            f"ours {ours_read * 1e3:.1f} ms",
+            f"Redis {peer_read * 1e3:.1f} ms",
+            f"{peer_read / ours_read:.2f}x Redis",
+            None,
+        ),
+    ]
+
+
 FIGURES: dict[str, Callable[[Config], list[Row]]] = {
     "ingest-few": ingest_few,
     "ingest-many-sqlite": ingest_many_sqlite,
     "ingest-many-postgres": ingest_many_postgres,
+    "ingest-into-large": ingest_into_large,
     "query": batched_lookup,
     "small": small_lookups,
     "scale": scale,
     "reads-during-writes": reads_during_writes,
     "learner": learner,
+    "peer-redis": redis_peer,
 }
