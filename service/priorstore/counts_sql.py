@@ -20,10 +20,7 @@ _SQLITE_UPSERT = (  # the domain id is an int literal: binding it per row cost ~
 # COPY parses rows far cheaper than binding three arrays to unnest (about 1.3x the rows/s).
 # A temporary table uses local buffers, so its sequential scan never starts mid-table (no
 # synchronised scans): rows are upserted in the order they were copied, i.e. key order.
-_PG_STAGING = (
-    "CREATE TEMPORARY TABLE IF NOT EXISTS delta_staging "
-    "(obs_key text, action int, count float8)"
-)
+_PG_STAGING = "CREATE TEMPORARY TABLE IF NOT EXISTS delta_staging (obs_key text, action int, count float8)"
 _PG_COPY = "COPY delta_staging (obs_key, action, count) FROM STDIN"
 _PG_UPSERT = (
     "INSERT INTO counts (domain_id, obs_key, action, count) "
@@ -48,10 +45,10 @@ def add_delta(conn: Connection, domain_id: int, delta: Delta) -> None:
             conn.exec_driver_sql(upsert, list(zip(keys[part], actions[part], amounts[part], strict=True)))
     else:
         conn.exec_driver_sql(_PG_STAGING)
-        with conn.connection.driver_connection.cursor() as cursor:  # type: ignore[union-attr]
-            with cursor.copy(_PG_COPY) as copy:
-                for row in zip(keys, actions, amounts, strict=True):
-                    copy.write_row(row)
+        raw = conn.connection.driver_connection
+        with raw.cursor() as cursor, cursor.copy(_PG_COPY) as copy:  # type: ignore[union-attr]
+            for row in zip(keys, actions, amounts, strict=True):
+                copy.write_row(row)
         conn.exec_driver_sql(_PG_UPSERT.format(int(domain_id)))
         conn.exec_driver_sql("TRUNCATE delta_staging")  # empty for the next delta of this transaction
 
