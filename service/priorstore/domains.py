@@ -12,7 +12,7 @@ from . import counts_sql
 from .db import read_transaction, write_transaction
 from .digest import request_digest
 from .errors import Conflict, IdempotencyKeyReused, InvalidInput, NotFound
-from .models import contributions, counts, domains
+from .models import checkpoints, contributions, counts, domains
 from .schemas import DomainIn, DomainOut
 
 
@@ -199,6 +199,6 @@ def remove(engine: Engine, name: str) -> None:
     with write_transaction(engine) as conn:
         record = find(conn, name)
         conn.execute(select(domains.c.id).where(domains.c.id == record.id).with_for_update())
-        for table in (counts, contributions):
+        for table in (counts, contributions, checkpoints):
             conn.execute(delete(table).where(table.c.domain_id == record.id))
         conn.execute(delete(domains).where(domains.c.id == record.id))

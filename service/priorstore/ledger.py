@@ -1,7 +1,8 @@
 """Contributions: apply one whole or not at all, record its delta, and retract it exactly."""
 
 import uuid
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 from sqlalchemy import Connection, Engine, insert, select, update
@@ -28,6 +29,7 @@ class Submission:
     n_rows: int
     digest: str
     idempotency_key: str | None
+    tags: dict[str, str] = field(default_factory=dict)
 
 
 def _out(row: Any, domain_name: str) -> ContributionOut:
@@ -43,6 +45,7 @@ def _out(row: Any, domain_name: str) -> ContributionOut:
         created_at=row.created_at,
         retracted_at=row.retracted_at,
         retracted_version=row.retracted_version,
+        tags=row.tags or {},
     )
 
 
@@ -98,6 +101,7 @@ def apply(
                     request_digest=submission.digest,
                     delta=submission.delta.to_bytes(),
                     version=version,
+                    tags=submission.tags,
                 )
                 .returning(contributions.c.id)
             ).scalar_one()
@@ -153,16 +157,68 @@ def retract(
     return _out(updated, record.name), False
 
 
-def list_page(engine: Engine, domain_name: str, after: int | None, limit: int) -> ContributionList:
-    """Contributions in the order they were applied, a page at a time."""
+def list_page(
+    engine: Engine,
+    domain_name: str,
+    after: int | None,
+    limit: int,
+    tags: Sequence[tuple[str, str]] = (),
+) -> ContributionList:
+    """Contributions in the order they were applied, a page at a time; with `tags`, only
+    those carrying every one of them."""
     with read_transaction(engine) as conn:
         record = domains.find(conn, domain_name)
         query = select(*_SUMMARY).where(contributions.c.domain_id == record.id)
         if after is not None:
             query = query.where(contributions.c.id > after)
+        for key, value in tags:
+            query = query.where(contributions.c.tags[key].as_string() == value)
         rows = conn.execute(query.order_by(contributions.c.id).limit(limit + 1)).all()
     page = [_out(row, record.name) for row in rows[:limit]]
     return ContributionList(contributions=page, next_after=page[-1].id if len(rows) > limit else None)
+
+
+@dataclass(frozen=True)
+class Entry:
+    """What replaying the ledger needs of a contribution: when it counted, and its tags."""
+
+    id: int
+    version: int
+    retracted_version: int | None
+    tags: dict[str, str]
+
+    def live_at(self, version: int) -> bool:
+        """Applied at or before `version`, and not retracted at or before it."""
+        return self.version <= version and (
+            self.retracted_version is None or self.retracted_version > version
+        )
+
+
+def history(conn: Connection, domain_id: int) -> list[Entry]:
+    """Every contribution of a domain, without its delta, in the order it was applied."""
+    rows = conn.execute(
+        select(
+            contributions.c.id,
+            contributions.c.version,
+            contributions.c.retracted_version,
+            contributions.c.tags,
+        )
+        .where(contributions.c.domain_id == domain_id)
+        .order_by(contributions.c.id)
+    ).all()
+    return [Entry(row.id, row.version, row.retracted_version, row.tags or {}) for row in rows]
+
+
+def deltas(conn: Connection, contribution_ids: Sequence[int]) -> list[Delta]:
+    """The deltas of these contributions (in no particular order)."""
+    found: list[Delta] = []
+    ids = list(contribution_ids)
+    for start in range(0, len(ids), 10_000):  # under every driver's parameter limit
+        blobs = conn.execute(
+            select(contributions.c.delta).where(contributions.c.id.in_(ids[start : start + 10_000]))
+        ).scalars()
+        found.extend(Delta.from_bytes(blob) for blob in blobs)
+    return found
 
 
 def live_deltas(conn: Connection, domain_id: int) -> list[Delta]:

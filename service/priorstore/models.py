@@ -93,6 +93,19 @@ class Contribution(Base):
     retracted_at: Mapped[datetime | None] = mapped_column(default=None)
     retraction_key: Mapped[str | None] = mapped_column(String(256))
     retracted_version: Mapped[int | None] = mapped_column(Integer)
+    # Revision 0005: a small string-to-string map (task id, encoder, run id...) to filter on.
+    tags: Mapped[dict[str, str]] = mapped_column(JSON, default=dict, server_default="{}")
+
+
+class Checkpoint(Base):
+    """The counts of a domain right after one version: where replaying the ledger starts."""
+
+    __tablename__ = "checkpoints"
+
+    domain_id: Mapped[int] = mapped_column(ForeignKey("domains.id", ondelete="CASCADE"), primary_key=True)
+    version: Mapped[int] = mapped_column(Integer, primary_key=True)
+    counts: Mapped[bytes] = mapped_column(LargeBinary)  # a Delta holding every non-zero count
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
 class ApiKey(Base):
@@ -114,3 +127,4 @@ domains = cast(Table, Domain.__table__)
 counts = cast(Table, Count.__table__)
 contributions = cast(Table, Contribution.__table__)
 api_keys = cast(Table, ApiKey.__table__)
+checkpoints = cast(Table, Checkpoint.__table__)

@@ -1,8 +1,9 @@
 """Turn request bodies (columnar JSON or npz) into validated numpy arrays, rejecting bad input."""
 
+import dataclasses
 import io
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydantic import ValidationError
@@ -29,6 +30,7 @@ class QFunctionRows:
     q: np.ndarray  # S x A float64
     weight: float
     label: str
+    tags: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,7 @@ class TrajectorySteps:
     mode: str
     weight: float
     label: str
+    tags: dict[str, str] = field(default_factory=dict)
 
 
 def media_type(content_type: str | None) -> str:
@@ -142,7 +145,8 @@ def q_function_from_json(body: bytes, n_actions: int, limits: Limits) -> QFuncti
         obs_index = np.asarray(payload.obs_index, dtype=np.int64)
     else:
         raise InvalidInput("give either `observations`, or `keys` with `obs_index`")
-    return q_function_rows(keys, obs_index, q, payload.weight, payload.label, n_actions, limits)
+    rows = q_function_rows(keys, obs_index, q, payload.weight, payload.label, n_actions, limits)
+    return dataclasses.replace(rows, tags=payload.tags)
 
 
 def _load_npz(body: bytes, limits: Limits) -> dict[str, np.ndarray]:
@@ -252,6 +256,7 @@ def trajectories_from_json(body: bytes, action_names: list[str], limits: Limits)
         mode=payload.mode,
         weight=_check_weight(payload.weight),
         label=payload.label,
+        tags=payload.tags,
     )
 
 

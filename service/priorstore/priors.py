@@ -9,10 +9,11 @@ from typing import Any
 import numpy as np
 from sqlalchemy import Engine
 
-from . import counts_sql, domains
+from . import counts_sql, domains, history
 from .db import dbapi_read, is_sqlite, read_transaction
 from .errors import NotFound
 from .models import domains as domains_table
+from .tags import LedgerFilter
 
 RECORD_CACHE_SIZE = 1024
 _DOMAIN_COLUMNS = (
@@ -36,6 +37,7 @@ class Priors:
     observations: list[str]
     values: np.ndarray  # len(observations) x A
     known: np.ndarray
+    excluded: list[int] | None = None  # with a filter that excludes: the contributions left out
 
 
 @dataclass(frozen=True)
@@ -43,6 +45,7 @@ class Snapshot:
     record: domains.DomainRecord  # as of the read, version included
     observations: list[str]
     alpha: np.ndarray
+    excluded: list[int] | None = None
 
 
 def dirichlet_rows(alpha: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -121,7 +124,46 @@ def snapshot(engine: Engine, domain_name: str, cached_tags: list[str]) -> tuple[
     return tag, Snapshot(record, keys, counts + record.alpha0)
 
 
-def etag(record: domains.DomainRecord, version: int) -> str:
+def etag(record: domains.DomainRecord, version: int, flt: LedgerFilter | None = None) -> str:
     """Names the domain's id and creation time, so a deleted and re-created domain never
-    matches an old tag (SQLite hands the highest id out again once its row is deleted)."""
-    return f'"{record.id}.{record.created_at:%Y%m%d%H%M%S%f}.{version}"'
+    matches an old tag (SQLite hands the highest id out again once its row is deleted), and
+    the exclusions of a filtered prior. Without exclusions, the prior as of version N and the
+    live prior at version N share a tag: they are the same counts."""
+    exclusions = f".x{flt.digest()}" if flt is not None and flt.excludes else ""
+    return f'"{record.id}.{record.created_at:%Y%m%d%H%M%S%f}.{version}{exclusions}"'
+
+
+def query_past(
+    engine: Engine,
+    domain_name: str,
+    observations: list[str],
+    mode: str,
+    seed: int | None,
+    flt: LedgerFilter,
+    checkpoint_every: int,
+) -> Priors:
+    """`query` over part of the ledger: as of a version, without some contributions."""
+    past = history.read(engine, domain_name, flt, checkpoint_every)
+    counts, known = past.table.lookup(observations)
+    values = transform(counts + past.record.alpha0, mode, seed)
+    return Priors(past.record, observations, values, known, past.excluded)
+
+
+def past_tag(engine: Engine, domain_name: str, flt: LedgerFilter) -> str:
+    """The ETag of a filtered snapshot, without computing it (for revalidation)."""
+    with dbapi_read(engine) as cursor:
+        record = _current_record(engine, cursor, domain_name)
+    return etag(record, history.target_version(record, flt), flt)
+
+
+def snapshot_past(
+    engine: Engine, domain_name: str, cached_tags: list[str], flt: LedgerFilter, checkpoint_every: int
+) -> tuple[str, Snapshot | None]:
+    """`snapshot` over part of the ledger; its tag names a past that never changes."""
+    tag = past_tag(engine, domain_name, flt)
+    if tag in cached_tags:
+        return tag, None
+    past = history.read(engine, domain_name, flt, checkpoint_every)
+    tag = etag(past.record, past.record.version, flt)  # the domain may have been re-created since
+    alpha = past.table.counts + past.record.alpha0
+    return tag, Snapshot(past.record, past.table.keys.tolist(), alpha, past.excluded)

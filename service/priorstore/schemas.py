@@ -15,6 +15,17 @@ PositiveFloat = Annotated[float, Field(gt=0, le=MAX_AMOUNT, allow_inf_nan=False)
 Label = Annotated[str, StringConstraints(max_length=256)]
 PriorMode = Literal["mean", "sample", "alpha"]
 MAX_ID = 2**31 - 1  # ids and indices are SQL INTEGER: 32-bit on PostgreSQL
+#: Contribution tags: at most MAX_TAGS pairs; a key is a word (no ":", which splits "key:value"
+#: filters), a value any text without control characters.
+MAX_TAGS = 16
+TAG_KEY_PATTERN = r"^[A-Za-z0-9_.\-/]{1,64}$"
+TAG_VALUE_PATTERN = r"^[^\x00-\x1f\x7f]{1,256}$"
+TagKey = Annotated[str, StringConstraints(pattern=TAG_KEY_PATTERN)]
+TagValue = Annotated[str, StringConstraints(pattern=TAG_VALUE_PATTERN)]
+Tags = Annotated[dict[TagKey, TagValue], Field(max_length=MAX_TAGS)]
+#: A tag filter on the wire: "key:value".
+TagFilter = Annotated[str, StringConstraints(min_length=3, max_length=321)]
+MAX_FILTER_TERMS = 1000  # excluded ids plus tag terms per prior request
 
 
 def _as_utc(value: datetime) -> datetime:
@@ -75,6 +86,7 @@ class QFunctionIn(StrictModel):
     q: list[list[float]]
     weight: PositiveFloat = 1.0
     label: Label = ""
+    tags: Tags = Field(default_factory=dict)
 
 
 class Step(StrictModel):
@@ -87,6 +99,7 @@ class TrajectoriesIn(StrictModel):
     mode: Literal["presence", "visits"] = "presence"
     weight: PositiveFloat = 1.0
     label: Label = ""
+    tags: Tags = Field(default_factory=dict)
 
 
 class ContributionOut(BaseModel):
@@ -101,6 +114,7 @@ class ContributionOut(BaseModel):
     created_at: UtcDatetime
     retracted_at: UtcDatetime | None
     retracted_version: int | None
+    tags: dict[str, str]
 
 
 class ContributionList(BaseModel):
@@ -110,7 +124,16 @@ class ContributionList(BaseModel):
     )
 
 
-class PriorQueryIn(StrictModel):
+class LedgerFilterIn(StrictModel):
+    """Which part of the ledger a prior sums: as of a version, without some contributions."""
+
+    as_of: Annotated[int, Field(ge=0, le=MAX_ID)] | None = None
+    exclude: list[Annotated[int, Field(ge=0, le=MAX_ID)]] = Field(default_factory=list)
+    exclude_tag: list[TagFilter] = Field(default_factory=list)
+    only_tag: list[TagFilter] = Field(default_factory=list)
+
+
+class PriorQueryIn(LedgerFilterIn):
     observations: list[str] = Field(min_length=1)
     mode: PriorMode = "mean"
     seed: Annotated[int, Field(ge=0, lt=2**63)] | None = None
@@ -124,6 +147,9 @@ class PriorsOut(BaseModel):
     observations: list[str]
     priors: list[list[float]]
     known: list[bool]
+    excluded: list[int] | None = Field(
+        None, description="With exclude, exclude_tag or only_tag: the contributions left out."
+    )
 
 
 class SnapshotOut(BaseModel):
@@ -133,6 +159,9 @@ class SnapshotOut(BaseModel):
     alpha0: list[float]
     observations: list[str]
     alpha: list[list[float]]
+    excluded: list[int] | None = Field(
+        None, description="With exclude, exclude_tag or only_tag: the contributions left out."
+    )
 
 
 class ErrorBody(BaseModel):

@@ -19,6 +19,8 @@ class Settings(BaseSettings):
     max_key_length: int = Field(512, gt=0, le=512)  # the column is VARCHAR(512)
     max_actions: int = Field(1024, ge=2)
     max_query_keys: int = Field(100_000, gt=0)
+    # A counts checkpoint every this many versions: a past prior replays at most this many.
+    checkpoint_every: int = Field(1000, gt=0)
     sqlite_busy_timeout_ms: int = Field(60_000, gt=0)
     require_auth: bool = False
     auth_cache_seconds: float = Field(1.0, ge=0)

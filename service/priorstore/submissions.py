@@ -5,6 +5,7 @@ from sqlalchemy import Engine
 from . import domains, ledger, payloads
 from .deltas import q_function_delta, trajectory_delta
 from .digest import request_digest
+from .errors import InvalidInput
 from .payloads import NPZ_MEDIA_TYPE, Limits
 from .schemas import ContributionOut
 
@@ -18,22 +19,28 @@ def submit_q_function(
     label: str,
     limits: Limits,
     idempotency_key: str | None,
+    tags: dict[str, str] | None = None,
 ) -> tuple[ContributionOut, bool]:
-    """Count the argmax action of each row; JSON carries weight and label, npz the query string."""
+    """Count the argmax action of each row; JSON carries weight, label and tags, npz the query
+    string (`tags` here)."""
     record = domains.load(engine, domain_name)
     if media_type == NPZ_MEDIA_TYPE:
         rows = payloads.q_function_from_npz(body, weight, label, record.n_actions, limits)
+    elif tags:
+        raise InvalidInput("a JSON body carries its tags in the body, not in the query string")
     else:
         rows = payloads.q_function_from_json(body, record.n_actions, limits)
     delta = q_function_delta(rows.keys, rows.obs_index, rows.q, rows.weight, record.tie_policy)
+    query_tags = [repr(sorted(tags.items()))] if tags else []  # unchanged digests without tags
     submission = ledger.Submission(
         kind="q_function",
         delta=delta,
         weight=rows.weight,
         label=rows.label,
         n_rows=int(rows.q.shape[0]),
-        digest=request_digest("q_function", media_type, body, repr(weight), label),
+        digest=request_digest("q_function", media_type, body, repr(weight), label, *query_tags),
         idempotency_key=idempotency_key,
+        tags=rows.tags if media_type != NPZ_MEDIA_TYPE else tags or {},
     )
     return ledger.apply(engine, record, submission)
 
@@ -61,5 +68,6 @@ def submit_trajectories(
         n_rows=int(steps.action.shape[0]),
         digest=request_digest("trajectories", body),
         idempotency_key=idempotency_key,
+        tags=steps.tags,
     )
     return ledger.apply(engine, record, submission)

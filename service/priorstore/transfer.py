@@ -8,7 +8,7 @@ are commutative, so stores merge, and the same export imported twice counts once
 import base64
 
 import numpy as np
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import Engine, insert, select
 
 from . import counts_sql, domains, ledger
@@ -17,7 +17,7 @@ from .deltas import Delta, sum_deltas
 from .errors import Conflict, InvalidInput
 from .models import contributions
 from .models import domains as domains_table
-from .schemas import DomainIn, NaiveUtcDatetime, StrictModel
+from .schemas import DomainIn, NaiveUtcDatetime, StrictModel, Tags
 
 EXPORT_FORMAT = "priorstore-export/1"
 
@@ -31,6 +31,7 @@ class ExportedContribution(StrictModel):
     created_at: NaiveUtcDatetime
     retracted_at: NaiveUtcDatetime | None
     delta: str  # base64 of the delta's npz
+    tags: Tags = Field(default_factory=dict)  # exports written before tags existed have none
 
 
 class ExportDocument(StrictModel):
@@ -70,6 +71,7 @@ def export_domain(engine: Engine, name: str) -> ExportDocument:
             created_at=row.created_at,
             retracted_at=row.retracted_at,
             delta=base64.b64encode(row.delta).decode(),
+            tags=row.tags or {},
         )
         for row in rows
     ]
@@ -157,6 +159,7 @@ def import_document(
                     created_at=item.created_at,
                     retracted_at=item.retracted_at,
                     retracted_version=version if item.retracted_at is not None else None,
+                    tags=item.tags,
                 )
             )
     return ImportResult(

@@ -1,11 +1,15 @@
-"""The invariant every reliability test leans on: counts equal the sum of live contributions."""
+"""The invariant every reliability test leans on: counts equal the sum of live contributions.
+
+Checkpoints are held to the same standard: each must equal the ledger replayed, from
+nothing, up to its version.
+"""
 
 from dataclasses import dataclass
 
 import numpy as np
-from sqlalchemy import Engine, select
+from sqlalchemy import Connection, Engine, select
 
-from . import counts_sql, domains, ledger
+from . import checkpoints, counts_sql, domains, history, ledger
 from .db import read_transaction
 from .deltas import sum_deltas
 from .models import domains as domains_table
@@ -21,26 +25,53 @@ class DomainCheck:
     mismatches: list[str]
 
 
+def _differences(
+    what: str, expected_keys: list[str], expected: np.ndarray, found_keys: list[str], found: np.ndarray
+) -> list[str]:
+    """How `found` differs from `expected` (rows of counts per key), at most ten of each kind."""
+    nonzero = np.abs(expected).max(axis=1, initial=0) > TOLERANCE
+    expected_keys = [key for key, keep in zip(expected_keys, nonzero, strict=True) if keep]
+    expected = expected[nonzero]
+    if expected_keys != found_keys:
+        missing = sorted(set(expected_keys) - set(found_keys))[:10]
+        extra = sorted(set(found_keys) - set(expected_keys))[:10]
+        return [f"{what}: observation keys differ: missing {missing}, unexpected {extra}"]
+    scale = np.maximum(1.0, np.abs(expected))
+    bad = np.flatnonzero((np.abs(found - expected) > TOLERANCE * scale).any(axis=1))
+    return [f"{what}: counts of {found_keys[i]!r} differ" for i in bad[:10]]
+
+
+def _checkpoint_differences(conn: Connection, record: domains.DomainRecord) -> list[str]:
+    """Replays the ledger from nothing (never from a stored checkpoint) to each checkpoint."""
+    stored = checkpoints.all_of(conn, record.id)
+    if not stored:
+        return []
+    entries = ledger.history(conn, record.id)
+    table, since = history.CountsTable.empty(record.n_actions), 0
+    problems: list[str] = []
+    for version, counts in stored:
+        if version > record.version:
+            problems.append(f"checkpoint {version}: beyond the domain's version {record.version}")
+            continue
+        table = history.replay(conn, table, entries, since, version)
+        since = version
+        found = history.CountsTable.from_delta(counts, record.n_actions)
+        problems += _differences(
+            f"checkpoint {version}", table.keys.tolist(), table.counts, found.keys.tolist(), found.counts
+        )
+    return problems
+
+
 def check_domain(engine: Engine, name: str) -> DomainCheck:
-    """Recompute a domain's counts from its ledger and compare with the counts table."""
+    """Recompute a domain's counts and checkpoints from its ledger and compare them."""
     with read_transaction(engine, snapshot=True) as conn:
         record = domains.find(conn, name)
         stored_keys, stored = counts_sql.all_counts(conn, record.id, record.n_actions)
         expected = sum_deltas(ledger.live_deltas(conn, record.id), record.n_actions)
+        mismatches = _checkpoint_differences(conn, record)
     expected_matrix = np.zeros((expected.keys.shape[0], record.n_actions))
     expected_matrix[expected.key_index, expected.action] = expected.count
-    nonzero = np.abs(expected_matrix).max(axis=1, initial=0) > TOLERANCE
-    expected_keys = expected.keys[nonzero].tolist()
-    expected_matrix = expected_matrix[nonzero]
-    mismatches: list[str] = []
-    if expected_keys != stored_keys:
-        missing = sorted(set(expected_keys) - set(stored_keys))[:10]
-        extra = sorted(set(stored_keys) - set(expected_keys))[:10]
-        mismatches.append(f"observation keys differ: missing {missing}, unexpected {extra}")
-    else:
-        scale = np.maximum(1.0, np.abs(expected_matrix))
-        bad = np.flatnonzero((np.abs(stored - expected_matrix) > TOLERANCE * scale).any(axis=1))
-        mismatches.extend(f"counts of {stored_keys[i]!r} differ" for i in bad[:10])
+    mismatches[:0] = _differences("counts", expected.keys.tolist(), expected_matrix, stored_keys, stored)
     return DomainCheck(name, not mismatches, len(stored_keys), mismatches)
 
 

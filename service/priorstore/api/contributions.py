@@ -5,7 +5,8 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from .. import ledger, submissions
+from .. import ledger, submissions, tags
+from ..errors import InvalidInput
 from ..payloads import JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE, require_media_type
 from ..schemas import (
     MAX_AMOUNT,
@@ -56,6 +57,7 @@ async def submit_q_function(
         float, Query(gt=0, le=MAX_AMOUNT, allow_inf_nan=False, description="npz bodies only")
     ] = 1.0,
     label: Annotated[str, Query(max_length=256, description="npz bodies only")] = "",
+    tag: Annotated[list[str], Query(description="npz bodies only: `key:value`, repeatable")] = [],  # noqa: B006
 ) -> Response:
     media = require_media_type(request.headers.get("content-type"), (JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE))
     contribution, replayed = await run_in_threadpool(
@@ -68,6 +70,7 @@ async def submit_q_function(
         label,
         limits,
         idempotency_key,
+        tags.tags_from_terms(tag),
     )
     return written(contribution, replayed)
 
@@ -104,8 +107,14 @@ async def list_contributions(
         int | None, Query(ge=0, le=MAX_ID, description="Only contributions with a larger id.")
     ] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    tag: Annotated[
+        list[str], Query(description="Only contributions tagged `key:value`; repeat to require several.")
+    ] = [],  # noqa: B006
 ) -> Response:
-    return json_response(await run_in_threadpool(ledger.list_page, engine, name, after, limit))
+    wanted = [tags.parse_term(term) for term in tag[: tags.MAX_FILTER_TERMS + 1]]
+    if len(wanted) > tags.MAX_FILTER_TERMS:
+        raise InvalidInput(f"at most {tags.MAX_FILTER_TERMS} tag filters", details={"got": len(tag)})
+    return json_response(await run_in_threadpool(ledger.list_page, engine, name, after, limit, wanted))
 
 
 @router.delete("/contributions/{contribution_id}", response_model=ContributionOut, responses=errors(404, 409))

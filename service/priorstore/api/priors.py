@@ -13,7 +13,8 @@ from .. import priors
 from ..db import is_sqlite
 from ..errors import InvalidInput
 from ..payloads import NPZ_MEDIA_TYPE, reject_nul
-from ..schemas import DomainName, PriorMode, PriorQueryIn, PriorsOut, SnapshotOut
+from ..schemas import MAX_ID, DomainName, PriorMode, PriorQueryIn, PriorsOut, SnapshotOut
+from ..tags import LedgerFilter, ledger_filter
 from .auth import ReaderDep
 from .deps import EngineDep, SettingsDep, read_body
 from .responses import errors, json_response
@@ -22,6 +23,20 @@ router = APIRouter(prefix="/v1/domains/{name}", tags=["priors"], responses=error
 
 T = TypeVar("T")
 INLINE_KEYS = 64  # SQLite look-ups of at most this many keys run on the event loop
+#: A prior as of a version never changes: caches may keep it as long as they like.
+IMMUTABLE = "max-age=31536000, immutable"
+
+AsOf = Annotated[
+    int | None,
+    Query(ge=0, le=MAX_ID, description="The counts right after this version (default: the current one)."),
+]
+Exclude = Annotated[list[int], Query(description="Leave out these contribution ids; repeatable.")]
+ExcludeTag = Annotated[
+    list[str], Query(description="Leave out contributions tagged `key:value`; repeatable (any matches).")
+]
+OnlyTag = Annotated[
+    list[str], Query(description="Only contributions tagged `key:value`; repeatable (all must match).")
+]
 
 
 async def _small_read(engine: Engine, n_keys: int, read: Callable[..., T], *args: Any) -> T:
@@ -34,7 +49,7 @@ async def _small_read(engine: Engine, n_keys: int, read: Callable[..., T], *args
 
 
 def _priors_body(result: priors.Priors, mode: str) -> dict:
-    return {
+    body = {
         "domain": result.record.name,
         "version": result.record.version,
         "mode": mode,
@@ -43,6 +58,36 @@ def _priors_body(result: priors.Priors, mode: str) -> dict:
         "priors": result.values,
         "known": result.known,
     }
+    return body if result.excluded is None else {**body, "excluded": result.excluded}
+
+
+def _plain(flt: LedgerFilter) -> bool:
+    return flt.as_of is None and not flt.excludes
+
+
+def _past_headers(flt: LedgerFilter, tag: str | None = None) -> dict[str, str]:
+    """As-of answers are immutable; a filtered one without as_of follows the domain."""
+    headers = {"ETag": tag} if tag else {}
+    return headers if flt.as_of is None else {**headers, "Cache-Control": IMMUTABLE}
+
+
+async def _query(
+    engine: Engine,
+    settings: Any,
+    name: str,
+    observations: list[str],
+    mode: str,
+    seed: int | None,
+    flt: LedgerFilter,
+) -> Response:
+    _check_keys(observations, settings.max_query_keys, settings.max_key_length)
+    if _plain(flt):
+        result = await _small_read(engine, len(observations), priors.query, name, observations, mode, seed)
+        return json_response(_priors_body(result, mode))
+    result = await run_in_threadpool(
+        priors.query_past, engine, name, observations, mode, seed, flt, settings.checkpoint_every
+    )
+    return json_response(_priors_body(result, mode), 200, **_past_headers(flt))
 
 
 def _check_keys(observations: list[str], max_keys: int, max_length: int) -> None:
@@ -61,12 +106,15 @@ async def get_priors(
     obs: Annotated[list[str], Query(min_length=1, description="Observation keys; repeat for several.")],
     mode: PriorMode = "mean",
     seed: Annotated[int | None, Query(ge=0, lt=2**63)] = None,
+    as_of: AsOf = None,
+    exclude: Exclude = [],  # noqa: B006
+    exclude_tag: ExcludeTag = [],  # noqa: B006
+    only_tag: OnlyTag = [],  # noqa: B006
 ) -> Response:
     # app.state in place of the engine and settings dependencies: each costs a resolution.
-    settings = request.app.state.settings
-    _check_keys(obs, settings.max_query_keys, settings.max_key_length)
-    result = await _small_read(request.app.state.engine, len(obs), priors.query, name, obs, mode, seed)
-    return json_response(_priors_body(result, mode))
+    flt = ledger_filter(as_of, exclude, exclude_tag, only_tag)
+    state = request.app.state
+    return await _query(state.engine, state.settings, name, obs, mode, seed, flt)
 
 
 @router.post(
@@ -78,23 +126,22 @@ async def get_priors(
 async def query_priors(
     name: DomainName, body: PriorQueryIn, engine: EngineDep, settings: SettingsDep, _: ReaderDep
 ) -> Response:
-    _check_keys(body.observations, settings.max_query_keys, settings.max_key_length)
-    result = await _small_read(
-        engine, len(body.observations), priors.query, name, body.observations, body.mode, body.seed
-    )
-    return json_response(_priors_body(result, body.mode))
+    flt = ledger_filter(body.as_of, body.exclude, body.exclude_tag, body.only_tag)
+    return await _query(engine, settings, name, body.observations, body.mode, body.seed, flt)
 
 
 def _npz_snapshot(snapshot: priors.Snapshot) -> bytes:
+    arrays: dict[str, Any] = {
+        "observations": np.asarray(snapshot.observations, dtype=str),
+        "alpha": snapshot.alpha,
+        "alpha0": snapshot.record.alpha0,
+        "actions": np.asarray(snapshot.record.actions, dtype=str),
+        "version": np.int64(snapshot.record.version),
+    }
+    if snapshot.excluded is not None:
+        arrays["excluded"] = np.asarray(snapshot.excluded, dtype=np.int64)
     buffer = io.BytesIO()
-    np.savez(
-        buffer,
-        observations=np.asarray(snapshot.observations, dtype=str),
-        alpha=snapshot.alpha,
-        alpha0=snapshot.record.alpha0,
-        actions=np.asarray(snapshot.record.actions, dtype=str),
-        version=np.int64(snapshot.record.version),
-    )
+    np.savez(buffer, **arrays)
     return buffer.getvalue()
 
 
@@ -113,18 +160,31 @@ async def get_snapshot(
     _: ReaderDep,
     format: Literal["json", "npz"] = "json",
     if_none_match: Annotated[str | None, Header(alias="If-None-Match")] = None,
+    as_of: AsOf = None,
+    exclude: Exclude = [],  # noqa: B006
+    exclude_tag: ExcludeTag = [],  # noqa: B006
+    only_tag: OnlyTag = [],  # noqa: B006
 ) -> Response:
     engine = request.app.state.engine  # not a dependency: each costs a resolution
+    flt = ledger_filter(as_of, exclude, exclude_tag, only_tag)
     cached = [t.strip() for t in if_none_match.split(",")] if if_none_match else []
     if cached:
-        tag = await _small_read(engine, 1, priors.current_tag, name)
+        if _plain(flt):
+            tag = await _small_read(engine, 1, priors.current_tag, name)
+        else:
+            tag = await _small_read(engine, 1, priors.past_tag, name, flt)
         if tag in cached:
-            return Response(status_code=304, headers={"ETag": tag})
-    tag, snapshot = await run_in_threadpool(priors.snapshot, engine, name, cached)
+            return Response(status_code=304, headers=_past_headers(flt, tag))
+    if _plain(flt):
+        tag, snapshot = await run_in_threadpool(priors.snapshot, engine, name, cached)
+    else:
+        every = request.app.state.settings.checkpoint_every
+        tag, snapshot = await run_in_threadpool(priors.snapshot_past, engine, name, cached, flt, every)
+    headers = _past_headers(flt, tag)
     if snapshot is None:
-        return Response(status_code=304, headers={"ETag": tag})
+        return Response(status_code=304, headers=headers)
     if format == "npz":
-        return Response(_npz_snapshot(snapshot), media_type=NPZ_MEDIA_TYPE, headers={"ETag": tag})
+        return Response(_npz_snapshot(snapshot), media_type=NPZ_MEDIA_TYPE, headers=headers)
     body = {
         "domain": snapshot.record.name,
         "version": snapshot.record.version,
@@ -133,4 +193,6 @@ async def get_snapshot(
         "observations": snapshot.observations,
         "alpha": snapshot.alpha,
     }
-    return json_response(body, ETag=tag)
+    if snapshot.excluded is not None:
+        body["excluded"] = snapshot.excluded
+    return json_response(body, 200, **headers)

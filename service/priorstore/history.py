@@ -1,0 +1,174 @@
+"""Priors from the ledger's history: the counts right after any version, over any subset.
+
+The counts right after version N are the deltas of the contributions applied at or before N
+minus those retracted at or before N. Replay starts from the newest checkpoint at or before
+N, so it reads at most `checkpoint_every` versions of the ledger, and a filter subtracts the
+excluded contributions from that (or, when it keeps fewer than it drops, sums the kept ones).
+"""
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from sqlalchemy import Connection, Engine
+
+from . import checkpoints, counts_sql, domains, ledger
+from .counts_sql import ZERO_TOLERANCE
+from .db import read_transaction
+from .deltas import Delta, sum_deltas
+from .errors import InvalidInput
+from .tags import LedgerFilter
+
+
+@dataclass(frozen=True)
+class CountsTable:
+    """Every observation with a non-zero count: sorted keys and a dense keys x actions matrix."""
+
+    keys: np.ndarray
+    counts: np.ndarray
+
+    @classmethod
+    def empty(cls, n_actions: int) -> "CountsTable":
+        return cls(np.array([], dtype=str), np.zeros((0, n_actions)))
+
+    @classmethod
+    def from_delta(cls, delta: Delta, n_actions: int) -> "CountsTable":
+        """A checkpoint's sparse cells (sorted, distinct keys) as a table."""
+        counts = np.zeros((delta.keys.shape[0], n_actions))
+        counts[delta.key_index, delta.action] = delta.count
+        return cls(delta.keys, counts)
+
+    def to_delta(self) -> Delta:
+        rows, actions = np.nonzero(self.counts)
+        return Delta(self.keys, rows.astype(np.int32), actions.astype(np.int32), self.counts[rows, actions])
+
+    def changed(self, added: Sequence[Delta], removed: Sequence[Delta]) -> "CountsTable":
+        """This table plus `added` minus `removed`: the few changed keys are merged into the
+        sorted table (no re-sort of the whole), and cells back within tolerance of zero are
+        dropped as the counts table drops them."""
+        if not added and not removed:
+            return self
+        n_actions = self.counts.shape[1]
+        change = sum_deltas([*added, *(d.negated() for d in removed)], n_actions)
+        position = np.searchsorted(self.keys, change.keys)
+        found = position < self.keys.shape[0]
+        found[found] = self.keys[position[found]] == change.keys[found]
+        dtype = np.result_type(self.keys.dtype, change.keys.dtype)
+        keys = np.insert(self.keys.astype(dtype), position[~found], change.keys[~found])
+        counts = np.insert(self.counts, position[~found], 0.0, axis=0)
+        rows = np.searchsorted(keys, change.keys)[change.key_index]
+        np.add.at(counts, (rows, change.action), change.count)
+        touched = counts[rows]
+        touched[np.abs(touched) < ZERO_TOLERANCE] = 0.0
+        counts[rows] = touched
+        keep = counts.any(axis=1)
+        return CountsTable(keys[keep], counts[keep]) if not keep.all() else CountsTable(keys, counts)
+
+    def lookup(self, observations: list[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Counts (len(observations) x A) and which observations have any, as `counts_for_keys`."""
+        wanted = np.asarray(observations, dtype=str)
+        position = np.searchsorted(self.keys, wanted)
+        known = position < self.keys.shape[0]
+        known[known] = self.keys[position[known]] == wanted[known]
+        counts = np.zeros((wanted.shape[0], self.counts.shape[1]))
+        counts[known] = self.counts[position[known]]
+        return counts, known
+
+
+@dataclass(frozen=True)
+class Past:
+    """A domain's counts over part of its ledger; `record.version` is the version they are as of."""
+
+    record: domains.DomainRecord
+    table: CountsTable
+    excluded: list[int] | None  # the contributions left out, when the filter excludes any
+
+
+def replay(
+    conn: Connection, table: CountsTable, entries: Sequence[ledger.Entry], since: int, until: int
+) -> CountsTable:
+    """From the counts right after `since` to those right after `until`."""
+    added = [e.id for e in entries if since < e.version and e.live_at(until)]
+    removed = [
+        e.id
+        for e in entries
+        if e.version <= since and e.retracted_version is not None and since < e.retracted_version <= until
+    ]
+    return table.changed(ledger.deltas(conn, added), ledger.deltas(conn, removed))
+
+
+def _as_of(
+    conn: Connection, record: domains.DomainRecord, entries: Sequence[ledger.Entry], version: int
+) -> CountsTable:
+    if version == record.version:  # the live counts, read in this same snapshot
+        keys, counts = counts_sql.all_counts(conn, record.id, record.n_actions)
+        return CountsTable(np.asarray(keys, dtype=str), counts)
+    return _replayed(conn, record, entries, version)
+
+
+def _replayed(
+    conn: Connection, record: domains.DomainRecord, entries: Sequence[ledger.Entry], version: int
+) -> CountsTable:
+    """The newest checkpoint at or before `version`, replayed up to it."""
+    start = checkpoints.latest(conn, record.id, version)
+    if start is None:
+        return replay(conn, CountsTable.empty(record.n_actions), entries, 0, version)
+    since, counts = start
+    return replay(conn, CountsTable.from_delta(counts, record.n_actions), entries, since, version)
+
+
+def target_version(record: domains.DomainRecord, flt: LedgerFilter) -> int:
+    """The version a filtered read is as of; beyond the domain's current version is a 422."""
+    if flt.as_of is None:
+        return record.version
+    if flt.as_of > record.version:
+        raise InvalidInput(
+            f"as_of {flt.as_of} is beyond the domain's current version {record.version}",
+            details={"as_of": flt.as_of, "version": record.version},
+        )
+    return flt.as_of
+
+
+def read(engine: Engine, domain_name: str, flt: LedgerFilter, every: int) -> Past:
+    """The counts right after `flt.as_of` (default: now) without the contributions it excludes."""
+    version = target_version(domains.load(engine, domain_name), flt)
+    ensure_checkpoints(engine, domain_name, version, every)
+    with read_transaction(engine, snapshot=True) as conn:
+        record = domains.find(conn, domain_name)
+        entries = ledger.history(conn, record.id)
+        unknown = sorted(flt.exclude - {e.id for e in entries})
+        if unknown:
+            raise InvalidInput(
+                "exclude names contributions this domain does not have", details={"unknown": unknown[:100]}
+            )
+        live = [e for e in entries if e.live_at(version)]
+        kept = [e.id for e in live if flt.keeps(e.id, e.tags)]
+        excluded = [e.id for e in live if not flt.keeps(e.id, e.tags)]
+        if len(kept) < len(excluded):
+            table = CountsTable.empty(record.n_actions).changed(ledger.deltas(conn, kept), [])
+        else:
+            table = _as_of(conn, record, entries, version).changed([], ledger.deltas(conn, excluded))
+    past_record = dataclasses.replace(record, version=version)
+    return Past(past_record, table, excluded if flt.excludes else None)
+
+
+def ensure_checkpoints(engine: Engine, domain_name: str, version: int, every: int) -> None:
+    """Build the checkpoints at every multiple of `every` up to `version` that are missing,
+    each from the one before it (so the first read after a long run of writes pays once)."""
+    target = version // every * every
+    if target == 0:
+        return
+    with read_transaction(engine, snapshot=True) as conn:
+        record = domains.find(conn, domain_name)
+        since = checkpoints.latest_version(conn, record.id, target)
+        if since == target:
+            return
+        entries = ledger.history(conn, record.id)
+        table = _replayed(conn, record, entries, since)
+        built = []
+        for at in range(since + every, target + 1, every):
+            table = replay(conn, table, entries, since, at)
+            built.append((at, table.to_delta().to_bytes()))
+            since = at
+    checkpoints.store(engine, record.id, record.created_at, built)
