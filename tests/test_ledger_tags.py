@@ -155,3 +155,9 @@ def test_an_export_written_before_tags_imports_untagged(grid, tmp_path):
     with TestClient(create_app(Settings(database_url=f"sqlite:///{tmp_path / 'old.sqlite'}"))) as other:
         assert other.post("/v1/import", content=json.dumps(document)).status_code in (200, 201)
         assert other.get("/v1/domains/grid/contributions").json()["contributions"][0]["tags"] == {}
+
+
+def test_tag_keys_with_dots_dashes_and_slashes_filter_exactly(grid):
+    odd = submit(grid, {"run.id/x-1": "v"})
+    submit(grid, {"run": "v"})
+    assert [c["id"] for c in listed(grid, tag="run.id/x-1:v")] == [odd["id"]]

@@ -12,7 +12,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from email.utils import parsedate_to_datetime
-from typing import Any, Generic, Literal, TypedDict, TypeVar
+from typing import Any, Generic, Literal, NotRequired, TypedDict, TypeVar
 
 import httpx
 import numpy as np
@@ -36,6 +36,8 @@ T = TypeVar("T")
 PriorMode = Literal["mean", "sample", "alpha"]
 #: A trajectory step: `(obs, action)` or `{"obs": ..., "action": ...}`; action None ends it.
 Step = Sequence[Any] | Mapping[str, Any]
+#: Tags to filter by: `{"task": "3"}` or `["task:3", "task:4"]` (the wire's `key:value`).
+TagTerms = Mapping[str, str] | Sequence[str]
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,7 @@ class Contribution:
     retracted_at: datetime | None
     retracted_version: int | None
     replayed: bool = False
+    tags: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -89,6 +92,8 @@ class Priors:
     observations: list[str]
     values: np.ndarray
     known: np.ndarray
+    #: With exclude, exclude_tags or only_tags: the contribution ids the server left out.
+    excluded: list[int] | None = None
 
 
 class Snapshot(TypedDict):
@@ -101,6 +106,7 @@ class Snapshot(TypedDict):
     alpha0: np.ndarray
     observations: list[str]
     alpha: np.ndarray
+    excluded: NotRequired[list[int] | None]
 
 
 @dataclass(frozen=True)
@@ -199,6 +205,7 @@ def _contribution(data: Mapping[str, Any], replayed: bool = False) -> Contributi
         retracted_at=_time(data.get("retracted_at")),
         retracted_version=data.get("retracted_version"),
         replayed=replayed,
+        tags=dict(data.get("tags") or {}),
     )
 
 
@@ -221,6 +228,7 @@ def _priors(response: httpx.Response) -> Priors:
         observations=list(data["observations"]),
         values=np.asarray(data["priors"], dtype=np.float64).reshape(len(data["observations"]), -1),
         known=np.asarray(data["known"], dtype=bool),
+        excluded=data.get("excluded"),
     )
 
 
@@ -237,6 +245,7 @@ def merge_priors(parts: Sequence[Priors]) -> Priors:
         observations=[key for p in parts for key in p.observations],
         values=np.concatenate([p.values for p in parts]),
         known=np.concatenate([p.known for p in parts]),
+        excluded=first.excluded,
     )
 
 
@@ -255,6 +264,7 @@ def _snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]
                     alpha0=data["alpha0"],
                     observations=data["observations"].tolist(),
                     alpha=data["alpha"],
+                    excluded=data["excluded"].tolist() if "excluded" in data.files else None,
                 )
         body = _body(response)
         return Snapshot(
@@ -265,6 +275,7 @@ def _snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]
             alpha0=np.asarray(body["alpha0"], dtype=np.float64),
             observations=list(body["observations"]),
             alpha=np.asarray(body["alpha"], dtype=np.float64).reshape(len(body["observations"]), -1),
+            excluded=body.get("excluded"),
         )
 
     return parse
@@ -405,6 +416,7 @@ class BaseClient:
         weight: float,
         label: str,
         format: Literal["npz", "json"],
+        tags: Mapping[str, str] | None = None,
     ) -> tuple[int, Iterator[Call[Contribution]]]:
         """The chunk count and a lazy stream of calls, so only one chunk's body is in memory."""
         values = np.asarray(q)
@@ -426,7 +438,7 @@ class BaseClient:
                     used, chunk_index = np.unique(chunk_index, return_inverse=True)
                     chunk_keys = keys[used]
                 yield self._q_function_call(
-                    domain, chunk_keys, chunk_index, values[rows], weight, label, format
+                    domain, chunk_keys, chunk_index, values[rows], weight, label, format, tags or {}
                 )
 
         return len(starts), calls()
@@ -440,10 +452,11 @@ class BaseClient:
         weight: float,
         label: str,
         format: str,
+        tags: Mapping[str, str],
     ) -> Call[Contribution]:
         path = f"/v1/domains/{domain}/q-functions"
         if format == "npz":
-            params = {"weight": repr(float(weight)), "label": label}
+            params = {"weight": repr(float(weight)), "label": label, "tag": _tag_terms(tags)}
             content = _npz(keys, obs_index, q)
             return Call("POST", path, _written, params, content, _write_headers(NPZ_MEDIA_TYPE))
         body = {
@@ -452,6 +465,7 @@ class BaseClient:
             "q": np.ascontiguousarray(q),
             "weight": float(weight),
             "label": label,
+            "tags": dict(tags),
         }
         return Call("POST", path, _written, None, _json_bytes(body), _write_headers())
 
@@ -462,6 +476,7 @@ class BaseClient:
         mode: str,
         weight: float,
         label: str,
+        tags: Mapping[str, str] | None = None,
     ) -> tuple[int, Iterator[Call[Contribution]]]:
         """Chunks of whole trajectories (presence counts once per trajectory) under chunk_rows steps."""
         groups: list[list[Sequence[Step]]] = [[]]
@@ -480,14 +495,17 @@ class BaseClient:
                     "mode": mode,
                     "weight": float(weight),
                     "label": label,
+                    "tags": dict(tags or {}),
                 }
                 path = f"/v1/domains/{domain}/trajectories"
                 yield Call("POST", path, _written, None, _json_bytes(body), _write_headers())
 
         return len(groups), calls()
 
-    def _list_contributions(self, domain: str, after: int | None, limit: int) -> Call[ContributionPage]:
-        params: dict[str, Any] = {"limit": limit}
+    def _list_contributions(
+        self, domain: str, after: int | None, limit: int, tags: TagTerms | None = None
+    ) -> Call[ContributionPage]:
+        params: dict[str, Any] = {"limit": limit, "tag": _tag_terms(tags)}
         if after is not None:
             params["after"] = after
         return Call("GET", f"/v1/domains/{domain}/contributions", _page, params)
@@ -497,14 +515,23 @@ class BaseClient:
         return Call("DELETE", path, _written, headers=_write_headers(None))
 
     def _priors_calls(
-        self, domain: str, observations: Sequence[str], mode: PriorMode, seed: int | None
+        self,
+        domain: str,
+        observations: Sequence[str],
+        mode: PriorMode,
+        seed: int | None,
+        history: LedgerFilter | None = None,
     ) -> list[Call[Priors]]:
         keys = [str(key) for key in observations]
         if not keys:
             raise ValueError("ask for at least one observation")
         calls = []
         for i, start in enumerate(range(0, len(keys), QUERY_CHUNK_KEYS)):
-            body: dict[str, Any] = {"observations": keys[start : start + QUERY_CHUNK_KEYS], "mode": mode}
+            body: dict[str, Any] = {
+                "observations": keys[start : start + QUERY_CHUNK_KEYS],
+                "mode": mode,
+                **(history or LedgerFilter()).wire(),
+            }
             if seed is not None:
                 body["seed"] = _chunk_seed(seed, i)
             path = f"/v1/domains/{domain}/priors/query"
@@ -514,14 +541,68 @@ class BaseClient:
         return calls
 
     def _snapshot(
-        self, domain: str, etag: str | None, format: Literal["npz", "json"]
+        self,
+        domain: str,
+        etag: str | None,
+        format: Literal["npz", "json"],
+        history: LedgerFilter | None = None,
     ) -> Call[Snapshot | None]:
         headers = {"If-None-Match": etag} if etag else {}
         path = f"/v1/domains/{domain}/snapshot"
-        return Call("GET", path, _snapshot_parser(domain), {"format": format}, headers=headers)
+        params = {"format": format, **(history or LedgerFilter()).wire()}
+        return Call("GET", path, _snapshot_parser(domain), params, headers=headers)
 
     def _health(self, path: str) -> Call[dict[str, Any]]:
         return Call("GET", path, _body)
+
+
+def _tag_terms(tags: TagTerms | None) -> list[str]:
+    if tags is None:
+        return []
+    if isinstance(tags, Mapping):
+        return [f"{key}:{value}" for key, value in tags.items()]
+    if isinstance(tags, str):
+        raise TypeError("tags must be a mapping or a sequence of 'key:value' strings, not one string")
+    return list(tags)
+
+
+@dataclass(frozen=True)
+class LedgerFilter:
+    """Which part of the ledger a prior sums: the counts right after `as_of` (default: the
+    current version), without the `exclude` ids or anything tagged with one of
+    `exclude_tags`, and, when `only_tags` is given, only what carries all of them."""
+
+    as_of: int | None = None
+    exclude: tuple[int, ...] = ()
+    exclude_tags: tuple[str, ...] = ()
+    only_tags: tuple[str, ...] = ()
+
+    @classmethod
+    def of(
+        cls,
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
+    ) -> LedgerFilter:
+        return cls(
+            as_of,
+            tuple(int(i) for i in exclude),
+            tuple(_tag_terms(exclude_tags)),
+            tuple(_tag_terms(only_tags)),
+        )
+
+    def wire(self) -> dict[str, Any]:
+        """The request parameters (the same names in a query string and a JSON body)."""
+        params: dict[str, Any] = {} if self.as_of is None else {"as_of": int(self.as_of)}
+        for name, values in (
+            ("exclude", self.exclude),
+            ("exclude_tag", self.exclude_tags),
+            ("only_tag", self.only_tags),
+        ):
+            if values:
+                params[name] = list(values)
+        return params
 
 
 def _step(step: Step) -> dict[str, Any]:

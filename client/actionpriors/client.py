@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import AsyncIterator, Awaitable, Callable, Iterator, Sequence
+from collections.abc import AsyncIterator, Awaitable, Callable, Iterator, Mapping, Sequence
 from types import TracebackType
 from typing import Any, Literal, TypeVar
 
@@ -26,10 +26,12 @@ from ._base import (
     Contribution,
     ContributionPage,
     Domain,
+    LedgerFilter,
     PriorMode,
     Priors,
     Snapshot,
     Step,
+    TagTerms,
     merge_priors,
 )
 from .errors import PartialSubmissionError, PriorStoreError
@@ -39,9 +41,11 @@ __all__ = [
     "Contribution",
     "ContributionPage",
     "Domain",
+    "LedgerFilter",
     "PriorClient",
     "Priors",
     "Snapshot",
+    "TagTerms",
 ]
 
 T = TypeVar("T")
@@ -152,9 +156,12 @@ class PriorClient(BaseClient):
         weight: float = 1.0,
         label: str = "",
         format: Format = "npz",
+        tags: Mapping[str, str] | None = None,
     ) -> list[Contribution]:
-        """Count each row's argmax action for its observation; one contribution per chunk."""
-        return self._send_chunks(*self._q_function_calls(domain, q, observations, weight, label, format))
+        """Count each row's argmax action for its observation; one contribution per chunk,
+        each carrying `tags` (a small string map: task id, encoder, run id...)."""
+        calls = self._q_function_calls(domain, q, observations, weight, label, format, tags)
+        return self._send_chunks(*calls)
 
     def submit_trajectories(
         self,
@@ -164,18 +171,24 @@ class PriorClient(BaseClient):
         mode: Literal["presence", "visits"] = "presence",
         weight: float = 1.0,
         label: str = "",
+        tags: Mapping[str, str] | None = None,
     ) -> list[Contribution]:
         """Count (obs, action) steps; chunks hold whole trajectories, one contribution each."""
-        return self._send_chunks(*self._trajectory_calls(domain, trajectories, mode, weight, label))
+        return self._send_chunks(*self._trajectory_calls(domain, trajectories, mode, weight, label, tags))
 
-    def list_contributions(self, domain: str, after: int | None = None, limit: int = 100) -> ContributionPage:
-        return self._send(self._list_contributions(domain, after, limit))
+    def list_contributions(
+        self, domain: str, after: int | None = None, limit: int = 100, *, tags: TagTerms | None = None
+    ) -> ContributionPage:
+        """A page of the ledger; with `tags`, only contributions carrying every one of them."""
+        return self._send(self._list_contributions(domain, after, limit, tags))
 
-    def iter_contributions(self, domain: str, *, page_size: int = 1000) -> Iterator[Contribution]:
+    def iter_contributions(
+        self, domain: str, *, page_size: int = 1000, tags: TagTerms | None = None
+    ) -> Iterator[Contribution]:
         """Every contribution in ledger order, fetched a page at a time."""
         after = None
         while True:
-            page = self.list_contributions(domain, after=after, limit=page_size)
+            page = self.list_contributions(domain, after=after, limit=page_size, tags=tags)
             yield from page.contributions
             if page.next_after is None:
                 return
@@ -186,13 +199,38 @@ class PriorClient(BaseClient):
         return self._send(self._retract(domain, contribution_id))
 
     def priors(
-        self, domain: str, observations: Sequence[str], mode: PriorMode = "mean", seed: int | None = None
+        self,
+        domain: str,
+        observations: Sequence[str],
+        mode: PriorMode = "mean",
+        seed: int | None = None,
+        *,
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
     ) -> Priors:
-        return merge_priors([self._send(c) for c in self._priors_calls(domain, observations, mode, seed)])
+        """Priors for these keys; `as_of` and the exclusions pick part of the ledger (see
+        `LedgerFilter`), and `Priors.excluded` names what was left out."""
+        history = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
+        calls = self._priors_calls(domain, observations, mode, seed, history)
+        return merge_priors([self._send(c) for c in calls])
 
-    def snapshot(self, domain: str, etag: str | None = None, *, format: Format = "npz") -> Snapshot | None:
-        """Every known observation's alpha, or None when `etag` is still current (a 304)."""
-        return self._send(self._snapshot(domain, etag, format))
+    def snapshot(
+        self,
+        domain: str,
+        etag: str | None = None,
+        *,
+        format: Format = "npz",
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
+    ) -> Snapshot | None:
+        """Every known observation's alpha, or None when `etag` is still current (a 304);
+        `as_of` and the exclusions pick part of the ledger, as in `priors`."""
+        history = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
+        return self._send(self._snapshot(domain, etag, format, history))
 
     def health(self) -> dict[str, Any]:
         return self._send(self._health("/healthz"))
@@ -297,8 +335,9 @@ class AsyncPriorClient(BaseClient):
         weight: float = 1.0,
         label: str = "",
         format: Format = "npz",
+        tags: Mapping[str, str] | None = None,
     ) -> list[Contribution]:
-        calls = self._q_function_calls(domain, q, observations, weight, label, format)
+        calls = self._q_function_calls(domain, q, observations, weight, label, format, tags)
         return await self._send_chunks(*calls)
 
     async def submit_trajectories(
@@ -309,18 +348,22 @@ class AsyncPriorClient(BaseClient):
         mode: Literal["presence", "visits"] = "presence",
         weight: float = 1.0,
         label: str = "",
+        tags: Mapping[str, str] | None = None,
     ) -> list[Contribution]:
-        return await self._send_chunks(*self._trajectory_calls(domain, trajectories, mode, weight, label))
+        calls = self._trajectory_calls(domain, trajectories, mode, weight, label, tags)
+        return await self._send_chunks(*calls)
 
     async def list_contributions(
-        self, domain: str, after: int | None = None, limit: int = 100
+        self, domain: str, after: int | None = None, limit: int = 100, *, tags: TagTerms | None = None
     ) -> ContributionPage:
-        return await self._send(self._list_contributions(domain, after, limit))
+        return await self._send(self._list_contributions(domain, after, limit, tags))
 
-    async def iter_contributions(self, domain: str, *, page_size: int = 1000) -> AsyncIterator[Contribution]:
+    async def iter_contributions(
+        self, domain: str, *, page_size: int = 1000, tags: TagTerms | None = None
+    ) -> AsyncIterator[Contribution]:
         after = None
         while True:
-            page = await self.list_contributions(domain, after=after, limit=page_size)
+            page = await self.list_contributions(domain, after=after, limit=page_size, tags=tags)
             for contribution in page.contributions:
                 yield contribution
             if page.next_after is None:
@@ -331,15 +374,34 @@ class AsyncPriorClient(BaseClient):
         return await self._send(self._retract(domain, contribution_id))
 
     async def priors(
-        self, domain: str, observations: Sequence[str], mode: PriorMode = "mean", seed: int | None = None
+        self,
+        domain: str,
+        observations: Sequence[str],
+        mode: PriorMode = "mean",
+        seed: int | None = None,
+        *,
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
     ) -> Priors:
-        calls = self._priors_calls(domain, observations, mode, seed)
+        history = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
+        calls = self._priors_calls(domain, observations, mode, seed, history)
         return merge_priors([await self._send(c) for c in calls])
 
     async def snapshot(
-        self, domain: str, etag: str | None = None, *, format: Format = "npz"
+        self,
+        domain: str,
+        etag: str | None = None,
+        *,
+        format: Format = "npz",
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
     ) -> Snapshot | None:
-        return await self._send(self._snapshot(domain, etag, format))
+        history = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
+        return await self._send(self._snapshot(domain, etag, format, history))
 
     async def health(self) -> dict[str, Any]:
         return await self._send(self._health("/healthz"))

@@ -2,6 +2,7 @@
 
 It keeps a `TablePrior` built from the domain's snapshot and revalidates it with the
 snapshot's ETag: an unchanged domain answers 304 with no body, so refreshing often is cheap.
+Pinned to a version (`as_of`), it never changes and never asks again.
 """
 
 from __future__ import annotations
@@ -9,11 +10,11 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .client import PriorClient
+from .client import LedgerFilter, PriorClient, TagTerms
 from .errors import PriorStoreError
 from .priors import TablePrior
 
@@ -27,6 +28,11 @@ class RemotePrior:
     last check revalidates first; the per-call cost is one `time.monotonic()`. A failed
     automatic refresh keeps the current table (the learner goes on) and is kept in
     `last_error`; an explicit `refresh()` raises instead. Unseen observations get alpha0.
+
+    `as_of`, `exclude`, `exclude_tags` and `only_tags` pick part of the ledger, as in
+    `PriorClient.snapshot`. With `as_of` the prior is pinned: it is downloaded once and a
+    refresh makes no request, since the counts as of a version never change. `pinned()`
+    says which version is served, which is what a result should record to be rerun.
     """
 
     def __init__(
@@ -34,12 +40,19 @@ class RemotePrior:
         client: PriorClient,
         domain: str,
         *,
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
         refresh_every: float | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if refresh_every is not None and not refresh_every > 0:
             raise ValueError("refresh_every must be > 0 seconds, or None")
         self.domain = domain
+        self.ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
+        #: The contributions the server left out (None without exclusions).
+        self.excluded: list[int] | None = None
         self.refresh_every = refresh_every
         #: Snapshot requests made, 304s included: what a test bounds.
         self.requests = 0
@@ -59,11 +72,27 @@ class RemotePrior:
         """The domain version of the counts in use."""
         return self._version
 
+    def pinned(self) -> int:
+        """The version served: pass it as `as_of` to get exactly this prior again."""
+        return self._version
+
     def refresh(self) -> bool:
-        """Revalidate against the store; True when newer counts were downloaded."""
+        """Revalidate against the store; True when newer counts were downloaded. A prior
+        pinned with `as_of` is immutable, so it returns False without a request."""
+        if self.ledger_filter.as_of is not None and self._etag is not None:
+            self._due = math.inf
+            return False
         self.requests += 1
+        history = self.ledger_filter
         try:
-            snapshot = self._client.snapshot(self.domain, etag=self._etag)
+            snapshot = self._client.snapshot(
+                self.domain,
+                etag=self._etag,
+                as_of=history.as_of,
+                exclude=history.exclude,
+                exclude_tags=history.exclude_tags,
+                only_tags=history.only_tags,
+            )
         finally:
             if self.refresh_every is not None:
                 self._due = self._clock() + self.refresh_every
@@ -72,6 +101,7 @@ class RemotePrior:
         self._table = TablePrior.from_snapshot(snapshot)
         self._version = snapshot["version"]
         self._etag = snapshot["etag"]
+        self.excluded = snapshot.get("excluded")
         self.n_actions = self._table.n_actions
         self.last_error = None
         return True
