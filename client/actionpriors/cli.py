@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from contextlib import ExitStack
 from pathlib import Path
@@ -11,8 +12,9 @@ import typer
 
 from actionpriors.client import PriorClient
 from actionpriors.embedded import embedded_store
+from actionpriors.errors import PriorStoreError
 from actionpriors.experiments import EXPERIMENTS
-from actionpriors.experiments.protocol import Context
+from actionpriors.experiments.protocol import Context, ReplayError
 
 app = typer.Typer(help="Action priors: learners and experiments.", no_args_is_help=True, add_completion=False)
 
@@ -36,6 +38,13 @@ def experiment(
     quick: Annotated[
         bool, typer.Option("--quick", help="A much smaller run (seconds), for smoke tests.")
     ] = False,
+    replay: Annotated[
+        Path | None,
+        typer.Option(
+            help="A results.json to rerun: its seed and size, against the priors it recorded "
+            "(the same store, domains and versions); writes to --out (default: beside it, in replay/)."
+        ),
+    ] = None,
 ) -> None:
     """Run one experiment: results as CSV, JSON and PNG, and a table on stdout."""
     if name == "list":
@@ -46,12 +55,48 @@ def experiment(
     if chosen is None:
         typer.echo(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}", err=True)
         raise typer.Exit(2)
+    recorded = _recorded_run(replay, name) if replay is not None else None
+    if recorded is not None:
+        seed, quick = recorded["seed"], recorded["quick"]
+        store_url = store_url or next((p["store"] for p in recorded["priors"]), None)
+        out = out or replay.parent / "replay"
     started = time.perf_counter()
     with ExitStack() as stack:
         url = store_url or stack.enter_context(embedded_store())
         client = stack.enter_context(PriorClient(base_url=url, api_key=api_key))
-        report = chosen.run(Context(client, out or Path("results") / name, seed, quick))
+        if recorded is not None:
+            _check_reachable(client)
+        try:
+            report = chosen.run(Context(client, out or Path("results") / name, seed, quick, recorded))
+        except ReplayError as exc:
+            typer.echo(f"cannot replay {replay}: {exc}", err=True)
+            raise typer.Exit(2) from None
     typer.echo(report.table)
     typer.echo(f"\n{name} took {time.perf_counter() - started:.1f} s; wrote:")
     for path in report.files:
         typer.echo(f"  {path}")
+
+
+def _recorded_run(path: Path, name: str) -> dict:
+    """The results.json to replay, refused with exit code 2 unless it is a run of `name`."""
+    try:
+        recorded = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        typer.echo(f"cannot read {path}: {exc}", err=True)
+        raise typer.Exit(2) from None
+    if not isinstance(recorded, dict) or recorded.get("experiment") != name or "run_id" not in recorded:
+        typer.echo(f"{path} is not the results.json of a recorded {name!r} run", err=True)
+        raise typer.Exit(2)
+    return recorded
+
+
+def _check_reachable(client: PriorClient) -> None:
+    try:
+        client.health()
+    except PriorStoreError as exc:
+        typer.echo(
+            f"the store that served the recorded priors, {client.base_url}, does not answer ({exc}); "
+            "pass --store-url to replay against a copy of it",
+            err=True,
+        )
+        raise typer.Exit(2) from None

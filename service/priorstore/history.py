@@ -4,6 +4,12 @@ The counts right after version N are the deltas of the contributions applied at 
 minus those retracted at or before N. Replay starts from the newest checkpoint at or before
 N, so it reads at most `checkpoint_every` versions of the ledger, and a filter subtracts the
 excluded contributions from that (or, when it keeps fewer than it drops, sums the kept ones).
+
+Every read, the current version included, replays in one fixed order (checkpoints are built
+in one chain from version 0, deltas are summed in id order), so an answer is a function of
+the ledger alone, to the last bit: a run pinned to a version reproduces exactly. The live
+counts table sums in commit order instead, so it agrees to rounding (exactly for dyadic
+weights and tie splits).
 """
 
 import dataclasses
@@ -13,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from sqlalchemy import Connection, Engine
 
-from . import checkpoints, counts_sql, domains, ledger
+from . import checkpoints, domains, ledger
 from .counts_sql import ZERO_TOLERANCE
 from .db import read_transaction
 from .deltas import Delta, sum_deltas
@@ -98,15 +104,6 @@ def replay(
     return table.changed(ledger.deltas(conn, added), ledger.deltas(conn, removed))
 
 
-def _as_of(
-    conn: Connection, record: domains.DomainRecord, entries: Sequence[ledger.Entry], version: int
-) -> CountsTable:
-    if version == record.version:  # the live counts, read in this same snapshot
-        keys, counts = counts_sql.all_counts(conn, record.id, record.n_actions)
-        return CountsTable(np.asarray(keys, dtype=str), counts)
-    return _replayed(conn, record, entries, version)
-
-
 def _replayed(
     conn: Connection, record: domains.DomainRecord, entries: Sequence[ledger.Entry], version: int
 ) -> CountsTable:
@@ -148,7 +145,7 @@ def read(engine: Engine, domain_name: str, flt: LedgerFilter, every: int) -> Pas
         if len(kept) < len(excluded):
             table = CountsTable.empty(record.n_actions).changed(ledger.deltas(conn, kept), [])
         else:
-            table = _as_of(conn, record, entries, version).changed([], ledger.deltas(conn, excluded))
+            table = _replayed(conn, record, entries, version).changed([], ledger.deltas(conn, excluded))
     past_record = dataclasses.replace(record, version=version)
     return Past(past_record, table, excluded if flt.excludes else None)
 

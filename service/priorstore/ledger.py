@@ -210,12 +210,15 @@ def history(conn: Connection, domain_id: int) -> list[Entry]:
 
 
 def deltas(conn: Connection, contribution_ids: Sequence[int]) -> list[Delta]:
-    """The deltas of these contributions (in no particular order)."""
+    """The deltas of these contributions in id order: sums over them are then reproducible to
+    the last bit."""
     found: list[Delta] = []
-    ids = list(contribution_ids)
+    ids = sorted(contribution_ids)
     for start in range(0, len(ids), 10_000):  # under every driver's parameter limit
         blobs = conn.execute(
-            select(contributions.c.delta).where(contributions.c.id.in_(ids[start : start + 10_000]))
+            select(contributions.c.delta)
+            .where(contributions.c.id.in_(ids[start : start + 10_000]))
+            .order_by(contributions.c.id)
         ).scalars()
         found.extend(Delta.from_bytes(blob) for blob in blobs)
     return found

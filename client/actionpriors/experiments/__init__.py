@@ -4,7 +4,15 @@ from actionpriors.experiments import actions, lattice, lifelong, noise, priors_m
 from actionpriors.experiments.base import Experiment, Report
 
 EXPERIMENTS: dict[str, Experiment] = {
-    module.EXPERIMENT.name: module.EXPERIMENT for module in (priors_map, lattice, noise, lifelong, actions)
+    experiment.name: experiment
+    for experiment in (
+        priors_map.EXPERIMENT,
+        lattice.EXPERIMENT,
+        noise.EXPERIMENT,
+        noise.LEAVE_ONE_OUT,
+        lifelong.EXPERIMENT,
+        actions.EXPERIMENT,
+    )
 }
 
 __all__ = ["EXPERIMENTS", "Experiment", "Report"]

@@ -57,11 +57,11 @@ def run(ctx: Context) -> Report:
         train_tasks = [NoiseMaze(maze_seed=m, task_seed=g, extra_actions=extra) for m, g in train_seeds]
         test_tasks = [NoiseMaze(maze_seed=m, task_seed=g, extra_actions=extra) for m, g in test_seeds]
         domains[n_actions] = ctx.domain(NAME, f"a{n_actions}", "occ8")
-        train(ctx.client, domains[n_actions], train_tasks, Occupancy8Encoder(), desc=f"{n_actions} actions")
+        train(ctx, domains[n_actions], train_tasks, Occupancy8Encoder(), desc=f"{n_actions} actions")
         optimal = [optimal_return(env) for env in test_tasks]
         by_method = {}
         for method in (q_learning(), qpap(domains[n_actions])):
-            returns = learn(ctx.client, method, test_tasks, episodes, run_seeds)
+            returns = learn(ctx, method, test_tasks, episodes, run_seeds)
             by_method[method.name] = summarise(method.name, returns, optimal, actions=n_actions)
             series[f"{method.name}, {n_actions} actions"] = curve_stats(returns)
         rows += by_method.values()
@@ -78,7 +78,7 @@ def run(ctx: Context) -> Report:
     files = [
         *write_comparison(
             out,
-            {"experiment": NAME, "seed": ctx.seed, "quick": ctx.quick},
+            ctx.header(NAME),
             rows,
             series,
             train_tasks=n_train,

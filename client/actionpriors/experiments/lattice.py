@@ -42,20 +42,20 @@ def run(ctx: Context) -> Report:
     run_seeds = [ctx.seeds(repeats) for _ in test_tasks]
     state_domain, occ_domain = ctx.domain(NAME, "state"), ctx.domain(NAME, "occ8")
     versions = {
-        "state": train(ctx.client, state_domain, train_tasks, StateEncoder(), desc="lattice state keys"),
-        "occ8": train(ctx.client, occ_domain, train_tasks, Occupancy8Encoder(), desc="lattice occ8 keys"),
+        "state": train(ctx, state_domain, train_tasks, StateEncoder(), desc="lattice state keys"),
+        "occ8": train(ctx, occ_domain, train_tasks, Occupancy8Encoder(), desc="lattice occ8 keys"),
     }
     optimal = [optimal_return(env) for env in test_tasks]
     rows, series = [], {}
     for method in (q_learning(), qsap(state_domain), qpap(occ_domain)):
-        returns = learn(ctx.client, method, test_tasks, episodes, run_seeds)
+        returns = learn(ctx, method, test_tasks, episodes, run_seeds)
         rows.append(summarise(method.name, returns, optimal))
         series[method.name] = curve_stats(returns)
     out = ctx.out
     files = [
         *write_comparison(
             out,
-            {"experiment": NAME, "seed": ctx.seed, "quick": ctx.quick},
+            ctx.header(NAME),
             rows,
             series,
             train_tasks=n_train,

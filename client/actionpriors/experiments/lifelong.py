@@ -12,6 +12,7 @@ with it. Three contribution rules run side by side, each in its own domain:
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -54,6 +55,33 @@ COLUMNS = (
 )
 
 
+def _learn_sequence(
+    ctx: Context, rule: str, domain: str, sequence: list[NoiseMaze], episodes: int
+) -> tuple[list[dict[str, Any]], list[int]]:
+    """The whole sequence through the lifelong loop; returns each task's record and the
+    domain's version after 0, 1, ... tasks. A replay learns nothing (its versions are pinned)."""
+    if ctx.replaying:
+        return [], []
+    source, form = RULES[rule]
+    ensure_domain(
+        ctx.client, domain, sequence[0].action_names, pseudocount=ALPHA0, description=f"lifelong, {rule}"
+    )
+    config = LifelongConfig(episodes=episodes, source=source, form=form, learner=LEARNER)
+    prior = RemotePrior(ctx.client, domain)
+    results = run_lifelong(ctx.client, domain, sequence, Occupancy8Encoder(), config, ctx.rng, prior=prior)
+    records = [
+        {
+            "task": result.index,
+            "prior_version": result.prior_version,
+            "early_return": float(result.curve.returns[:EARLY].mean()),
+            "contributions": len(result.contributions),
+        }
+        for result in results
+    ]
+    after = [result.prior_version for result in results] + [ctx.client.get_domain(domain).version]
+    return records, after
+
+
 def run(ctx: Context) -> Report:
     checkpoints, n_test, repeats, episodes, task_episodes = (
         ((0, 1, 2), 2, 1, 60, 40) if ctx.quick else ((0, 1, 2, 4, 8, 16), 8, 2, 300, 200)
@@ -68,7 +96,6 @@ def run(ctx: Context) -> Report:
     ]
     optimal = [optimal_return(env) for env in test_tasks]
     run_seeds = [ctx.seeds(repeats) for _ in test_tasks]
-    encoder = Occupancy8Encoder()
     rows: list[dict[str, Any]] = []
     series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     sequence_curves: dict[str, list[dict[str, Any]]] = {}
@@ -76,27 +103,12 @@ def run(ctx: Context) -> Report:
     for rule, (source, form) in RULES.items():
         domain = ctx.domain(NAME, source, form)
         domains[rule] = domain
-        actions = sequence[0].action_names
-        ensure_domain(ctx.client, domain, actions, pseudocount=ALPHA0, description=f"lifelong, {rule}")
-        prior = RemotePrior(ctx.client, domain)
-        config = LifelongConfig(episodes=task_episodes, source=source, form=form, learner=LEARNER)
-        done = 0
-        sequence_curves[rule] = []
+        sequence_curves[rule], after = _learn_sequence(ctx, rule, domain, sequence, task_episodes)
         for k in checkpoints:
-            for result in run_lifelong(
-                ctx.client, domain, sequence[done:k], encoder, config, ctx.rng, prior=prior
-            ):
-                sequence_curves[rule].append(
-                    {
-                        "task": done + result.index,
-                        "prior_version": result.prior_version,
-                        "early_return": float(result.curve.returns[:EARLY].mean()),
-                        "contributions": len(result.contributions),
-                    }
-                )
-            done = k
-            returns = learn(ctx.client, qpap(domain), test_tasks, episodes, run_seeds)
-            version = ctx.client.get_domain(domain).version
+            # The store's prior as it was after k tasks: as_of pins it, nothing is rebuilt.
+            method = dataclasses.replace(qpap(domain), as_of=after[k] if after else None)
+            returns = learn(ctx, method, test_tasks, episodes, run_seeds)
+            version = ctx.served[-1]["version"]
             rows.append(summarise(rule, returns, optimal, tasks_in_store=k, version=version))
             if k in (checkpoints[0], checkpoints[-1]):
                 series[f"{rule}, {k} tasks"] = curve_stats(returns)
@@ -107,7 +119,7 @@ def run(ctx: Context) -> Report:
     files = [
         *write_comparison(
             out,
-            {"experiment": NAME, "seed": ctx.seed, "quick": ctx.quick},
+            ctx.header(NAME),
             rows,
             series,
             checkpoints=checkpoints,

@@ -9,10 +9,16 @@ Two settings, because the two priors transfer differently and both should be see
 
 Ten training tasks feed each setting's two domains (state and occ8 keys) with their
 optimal Q-functions; ten new tasks are learned with the downloaded priors.
+
+`noise-loo` is the leave-one-out variant: N tasks, each in its own maze, all feed one occ8
+domain (each tagged with its index), and each task is then learned with the prior of the
+other N-1 (``exclude_tag=task:i``), beside Q-learning and the in-sample prior of all N
+(which has seen the task's own optimal policy, so it overstates what a prior can do).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -64,20 +70,20 @@ def run(ctx: Context) -> Report:
         train_tasks, test_tasks = _tasks(ctx, n_train, maze), _tasks(ctx, n_test, maze)
         tag = setting.replace(" ", "-")
         state_domain, occ_domain = ctx.domain(NAME, tag, "state"), ctx.domain(NAME, tag, "occ8")
-        train(ctx.client, state_domain, train_tasks, StateEncoder(), desc=f"{setting} state keys")
-        train(ctx.client, occ_domain, train_tasks, Occupancy8Encoder(), desc=f"{setting} occ8 keys")
+        train(ctx, state_domain, train_tasks, StateEncoder(), desc=f"{setting} state keys")
+        train(ctx, occ_domain, train_tasks, Occupancy8Encoder(), desc=f"{setting} occ8 keys")
         domains |= {f"{tag}.state": state_domain, f"{tag}.occ8": occ_domain}
         optimal = [optimal_return(env) for env in test_tasks]
         run_seeds = [ctx.seeds(repeats) for _ in test_tasks]
         for method in (q_learning(), qsap(state_domain), qpap(occ_domain)):
-            returns = learn(ctx.client, method, test_tasks, episodes, run_seeds)
+            returns = learn(ctx, method, test_tasks, episodes, run_seeds)
             rows.append(summarise(method.name, returns, optimal, setting=setting))
             series[f"{method.name} ({setting})"] = curve_stats(returns)
     out = ctx.out
     files = [
         *write_comparison(
             out,
-            {"experiment": NAME, "seed": ctx.seed, "quick": ctx.quick},
+            ctx.header(NAME),
             rows,
             series,
             train_tasks=n_train,
@@ -102,3 +108,59 @@ def run(ctx: Context) -> Report:
 
 
 EXPERIMENT = Experiment(NAME, "Figure 4: the three learners on noise mazes, one layout and new layouts", run)
+
+LOO_NAME = "noise-loo"
+LOO_COLUMNS = COLUMNS[1:]
+
+
+def run_leave_one_out(ctx: Context) -> Report:
+    n_tasks, repeats, episodes = (3, 1, 60) if ctx.quick else (10, 5, 400)
+    tasks = _tasks(ctx, n_tasks, None)
+    domain = ctx.domain(LOO_NAME, "occ8")
+    train(ctx, domain, tasks, Occupancy8Encoder(), desc="every task, occ8 keys")
+    optimal = [optimal_return(env) for env in tasks]
+    run_seeds = [ctx.seeds(repeats) for _ in tasks]
+    in_sample = dataclasses.replace(qpap(domain), name="eps-QPAP, all N tasks (in-sample)")
+    leave_out = dataclasses.replace(qpap(domain), name="eps-QPAP, the other N-1 (leave-one-out)")
+    results = {
+        "Q-learning": learn(ctx, q_learning(), tasks, episodes, run_seeds),
+        leave_out.name: np.concatenate(
+            [
+                learn(
+                    ctx, dataclasses.replace(leave_out, exclude_tags=(f"task:{i}",)), [env], episodes, [seeds]
+                )
+                for i, (env, seeds) in enumerate(zip(tasks, run_seeds, strict=True))
+            ]
+        ),
+        in_sample.name: learn(ctx, in_sample, tasks, episodes, run_seeds),
+    }
+    rows = [summarise(name, returns, optimal) for name, returns in results.items()]
+    series = {name: curve_stats(returns) for name, returns in results.items()}
+    out = ctx.out
+    files = [
+        *write_comparison(
+            out,
+            ctx.header(LOO_NAME),
+            rows,
+            series,
+            tasks=n_tasks,
+            repeats=repeats,
+            episodes=episodes,
+            domains={"occ8": domain},
+        ),
+        plots.curves(
+            out / "curves.png",
+            series,
+            title=f"noise mazes, new layouts: each of {n_tasks} tasks with the prior of the others",
+            ylim_bottom=-1000,
+        ),
+        *plots.summary_bars(out, rows),
+    ]
+    return Report(table(rows, LOO_COLUMNS), files)
+
+
+LEAVE_ONE_OUT = Experiment(
+    LOO_NAME,
+    "noise mazes, leave one task out: each task learned with the prior of the other N-1",
+    run_leave_one_out,
+)

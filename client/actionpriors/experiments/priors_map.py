@@ -23,7 +23,7 @@ from actionpriors.envs.grid import GOAL_REWARD, STEP_REWARD
 from actionpriors.envs.mazes import RandomMaze
 from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
-from actionpriors.experiments.protocol import Context, train
+from actionpriors.experiments.protocol import Context, qpap, train
 from actionpriors.experiments.results import table, write_json, write_rows
 from actionpriors.remote import RemotePrior
 
@@ -59,8 +59,8 @@ def run(ctx: Context) -> Report:
         for m, g in zip(ctx.seeds(n_train), ctx.seeds(n_train), strict=True)
     ]
     domain = ctx.domain(NAME, "occ8")
-    version = train(ctx.client, domain, train_tasks, Occupancy8Encoder(), desc="7x7 mazes, occ8 keys")
-    prior = RemotePrior(ctx.client, domain)
+    version = train(ctx, domain, train_tasks, Occupancy8Encoder(), desc="7x7 mazes, occ8 keys")
+    prior = ctx.remote_prior(qpap(domain))
     shown, *others = [RandomMaze(maze_seed=m) for m in ctx.seeds(1 + n_heldout)]
     means, shown_stats = _measure(prior, shown)
     heldout = [_measure(prior, maze)[1] for maze in others]
@@ -78,9 +78,7 @@ def run(ctx: Context) -> Report:
         write_json(
             out / "results.json",
             {
-                "experiment": NAME,
-                "seed": ctx.seed,
-                "quick": ctx.quick,
+                **ctx.header(NAME),
                 "train_mazes": n_train,
                 "domain": domain,
                 "domain_version": version,

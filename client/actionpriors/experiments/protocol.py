@@ -2,25 +2,27 @@
 
 Keeping it in one place is what lets the README state the protocol once. Priors always come
 from the store: training tasks submit their optimal Q-functions through the client, and
-learners explore with a `RemotePrior` downloaded from it.
+learners explore with a `RemotePrior` downloaded from it. The context records which store,
+domain, version and filters served each prior, and a replay of a run pins them again.
 """
 
 from __future__ import annotations
 
 import uuid
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit, urlunsplit
 
 import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
 from actionpriors.client import PriorClient
-from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
+from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder, observation_rows
 from actionpriors.learner import QLearner, QLearnerConfig
-from actionpriors.lifelong import as_grid, contribute, ensure_domain, optimal_q
+from actionpriors.lifelong import as_grid, ensure_domain, optimal_q
 from actionpriors.priors import ActionPrior, UniformPrior
 from actionpriors.remote import RemotePrior
 
@@ -36,22 +38,59 @@ WINDOW = 20
 EARLY = 50
 
 
+class ReplayError(ValueError):
+    """A replayed run asked for a prior its results.json does not record."""
+
+
+def public_url(url: str) -> str:
+    """A store URL fit to write into results: no user, password, query or fragment."""
+    parts = urlsplit(url)
+    host = parts.hostname or ""
+    netloc = f"[{host}]" if ":" in host else host
+    return urlunsplit((parts.scheme, netloc + (f":{parts.port}" if parts.port else ""), parts.path, "", ""))
+
+
+@dataclass(frozen=True)
+class Method:
+    """A learner: Q-learning when ``domain`` is None, else eps-Q*AP with that domain's prior,
+    as of version ``as_of`` (default: the current one), without contributions tagged with
+    one of ``exclude_tags`` (``key:value``)."""
+
+    name: str
+    encoder: Encoder
+    domain: str | None = None
+    as_of: int | None = None
+    exclude_tags: tuple[str, ...] = ()
+
+
 @dataclass
 class Context:
-    """One experiment run: where the store is, where results go, and its one seeded generator."""
+    """One experiment run: where the store is, where results go, and its one seeded generator.
+
+    ``replay`` is the results.json of an earlier run: its seed, run id and the priors it
+    recorded are used again, training is skipped, and every prior is pinned to the version
+    that served the original run, so the run reproduces it exactly.
+    """
 
     client: PriorClient
     out: Path
     seed: int
     quick: bool
+    replay: Mapping[str, Any] | None = None
     rng: np.random.Generator = field(init=False)
     run_id: str = field(init=False)
+    #: One record per store prior used, in order: store URL, domain, version, filters.
+    served: list[dict[str, Any]] = field(init=False, default_factory=list)
 
     def __post_init__(self) -> None:
         self.rng = np.random.default_rng(self.seed)
         # Names only, never results: keeps runs apart on a shared store.
-        self.run_id = f"s{self.seed}-{uuid.uuid4().hex[:8]}"
+        self.run_id = self.replay["run_id"] if self.replay else f"s{self.seed}-{uuid.uuid4().hex[:8]}"
         self.out.mkdir(parents=True, exist_ok=True)
+
+    @property
+    def replaying(self) -> bool:
+        return self.replay is not None
 
     def seeds(self, n: int) -> list[int]:
         """``n`` fresh seeds from the run's generator (for mazes, goals, starts, learners)."""
@@ -60,17 +99,45 @@ class Context:
     def domain(self, experiment: str, *parts: str) -> str:
         return ".".join((experiment, *parts, self.run_id))
 
+    def remote_prior(self, method: Method) -> RemotePrior:
+        """The method's store prior, recorded; in a replay, pinned to the recorded version."""
+        assert method.domain is not None
+        as_of = method.as_of
+        if self.replay is not None:
+            recorded = list(self.replay.get("priors", []))
+            wanted = {"domain": method.domain, "exclude_tags": list(method.exclude_tags)}
+            if len(self.served) >= len(recorded):
+                raise ReplayError(f"the run asks for more priors than the {len(recorded)} recorded")
+            used = recorded[len(self.served)]
+            if {"domain": used["domain"], "exclude_tags": used["filters"]["exclude_tags"]} != wanted:
+                raise ReplayError(f"prior {len(self.served)} was {used}, the replay asks for {wanted}")
+            as_of = used["version"]
+        if as_of is None:  # pinned even now: a replay then reads the same replayed counts
+            as_of = self.client.get_domain(method.domain).version
+        prior = RemotePrior(self.client, method.domain, as_of=as_of, exclude_tags=method.exclude_tags)
+        self.served.append(
+            {
+                "method": method.name,
+                "store": public_url(self.client.base_url),
+                "domain": method.domain,
+                "version": prior.pinned(),
+                "filters": {"exclude_tags": list(method.exclude_tags), "excluded": prior.excluded},
+            }
+        )
+        return prior
 
-@dataclass(frozen=True)
-class Method:
-    """A learner: Q-learning when ``domain`` is None, else eps-Q*AP with that domain's prior."""
+    def prior(self, method: Method, n_actions: int) -> ActionPrior:
+        return UniformPrior(n_actions) if method.domain is None else self.remote_prior(method)
 
-    name: str
-    encoder: Encoder
-    domain: str | None = None
-
-    def prior(self, client: PriorClient, n_actions: int) -> ActionPrior:
-        return UniformPrior(n_actions) if self.domain is None else RemotePrior(client, self.domain)
+    def header(self, experiment: str) -> dict[str, Any]:
+        """What every results.json starts with: enough to rerun it with ``--replay``."""
+        return {
+            "experiment": experiment,
+            "seed": self.seed,
+            "quick": self.quick,
+            "run_id": self.run_id,
+            "priors": self.served,
+        }
 
 
 def q_learning() -> Method:
@@ -90,19 +157,27 @@ def progress(total: int, desc: str) -> tqdm[Any]:
 
 
 def train(
-    client: PriorClient, domain: str, tasks: Sequence[gym.Env[Any, Any]], encoder: Encoder, *, desc: str
+    ctx: Context, domain: str, tasks: Sequence[gym.Env[Any, Any]], encoder: Encoder, *, desc: str
 ) -> int:
-    """Create ``domain`` and submit each training task's optimal Q-function; returns its version."""
-    ensure_domain(client, domain, as_grid(tasks[0]).action_names, pseudocount=ALPHA0, description=desc)
-    with progress(len(tasks), f"train {desc}") as bar:
-        for i, env in enumerate(tasks):
-            contribute(client, domain, env, encoder, optimal_q(env, LEARNER.gamma), label=f"train {i}")
-            bar.update()
+    """Create ``domain`` and submit each training task's optimal Q-function of every start
+    cell, tagged ``task`` (its index) and ``run``; returns the domain's version. A replay
+    trains nothing: its priors are already in the store."""
+    client = ctx.client
+    if not ctx.replaying:
+        ensure_domain(client, domain, as_grid(tasks[0]).action_names, pseudocount=ALPHA0, description=desc)
+        with progress(len(tasks), f"train {desc}") as bar:
+            for i, env in enumerate(tasks):
+                grid = as_grid(env)
+                q = optimal_q(env, LEARNER.gamma)
+                keys, rows = observation_rows(encoder, grid.all_observations(), q, grid.start_cells)
+                tags = {"task": str(i), "run": ctx.run_id}
+                client.submit_q_function(domain, rows, keys, label=f"train {i}", tags=tags)
+                bar.update()
     return client.get_domain(domain).version
 
 
 def learn(
-    client: PriorClient,
+    ctx: Context,
     method: Method,
     tasks: Sequence[gym.Env[Any, Any]],
     episodes: int,
@@ -115,7 +190,7 @@ def learn(
     is given the same seeds: paired comparisons, so differences are the prior's.
     """
     n_actions = len(as_grid(tasks[0]).action_names)
-    prior = method.prior(client, n_actions)  # one download, shared by every run
+    prior = ctx.prior(method, n_actions)  # one download, shared by every run
     out = np.empty((len(tasks), len(seeds[0]), episodes))
     with progress(out.shape[0] * out.shape[1], method.name) as bar:
         for t, env in enumerate(tasks):

@@ -1,0 +1,100 @@
+"""Issue 12's figure: a prior as of a past version on a large ledger, against the current
+snapshot of the same domain measured in the same run.
+
+The ledger is CONTRIBUTIONS contributions of KEYS_EACH distinct observations each (1e6
+observations in a full run), loaded through `POST /v1/import` (submitting 10,000 requests
+one by one would measure ingest, not history), then RETRACTIONS of them are retracted
+through the API so the history holds retractions at many versions. Each timed as-of read asks
+for a different version, none on a checkpoint, so every one replays up to a checkpoint's
+distance and nothing is served from a cache.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from datetime import UTC, datetime
+
+import httpx
+import numpy as np
+
+import harness
+from actionpriors.client import PriorClient
+from figures import ACTIONS, Config, Row, median, timed
+from priorstore.deltas import q_function_delta
+
+CHECKPOINT_EVERY = 1000  # the service's default
+RETRACTIONS = 100
+
+
+def _export(n_contributions: int, keys_each: int, seed: int = 0) -> bytes:
+    """An export document: contribution i holds observations o{i}-{j}, tagged task=i."""
+    rng = np.random.default_rng(seed)
+    created = datetime.now(UTC).replace(tzinfo=None).isoformat() + "Z"
+    contributions = []
+    for i in range(n_contributions):
+        keys = np.array(sorted(f"o{i:05d}-{j:03d}" for j in range(keys_each)))
+        q = rng.normal(size=(keys_each, len(ACTIONS)))
+        delta = q_function_delta(keys, np.arange(keys_each), q, 1.0, "split")
+        contributions.append(
+            {
+                "uid": f"{i:032x}",
+                "kind": "q_function",
+                "label": f"task {i}",
+                "weight": 1.0,
+                "n_rows": keys_each,
+                "created_at": created,
+                "retracted_at": None,
+                "delta": base64.b64encode(delta.to_bytes()).decode(),
+                "tags": {"task": str(i)},
+            }
+        )
+    domain = {"name": "history", "actions": ACTIONS, "pseudocount": 1.0, "tie_policy": "split"}
+    document = {"format": "priorstore-export/1", "domain": domain, "contributions": contributions}
+    return json.dumps(document).encode()
+
+
+def as_of(config: Config) -> list[Row]:
+    n_contributions, keys_each = (1_000, 100) if config.quick else (10_000, 100)
+    repeats = max(3, config.repeats)
+    rng = np.random.default_rng(1)
+    with (
+        harness.sqlite_store() as db,
+        harness.priorstore(db, CHECKPOINT_EVERY=str(CHECKPOINT_EVERY), ACCESS_LOG="false") as (url, _),
+        PriorClient(base_url=url, timeout=600) as client,
+    ):
+        loaded = httpx.post(f"{url}/v1/import", content=_export(n_contributions, keys_each), timeout=600)
+        loaded.raise_for_status()
+        for contribution_id in rng.choice(n_contributions, RETRACTIONS, replace=False):
+            client.retract("history", int(contribution_id) + 1)
+        version = client.get_domain("history").version
+        first = timed(lambda: client.snapshot("history", as_of=version - 1))  # builds the checkpoints
+        current = median([timed(lambda: client.snapshot("history")) for _ in range(repeats)])
+        versions = [int(v) for v in rng.integers(1, version, repeats * 4) if v % CHECKPOINT_EVERY][:repeats]
+        past = median([timed(lambda v=v: client.snapshot("history", as_of=v)) for v in versions])
+        left_out = median(
+            [
+                timed(lambda v=v: client.snapshot("history", as_of=v, exclude_tags={"task": str(v % 97)}))
+                for v in versions
+            ]
+        )
+    observations = n_contributions * keys_each
+    ratio = past / current
+    return [
+        Row(
+            f"snapshot as_of, {n_contributions:,} contributions, {observations:,} observations",
+            "<= 2x current snapshot",
+            f"{past:.2f} s (first read, building checkpoints: {first:.1f} s)",
+            f"current snapshot {current:.2f} s",
+            f"{ratio:.2f}x current",
+            ratio <= 2.0,
+        ),
+        Row(
+            "snapshot as_of with exclude_tag (leave one task out)",
+            "-",
+            f"{left_out:.2f} s",
+            f"current snapshot {current:.2f} s",
+            f"{left_out / current:.2f}x current",
+            None,
+        ),
+    ]

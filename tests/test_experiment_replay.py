@@ -1,0 +1,101 @@
+"""Experiments record the priors they used, and `--replay results.json` reproduces a run bit
+for bit against them, even after the store has moved on."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from actionpriors.cli import app
+from actionpriors.client import PriorClient
+from actionpriors.experiments.protocol import public_url
+
+from . import test_experiments
+
+runner, run = test_experiments.runner, test_experiments.run
+store_url = test_experiments.store_url  # a store process of this module's own
+
+
+def results(folder: Path) -> dict:
+    return json.loads((folder / "results.json").read_text())
+
+
+def grow(store_url: str, recorded: dict) -> None:
+    """Others keep writing to the domains the run used: one more contribution each."""
+    with PriorClient(base_url=store_url) as client:
+        for domain in {p["domain"] for p in recorded["priors"]}:
+            n_actions = len(client.get_domain(domain).actions)
+            keys = [p for p in client.snapshot(domain)["observations"]][:50]
+            q = np.eye(n_actions)[np.arange(len(keys)) % n_actions]
+            client.submit_q_function(domain, q, keys, weight=5.0, label="someone else")
+
+
+@pytest.mark.parametrize("name", ["lattice", "lifelong", "noise-loo"])
+def test_a_replay_reproduces_the_run_exactly_after_the_store_moved_on(
+    name: str, store_url: str, tmp_path: Path
+) -> None:
+    first = tmp_path / "first"
+    run(name, "--quick", "--store-url", store_url, "--out", str(first), "--seed", "4")
+    recorded = results(first)
+    assert recorded["priors"], "every store prior is recorded"
+    for prior in recorded["priors"]:
+        assert prior["store"] == store_url and prior["domain"].endswith(recorded["run_id"])
+        assert isinstance(prior["version"], int) and set(prior["filters"]) == {"exclude_tags", "excluded"}
+    grow(store_url, recorded)
+
+    output = run(name, "--replay", str(first / "results.json"))
+    replayed = results(first / "replay")
+    for key in ("summary", "curves", "priors", "run_id", "seed", "quick"):
+        assert replayed[key] == recorded[key], key
+    assert (first / "replay" / "summary.csv").read_text() == (first / "summary.csv").read_text()
+    assert (first / "replay" / "curves.csv").read_text() == (first / "curves.csv").read_text()
+    assert "early_return_mean" in output
+
+
+def test_the_lifelong_run_pins_the_version_after_each_count_of_tasks(store_url: str, tmp_path: Path) -> None:
+    run("lifelong", "--quick", "--store-url", store_url, "--out", str(tmp_path), "--seed", "2")
+    recorded = results(tmp_path)
+    for rule, records in recorded["sequence"].items():
+        pins = [p["version"] for p in recorded["priors"] if p["domain"] == recorded["domains"][rule]]
+        rows = [r for r in recorded["summary"] if r["rule"] == rule]
+        assert pins[0] == 0 and pins == [r["version"] for r in rows]
+        # After k tasks the prior is the one task k+1 explored with.
+        assert pins[1:-1] == [t["prior_version"] for t in records[1 : len(pins) - 1]]
+
+
+def test_leave_one_out_excludes_exactly_the_task_learned(store_url: str, tmp_path: Path) -> None:
+    run("noise-loo", "--quick", "--store-url", store_url, "--out", str(tmp_path), "--seed", "1")
+    recorded = results(tmp_path)
+    with PriorClient(base_url=store_url) as client:
+        domain = recorded["domains"]["occ8"]
+        by_task = {c.tags["task"]: c.id for c in client.iter_contributions(domain)}
+    left_out = [p for p in recorded["priors"] if p["filters"]["exclude_tags"]]
+    assert [p["filters"]["exclude_tags"] for p in left_out] == [[f"task:{i}"] for i in range(len(by_task))]
+    assert [p["filters"]["excluded"] for p in left_out] == [[by_task[str(i)]] for i in range(len(by_task))]
+    methods = [row["method"] for row in recorded["summary"]]
+    assert methods == [
+        "Q-learning",
+        "eps-QPAP, the other N-1 (leave-one-out)",
+        "eps-QPAP, all N tasks (in-sample)",
+    ]
+
+
+def test_a_replay_of_another_experiment_or_a_gone_store_is_refused(store_url: str, tmp_path: Path) -> None:
+    run("lattice", "--quick", "--store-url", store_url, "--out", str(tmp_path), "--seed", "6")
+    wrong = runner.invoke(app, ["experiment", "noise", "--replay", str(tmp_path / "results.json")])
+    assert wrong.exit_code == 2 and "not the results.json" in wrong.output
+    recorded = results(tmp_path)
+    for prior in recorded["priors"]:
+        prior["store"] = "http://127.0.0.1:9"  # nothing listens there
+    (tmp_path / "gone.json").write_text(json.dumps(recorded))
+    gone = runner.invoke(app, ["experiment", "lattice", "--replay", str(tmp_path / "gone.json")])
+    assert gone.exit_code == 2 and "does not answer" in gone.output
+
+
+def test_results_never_carry_credentials() -> None:
+    assert (
+        public_url("https://user:secret@store.example:8443/base?token=x#f")
+        == "https://store.example:8443/base"
+    )
+    assert public_url("http://127.0.0.1:8000") == "http://127.0.0.1:8000"
