@@ -3,6 +3,7 @@ checkpoints that keep replay short, checked against counts computed by hand."""
 
 import io
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -311,3 +312,19 @@ def test_checkpoints_agree_with_replay_on_random_ledgers(hypothesis_store, ledge
             {"n": name},
         ).scalars()
         assert list(stored) == list(range(3, record_version + 1, 3))
+
+
+def test_concurrent_first_reads_build_each_checkpoint_once(store, engine):
+    """Readers racing to build the same checkpoints store one each and agree."""
+    assert store.post("/v1/domains", json={"name": "grid", "actions": ACTIONS}).status_code == 201
+    for i in range(9):
+        q_function(store, [f"k{i % 4}"], [[0, 0, 0, 1]], {"task": str(i % 3)})
+    with ThreadPoolExecutor(4) as pool:
+        pasts = list(pool.map(lambda _: history.read(engine, "grid", LedgerFilter(as_of=9), EVERY), range(4)))
+    expected = {f"k{k}": [0, 0, 0, len(range(k, 9, 4))] for k in range(4)}
+    for past in pasts:
+        assert dict(zip(past.table.keys.tolist(), past.table.counts.tolist(), strict=True)) == expected
+    with engine.connect() as conn:
+        versions = conn.execute(text("SELECT version FROM checkpoints ORDER BY version")).scalars().all()
+    assert versions == [2, 4, 6, 8]
+    assert check_domain(engine, "grid").ok

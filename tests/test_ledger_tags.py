@@ -161,3 +161,13 @@ def test_tag_keys_with_dots_dashes_and_slashes_filter_exactly(grid):
     odd = submit(grid, {"run.id/x-1": "v"})
     submit(grid, {"run": "v"})
     assert [c["id"] for c in listed(grid, tag="run.id/x-1:v")] == [odd["id"]]
+
+
+def test_an_import_with_bad_tags_is_a_422_and_creates_nothing(grid, tmp_path):
+    submit(grid, {"task": "1"})
+    document = grid.get("/v1/domains/grid/export").json()
+    document["contributions"][0]["tags"] = {"bad:key": "v"}
+    with TestClient(create_app(Settings(database_url=f"sqlite:///{tmp_path / 'bad.sqlite'}"))) as other:
+        response = other.post("/v1/import", content=json.dumps(document))
+        assert response.status_code == 422 and response.json()["error"]["type"] == "invalid_input"
+        assert other.get("/v1/domains").json()["domains"] == []
