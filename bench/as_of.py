@@ -5,8 +5,8 @@ The ledger is CONTRIBUTIONS contributions of KEYS_EACH distinct observations eac
 observations in a full run), loaded through `POST /v1/import` (submitting 10,000 requests
 one by one would measure ingest, not history), then RETRACTIONS of them are retracted
 through the API so the history holds retractions at many versions. Each timed as-of read asks
-for a different version, none on a checkpoint, so every one replays up to a checkpoint's
-distance and nothing is served from a cache.
+for a different version, each one version short of a checkpoint, so every one replays the
+most a read can (CHECKPOINT_EVERY - 1 versions) and nothing is served from a cache.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from actionpriors.client import PriorClient
 from figures import ACTIONS, Config, Row, median, timed
 from priorstore.deltas import q_function_delta
 
-CHECKPOINT_EVERY = 1000  # the service's default
+CHECKPOINT_EVERY = 1000  # the service's default; a quick run's smaller ledger uses a tenth
 RETRACTIONS = 100
 
 
@@ -56,11 +56,12 @@ def _export(n_contributions: int, keys_each: int, seed: int = 0) -> bytes:
 
 def as_of(config: Config) -> list[Row]:
     n_contributions, keys_each = (1_000, 100) if config.quick else (10_000, 100)
+    every = CHECKPOINT_EVERY // 10 if config.quick else CHECKPOINT_EVERY
     repeats = max(3, config.repeats)
     rng = np.random.default_rng(1)
     with (
         harness.sqlite_store() as db,
-        harness.priorstore(db, CHECKPOINT_EVERY=str(CHECKPOINT_EVERY), ACCESS_LOG="false") as (url, _),
+        harness.priorstore(db, CHECKPOINT_EVERY=str(every), ACCESS_LOG="false") as (url, _),
         PriorClient(base_url=url, timeout=600) as client,
     ):
         loaded = httpx.post(f"{url}/v1/import", content=_export(n_contributions, keys_each), timeout=600)
@@ -70,7 +71,9 @@ def as_of(config: Config) -> list[Row]:
         version = client.get_domain("history").version
         first = timed(lambda: client.snapshot("history", as_of=version - 1))  # builds the checkpoints
         current = median([timed(lambda: client.snapshot("history")) for _ in range(repeats)])
-        versions = [int(v) for v in rng.integers(1, version, repeats * 4) if v % CHECKPOINT_EVERY][:repeats]
+        # The worst case: just before a checkpoint, replaying every - 1 versions.
+        worst = range(2 * every - 1, version, every)
+        versions = [int(v) for v in rng.choice(worst, min(repeats, len(worst)), replace=False)]
         past = median([timed(lambda v=v: client.snapshot("history", as_of=v)) for v in versions])
         left_out = median(
             [
@@ -82,7 +85,7 @@ def as_of(config: Config) -> list[Row]:
     ratio = past / current
     return [
         Row(
-            f"snapshot as_of, {n_contributions:,} contributions, {observations:,} observations",
+            f"snapshot as_of (worst case), {n_contributions:,} contributions, {observations:,} observations",
             "<= 2x current snapshot",
             f"{past:.2f} s (first read, building checkpoints: {first:.1f} s)",
             f"current snapshot {current:.2f} s",

@@ -328,3 +328,22 @@ def test_concurrent_first_reads_build_each_checkpoint_once(store, engine):
         versions = conn.execute(text("SELECT version FROM checkpoints ORDER BY version")).scalars().all()
     assert versions == [2, 4, 6, 8]
     assert check_domain(engine, "grid").ok
+
+
+@pytest.mark.parametrize("value", ["x", "1.5", "²", " 1", "", "99999999999999999999"])
+def test_a_malformed_version_or_id_in_a_query_string_is_a_422(ledger, value):
+    http, _ = ledger
+    for name in ("as_of", "exclude"):
+        response = http.get(f"{BASE}/snapshot", params={name: value})
+        assert response.status_code == 422, (name, value, response.text)
+        assert response.json()["error"]["type"] == "invalid_input"
+    twice = http.get(f"{BASE}/priors", params={"obs": "x", "as_of": [1, 2]})
+    assert twice.status_code == 422
+
+
+def test_the_openapi_page_documents_the_history_parameters(ledger):
+    http, _ = ledger
+    paths = http.get("/openapi.json").json()["paths"]
+    for path in (f"{BASE}/priors", f"{BASE}/snapshot"):
+        names = {p["name"] for p in paths[path.replace("grid", "{name}")]["get"]["parameters"]}
+        assert {"as_of", "exclude", "exclude_tag", "only_tag"} <= names

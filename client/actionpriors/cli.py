@@ -55,8 +55,9 @@ def experiment(
     if chosen is None:
         typer.echo(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}", err=True)
         raise typer.Exit(2)
-    recorded = _recorded_run(replay, name) if replay is not None else None
-    if recorded is not None:
+    recorded = None
+    if replay is not None:
+        recorded = _recorded_run(replay, name)
         seed, quick = recorded["seed"], recorded["quick"]
         store_url = store_url or next((p["store"] for p in recorded["priors"]), None)
         out = out or replay.parent / "replay"
@@ -84,7 +85,8 @@ def _recorded_run(path: Path, name: str) -> dict:
     except (OSError, ValueError) as exc:
         typer.echo(f"cannot read {path}: {exc}", err=True)
         raise typer.Exit(2) from None
-    if not isinstance(recorded, dict) or recorded.get("experiment") != name or "run_id" not in recorded:
+    needed = {"run_id", "seed", "quick", "priors"}
+    if not isinstance(recorded, dict) or recorded.get("experiment") != name or not needed <= set(recorded):
         typer.echo(f"{path} is not the results.json of a recorded {name!r} run", err=True)
         raise typer.Exit(2)
     return recorded

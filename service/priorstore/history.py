@@ -129,10 +129,10 @@ def target_version(record: domains.DomainRecord, flt: LedgerFilter) -> int:
 
 def read(engine: Engine, domain_name: str, flt: LedgerFilter, every: int) -> Past:
     """The counts right after `flt.as_of` (default: now) without the contributions it excludes."""
-    version = target_version(domains.load(engine, domain_name), flt)
-    ensure_checkpoints(engine, domain_name, version, every)
+    ensure_checkpoints(engine, domain_name, target_version(domains.load(engine, domain_name), flt), every)
     with read_transaction(engine, snapshot=True) as conn:
-        record = domains.find(conn, domain_name)
+        record = domains.find(conn, domain_name)  # newer, or even re-created: check again
+        version = target_version(record, flt)
         entries = ledger.history(conn, record.id)
         unknown = sorted(flt.exclude - {e.id for e in entries})
         if unknown:

@@ -8,12 +8,14 @@ import numpy as np
 from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import QueryParams
 
 from .. import priors
 from ..db import is_sqlite
 from ..errors import InvalidInput
 from ..payloads import NPZ_MEDIA_TYPE, reject_nul
-from ..schemas import MAX_ID, DomainName, PriorMode, PriorQueryIn, PriorsOut, SnapshotOut
+from ..schemas import MAX_FILTER_TERMS, MAX_ID, DomainName, PriorMode, PriorQueryIn, PriorsOut, SnapshotOut
+from ..settings import Settings
 from ..tags import LedgerFilter, ledger_filter
 from .auth import ReaderDep
 from .deps import EngineDep, SettingsDep, read_body
@@ -26,17 +28,59 @@ INLINE_KEYS = 64  # SQLite look-ups of at most this many keys run on the event l
 #: A prior as of a version never changes: caches may keep it as long as they like.
 IMMUTABLE = "max-age=31536000, immutable"
 
-AsOf = Annotated[
-    int | None,
-    Query(ge=0, le=MAX_ID, description="The counts right after this version (default: the current one)."),
+HISTORY_KEYS = ("as_of", "exclude", "exclude_tag", "only_tag")
+PLAIN = LedgerFilter()
+
+
+def _query_parameter(name: str, schema: dict[str, Any], description: str) -> dict[str, Any]:
+    return {"name": name, "in": "query", "required": False, "schema": schema, "description": description}
+
+
+#: The history parameters of the GET prior routes, documented here and read by `_history`:
+#: declared as FastAPI parameters they cost every look-up about 50 us of CPU, a sixth of it.
+HISTORY_PARAMETERS = [
+    _query_parameter(
+        "as_of",
+        {"type": "integer", "minimum": 0, "maximum": MAX_ID},
+        "The counts right after this version (default: the current one).",
+    ),
+    _query_parameter(
+        "exclude",
+        {"type": "array", "items": {"type": "integer", "minimum": 0, "maximum": MAX_ID}},
+        "Leave out these contribution ids; repeatable.",
+    ),
+    _query_parameter(
+        "exclude_tag",
+        {"type": "array", "items": {"type": "string"}},
+        "Leave out contributions tagged `key:value`; repeatable (any matches).",
+    ),
+    _query_parameter(
+        "only_tag",
+        {"type": "array", "items": {"type": "string"}},
+        "Only contributions tagged `key:value`; repeatable (all must match).",
+    ),
 ]
-Exclude = Annotated[list[int], Query(description="Leave out these contribution ids; repeatable.")]
-ExcludeTag = Annotated[
-    list[str], Query(description="Leave out contributions tagged `key:value`; repeatable (any matches).")
-]
-OnlyTag = Annotated[
-    list[str], Query(description="Only contributions tagged `key:value`; repeatable (all must match).")
-]
+
+
+def _id(value: str, name: str) -> int:
+    if not (value.isascii() and value.isdigit()) or int(value) > MAX_ID:
+        raise InvalidInput(f"{name} must be an integer in 0..{MAX_ID}", details={name: value[:40]})
+    return int(value)
+
+
+def _history(params: QueryParams) -> LedgerFilter:
+    """The history parameters of a GET, checked as strictly as a body would be."""
+    if not any(key in params for key in HISTORY_KEYS):
+        return PLAIN
+    as_of = params.getlist("as_of")
+    if len(as_of) > 1:
+        raise InvalidInput("give as_of once", details={"as_of": as_of[:10]})
+    return ledger_filter(
+        _id(as_of[0], "as_of") if as_of else None,
+        [_id(value, "exclude") for value in params.getlist("exclude")[: MAX_FILTER_TERMS + 1]],
+        params.getlist("exclude_tag"),
+        params.getlist("only_tag"),
+    )
 
 
 async def _small_read(engine: Engine, n_keys: int, read: Callable[..., T], *args: Any) -> T:
@@ -73,7 +117,7 @@ def _past_headers(flt: LedgerFilter, tag: str | None = None) -> dict[str, str]:
 
 async def _query(
     engine: Engine,
-    settings: Any,
+    settings: Settings,
     name: str,
     observations: list[str],
     mode: str,
@@ -98,7 +142,12 @@ def _check_keys(observations: list[str], max_keys: int, max_length: int) -> None
     reject_nul(observations)
 
 
-@router.get("/priors", response_model=PriorsOut, responses=errors(404, 422))
+@router.get(
+    "/priors",
+    response_model=PriorsOut,
+    responses=errors(404, 422),
+    openapi_extra={"parameters": HISTORY_PARAMETERS},
+)
 async def get_priors(
     name: DomainName,
     request: Request,
@@ -106,13 +155,9 @@ async def get_priors(
     obs: Annotated[list[str], Query(min_length=1, description="Observation keys; repeat for several.")],
     mode: PriorMode = "mean",
     seed: Annotated[int | None, Query(ge=0, lt=2**63)] = None,
-    as_of: AsOf = None,
-    exclude: Exclude = [],  # noqa: B006
-    exclude_tag: ExcludeTag = [],  # noqa: B006
-    only_tag: OnlyTag = [],  # noqa: B006
 ) -> Response:
     # app.state in place of the engine and settings dependencies: each costs a resolution.
-    flt = ledger_filter(as_of, exclude, exclude_tag, only_tag)
+    flt = _history(request.query_params)
     state = request.app.state
     return await _query(state.engine, state.settings, name, obs, mode, seed, flt)
 
@@ -153,6 +198,7 @@ def _npz_snapshot(snapshot: priors.Snapshot) -> bytes:
         200: {"content": {NPZ_MEDIA_TYPE: {}}, "description": "JSON, or npz with format=npz"},
         304: {"description": "The snapshot has not changed since the ETag sent."},
     },
+    openapi_extra={"parameters": HISTORY_PARAMETERS},
 )
 async def get_snapshot(
     name: DomainName,
@@ -160,13 +206,9 @@ async def get_snapshot(
     _: ReaderDep,
     format: Literal["json", "npz"] = "json",
     if_none_match: Annotated[str | None, Header(alias="If-None-Match")] = None,
-    as_of: AsOf = None,
-    exclude: Exclude = [],  # noqa: B006
-    exclude_tag: ExcludeTag = [],  # noqa: B006
-    only_tag: OnlyTag = [],  # noqa: B006
 ) -> Response:
     engine = request.app.state.engine  # not a dependency: each costs a resolution
-    flt = ledger_filter(as_of, exclude, exclude_tag, only_tag)
+    flt = _history(request.query_params)
     cached = [t.strip() for t in if_none_match.split(",")] if if_none_match else []
     if cached:
         if _plain(flt):
