@@ -95,6 +95,7 @@ D = f"/v1/domains/{DOMAIN}"
 ENDPOINTS = [
     Endpoint("POST", "/v1/domains", "admin", 201, lambda a: _new(fresh_name())),
     Endpoint("GET", "/v1/domains", "reader", 200, lambda a: Request("GET", "/v1/domains")),
+    Endpoint("GET", "/v1/info", "reader", 200, lambda a: Request("GET", "/v1/info")),
     Endpoint("GET", "/v1/domains/{name}", "reader", 200, lambda a: Request("GET", D, target=DOMAIN)),
     Endpoint(
         "DELETE",
@@ -360,7 +361,10 @@ def cli(*args: str, url: str) -> subprocess.CompletedProcess[str]:
 
 def test_cli_keys_create_list_revoke(tmp_path) -> None:  # type: ignore[no-untyped-def]
     url = f"sqlite:///{tmp_path / 'store.sqlite'}"
-    created = cli("keys", "create", "--role", "writer", "--domain", DOMAIN, "--label", "ci", url=url)
+    # --force: a writer as the first key is refused otherwise (tests/test_cli_safety.py)
+    created = cli(
+        "keys", "create", "--role", "writer", "--domain", DOMAIN, "--label", "ci", "--force", url=url
+    )
     assert created.returncode == 0, created.stderr
     lines = created.stdout.splitlines()
     assert len(lines) == 1 and lines[0].startswith("ps_")  # the key, alone on stdout, once

@@ -5,13 +5,17 @@ Only numpy-light names are exported here. Import Gymnasium-based parts explicitl
 """
 
 from actionpriors.client import (
+    ApiKey,
     AsyncPriorClient,
     Contribution,
     ContributionPage,
     Domain,
+    ImportResult,
     PriorClient,
     Priors,
     Snapshot,
+    StoreInfo,
+    ensure_domain,
 )
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder, observation_rows
 from actionpriors.errors import (
@@ -20,6 +24,7 @@ from actionpriors.errors import (
     AuthenticationError,
     BadRequestError,
     ConflictError,
+    DomainMismatchError,
     InternalServerError,
     NotFoundError,
     PartialSubmissionError,
@@ -37,6 +42,7 @@ __all__ = [
     "APIConnectionError",
     "APITimeoutError",
     "ActionPrior",
+    "ApiKey",
     "AsyncPriorClient",
     "AuthenticationError",
     "BadRequestError",
@@ -44,7 +50,9 @@ __all__ = [
     "Contribution",
     "ContributionPage",
     "Domain",
+    "DomainMismatchError",
     "Encoder",
+    "ImportResult",
     "InternalServerError",
     "NotFoundError",
     "Occupancy8Encoder",
@@ -58,9 +66,11 @@ __all__ = [
     "RemotePrior",
     "Snapshot",
     "StateEncoder",
+    "StoreInfo",
     "TablePrior",
     "UniformPrior",
     "UnprocessableEntityError",
+    "ensure_domain",
     "observation_rows",
     "value_iteration",
 ]

@@ -8,7 +8,7 @@ import io
 import os
 import random
 import uuid
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from email.utils import parsedate_to_datetime
@@ -18,7 +18,13 @@ import httpx
 import numpy as np
 import orjson
 
-from .errors import APIConnectionError, APITimeoutError, PriorStoreError, error_for_status
+from .errors import (
+    APIConnectionError,
+    APITimeoutError,
+    DomainMismatchError,
+    PriorStoreError,
+    error_for_status,
+)
 
 DEFAULT_BASE_URL = "http://127.0.0.1:8000"
 DEFAULT_CHUNK_ROWS = 250_000
@@ -31,6 +37,7 @@ CHUNK_BYTES = 32 * 2**20
 RETRY_STATUSES = frozenset({408, 429, 500, 502, 503, 504})
 NPZ_MEDIA_TYPE = "application/x-npz"
 JSON_MEDIA_TYPE = "application/json"
+JSON_CONTENT = {"Content-Type": JSON_MEDIA_TYPE}  # for bodies that need no Idempotency-Key
 
 T = TypeVar("T")
 PriorMode = Literal["mean", "sample", "alpha"]
@@ -101,6 +108,40 @@ class Snapshot(TypedDict):
     alpha0: np.ndarray
     observations: list[str]
     alpha: np.ndarray
+
+
+@dataclass(frozen=True)
+class StoreInfo:
+    """What the store is (GET /v1/info): the facts `priorstore serve` prints at start-up."""
+
+    version: str
+    database: str
+    schema_revision: str | None
+    schema_head: str | None
+    auth: bool
+    auth_reason: str
+    workers: int
+
+
+@dataclass(frozen=True)
+class ApiKey:
+    """An API key's record; `key` holds the secret only in the answer that created it."""
+
+    prefix: str
+    role: str
+    domain: str | None
+    label: str
+    created_at: datetime
+    revoked_at: datetime | None
+    key: str | None = None
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    domain: str
+    imported: int
+    already_present: int
+    version: int
 
 
 @dataclass(frozen=True)
@@ -182,6 +223,18 @@ def _domain(data: Mapping[str, Any]) -> Domain:
         n_observations=int(data["n_observations"]),
         n_contributions=int(data["n_contributions"]),
         created_at=datetime.fromisoformat(data["created_at"]),
+    )
+
+
+def _api_key(data: Mapping[str, Any]) -> ApiKey:
+    return ApiKey(
+        prefix=data["prefix"],
+        role=data["role"],
+        domain=data.get("domain"),
+        label=data["label"],
+        created_at=datetime.fromisoformat(data["created_at"]),
+        revoked_at=_time(data.get("revoked_at")),
+        key=data.get("key"),
     )
 
 
@@ -270,16 +323,34 @@ def _snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]
     return parse
 
 
+def require_string_keys(keys: Iterable[Any]) -> None:
+    """Observation keys are strings; numpy would quietly turn 5 into "5" and 5.0 into "5.0"."""
+    for position, key in enumerate(keys):
+        if not isinstance(key, str):
+            raise TypeError(
+                f"observation keys must be strings, got {type(key).__name__} {key!r} at position {position}"
+            )
+
+
 def _dictionary_encode(observations: Sequence[str] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distinct keys in first-seen order and each row's index into them.
 
     A dict pass is ~4x faster than np.unique's sort on a million strings, and the server
-    wants no particular order.
+    wants no particular order. Only the distinct keys are type-checked.
     """
-    index: dict[str, int] = {}
-    rows = np.fromiter(
-        (index.setdefault(key, len(index)) for key in observations), dtype=np.int64, count=len(observations)
-    )
+    if isinstance(observations, np.ndarray) and observations.dtype.kind != "U":
+        raise TypeError(f"observation keys must be strings, got an array of {observations.dtype}")
+    index: dict[Any, int] = {}
+    try:
+        rows = np.fromiter(
+            (index.setdefault(key, len(index)) for key in observations),
+            dtype=np.int64,
+            count=len(observations),
+        )
+    except TypeError:  # an unhashable key, such as a list
+        require_string_keys(observations)
+        raise
+    require_string_keys(index)
     return np.asarray(list(index), dtype=str), rows
 
 
@@ -499,7 +570,8 @@ class BaseClient:
     def _priors_calls(
         self, domain: str, observations: Sequence[str], mode: PriorMode, seed: int | None
     ) -> list[Call[Priors]]:
-        keys = [str(key) for key in observations]
+        keys = list(observations)
+        require_string_keys(keys)
         if not keys:
             raise ValueError("ask for at least one observation")
         calls = []
@@ -508,9 +580,7 @@ class BaseClient:
             if seed is not None:
                 body["seed"] = _chunk_seed(seed, i)
             path = f"/v1/domains/{domain}/priors/query"
-            calls.append(
-                Call("POST", path, _priors, None, _json_bytes(body), {"Content-Type": JSON_MEDIA_TYPE})
-            )
+            calls.append(Call("POST", path, _priors, None, _json_bytes(body), JSON_CONTENT))
         return calls
 
     def _snapshot(
@@ -523,11 +593,56 @@ class BaseClient:
     def _health(self, path: str) -> Call[dict[str, Any]]:
         return Call("GET", path, _body)
 
+    def _info(self) -> Call[StoreInfo]:
+        return Call("GET", "/v1/info", lambda r: StoreInfo(**_body(r)))
+
+    def _metrics(self) -> Call[str]:
+        return Call("GET", "/metrics", lambda r: r.text, headers={"Accept": "text/plain"})
+
+    def _export_domain(self, name: str) -> Call[dict[str, Any]]:
+        return Call("GET", f"/v1/domains/{name}/export", _body)
+
+    def _import_document(self, document: Mapping[str, Any] | bytes) -> Call[ImportResult]:
+        """Importing is idempotent by contribution uid, so no Idempotency-Key is needed."""
+        content = document if isinstance(document, bytes) else _json_bytes(document)
+        return Call(
+            "POST",
+            "/v1/import",
+            lambda r: ImportResult(**_body(r)),
+            None,
+            content,
+            JSON_CONTENT,
+        )
+
+    def _create_key(self, role: str, domain: str | None, label: str) -> Call[ApiKey]:
+        body = {"role": role, "domain": domain, "label": label}
+        return Call("POST", "/v1/keys", lambda r: _api_key(_body(r)), None, _json_bytes(body), JSON_CONTENT)
+
+    def _list_keys(self) -> Call[list[ApiKey]]:
+        return Call("GET", "/v1/keys", lambda r: [_api_key(k) for k in _body(r)["keys"]])
+
+    def _revoke_key(self, prefix: str) -> Call[ApiKey]:
+        return Call("DELETE", f"/v1/keys/{prefix}", lambda r: _api_key(_body(r)))
+
+
+def check_same_actions(domain: Domain, actions: Sequence[str]) -> Domain:
+    """`ensure_domain` reuses an existing domain only when its actions are the ones asked for."""
+    if domain.actions != list(actions):
+        raise DomainMismatchError(
+            f"domain {domain.name!r} exists with actions {domain.actions}, not {list(actions)}",
+            status=409,
+            type="domain_mismatch",
+            details={"domain": domain.name, "existing": domain.actions, "asked": list(actions)},
+        )
+    return domain
+
 
 def _step(step: Step) -> dict[str, Any]:
     if isinstance(step, Mapping):
-        return {"obs": step["obs"], "action": step.get("action")}
-    obs, action = step
+        obs, action = step["obs"], step.get("action")
+    else:
+        obs, action = step
+    require_string_keys([obs])
     return {"obs": obs, "action": action}
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import AsyncIterator, Awaitable, Callable, Iterator, Sequence
+from collections.abc import AsyncIterator, Awaitable, Callable, Iterable, Iterator, Mapping, Sequence
 from types import TracebackType
 from typing import Any, Literal, TypeVar
 
@@ -21,28 +21,37 @@ import numpy as np
 
 from ._base import (
     DEFAULT_CHUNK_ROWS,
+    ApiKey,
     BaseClient,
     Call,
     Contribution,
     ContributionPage,
     Domain,
+    ImportResult,
     PriorMode,
     Priors,
     Snapshot,
     Step,
+    StoreInfo,
+    check_same_actions,
     merge_priors,
 )
-from .errors import PartialSubmissionError, PriorStoreError
+from .errors import ConflictError, PartialSubmissionError, PriorStoreError
 
 __all__ = [
+    "ApiKey",
     "AsyncPriorClient",
     "Contribution",
     "ContributionPage",
     "Domain",
+    "ImportResult",
     "PriorClient",
     "Priors",
     "Snapshot",
+    "StoreInfo",
+    "ensure_domain",
 ]
+Role = Literal["reader", "writer", "admin"]
 
 T = TypeVar("T")
 Format = Literal["npz", "json"]
@@ -133,6 +142,21 @@ class PriorClient(BaseClient):
     ) -> Domain:
         return self._send(self._create_domain(name, actions, pseudocount, tie_policy, description))
 
+    def ensure_domain(
+        self,
+        name: str,
+        actions: Sequence[str],
+        pseudocount: float | Sequence[float] = 1.0,
+        tie_policy: Literal["split", "all", "first"] = "split",
+        description: str = "",
+    ) -> Domain:
+        """Create the domain, or return the existing one when its actions match, so a script
+        can run twice; other actions raise DomainMismatchError (a ConflictError)."""
+        try:
+            return self.create_domain(name, actions, pseudocount, tie_policy, description)
+        except ConflictError:
+            return check_same_actions(self.get_domain(name), actions)
+
     def list_domains(self) -> list[Domain]:
         return self._send(self._list_domains())
 
@@ -200,6 +224,32 @@ class PriorClient(BaseClient):
     def ready(self) -> dict[str, Any]:
         """Raises InternalServerError (503) when the database is unreachable or not migrated."""
         return self._send(self._health("/readyz"))
+
+    def info(self) -> StoreInfo:
+        """The store's database, schema revision, auth state and workers."""
+        return self._send(self._info())
+
+    def metrics(self) -> str:
+        """The Prometheus text of /metrics."""
+        return self._send(self._metrics())
+
+    def export_domain(self, name: str) -> dict[str, Any]:
+        """A domain's whole ledger as a JSON document, for `import_domain` on another store."""
+        return self._send(self._export_domain(name))
+
+    def import_domain(self, document: Mapping[str, Any] | bytes) -> ImportResult:
+        """Merge an export; contributions the store already has are not counted again (admin)."""
+        return self._send(self._import_document(document))
+
+    def create_key(self, role: Role, *, domain: str | None = None, label: str = "") -> ApiKey:
+        """A new API key; `.key` is the secret, shown in this answer only (admin)."""
+        return self._send(self._create_key(role, domain, label))
+
+    def list_keys(self) -> list[ApiKey]:
+        return self._send(self._list_keys())
+
+    def revoke_key(self, prefix: str) -> ApiKey:
+        return self._send(self._revoke_key(prefix))
 
 
 class AsyncPriorClient(BaseClient):
@@ -279,6 +329,19 @@ class AsyncPriorClient(BaseClient):
     ) -> Domain:
         return await self._send(self._create_domain(name, actions, pseudocount, tie_policy, description))
 
+    async def ensure_domain(
+        self,
+        name: str,
+        actions: Sequence[str],
+        pseudocount: float | Sequence[float] = 1.0,
+        tie_policy: Literal["split", "all", "first"] = "split",
+        description: str = "",
+    ) -> Domain:
+        try:
+            return await self.create_domain(name, actions, pseudocount, tie_policy, description)
+        except ConflictError:
+            return check_same_actions(await self.get_domain(name), actions)
+
     async def list_domains(self) -> list[Domain]:
         return await self._send(self._list_domains())
 
@@ -346,3 +409,36 @@ class AsyncPriorClient(BaseClient):
 
     async def ready(self) -> dict[str, Any]:
         return await self._send(self._health("/readyz"))
+
+    async def info(self) -> StoreInfo:
+        return await self._send(self._info())
+
+    async def metrics(self) -> str:
+        return await self._send(self._metrics())
+
+    async def export_domain(self, name: str) -> dict[str, Any]:
+        return await self._send(self._export_domain(name))
+
+    async def import_domain(self, document: Mapping[str, Any] | bytes) -> ImportResult:
+        return await self._send(self._import_document(document))
+
+    async def create_key(self, role: Role, *, domain: str | None = None, label: str = "") -> ApiKey:
+        return await self._send(self._create_key(role, domain, label))
+
+    async def list_keys(self) -> list[ApiKey]:
+        return await self._send(self._list_keys())
+
+    async def revoke_key(self, prefix: str) -> ApiKey:
+        return await self._send(self._revoke_key(prefix))
+
+
+def ensure_domain(
+    client: PriorClient,
+    name: str,
+    actions: Iterable[str],
+    *,
+    pseudocount: float | Sequence[float] = 1.0,
+    description: str = "",
+) -> Domain:
+    """`client.ensure_domain` as a function, the form the lifelong loop and experiments call."""
+    return client.ensure_domain(name, list(actions), pseudocount=pseudocount, description=description)

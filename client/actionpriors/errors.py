@@ -6,6 +6,7 @@ branch on the class and still log exactly what the server said.
 
 from __future__ import annotations
 
+import json
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -25,8 +26,12 @@ class PriorStoreError(Exception):
         self.details = details
 
     def __str__(self) -> str:
+        """Status, type, message and details in one line, so a traceback names what failed."""
         prefix = f"{self.status} {self.type}" if self.status is not None else self.type
-        return f"{prefix}: {self.message}"
+        text = f"{prefix}: {self.message}"
+        if self.details is not None:
+            text += f" (details: {json.dumps(self.details, default=str)})"
+        return text
 
 
 class BadRequestError(PriorStoreError):
@@ -47,6 +52,10 @@ class NotFoundError(PriorStoreError):
 
 class ConflictError(PriorStoreError):
     """409: the request contradicts the current state (the domain exists, already retracted)."""
+
+
+class DomainMismatchError(ConflictError, ValueError):
+    """`ensure_domain` found the domain with other actions than the ones asked for."""
 
 
 class PayloadTooLargeError(PriorStoreError):
@@ -88,7 +97,7 @@ class PartialSubmissionError(PriorStoreError):
 
     def __init__(self, cause: PriorStoreError, applied: list[Contribution], n_chunks: int) -> None:
         super().__init__(
-            f"{len(applied)} of {n_chunks} chunks were applied before: {cause}",
+            f"{len(applied)} of {n_chunks} chunks were applied before: {cause.type}: {cause.message}",
             status=cause.status,
             type="partial_submission",
             details=cause.details,

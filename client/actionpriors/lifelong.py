@@ -16,10 +16,10 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 
-from actionpriors.client import Contribution, Domain, PriorClient
+from actionpriors.client import Contribution, PriorClient
+from actionpriors.client import ensure_domain as ensure_domain  # re-exported: it moved into the SDK
 from actionpriors.encoders import Encoder, observation_rows
 from actionpriors.envs.grid import GridWorld
-from actionpriors.errors import ConflictError
 from actionpriors.learner import Curve, QLearner, QLearnerConfig
 from actionpriors.remote import RemotePrior
 from actionpriors.solver import value_iteration
@@ -51,20 +51,6 @@ class TaskResult:
     prior_version: int  # the domain version the task explored with
     curve: Curve
     contributions: list[Contribution]
-
-
-def ensure_domain(
-    client: PriorClient, name: str, actions: Iterable[str], *, pseudocount: float = 1.0, description: str = ""
-) -> Domain:
-    """Create the domain, or reuse an existing one if its actions match (a shared store)."""
-    actions = list(actions)
-    try:
-        return client.create_domain(name, actions, pseudocount=pseudocount, description=description)
-    except ConflictError:
-        domain = client.get_domain(name)
-        if domain.actions != actions:
-            raise ValueError(f"domain {name!r} exists with actions {domain.actions}, not {actions}") from None
-        return domain
 
 
 def optimal_q(env: gym.Env[Any, Any], gamma: float) -> np.ndarray:

@@ -8,11 +8,12 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
+from fastapi_offline import FastAPIOffline
 from sqlalchemy.exc import InterfaceError, OperationalError, SQLAlchemyError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from . import metrics
-from .api import contributions, domains, health, keys, priors, transfer
+from .api import contributions, domains, health, info, keys, priors, transfer
 from .db import make_engine
 from .errors import PriorStoreError
 from .keys import KeyCache
@@ -96,7 +97,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         finally:
             app.state.engine.dispose()
 
-    app = FastAPI(
+    # Swagger UI and ReDoc from assets in an installed package, so /docs works offline.
+    app = FastAPIOffline(
         title="action-priors store",
         version="1",
         description="Dirichlet action priors per observation, shared by many learners.",
@@ -109,7 +111,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     if settings.access_log:
         app.add_middleware(RequestObserver, logger=configure_access_log())
     # The hottest routes first: a request is matched against the routes in this order.
-    for module in (priors, contributions, domains, transfer, keys, health):
+    for module in (priors, contributions, domains, transfer, keys, info, health):
         app.include_router(module.router)
     app.openapi = lambda: _openapi_with_raw_bodies(app)  # type: ignore[method-assign]
     return app

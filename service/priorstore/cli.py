@@ -4,15 +4,17 @@ import ipaddress
 import os
 import tempfile
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 import uvicorn
+from sqlalchemy import Engine
+from sqlalchemy.exc import OperationalError
 
-from . import keys, transfer
+from . import about, keys, transfer
 from .db import make_engine
 from .errors import PriorStoreError
-from .migrate import upgrade_to_head
+from .migrate import current_revision, head_revision, upgrade_to_head
 from .settings import Settings
 from .verify import check_all
 
@@ -23,7 +25,9 @@ app.add_typer(keys_app, name="keys")
 DatabaseUrl = Annotated[
     str | None,
     typer.Option(
-        "--database-url", envvar="DATABASE_URL", help="SQLAlchemy URL (default: SQLite under ./data/)."
+        "--database-url",
+        envvar="DATABASE_URL",
+        help="SQLAlchemy URL (default: $PRIORSTORE_HOME/priorstore.sqlite, else ./data/priorstore.sqlite).",
     ),
 ]
 
@@ -31,6 +35,35 @@ DatabaseUrl = Annotated[
 def _settings(database_url: str | None, **overrides: object) -> Settings:
     values = {"database_url": database_url} if database_url else {}
     return Settings(**values, **overrides)  # type: ignore[arg-type]
+
+
+def _existing_store(database_url: str) -> Engine:
+    """An engine on a store that already exists; read-only commands never create one.
+
+    Anything else ends the command with one line naming where it looked.
+    """
+    where = about.database_label(database_url)
+    path = Settings(database_url=database_url).sqlite_path()
+    if path is not None and not path.is_file():
+        _fail(
+            f"no store at {where} (nothing was created): pass --database-url, set PRIORSTORE_HOME, "
+            "or run where `priorstore serve` ran"
+        )
+    engine = make_engine(database_url)
+    try:
+        revision = current_revision(engine)
+    except OperationalError as exc:
+        engine.dispose()
+        _fail(f"cannot open the store at {where}: {str(exc.orig).strip().splitlines()[0]}")
+    if revision is None:
+        engine.dispose()
+        _fail(f"no store at {where}: the database has no priorstore schema (run `priorstore migrate`)")
+    return engine
+
+
+def _fail(message: str) -> NoReturn:
+    typer.echo(message, err=True)
+    raise typer.Exit(1)
 
 
 def _is_loopback(host: str) -> bool:
@@ -62,10 +95,11 @@ def serve(
     """Migrate the database to head, then serve the v1 API (docs at /docs)."""
     settings = _settings(database_url, require_auth=require_auth)
     upgrade_to_head(settings.database_url)
+    settings = settings.model_copy(update={"workers": workers})
     engine = make_engine(settings.database_url)
-    protected = settings.require_auth or keys.any_key_created(engine)
+    facts = about.describe(engine, settings, head_revision(settings.database_url))
     engine.dispose()
-    if not (protected or insecure or _is_loopback(host)):
+    if not (facts.auth or insecure or _is_loopback(host)):
         typer.echo(
             f"refusing to serve {host} without API keys: create one with `priorstore keys create "
             "--role admin`, pass --require-auth, or pass --insecure",
@@ -74,6 +108,8 @@ def serve(
         raise typer.Exit(2)
     os.environ["DATABASE_URL"] = settings.database_url
     os.environ["REQUIRE_AUTH"] = "true" if settings.require_auth else "false"
+    os.environ["WORKERS"] = str(workers)
+    typer.echo(about.startup_block(facts, f"http://{host}:{port}"), err=True)
     if workers > 1 and "PROMETHEUS_MULTIPROC_DIR" not in os.environ:
         os.environ["PROMETHEUS_MULTIPROC_DIR"] = tempfile.mkdtemp(prefix="priorstore-metrics-")
     uvicorn.run(
@@ -99,7 +135,7 @@ def migrate(database_url: DatabaseUrl = None) -> None:
 @app.command()
 def verify(database_url: DatabaseUrl = None) -> None:
     """Recompute every domain's counts from its ledger; exit 1 on any mismatch."""
-    engine = make_engine(_settings(database_url).database_url)
+    engine = _existing_store(_settings(database_url).database_url)
     failed = False
     for check in check_all(engine):
         status = "ok" if check.ok else "MISMATCH"
@@ -118,7 +154,7 @@ def export_command(
     database_url: DatabaseUrl = None,
 ) -> None:
     """Write a domain's ledger (every contribution with its exact delta) to a file."""
-    engine = make_engine(_settings(database_url).database_url)
+    engine = _existing_store(_settings(database_url).database_url)
     document = transfer.export_domain(engine, domain)
     engine.dispose()
     path.write_text(document.model_dump_json())
@@ -154,22 +190,44 @@ def keys_create(
     role: Annotated[str, typer.Option(help="reader, writer or admin.")],
     domain: Annotated[str | None, typer.Option(help="Limit the key to one domain.")] = None,
     label: Annotated[str, typer.Option(help="A note on who holds the key.")] = "",
+    force: Annotated[
+        bool, typer.Option("--force", help="Allow a non-admin key on a store with no admin key.")
+    ] = False,
     database_url: DatabaseUrl = None,
 ) -> None:
-    """Create a key and print it once; only its hash is stored."""
+    """Create a key and print it once; only its hash is stored.
+
+    The first key turns auth on for every caller, so a store with no unscoped admin key only
+    takes one (unless --force): a store whose only key is a reader cannot be administered.
+    """
     settings = _settings(database_url)
     upgrade_to_head(settings.database_url)
     engine = make_engine(settings.database_url)
+    first = not keys.any_key_created(engine)
+    administrable = keys.admin_exists(engine) or (role == "admin" and domain is None)
+    if not (administrable or force):
+        engine.dispose()
+        _fail(
+            f"refusing to create a {role} key on a store with no admin key: nobody could manage keys "
+            "over HTTP. Create one first with `priorstore keys create --role admin`, or pass --force"
+        )
     key, info = keys.create(engine, role, domain, label)
     engine.dispose()
     typer.echo(key)
     typer.echo(f"prefix {info.prefix}, role {info.role}, domain {info.domain or 'any'}", err=True)
+    if first:
+        typer.echo(
+            "auth is now ON for every caller: requests without a key get 401, and it stays on when "
+            "keys are revoked. `priorstore keys create --role admin` on this machine always makes "
+            "another admin key.",
+            err=True,
+        )
 
 
 @keys_app.command("list")
 def keys_list(database_url: DatabaseUrl = None) -> None:
     """List keys by prefix; the keys themselves cannot be shown."""
-    engine = make_engine(_settings(database_url).database_url)
+    engine = _existing_store(_settings(database_url).database_url)
     for info in keys.list_all(engine):
         state = f"revoked {info.revoked_at:%Y-%m-%d}" if info.revoked_at else "live"
         typer.echo(f"{info.prefix}\t{info.role}\t{info.domain or '*'}\t{state}\t{info.label}")
@@ -179,7 +237,7 @@ def keys_list(database_url: DatabaseUrl = None) -> None:
 @keys_app.command("revoke")
 def keys_revoke(prefix: str, database_url: DatabaseUrl = None) -> None:
     """Revoke a key by its prefix; it stops working within a second."""
-    engine = make_engine(_settings(database_url).database_url)
+    engine = _existing_store(_settings(database_url).database_url)
     info = keys.revoke(engine, prefix)
     engine.dispose()
     typer.echo(f"revoked {info.prefix}")

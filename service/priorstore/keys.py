@@ -99,6 +99,13 @@ def any_key_created(engine: Engine) -> bool:
         return bool(conn.execute(select(exists().where(api_keys.c.id.is_not(None)))).scalar())
 
 
+def admin_exists(engine: Engine) -> bool:
+    """Whether a live admin key for every domain exists: the key that can manage the others."""
+    live_admin = (api_keys.c.role == "admin") & api_keys.c.domain.is_(None) & api_keys.c.revoked_at.is_(None)
+    with engine.connect() as conn:
+        return bool(conn.execute(select(exists().where(live_admin))).scalar())
+
+
 class KeyCache:
     """Remembers answers for a second, so auth costs no query on most requests.
 

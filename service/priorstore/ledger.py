@@ -12,7 +12,7 @@ from .db import read_transaction, write_transaction
 from .deltas import Delta
 from .errors import Conflict, IdempotencyKeyReused, NotFound
 from .models import contributions, utcnow
-from .schemas import ContributionList, ContributionOut
+from .schemas import ContributionList, ContributionOut, utc_text
 
 IMPORTED_DIGEST = "imported"  # contributions brought in by an import have no request of their own
 
@@ -138,7 +138,7 @@ def retract(
                 f"contribution {contribution_id} was already retracted",
                 details={
                     "contribution": contribution_id,
-                    "retracted_at": row.retracted_at.isoformat(),
+                    "retracted_at": utc_text(row.retracted_at),
                 },
             )
         counts_sql.remove_delta(conn, record.id, Delta.from_bytes(row.delta))

@@ -18,6 +18,7 @@ REQUEST_ID_HEADER = b"x-request-id"
 
 
 class JsonFormatter(logging.Formatter):
+    converter = time.gmtime  # type: ignore[assignment]  # UTC: the stamp ends in "Z", as all ours do
     _second = -1
     _stamp = ""
 
@@ -25,7 +26,7 @@ class JsonFormatter(logging.Formatter):
         """Formatted once per second: strftime was a tenth of a small request's log line."""
         second = int(record.created)
         if second != self._second:
-            self._second, self._stamp = second, self.formatTime(record, "%Y-%m-%dT%H:%M:%S")
+            self._second, self._stamp = second, self.formatTime(record, "%Y-%m-%dT%H:%M:%SZ")
         return self._stamp
 
     def format(self, record: logging.LogRecord) -> str:

@@ -25,6 +25,11 @@ def _as_utc(value: datetime) -> datetime:
 UtcDatetime = Annotated[datetime, AfterValidator(_as_utc)]
 
 
+def utc_text(value: datetime) -> str:
+    """RFC 3339 with "Z", as every timestamp on the wire is; `value` is naive UTC or aware."""
+    return f"{_as_naive_utc(value).isoformat()}Z"
+
+
 def _as_naive_utc(value: datetime) -> datetime:
     return value.astimezone(UTC).replace(tzinfo=None) if value.tzinfo is not None else value
 
@@ -34,7 +39,7 @@ def _as_naive_utc(value: datetime) -> datetime:
 NaiveUtcDatetime = Annotated[
     datetime,
     AfterValidator(_as_naive_utc),
-    PlainSerializer(lambda value: f"{value.isoformat()}Z", return_type=str, when_used="json"),
+    PlainSerializer(utc_text, return_type=str, when_used="json"),
 ]
 
 
@@ -171,3 +176,15 @@ class KeyCreated(KeyOut):
 
 class KeyList(BaseModel):
     keys: list[KeyOut]
+
+
+class InfoOut(BaseModel):
+    """What this store is; the same facts `priorstore serve` prints at start-up, no secrets."""
+
+    version: str = Field(description="The action-priors package version the server runs.")
+    database: str = Field(description="An absolute SQLite path, or postgresql://user@host:port/db.")
+    schema_revision: str | None = Field(description="The Alembic revision the database is at.")
+    schema_head: str | None = Field(description="The newest revision this server knows.")
+    auth: bool = Field(description="Whether callers must send an API key.")
+    auth_reason: str
+    workers: int = Field(description="uvicorn worker processes serving this store.")

@@ -1,5 +1,6 @@
 """Service settings: one pydantic-settings class, validated at start-up."""
 
+import os
 from pathlib import Path
 
 from pydantic import Field, field_validator
@@ -8,12 +9,21 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 DEFAULT_DATABASE_URL = "sqlite:///./data/priorstore.sqlite"
 
 
+def default_database_url() -> str:
+    """`$PRIORSTORE_HOME/priorstore.sqlite` when PRIORSTORE_HOME is set, so every command finds
+    one store wherever it runs; otherwise `./data/priorstore.sqlite` under the current folder."""
+    home = os.environ.get("PRIORSTORE_HOME")
+    if home:
+        return f"sqlite:///{Path(home).expanduser().resolve() / 'priorstore.sqlite'}"
+    return DEFAULT_DATABASE_URL
+
+
 class Settings(BaseSettings):
     """Everything the service can be configured with; env vars are upper-case names."""
 
     model_config = SettingsConfigDict(env_prefix="", extra="ignore")
 
-    database_url: str = DEFAULT_DATABASE_URL
+    database_url: str = Field(default_factory=default_database_url)
     max_body_bytes: int = Field(64 * 1024 * 1024, gt=0)
     max_rows_per_submission: int = Field(5_000_000, gt=0)
     max_key_length: int = Field(512, gt=0, le=512)  # the column is VARCHAR(512)
@@ -23,6 +33,7 @@ class Settings(BaseSettings):
     require_auth: bool = False
     auth_cache_seconds: float = Field(1.0, ge=0)
     access_log: bool = True
+    workers: int = Field(1, ge=1)  # set by `serve --workers`, reported by /v1/info
 
     @field_validator("database_url")
     @classmethod

@@ -18,6 +18,7 @@ from ..schemas import (
 )
 from .auth import ReaderDep, WriterDep
 from .deps import BodyDep, EngineDep, IdempotencyKeyDep, LimitsDep
+from .media import JSON_ONLY
 from .responses import errors, json_response, written
 
 router = APIRouter(prefix="/v1/domains/{name}", tags=["contributions"], responses=errors(401, 403))
@@ -77,18 +78,17 @@ async def submit_q_function(
     status_code=201,
     response_model=ContributionOut,
     responses=errors(404, 409, 413, 415, 422),
+    dependencies=[JSON_ONLY],
     openapi_extra=_body_doc(TrajectoriesIn, npz=False),
 )
 async def submit_trajectories(
     name: DomainName,
-    request: Request,
     body: BodyDep,
     engine: EngineDep,
     limits: LimitsDep,
     idempotency_key: IdempotencyKeyDep,
     _: WriterDep,
 ) -> Response:
-    require_media_type(request.headers.get("content-type"), (JSON_MEDIA_TYPE,))
     contribution, replayed = await run_in_threadpool(
         submissions.submit_trajectories, engine, name, body, limits, idempotency_key
     )

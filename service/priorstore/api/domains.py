@@ -7,6 +7,7 @@ from .. import domains
 from ..schemas import DomainIn, DomainList, DomainName, DomainOut
 from .auth import AdminDep, ReaderDep, require_domain_scope
 from .deps import EngineDep, IdempotencyKeyDep, SettingsDep, read_body
+from .media import JSON_ONLY
 from .responses import errors, json_response, written
 
 router = APIRouter(prefix="/v1/domains", tags=["domains"], responses=errors(401, 403))
@@ -16,8 +17,8 @@ router = APIRouter(prefix="/v1/domains", tags=["domains"], responses=errors(401,
     "",
     status_code=201,
     response_model=DomainOut,
-    responses=errors(400, 409, 413, 422),
-    dependencies=[Depends(read_body)],  # the body limit, as on every route that takes a body
+    responses=errors(400, 409, 413, 415, 422),
+    dependencies=[JSON_ONLY, Depends(read_body)],  # the body limit, as on every route that takes a body
 )
 async def create_domain(
     body: DomainIn,

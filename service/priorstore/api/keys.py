@@ -9,6 +9,7 @@ from .. import keys
 from ..schemas import KeyCreated, KeyIn, KeyList, KeyOut
 from .auth import AdminDep, require_unscoped
 from .deps import EngineDep, read_body
+from .media import JSON_ONLY
 from .responses import errors, json_response
 
 router = APIRouter(prefix="/v1/keys", tags=["keys"])
@@ -18,8 +19,8 @@ router = APIRouter(prefix="/v1/keys", tags=["keys"])
     "",
     status_code=201,
     response_model=KeyCreated,
-    responses=errors(400, 401, 403, 413, 422),
-    dependencies=[Depends(read_body)],  # the body limit, as on every route that takes a body
+    responses=errors(400, 401, 403, 413, 415, 422),
+    dependencies=[JSON_ONLY, Depends(read_body)],  # the body limit, as on every route that takes a body
 )
 async def create_key(body: KeyIn, engine: EngineDep, key: AdminDep) -> Response:
     require_unscoped(key)

@@ -16,6 +16,7 @@ from ..payloads import NPZ_MEDIA_TYPE, reject_nul
 from ..schemas import DomainName, PriorMode, PriorQueryIn, PriorsOut, SnapshotOut
 from .auth import ReaderDep
 from .deps import EngineDep, SettingsDep, read_body
+from .media import JSON_ONLY
 from .responses import errors, json_response
 
 router = APIRouter(prefix="/v1/domains/{name}", tags=["priors"], responses=errors(401, 403))
@@ -72,8 +73,8 @@ async def get_priors(
 @router.post(
     "/priors/query",
     response_model=PriorsOut,
-    responses=errors(400, 404, 413, 422),
-    dependencies=[Depends(read_body)],  # the body limit, as on every route that takes a body
+    responses=errors(400, 404, 413, 415, 422),
+    dependencies=[JSON_ONLY, Depends(read_body)],  # the body limit, as on every route that takes a body
 )
 async def query_priors(
     name: DomainName, body: PriorQueryIn, engine: EngineDep, settings: SettingsDep, _: ReaderDep

@@ -7,6 +7,7 @@ from .. import transfer
 from ..schemas import DomainName
 from .auth import AdminDep, ReaderDep, require_domain_scope
 from .deps import BodyDep, EngineDep, SettingsDep
+from .media import JSON_ONLY
 from .responses import errors, json_response
 
 router = APIRouter(prefix="/v1", tags=["transfer"])
@@ -20,7 +21,8 @@ async def export_domain(name: DomainName, engine: EngineDep, _: ReaderDep) -> Re
 @router.post(
     "/import",
     response_model=transfer.ImportResult,
-    responses=errors(401, 403, 409, 413, 422),
+    responses=errors(401, 403, 409, 413, 415, 422),
+    dependencies=[JSON_ONLY],
     openapi_extra={
         "requestBody": {
             "required": True,

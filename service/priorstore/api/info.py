@@ -1,0 +1,20 @@
+"""What this store is: its database, schema revision, auth state and workers."""
+
+from dataclasses import asdict
+
+from fastapi import APIRouter, Request, Response
+from starlette.concurrency import run_in_threadpool
+
+from .. import about
+from ..schemas import InfoOut
+from .auth import ReaderDep
+from .responses import errors, json_response
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/v1/info", response_model=InfoOut, responses=errors(401, 403))
+async def info(request: Request, _: ReaderDep) -> Response:
+    state = request.app.state
+    facts = await run_in_threadpool(about.describe, state.engine, state.settings, state.schema_head)
+    return json_response(InfoOut(**asdict(facts)))

@@ -1,0 +1,107 @@
+"""The CLI sets no silent traps: read-only commands never create a store, and the first key
+cannot lock the store's owner out."""
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+from sqlalchemy import create_engine, text
+
+from priorstore import keys
+from priorstore.db import make_engine
+
+from .conftest import new_postgres_database
+from .servers import PRIORSTORE, free_port
+
+READ_ONLY = [["verify"], ["keys", "list"], ["export", "maze", "maze.json"]]
+
+
+def priorstore(*args: str, cwd: Path, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    clean = {k: v for k, v in os.environ.items() if k not in ("DATABASE_URL", "PRIORSTORE_HOME")}
+    return subprocess.run(
+        [str(PRIORSTORE), *args],
+        cwd=cwd,
+        env={**clean, **(env or {})},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+def assert_one_line_refusal(result: subprocess.CompletedProcess[str], *needles: str) -> None:
+    assert result.returncode == 1, result
+    assert "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    for needle in needles:
+        assert needle in result.stderr
+
+
+@pytest.mark.parametrize("command", READ_ONLY, ids=" ".join)
+def test_a_read_only_command_elsewhere_creates_nothing_and_names_the_path(
+    tmp_path: Path, command: list[str]
+) -> None:
+    result = priorstore(*command, cwd=tmp_path)
+    assert_one_line_refusal(result, f"no store at {tmp_path / 'data' / 'priorstore.sqlite'}")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", READ_ONLY, ids=" ".join)
+def test_priorstore_home_is_one_store_wherever_the_command_runs(tmp_path: Path, command: list[str]) -> None:
+    home, elsewhere = tmp_path / "home", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    env = {"PRIORSTORE_HOME": str(home)}
+    assert_one_line_refusal(priorstore(*command, cwd=elsewhere, env=env), str(home / "priorstore.sqlite"))
+    assert not home.exists()
+
+    assert priorstore("migrate", cwd=tmp_path, env=env).returncode == 0
+    result = priorstore(*command, cwd=elsewhere, env=env)
+    if command[0] == "export":  # the store is found; it just has no such domain
+        assert "maze" in result.stderr + result.stdout
+    else:
+        assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in home.iterdir())[0] == "priorstore.sqlite"
+
+
+def test_a_postgresql_database_without_the_schema_is_refused_untouched(tmp_path: Path) -> None:
+    with new_postgres_database(migrated=False) as url:
+        result = priorstore("verify", "--database-url", url, cwd=tmp_path)
+        assert_one_line_refusal(result, "no priorstore schema", url.rsplit("/", 1)[1])
+        engine = create_engine(url)
+        with engine.connect() as conn:
+            tables = conn.execute(text("SELECT count(*) FROM pg_tables WHERE schemaname = 'public'")).scalar()
+        engine.dispose()
+        assert tables == 0
+
+
+def test_an_unreachable_postgresql_is_one_line(tmp_path: Path) -> None:
+    url = f"postgresql+psycopg://postgres@127.0.0.1:{free_port()}/nowhere"
+    assert_one_line_refusal(priorstore("keys", "list", "--database-url", url, cwd=tmp_path), "cannot open")
+
+
+def test_the_first_key_must_be_an_admin_unless_forced(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'store.sqlite'}"
+    for role, domain in [("reader", []), ("writer", []), ("admin", ["--domain", "maze"])]:
+        refused = priorstore("keys", "create", "--role", role, *domain, "--database-url", url, cwd=tmp_path)
+        assert_one_line_refusal(refused, "no admin key", "priorstore keys create --role admin", "--force")
+        assert refused.stdout == ""
+    engine = make_engine(url)
+    assert keys.list_all(engine) == []  # refused: nothing created, auth still off
+
+    admin = priorstore("keys", "create", "--role", "admin", "--database-url", url, cwd=tmp_path)
+    assert admin.returncode == 0 and admin.stdout.startswith("ps_")
+    assert "auth is now ON for every caller" in admin.stderr
+    reader = priorstore("keys", "create", "--role", "reader", "--database-url", url, cwd=tmp_path)
+    assert reader.returncode == 0 and "auth is now ON" not in reader.stderr
+    assert [k.role for k in keys.list_all(engine)] == ["admin", "reader"]
+    engine.dispose()
+
+
+def test_force_makes_a_reader_the_first_key(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'store.sqlite'}"
+    forced = priorstore("keys", "create", "--role", "reader", "--force", "--database-url", url, cwd=tmp_path)
+    assert forced.returncode == 0 and forced.stdout.startswith("ps_")
+    assert "auth is now ON" in forced.stderr
+    engine = make_engine(url)
+    assert [k.role for k in keys.list_all(engine)] == ["reader"]
+    engine.dispose()
