@@ -1,32 +1,48 @@
-# One command each: `make run` serves the store on SQLite, `make test` runs the test suite.
+# `make` lists the targets. `make run` needs only the runtime dependencies; `make test`,
+# `make lint` and `make setup` install every extra in pyproject.toml (dev tools included).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
+RUNTIME := $(VENV)/.runtime-installed
+EVERYTHING := $(VENV)/.all-installed
+# Every optional extra, read from pyproject.toml, so a new extra needs no edit here.
+EXTRAS = $(shell $(PYTHON) -c "import tomllib; print(','.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['optional-dependencies']))")
 
-.PHONY: setup run test lint bench clean
+.DEFAULT_GOAL := help
+.PHONY: help setup run test lint bench clean
 
-$(STAMP): pyproject.toml
+help: ## list the targets
+	@awk -F ':.*## ' '/^[a-z]+:.*## / {printf "  make %-6s %s\n", $$1, $$2}' $(MAKEFILE_LIST)
+
+$(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
-	touch $(STAMP)
 
-setup: $(STAMP)
+$(RUNTIME): pyproject.toml | $(BIN)/python
+	$(BIN)/pip install --quiet -e .
+	touch $@
 
-run: $(STAMP)
+$(EVERYTHING): pyproject.toml | $(BIN)/python
+	$(BIN)/pip install --quiet -e '.[$(EXTRAS)]'
+	touch $@ $(RUNTIME)
+
+setup: $(EVERYTHING) ## install everything: runtime, dev tools and every extra
+	@true
+
+run: $(RUNTIME) ## serve the store on http://127.0.0.1:8000 (runtime dependencies only)
 	$(BIN)/priorstore serve
 
-test: $(STAMP)
+test: $(EVERYTHING) ## run the test suite (SQLite and PostgreSQL; PRIORSTORE_TEST_PG=skip for SQLite only)
+	@$(BIN)/python tests/pg_ready.py
 	$(BIN)/pytest
 
-lint: $(STAMP)
+lint: $(EVERYTHING) ## ruff and mypy, as CI runs them
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 
-bench: $(STAMP)
+bench: $(EVERYTHING) ## the benchmark table (bench/run.py, about 4 minutes)
 	$(BIN)/python bench/run.py
 
-clean:
+clean: ## remove the virtualenv and ./data/
 	rm -rf $(VENV) data

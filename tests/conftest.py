@@ -1,6 +1,5 @@
 """Shared fixtures: every API test runs on a fresh SQLite file and on the local PostgreSQL."""
 
-import os
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -13,13 +12,22 @@ from priorstore.app import create_app
 from priorstore.migrate import upgrade_to_head
 from priorstore.settings import Settings
 
-PG_ADMIN_URL = os.environ.get("PRIORSTORE_TEST_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
+from .pg_ready import PG_ADMIN_URL, PG_SKIPPED, unreachable
+
 TABLES = "api_keys, counts, contributions, domains"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    message = unreachable()
+    if message:
+        raise pytest.UsageError(message)
 
 
 @contextmanager
 def new_postgres_database(migrated: bool = True) -> Iterator[str]:
     """A PostgreSQL database of its own, dropped (even with open connections) afterwards."""
+    if PG_SKIPPED:
+        pytest.skip("PRIORSTORE_TEST_PG=skip: the PostgreSQL half does not run")
     name = f"priorstore_test_{uuid.uuid4().hex[:10]}"
     admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
     with admin.connect() as conn:
@@ -42,7 +50,7 @@ def postgres_url() -> Iterator[str]:
         yield url
 
 
-@pytest.fixture(params=["sqlite", "postgresql"])
+@pytest.fixture(params=["sqlite"] if PG_SKIPPED else ["sqlite", "postgresql"])
 def database_url(request: pytest.FixtureRequest, tmp_path) -> str:
     """A fresh, empty store: a new SQLite file, or the run's PostgreSQL database emptied."""
     if request.param == "sqlite":

@@ -11,6 +11,7 @@ import typer
 
 from actionpriors.client import PriorClient
 from actionpriors.embedded import embedded_store
+from actionpriors.errors import NotFoundError, PriorStoreError
 from actionpriors.experiments import EXPERIMENTS
 from actionpriors.experiments.protocol import Context
 
@@ -36,6 +37,9 @@ def experiment(
     quick: Annotated[
         bool, typer.Option("--quick", help="A much smaller run (seconds), for smoke tests.")
     ] = False,
+    keep: Annotated[
+        bool, typer.Option("--keep", help="With --store-url, keep the domains the run created.")
+    ] = False,
 ) -> None:
     """Run one experiment: results as CSV, JSON and PNG, and a table on stdout."""
     if name == "list":
@@ -50,8 +54,25 @@ def experiment(
     with ExitStack() as stack:
         url = store_url or stack.enter_context(embedded_store())
         client = stack.enter_context(PriorClient(base_url=url, api_key=api_key))
-        report = chosen.run(Context(client, out or Path("results") / name, seed, quick))
+        context = Context(client, out or Path("results") / name, seed, quick)
+        if store_url and not keep:
+            stack.callback(_delete_domains, client, context.domains)
+        report = chosen.run(context)
     typer.echo(report.table)
     typer.echo(f"\n{name} took {time.perf_counter() - started:.1f} s; wrote:")
     for path in report.files:
         typer.echo(f"  {path}")
+
+
+def _delete_domains(client: PriorClient, names: list[str]) -> None:
+    """A run on a shared store leaves nothing behind unless --keep (its names are its own)."""
+    left = []
+    for domain in dict.fromkeys(names):
+        try:
+            client.delete_domain(domain)
+        except NotFoundError:  # named but never created
+            pass
+        except PriorStoreError as exc:  # e.g. a key without the admin role: say what remains
+            left.append(f"{domain} ({exc.type})")
+    if left:
+        typer.echo(f"could not delete the run's domains: {', '.join(left)}", err=True)

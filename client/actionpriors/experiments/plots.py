@@ -63,12 +63,18 @@ def bars(
     title: str,
     ylabel: str,
     groups: Sequence[str] | None = None,
+    reached: Sequence[float] | None = None,
 ) -> Path:
-    """Bars with 1-sd error bars; with ``groups``, bars sharing a label sit side by side."""
+    """Bars with 1-sd error bars; with ``groups``, bars sharing a label sit side by side.
+
+    ``reached`` is each bar's share of runs that got there: a bar below 1 is a lower bound
+    (the misses count as their whole budget), so it is hatched and labelled with the share.
+    """
     fig, ax = plt.subplots(figsize=(7, 4.2))
     if groups is None:
-        ax.bar(range(len(labels)), means, yerr=sds, capsize=4, color="C0")
+        drawn = ax.bar(range(len(labels)), means, yerr=sds, capsize=4, color="C0")
         ax.set_xticks(range(len(labels)), labels, rotation=15)
+        _mark_lower_bounds(ax, list(drawn), reached)
     else:
         names = list(dict.fromkeys(labels))
         group_names = list(dict.fromkeys(groups))
@@ -76,11 +82,34 @@ def bars(
         for i, name in enumerate(names):
             picked = [j for j, label in enumerate(labels) if label == name]
             x = [group_names.index(groups[j]) + (i - (len(names) - 1) / 2) * width for j in picked]
-            ax.bar(x, [means[j] for j in picked], width, yerr=[sds[j] for j in picked], capsize=3, label=name)
+            drawn = ax.bar(
+                x, [means[j] for j in picked], width, yerr=[sds[j] for j in picked], capsize=3, label=name
+            )
+            _mark_lower_bounds(ax, list(drawn), None if reached is None else [reached[j] for j in picked])
         ax.set_xticks(range(len(group_names)), group_names)
         ax.legend(fontsize=8)
+    if reached is not None and min(reached) < 1:
+        ax.set_xlabel("hatched: a lower bound (a run that never got there counts as its whole budget)")
     ax.set(title=title, ylabel=ylabel)
     return _save(fig, path)
+
+
+def _mark_lower_bounds(ax: Any, drawn: list[Any], reached: Sequence[float] | None) -> None:
+    if reached is None:
+        return
+    for patch, share in zip(drawn, reached, strict=True):
+        if share < 1:
+            patch.set_hatch("//")
+            patch.set_edgecolor("black")
+            ax.annotate(
+                f"{share:.0%} reached",
+                (patch.get_x() + patch.get_width() / 2, patch.get_height()),
+                xytext=(0, 2),
+                textcoords="offset points",
+                ha="center",
+                va="bottom",
+                fontsize=7,
+            )
 
 
 def summary_bars(
@@ -92,6 +121,7 @@ def summary_bars(
         ("episodes_to_90", f"episodes to {THRESHOLD:.0%} of optimal return (lower is better)", "episodes"),
         ("early_return", f"mean return over the first {EARLY} episodes (higher is better)", "return"),
     )
+    reached = [float(r["reached"]) for r in rows]
     return [
         bars(
             out / f"{name}.png",
@@ -101,6 +131,7 @@ def summary_bars(
             groups=groups,
             title=title,
             ylabel=ylabel,
+            reached=reached if name == "episodes_to_90" else None,
         )
         for name, title, ylabel in charts
     ]

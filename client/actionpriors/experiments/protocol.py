@@ -46,6 +46,7 @@ class Context:
     quick: bool
     rng: np.random.Generator = field(init=False)
     run_id: str = field(init=False)
+    domains: list[str] = field(init=False, default_factory=list)  # every name handed out, to clean up
 
     def __post_init__(self) -> None:
         self.rng = np.random.default_rng(self.seed)
@@ -58,7 +59,9 @@ class Context:
         return self.rng.integers(2**31, size=n).tolist()
 
     def domain(self, experiment: str, *parts: str) -> str:
-        return ".".join((experiment, *parts, self.run_id))
+        name = ".".join((experiment, *parts, self.run_id))
+        self.domains.append(name)
+        return name
 
 
 @dataclass(frozen=True)
