@@ -1,19 +1,45 @@
-"""The README's Python example runs as written against a real store."""
+"""The README's Python example and curl block run as written, twice, against a real store."""
 
 import re
 import runpy
+import subprocess
 from pathlib import Path
+
+import httpx
 
 from .servers import running_server
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-def test_the_readme_python_example_runs(tmp_path, capsys):
+def test_the_readme_python_example_runs_twice(tmp_path, capsys):
+    """As a newcomer does: run it, then run it again on the same store (no 409 the second time)."""
     example = re.search(r"```python\n(.*?)```", README.read_text(), re.S)
     assert example is not None
     with running_server(f"sqlite:///{tmp_path / 'store.sqlite'}") as base_url:
         script = tmp_path / "example.py"
         script.write_text(example.group(1).replace("http://127.0.0.1:8000", base_url))
-        runpy.run_path(str(script), run_name="__main__")
-    assert "mean return over the first 30 episodes:" in capsys.readouterr().out
+        for _ in range(2):
+            runpy.run_path(str(script), run_name="__main__")
+    assert capsys.readouterr().out.count("mean return over the first 30 episodes:") == 2
+
+
+def test_the_readme_curl_block_reruns_without_counting_twice(tmp_path):
+    """Every write in the block carries an Idempotency-Key: a second run replays them all."""
+    section = README.read_text().split("## Use the API from curl", 1)[1]
+    block = re.search(r"```sh\n(.*?)```", section, re.S)
+    assert block is not None
+    with running_server(f"sqlite:///{tmp_path / 'store.sqlite'}") as base_url:
+        script = block.group(1).replace("localhost:8000", base_url.removeprefix("http://"))
+        runs = [
+            subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=60) for _ in "ab"
+        ]
+        state = httpx.get(f"{base_url}/v1/domains/maze").json()
+        ledger = httpx.get(f"{base_url}/v1/domains/maze/contributions").json()["contributions"]
+    for run in runs:
+        assert run.returncode == 0, run.stderr
+        assert '"error"' not in run.stdout, run.stdout
+        assert "304" in run.stdout
+    # two submissions and one retraction, once each: the rerun counted nothing
+    assert (state["version"], state["n_contributions"]) == (3, 1)
+    assert [c["retracted_at"] is not None for c in ledger] == [True, False]
