@@ -570,8 +570,8 @@ class BaseClient:
     def _priors_calls(
         self, domain: str, observations: Sequence[str], mode: PriorMode, seed: int | None
     ) -> list[Call[Priors]]:
-        keys = list(observations)
-        require_string_keys(keys)
+        require_string_keys(observations)
+        keys = [str(key) for key in observations]  # plain str, numpy's str_ included
         if not keys:
             raise ValueError("ask for at least one observation")
         calls = []

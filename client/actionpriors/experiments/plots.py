@@ -104,11 +104,12 @@ def _mark_lower_bounds(ax: Any, drawn: list[Any], reached: Sequence[float] | Non
             ax.annotate(
                 f"{share:.0%} reached",
                 (patch.get_x() + patch.get_width() / 2, patch.get_height()),
-                xytext=(0, 2),
+                xytext=(0, -4),  # inside the bar, clear of its error bar's cap
                 textcoords="offset points",
                 ha="center",
-                va="bottom",
+                va="top",
                 fontsize=7,
+                bbox={"facecolor": "white", "edgecolor": "none", "pad": 1},
             )
 
 
