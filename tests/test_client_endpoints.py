@@ -37,8 +37,9 @@ def client(server: str) -> Iterator[PriorClient]:
         yield client
 
 
-def test_info_and_metrics(client: PriorClient, tmp_path: Path) -> None:
+def test_info_and_metrics(client: PriorClient, server: str, tmp_path: Path) -> None:
     info = client.info()
+    assert (info.url, info.docs) == (server, f"{server}/docs")
     assert info.database == str(tmp_path / "store.sqlite")
     assert info.schema_revision == info.schema_head and info.schema_revision is not None
     assert (info.auth, info.workers) == (False, 1)

@@ -9,7 +9,7 @@ import os
 import random
 import uuid
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from datetime import datetime
 from email.utils import parsedate_to_datetime
 from typing import Any, Generic, Literal, TypedDict, TypeVar
@@ -114,6 +114,8 @@ class Snapshot(TypedDict):
 class StoreInfo:
     """What the store is (GET /v1/info): the facts `priorstore serve` prints at start-up."""
 
+    url: str
+    docs: str
     version: str
     database: str
     schema_revision: str | None
@@ -224,6 +226,12 @@ def _domain(data: Mapping[str, Any]) -> Domain:
         n_contributions=int(data["n_contributions"]),
         created_at=datetime.fromisoformat(data["created_at"]),
     )
+
+
+def _known_fields(cls: type[T], response: httpx.Response) -> T:
+    """The dataclass from the fields it knows, so a newer server's extra fields break nothing."""
+    data = _body(response)
+    return cls(**{f.name: data[f.name] for f in fields(cls) if f.name in data})  # type: ignore[arg-type]
 
 
 def _api_key(data: Mapping[str, Any]) -> ApiKey:
@@ -594,7 +602,7 @@ class BaseClient:
         return Call("GET", path, _body)
 
     def _info(self) -> Call[StoreInfo]:
-        return Call("GET", "/v1/info", lambda r: StoreInfo(**_body(r)))
+        return Call("GET", "/v1/info", lambda r: _known_fields(StoreInfo, r))
 
     def _metrics(self) -> Call[str]:
         return Call("GET", "/metrics", lambda r: r.text, headers={"Accept": "text/plain"})
@@ -608,7 +616,7 @@ class BaseClient:
         return Call(
             "POST",
             "/v1/import",
-            lambda r: ImportResult(**_body(r)),
+            lambda r: _known_fields(ImportResult, r),
             None,
             content,
             JSON_CONTENT,

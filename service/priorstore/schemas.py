@@ -181,6 +181,8 @@ class KeyList(BaseModel):
 class InfoOut(BaseModel):
     """What this store is; the same facts `priorstore serve` prints at start-up, no secrets."""
 
+    url: str = Field(description="The base URL this request reached the store at.")
+    docs: str = Field(description="The interactive API docs (Swagger UI).")
     version: str = Field(description="The action-priors package version the server runs.")
     database: str = Field(description="An absolute SQLite path, or postgresql://user@host:port/db.")
     schema_revision: str | None = Field(description="The Alembic revision the database is at.")

@@ -17,4 +17,5 @@ router = APIRouter(tags=["health"])
 async def info(request: Request, _: ReaderDep) -> Response:
     state = request.app.state
     facts = await run_in_threadpool(about.describe, state.engine, state.settings, state.schema_head)
-    return json_response(InfoOut(**asdict(facts)))
+    url = str(request.base_url).rstrip("/")
+    return json_response(InfoOut(url=url, docs=f"{url}/docs", **asdict(facts)))
