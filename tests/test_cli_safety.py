@@ -85,8 +85,13 @@ def test_the_first_key_must_be_an_admin_unless_forced(tmp_path: Path) -> None:
         refused = priorstore("keys", "create", "--role", role, *domain, "--database-url", url, cwd=tmp_path)
         assert_one_line_refusal(refused, "no admin key", "priorstore keys create --role admin", "--force")
         assert refused.stdout == ""
+    assert list(tmp_path.iterdir()) == []  # refused: not even an empty store was created
+
+    priorstore("migrate", "--database-url", url, cwd=tmp_path)
+    refused = priorstore("keys", "create", "--role", "reader", "--database-url", url, cwd=tmp_path)
+    assert_one_line_refusal(refused, "no admin key")
     engine = make_engine(url)
-    assert keys.list_all(engine) == []  # refused: nothing created, auth still off
+    assert keys.list_all(engine) == []  # refused on an existing store too: auth still off
 
     admin = priorstore("keys", "create", "--role", "admin", "--database-url", url, cwd=tmp_path)
     assert admin.returncode == 0 and admin.stdout.startswith("ps_")

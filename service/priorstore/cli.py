@@ -61,6 +61,18 @@ def _existing_store(database_url: str) -> Engine:
     return engine
 
 
+def _admin_exists(database_url: str) -> bool:
+    """Whether the store has a live unscoped admin key; a missing store is only looked at."""
+    path = Settings(database_url=database_url).sqlite_path()
+    if path is not None and not path.is_file():
+        return False
+    engine = make_engine(database_url)
+    try:
+        return current_revision(engine) is not None and keys.admin_exists(engine)
+    finally:
+        engine.dispose()
+
+
 def _fail(message: str) -> NoReturn:
     typer.echo(message, err=True)
     raise typer.Exit(1)
@@ -201,16 +213,14 @@ def keys_create(
     takes one (unless --force): a store whose only key is a reader cannot be administered.
     """
     settings = _settings(database_url)
-    upgrade_to_head(settings.database_url)
-    engine = make_engine(settings.database_url)
-    first = not keys.any_key_created(engine)
-    administrable = keys.admin_exists(engine) or (role == "admin" and domain is None)
-    if not (administrable or force):
-        engine.dispose()
+    if not (force or (role == "admin" and domain is None) or _admin_exists(settings.database_url)):
         _fail(
             f"refusing to create a {role} key on a store with no admin key: nobody could manage keys "
             "over HTTP. Create one first with `priorstore keys create --role admin`, or pass --force"
         )
+    upgrade_to_head(settings.database_url)
+    engine = make_engine(settings.database_url)
+    first = not keys.any_key_created(engine)
     key, info = keys.create(engine, role, domain, label)
     engine.dispose()
     typer.echo(key)
