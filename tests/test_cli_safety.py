@@ -110,3 +110,11 @@ def test_force_makes_a_reader_the_first_key(tmp_path: Path) -> None:
     engine = make_engine(url)
     assert [k.role for k in keys.list_all(engine)] == ["reader"]
     engine.dispose()
+
+
+def test_a_file_that_is_not_a_store_is_one_line_and_left_as_it_was(tmp_path: Path) -> None:
+    junk = tmp_path / "junk.sqlite"
+    junk.write_bytes(b"not a database at all" * 100)
+    result = priorstore("verify", "--database-url", f"sqlite:///{junk}", cwd=tmp_path)
+    assert_one_line_refusal(result, f"cannot open the store at {junk}", "not a database")
+    assert junk.read_bytes() == b"not a database at all" * 100

@@ -9,7 +9,7 @@ from typing import Annotated, NoReturn
 import typer
 import uvicorn
 from sqlalchemy import Engine
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import DBAPIError
 
 from . import about, keys, transfer
 from .db import make_engine
@@ -37,14 +37,19 @@ def _settings(database_url: str | None, **overrides: object) -> Settings:
     return Settings(**values, **overrides)  # type: ignore[arg-type]
 
 
+def _no_sqlite_file(database_url: str) -> bool:
+    """A SQLite URL whose file is missing: connecting would create it, empty."""
+    path = Settings(database_url=database_url).sqlite_path()
+    return path is not None and not path.is_file()
+
+
 def _existing_store(database_url: str) -> Engine:
     """An engine on a store that already exists; read-only commands never create one.
 
     Anything else ends the command with one line naming where it looked.
     """
     where = about.database_label(database_url)
-    path = Settings(database_url=database_url).sqlite_path()
-    if path is not None and not path.is_file():
+    if _no_sqlite_file(database_url):
         _fail(
             f"no store at {where} (nothing was created): pass --database-url, set PRIORSTORE_HOME, "
             "or run where `priorstore serve` ran"
@@ -52,7 +57,7 @@ def _existing_store(database_url: str) -> Engine:
     engine = make_engine(database_url)
     try:
         revision = current_revision(engine)
-    except OperationalError as exc:
+    except DBAPIError as exc:  # unreachable, refused, or not a database at all
         engine.dispose()
         _fail(f"cannot open the store at {where}: {str(exc.orig).strip().splitlines()[0]}")
     if revision is None:
@@ -63,8 +68,7 @@ def _existing_store(database_url: str) -> Engine:
 
 def _admin_exists(database_url: str) -> bool:
     """Whether the store has a live unscoped admin key; a missing store is only looked at."""
-    path = Settings(database_url=database_url).sqlite_path()
-    if path is not None and not path.is_file():
+    if _no_sqlite_file(database_url):
         return False
     engine = make_engine(database_url)
     try:
