@@ -358,7 +358,8 @@ def _dictionary_encode(observations: Sequence[str] | np.ndarray) -> tuple[np.nda
     except TypeError:  # an unhashable key, such as a list
         require_string_keys(observations)
         raise
-    require_string_keys(index)
+    if not all(isinstance(key, str) for key in index):  # distinct keys only: cheap
+        require_string_keys(observations)  # raises, naming the first such row
     return np.asarray(list(index), dtype=str), rows
 
 
