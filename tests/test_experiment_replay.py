@@ -36,7 +36,7 @@ def test_a_replay_reproduces_the_run_exactly_after_the_store_moved_on(
     name: str, store_url: str, tmp_path: Path
 ) -> None:
     first = tmp_path / "first"
-    run(name, "--quick", "--store-url", store_url, "--out", str(first), "--seed", "4")
+    run(name, "--quick", "--store-url", store_url, "--keep", "--out", str(first), "--seed", "4")
     recorded = results(first)
     assert recorded["priors"], "every store prior is recorded"
     for prior in recorded["priors"]:
@@ -65,7 +65,7 @@ def test_the_lifelong_run_pins_the_version_after_each_count_of_tasks(store_url: 
 
 
 def test_leave_one_out_excludes_exactly_the_task_learned(store_url: str, tmp_path: Path) -> None:
-    run("noise-loo", "--quick", "--store-url", store_url, "--out", str(tmp_path), "--seed", "1")
+    run("noise-loo", "--quick", "--store-url", store_url, "--keep", "--out", str(tmp_path), "--seed", "1")
     recorded = results(tmp_path)
     with PriorClient(base_url=store_url) as client:
         domain = recorded["domains"]["occ8"]

@@ -5,14 +5,18 @@ Only numpy-light names are exported here. Import Gymnasium-based parts explicitl
 """
 
 from actionpriors.client import (
+    ApiKey,
     AsyncPriorClient,
     Contribution,
     ContributionPage,
     Domain,
+    ImportResult,
     LedgerFilter,
     PriorClient,
     Priors,
     Snapshot,
+    StoreInfo,
+    ensure_domain,
 )
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder, observation_rows
 from actionpriors.errors import (
@@ -21,6 +25,7 @@ from actionpriors.errors import (
     AuthenticationError,
     BadRequestError,
     ConflictError,
+    DomainMismatchError,
     InternalServerError,
     NotFoundError,
     PartialSubmissionError,
@@ -38,6 +43,7 @@ __all__ = [
     "APIConnectionError",
     "APITimeoutError",
     "ActionPrior",
+    "ApiKey",
     "AsyncPriorClient",
     "AuthenticationError",
     "BadRequestError",
@@ -45,7 +51,9 @@ __all__ = [
     "Contribution",
     "ContributionPage",
     "Domain",
+    "DomainMismatchError",
     "Encoder",
+    "ImportResult",
     "InternalServerError",
     "LedgerFilter",
     "NotFoundError",
@@ -60,9 +68,11 @@ __all__ = [
     "RemotePrior",
     "Snapshot",
     "StateEncoder",
+    "StoreInfo",
     "TablePrior",
     "UniformPrior",
     "UnprocessableEntityError",
+    "ensure_domain",
     "observation_rows",
     "value_iteration",
 ]

@@ -12,7 +12,7 @@ import typer
 
 from actionpriors.client import PriorClient
 from actionpriors.embedded import embedded_store
-from actionpriors.errors import PriorStoreError
+from actionpriors.errors import NotFoundError, PriorStoreError
 from actionpriors.experiments import EXPERIMENTS
 from actionpriors.experiments.protocol import Context, ReplayError
 
@@ -45,6 +45,12 @@ def experiment(
             "(the same store, domains and versions); writes to --out (default: beside it, in replay/)."
         ),
     ] = None,
+    keep: Annotated[
+        bool,
+        typer.Option(
+            "--keep", help="With --store-url, keep the run's domains (a later --replay needs them)."
+        ),
+    ] = False,
 ) -> None:
     """Run one experiment: results as CSV, JSON and PNG, and a table on stdout."""
     if name == "list":
@@ -67,8 +73,11 @@ def experiment(
         client = stack.enter_context(PriorClient(base_url=url, api_key=api_key))
         if recorded is not None:
             _check_reachable(client)
+        context = Context(client, out or Path("results") / name, seed, quick, recorded)
+        if store_url and not keep and recorded is None:  # a replay uses the recorded run's domains
+            stack.callback(_delete_domains, client, context.domains)
         try:
-            report = chosen.run(Context(client, out or Path("results") / name, seed, quick, recorded))
+            report = chosen.run(context)
         except ReplayError as exc:
             typer.echo(f"cannot replay {replay}: {exc}", err=True)
             raise typer.Exit(2) from None
@@ -102,3 +111,17 @@ def _check_reachable(client: PriorClient) -> None:
             err=True,
         )
         raise typer.Exit(2) from None
+
+
+def _delete_domains(client: PriorClient, names: list[str]) -> None:
+    """A run on a shared store leaves nothing behind unless --keep (its names are its own)."""
+    left = []
+    for domain in dict.fromkeys(names):
+        try:
+            client.delete_domain(domain)
+        except NotFoundError:  # named but never created
+            pass
+        except PriorStoreError as exc:  # e.g. a key without the admin role: say what remains
+            left.append(f"{domain} ({exc.type})")
+    if left:
+        typer.echo(f"could not delete the run's domains: {', '.join(left)}", err=True)

@@ -81,6 +81,7 @@ class Context:
     run_id: str = field(init=False)
     #: One record per store prior used, in order: store URL, domain, version, filters.
     served: list[dict[str, Any]] = field(init=False, default_factory=list)
+    domains: list[str] = field(init=False, default_factory=list)  # every name handed out, to clean up
 
     def __post_init__(self) -> None:
         self.rng = np.random.default_rng(self.seed)
@@ -97,7 +98,9 @@ class Context:
         return self.rng.integers(2**31, size=n).tolist()
 
     def domain(self, experiment: str, *parts: str) -> str:
-        return ".".join((experiment, *parts, self.run_id))
+        name = ".".join((experiment, *parts, self.run_id))
+        self.domains.append(name)
+        return name
 
     def remote_prior(self, method: Method) -> RemotePrior:
         """The method's store prior, recorded; in a replay, pinned to the recorded version."""

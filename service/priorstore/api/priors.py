@@ -19,6 +19,7 @@ from ..settings import Settings
 from ..tags import LedgerFilter, ledger_filter
 from .auth import ReaderDep
 from .deps import EngineDep, SettingsDep, read_body
+from .media import JSON_ONLY
 from .responses import errors, json_response
 
 router = APIRouter(prefix="/v1/domains/{name}", tags=["priors"], responses=errors(401, 403))
@@ -165,8 +166,8 @@ async def get_priors(
 @router.post(
     "/priors/query",
     response_model=PriorsOut,
-    responses=errors(400, 404, 413, 422),
-    dependencies=[Depends(read_body)],  # the body limit, as on every route that takes a body
+    responses=errors(400, 404, 413, 415, 422),
+    dependencies=[JSON_ONLY, Depends(read_body)],  # the body limit, as on every route that takes a body
 )
 async def query_priors(
     name: DomainName, body: PriorQueryIn, engine: EngineDep, settings: SettingsDep, _: ReaderDep
