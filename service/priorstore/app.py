@@ -16,13 +16,19 @@ from .api import contributions, domains, health, keys, priors, transfer
 from .db import make_engine
 from .errors import PriorStoreError
 from .keys import KeyCache
+from .limits_asgi import RequestLimits
 from .migrate import head_revision, upgrade_to_head
 from .observe import RequestObserver, configure_access_log
 from .schemas import QFunctionIn, TrajectoriesIn
 from .settings import Settings
 from .transfer import ExportDocument
 
-HTTP_ERROR_TYPES = {404: "not_found", 405: "method_not_allowed", 413: "payload_too_large"}
+HTTP_ERROR_TYPES = {
+    404: "not_found",
+    405: "method_not_allowed",
+    408: "request_timeout",
+    413: "payload_too_large",
+}
 
 
 def _error(status: int, error_type: str, message: str, details: Any = None) -> JSONResponse:
@@ -49,7 +55,7 @@ def _install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
         error_type = HTTP_ERROR_TYPES.get(exc.status_code, "http_error")
-        response = _error(exc.status_code, error_type, str(exc.detail))
+        response = _error(exc.status_code, error_type, str(exc.detail), getattr(exc, "details", None))
         response.headers.update(exc.headers or {})  # e.g. the Allow header of a 405
         return response
 
@@ -106,7 +112,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     )
     app.state.settings = settings
     _install_error_handlers(app)
-    if settings.access_log:
+    app.add_middleware(RequestLimits, settings=settings)
+    if settings.access_log:  # outermost, so it logs the limits' refusals too
         app.add_middleware(RequestObserver, logger=configure_access_log())
     # The hottest routes first: a request is matched against the routes in this order.
     for module in (priors, contributions, domains, transfer, keys, health):

@@ -15,6 +15,10 @@ class Settings(BaseSettings):
 
     database_url: str = DEFAULT_DATABASE_URL
     max_body_bytes: int = Field(64 * 1024 * 1024, gt=0)
+    max_url_bytes: int = Field(8192, ge=256)
+    max_header_bytes: int = Field(16384, ge=1024)
+    body_read_timeout_seconds: float = Field(30.0, gt=0)
+    header_read_timeout_seconds: float = Field(10.0, gt=0)
     max_rows_per_submission: int = Field(5_000_000, gt=0)
     max_key_length: int = Field(512, gt=0, le=512)  # the column is VARCHAR(512)
     max_actions: int = Field(1024, ge=2)

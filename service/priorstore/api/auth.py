@@ -18,7 +18,12 @@ def _bearer(request: Request) -> str | None:
     return token.strip()
 
 
-def _check(request: Request, role: str) -> KeyInfo | None:
+def authenticate(request: Request) -> KeyInfo | None:
+    """The caller's key (None while the store needs none); a missing or unknown key is a 401.
+
+    The request-limits layer calls this before any body is read and keeps the answer in the
+    request's state, so the route's role check costs no second look-up.
+    """
     cache: KeyCache = request.app.state.key_cache
     if not (request.app.state.settings.require_auth or cache.auth_enabled()):
         return None
@@ -28,6 +33,14 @@ def _check(request: Request, role: str) -> KeyInfo | None:
     info = cache.lookup(key)
     if info is None:
         raise Unauthorized("the API key is not valid or has been revoked")
+    return info
+
+
+def _check(request: Request, role: str) -> KeyInfo | None:
+    state = request.scope.get("state", {})
+    info = state["api_key"] if "api_key" in state else authenticate(request)
+    if info is None:
+        return None
     domain = request.path_params.get("name")
     if not info.allows(role, domain):
         raise Forbidden(

@@ -9,7 +9,7 @@ from typing import Annotated
 from fastapi import Depends, Header, Request
 from sqlalchemy import Engine
 
-from ..errors import InvalidInput, PayloadTooLarge
+from ..errors import InvalidInput
 from ..payloads import Limits
 from ..settings import Settings
 
@@ -46,20 +46,9 @@ async def get_idempotency_key(
     return idempotency_key
 
 
-async def read_body(request: Request, settings: Annotated[Settings, Depends(get_settings)]) -> bytes:
-    """The raw body, refused with 413 as soon as it grows past the configured limit."""
-    limit = settings.max_body_bytes
-    declared = request.headers.get("content-length")
-    if declared is not None and declared.isdigit() and int(declared) > limit:
-        raise PayloadTooLarge(f"the body is larger than {limit} bytes", details={"max_body_bytes": limit})
-    chunks: list[bytes] = []
-    size = 0
-    async for chunk in request.stream():
-        size += len(chunk)
-        if size > limit:
-            raise PayloadTooLarge(f"the body is larger than {limit} bytes", details={"max_body_bytes": limit})
-        chunks.append(chunk)
-    return b"".join(chunks)
+async def read_body(request: Request) -> bytes:
+    """The raw body; its size limit is enforced as it streams, by `limits_asgi.RequestLimits`."""
+    return await request.body()
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]

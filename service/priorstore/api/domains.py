@@ -1,12 +1,12 @@
 """Domain routes: create, list, read, delete."""
 
-from fastapi import APIRouter, Depends, Response
+from fastapi import APIRouter, Response
 from starlette.concurrency import run_in_threadpool
 
 from .. import domains
 from ..schemas import DomainIn, DomainList, DomainName, DomainOut
 from .auth import AdminDep, ReaderDep, require_domain_scope
-from .deps import EngineDep, IdempotencyKeyDep, SettingsDep, read_body
+from .deps import EngineDep, IdempotencyKeyDep, SettingsDep
 from .responses import errors, json_response, written
 
 router = APIRouter(prefix="/v1/domains", tags=["domains"], responses=errors(401, 403))
@@ -17,7 +17,6 @@ router = APIRouter(prefix="/v1/domains", tags=["domains"], responses=errors(401,
     status_code=201,
     response_model=DomainOut,
     responses=errors(400, 409, 413, 422),
-    dependencies=[Depends(read_body)],  # the body limit, as on every route that takes a body
 )
 async def create_domain(
     body: DomainIn,

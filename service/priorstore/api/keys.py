@@ -2,13 +2,13 @@
 
 from dataclasses import asdict
 
-from fastapi import APIRouter, Depends, Response
+from fastapi import APIRouter, Response
 from starlette.concurrency import run_in_threadpool
 
 from .. import keys
 from ..schemas import KeyCreated, KeyIn, KeyList, KeyOut
 from .auth import AdminDep, require_unscoped
-from .deps import EngineDep, read_body
+from .deps import EngineDep
 from .responses import errors, json_response
 
 router = APIRouter(prefix="/v1/keys", tags=["keys"])
@@ -19,7 +19,6 @@ router = APIRouter(prefix="/v1/keys", tags=["keys"])
     status_code=201,
     response_model=KeyCreated,
     responses=errors(400, 401, 403, 413, 422),
-    dependencies=[Depends(read_body)],  # the body limit, as on every route that takes a body
 )
 async def create_key(body: KeyIn, engine: EngineDep, key: AdminDep) -> Response:
     require_unscoped(key)

@@ -5,7 +5,7 @@ from collections.abc import Callable
 from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
-from fastapi import APIRouter, Depends, Header, Query, Request, Response
+from fastapi import APIRouter, Header, Query, Request, Response
 from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
 
@@ -15,7 +15,7 @@ from ..errors import InvalidInput
 from ..payloads import NPZ_MEDIA_TYPE, reject_nul
 from ..schemas import DomainName, PriorMode, PriorQueryIn, PriorsOut, SnapshotOut
 from .auth import ReaderDep
-from .deps import EngineDep, SettingsDep, read_body
+from .deps import EngineDep, SettingsDep
 from .responses import errors, json_response
 
 router = APIRouter(prefix="/v1/domains/{name}", tags=["priors"], responses=errors(401, 403))
@@ -73,7 +73,6 @@ async def get_priors(
     "/priors/query",
     response_model=PriorsOut,
     responses=errors(400, 404, 413, 422),
-    dependencies=[Depends(read_body)],  # the body limit, as on every route that takes a body
 )
 async def query_priors(
     name: DomainName, body: PriorQueryIn, engine: EngineDep, settings: SettingsDep, _: ReaderDep
