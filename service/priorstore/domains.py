@@ -126,6 +126,11 @@ def check_actions(spec: DomainIn, max_actions: int) -> None:
         raise InvalidInput("action names must be distinct")
 
 
+def set_version(conn: Connection, domain_id: int, version: int) -> None:
+    """Set the version after a batch of contributions numbered in Python (imports)."""
+    conn.execute(update(domains).where(domains.c.id == domain_id).values(version=version))
+
+
 def insert_new(
     conn: Connection, spec: DomainIn, idempotency_key: str | None = None, digest: str | None = None
 ) -> DomainRecord:

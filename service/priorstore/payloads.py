@@ -59,12 +59,22 @@ def parse_json(model: type[QFunctionIn] | type[TrajectoriesIn], body: bytes):
 
 
 NUL_MESSAGE = "observation keys must not contain NUL characters"
+UNICODE_MESSAGE = "observation keys must be valid Unicode (no lone surrogates, nothing past U+10FFFF)"
+MAX_CODE_POINT = 0x10FFFF
+SURROGATES = (0xD800, 0xDFFF)
 
 
-def reject_nul(keys: list[str]) -> None:
-    """Before numpy: it drops trailing NULs (so "a\\0" would count as "a"), PostgreSQL refuses them."""
-    if "\x00" in "".join(keys):
+def reject_unstorable(keys: list[str]) -> None:
+    """Before numpy and the database: numpy drops trailing NULs (so "a\\0" would count as
+    "a"), PostgreSQL refuses NULs, and neither database can store a lone surrogate."""
+    text = "".join(keys)
+    if "\x00" in text:
         raise InvalidInput(NUL_MESSAGE)
+    if not text.isascii():
+        try:
+            text.encode("utf-8")
+        except UnicodeEncodeError:
+            raise InvalidInput(UNICODE_MESSAGE) from None
 
 
 def _check_keys(keys: np.ndarray, limits: Limits) -> None:
@@ -133,7 +143,7 @@ def _ragged_q(q: list[list[float]]) -> np.ndarray:
 def q_function_from_json(body: bytes, n_actions: int, limits: Limits) -> QFunctionRows:
     payload = parse_json(QFunctionIn, body)
     q = _ragged_q(payload.q)
-    reject_nul(payload.observations or payload.keys or [])
+    reject_unstorable(payload.observations or payload.keys or [])
     if payload.observations is not None and payload.keys is None and payload.obs_index is None:
         keys = np.asarray(payload.observations, dtype=str)
         obs_index = np.arange(keys.shape[0])
@@ -145,27 +155,124 @@ def q_function_from_json(body: bytes, n_actions: int, limits: Limits) -> QFuncti
     return q_function_rows(keys, obs_index, q, payload.weight, payload.label, n_actions, limits)
 
 
-def _load_npz(body: bytes, limits: Limits) -> dict[str, np.ndarray]:
-    """Read an npz without pickle, refusing archives that would unpack to far more than sent."""
+@dataclass(frozen=True)
+class NpzMember:
+    """What an npz member's .npy header declares, read before any of its data."""
+
+    shape: tuple[int, ...]
+    dtype: np.dtype
+
+    def converted_bytes(self) -> int:
+        """Its size once converted: q to float64, byte strings to str (4 bytes a character)."""
+        per_item = (
+            8 if self.dtype.kind in "fiu" else self.dtype.itemsize * (4 if self.dtype.kind == "S" else 1)
+        )
+        return int(np.prod(self.shape, dtype=np.int64)) * per_item
+
+
+NPY_HEADER_READERS = {
+    (1, 0): np.lib.format.read_array_header_1_0,
+    (2, 0): np.lib.format.read_array_header_2_0,
+}
+
+
+def _member_header(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> NpzMember:
+    name = info.filename
+    if not name.endswith(".npy"):
+        raise InvalidInput("every npz member must be a .npy array", details={"member": name})
+    with archive.open(info) as member:
+        version = np.lib.format.read_magic(member)
+        if version not in NPY_HEADER_READERS:
+            raise InvalidInput(f"npz member {name} has an unsupported .npy version {version}")
+        shape, _, dtype = NPY_HEADER_READERS[version](member)
+    return NpzMember(tuple(shape), dtype)
+
+
+def _check_members(headers: dict[str, NpzMember], n_actions: int, limits: Limits) -> None:
+    """Shapes, dtypes and the converted size, all from the headers: nothing is unpacked yet."""
+    layouts = ({"obs", "q"}, {"keys", "obs_index", "q"})
+    if set(headers) not in layouts:
+        raise InvalidInput(
+            "the npz must hold exactly `obs` and `q`, or `keys`, `obs_index` and `q`",
+            details={"arrays": sorted(headers)},
+        )
+    for name, header in headers.items():
+        kinds, ndim = MEMBER_LAYOUT[name]
+        if header.dtype.kind not in kinds or header.dtype.hasobject or len(header.shape) != ndim:
+            raise InvalidInput(
+                f"`{name}` must be a {ndim}-D array of {MEMBER_KIND_NAMES[kinds]}",
+                details={"dtype": str(header.dtype), "shape": list(header.shape)},
+            )
+        if header.shape[0] > limits.max_rows:
+            raise InvalidInput(
+                f"at most {limits.max_rows} rows per submission",
+                details={"array": name, "rows": header.shape[0]},
+            )
+    q = headers["q"]
+    if q.shape[1] != n_actions:
+        raise InvalidInput(
+            f"each q row must have {n_actions} values, one per action",
+            details={"expected": n_actions, "got": q.shape[1]},
+        )
+    if (
+        sum(header.converted_bytes() for header in headers.values())
+        > NPZ_EXPANSION_LIMIT * limits.max_body_bytes
+    ):
+        raise InvalidInput("the npz body unpacks to more than the server accepts")
+
+
+MEMBER_LAYOUT = {"obs": ("SU", 1), "keys": ("SU", 1), "obs_index": ("iu", 1), "q": ("fiu", 2)}
+MEMBER_KIND_NAMES = {"SU": "strings", "iu": "integers", "fiu": "numbers"}
+
+
+def _load_npz(body: bytes, n_actions: int, limits: Limits) -> dict[str, np.ndarray]:
+    """Read an npz without pickle, checking every member's header before unpacking any."""
     try:
         with zipfile.ZipFile(io.BytesIO(body)) as archive:
-            unpacked = sum(info.file_size for info in archive.infolist())
-        if unpacked > NPZ_EXPANSION_LIMIT * limits.max_body_bytes:
-            raise InvalidInput("the npz body unpacks to more than the server accepts")
-        with np.load(io.BytesIO(body), allow_pickle=False) as data:
-            return {name: data[name] for name in data.files}
+            infos = archive.infolist()
+            headers = {info.filename.removesuffix(".npy"): _member_header(archive, info) for info in infos}
+            _check_members(headers, n_actions, limits)
+            arrays = {}
+            for info in infos:
+                with archive.open(info) as member:
+                    arrays[info.filename.removesuffix(".npy")] = np.lib.format.read_array(
+                        member, allow_pickle=False
+                    )
+            return arrays
     except InvalidInput:
         raise
-    except Exception as exc:  # zipfile, numpy and pickle refusals all mean a malformed body
+    except Exception as exc:  # zipfile and numpy refusals all mean a malformed body
         raise InvalidInput("the body is not a readable npz archive", details=str(exc)) from None
 
 
+def _invalid_code_points(code_points: np.ndarray) -> bool:
+    surrogate = (code_points >= SURROGATES[0]) & (code_points <= SURROGATES[1])
+    return bool((surrogate | (code_points > MAX_CODE_POINT)).any())
+
+
+def _text_problem(values: np.ndarray) -> str | None:
+    """Why a 1-D str array holds text the databases cannot store, or None."""
+    code_points = values.view(np.uint32).reshape(values.shape[0], -1)
+    if code_points.max(initial=0) >= SURROGATES[0] and _invalid_code_points(code_points):
+        return UNICODE_MESSAGE
+    # a NUL inside a key (numpy has already dropped trailing ones)
+    if (np.count_nonzero(code_points, axis=1) != np.char.str_len(values)).any():
+        return NUL_MESSAGE
+    return None
+
+
+def unstorable_keys(values: np.ndarray, max_key_length: int) -> str | None:
+    """Why a 1-D str array is not a set of observation keys the store could have written."""
+    if not values.size:
+        return None
+    lengths = np.char.str_len(values)
+    if lengths.min() == 0 or lengths.max() > max_key_length:
+        return f"observation keys must be 1..{max_key_length} characters long"
+    return _text_problem(values)
+
+
 def _string_array(values: np.ndarray, name: str) -> np.ndarray:
-    if values.dtype.kind not in "SU" or values.ndim != 1:
-        raise InvalidInput(
-            f"`{name}` must be a 1-D array of strings",
-            details={"dtype": str(values.dtype), "shape": list(values.shape)},
-        )
+    """Keys of an npz member whose header said 1-D strings, as valid, NUL-free str."""
     if values.dtype.kind == "S":
         if values.size and (values.view(np.uint8) < 128).all():
             values = values.astype(np.str_)  # ASCII: a C cast, 5x faster than decoding each key
@@ -174,10 +281,9 @@ def _string_array(values: np.ndarray, name: str) -> np.ndarray:
                 values = np.char.decode(values, "utf-8")
             except UnicodeDecodeError:
                 raise InvalidInput(f"`{name}` must be UTF-8 strings") from None
-    if values.size:  # a NUL inside a key (numpy has already dropped trailing ones)
-        code_points = values.view(np.uint32).reshape(values.shape[0], -1)
-        if (np.count_nonzero(code_points, axis=1) != np.char.str_len(values)).any():
-            raise InvalidInput(NUL_MESSAGE)
+    problem = _text_problem(values) if values.size else None
+    if problem is not None:
+        raise InvalidInput(problem)
     return values
 
 
@@ -185,23 +291,14 @@ def q_function_from_npz(
     body: bytes, weight: float, label: str, n_actions: int, limits: Limits
 ) -> QFunctionRows:
     """Arrays `obs` + `q`, or dictionary-encoded `keys` + `obs_index` + `q`."""
-    arrays = _load_npz(body, limits)
-    if "q" not in arrays or arrays["q"].dtype.kind not in "fiu":
-        raise InvalidInput("the npz must hold a numeric array `q`")
+    arrays = _load_npz(body, n_actions, limits)
     q = arrays["q"].astype(np.float64, copy=False)
-    if set(arrays) == {"obs", "q"}:
+    if "obs" in arrays:
         keys = _string_array(arrays["obs"], "obs")
         obs_index = np.arange(keys.shape[0])
-    elif set(arrays) == {"keys", "obs_index", "q"}:
+    else:
         keys = _string_array(arrays["keys"], "keys")
         obs_index = arrays["obs_index"]
-        if obs_index.dtype.kind not in "iu" or obs_index.ndim != 1:
-            raise InvalidInput("`obs_index` must be a 1-D integer array")
-    else:
-        raise InvalidInput(
-            "the npz must hold exactly `obs` and `q`, or `keys`, `obs_index` and `q`",
-            details={"arrays": sorted(arrays)},
-        )
     return q_function_rows(keys, obs_index, q, weight, label, n_actions, limits)
 
 
@@ -239,7 +336,7 @@ def trajectories_from_json(body: bytes, action_names: list[str], limits: Limits)
             action.append(_action_index(step.action, actions, {"trajectory": t, "step": s}))
             obs.append(step.obs)
             trajectory_id.append(t)
-    reject_nul(obs)
+    reject_unstorable(obs)
     keys = np.asarray(obs, dtype=str)
     _check_keys(keys, limits)
     distinct, obs_index = np.unique(keys, return_inverse=True)

@@ -5,14 +5,29 @@ from typing import Annotated, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PlainSerializer, StringConstraints
 
+
+def _storable(text: str) -> str:
+    """Both databases must be able to store it: PostgreSQL refuses NUL, neither takes a lone
+    surrogate (Python's json module lets one through as "\\ud800")."""
+    if "\x00" in text:
+        raise ValueError("text must not contain NUL characters")
+    if not text.isascii():
+        try:
+            text.encode("utf-8")
+        except UnicodeEncodeError:
+            raise ValueError("text must be valid Unicode (no lone surrogates)") from None
+    return text
+
+
+Storable = AfterValidator(_storable)
 DomainName = Annotated[
     str, StringConstraints(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
 ]
-ActionName = Annotated[str, StringConstraints(min_length=1, max_length=64)]
+ActionName = Annotated[str, StringConstraints(min_length=1, max_length=64), Storable]
 #: Weights and pseudocounts: positive, finite, and small enough that sums stay finite.
 MAX_AMOUNT = 1e12
 PositiveFloat = Annotated[float, Field(gt=0, le=MAX_AMOUNT, allow_inf_nan=False)]
-Label = Annotated[str, StringConstraints(max_length=256)]
+Label = Annotated[str, StringConstraints(max_length=256), Storable]
 PriorMode = Literal["mean", "sample", "alpha"]
 MAX_ID = 2**31 - 1  # ids and indices are SQL INTEGER: 32-bit on PostgreSQL
 
@@ -47,7 +62,7 @@ class DomainIn(StrictModel):
     actions: list[ActionName] = Field(min_length=2)
     pseudocount: PositiveFloat | list[PositiveFloat] = 1.0
     tie_policy: Literal["split", "all", "first"] = "split"
-    description: Annotated[str, StringConstraints(max_length=4096)] = ""
+    description: Annotated[str, StringConstraints(max_length=4096), Storable] = ""
 
 
 class DomainOut(BaseModel):

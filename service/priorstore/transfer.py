@@ -6,28 +6,30 @@ are commutative, so stores merge, and the same export imported twice counts once
 """
 
 import base64
+from dataclasses import dataclass
+from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ValidationError
-from sqlalchemy import Engine, insert, select
+from pydantic import BaseModel, Field, StringConstraints, ValidationError
+from sqlalchemy import Connection, Engine, insert, select
 
-from . import counts_sql, domains, ledger
+from . import counts_sql, domains, ledger, payloads
 from .db import write_transaction
 from .deltas import Delta, sum_deltas
 from .errors import Conflict, InvalidInput
 from .models import contributions
 from .models import domains as domains_table
-from .schemas import DomainIn, NaiveUtcDatetime, StrictModel
+from .schemas import MAX_ID, DomainIn, Label, NaiveUtcDatetime, PositiveFloat, StrictModel
 
 EXPORT_FORMAT = "priorstore-export/1"
 
 
 class ExportedContribution(StrictModel):
-    uid: str
-    kind: str
-    label: str
-    weight: float
-    n_rows: int
+    uid: Annotated[str, StringConstraints(min_length=1, max_length=32, pattern=r"^[0-9A-Za-z_-]+$")]
+    kind: Literal["q_function", "trajectories"]
+    label: Label
+    weight: PositiveFloat
+    n_rows: Annotated[int, Field(ge=1, le=MAX_ID)]
     created_at: NaiveUtcDatetime
     retracted_at: NaiveUtcDatetime | None
     delta: str  # base64 of the delta's npz
@@ -89,76 +91,172 @@ def parse_document(body: bytes) -> ExportDocument:
     return document
 
 
-def _checked_delta(item: ExportedContribution, n_actions: int, max_key_length: int) -> Delta:
-    """An imported delta is input like any other: its arrays must be well-formed and finite."""
-    try:
-        delta = Delta.from_bytes(base64.b64decode(item.delta, validate=True))
-        lengths = np.char.str_len(delta.keys) if delta.keys.size else np.array([1])
-        sound = (
-            delta.keys.ndim == 1
-            and delta.key_index.shape == delta.action.shape == delta.count.shape
-            and (
-                delta.key_index.size == 0
-                or 0 <= delta.key_index.min() <= delta.key_index.max() < delta.keys.size
-            )
-            and (delta.action.size == 0 or 0 <= delta.action.min() <= delta.action.max() < n_actions)
-            and bool(np.isfinite(delta.count).all())
-            and 1 <= lengths.min() <= lengths.max() <= max_key_length
-        )
-    except Exception:  # base64, zip and numpy refusals all mean a corrupt delta
-        sound = False
+IMPORT_BATCH = 1000  # contributions per transaction: other writers get the lock between batches
+COUNT_SLACK = 1 + 1e-9  # a cell never gets more than weight x rows, up to rounding
+
+
+class _Refused(Exception):
+    def __init__(self, field: str) -> None:
+        self.field = field
+
+
+def _require(sound: bool, field: str) -> None:
     if not sound:
-        raise InvalidInput(f"contribution {item.uid} has a malformed delta", details={"uid": item.uid})
-    return delta
+        raise _Refused(field)
+
+
+def _check_delta(delta: Delta, item: ExportedContribution, n_actions: int, max_key_length: int) -> None:
+    """The invariants of a delta the store computed itself (deltas._aggregate): str keys,
+    distinct and sorted, each used; integer cells, in range, sorted and distinct; counts
+    finite, positive and at most weight x rows."""
+    keys, key_index, action, count = delta.keys, delta.key_index, delta.action, delta.count
+    _require(keys.dtype.kind == "U" and keys.ndim == 1, "delta.keys")
+    _require(payloads.unstorable_keys(keys, max_key_length) is None, "delta.keys")
+    _require(bool((keys[1:] > keys[:-1]).all()), "delta.keys")
+    for field, column in (("delta.key_index", key_index), ("delta.action", action)):
+        _require(column.dtype.kind in "iu" and column.shape == count.shape and column.ndim == 1, field)
+    _require(count.dtype.kind == "f", "delta.count")
+    if count.size == 0:
+        _require(keys.size == 0, "delta.keys")
+        return
+    _require(action.min() >= 0 and action.max() < n_actions, "delta.action")
+    steps = np.diff(key_index.astype(np.int64))
+    _require(key_index[0] == 0 and key_index[-1] < keys.size and bool((steps >= 0).all()), "delta.key_index")
+    _require(key_index[-1] == keys.size - 1 and bool((steps <= 1).all()), "delta.keys")  # each key used
+    cells = key_index.astype(np.int64) * n_actions + action
+    _require(bool((np.diff(cells) > 0).all()), "delta.action")  # sorted, no cell twice
+    _require(bool(np.isfinite(count).all() and (count > 0).all()), "delta.count")
+    _require(bool(count.max() <= item.weight * item.n_rows * COUNT_SLACK), "delta.count")
+
+
+@dataclass(frozen=True)
+class _Checked:
+    """A contribution that passed: its delta's bytes as sent, and its cell count."""
+
+    item: ExportedContribution
+    blob: bytes
+    n_cells: int
+
+
+@dataclass(frozen=True)
+class _Batch:
+    contributions: list[_Checked]
+    live: Delta  # the sum of its live deltas, computed while checking
+
+
+def _checked_batches(document: ExportDocument, max_key_length: int) -> list[_Batch]:
+    """Check every contribution before anything is written; a failure names it and the field."""
+    n_actions = len(document.domain.actions)
+    seen: set[str] = set()
+    batches: list[_Batch] = []
+    for start in range(0, len(document.contributions), IMPORT_BATCH):
+        checked: list[_Checked] = []
+        live: list[Delta] = []
+        for index, item in enumerate(document.contributions[start : start + IMPORT_BATCH], start):
+            try:
+                _require(item.uid not in seen, "uid")
+                seen.add(item.uid)
+                try:
+                    blob = base64.b64decode(item.delta, validate=True)
+                    delta = Delta.from_bytes(blob)
+                except Exception:  # base64, zip and numpy refusals all mean a corrupt delta
+                    raise _Refused("delta") from None
+                _check_delta(delta, item, n_actions, max_key_length)
+            except _Refused as refused:
+                raise InvalidInput(
+                    f"contribution {index} ({item.uid}) has an invalid {refused.field}",
+                    details={"contribution": index, "uid": item.uid, "field": refused.field},
+                ) from None
+            checked.append(_Checked(item, blob, delta.n_cells))
+            if item.retracted_at is None:
+                live.append(delta)
+        batches.append(_Batch(checked, sum_deltas(live, n_actions)))
+    return batches
+
+
+def _target_domain(conn: Connection, spec: DomainIn) -> domains.DomainRecord:
+    exists = conn.execute(select(domains_table.c.id).where(domains_table.c.name == spec.name)).first()
+    record = domains.find(conn, spec.name) if exists else domains.insert_new(conn, spec)
+    domains.hold(conn, record.id)
+    if record.actions != spec.actions:
+        raise Conflict(
+            f"domain {spec.name!r} exists here with other actions",
+            details={"here": record.actions, "export": spec.actions},
+        )
+    return domains.find(conn, spec.name)  # the version as of this lock
+
+
+def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch) -> tuple[int, int]:
+    """Add one batch's contributions the store lacks; returns (imported, version)."""
+    record = _target_domain(conn, spec)
+    uids = [checked.item.uid for checked in batch.contributions]
+    present = set(
+        conn.execute(
+            select(contributions.c.uid).where(
+                contributions.c.domain_id == record.id, contributions.c.uid.in_(uids)
+            )
+        ).scalars()
+    )
+    new = [checked for checked in batch.contributions if checked.item.uid not in present]
+    live = batch.live
+    if present:  # a part of this export is here already: sum only the rest
+        live = sum_deltas(
+            [Delta.from_bytes(c.blob) for c in new if c.item.retracted_at is None], record.n_actions
+        )
+    if live.n_cells:
+        counts_sql.add_delta(conn, record.id, live)
+    version = record.version
+    rows = []
+    for checked in new:
+        item = checked.item
+        if item.retracted_at is None:
+            version += 1
+        rows.append(
+            {
+                "uid": item.uid,
+                "domain_id": record.id,
+                "kind": item.kind,
+                "label": item.label,
+                "weight": item.weight,
+                "n_rows": item.n_rows,
+                "n_cells": checked.n_cells,
+                "idempotency_key": None,
+                "request_digest": ledger.IMPORTED_DIGEST,
+                "delta": checked.blob,
+                "version": version,
+                "created_at": item.created_at,
+                "retracted_at": item.retracted_at,
+                "retracted_version": version if item.retracted_at is not None else None,
+            }
+        )
+    if rows:
+        conn.execute(insert(contributions), rows)
+        domains.set_version(conn, record.id, version)
+    return len(new), version
 
 
 def import_document(
     engine: Engine, document: ExportDocument, max_actions: int, max_key_length: int
 ) -> ImportResult:
-    """Create the domain if needed, then add every contribution the target lacks, atomically."""
+    """Check the whole document, then add what the target lacks in batches that each commit.
+
+    Nothing is written unless every contribution passes. A batch is one transaction, so other
+    writers take turns with a long import, and one that stops half-way is resumed safely by
+    importing the same document again: the uids already present are skipped.
+    """
     spec = document.domain
     domains.check_actions(spec, max_actions)
-    checked = [
-        (item, _checked_delta(item, len(spec.actions), max_key_length)) for item in document.contributions
-    ]
-    with write_transaction(engine) as conn:
-        exists = conn.execute(select(domains_table.c.id).where(domains_table.c.name == spec.name)).first()
-        record = domains.find(conn, spec.name) if exists else domains.insert_new(conn, spec)
-        domains.hold(conn, record.id)
-        if record.actions != spec.actions:
-            raise Conflict(
-                f"domain {spec.name!r} exists here with other actions",
-                details={"here": record.actions, "export": spec.actions},
-            )
-        present = set(
-            conn.execute(select(contributions.c.uid).where(contributions.c.domain_id == record.id)).scalars()
-        )
-        new = [(item, delta) for item, delta in checked if item.uid not in present]
-        live = [delta for item, delta in new if item.retracted_at is None]
-        if live:
-            counts_sql.add_delta(conn, record.id, sum_deltas(live, record.n_actions))
-        version = record.version
-        for item, delta in new:
-            if item.retracted_at is None:
-                version = domains.bump_version(conn, record.id)
-            conn.execute(
-                insert(contributions).values(
-                    uid=item.uid,
-                    domain_id=record.id,
-                    kind=item.kind,
-                    label=item.label,
-                    weight=item.weight,
-                    n_rows=item.n_rows,
-                    n_cells=delta.n_cells,
-                    idempotency_key=None,
-                    request_digest=ledger.IMPORTED_DIGEST,
-                    delta=delta.to_bytes(),
-                    version=version,
-                    created_at=item.created_at,
-                    retracted_at=item.retracted_at,
-                    retracted_version=version if item.retracted_at is not None else None,
-                )
-            )
+    batches = _checked_batches(document, max_key_length)
+    imported = 0
+    with write_transaction(engine) as conn:  # the domain exists even for an empty ledger
+        version = _target_domain(conn, spec).version
+    for batch in batches:
+        with write_transaction(engine) as conn:
+            added, version = _import_batch(conn, spec, batch)
+        imported += added
     return ImportResult(
-        domain=spec.name, imported=len(new), already_present=len(checked) - len(new), version=version
+        domain=spec.name,
+        imported=imported,
+        already_present=len(document.contributions) - imported,
+        version=version,
     )

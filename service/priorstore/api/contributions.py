@@ -13,6 +13,7 @@ from ..schemas import (
     ContributionList,
     ContributionOut,
     DomainName,
+    Label,
     QFunctionIn,
     TrajectoriesIn,
 )
@@ -55,7 +56,7 @@ async def submit_q_function(
     weight: Annotated[
         float, Query(gt=0, le=MAX_AMOUNT, allow_inf_nan=False, description="npz bodies only")
     ] = 1.0,
-    label: Annotated[str, Query(max_length=256, description="npz bodies only")] = "",
+    label: Annotated[Label, Query(description="npz bodies only")] = "",
 ) -> Response:
     media = require_media_type(request.headers.get("content-type"), (JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE))
     contribution, replayed = await run_in_threadpool(

@@ -12,7 +12,7 @@ from starlette.concurrency import run_in_threadpool
 from .. import priors
 from ..db import is_sqlite
 from ..errors import InvalidInput
-from ..payloads import NPZ_MEDIA_TYPE, reject_nul
+from ..payloads import NPZ_MEDIA_TYPE, reject_unstorable
 from ..schemas import DomainName, PriorMode, PriorQueryIn, PriorsOut, SnapshotOut
 from .auth import ReaderDep
 from .deps import EngineDep, SettingsDep
@@ -50,7 +50,7 @@ def _check_keys(observations: list[str], max_keys: int, max_length: int) -> None
         raise InvalidInput(f"at most {max_keys} observations per query", details={"got": len(observations)})
     if any(not 1 <= len(key) <= max_length for key in observations):
         raise InvalidInput(f"observation keys must be 1..{max_length} characters long")
-    reject_nul(observations)
+    reject_unstorable(observations)
 
 
 @router.get("/priors", response_model=PriorsOut, responses=errors(404, 422))

@@ -29,7 +29,7 @@ async def export_domain(name: DomainName, engine: EngineDep, _: ReaderDep) -> Re
     },
 )
 async def import_domain(body: BodyDep, engine: EngineDep, settings: SettingsDep, key: AdminDep) -> Response:
-    document = transfer.parse_document(body)
+    document = await run_in_threadpool(transfer.parse_document, body)  # big bodies: off the event loop
     require_domain_scope(key, document.domain.name)
     result = await run_in_threadpool(
         transfer.import_document, engine, document, settings.max_actions, settings.max_key_length
