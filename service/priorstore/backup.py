@@ -6,10 +6,11 @@ go on meanwhile and are simply not in the copy). The copy is written to a tempor
 checked, made a self-contained single file (journal_mode=DELETE) and only then renamed onto
 PATH, so a crash never leaves a half-written backup under that name.
 
-`restore` copies a backup into the configured database with the same API, which takes the
-target's write lock for the copy: a reader of the target sees the old state or the new one,
-never a mix. It refuses a target that holds data unless forced, and migrates the restored
-schema to head afterwards (a backup taken before a migration comes back usable).
+`restore` first copies the backup beside the target, migrates that copy to head (a backup
+taken before a migration comes back usable) and verifies its counts against its ledger; only
+a copy that verifies is copied into the target, with the same API, which takes the target's
+write lock for the copy: a reader of the target sees the old state or the new one, never a
+mix. It refuses a target that holds data unless forced.
 
 PostgreSQL has its own tools for this: pg_dump and pg_restore.
 """
@@ -20,6 +21,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .settings import Settings
+from .store_files import store_files
 
 STORE_TABLES = ("domains", "contributions", "api_keys")
 POSTGRES_HINT = (
@@ -98,8 +100,8 @@ def backup(database_url: str, destination: Path, *, force: bool = False) -> Stor
     if not source_path.exists():
         raise BackupError(f"there is no store at {source_path}")
     destination = Path(destination)
-    if destination.resolve() == source_path.resolve():
-        raise BackupError("the backup must go to another file than the store itself")
+    if destination.resolve() in store_files(database_url):  # -wal holds acknowledged writes
+        raise BackupError("the backup must go to another file than the store and its -wal/-shm files")
     if destination.exists() and not force:
         raise BackupError(f"{destination} exists; pass --force to replace it")
     destination.parent.mkdir(parents=True, exist_ok=True)
@@ -127,20 +129,45 @@ def backup(database_url: str, destination: Path, *, force: bool = False) -> Stor
     return replace(summary, path=destination, size_bytes=destination.stat().st_size)
 
 
-def restore(source: Path, database_url: str, *, force: bool = False) -> StoreSummary:
-    """Bring a backup back into the database behind `database_url` and migrate it to head."""
+def _staged_copy(backup_conn: sqlite3.Connection, staged: Path) -> None:
+    """Copy the backup beside the target, migrate it to head and verify its counts there, so
+    a backup that would not verify is refused before anything of the target is replaced."""
+    from .db import make_engine
     from .migrate import upgrade_to_head  # Alembic is heavy; only restore needs it
+    from .verify import check_all
 
+    staging = sqlite3.connect(staged)
+    try:
+        backup_conn.backup(staging)
+    finally:
+        staging.close()
+    url = f"sqlite:///{staged}"
+    upgrade_to_head(url)
+    engine = make_engine(url)
+    try:
+        failed = [check.domain for check in check_all(engine) if not check.ok]
+    finally:
+        engine.dispose()
+    if failed:
+        raise BackupError(
+            f"the backup does not verify (counts differ from the ledger in {', '.join(failed)}); "
+            "nothing was replaced"
+        )
+
+
+def restore(source: Path, database_url: str, *, force: bool = False) -> StoreSummary:
+    """Bring a backup back into the database behind `database_url`, verified before it lands."""
     target_path = _sqlite_file(database_url)
     source = Path(source)
     if not source.is_file():
         raise BackupError(f"there is no backup at {source}")
-    if target_path.exists() and source.resolve() == target_path.resolve():
+    if source.resolve() in store_files(database_url):
         raise BackupError("the backup and the store are the same file")
+    target_path.parent.mkdir(parents=True, exist_ok=True)
+    staged = target_path.with_name(f".{target_path.name}.restore-{os.getpid()}")
     backup_conn = _connect(source, read_only=True)
     try:
         _check_store(backup_conn, f"the backup {source}")
-        target_path.parent.mkdir(parents=True, exist_ok=True)
         target = _connect(target_path)
         try:
             existing = _summary(target, target_path)
@@ -150,13 +177,19 @@ def restore(source: Path, database_url: str, *, force: bool = False) -> StoreSum
                     f"{existing.contributions} contributions, {existing.api_keys} API keys); "
                     "pass --force to replace it with the backup"
                 )
-            backup_conn.backup(target)  # under the target's write lock: old state or new, never a mix
+            _staged_copy(backup_conn, staged)
+            verified = _connect(staged)
+            try:
+                verified.backup(target)  # under the target's write lock: old state or new, never a mix
+            finally:
+                verified.close()
             target.execute("PRAGMA journal_mode=WAL")
         finally:
             target.close()
     finally:
         backup_conn.close()
-    upgrade_to_head(database_url)
+        for companion in store_files(f"sqlite:///{staged}"):
+            companion.unlink(missing_ok=True)
     target = _connect(target_path)
     try:
         return _summary(target, target_path)

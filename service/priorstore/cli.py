@@ -9,7 +9,8 @@ from typing import Annotated
 import typer
 import uvicorn
 
-from . import keys, transfer
+from . import keys, store_files, transfer
+from .cli_errors import one_line_errors
 from .db import make_engine
 from .errors import PriorStoreError
 from .migrate import upgrade_to_head
@@ -115,13 +116,18 @@ def verify(database_url: DatabaseUrl = None) -> None:
 def export_command(
     domain: str,
     path: Annotated[Path, typer.Argument(help="The JSON file to write.")],
+    force: Annotated[bool, typer.Option("--force", help="Replace PATH if it exists.")] = False,
     database_url: DatabaseUrl = None,
 ) -> None:
     """Write a domain's ledger (every contribution with its exact delta) to a file."""
-    engine = make_engine(_settings(database_url).database_url)
-    document = transfer.export_domain(engine, domain)
-    engine.dispose()
-    path.write_text(document.model_dump_json())
+    settings = _settings(database_url)
+    store_files.check_target(path, settings.database_url, force=force)
+    engine = make_engine(settings.database_url)
+    try:
+        document = transfer.export_domain(engine, domain)
+    finally:
+        engine.dispose()
+    store_files.write_atomically(path, document.model_dump_json().encode())
     typer.echo(f"exported {len(document.contributions)} contributions of {domain} to {path}")
 
 
@@ -229,3 +235,9 @@ def restore_command(
         f"{summary.api_keys} API keys into {summary.path}; verify: {verdict}"
     )
     raise typer.Exit(1 if failed else 0)
+
+
+for _typer in (app, keys_app):  # every command: one line and a distinct exit code on failure
+    for _command in _typer.registered_commands:
+        if _command.callback is not None:
+            _command.callback = one_line_errors(_command.callback)
