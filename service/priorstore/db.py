@@ -8,6 +8,7 @@ from typing import Any
 from sqlalchemy import Connection, Engine, create_engine, event
 
 WRITE_OPTION = "priorstore_write"
+DISCARDED_SQLITE_ERRORS = ("SQLITE_READONLY", "SQLITE_CANTOPEN")
 
 
 def is_sqlite(engine: Engine) -> bool:
@@ -47,6 +48,15 @@ def _sqlite_engine(database_url: str, busy_timeout_ms: int) -> Engine:
         cursor.execute(f"PRAGMA busy_timeout={int(busy_timeout_ms)}")
         cursor.execute("PRAGMA foreign_keys=ON")
         cursor.close()
+
+    @event.listens_for(engine, "handle_error")
+    def _discard_read_only(context: Any) -> None:
+        # A connection opened while the file or its folder was read-only stays read-only after
+        # they are writable again: treat it like a lost connection, so the pool replaces it
+        # (and the rest of the pool) instead of failing writes until a restart.
+        error = context.original_exception
+        if getattr(error, "sqlite_errorname", "").startswith(DISCARDED_SQLITE_ERRORS):
+            context.is_disconnect = True
 
     @event.listens_for(engine, "begin")
     def _on_begin(conn: Connection) -> None:
