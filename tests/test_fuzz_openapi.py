@@ -52,7 +52,7 @@ schemathesis.serializer.alias("application/x-npz", "application/octet-stream")
 
 def _seed(engine: Engine) -> None:
     """The pinned domain, with counts, so priors and snapshots have something to answer."""
-    if any(d.name == DOMAIN for d in domains.list_all(engine)):
+    if domains.list_page(engine, None, 1, only=DOMAIN).domains:
         return
     domains.create(engine, DomainIn(name=DOMAIN, actions=["N", "S", "E", "W"]), 1024, None)
     body = b'{"observations": ["a", "b", "a"], "q": [[1, 0, 0, 0], [0, 2, 2, 0], [0, 0, 0, 3]]}'

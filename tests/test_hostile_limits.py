@@ -14,6 +14,11 @@ from pathlib import Path
 
 import httpx
 import pytest
+from fastapi.testclient import TestClient
+
+from actionpriors import PriorClient
+from priorstore.app import create_app
+from priorstore.settings import Settings
 
 from .procs import Server
 from .servers import PRIORSTORE
@@ -197,3 +202,18 @@ def test_a_client_that_stops_sending_its_body_gets_408(server: tuple[Server, str
     sock.close()
     status, error = _status_and_error(answer)
     assert (status, error["type"]) == (408, "request_timeout")
+
+
+def test_the_domain_list_comes_in_pages_and_the_sdk_walks_them(tmp_path: Path) -> None:
+    settings = Settings(database_url=f"sqlite:///{tmp_path / 'store.sqlite'}", access_log=False)
+    with TestClient(create_app(settings)) as http:
+        names = [f"d{i:03d}" for i in range(25)]
+        for name in reversed(names):
+            assert http.post("/v1/domains", json={"name": name, "actions": ["a", "b"]}).status_code == 201
+        first = http.get("/v1/domains", params={"limit": 10}).json()
+        assert [d["name"] for d in first["domains"]] == names[:10] and first["next_after"] == "d009"
+        last = http.get("/v1/domains", params={"limit": 10, "after": "d019"}).json()
+        assert [d["name"] for d in last["domains"]] == names[20:] and last["next_after"] is None
+        assert http.get("/v1/domains", params={"limit": 1001}).status_code == 422
+        with PriorClient(base_url="http://testserver", http_client=http) as store:
+            assert [d.name for d in store.list_domains(page_size=7)] == names

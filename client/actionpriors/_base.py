@@ -70,6 +70,12 @@ class Contribution:
 
 
 @dataclass(frozen=True)
+class DomainPage:
+    domains: list[Domain]
+    next_after: str | None
+
+
+@dataclass(frozen=True)
 class ContributionPage:
     contributions: list[Contribution]
     next_after: int | None
@@ -204,6 +210,11 @@ def _contribution(data: Mapping[str, Any], replayed: bool = False) -> Contributi
 
 def _written(response: httpx.Response) -> Contribution:
     return _contribution(_body(response), response.headers.get("Idempotent-Replayed") == "true")
+
+
+def _domain_page(response: httpx.Response) -> DomainPage:
+    data = _body(response)
+    return DomainPage([_domain(d) for d in data["domains"]], data.get("next_after"))
 
 
 def _page(response: httpx.Response) -> ContributionPage:
@@ -385,8 +396,11 @@ class BaseClient:
             "POST", "/v1/domains", lambda r: _domain(_body(r)), None, _json_bytes(body), _write_headers()
         )
 
-    def _list_domains(self) -> Call[list[Domain]]:
-        return Call("GET", "/v1/domains", lambda r: [_domain(d) for d in _body(r)["domains"]])
+    def _list_domains(self, after: str | None, limit: int) -> Call[DomainPage]:
+        params: dict[str, Any] = {"limit": limit}
+        if after is not None:
+            params["after"] = after
+        return Call("GET", "/v1/domains", _domain_page, params)
 
     def _get_domain(self, name: str) -> Call[Domain]:
         return Call("GET", f"/v1/domains/{name}", lambda r: _domain(_body(r)))

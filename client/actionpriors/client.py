@@ -26,6 +26,7 @@ from ._base import (
     Contribution,
     ContributionPage,
     Domain,
+    DomainPage,
     PriorMode,
     Priors,
     Snapshot,
@@ -39,6 +40,7 @@ __all__ = [
     "Contribution",
     "ContributionPage",
     "Domain",
+    "DomainPage",
     "PriorClient",
     "Priors",
     "Snapshot",
@@ -133,8 +135,18 @@ class PriorClient(BaseClient):
     ) -> Domain:
         return self._send(self._create_domain(name, actions, pseudocount, tie_policy, description))
 
-    def list_domains(self) -> list[Domain]:
-        return self._send(self._list_domains())
+    def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
+        """Every domain by name, fetched a page at a time."""
+        return list(self.iter_domains(page_size=page_size))
+
+    def iter_domains(self, *, page_size: int = 1000) -> Iterator[Domain]:
+        after = None
+        while True:
+            page = self._send(self._list_domains(after, page_size))
+            yield from page.domains
+            if page.next_after is None:
+                return
+            after = page.next_after
 
     def get_domain(self, name: str) -> Domain:
         return self._send(self._get_domain(name))
@@ -279,8 +291,18 @@ class AsyncPriorClient(BaseClient):
     ) -> Domain:
         return await self._send(self._create_domain(name, actions, pseudocount, tie_policy, description))
 
-    async def list_domains(self) -> list[Domain]:
-        return await self._send(self._list_domains())
+    async def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
+        return [domain async for domain in self.iter_domains(page_size=page_size)]
+
+    async def iter_domains(self, *, page_size: int = 1000) -> AsyncIterator[Domain]:
+        after = None
+        while True:
+            page = await self._send(self._list_domains(after, page_size))
+            for domain in page.domains:
+                yield domain
+            if page.next_after is None:
+                return
+            after = page.next_after
 
     async def get_domain(self, name: str) -> Domain:
         return await self._send(self._get_domain(name))

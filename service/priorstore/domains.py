@@ -13,7 +13,7 @@ from .db import read_transaction, write_transaction
 from .digest import request_digest
 from .errors import Conflict, IdempotencyKeyReused, InvalidInput, NotFound
 from .models import contributions, counts, domains
-from .schemas import DomainIn, DomainOut
+from .schemas import DomainIn, DomainList, DomainOut
 
 
 @dataclass(frozen=True)
@@ -182,10 +182,17 @@ def _replay(conn: Connection, key: str, digest: str) -> DomainRecord | None:
     return _record(row)
 
 
-def list_all(engine: Engine) -> list[DomainOut]:
+def list_page(engine: Engine, after: str | None, limit: int, only: str | None = None) -> DomainList:
+    """Domains by name, a page at a time (`only`: the one domain a scoped key may see)."""
+    query = select(domains)
+    if after is not None:
+        query = query.where(domains.c.name > after)
+    if only is not None:
+        query = query.where(domains.c.name == only)
     with read_transaction(engine) as conn:
-        rows = conn.execute(select(domains).order_by(domains.c.name)).all()
-        return [describe(conn, _record(row)) for row in rows]
+        rows = conn.execute(query.order_by(domains.c.name).limit(limit + 1)).all()
+        page = [describe(conn, _record(row)) for row in rows[:limit]]
+    return DomainList(domains=page, next_after=page[-1].name if len(rows) > limit else None)
 
 
 def get(engine: Engine, name: str) -> DomainOut:

@@ -79,6 +79,9 @@ class DomainOut(BaseModel):
 
 class DomainList(BaseModel):
     domains: list[DomainOut]
+    next_after: str | None = Field(
+        None, description="Pass as `after` to get the next page; null on the last page."
+    )
 
 
 class QFunctionIn(StrictModel):

@@ -1,6 +1,8 @@
 """Domain routes: create, list, read, delete."""
 
-from fastapi import APIRouter, Response
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response
 from starlette.concurrency import run_in_threadpool
 
 from .. import domains
@@ -32,11 +34,17 @@ async def create_domain(
     return written(created, replayed)
 
 
-@router.get("", response_model=DomainList)
-async def list_domains(engine: EngineDep, key: ReaderDep) -> Response:
-    found = await run_in_threadpool(domains.list_all, engine)
-    visible = [d for d in found if key is None or key.domain in (None, d.name)]
-    return json_response(DomainList(domains=visible))
+@router.get("", response_model=DomainList, responses=errors(422))
+async def list_domains(
+    engine: EngineDep,
+    key: ReaderDep,
+    after: Annotated[
+        DomainName | None, Query(description="Only domains whose name sorts after this.")
+    ] = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+) -> Response:
+    only = key.domain if key is not None else None
+    return json_response(await run_in_threadpool(domains.list_page, engine, after, limit, only))
 
 
 @router.get("/{name}", response_model=DomainOut, responses=errors(404))
