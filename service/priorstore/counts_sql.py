@@ -59,6 +59,9 @@ def remove_delta(conn: Connection, domain_id: int, delta: Delta) -> None:
         )
 
 
+SNAPSHOT_CHUNK = 65_536
+
+
 def counts_for_keys(
     cursor: Any, sqlite: bool, domain_id: int, keys: list[str], n_actions: int
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -98,17 +101,43 @@ def counts_for_keys(
 
 def all_counts(conn: Connection, domain_id: int, n_actions: int) -> tuple[list[str], np.ndarray]:
     """Every stored observation of a domain with its counts row, sorted by key."""
-    result = conn.exec_driver_sql(
-        _param("SELECT obs_key, action, count FROM counts WHERE domain_id = {} ORDER BY obs_key", conn),
-        (domain_id,),
-    ).all()
-    if not result:
-        return [], np.zeros((0, n_actions))
-    row_keys, row_actions, row_counts = zip(*result, strict=True)
-    keys, index = np.unique(np.asarray(row_keys, dtype=str), return_inverse=True)
-    matrix = np.zeros((keys.shape[0], n_actions))
-    matrix[index, np.asarray(row_actions)] = row_counts
+    keys, matrix = all_counts_arrays(conn, domain_id, n_actions)
     return keys.tolist(), matrix
+
+
+def all_counts_arrays(conn: Connection, domain_id: int, n_actions: int) -> tuple[np.ndarray, np.ndarray]:
+    """`all_counts` as arrays, for snapshots of millions of observations: numpy turns each
+    chunk of the driver's rows into a structured array in C (only one chunk of row objects
+    lives at once), and the rows come sorted by key, so keys need no sort, only a comparison."""
+    length = "length" if conn.dialect.name == "sqlite" else "char_length"
+    cursor = conn.connection.cursor()
+    try:
+        cursor.execute(
+            _param(f"SELECT max({length}(obs_key)) FROM counts WHERE domain_id = {{}}", conn), (domain_id,)
+        )
+        (width,) = cursor.fetchone()  # type: ignore[misc]  # an aggregate always has a row
+        if width is None:
+            return np.array([], dtype=str), np.zeros((0, n_actions))
+        row_type = np.dtype([("key", f"U{width}"), ("action", np.int64), ("count", np.float64)])
+        cursor.execute(
+            _param("SELECT obs_key, action, count FROM counts WHERE domain_id = {} ORDER BY obs_key", conn),
+            (domain_id,),
+        )
+        parts = []
+        while chunk := cursor.fetchmany(SNAPSHOT_CHUNK):
+            parts.append(np.array(chunk, dtype=row_type))
+            del chunk
+    finally:
+        cursor.close()
+    rows = np.concatenate(parts)
+    del parts
+    starts = np.empty(rows.shape[0], dtype=bool)
+    starts[0] = True
+    np.not_equal(rows["key"][1:], rows["key"][:-1], out=starts[1:])
+    keys = rows["key"][starts]
+    matrix = np.zeros((keys.shape[0], n_actions))
+    matrix[np.cumsum(starts) - 1, rows["action"]] = rows["count"]
+    return keys, matrix
 
 
 def n_observations(conn: Connection, domain_id: int) -> int:

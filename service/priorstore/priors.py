@@ -41,7 +41,7 @@ class Priors:
 @dataclass(frozen=True)
 class Snapshot:
     record: domains.DomainRecord  # as of the read, version included
-    observations: list[str]
+    observations: np.ndarray  # str, sorted
     alpha: np.ndarray
 
 
@@ -117,7 +117,7 @@ def snapshot(engine: Engine, domain_name: str, cached_tags: list[str]) -> tuple[
         tag = etag(record, record.version)
         if tag in cached_tags:
             return tag, None
-        keys, counts = counts_sql.all_counts(conn, record.id, record.n_actions)
+        keys, counts = counts_sql.all_counts_arrays(conn, record.id, record.n_actions)
     return tag, Snapshot(record, keys, counts + record.alpha0)
 
 

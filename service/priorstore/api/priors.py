@@ -5,6 +5,7 @@ from collections.abc import Callable
 from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
+import orjson
 from fastapi import APIRouter, Header, Query, Request, Response
 from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
@@ -88,13 +89,27 @@ def _npz_snapshot(snapshot: priors.Snapshot) -> bytes:
     buffer = io.BytesIO()
     np.savez(
         buffer,
-        observations=np.asarray(snapshot.observations, dtype=str),
+        observations=snapshot.observations,
         alpha=snapshot.alpha,
         alpha0=snapshot.record.alpha0,
         actions=np.asarray(snapshot.record.actions, dtype=str),
         version=np.int64(snapshot.record.version),
     )
     return buffer.getvalue()
+
+
+def _json_snapshot(snapshot: priors.Snapshot) -> bytes:
+    return orjson.dumps(
+        {
+            "domain": snapshot.record.name,
+            "version": snapshot.record.version,
+            "actions": snapshot.record.actions,
+            "alpha0": snapshot.record.alpha0,
+            "observations": snapshot.observations.tolist(),
+            "alpha": snapshot.alpha,
+        },
+        option=orjson.OPT_SERIALIZE_NUMPY,
+    )
 
 
 @router.get(
@@ -122,14 +137,9 @@ async def get_snapshot(
     tag, snapshot = await run_in_threadpool(priors.snapshot, engine, name, cached)
     if snapshot is None:
         return Response(status_code=304, headers={"ETag": tag})
+    # Encoding a million observations takes a while: in the pool, so small reads go on.
     if format == "npz":
-        return Response(_npz_snapshot(snapshot), media_type=NPZ_MEDIA_TYPE, headers={"ETag": tag})
-    body = {
-        "domain": snapshot.record.name,
-        "version": snapshot.record.version,
-        "actions": snapshot.record.actions,
-        "alpha0": snapshot.record.alpha0,
-        "observations": snapshot.observations,
-        "alpha": snapshot.alpha,
-    }
-    return json_response(body, ETag=tag)
+        body = await run_in_threadpool(_npz_snapshot, snapshot)
+        return Response(body, media_type=NPZ_MEDIA_TYPE, headers={"ETag": tag})
+    body = await run_in_threadpool(_json_snapshot, snapshot)
+    return Response(body, media_type="application/json", headers={"ETag": tag})
