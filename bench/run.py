@@ -16,8 +16,10 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import figures
+import heavy
 import load
 
+FIGURES = {**figures.FIGURES, **heavy.FIGURES}
 QUICK = figures.Config(repeats=1, seconds=2.0, rows=200_000, learner_episodes=60, quick=True)
 FULL = figures.Config(repeats=3, seconds=5.0, rows=1_000_000, learner_episodes=300, quick=False)
 
@@ -37,17 +39,17 @@ def table(rows: list[figures.Row]) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one repeat, 200k-row ingests, short loads")
-    parser.add_argument("--only", choices=sorted(figures.FIGURES), help="run one figure")
+    parser.add_argument("--only", choices=sorted(FIGURES), help="run one figure")
     args = parser.parse_args()
     config = QUICK if args.quick else FULL
     if not load.have_wrk():
         print("wrk is not installed (apt-get install wrk): using the asyncio load generator", file=sys.stderr)
-    names = [args.only] if args.only else list(figures.FIGURES)
+    names = [args.only] if args.only else list(FIGURES)
     rows: list[figures.Row] = []
     started = time.perf_counter()
     for name in names:
         print(f"measuring {name} ...", file=sys.stderr, flush=True)
-        rows.extend(figures.FIGURES[name](config))
+        rows.extend(FIGURES[name](config))
     print(table(rows))
     print(
         f"\n{'quick' if config.quick else 'full'} run, {config.repeats} repeat(s), {os.cpu_count()} cores, "

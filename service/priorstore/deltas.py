@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import npz_fast
+
 TIE_POLICIES = ("split", "all", "first")
 TRAJECTORY_MODES = ("presence", "visits")
 TIE_RELATIVE_TOLERANCE = 1e-9
@@ -51,8 +53,8 @@ class Delta:
 
     @classmethod
     def from_bytes(cls, blob: bytes) -> "Delta":
-        with np.load(io.BytesIO(blob), allow_pickle=False) as data:
-            return cls(data["keys"], data["key_index"], data["action"], data["count"])
+        data = npz_fast.load_1d(blob)
+        return cls(data["keys"], data["key_index"], data["action"], data["count"])
 
 
 def _aggregate(

@@ -131,11 +131,14 @@ def _check_delta(delta: Delta, item: ExportedContribution, n_actions: int, max_k
 
 @dataclass(frozen=True)
 class _Checked:
-    """A contribution that passed: its delta's bytes as sent, and its cell count."""
+    """A contribution that passed, with its cell count (its delta is decoded again to be
+    stored: 7 us of base64, where keeping every decoded delta cost the size of the export)."""
 
     item: ExportedContribution
-    blob: bytes
     n_cells: int
+
+    def blob(self) -> bytes:
+        return base64.b64decode(self.item.delta)
 
 
 @dataclass(frozen=True)
@@ -167,7 +170,7 @@ def _checked_batches(document: ExportDocument, max_key_length: int) -> list[_Bat
                     f"contribution {index} ({item.uid}) has an invalid {refused.field}",
                     details={"contribution": index, "uid": item.uid, "field": refused.field},
                 ) from None
-            checked.append(_Checked(item, blob, delta.n_cells))
+            checked.append(_Checked(item, delta.n_cells))
             if item.retracted_at is None:
                 live.append(delta)
         batches.append(_Batch(checked, sum_deltas(live, n_actions)))
@@ -201,7 +204,7 @@ def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch) -> tuple[int,
     live = batch.live
     if present:  # a part of this export is here already: sum only the rest
         live = sum_deltas(
-            [Delta.from_bytes(c.blob) for c in new if c.item.retracted_at is None], record.n_actions
+            [Delta.from_bytes(c.blob()) for c in new if c.item.retracted_at is None], record.n_actions
         )
     if live.n_cells:
         counts_sql.add_delta(conn, record.id, live)
@@ -222,7 +225,7 @@ def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch) -> tuple[int,
                 "n_cells": checked.n_cells,
                 "idempotency_key": None,
                 "request_digest": ledger.IMPORTED_DIGEST,
-                "delta": checked.blob,
+                "delta": checked.blob(),
                 "version": version,
                 "created_at": item.created_at,
                 "retracted_at": item.retracted_at,
