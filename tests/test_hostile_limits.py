@@ -48,6 +48,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Server, s
     key = created.stdout.strip()
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("BODY_READ_TIMEOUT_SECONDS", "1")
+        patch.setenv("HEADER_READ_TIMEOUT_SECONDS", "1")
         running = Server(url, folder / "server.log")
     try:
         with httpx.Client(base_url=running.base_url, headers={"Authorization": f"Bearer {key}"}) as http:
@@ -217,3 +218,34 @@ def test_the_domain_list_comes_in_pages_and_the_sdk_walks_them(tmp_path: Path) -
         assert http.get("/v1/domains", params={"limit": 1001}).status_code == 422
         with PriorClient(base_url="http://testserver", http_client=http) as store:
             assert [d.name for d in store.list_domains(page_size=7)] == names
+
+
+def test_a_request_head_that_does_not_arrive_in_time_gets_408(server: tuple[Server, str]) -> None:
+    running, _ = server
+    sock = socket.create_connection(("127.0.0.1", running.port), timeout=10)
+    sock.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ")  # and then nothing
+    started = time.perf_counter()
+    answer = b""
+    while chunk := sock.recv(65536):
+        answer += chunk
+    sock.close()
+    status, error = _status_and_error(answer)
+    assert (status, error["type"]) == (408, "request_timeout")
+    assert time.perf_counter() - started < 5
+
+
+def test_a_head_without_end_is_cut_off_with_431(server: tuple[Server, str]) -> None:
+    running, _ = server
+    sock = socket.create_connection(("127.0.0.1", running.port), timeout=10)
+    sock.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Endless: ")
+    answer = b""
+    try:
+        for _ in range(64):
+            sock.sendall(b"x" * 4096)
+    except OSError:
+        pass  # closed by the server once the head passed its cap
+    while chunk := sock.recv(65536):
+        answer += chunk
+    sock.close()
+    status, error = _status_and_error(answer)
+    assert (status, error["type"]) == (431, "headers_too_large")

@@ -15,6 +15,7 @@ from .db import make_engine
 from .errors import PriorStoreError
 from .migrate import upgrade_to_head
 from .settings import Settings
+from .slow_clients import BoundedHttpToolsProtocol
 from .verify import check_all
 
 app = typer.Typer(help="The action-prior store.", no_args_is_help=True, add_completion=False)
@@ -87,6 +88,7 @@ def serve(
         log_level="info",
         access_log=False,
         proxy_headers=False,
+        http=BoundedHttpToolsProtocol,  # bounds the request head: its pace and size
     )
 
 
