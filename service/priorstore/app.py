@@ -19,7 +19,7 @@ from .keys import KeyCache
 from .limits_asgi import RequestLimits
 from .migrate import head_revision, upgrade_to_head
 from .observe import RequestObserver, configure_access_log
-from .schemas import QFunctionIn, TrajectoriesIn
+from .schemas import PriorQueryIn, QFunctionIn, TrajectoriesIn
 from .settings import Settings
 from .transfer import ExportDocument
 
@@ -78,7 +78,7 @@ def _openapi_with_raw_bodies(app: FastAPI) -> dict[str, Any]:
     if app.openapi_schema is None:
         schema = get_openapi(title=app.title, version=app.version, routes=app.routes)
         components = schema.setdefault("components", {}).setdefault("schemas", {})
-        for model in (QFunctionIn, TrajectoriesIn, ExportDocument):
+        for model in (QFunctionIn, TrajectoriesIn, PriorQueryIn, ExportDocument):
             model_schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
             components.update(model_schema.pop("$defs", {}))
             components[model.__name__] = model_schema

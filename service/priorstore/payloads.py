@@ -3,13 +3,15 @@
 import io
 import zipfile
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from .errors import InvalidInput, UnsupportedMediaType
 from .schemas import QFunctionIn, TrajectoriesIn
 
+Model = TypeVar("Model", bound=BaseModel)
 NPZ_MEDIA_TYPE = "application/x-npz"
 JSON_MEDIA_TYPE = "application/json"
 NPZ_EXPANSION_LIMIT = 16  # an npz may unpack to at most this many times the body limit
@@ -47,7 +49,7 @@ def media_type(content_type: str | None) -> str:
     return (content_type or JSON_MEDIA_TYPE).split(";", 1)[0].strip().lower()
 
 
-def parse_json(model: type[QFunctionIn] | type[TrajectoriesIn], body: bytes):
+def parse_json(model: type[Model], body: bytes) -> Model:
     """Validate a JSON body against its strict model; every failure is a 422 with the details."""
     try:
         return model.model_validate_json(body)

@@ -13,16 +13,17 @@ from starlette.concurrency import run_in_threadpool
 from .. import priors
 from ..db import is_sqlite
 from ..errors import InvalidInput
-from ..payloads import NPZ_MEDIA_TYPE, reject_unstorable
+from ..payloads import JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE, parse_json, reject_unstorable, require_media_type
 from ..schemas import DomainName, PriorMode, PriorQueryIn, PriorsOut, SnapshotOut
 from .auth import ReaderDep
-from .deps import EngineDep, SettingsDep
+from .deps import BodyDep, EngineDep, SettingsDep
 from .responses import errors, json_response
 
 router = APIRouter(prefix="/v1/domains/{name}", tags=["priors"], responses=errors(401, 403))
 
 T = TypeVar("T")
 INLINE_KEYS = 64  # SQLite look-ups of at most this many keys run on the event loop
+INLINE_BODY_BYTES = 64 * 1024  # query bodies up to this size are parsed on the event loop
 
 
 async def _small_read(engine: Engine, n_keys: int, read: Callable[..., T], *args: Any) -> T:
@@ -73,11 +74,22 @@ async def get_priors(
 @router.post(
     "/priors/query",
     response_model=PriorsOut,
-    responses=errors(400, 404, 413, 422),
+    responses=errors(400, 404, 413, 415, 422),
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {JSON_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/PriorQueryIn"}}},
+        }
+    },
 )
 async def query_priors(
-    name: DomainName, body: PriorQueryIn, engine: EngineDep, settings: SettingsDep, _: ReaderDep
+    name: DomainName, request: Request, raw: BodyDep, engine: EngineDep, settings: SettingsDep, _: ReaderDep
 ) -> Response:
+    require_media_type(request.headers.get("content-type"), (JSON_MEDIA_TYPE,))
+    if len(raw) <= INLINE_BODY_BYTES:
+        body = parse_json(PriorQueryIn, raw)
+    else:  # a big body is parsed in the pool: on the event loop it stalls every other request
+        body = await run_in_threadpool(parse_json, PriorQueryIn, raw)
     _check_keys(body.observations, settings.max_query_keys, settings.max_key_length)
     result = await _small_read(
         engine, len(body.observations), priors.query, name, body.observations, body.mode, body.seed
