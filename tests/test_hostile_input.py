@@ -15,7 +15,7 @@ from fastapi.testclient import TestClient
 
 from priorstore.verify import check_all
 
-from .procs import Server
+from .procs import Server, rss_kib
 
 Q = "/v1/domains/maze/q-functions"
 NPZ = {"Content-Type": "application/x-npz"}
@@ -154,13 +154,6 @@ def _bomb(rows: int, columns: int = 4) -> bytes:
     return buffer.getvalue()
 
 
-def _rss_kib(pid: int) -> int:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    raise AssertionError("no VmRSS")
-
-
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[Server]:
     running = Server(f"sqlite:///{tmp_path / 'store.sqlite'}", tmp_path / "server.log")
@@ -177,9 +170,9 @@ def test_an_npz_bomb_is_refused_before_it_is_unpacked(server: Server) -> None:
     with httpx.Client(base_url=server.base_url, timeout=60) as http:
         assert http.post("/v1/domains", json={"name": "maze", "actions": list("NSEW")}).status_code == 201
         http.post(Q, json={"observations": ["warm"], "q": [[1, 0, 0, 0]]})
-        before = _rss_kib(server.process.pid)
+        before = rss_kib(server.process.pid)
         response = http.post(Q, content=bomb, headers=NPZ)
-        grown = _rss_kib(server.process.pid) - before
+        grown = rss_kib(server.process.pid) - before
         assert response.status_code == 422 and response.json()["error"]["type"] == "invalid_input"
         assert grown < 16 * 1024, f"the server grew by {grown} KiB"
         assert http.get("/v1/domains/maze").json()["version"] == 1

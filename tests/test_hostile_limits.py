@@ -20,7 +20,7 @@ from actionpriors import PriorClient
 from priorstore.app import create_app
 from priorstore.settings import Settings
 
-from .procs import Server
+from .procs import Server, rss_kib
 from .servers import PRIORSTORE
 
 BIG = 128 * 1024 * 1024
@@ -116,18 +116,11 @@ def test_a_body_declared_past_the_limit_is_413_before_it_is_sent(
     assert error["details"] == {"max_body_bytes": 64 * 1024 * 1024}
 
 
-def _rss_kib(pid: int) -> int:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    raise AssertionError("no VmRSS")
-
-
 def test_healthz_answers_within_100_ms_while_a_128_mib_body_without_a_key_is_sent(
     server: tuple[Server, str],
 ) -> None:
     running, _ = server
-    rss_before = _rss_kib(running.process.pid)
+    rss_before = rss_kib(running.process.pid)
     sock = socket.create_connection(("127.0.0.1", running.port), timeout=30)
     sock.sendall(_head("/v1/domains", f"Content-Length: {BIG}").encode())
 
@@ -153,13 +146,13 @@ def test_healthz_answers_within_100_ms_while_a_128_mib_body_without_a_key_is_sen
     sender.join(timeout=30)
     assert status == 401
     assert slowest < 0.1
-    assert _rss_kib(running.process.pid) - rss_before < 32 * 1024
+    assert rss_kib(running.process.pid) - rss_before < 32 * 1024
 
 
 def test_a_streamed_body_past_the_limit_is_cut_off_without_being_kept(server: tuple[Server, str]) -> None:
     """No Content-Length: the layer counts the chunks and stops at the limit."""
     running, key = server
-    rss_before = _rss_kib(running.process.pid)
+    rss_before = rss_kib(running.process.pid)
     chunk = b"x" * (1 << 20)
 
     def body() -> Iterator[bytes]:
@@ -175,7 +168,7 @@ def test_a_streamed_body_past_the_limit_is_cut_off_without_being_kept(server: tu
         except httpx.WriteError:
             pass  # the server may close before the client has finished writing
         assert http.get("/v1/domains/maze").status_code == 200
-    assert _rss_kib(running.process.pid) - rss_before < 160 * 1024
+    assert rss_kib(running.process.pid) - rss_before < 160 * 1024
 
 
 def test_an_over_long_url_is_414_in_the_error_shape(server: tuple[Server, str]) -> None:
