@@ -12,12 +12,14 @@ import asyncio
 from typing import Any
 
 import orjson
+from sqlalchemy.exc import InterfaceError, OperationalError
 from starlette.exceptions import HTTPException
 from starlette.requests import Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from . import metrics
 from .api.auth import authenticate
-from .errors import PayloadTooLarge, PriorStoreError
+from .errors import PayloadTooLarge, PriorStoreError, ServiceUnavailable
 from .settings import Settings
 
 PROTECTED_PREFIX = "/v1/"  # health, metrics and the API docs answer without a key
@@ -46,6 +48,8 @@ async def _send_error(send: Send, error: PriorStoreError) -> None:
     headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
     if error.status_code in (401, 413, 414, 431):
         headers.append((b"connection", b"close"))  # the unread body must not be taken as a request
+    if error.status_code == 503:
+        headers.append((b"retry-after", b"1"))
     await send({"type": "http.response.start", "status": error.status_code, "headers": headers})
     await send({"type": "http.response.body", "body": body})
 
@@ -80,6 +84,9 @@ class RequestLimits:
                 scope.setdefault("state", {})["api_key"] = authenticate(Request(scope))
             except PriorStoreError as exc:
                 return exc
+            except (OperationalError, InterfaceError):  # the key look-up could not reach the database
+                metrics.DATABASE_ERRORS.inc()
+                return ServiceUnavailable("the database is unavailable; retry later")
         for name, value in headers:
             if name == b"content-length" and value.isdigit() and int(value) > settings.max_body_bytes:
                 return self._too_large()
