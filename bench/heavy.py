@@ -6,6 +6,8 @@
   above its idle RSS (the kernel's high-water mark, reset before the request).
 - import: `priorstore import FILE` of a generated export; the floor is the same process
   reading and parsing the file and decoding every delta (the checks need no less).
+- trajectory stall: the slowest small look-up while a 1,000,000-step trajectory is submitted
+  to the same one-worker server, against the slowest one while it is idle.
 """
 
 from __future__ import annotations
@@ -16,8 +18,10 @@ import resource
 import sqlite3
 import subprocess
 import tempfile
+import threading
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 import httpx
@@ -182,4 +186,62 @@ def big_import(config: Config) -> list[Row]:
     ]
 
 
-FIGURES = {"snapshot-npz": snapshot, "import-200k": big_import}
+def _worst_read(url: str, seconds: float | None, during: Callable[[], object] | None = None) -> float:
+    """The slowest small look-up, reading every 10 ms for `seconds` or while `during` runs."""
+    worst, done = 0.0, threading.Event()
+
+    def reads() -> None:
+        nonlocal worst
+        with httpx.Client(base_url=url, timeout=300) as http:
+            while not done.is_set():
+                started = time.perf_counter()
+                http.get("/v1/domains/t/priors", params={"obs": "k1"})
+                worst = max(worst, time.perf_counter() - started)
+                time.sleep(0.01)
+
+    reader = threading.Thread(target=reads)
+    reader.start()
+    if during is None:
+        time.sleep(seconds or 0)
+    else:
+        time.sleep(0.3)
+        during()
+        time.sleep(0.3)
+    done.set()
+    reader.join()
+    return worst
+
+
+def trajectory_stall(config: Config) -> list[Row]:
+    """The slowest small read while one 1,000,000-step trajectory is submitted, 1 worker."""
+    steps = config.rows
+    trajectory = [{"obs": f"k{i % 5000}", "action": i % 4} for i in range(steps)]
+    body = json.dumps({"trajectories": [trajectory]}).encode()
+    with (
+        harness.sqlite_store() as db,
+        harness.priorstore(db, ACCESS_LOG="false") as (url, _),
+        httpx.Client(base_url=url, timeout=600) as http,
+    ):
+        http.post("/v1/domains", json={"name": "t", "actions": ACTIONS})
+
+        def submit() -> None:
+            answer = http.post(
+                "/v1/domains/t/trajectories", content=body, headers={"Content-Type": "application/json"}
+            )
+            assert answer.status_code == 201
+
+        idle = repeat(config, lambda r: _worst_read(url, 3.0))
+        busy = repeat(config, lambda r: _worst_read(url, None, submit))
+    return [
+        Row(
+            f"slowest small read during a {steps:,}-step trajectory, 1 worker",
+            "informational",
+            f"{busy * 1000:.0f} ms",
+            f"idle {idle * 1000:.0f} ms",
+            f"{busy / idle:.0f}x idle",
+            None,
+        )
+    ]
+
+
+FIGURES = {"snapshot-npz": snapshot, "import-200k": big_import, "trajectory-stall": trajectory_stall}

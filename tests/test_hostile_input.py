@@ -176,3 +176,32 @@ def test_an_npz_bomb_is_refused_before_it_is_unpacked(server: Server) -> None:
         assert response.status_code == 422 and response.json()["error"]["type"] == "invalid_input"
         assert grown < 16 * 1024, f"the server grew by {grown} KiB"
         assert http.get("/v1/domains/maze").json()["version"] == 1
+
+
+def _big_trajectory_body(steps: int, bad_step: dict[str, Any] | None = None) -> bytes:
+    trajectory = [{"obs": f"k{i % 48}", "action": i % 4} for i in range(steps)]
+    if bad_step is not None:
+        trajectory[steps - 3] = bad_step
+    return json.dumps({"trajectories": [[{"obs": "a", "action": 0}], trajectory], "mode": "visits"}).encode()
+
+
+def test_a_big_trajectory_body_is_validated_by_the_same_rules(http: TestClient) -> None:
+    """Past 1 MiB the steps are validated a slice at a time; the rules and counts are the same."""
+    steps = 60_000
+    accepted = http.post("/v1/domains/maze/trajectories", content=_big_trajectory_body(steps), headers=JSON)
+    assert accepted.status_code == 201 and accepted.json()["n_rows"] == steps + 1
+    alpha = http.get("/v1/domains/maze/priors", params={"obs": "k0", "mode": "alpha"}).json()["priors"][0]
+    assert alpha == [1 + steps / 48, 1.0, 1.0, 1.0]  # k0 only ever takes action 0
+    for bad in (
+        {"obs": "k", "action": True},
+        {"obs": "k", "action": 1, "reward": 1},
+        {"obs": 3, "action": 1},
+    ):
+        error = _refused(
+            http,
+            "POST",
+            "/v1/domains/maze/trajectories",
+            content=_big_trajectory_body(steps, bad),
+            headers=JSON,
+        )
+        assert error["details"][0]["loc"][:3] == ["trajectories", 1, steps - 3]

@@ -2,16 +2,19 @@
 
 import io
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
-from pydantic import BaseModel, ValidationError
+import orjson
+from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from .errors import InvalidInput, UnsupportedMediaType
-from .schemas import QFunctionIn, TrajectoriesIn
+from .schemas import QFunctionIn, Step, TrajectoriesIn
 
 Model = TypeVar("Model", bound=BaseModel)
+Parsed = TypeVar("Parsed")
 NPZ_MEDIA_TYPE = "application/x-npz"
 JSON_MEDIA_TYPE = "application/json"
 NPZ_EXPANSION_LIMIT = 16  # an npz may unpack to at most this many times the body limit
@@ -316,8 +319,58 @@ def _action_index(action: int | str | None, actions: dict[str, int], where: dict
     return action
 
 
+SLICED_PARSE_BYTES = 1 << 20  # trajectory bodies past this are validated a slice at a time
+STEPS_PER_SLICE = 20_000
+_STEPS = TypeAdapter(list[Step])
+
+
+def _validated(validate: Callable[[Any], Parsed], value: Any, loc: tuple[Any, ...]) -> Parsed:
+    try:
+        return validate(value)
+    except ValidationError as exc:
+        details = exc.errors(include_url=False, include_context=False, include_input=False)
+        for error in details:  # a slice's positions, put back in the whole body
+            where = list(error["loc"])
+            if where and isinstance(where[0], int) and len(loc) == 3:
+                where[0] += loc[2]
+                error["loc"] = (*loc[:2], *where)
+            else:
+                error["loc"] = (*loc, *where)
+        raise InvalidInput("the request body does not match the schema", details=details) from None
+
+
+def _parse_trajectories(body: bytes) -> TrajectoriesIn:
+    """pydantic validates a whole JSON body in one call that holds the GIL: for a million
+    steps, seconds in which the event loop (in another thread) answers nothing. A big body is
+    parsed by orjson instead and its steps validated a slice at a time, same rules, so the
+    loop gets its turns between slices."""
+    if len(body) <= SLICED_PARSE_BYTES:
+        return parse_json(TrajectoriesIn, body)
+    try:
+        raw = orjson.loads(body)
+    except orjson.JSONDecodeError as exc:
+        raise InvalidInput("the request body is not valid JSON", details=str(exc)) from None
+    trajectories = raw.get("trajectories") if isinstance(raw, dict) else None
+    if not isinstance(trajectories, list) or not all(isinstance(t, list) for t in trajectories):
+        return parse_json(TrajectoriesIn, body)  # the one-call path says exactly what is wrong
+    header = _validated(TrajectoriesIn.model_validate, {**raw, "trajectories": []}, ())
+    steps = [
+        [
+            step
+            for start in range(0, len(trajectory), STEPS_PER_SLICE)
+            for step in _validated(
+                _STEPS.validate_python,
+                trajectory[start : start + STEPS_PER_SLICE],
+                ("trajectories", t, start),
+            )
+        ]
+        for t, trajectory in enumerate(trajectories)
+    ]
+    return header.model_copy(update={"trajectories": steps})
+
+
 def trajectories_from_json(body: bytes, action_names: list[str], limits: Limits) -> TrajectorySteps:
-    payload = parse_json(TrajectoriesIn, body)
+    payload = _parse_trajectories(body)
     if not payload.trajectories or any(not t for t in payload.trajectories):
         raise InvalidInput("submit at least one trajectory, each with at least one step")
     n_steps = sum(len(t) for t in payload.trajectories)
