@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 from sqlalchemy import create_engine, text
 
-from priorstore import keys
+from priorstore import cli_errors, keys
+from priorstore.cli import EXIT_USAGE
 from priorstore.db import make_engine
 
 from .conftest import new_postgres_database
@@ -29,8 +30,8 @@ def priorstore(*args: str, cwd: Path, env: dict[str, str] | None = None) -> subp
     )
 
 
-def assert_one_line_refusal(result: subprocess.CompletedProcess[str], *needles: str) -> None:
-    assert result.returncode == 1, result
+def assert_one_line_refusal(result: subprocess.CompletedProcess[str], code: int, *needles: str) -> None:
+    assert result.returncode == code, result
     assert "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     for needle in needles:
@@ -42,7 +43,9 @@ def test_a_read_only_command_elsewhere_creates_nothing_and_names_the_path(
     tmp_path: Path, command: list[str]
 ) -> None:
     result = priorstore(*command, cwd=tmp_path)
-    assert_one_line_refusal(result, f"no store at {tmp_path / 'data' / 'priorstore.sqlite'}")
+    assert_one_line_refusal(
+        result, cli_errors.EXIT_NO_SUCH_FILE, f"no store at {tmp_path / 'data' / 'priorstore.sqlite'}"
+    )
     assert list(tmp_path.iterdir()) == []
 
 
@@ -51,7 +54,11 @@ def test_priorstore_home_is_one_store_wherever_the_command_runs(tmp_path: Path, 
     home, elsewhere = tmp_path / "home", tmp_path / "elsewhere"
     elsewhere.mkdir()
     env = {"PRIORSTORE_HOME": str(home)}
-    assert_one_line_refusal(priorstore(*command, cwd=elsewhere, env=env), str(home / "priorstore.sqlite"))
+    assert_one_line_refusal(
+        priorstore(*command, cwd=elsewhere, env=env),
+        cli_errors.EXIT_NO_SUCH_FILE,
+        str(home / "priorstore.sqlite"),
+    )
     assert not home.exists()
 
     assert priorstore("migrate", cwd=tmp_path, env=env).returncode == 0
@@ -66,7 +73,9 @@ def test_priorstore_home_is_one_store_wherever_the_command_runs(tmp_path: Path, 
 def test_a_postgresql_database_without_the_schema_is_refused_untouched(tmp_path: Path) -> None:
     with new_postgres_database(migrated=False) as url:
         result = priorstore("verify", "--database-url", url, cwd=tmp_path)
-        assert_one_line_refusal(result, "no priorstore schema", url.rsplit("/", 1)[1])
+        assert_one_line_refusal(
+            result, cli_errors.EXIT_NOT_MIGRATED, "no priorstore schema", url.rsplit("/", 1)[1]
+        )
         engine = create_engine(url)
         with engine.connect() as conn:
             tables = conn.execute(text("SELECT count(*) FROM pg_tables WHERE schemaname = 'public'")).scalar()
@@ -76,20 +85,26 @@ def test_a_postgresql_database_without_the_schema_is_refused_untouched(tmp_path:
 
 def test_an_unreachable_postgresql_is_one_line(tmp_path: Path) -> None:
     url = f"postgresql+psycopg://postgres@127.0.0.1:{free_port()}/nowhere"
-    assert_one_line_refusal(priorstore("keys", "list", "--database-url", url, cwd=tmp_path), "cannot open")
+    assert_one_line_refusal(
+        priorstore("keys", "list", "--database-url", url, cwd=tmp_path),
+        cli_errors.EXIT_DATABASE_UNAVAILABLE,
+        "cannot open",
+    )
 
 
 def test_the_first_key_must_be_an_admin_unless_forced(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'store.sqlite'}"
     for role, domain in [("reader", []), ("writer", []), ("admin", ["--domain", "maze"])]:
         refused = priorstore("keys", "create", "--role", role, *domain, "--database-url", url, cwd=tmp_path)
-        assert_one_line_refusal(refused, "no admin key", "priorstore keys create --role admin", "--force")
+        assert_one_line_refusal(
+            refused, EXIT_USAGE, "no admin key", "priorstore keys create --role admin", "--force"
+        )
         assert refused.stdout == ""
     assert list(tmp_path.iterdir()) == []  # refused: not even an empty store was created
 
     priorstore("migrate", "--database-url", url, cwd=tmp_path)
     refused = priorstore("keys", "create", "--role", "reader", "--database-url", url, cwd=tmp_path)
-    assert_one_line_refusal(refused, "no admin key")
+    assert_one_line_refusal(refused, EXIT_USAGE, "no admin key")
     engine = make_engine(url)
     assert keys.list_all(engine) == []  # refused on an existing store too: auth still off
 
@@ -116,5 +131,7 @@ def test_a_file_that_is_not_a_store_is_one_line_and_left_as_it_was(tmp_path: Pat
     junk = tmp_path / "junk.sqlite"
     junk.write_bytes(b"not a database at all" * 100)
     result = priorstore("verify", "--database-url", f"sqlite:///{junk}", cwd=tmp_path)
-    assert_one_line_refusal(result, f"cannot open the store at {junk}", "not a database")
+    assert_one_line_refusal(
+        result, cli_errors.EXIT_DATABASE_UNAVAILABLE, f"cannot open the store at {junk}", "not a database"
+    )
     assert junk.read_bytes() == b"not a database at all" * 100

@@ -4,6 +4,7 @@ checkpoints that keep replay short, checked against counts computed by hand."""
 import io
 import uuid
 from concurrent.futures import ThreadPoolExecutor
+from urllib.parse import urlencode
 
 import numpy as np
 import pytest
@@ -185,12 +186,14 @@ def test_a_filtered_snapshot_has_its_own_tag(ledger):
 )
 def test_bad_history_requests_are_a_422(ledger, params):
     http, _ = ledger
-    for response in (
-        http.get(f"{BASE}/snapshot", params=params),
-        http.get(f"{BASE}/priors", params={"obs": "x", **params}),
-        http.post(f"{BASE}/priors/query", json={"observations": ["x"], **params}),
+    # A query string past the URL limit (1001 ids) is refused before it is parsed: a 414.
+    get_status = 414 if len(urlencode(params, doseq=True)) > Settings().max_url_bytes else 422
+    for response, status in (
+        (http.get(f"{BASE}/snapshot", params=params), get_status),
+        (http.get(f"{BASE}/priors", params={"obs": "x", **params}), get_status),
+        (http.post(f"{BASE}/priors/query", json={"observations": ["x"], **params}), 422),
     ):
-        assert response.status_code == 422, (params, response.text)
+        assert response.status_code == status, (params, response.text)
         assert set(response.json()["error"]) == {"type", "message", "details"}
 
 

@@ -27,6 +27,7 @@ from ._base import (
     Contribution,
     ContributionPage,
     Domain,
+    DomainPage,
     ImportResult,
     LedgerFilter,
     PriorMode,
@@ -46,6 +47,7 @@ __all__ = [
     "Contribution",
     "ContributionPage",
     "Domain",
+    "DomainPage",
     "ImportResult",
     "LedgerFilter",
     "PriorClient",
@@ -161,8 +163,18 @@ class PriorClient(BaseClient):
         except ConflictError:
             return check_same_actions(self.get_domain(name), actions)
 
-    def list_domains(self) -> list[Domain]:
-        return self._send(self._list_domains())
+    def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
+        """Every domain by name, fetched a page at a time."""
+        return list(self.iter_domains(page_size=page_size))
+
+    def iter_domains(self, *, page_size: int = 1000) -> Iterator[Domain]:
+        after = None
+        while True:
+            page = self._send(self._list_domains(after, page_size))
+            yield from page.domains
+            if page.next_after is None:
+                return
+            after = page.next_after
 
     def get_domain(self, name: str) -> Domain:
         return self._send(self._get_domain(name))
@@ -380,8 +392,18 @@ class AsyncPriorClient(BaseClient):
         except ConflictError:
             return check_same_actions(await self.get_domain(name), actions)
 
-    async def list_domains(self) -> list[Domain]:
-        return await self._send(self._list_domains())
+    async def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
+        return [domain async for domain in self.iter_domains(page_size=page_size)]
+
+    async def iter_domains(self, *, page_size: int = 1000) -> AsyncIterator[Domain]:
+        after = None
+        while True:
+            page = await self._send(self._list_domains(after, page_size))
+            for domain in page.domains:
+                yield domain
+            if page.next_after is None:
+                return
+            after = page.next_after
 
     async def get_domain(self, name: str) -> Domain:
         return await self._send(self._get_domain(name))

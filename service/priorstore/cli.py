@@ -11,11 +11,13 @@ import uvicorn
 from sqlalchemy import Engine
 from sqlalchemy.exc import DBAPIError
 
-from . import about, keys, transfer
+from . import about, cli_errors, keys, store_files, transfer
+from .cli_errors import one_line_errors
 from .db import make_engine
 from .errors import PriorStoreError
 from .migrate import current_revision, head_revision, upgrade_to_head
 from .settings import Settings
+from .slow_clients import BoundedHttpToolsProtocol
 from .verify import check_all
 
 app = typer.Typer(help="The action-prior store.", no_args_is_help=True, add_completion=False)
@@ -52,17 +54,24 @@ def _existing_store(database_url: str) -> Engine:
     if _no_sqlite_file(database_url):
         _fail(
             f"no store at {where} (nothing was created): pass --database-url, set PRIORSTORE_HOME, "
-            "or run where `priorstore serve` ran"
+            "or run where `priorstore serve` ran",
+            cli_errors.EXIT_NO_SUCH_FILE,
         )
     engine = make_engine(database_url)
     try:
         revision = current_revision(engine)
     except DBAPIError as exc:  # unreachable, refused, or not a database at all
         engine.dispose()
-        _fail(f"cannot open the store at {where}: {str(exc.orig).strip().splitlines()[0]}")
+        _fail(
+            f"cannot open the store at {where}: {str(exc.orig).strip().splitlines()[0]}",
+            cli_errors.EXIT_DATABASE_UNAVAILABLE,
+        )
     if revision is None:
         engine.dispose()
-        _fail(f"no store at {where}: the database has no priorstore schema (run `priorstore migrate`)")
+        _fail(
+            f"no store at {where}: the database has no priorstore schema (run `priorstore migrate`)",
+            cli_errors.EXIT_NOT_MIGRATED,
+        )
     return engine
 
 
@@ -77,9 +86,12 @@ def _admin_exists(database_url: str) -> bool:
         engine.dispose()
 
 
-def _fail(message: str) -> NoReturn:
-    typer.echo(message, err=True)
-    raise typer.Exit(1)
+EXIT_USAGE = 2  # as Click exits on a usage error
+
+
+def _fail(message: str, code: int) -> NoReturn:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
 
 
 def _is_loopback(host: str) -> bool:
@@ -138,6 +150,7 @@ def serve(
         log_level="info",
         access_log=False,
         proxy_headers=False,
+        http=BoundedHttpToolsProtocol,  # bounds the request head: its pace and size
     )
 
 
@@ -167,13 +180,18 @@ def verify(database_url: DatabaseUrl = None) -> None:
 def export_command(
     domain: str,
     path: Annotated[Path, typer.Argument(help="The JSON file to write.")],
+    force: Annotated[bool, typer.Option("--force", help="Replace PATH if it exists.")] = False,
     database_url: DatabaseUrl = None,
 ) -> None:
     """Write a domain's ledger (every contribution with its exact delta) to a file."""
-    engine = _existing_store(_settings(database_url).database_url)
-    document = transfer.export_domain(engine, domain)
-    engine.dispose()
-    path.write_text(document.model_dump_json())
+    settings = _settings(database_url)
+    store_files.check_target(path, settings.database_url, force=force)
+    engine = _existing_store(settings.database_url)
+    try:
+        document = transfer.export_domain(engine, domain)
+    finally:
+        engine.dispose()
+    store_files.write_atomically(path, document.model_dump_json().encode())
     typer.echo(f"exported {len(document.contributions)} contributions of {domain} to {path}")
 
 
@@ -220,7 +238,8 @@ def keys_create(
     if not (force or (role == "admin" and domain is None) or _admin_exists(settings.database_url)):
         _fail(
             f"refusing to create a {role} key on a store with no admin key: nobody could manage keys "
-            "over HTTP. Create one first with `priorstore keys create --role admin`, or pass --force"
+            "over HTTP. Create one first with `priorstore keys create --role admin`, or pass --force",
+            EXIT_USAGE,
         )
     upgrade_to_head(settings.database_url)
     engine = make_engine(settings.database_url)
@@ -301,3 +320,9 @@ def restore_command(
         f"{summary.api_keys} API keys into {summary.path}; verify: {verdict}"
     )
     raise typer.Exit(1 if failed else 0)
+
+
+for _typer in (app, keys_app):  # every command: one line and a distinct exit code on failure
+    for _command in _typer.registered_commands:
+        if _command.callback is not None:
+            _command.callback = one_line_errors(_command.callback)

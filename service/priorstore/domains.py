@@ -13,7 +13,7 @@ from .db import read_transaction, write_transaction
 from .digest import request_digest
 from .errors import Conflict, IdempotencyKeyReused, InvalidInput, NotFound
 from .models import checkpoints, contributions, counts, domains
-from .schemas import DomainIn, DomainOut
+from .schemas import DomainIn, DomainList, DomainOut
 
 
 @dataclass(frozen=True)
@@ -126,6 +126,11 @@ def check_actions(spec: DomainIn, max_actions: int) -> None:
         raise InvalidInput("action names must be distinct")
 
 
+def set_version(conn: Connection, domain_id: int, version: int) -> None:
+    """Set the version after a batch of contributions numbered in Python (imports)."""
+    conn.execute(update(domains).where(domains.c.id == domain_id).values(version=version))
+
+
 def insert_new(
     conn: Connection, spec: DomainIn, idempotency_key: str | None = None, digest: str | None = None
 ) -> DomainRecord:
@@ -177,10 +182,17 @@ def _replay(conn: Connection, key: str, digest: str) -> DomainRecord | None:
     return _record(row)
 
 
-def list_all(engine: Engine) -> list[DomainOut]:
+def list_page(engine: Engine, after: str | None, limit: int, only: str | None = None) -> DomainList:
+    """Domains by name, a page at a time (`only`: the one domain a scoped key may see)."""
+    query = select(domains)
+    if after is not None:
+        query = query.where(domains.c.name > after)
+    if only is not None:
+        query = query.where(domains.c.name == only)
     with read_transaction(engine) as conn:
-        rows = conn.execute(select(domains).order_by(domains.c.name)).all()
-        return [describe(conn, _record(row)) for row in rows]
+        rows = conn.execute(query.order_by(domains.c.name).limit(limit + 1)).all()
+        page = [describe(conn, _record(row)) for row in rows[:limit]]
+    return DomainList(domains=page, next_after=page[-1].name if len(rows) > limit else None)
 
 
 def get(engine: Engine, name: str) -> DomainOut:

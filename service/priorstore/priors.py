@@ -43,7 +43,7 @@ class Priors:
 @dataclass(frozen=True)
 class Snapshot:
     record: domains.DomainRecord  # as of the read, version included
-    observations: list[str]
+    observations: np.ndarray  # str, sorted
     alpha: np.ndarray
     excluded: list[int] | None = None
 
@@ -120,7 +120,7 @@ def snapshot(engine: Engine, domain_name: str, cached_tags: list[str]) -> tuple[
         tag = etag(record, record.version)
         if tag in cached_tags:
             return tag, None
-        keys, counts = counts_sql.all_counts(conn, record.id, record.n_actions)
+        keys, counts = counts_sql.all_counts_arrays(conn, record.id, record.n_actions)
     return tag, Snapshot(record, keys, counts + record.alpha0)
 
 
@@ -166,4 +166,4 @@ def snapshot_past(
     past = history.read(engine, domain_name, flt, checkpoint_every)
     tag = etag(past.record, past.record.version, flt)  # the domain may have been re-created since
     alpha = past.table.counts + past.record.alpha0
-    return tag, Snapshot(past.record, past.table.keys.tolist(), alpha, past.excluded)
+    return tag, Snapshot(past.record, past.table.keys, alpha, past.excluded)

@@ -5,7 +5,8 @@ from collections.abc import Callable
 from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
-from fastapi import APIRouter, Depends, Header, Query, Request, Response
+import orjson
+from fastapi import APIRouter, Header, Query, Request, Response
 from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import QueryParams
@@ -13,12 +14,12 @@ from starlette.datastructures import QueryParams
 from .. import priors
 from ..db import is_sqlite
 from ..errors import InvalidInput
-from ..payloads import NPZ_MEDIA_TYPE, reject_nul
+from ..payloads import JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE, parse_json, reject_unstorable
 from ..schemas import MAX_FILTER_TERMS, MAX_ID, DomainName, PriorMode, PriorQueryIn, PriorsOut, SnapshotOut
 from ..settings import Settings
 from ..tags import LedgerFilter, ledger_filter
 from .auth import ReaderDep
-from .deps import EngineDep, SettingsDep, read_body
+from .deps import BodyDep, EngineDep, SettingsDep
 from .media import JSON_ONLY
 from .responses import errors, json_response
 
@@ -26,6 +27,8 @@ router = APIRouter(prefix="/v1/domains/{name}", tags=["priors"], responses=error
 
 T = TypeVar("T")
 INLINE_KEYS = 64  # SQLite look-ups of at most this many keys run on the event loop
+INLINE_BODY_BYTES = 64 * 1024  # query bodies up to this size are parsed on the event loop
+
 #: A prior as of a version never changes: caches may keep it as long as they like.
 IMMUTABLE = "max-age=31536000, immutable"
 
@@ -140,7 +143,7 @@ def _check_keys(observations: list[str], max_keys: int, max_length: int) -> None
         raise InvalidInput(f"at most {max_keys} observations per query", details={"got": len(observations)})
     if any(not 1 <= len(key) <= max_length for key in observations):
         raise InvalidInput(f"observation keys must be 1..{max_length} characters long")
-    reject_nul(observations)
+    reject_unstorable(observations)
 
 
 @router.get(
@@ -167,11 +170,21 @@ async def get_priors(
     "/priors/query",
     response_model=PriorsOut,
     responses=errors(400, 404, 413, 415, 422),
-    dependencies=[JSON_ONLY, Depends(read_body)],  # the body limit, as on every route that takes a body
+    dependencies=[JSON_ONLY],
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {JSON_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/PriorQueryIn"}}},
+        }
+    },
 )
 async def query_priors(
-    name: DomainName, body: PriorQueryIn, engine: EngineDep, settings: SettingsDep, _: ReaderDep
+    name: DomainName, raw: BodyDep, engine: EngineDep, settings: SettingsDep, _: ReaderDep
 ) -> Response:
+    if len(raw) <= INLINE_BODY_BYTES:
+        body = parse_json(PriorQueryIn, raw)
+    else:  # a big body is parsed in the pool: on the event loop it stalls every other request
+        body = await run_in_threadpool(parse_json, PriorQueryIn, raw)
     flt = ledger_filter(body.as_of, body.exclude, body.exclude_tag, body.only_tag)
     return await _query(engine, settings, name, body.observations, body.mode, body.seed, flt)
 
@@ -189,6 +202,21 @@ def _npz_snapshot(snapshot: priors.Snapshot) -> bytes:
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     return buffer.getvalue()
+
+
+def _json_snapshot(snapshot: priors.Snapshot) -> bytes:
+    return orjson.dumps(
+        {
+            "domain": snapshot.record.name,
+            "version": snapshot.record.version,
+            "actions": snapshot.record.actions,
+            "alpha0": snapshot.record.alpha0,
+            "observations": snapshot.observations.tolist(),
+            "alpha": snapshot.alpha,
+            **({} if snapshot.excluded is None else {"excluded": snapshot.excluded}),
+        },
+        option=orjson.OPT_SERIALIZE_NUMPY,
+    )
 
 
 @router.get(
@@ -226,16 +254,9 @@ async def get_snapshot(
     headers = _past_headers(flt, tag)
     if snapshot is None:
         return Response(status_code=304, headers=headers)
+    # Encoding a million observations takes a while: in the pool, so small reads go on.
     if format == "npz":
-        return Response(_npz_snapshot(snapshot), media_type=NPZ_MEDIA_TYPE, headers=headers)
-    body = {
-        "domain": snapshot.record.name,
-        "version": snapshot.record.version,
-        "actions": snapshot.record.actions,
-        "alpha0": snapshot.record.alpha0,
-        "observations": snapshot.observations,
-        "alpha": snapshot.alpha,
-    }
-    if snapshot.excluded is not None:
-        body["excluded"] = snapshot.excluded
-    return json_response(body, 200, **headers)
+        body = await run_in_threadpool(_npz_snapshot, snapshot)
+        return Response(body, media_type=NPZ_MEDIA_TYPE, headers=headers)
+    body = await run_in_threadpool(_json_snapshot, snapshot)
+    return Response(body, media_type="application/json", headers=headers)
