@@ -120,3 +120,35 @@ class TestIdempotentCreate:
         assert_error(
             client.post("/v1/domains", json=self.SPEC, headers={"Idempotency-Key": "k2"}), 409, "conflict"
         )
+
+
+class TestEncoderAndTotalPseudocount:
+    def test_the_domain_records_its_encoder_in_the_answer_the_snapshot_and_the_export(self, client):
+        spec = {"name": "lake", "actions": ACTIONS, "encoder": "lake4.v1"}
+        assert client.post("/v1/domains", json=spec).json()["encoder"] == "lake4.v1"
+        assert client.get("/v1/domains/lake").json()["encoder"] == "lake4.v1"
+        assert client.get("/v1/domains/lake/snapshot").json()["encoder"] == "lake4.v1"
+        assert client.get("/v1/domains/lake/export").json()["domain"]["encoder"] == "lake4.v1"
+
+    def test_a_domain_without_an_encoder_records_none(self, client):
+        client.post("/v1/domains", json={"name": "plain", "actions": ACTIONS})
+        assert client.get("/v1/domains/plain").json()["encoder"] is None
+
+    def test_a_bad_encoder_name_is_refused_and_creates_nothing(self, client):
+        for bad in ("", "a:b", "x" * 129, 7):
+            response = client.post("/v1/domains", json={"name": "d", "actions": ACTIONS, "encoder": bad})
+            assert_error(response, 422, "invalid_input")
+        assert names(client) == []
+
+    def test_a_total_pseudocount_is_spread_over_the_actions(self, client):
+        body = client.post(
+            "/v1/domains", json={"name": "t", "actions": ACTIONS, "pseudocount_total": 2.0}
+        ).json()
+        assert body["pseudocount"] == [0.5] * 4
+        alpha = client.get("/v1/domains/t/priors", params={"obs": "unseen", "mode": "alpha"}).json()
+        assert alpha["priors"] == [[0.5] * 4]
+
+    def test_pseudocount_and_its_total_together_are_refused(self, client):
+        spec = {"name": "t", "actions": ACTIONS, "pseudocount": 1.0, "pseudocount_total": 2.0}
+        assert_error(client.post("/v1/domains", json=spec), 422, "invalid_input")
+        assert names(client) == []

@@ -145,6 +145,7 @@ class TestSnapshot:
             "version": 1,
             "actions": ACTIONS,
             "alpha0": PSEUDOCOUNT,
+            "encoder": None,
             "observations": ["a", "b"],
             "alpha": [ALPHA["a"], ALPHA["b"]],
         }

@@ -56,3 +56,37 @@ def test_observation_rows_pair_each_submitted_cell_with_its_q_row() -> None:
     # Cells 1 and 2 of a corridor look alike: both rows are kept under one key.
     assert keys == ["occ8.v1:11011111", "occ8.v1:11011101", "occ8.v1:11011101"]
     assert np.array_equal(rows, q[:3])
+
+
+def test_function_encoder_prefixes_its_name_and_the_base_batches_any_sequence() -> None:
+    from actionpriors.encoders import FunctionEncoder
+
+    parity = FunctionEncoder("parity.v1", lambda obs: int(obs) % 2)
+    assert parity.key(7) == "parity.v1:1"
+    assert parity.keys(range(4)) == ["parity.v1:0", "parity.v1:1", "parity.v1:0", "parity.v1:1"]
+    # A Dict batch of stacked arrays goes row by row to key().
+    summed = FunctionEncoder("sum.v1", lambda obs: int(obs["a"] + obs["b"]))
+    assert summed.keys({"a": np.array([1, 2]), "b": np.array([10, 20])}) == ["sum.v1:11", "sum.v1:22"]
+
+
+def test_encoder_names_must_be_usable_as_key_prefixes() -> None:
+    import pytest
+
+    from actionpriors.encoders import FunctionEncoder
+
+    for bad in ("", "a:b", "x" * 129):
+        with pytest.raises(ValueError):
+            FunctionEncoder(bad, str)
+
+
+def test_the_registry_knows_the_builtin_encoders_and_refuses_a_second_registration() -> None:
+    import pytest
+
+    from actionpriors.encoders import get_encoder, register_encoder, registered_encoders
+
+    assert {"state.v1", "occ8.v1"} <= set(registered_encoders())
+    assert isinstance(get_encoder("occ8.v1"), Occupancy8Encoder)
+    with pytest.raises(ValueError):
+        register_encoder("occ8.v1", Occupancy8Encoder)
+    with pytest.raises(KeyError, match="no encoder named"):
+        get_encoder("nope.v1")

@@ -49,6 +49,8 @@ class Domain:
     n_observations: int
     n_contributions: int
     created_at: datetime
+    #: The encoder the domain's keys come from, when its creator said (a learner checks it).
+    encoder: str | None = None
 
 
 @dataclass(frozen=True)
@@ -101,6 +103,7 @@ class Snapshot(TypedDict):
     alpha0: np.ndarray
     observations: list[str]
     alpha: np.ndarray
+    encoder: str | None
 
 
 @dataclass(frozen=True)
@@ -182,6 +185,7 @@ def _domain(data: Mapping[str, Any]) -> Domain:
         n_observations=int(data["n_observations"]),
         n_contributions=int(data["n_contributions"]),
         created_at=datetime.fromisoformat(data["created_at"]),
+        encoder=data.get("encoder"),
     )
 
 
@@ -255,6 +259,7 @@ def _snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]
                     alpha0=data["alpha0"],
                     observations=data["observations"].tolist(),
                     alpha=data["alpha"],
+                    encoder=(str(data["encoder"]) or None) if "encoder" in data.files else None,
                 )
         body = _body(response)
         return Snapshot(
@@ -265,6 +270,7 @@ def _snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]
             alpha0=np.asarray(body["alpha0"], dtype=np.float64),
             observations=list(body["observations"]),
             alpha=np.asarray(body["alpha"], dtype=np.float64).reshape(len(body["observations"]), -1),
+            encoder=body.get("encoder"),
         )
 
     return parse
@@ -371,16 +377,23 @@ class BaseClient:
         pseudocount: float | Sequence[float],
         tie_policy: str,
         description: str,
+        encoder: str | None = None,
+        pseudocount_total: float | None = None,
     ) -> Call[Domain]:
         values = np.asarray(pseudocount, dtype=np.float64)
         pseudo = float(values) if values.ndim == 0 else values.tolist()
-        body = {
+        body: dict[str, Any] = {
             "name": name,
             "actions": list(actions),
-            "pseudocount": pseudo,
             "tie_policy": tie_policy,
             "description": description,
         }
+        if pseudocount_total is None:
+            body["pseudocount"] = pseudo
+        else:
+            body["pseudocount_total"] = float(pseudocount_total)
+        if encoder is not None:
+            body["encoder"] = encoder
         return Call(
             "POST", "/v1/domains", lambda r: _domain(_body(r)), None, _json_bytes(body), _write_headers()
         )

@@ -130,8 +130,17 @@ class PriorClient(BaseClient):
         pseudocount: float | Sequence[float] = 1.0,
         tie_policy: Literal["split", "all", "first"] = "split",
         description: str = "",
+        *,
+        encoder: str | None = None,
+        pseudocount_total: float | None = None,
     ) -> Domain:
-        return self._send(self._create_domain(name, actions, pseudocount, tie_policy, description))
+        """``encoder``: the name of the encoder the keys come from; ``pseudocount_total``: a
+        total pseudo-mass spread over the actions, in place of ``pseudocount`` per action."""
+        return self._send(
+            self._create_domain(
+                name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
+            )
+        )
 
     def list_domains(self) -> list[Domain]:
         return self._send(self._list_domains())
@@ -276,8 +285,15 @@ class AsyncPriorClient(BaseClient):
         pseudocount: float | Sequence[float] = 1.0,
         tie_policy: Literal["split", "all", "first"] = "split",
         description: str = "",
+        *,
+        encoder: str | None = None,
+        pseudocount_total: float | None = None,
     ) -> Domain:
-        return await self._send(self._create_domain(name, actions, pseudocount, tie_policy, description))
+        return await self._send(
+            self._create_domain(
+                name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
+            )
+        )
 
     async def list_domains(self) -> list[Domain]:
         return await self._send(self._list_domains())

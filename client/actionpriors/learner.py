@@ -1,24 +1,42 @@
-"""Tabular eps-greedy Q-learning whose exploration actions come from an action prior.
+"""Tabular eps-greedy Q-learning that uses an action prior, on any Gymnasium env.
 
 With a ``UniformPrior`` this is plain Q-learning; with a prior keyed by ``StateEncoder`` it
 is eps-QSAP, and with a perception encoder such as ``Occupancy8Encoder`` it is eps-QPAP.
-The Q-table is always over the agent's cell; only exploration looks up the encoder's key.
+The Q-table is keyed by a ``state_fn(obs, info)``; the prior is looked up by the encoder's
+observation key. How the prior is used is ``QLearnerConfig.prior_use`` (see ``PriorUse``).
 """
 
 from __future__ import annotations
 
+import random
+from bisect import bisect_right
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from actionpriors.encoders import Encoder
-from actionpriors.envs.grid import GridWorld
 from actionpriors.priors import ActionPrior
+from actionpriors.tasks import as_task, episode_limit, model_of
 
-_UNIFORM_BATCH = 4096
+#: How the learner uses the prior; unseen observations behave as under a uniform prior in all:
+#:
+#: - ``explore`` (Rosman & Ramamoorthy 2012, eps-QPAP): only the epsilon draws come from it;
+#: - ``tie_break``: greedy ties are also broken by the prior's mean, not uniformly;
+#: - ``optimism``: actions the prior does not support (mean below ``support / |A|``) start
+#:   at ``q_unsupported`` (default ``-1 / (1 - gamma)``), the rest at ``q_init``; greedy
+#:   steps and exploration still see every action (prior-shaped initial values);
+#: - ``prune`` (Rosman & Ramamoorthy 2015's context pruning; Abel et al. 2015 prune below
+#:   0.2/|A|): unsupported actions are removed from the greedy argmax, from exploration and
+#:   from the bootstrap max (their Q is -inf); never every action.
+PriorUse = Literal["explore", "tie_break", "optimism", "prune"]
+PRIOR_USES: tuple[PriorUse, ...] = ("explore", "tie_break", "optimism", "prune")
+#: ``success_fn(last_reward, terminated, info)``: did the episode reach its goal?
+SuccessFn = Callable[[float, bool, dict[str, Any]], bool]
+StateFn = Callable[[Any, dict[str, Any]], Hashable]
 
 
 @dataclass(frozen=True)
@@ -34,6 +52,19 @@ class QLearnerConfig:
     eps_decay: float = 0.95  # per-episode factor towards eps_end
     q_init: float = 0.0  # initial Q value (0 is optimistic here: every step costs >= 1)
     max_steps: int | None = None  # per-episode cap on top of the env's own truncation
+    prior_use: PriorUse = "explore"  # how the prior shapes learning (see PriorUse)
+    support: float = 0.2  # c: an action is unsupported when its prior mean < c / |A|
+    q_unsupported: float | None = None  # optimism's start value; None: -1 / (1 - gamma)
+
+    def __post_init__(self) -> None:
+        if self.prior_use not in PRIOR_USES:
+            raise ValueError(f"prior_use must be one of {PRIOR_USES}")
+        if not 0.0 <= self.support <= 1.0:
+            raise ValueError("support must be in [0, 1]: some action always has mean >= 1/|A|")
+
+    @property
+    def pessimistic(self) -> float:
+        return -1.0 / (1.0 - self.gamma) if self.q_unsupported is None else self.q_unsupported
 
 
 def decayed(start: float, end: float, decay: float, episode: int) -> float:
@@ -51,20 +82,45 @@ def learning_rate(config: QLearnerConfig, episode: int) -> float:
     return decayed(config.lr_start, config.lr_end, config.lr_decay, episode)
 
 
+def reached_goal(reward: float, terminated: bool, info: dict[str, Any]) -> bool:
+    """The default success test: the episode terminated on a positive reward."""
+    return terminated and reward > 0
+
+
+class Episode(NamedTuple):
+    total: float
+    steps: int
+    terminated: bool
+    success: bool
+
+
 class Curve(NamedTuple):
-    """Per-episode undiscounted returns and step counts."""
+    """Per episode: undiscounted return, steps, and whether it terminated and succeeded."""
 
     returns: np.ndarray
     steps: np.ndarray
+    terminated: np.ndarray
+    success: np.ndarray
+
+
+#: ``reset_seed``: one seed for every episode (a fixed task), or one per episode.
+ResetSeed = int | Sequence[int] | None
+ResetOptions = dict[str, Any] | Sequence[dict[str, Any]] | None
 
 
 class QLearner:
-    """eps-greedy Q-learning on cell indices, exploring with ``prior.sample(key, rng)``.
+    """eps-greedy Q-learning keyed by ``state_fn``, using ``prior`` by ``config.prior_use``.
 
-    Greedy ties are broken uniformly at random. Targets bootstrap through truncation but
-    not through termination. ``learn`` steps a Gymnasium env; ``learn_tabular`` runs the
-    same algorithm, consuming the same random numbers, on the env's transition table, so
-    given the same seeds both give identical Q-tables and curves.
+    Greedy ties are broken uniformly at random (by the prior under ``tie_break``). Targets
+    bootstrap through truncation but not through termination. ``learn`` steps any
+    Gymnasium env; ``learn_tabular`` runs the same algorithm, consuming the same random
+    numbers, on a task's deterministic model, so given the same seeds both give identical
+    Q-tables and curves.
+
+    ``state_fn(obs, info)`` is the Q-table key; by default the observation itself for a
+    ``Discrete`` space and the ``cell`` of the grid worlds' ``Dict`` observation. A prior
+    that records its encoder (``prior.encoder``) must have been built with ``encoder``,
+    and one that records action names must list the env's actions in the env's order.
     """
 
     def __init__(
@@ -74,104 +130,167 @@ class QLearner:
         encoder: Encoder,
         config: QLearnerConfig,
         rng: np.random.Generator,
+        *,
+        state_fn: StateFn | None = None,
+        success_fn: SuccessFn = reached_goal,
     ) -> None:
         if prior.n_actions != n_actions:
             raise ValueError(f"prior has {prior.n_actions} actions, learner {n_actions}")
+        built_with = getattr(prior, "encoder", None)
+        if built_with is not None and built_with != encoder.name:
+            raise ValueError(f"the prior was built with encoder {built_with!r}, not {encoder.name!r}")
         self.n_actions = n_actions
         self.prior = prior
         self.encoder = encoder
         self.config = config
         self.rng = rng
+        self.state_fn = state_fn
+        self.success_fn = success_fn
         self.episodes_done = 0
-        self._q: list[list[float]] = []
-        self._uniforms: list[float] = []
-        self._next_uniform = 0
+        self._q: dict[Hashable, list[float]] = {}
+        #: Per state with pruned actions: (cumulative prior mean over the kept, kept actions).
+        self._kept: dict[Hashable, tuple[list[float], list[int]]] = {}
+        # The per-step uniform (explore or not, and which tie) comes from a stdlib generator
+        # seeded once from ``rng``: one C call, the cheapest draw Python has.
+        self._uniform = random.Random(int(rng.integers(2**63))).random
+        self._shaped = config.prior_use in ("optimism", "prune")
 
-    def greedy(self, state: int) -> int:
+    @property
+    def q_table(self) -> dict[Hashable, list[float]]:
+        """Q values per visited state (pruned actions hold -inf)."""
+        return self._q
+
+    def initial_values(self, key: str | None) -> list[float]:
+        """The Q row a state with observation ``key`` starts from."""
+        n, cfg = self.n_actions, self.config
+        if not self._shaped or key is None:
+            return [cfg.q_init] * n
+        low = (self.prior.probs(key) < cfg.support / n).tolist()
+        if all(low):
+            return [cfg.q_init] * n
+        bad = -np.inf if cfg.prior_use == "prune" else cfg.pessimistic
+        return [bad if x else cfg.q_init for x in low]
+
+    def greedy(self, state: Hashable) -> int:
         """The lowest-index greedy action in ``state``: a deterministic evaluation policy."""
-        self._grow(state + 1)
-        row = self._q[state]
+        row = self._q.get(state)
+        if row is None:
+            return 0
         return row.index(max(row))
 
-    def to_q_table(self, n_states: int | None = None) -> np.ndarray:
-        """Q[S, A] as an array; states never touched hold ``q_init``."""
-        self._grow(n_states or 0)
-        return np.array(self._q, dtype=np.float64).reshape(-1, self.n_actions)
+    def to_q_table(self, n_states: int | None = None, keys: Sequence[str] | None = None) -> np.ndarray:
+        """Q[S, A] over integer states. A state not yet in the table holds its initial values:
+        those of its observation key ``keys[s]`` when given, else ``q_init``. (The fast path
+        creates every state's row up front; the generic one at the first visit.)"""
+        if any(not isinstance(s, int | np.integer) for s in self._q):
+            raise TypeError("to_q_table needs integer states; use q_table")
+        n = max([n_states or 0, len(keys or ()), *(int(s) + 1 for s in self._q)])  # type: ignore[call-overload]
+        rows = [
+            self._q.get(s) or self.initial_values(keys[s] if keys is not None else None) for s in range(n)
+        ]
+        return np.array(rows, dtype=np.float64).reshape(n, -1)
 
-    def learn(self, env: gym.Env[Any, Any], episodes: int, seed: int | None = None) -> Curve:
-        """Learn for ``episodes`` episodes by stepping ``env``; ``seed`` seeds the first reset."""
-        stats = [self.learn_episode(env, seed if i == 0 else None) for i in range(episodes)]
-        return _curve(stats)
+    def learn(
+        self,
+        env: gym.Env[Any, Any],
+        episodes: int,
+        seed: int | None = None,
+        *,
+        reset_seed: ResetSeed = None,
+        reset_options: ResetOptions = None,
+    ) -> Curve:
+        """Learn for ``episodes`` episodes by stepping ``env``.
 
-    def learn_episode(self, env: gym.Env[Any, Any], seed: int | None = None) -> tuple[float, int]:
-        """One episode through the Gymnasium API; returns (return, steps)."""
+        ``seed`` seeds the first reset only (then the env's generator goes on). ``reset_seed``
+        seeds every reset instead: one int holds the task fixed across episodes (MiniGrid
+        draws a new layout at every unseeded reset), a sequence gives each episode its own.
+        ``reset_options`` goes to every reset (or one dict per episode).
+        """
+        self._check_env(env)
+        resets = _resets(episodes, seed, reset_seed, reset_options)
+        return _curve([self.learn_episode(env, *resets[i]) for i in range(episodes)])
+
+    def learn_episode(
+        self, env: gym.Env[Any, Any], seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> Episode:
+        """One episode through the Gymnasium API."""
         cfg = self.config
         eps, lr = epsilon(cfg, self.episodes_done), learning_rate(cfg, self.episodes_done)
-        gamma = cfg.gamma
-        self._grow(_n_cells(env))
-        q, prior, rng = self._q, self.prior, self.rng
-        limit = cfg.max_steps or -1
-        obs, _ = env.reset(seed=seed)
-        s = int(obs["cell"])
+        gamma, limit = cfg.gamma, cfg.max_steps or -1
+        state_fn = self.state_fn or default_state_fn(env)
+        obs, info = env.reset(seed=seed, options=options)
+        s = state_fn(obs, info)
+        qs = self._row(s, obs)
         total, steps = 0.0, 0
         while True:
             u = self._uniform()
-            qs = q[s]
             if u < eps:
-                a = prior.sample(self.encoder.key(obs), rng)
+                a = self._explore(s, self.encoder.key(obs))
             else:
-                a = _argmax_random_tie(qs, (u - eps) / (1.0 - eps))
-            obs, r, terminated, truncated, _ = env.step(a)
-            s2 = int(obs["cell"])
+                a = self._greedy(qs, obs, None, (u - eps) / (1.0 - eps))
+            obs, r, terminated, truncated, info = env.step(a)
+            s2 = state_fn(obs, info)
+            q2 = self._row(s2, obs)
             r = float(r)
-            target = r if terminated else r + gamma * max(q[s2])
+            target = r if terminated else r + gamma * max(q2)
             qs[a] += lr * (target - qs[a])
             total += r
             steps += 1
-            s = s2
+            s, qs = s2, q2
             if terminated or truncated or steps == limit:
                 break
         self.episodes_done += 1
-        return total, steps
+        return Episode(total, steps, bool(terminated), self.success_fn(r, bool(terminated), info))
 
-    def learn_tabular(self, env: gym.Env[Any, Any], episodes: int, seed: int | None = None) -> Curve:
-        """``learn`` without Gymnasium step overhead: the loop runs on the transition table.
+    def learn_tabular(
+        self,
+        env: Any,
+        episodes: int,
+        seed: int | None = None,
+        *,
+        reset_seed: ResetSeed = None,
+        reset_options: ResetOptions = None,
+    ) -> Curve:
+        """``learn`` without Gymnasium step overhead: the loop runs on the task's model.
 
-        The env is only reset, for the start cell of each episode.
+        ``env`` is a ``Task`` or an env whose ``unwrapped`` is one (a ``gym.make`` grid
+        world); its model must be deterministic. The env is only reset, for each start.
         """
-        grid = env.unwrapped
-        if not isinstance(grid, GridWorld):
-            raise TypeError("learn_tabular needs a GridWorld environment")
-        model = grid.transition_table()
+        task = as_task(env)
+        env = env if isinstance(env, gym.Env) else task.env
+        self._check_env(env)
+        model = model_of(task)
+        if not model.deterministic:
+            raise TypeError("learn_tabular needs a deterministic model; use learn for stochastic tasks")
         next_state, reward = model.next_state.tolist(), model.reward.tolist()
         terminal = model.terminal.tolist()
-        keys = self.encoder.keys(grid.all_observations())
-        limit = _episode_limit(env)
-        if self.config.max_steps:
-            limit = min(limit, self.config.max_steps)
-        self._grow(len(terminal))
-        q, sample, rng, gamma = self._q, self.prior.sample, self.rng, self.config.gamma
-        uniforms, ui = self._uniforms, self._next_uniform
+        keys = task.observation_keys(self.encoder)
+        limit = min(x for x in (episode_limit(env), self.config.max_steps, 2**62) if x)
+        q = [self._row(s, None, keys[s]) for s in range(len(terminal))]
+        kept = [self._kept.get(s) for s in range(len(terminal))]
+        sample, rng, gamma, success_fn = self.prior.sample, self.rng, self.config.gamma, self.success_fn
+        tie_break = self.config.prior_use == "tie_break"
+        uniform = self._uniform
+        resets = _resets(episodes, seed, reset_seed, reset_options)
         stats = []
         for i in range(episodes):
             eps = epsilon(self.config, self.episodes_done)
             lr = learning_rate(self.config, self.episodes_done)
-            obs, _ = env.reset(seed=seed if i == 0 else None)
-            s = int(obs["cell"])
+            obs, info = env.reset(seed=resets[i][0], options=resets[i][1])
+            s: int = task.state_of(obs, info)  # type: ignore[assignment]
             total, steps = 0.0, 0
             while True:
-                if ui == len(uniforms):
-                    uniforms, ui = rng.random(_UNIFORM_BATCH).tolist(), 0
-                u = uniforms[ui]
-                ui += 1
+                u = uniform()
                 qs = q[s]
                 if u < eps:
-                    a = sample(keys[s], rng)
+                    restricted = kept[s]
+                    a = sample(keys[s], rng) if restricted is None else _draw_kept(restricted, rng)
                 else:
                     m = max(qs)
                     a = qs.index(m)
                     if qs.count(m) > 1:
-                        a = _argmax_random_tie(qs, (u - eps) / (1.0 - eps))
+                        v = (u - eps) / (1.0 - eps)
+                        a = self._greedy(qs, None, keys[s], v) if tie_break else _random_tie(qs, v)
                 s2 = next_state[s][a]
                 r = reward[s][a]
                 done = terminal[s2]
@@ -183,22 +302,52 @@ class QLearner:
                 if done or steps == limit:
                     break
             self.episodes_done += 1
-            stats.append((total, steps))
-        self._uniforms, self._next_uniform = uniforms, ui
+            stats.append(Episode(total, steps, done, success_fn(r, done, {})))
         return _curve(stats)
 
-    def _uniform(self) -> float:
-        if self._next_uniform == len(self._uniforms):
-            self._uniforms, self._next_uniform = self.rng.random(_UNIFORM_BATCH).tolist(), 0
-        self._next_uniform += 1
-        return self._uniforms[self._next_uniform - 1]
+    def _row(self, state: Hashable, obs: Any, key: str | None = None) -> list[float]:
+        """The Q row of ``state``, shaped by the prior at its first visit."""
+        row = self._q.get(state)
+        if row is not None:
+            return row
+        if self._shaped and key is None:
+            key = self.encoder.key(obs)
+        row = self._q[state] = self.initial_values(key)
+        if key is not None and -np.inf in row:
+            kept = [a for a, v in enumerate(row) if v != -np.inf]
+            weights = np.asarray(self.prior.probs(key))[kept]
+            self._kept[state] = (np.cumsum(weights / weights.sum()).tolist(), kept)
+        return row
 
-    def _grow(self, n_states: int) -> None:
-        init = self.config.q_init
-        self._q.extend([init] * self.n_actions for _ in range(n_states - len(self._q)))
+    def _explore(self, state: Hashable, key: str) -> int:
+        kept = self._kept.get(state)
+        return self.prior.sample(key, self.rng) if kept is None else _draw_kept(kept, self.rng)
+
+    def _greedy(self, row: list[float], obs: Any, key: str | None, u: float) -> int:
+        """A greedy action chosen by ``u`` in [0, 1): uniform among ties, or by the prior."""
+        m = max(row)
+        ties = [a for a, v in enumerate(row) if v == m]
+        if len(ties) == 1:
+            return ties[0]
+        if self.config.prior_use == "tie_break":
+            probs = self.prior.probs(key if key is not None else self.encoder.key(obs))
+            weights = [float(probs[a]) for a in ties]
+            if max(weights) != min(weights):
+                cdf = np.cumsum(weights) / sum(weights)
+                return ties[min(bisect_right(cdf.tolist(), u), len(ties) - 1)]
+        return ties[int(u * len(ties))]
+
+    def _check_env(self, env: gym.Env[Any, Any]) -> None:
+        space = env.action_space
+        if isinstance(space, spaces.Discrete) and int(space.n) != self.n_actions:
+            raise ValueError(f"the env has {space.n} actions, the learner {self.n_actions}")
+        names = getattr(env.unwrapped, "action_names", None)
+        prior_names = getattr(self.prior, "actions", None)
+        if names is not None and prior_names is not None and list(names) != list(prior_names):
+            raise ValueError(f"the prior's actions {list(prior_names)} are not the env's {list(names)}")
 
 
-def _argmax_random_tie(row: list[float], u: float) -> int:
+def _random_tie(row: list[float], u: float) -> int:
     """A greedy action, uniform among ties, chosen by the uniform number ``u`` in [0, 1).
 
     Callers pass ``(u - eps) / (1 - eps)``: given ``u >= eps`` it is uniform on [0, 1), so the
@@ -209,20 +358,49 @@ def _argmax_random_tie(row: list[float], u: float) -> int:
     return ties[int(u * len(ties))]
 
 
-def _n_cells(env: gym.Env[Any, Any]) -> int:
+def _draw_kept(kept: tuple[list[float], list[int]], rng: np.random.Generator) -> int:
+    """An exploration action from the prior restricted to the actions ``prune`` kept."""
+    cdf, actions = kept
+    return actions[min(bisect_right(cdf, rng.random()), len(actions) - 1)]
+
+
+def default_state_fn(env: gym.Env[Any, Any]) -> StateFn:
+    """The observation itself for a Discrete space, the `cell` of a grid world's Dict."""
     space = env.observation_space
-    if not isinstance(space, spaces.Dict) or not isinstance(space["cell"], spaces.Discrete):
-        raise TypeError("QLearner needs a Dict observation with a Discrete 'cell'")
-    return int(space["cell"].n)
+    if isinstance(space, spaces.Discrete):
+        return lambda obs, info: int(obs)
+    if isinstance(space, spaces.Dict) and isinstance(space.spaces.get("cell"), spaces.Discrete):
+        return lambda obs, info: int(obs["cell"])
+    raise TypeError("give QLearner a state_fn(obs, info): the observation space is not Discrete")
 
 
-def _episode_limit(env: gym.Env[Any, Any]) -> int:
-    """The step at which ``env`` truncates: its own limit, or a tighter TimeLimit from make."""
-    limit: int = env.unwrapped.max_episode_steps  # type: ignore[attr-defined]
-    spec_limit = env.spec.max_episode_steps if env.spec is not None else None
-    return min(limit, spec_limit) if spec_limit else limit
+def _resets(
+    episodes: int, seed: int | None, reset_seed: ResetSeed, reset_options: ResetOptions
+) -> list[tuple[int | None, dict[str, Any] | None]]:
+    """(seed, options) of each episode's reset."""
+    if seed is not None and reset_seed is not None:
+        raise ValueError("give seed (the first reset only) or reset_seed (every reset), not both")
+    if reset_seed is None:
+        seeds: list[int | None] = [seed] + [None] * max(episodes - 1, 0)
+    elif isinstance(reset_seed, int):
+        seeds = [reset_seed] * episodes
+    else:
+        seeds = list(reset_seed)
+    options = (
+        [reset_options] * episodes
+        if reset_options is None or isinstance(reset_options, dict)
+        else list(reset_options)
+    )
+    if len(seeds) < episodes or len(options) < episodes:
+        raise ValueError("reset_seed and reset_options need one entry per episode")
+    return list(zip(seeds, options, strict=False))
 
 
-def _curve(stats: list[tuple[float, int]]) -> Curve:
-    returns, steps = zip(*stats, strict=True) if stats else ((), ())
-    return Curve(np.array(returns, dtype=np.float64), np.array(steps, dtype=np.int64))
+def _curve(stats: list[Episode]) -> Curve:
+    columns = list(zip(*stats, strict=True)) if stats else [(), (), (), ()]
+    return Curve(
+        np.array(columns[0], dtype=np.float64),
+        np.array(columns[1], dtype=np.int64),
+        np.array(columns[2], dtype=bool),
+        np.array(columns[3], dtype=bool),
+    )

@@ -17,12 +17,11 @@ import gymnasium as gym
 import numpy as np
 
 from actionpriors.client import Contribution, Domain, PriorClient
-from actionpriors.encoders import Encoder, observation_rows
-from actionpriors.envs.grid import GridWorld
+from actionpriors.encoders import Encoder
 from actionpriors.errors import ConflictError
-from actionpriors.learner import Curve, QLearner, QLearnerConfig
+from actionpriors.learner import Curve, QLearner, QLearnerConfig, SuccessFn, reached_goal
 from actionpriors.remote import RemotePrior
-from actionpriors.solver import value_iteration
+from actionpriors.tasks import Task, as_task, model_of, optimal_q
 
 #: Which Q-function a finished task contributes.
 Source = Literal["learned", "optimal"]
@@ -54,54 +53,67 @@ class TaskResult:
 
 
 def ensure_domain(
-    client: PriorClient, name: str, actions: Iterable[str], *, pseudocount: float = 1.0, description: str = ""
+    client: PriorClient,
+    name: str,
+    actions: Iterable[str],
+    *,
+    pseudocount: float = 1.0,
+    description: str = "",
+    encoder: str | None = None,
 ) -> Domain:
-    """Create the domain, or reuse an existing one if its actions match (a shared store)."""
+    """Create the domain, or reuse an existing one if its actions and encoder match."""
     actions = list(actions)
     try:
-        return client.create_domain(name, actions, pseudocount=pseudocount, description=description)
+        return client.create_domain(
+            name, actions, pseudocount=pseudocount, description=description, encoder=encoder
+        )
     except ConflictError:
         domain = client.get_domain(name)
-        if domain.actions != actions:
-            raise ValueError(f"domain {name!r} exists with actions {domain.actions}, not {actions}") from None
+        if domain.actions != actions or (encoder is not None and domain.encoder != encoder):
+            raise ValueError(
+                f"domain {name!r} exists with actions {domain.actions} and encoder {domain.encoder!r},"
+                f" not {actions} and {encoder!r}"
+            ) from None
         return domain
 
 
-def optimal_q(env: gym.Env[Any, Any], gamma: float) -> np.ndarray:
-    """The task's exact optimal Q[S, A]."""
-    return value_iteration(*as_grid(env).transition_table(), gamma=gamma)
+def greedy_trajectories(
+    task: Any, encoder: Encoder, q: np.ndarray, success_fn: SuccessFn = reached_goal
+) -> list[Trajectory]:
+    """The greedy path of ``q`` from every start state, keeping only those that succeed.
 
-
-def greedy_trajectories(env: gym.Env[Any, Any], encoder: Encoder, q: np.ndarray) -> list[Trajectory]:
-    """The greedy path of ``q`` from every start cell, keeping only those that reach the goal.
-
-    A path that revisits a cell would loop forever under a deterministic greedy policy, so it
-    is dropped: only successful behaviour is evidence of a useful action. The goal step
-    carries no action.
+    A path succeeds when it enters a terminal state and ``success_fn(last reward, True, {})``
+    holds (by default: a positive reward, the goal). A path
+    that revisits a state would loop forever under a deterministic greedy policy, so it is
+    dropped: only successful behaviour is evidence of a useful action. The last step carries
+    no action. Needs a deterministic model.
     """
-    grid = as_grid(env)
-    model = grid.transition_table()
-    keys = encoder.keys(grid.all_observations())
+    task = as_task(task)
+    model = model_of(task)
+    if not model.deterministic:
+        raise TypeError("greedy trajectories need a deterministic model; record them with RecordKeys")
+    keys = task.observation_keys(encoder)
     best = np.argmax(q, axis=1).tolist()
-    next_state = model.next_state.tolist()
+    next_state, reward, terminal = model.next_state.tolist(), model.reward.tolist(), model.terminal.tolist()
     trajectories = []
-    for start in grid.start_cells:
+    for start in task.start_states:
         path: Trajectory = []
         seen = set()
-        cell = start
-        while cell != grid.goal and cell not in seen:
-            seen.add(cell)
-            path.append((keys[cell], best[cell]))
-            cell = next_state[cell][best[cell]]
-        if cell == grid.goal:
-            trajectories.append([*path, (keys[cell], None)])
+        state, last = start, 0.0
+        while not terminal[state] and state not in seen:
+            seen.add(state)
+            path.append((keys[state], best[state]))
+            last = reward[state][best[state]]
+            state = next_state[state][best[state]]
+        if terminal[state] and success_fn(last, True, {}):
+            trajectories.append([*path, (keys[state], None)])
     return trajectories
 
 
 def contribute(
     client: PriorClient,
     domain: str,
-    env: gym.Env[Any, Any],
+    task: Any,
     encoder: Encoder,
     q: np.ndarray,
     *,
@@ -112,28 +124,30 @@ def contribute(
 ) -> list[Contribution]:
     """Submit one task's Q-function to the store, as Q rows or as greedy trajectories.
 
-    Q rows go for every start cell, or only the cells where ``rows`` is True (e.g. those
-    a learner actually updated: an untouched row is all ties and says nothing).
+    Q rows go for every live state (non-terminal, reachable), or only those where ``rows`` is True (e.g. those
+    a learner actually updated: an untouched row is all ties and says nothing). Actions a
+    learner pruned (-inf) go as the lowest finite value: never an argmax.
     """
-    grid = as_grid(env)
+    task = as_task(task)
     if form == "trajectories":
-        trajectories = greedy_trajectories(env, encoder, q)
+        trajectories = greedy_trajectories(task, encoder, q)
         return (
             client.submit_trajectories(domain, trajectories, weight=weight, label=label)
             if trajectories
             else []
         )
-    cells = grid.start_cells if rows is None else [c for c in grid.start_cells if rows[c]]
-    if not cells:
+    states = [s for s in task.live_states if rows is None or rows[s]]
+    if not states:
         return []
-    keys, values = observation_rows(encoder, grid.all_observations(), q, cells)
-    return client.submit_q_function(domain, values, keys, weight=weight, label=label)
+    keys = task.observation_keys(encoder)
+    values = np.nan_to_num(np.asarray(q, dtype=np.float64)[states], neginf=-1e300)
+    return client.submit_q_function(domain, values, [keys[s] for s in states], weight=weight, label=label)
 
 
 def run_lifelong(
     client: PriorClient,
     domain: str,
-    tasks: Iterable[gym.Env[Any, Any]],
+    tasks: Iterable[Task | Any],
     encoder: Encoder,
     config: LifelongConfig,
     rng: np.random.Generator,
@@ -151,14 +165,19 @@ def run_lifelong(
     for index, env in enumerate(tasks):
         prior.refresh()
         version = prior.version
-        grid = as_grid(env)
-        learner = QLearner(len(grid.action_names), prior, encoder, config.learner, rng)
-        curve = learner.learn_tabular(env, config.episodes, seed=int(rng.integers(2**31)))
-        learned = learner.to_q_table(grid.height * grid.width)
+        task = as_task(env)
+        learner = QLearner(len(task.action_names), prior, encoder, config.learner, rng)
+        seed = int(rng.integers(2**31))
+        deterministic = task.tabular_model() is not None and model_of(task).deterministic
+        learn = learner.learn_tabular if deterministic else learner.learn
+        curve = learn(env if isinstance(env, gym.Env) else task.env, config.episodes, seed=seed)
+        keys = task.observation_keys(encoder)
+        learned = learner.to_q_table(len(keys), keys)
         if config.source == "learned":
-            q, touched = learned, np.any(learned != config.learner.q_init, axis=1)
+            initial = np.array([learner.initial_values(k) for k in keys])
+            q, touched = learned, np.any(learned != initial, axis=1)
         else:
-            q, touched = optimal_q(env, config.learner.gamma), None
+            q, touched = optimal_q(task, config.learner.gamma), None
         label = f"lifelong task {index} ({config.source} {config.form})"
         added = contribute(
             client, domain, env, encoder, q, form=config.form, weight=config.weight, label=label, rows=touched
@@ -168,11 +187,3 @@ def run_lifelong(
         if on_task is not None:
             on_task(result)
     return results
-
-
-def as_grid(env: gym.Env[Any, Any]) -> GridWorld:
-    """The GridWorld under any wrappers: the loop needs its model and start cells."""
-    grid = env.unwrapped
-    if not isinstance(grid, GridWorld):
-        raise TypeError("the lifelong loop needs GridWorld tasks")
-    return grid

@@ -9,9 +9,22 @@ from __future__ import annotations
 
 from bisect import bisect_right
 from collections.abc import Mapping, Sequence
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
+
+
+class Coverage(NamedTuple):
+    """Look-ups a prior answered from its table (hits) or with alpha0 (misses)."""
+
+    hits: int
+    misses: int
+
+    @property
+    def share(self) -> float:
+        """The share of look-ups that found their key (1.0 before any look-up)."""
+        total = self.hits + self.misses
+        return self.hits / total if total else 1.0
 
 
 class ActionPrior(Protocol):
@@ -52,23 +65,45 @@ class TablePrior:
     ``sample`` draws ``theta ~ Dir(alpha)`` then ``a ~ theta``, which for a single draw is
     the same distribution as ``a ~ mean(alpha)``; it is implemented as one uniform float
     and a bisection into cumulative mean probabilities precomputed per key.
+
+    ``pseudocount_total`` spreads a total pseudo-mass over the actions (alpha0 = total / A
+    each) instead of ``alpha0`` per action. ``encoder`` names the encoder the keys came from
+    (a learner refuses a prior built with another), and ``coverage()`` counts how many
+    look-ups found their key: a wrong encoder shows as all misses, not as a uniform prior.
     """
 
     def __init__(
-        self, alpha: Mapping[str, Sequence[float] | np.ndarray], alpha0: float | Sequence[float]
+        self,
+        alpha: Mapping[str, Sequence[float] | np.ndarray],
+        alpha0: float | Sequence[float] | None = None,
+        *,
+        pseudocount_total: float | None = None,
+        encoder: str | None = None,
     ) -> None:
         first = next(iter(alpha.values()), None)
-        if first is None and np.ndim(alpha0) == 0:
+        if first is None and (alpha0 is None or np.ndim(alpha0) == 0):
             raise ValueError("an empty table needs a per-action alpha0 to know n_actions")
-        self.n_actions = len(first) if first is not None else int(np.size(alpha0))
+        self.n_actions = len(first) if first is not None else int(np.size(alpha0))  # type: ignore[arg-type]
+        if (alpha0 is None) == (pseudocount_total is None):
+            raise ValueError("give alpha0 (per action) or pseudocount_total, one of them")
+        if pseudocount_total is not None:
+            alpha0 = pseudocount_total / self.n_actions
         #: The server's snapshot version and action names, when built from a snapshot.
         self.version: int | None = None
         self.actions: list[str] | None = None
-        self.update(list(alpha.keys()), list(alpha.values()), alpha0)
+        self.encoder = encoder
+        self.hits = self.misses = 0
+        self.update(list(alpha.keys()), list(alpha.values()), alpha0)  # type: ignore[arg-type]
 
     @classmethod
     def from_counts(
-        cls, keys: Sequence[str], counts: np.ndarray, alpha0: float | Sequence[float]
+        cls,
+        keys: Sequence[str],
+        counts: np.ndarray,
+        alpha0: float | Sequence[float] | None = None,
+        *,
+        pseudocount_total: float | None = None,
+        encoder: str | None = None,
     ) -> TablePrior:
         """``alpha = alpha0 + counts`` per key; repeated keys have their counts summed."""
         counts = np.asarray(counts, dtype=np.float64)
@@ -77,8 +112,12 @@ class TablePrior:
         unique, inverse = np.unique(np.asarray(keys, dtype=str), return_inverse=True)
         summed = np.zeros((len(unique), counts.shape[1]))
         np.add.at(summed, inverse, counts)
+        if (alpha0 is None) == (pseudocount_total is None):
+            raise ValueError("give alpha0 (per action) or pseudocount_total, one of them")
+        if pseudocount_total is not None:
+            alpha0 = pseudocount_total / counts.shape[1]
         a0 = np.broadcast_to(np.asarray(alpha0, dtype=np.float64), (counts.shape[1],))
-        return cls(dict(zip(unique.tolist(), summed + a0, strict=True)), a0.tolist())
+        return cls(dict(zip(unique.tolist(), summed + a0, strict=True)), a0.tolist(), encoder=encoder)
 
     @classmethod
     def from_snapshot(cls, snapshot: Mapping[str, Any]) -> TablePrior:
@@ -87,6 +126,7 @@ class TablePrior:
         prior.update(snapshot["observations"], snapshot["alpha"], snapshot["alpha0"])
         prior.version = int(snapshot["version"])
         prior.actions = list(snapshot["actions"])
+        prior.encoder = snapshot.get("encoder")
         return prior
 
     def update(
@@ -125,10 +165,24 @@ class TablePrior:
         """The raw Dirichlet parameters (``alpha0`` for an unseen key)."""
         return self._alpha.get(key, self.alpha0)
 
+    def coverage(self) -> Coverage:
+        """Hits and misses of ``probs`` and ``sample`` so far."""
+        return Coverage(self.hits, self.misses)
+
     def probs(self, key: str) -> np.ndarray:
-        return self._mean.get(key, self._mean0)
+        mean = self._mean.get(key)
+        if mean is None:
+            self.misses += 1
+            return self._mean0
+        self.hits += 1
+        return mean
 
     def sample(self, key: str, rng: np.random.Generator) -> int:
-        cdf = self._cdf.get(key, self._cdf0)
+        cdf = self._cdf.get(key)
+        if cdf is None:
+            self.misses += 1
+            cdf = self._cdf0
+        else:
+            self.hits += 1
         # min() guards against the last cumulative value rounding to just below 1.
         return min(bisect_right(cdf, rng.random()), self.n_actions - 1)

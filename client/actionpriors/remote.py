@@ -15,7 +15,7 @@ import numpy as np
 
 from .client import PriorClient
 from .errors import PriorStoreError
-from .priors import TablePrior
+from .priors import Coverage, TablePrior
 
 logger = logging.getLogger(__name__)
 
@@ -27,6 +27,8 @@ class RemotePrior:
     last check revalidates first; the per-call cost is one `time.monotonic()`. A failed
     automatic refresh keeps the current table (the learner goes on) and is kept in
     `last_error`; an explicit `refresh()` raises instead. Unseen observations get alpha0.
+    `encoder` and `actions` are the domain's (a learner checks them), and `coverage()`
+    counts look-ups across refreshes.
     """
 
     def __init__(
@@ -69,12 +71,28 @@ class RemotePrior:
                 self._due = self._clock() + self.refresh_every
         if snapshot is None:
             return False
-        self._table = TablePrior.from_snapshot(snapshot)
+        table = TablePrior.from_snapshot(snapshot)
+        previous: TablePrior | None = getattr(self, "_table", None)
+        if previous is not None:  # coverage counts across refreshes
+            table.hits, table.misses = previous.hits, previous.misses
+        self._table = table
         self._version = snapshot["version"]
         self._etag = snapshot["etag"]
         self.n_actions = self._table.n_actions
         self.last_error = None
         return True
+
+    @property
+    def encoder(self) -> str | None:
+        """The encoder the domain records for its keys (None if it records none)."""
+        return self._table.encoder
+
+    @property
+    def actions(self) -> list[str] | None:
+        return self._table.actions
+
+    def coverage(self) -> Coverage:
+        return self._table.coverage()
 
     def _refresh_quietly(self) -> None:
         try:

@@ -26,6 +26,7 @@ class DomainRecord:
     alpha0: np.ndarray
     tie_policy: str
     description: str
+    encoder: str | None
     version: int
     created_at: datetime
 
@@ -42,6 +43,7 @@ def _record(row: Any) -> DomainRecord:
         alpha0=np.asarray(row.pseudocount, dtype=np.float64),
         tie_policy=row.tie_policy,
         description=row.description,
+        encoder=row.encoder,
         version=row.version,
         created_at=row.created_at,
     )
@@ -99,6 +101,7 @@ def describe(conn: Connection, record: DomainRecord) -> DomainOut:
         pseudocount=record.alpha0.tolist(),
         tie_policy=record.tie_policy,
         description=record.description,
+        encoder=record.encoder,
         version=record.version,
         n_observations=counts_sql.n_observations(conn, record.id),
         n_contributions=int(n_contributions),
@@ -107,6 +110,10 @@ def describe(conn: Connection, record: DomainRecord) -> DomainOut:
 
 
 def _pseudocount(spec: DomainIn) -> list[float]:
+    if spec.pseudocount_total is not None:
+        if "pseudocount" in spec.model_fields_set:
+            raise InvalidInput("give pseudocount (per action) or pseudocount_total, not both")
+        return [spec.pseudocount_total / len(spec.actions)] * len(spec.actions)
     if isinstance(spec.pseudocount, list):
         if len(spec.pseudocount) != len(spec.actions):
             raise InvalidInput(
@@ -137,6 +144,7 @@ def insert_new(
             pseudocount=_pseudocount(spec),
             tie_policy=spec.tie_policy,
             description=spec.description,
+            encoder=spec.encoder,
             version=0,
             idempotency_key=idempotency_key,
             request_digest=digest,

@@ -46,6 +46,7 @@ class Domain(Base):
     pseudocount: Mapped[list[float]] = mapped_column(JSON)
     tie_policy: Mapped[str] = mapped_column(String(16))
     description: Mapped[str] = mapped_column(Text, default="")
+    encoder: Mapped[str | None] = mapped_column(String(128))  # revision 0004
     version: Mapped[int] = mapped_column(Integer, default=0)
     idempotency_key: Mapped[str | None] = mapped_column(String(256), unique=True)
     request_digest: Mapped[str | None] = mapped_column(String(64))

@@ -24,6 +24,7 @@ _DOMAIN_COLUMNS = (
     "pseudocount",
     "tie_policy",
     "description",
+    "encoder",
 )
 _records: "weakref.WeakKeyDictionary[Engine, dict[tuple[Any, Any], domains.DomainRecord]]" = (
     weakref.WeakKeyDictionary()

@@ -42,12 +42,22 @@ class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
 
+#: A versioned encoder name, as the client library's encoders spell it ("occ8.v1").
+EncoderName = Annotated[
+    str, StringConstraints(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+]
+
+
 class DomainIn(StrictModel):
     name: DomainName
     actions: list[ActionName] = Field(min_length=2)
     pseudocount: PositiveFloat | list[PositiveFloat] = 1.0
+    #: Instead of `pseudocount`: a total pseudo-mass, stored as total / A per action.
+    pseudocount_total: PositiveFloat | None = None
     tie_policy: Literal["split", "all", "first"] = "split"
     description: Annotated[str, StringConstraints(max_length=4096)] = ""
+    #: The encoder the domain's observation keys come from; learners check it.
+    encoder: EncoderName | None = None
 
 
 class DomainOut(BaseModel):
@@ -56,6 +66,7 @@ class DomainOut(BaseModel):
     pseudocount: list[float]
     tie_policy: str
     description: str
+    encoder: str | None
     version: int
     n_observations: int
     n_contributions: int
@@ -131,6 +142,7 @@ class SnapshotOut(BaseModel):
     version: int
     actions: list[str]
     alpha0: list[float]
+    encoder: str | None
     observations: list[str]
     alpha: list[list[float]]
 

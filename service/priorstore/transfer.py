@@ -59,6 +59,7 @@ def export_domain(engine: Engine, name: str) -> ExportDocument:
         pseudocount=pseudocount[0] if len(set(pseudocount)) == 1 else pseudocount,
         tie_policy=record.tie_policy,  # type: ignore[arg-type]
         description=record.description,
+        encoder=record.encoder,
     )
     exported = [
         ExportedContribution(

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+
+from actionpriors.encoders import Encoder
+from actionpriors.tabular import TabularModel
 
 #: Action names, in index order. Extra (useless) actions follow as ``NOOP0``, ``NOOP1``, ...
 MOVES: tuple[str, ...] = ("N", "S", "E", "W")
@@ -19,14 +22,6 @@ _NEIGHBOUR_DELTAS = ((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1),
 GOAL_REWARD = 100.0
 BUMP_REWARD = -10.0
 STEP_REWARD = -1.0
-
-
-class TabularModel(NamedTuple):
-    """The task's exact model over flat cell indices (blocked cells are unreachable self-loops)."""
-
-    next_state: np.ndarray  # int64 [S, A]
-    reward: np.ndarray  # float64 [S, A]
-    terminal: np.ndarray  # bool [S]: only the goal
 
 
 class GridWorld(gym.Env[dict[str, Any], np.int64]):
@@ -43,6 +38,9 @@ class GridWorld(gym.Env[dict[str, Any], np.int64]):
 
     Observations: ``{"cell": row * width + col, "surroundings": 8 bits}`` where the bits are
     the occupancy (1 = blocked or outside the grid) of the neighbours in ``NEIGHBOURS`` order.
+
+    It is also a ``Task`` (``actionpriors.tasks``): states are cells, and its exact model is
+    deterministic over flat cell indices (blocked cells are unreachable self-loops).
     """
 
     metadata = {"render_modes": ["ansi"], "render_fps": 4}  # noqa: RUF012 (gymnasium reads it)
@@ -90,6 +88,27 @@ class GridWorld(gym.Env[dict[str, Any], np.int64]):
 
     def transition_table(self) -> TabularModel:
         """The exact model, for value iteration and for learning without step overhead."""
+        return self._model
+
+    @property
+    def start_states(self) -> list[int]:
+        return self.start_cells
+
+    @property
+    def env(self) -> GridWorld:
+        return self
+
+    @property
+    def live_states(self) -> list[int]:
+        return self.start_cells
+
+    def state_of(self, obs: dict[str, Any], info: dict[str, Any]) -> int:
+        return int(obs["cell"])
+
+    def observation_keys(self, encoder: Encoder) -> list[str]:
+        return encoder.keys(self.all_observations())
+
+    def tabular_model(self) -> TabularModel:
         return self._model
 
     def all_observations(self) -> dict[str, np.ndarray]:

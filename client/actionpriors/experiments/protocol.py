@@ -13,16 +13,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
 from actionpriors.client import PriorClient
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
 from actionpriors.learner import QLearner, QLearnerConfig
-from actionpriors.lifelong import as_grid, contribute, ensure_domain, optimal_q
+from actionpriors.lifelong import contribute, ensure_domain
 from actionpriors.priors import ActionPrior, UniformPrior
 from actionpriors.remote import RemotePrior
+from actionpriors.tasks import Task, as_task, optimal_q
+from actionpriors.tasks import optimal_return as task_optimal_return
 
 #: The learner's documented defaults: gamma 0.95, constant learning rate 0.5, epsilon
 #: 0.5 -> 0.01 by a factor 0.95 per episode, Q initialised to 0 (optimistic: steps cost 1).
@@ -89,11 +90,10 @@ def progress(total: int, desc: str) -> tqdm[Any]:
     return tqdm(total=total, desc=desc, unit="run", leave=False, dynamic_ncols=True)
 
 
-def train(
-    client: PriorClient, domain: str, tasks: Sequence[gym.Env[Any, Any]], encoder: Encoder, *, desc: str
-) -> int:
+def train(client: PriorClient, domain: str, tasks: Sequence[Task], encoder: Encoder, *, desc: str) -> int:
     """Create ``domain`` and submit each training task's optimal Q-function; returns its version."""
-    ensure_domain(client, domain, as_grid(tasks[0]).action_names, pseudocount=ALPHA0, description=desc)
+    actions = as_task(tasks[0]).action_names
+    ensure_domain(client, domain, actions, pseudocount=ALPHA0, description=desc, encoder=encoder.name)
     with progress(len(tasks), f"train {desc}") as bar:
         for i, env in enumerate(tasks):
             contribute(client, domain, env, encoder, optimal_q(env, LEARNER.gamma), label=f"train {i}")
@@ -104,7 +104,7 @@ def train(
 def learn(
     client: PriorClient,
     method: Method,
-    tasks: Sequence[gym.Env[Any, Any]],
+    tasks: Sequence[Task],
     episodes: int,
     seeds: Sequence[Sequence[int]],
     config: QLearnerConfig = LEARNER,
@@ -114,7 +114,7 @@ def learn(
     ``seeds[t][r]`` seeds repeat r of task t (its starts and its learner), and every method
     is given the same seeds: paired comparisons, so differences are the prior's.
     """
-    n_actions = len(as_grid(tasks[0]).action_names)
+    n_actions = len(as_task(tasks[0]).action_names)
     prior = method.prior(client, n_actions)  # one download, shared by every run
     out = np.empty((len(tasks), len(seeds[0]), episodes))
     with progress(out.shape[0] * out.shape[1], method.name) as bar:
@@ -126,34 +126,33 @@ def learn(
     return out
 
 
-def optimal_return(env: gym.Env[Any, Any]) -> float:
-    """The optimal policy's undiscounted return from a start cell, averaged over start cells."""
-    grid = as_grid(env)
-    q = optimal_q(env, LEARNER.gamma)
-    model = grid.transition_table()
-    best = np.argmax(q, axis=1)
-    totals = []
-    for start in grid.start_cells:
-        cell, total = start, 0.0
-        while cell != grid.goal:
-            total += float(model.reward[cell, best[cell]])
-            cell = int(model.next_state[cell, best[cell]])
-        totals.append(total)
-    return float(np.mean(totals))
+def optimal_return(task: Task) -> float:
+    """The optimal policy's undiscounted return from a start state, averaged over start states."""
+    return task_optimal_return(task, LEARNER.gamma)
 
 
-def episodes_to_threshold(returns: np.ndarray, optimal: float) -> int | None:
-    """The first episode (1-based) whose trailing WINDOW-episode mean return reaches
-    THRESHOLD x ``optimal``; early episodes average what exists so far. None if never."""
+def episodes_to_threshold(
+    returns: np.ndarray, optimal: float, threshold: float = THRESHOLD, window: int = WINDOW
+) -> int | None:
+    """The first episode (1-based) whose trailing ``window``-episode mean return reaches
+    ``threshold`` x ``optimal``; early episodes average what exists so far. None if never."""
     sums = np.concatenate([[0.0], np.cumsum(returns)])
     end = np.arange(1, len(returns) + 1)
-    begin = np.maximum(0, end - WINDOW)
+    begin = np.maximum(0, end - window)
     trailing = (sums[end] - sums[begin]) / (end - begin)
-    hits = np.flatnonzero(trailing >= THRESHOLD * optimal)
+    hits = np.flatnonzero(trailing >= threshold * optimal)
     return int(hits[0]) + 1 if hits.size else None
 
 
-def summarise(label: str, returns: np.ndarray, optimal: Sequence[float], **extra: Any) -> dict[str, Any]:
+def summarise(
+    label: str,
+    returns: np.ndarray,
+    optimal: Sequence[float],
+    *,
+    threshold: float = THRESHOLD,
+    window: int = WINDOW,
+    **extra: Any,
+) -> dict[str, Any]:
     """One results row from [task, repeat, episode] returns.
 
     Per task the repeats are averaged first, so the spreads are across tasks. A run that
@@ -161,7 +160,10 @@ def summarise(label: str, returns: np.ndarray, optimal: Sequence[float], **extra
     and ``reached`` says how often that happened.
     """
     budget = returns.shape[2]
-    hits = [[episodes_to_threshold(run, optimal[t]) for run in task] for t, task in enumerate(returns)]
+    hits = [
+        [episodes_to_threshold(run, optimal[t], threshold, window) for run in task]
+        for t, task in enumerate(returns)
+    ]
     to_90 = np.array([[budget if h is None else h for h in task] for task in hits], dtype=float).mean(axis=1)
     early = returns[:, :, :EARLY].mean(axis=(1, 2))
     return {
@@ -172,7 +174,7 @@ def summarise(label: str, returns: np.ndarray, optimal: Sequence[float], **extra
         "episodes_to_90_mean": float(to_90.mean()),
         "episodes_to_90_sd": float(to_90.std()),
         "reached": float(np.mean([h is not None for task in hits for h in task])),
-        "final_return_mean": float(returns[:, :, -WINDOW:].mean()),
+        "final_return_mean": float(returns[:, :, -window:].mean()),
         "optimal_return_mean": float(np.mean(optimal)),
     }
 

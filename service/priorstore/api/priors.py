@@ -94,6 +94,7 @@ def _npz_snapshot(snapshot: priors.Snapshot) -> bytes:
         alpha0=snapshot.record.alpha0,
         actions=np.asarray(snapshot.record.actions, dtype=str),
         version=np.int64(snapshot.record.version),
+        encoder=np.asarray(snapshot.record.encoder or "", dtype=str),
     )
     return buffer.getvalue()
 
@@ -130,6 +131,7 @@ async def get_snapshot(
         "version": snapshot.record.version,
         "actions": snapshot.record.actions,
         "alpha0": snapshot.record.alpha0,
+        "encoder": snapshot.record.encoder,
         "observations": snapshot.observations,
         "alpha": snapshot.alpha,
     }
