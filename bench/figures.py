@@ -389,11 +389,11 @@ def learner(config: Config) -> list[Row]:
         ),
         Row(
             "learner inner loop (TablePrior)",
-            ">= 0.3x minimal loop",
+            ">= 0.7x minimal loop",
             f"{with_table / 1e6:.2f} M steps/s",
             f"minimal loop {floor / 1e6:.2f} M steps/s",
             f"{with_table / floor:.2f}x minimal",
-            with_table >= 0.3 * floor,
+            with_table >= 0.7 * floor,
         ),
     ]
 

@@ -1,7 +1,7 @@
 """How fast is QLearner.learn_tabular next to a minimal pure-Python Q-learning loop?
 
 The floor loop is the least a tabular learner can do per step (stdlib random, first-index
-argmax, no prior, no tie-breaking). The learner should reach >= 0.3x its steps/s.
+argmax, no prior, no tie-breaking). The learner should reach >= 0.7x its steps/s.
 Run: ``.venv/bin/python bench/learner_floor.py``.
 """
 

@@ -150,9 +150,10 @@ class QLearner:
         self._q: dict[Hashable, list[float]] = {}
         #: Per state with pruned actions: (cumulative prior mean over the kept, kept actions).
         self._kept: dict[Hashable, tuple[list[float], list[int]]] = {}
-        # The per-step uniform (explore or not, and which tie) comes from a stdlib generator
-        # seeded once from ``rng``: one C call, the cheapest draw Python has.
-        self._uniform = random.Random(int(rng.integers(2**63))).random
+        # Per-step draws (explore or not, which tie, the prior's sample) come from a stdlib
+        # generator seeded once from ``rng``: one C call, 8x cheaper than numpy's scalar draw.
+        self._random = random.Random(int(rng.integers(2**63)))
+        self._uniform = self._random.random
         self._shaped = config.prior_use in ("optimism", "prune")
 
     @property
@@ -268,7 +269,7 @@ class QLearner:
         limit = min(x for x in (episode_limit(env), self.config.max_steps, 2**62) if x)
         q = [self._row(s, None, keys[s]) for s in range(len(terminal))]
         kept = [self._kept.get(s) for s in range(len(terminal))]
-        sample, rng, gamma, success_fn = self.prior.sample, self.rng, self.config.gamma, self.success_fn
+        sample, rng, gamma, success_fn = self.prior.sample, self._random, self.config.gamma, self.success_fn
         tie_break = self.config.prior_use == "tie_break"
         uniform = self._uniform
         resets = _resets(episodes, seed, reset_seed, reset_options)
@@ -278,8 +279,8 @@ class QLearner:
             lr = learning_rate(self.config, self.episodes_done)
             obs, info = env.reset(seed=resets[i][0], options=resets[i][1])
             s: int = task.state_of(obs, info)  # type: ignore[assignment]
-            total, steps = 0.0, 0
-            while True:
+            total = 0.0
+            for steps in range(1, limit + 1):  # noqa: B007 (steps is read after the loop)
                 u = uniform()
                 qs = q[s]
                 if u < eps:
@@ -297,9 +298,8 @@ class QLearner:
                 target = r if done else r + gamma * max(q[s2])
                 qs[a] += lr * (target - qs[a])
                 total += r
-                steps += 1
                 s = s2
-                if done or steps == limit:
+                if done:
                     break
             self.episodes_done += 1
             stats.append(Episode(total, steps, done, success_fn(r, done, {})))
@@ -321,7 +321,7 @@ class QLearner:
 
     def _explore(self, state: Hashable, key: str) -> int:
         kept = self._kept.get(state)
-        return self.prior.sample(key, self.rng) if kept is None else _draw_kept(kept, self.rng)
+        return self.prior.sample(key, self._random) if kept is None else _draw_kept(kept, self._random)
 
     def _greedy(self, row: list[float], obs: Any, key: str | None, u: float) -> int:
         """A greedy action chosen by ``u`` in [0, 1): uniform among ties, or by the prior."""
@@ -358,7 +358,7 @@ def _random_tie(row: list[float], u: float) -> int:
     return ties[int(u * len(ties))]
 
 
-def _draw_kept(kept: tuple[list[float], list[int]], rng: np.random.Generator) -> int:
+def _draw_kept(kept: tuple[list[float], list[int]], rng: random.Random) -> int:
     """An exploration action from the prior restricted to the actions ``prune`` kept."""
     cdf, actions = kept
     return actions[min(bisect_right(cdf, rng.random()), len(actions) - 1)]

@@ -7,11 +7,16 @@ A prior holds a Dirichlet ``alpha_o`` per observation key ``o``. Exploring draws
 
 from __future__ import annotations
 
+import random
 from bisect import bisect_right
 from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
+
+#: Where a sample's one uniform float comes from: numpy's Generator, or (in the learner's
+#: inner loop, 8x cheaper per call) a stdlib ``random.Random`` seeded from one.
+Uniforms = np.random.Generator | random.Random
 
 
 class Coverage(NamedTuple):
@@ -36,8 +41,8 @@ class ActionPrior(Protocol):
         """The Dirichlet mean ``alpha / sum(alpha)`` for observation ``key``."""
         ...
 
-    def sample(self, key: str, rng: np.random.Generator) -> int:
-        """An exploration action for ``key``."""
+    def sample(self, key: str, rng: Uniforms) -> int:
+        """An exploration action for ``key``, from one ``rng.random()`` draw."""
         ...
 
 
@@ -54,7 +59,7 @@ class UniformPrior:
     def probs(self, key: str) -> np.ndarray:
         return self._probs
 
-    def sample(self, key: str, rng: np.random.Generator) -> int:
+    def sample(self, key: str, rng: Uniforms) -> int:
         # One uniform float is cheaper than rng.integers; the floor of u * n is uniform.
         return min(int(rng.random() * self.n_actions), self.n_actions - 1)
 
@@ -161,6 +166,10 @@ class TablePrior:
     def __len__(self) -> int:
         return len(self._alpha)
 
+    def observations(self) -> list[str]:
+        """The keys the table knows."""
+        return list(self._alpha)
+
     def alpha(self, key: str) -> np.ndarray:
         """The raw Dirichlet parameters (``alpha0`` for an unseen key)."""
         return self._alpha.get(key, self.alpha0)
@@ -177,7 +186,7 @@ class TablePrior:
         self.hits += 1
         return mean
 
-    def sample(self, key: str, rng: np.random.Generator) -> int:
+    def sample(self, key: str, rng: Uniforms) -> int:
         cdf = self._cdf.get(key)
         if cdf is None:
             self.misses += 1

@@ -15,7 +15,7 @@ import numpy as np
 
 from .client import PriorClient
 from .errors import PriorStoreError
-from .priors import Coverage, TablePrior
+from .priors import Coverage, TablePrior, Uniforms
 
 logger = logging.getLogger(__name__)
 
@@ -106,7 +106,7 @@ class RemotePrior:
             self._refresh_quietly()
         return self._table.probs(key)
 
-    def sample(self, key: str, rng: np.random.Generator) -> int:
+    def sample(self, key: str, rng: Uniforms) -> int:
         if self.refresh_every is not None and self._clock() >= self._due:
             self._refresh_quietly()
         return self._table.sample(key, rng)
