@@ -13,7 +13,15 @@ from actionpriors.client import (
     Priors,
     Snapshot,
 )
-from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder, observation_rows
+from actionpriors.encoders import (
+    Encoder,
+    FunctionEncoder,
+    Occupancy8Encoder,
+    StateEncoder,
+    get_encoder,
+    observation_rows,
+    register_encoder,
+)
 from actionpriors.errors import (
     APIConnectionError,
     APITimeoutError,
@@ -29,7 +37,7 @@ from actionpriors.errors import (
     RateLimitError,
     UnprocessableEntityError,
 )
-from actionpriors.priors import ActionPrior, TablePrior, UniformPrior
+from actionpriors.priors import ActionPrior, Coverage, TablePrior, UniformPrior
 from actionpriors.remote import RemotePrior
 from actionpriors.solver import value_iteration
 
@@ -43,8 +51,10 @@ __all__ = [
     "ConflictError",
     "Contribution",
     "ContributionPage",
+    "Coverage",
     "Domain",
     "Encoder",
+    "FunctionEncoder",
     "InternalServerError",
     "NotFoundError",
     "Occupancy8Encoder",
@@ -61,6 +71,8 @@ __all__ = [
     "TablePrior",
     "UniformPrior",
     "UnprocessableEntityError",
+    "get_encoder",
     "observation_rows",
+    "register_encoder",
     "value_iteration",
 ]
