@@ -94,3 +94,20 @@ def test_ensure_domain_reuses_a_matching_domain_and_refuses_other_actions(store:
     assert ensure_domain(store, "shared", MOVES).created_at == first.created_at
     with pytest.raises(ValueError, match="exists with actions"):
         ensure_domain(store, "shared", [*MOVES, "NOOP0"])
+
+
+def test_the_loop_runs_on_third_party_tasks_with_an_encoder_per_map(store: PriorClient) -> None:
+    from actionpriors.adapters.frozen_lake import frozen_lake, lake_encoder
+
+    ensure_domain(store, "lakes", ["W", "S", "E", "N"], pseudocount=0.1, encoder="lake4.v1")
+    tasks = [frozen_lake(map_seed=seed) for seed in range(10)]
+    config = LifelongConfig(episodes=30, source="optimal", learner=QLearnerConfig(prior_use="tie_break"))
+    results = run_lifelong(store, "lakes", tasks, lake_encoder, config, np.random.default_rng(0))
+
+    assert [r.prior_version for r in results] == list(range(10))
+    assert all(len(r.contributions) == 1 for r in results)
+    success = [float(r.curve.success.mean()) for r in results]
+    assert np.mean(success[5:]) > success[0] + 0.3, success
+    slippery = [frozen_lake(map_seed=seed, is_slippery=True) for seed in range(20, 22)]
+    learned = LifelongConfig(episodes=20, source="learned")
+    assert len(run_lifelong(store, "lakes", slippery, lake_encoder, learned, np.random.default_rng(1))) == 2

@@ -148,7 +148,7 @@ def run_lifelong(
     client: PriorClient,
     domain: str,
     tasks: Iterable[Task | Any],
-    encoder: Encoder,
+    encoder: Encoder | Callable[[Task], Encoder],
     config: LifelongConfig,
     rng: np.random.Generator,
     *,
@@ -157,7 +157,9 @@ def run_lifelong(
 ) -> list[TaskResult]:
     """Learn each task with the domain's current prior, then contribute it; returns the curves.
 
-    ``prior`` may be passed to share its download with the caller; it is refreshed (one
+    ``encoder`` is one encoder for every task, or a function giving each task its own (an
+    encoder that reads a map, like FrozenLake's tiles). ``prior`` may be passed to share its
+    download with the caller; it is refreshed (one
     conditional request) before every task. ``on_task`` sees each result as it finishes.
     """
     prior = prior if prior is not None else RemotePrior(client, domain)
@@ -166,12 +168,15 @@ def run_lifelong(
         prior.refresh()
         version = prior.version
         task = as_task(env)
-        learner = QLearner(len(task.action_names), prior, encoder, config.learner, rng)
+        task_encoder = encoder if isinstance(encoder, Encoder) else encoder(task)
+        learner = QLearner(len(task.action_names), prior, task_encoder, config.learner, rng)
         seed = int(rng.integers(2**31))
         deterministic = task.tabular_model() is not None and model_of(task).deterministic
-        learn = learner.learn_tabular if deterministic else learner.learn
-        curve = learn(env if isinstance(env, gym.Env) else task.env, config.episodes, seed=seed)
-        keys = task.observation_keys(encoder)
+        if deterministic:  # the fast path takes the task, or an env over one
+            curve = learner.learn_tabular(env, config.episodes, seed=seed)
+        else:
+            curve = learner.learn(env if isinstance(env, gym.Env) else task.env, config.episodes, seed=seed)
+        keys = task.observation_keys(task_encoder)
         learned = learner.to_q_table(len(keys), keys)
         if config.source == "learned":
             initial = np.array([learner.initial_values(k) for k in keys])
@@ -180,7 +185,15 @@ def run_lifelong(
             q, touched = optimal_q(task, config.learner.gamma), None
         label = f"lifelong task {index} ({config.source} {config.form})"
         added = contribute(
-            client, domain, env, encoder, q, form=config.form, weight=config.weight, label=label, rows=touched
+            client,
+            domain,
+            env,
+            task_encoder,
+            q,
+            form=config.form,
+            weight=config.weight,
+            label=label,
+            rows=touched,
         )
         result = TaskResult(index, label, version, curve, added)
         results.append(result)
