@@ -6,7 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from scipy import ndimage
 
-from actionpriors.envs import ENV_IDS, GridWorld, NoiseMaze, RandomMaze
+from actionpriors.envs import ENV_IDS, GridWorld, LatticeNoiseMaze, NoiseMaze, RandomMaze
 from actionpriors.envs.mazes import lattice_layout
 
 N, S, E, W = range(4)
@@ -35,8 +35,8 @@ def _connected(blocked: np.ndarray) -> bool:
 
 
 @pytest.mark.parametrize("maze_seed", range(4))
-def test_noise_maze_is_connected_with_obstacle_fraction_in_range(maze_seed: int) -> None:
-    env = NoiseMaze(maze_seed=maze_seed)
+def test_lattice_noise_maze_is_connected_with_obstacle_fraction_in_range(maze_seed: int) -> None:
+    env = LatticeNoiseMaze(maze_seed=maze_seed)
     lattice = lattice_layout(23, 23)
     assert 0.5 <= env.obstacle_fraction <= 0.8
     assert _connected(env.blocked)
@@ -45,13 +45,26 @@ def test_noise_maze_is_connected_with_obstacle_fraction_in_range(maze_seed: int)
     assert added == pytest.approx(env.obstacle_fraction, abs=1 / (~lattice).sum())
 
 
-def test_noise_maze_reaches_a_dense_fraction_and_is_reproducible() -> None:
-    dense = NoiseMaze(height=15, width=15, obstacle_fraction=0.8, maze_seed=7)
+@pytest.mark.parametrize("maze", [NoiseMaze, LatticeNoiseMaze])
+def test_noise_maze_reaches_a_dense_fraction_and_is_reproducible(maze) -> None:
+    dense = maze(height=15, width=15, obstacle_fraction=0.8, maze_seed=7)
     assert _connected(dense.blocked)
-    again = NoiseMaze(height=15, width=15, obstacle_fraction=0.8, maze_seed=7)
+    again = maze(height=15, width=15, obstacle_fraction=0.8, maze_seed=7)
     assert np.array_equal(dense.blocked, again.blocked)
-    other = NoiseMaze(height=15, width=15, obstacle_fraction=0.8, maze_seed=8)
+    other = maze(height=15, width=15, obstacle_fraction=0.8, maze_seed=8)
     assert not np.array_equal(dense.blocked, other.blocked)
+
+
+@pytest.mark.parametrize("maze_seed", range(6))
+def test_the_papers_open_noise_world_meets_its_obstacle_fraction_and_stays_connected(maze_seed: int) -> None:
+    env = NoiseMaze(maze_seed=maze_seed)
+    assert 0.5 <= env.obstacle_fraction <= 0.8
+    assert _connected(env.blocked)
+    # Obstacles anywhere, not on a lattice: some odd-odd cell is free, some even-even blocked.
+    lattice = lattice_layout(23, 23)
+    assert (~env.blocked & lattice).any() and (env.blocked & ~lattice).any()
+    n = env.blocked.size
+    assert env.blocked.sum() / n == pytest.approx(env.obstacle_fraction, abs=1 / n)
 
 
 @pytest.mark.parametrize("maze_seed", range(4))
@@ -93,7 +106,7 @@ def test_tasks_and_starts_follow_their_seeds() -> None:
 
 
 def test_transition_table_agrees_with_step() -> None:
-    env = gym.make("actionpriors/NoiseMaze-v0", height=11, width=11, extra_actions=2, task_seed=1)
+    env = gym.make("actionpriors/LatticeNoiseMaze-v0", height=11, width=11, extra_actions=2, task_seed=1)
     model = env.unwrapped.transition_table()
     rng = np.random.default_rng(0)
     obs, _ = env.reset(seed=0)

@@ -143,7 +143,7 @@ def _prior_from_training_tasks(encoder: Encoder, make_env, seeds: range) -> Tabl
         (
             "qsap",
             StateEncoder(),
-            lambda s: gym.make("actionpriors/NoiseMaze-v0", height=15, width=15, task_seed=s),
+            lambda s: gym.make("actionpriors/LatticeNoiseMaze-v0", height=15, width=15, task_seed=s),
         ),
         # eps-QPAP: perception priors transfer to mazes never seen in training.
         (

@@ -44,7 +44,7 @@ def _distances(env: GridWorld) -> dict[int, int]:
 
 
 def test_greedy_policy_takes_shortest_paths_in_a_noise_maze() -> None:
-    env = gym.make("actionpriors/NoiseMaze-v0", height=11, width=11, task_seed=2).unwrapped
+    env = gym.make("actionpriors/LatticeNoiseMaze-v0", height=11, width=11, task_seed=2).unwrapped
     model = env.transition_table()
     q = value_iteration(*model)
     dist = _distances(env)
@@ -84,7 +84,7 @@ def test_stochastic_value_iteration_matches_a_hand_solved_two_state_mdp() -> Non
 
 
 def test_a_deterministic_model_solves_the_same_as_a_one_outcome_stochastic_one() -> None:
-    env = gym.make("actionpriors/NoiseMaze-v0", height=9, width=9, task_seed=1).unwrapped
+    env = gym.make("actionpriors/LatticeNoiseMaze-v0", height=9, width=9, task_seed=1).unwrapped
     ns, rw, term = env.transition_table()[:3]
     stochastic = value_iteration(ns[..., None], rw[..., None], term, np.ones((*ns.shape, 1)))
     np.testing.assert_allclose(stochastic, value_iteration(ns, rw, term), atol=1e-9)

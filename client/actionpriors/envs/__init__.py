@@ -3,11 +3,12 @@
 from gymnasium.envs.registration import register, registry
 
 from actionpriors.envs.grid import MOVES, NEIGHBOURS, GridWorld, TabularModel
-from actionpriors.envs.mazes import LatticeMaze, NoiseMaze, RandomMaze
+from actionpriors.envs.mazes import LatticeMaze, LatticeNoiseMaze, NoiseMaze, RandomMaze
 
 ENV_IDS = {
     "actionpriors/LatticeMaze-v0": "actionpriors.envs.mazes:LatticeMaze",
-    "actionpriors/NoiseMaze-v0": "actionpriors.envs.mazes:NoiseMaze",
+    "actionpriors/NoiseMaze-v1": "actionpriors.envs.mazes:NoiseMaze",
+    "actionpriors/LatticeNoiseMaze-v0": "actionpriors.envs.mazes:LatticeNoiseMaze",
     "actionpriors/RandomMaze-v0": "actionpriors.envs.mazes:RandomMaze",
 }
 
@@ -21,6 +22,7 @@ __all__ = [
     "NEIGHBOURS",
     "GridWorld",
     "LatticeMaze",
+    "LatticeNoiseMaze",
     "NoiseMaze",
     "RandomMaze",
     "TabularModel",

@@ -43,7 +43,19 @@ def is_connected(blocked: np.ndarray) -> bool:
 
 
 def noise_layout(height: int, width: int, obstacle_fraction: float, rng: np.random.Generator) -> np.ndarray:
-    """The lattice with extra random obstacles on ``obstacle_fraction`` of its free cells.
+    """The lattice with extra random obstacles on ``obstacle_fraction`` of its free cells."""
+    return add_obstacles(lattice_layout(height, width), obstacle_fraction, rng)
+
+
+def open_noise_layout(
+    height: int, width: int, obstacle_fraction: float, rng: np.random.Generator
+) -> np.ndarray:
+    """The paper's noise world: an open grid with ``obstacle_fraction`` of its cells blocked."""
+    return add_obstacles(np.zeros((height, width), dtype=bool), obstacle_fraction, rng)
+
+
+def add_obstacles(blocked: np.ndarray, obstacle_fraction: float, rng: np.random.Generator) -> np.ndarray:
+    """``blocked`` with random obstacles on ``obstacle_fraction`` of its free cells, still connected.
 
     Free cells are tried in random order, and an obstacle that would disconnect the free
     space is rejected (the cell may be retried later, once its neighbourhood changed). A
@@ -52,7 +64,7 @@ def noise_layout(height: int, width: int, obstacle_fraction: float, rng: np.rand
     """
     if not 0.0 <= obstacle_fraction < 1.0:
         raise ValueError("obstacle_fraction must be in [0, 1)")
-    blocked = lattice_layout(height, width)
+    blocked = np.array(blocked, dtype=bool)
     free = np.argwhere(~blocked)
     target = min(round(obstacle_fraction * len(free)), len(free) - 2)
     added = 0
@@ -139,12 +151,16 @@ class LatticeMaze(GridWorld):
 
 
 class NoiseMaze(GridWorld):
-    """``actionpriors/NoiseMaze-v0``: the lattice with random extra obstacles, still connected.
+    """``actionpriors/NoiseMaze-v1``: the paper's noise world, the default one.
 
-    ``obstacle_fraction`` is the fraction of the lattice's free cells that become obstacles;
-    when omitted it is drawn uniformly from [0.5, 0.8]. The layout comes from ``maze_seed``
-    and the goal from ``task_seed``, so tasks can share one maze or each get their own.
+    "A similar 23x23 gridworld, but instead of the lattice configuration, a random percentage
+    of the cells are obstacles": an open grid where ``obstacle_fraction`` of the cells (when
+    omitted, drawn uniformly from [0.5, 0.8]) are obstacles, the free space connected. The
+    layout comes from ``maze_seed`` and the goal from ``task_seed``, so tasks can share one
+    maze or each get their own.
     """
+
+    layout = staticmethod(open_noise_layout)
 
     def __init__(
         self,
@@ -158,7 +174,14 @@ class NoiseMaze(GridWorld):
         if obstacle_fraction is None:
             obstacle_fraction = float(rng.uniform(0.5, 0.8))
         self.obstacle_fraction = obstacle_fraction
-        super().__init__(noise_layout(height, width, obstacle_fraction, rng), **kwargs)
+        super().__init__(self.layout(height, width, obstacle_fraction, rng), **kwargs)
+
+
+class LatticeNoiseMaze(NoiseMaze):
+    """``actionpriors/LatticeNoiseMaze-v0`` (it was ``NoiseMaze-v0``): the lattice with
+    ``obstacle_fraction`` of its free cells turned into obstacles (63-84% obstacles in all)."""
+
+    layout = staticmethod(noise_layout)
 
 
 class RandomMaze(GridWorld):
