@@ -7,7 +7,7 @@ from scipy import stats
 
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder, observation_rows
 from actionpriors.envs import GridWorld
-from actionpriors.learner import QLearner, QLearnerConfig, epsilon, learning_rate
+from actionpriors.learner import PRIOR_USES, QLearner, QLearnerConfig, epsilon, learning_rate
 from actionpriors.priors import ActionPrior, TablePrior, UniformPrior
 from actionpriors.solver import value_iteration
 
@@ -55,16 +55,20 @@ def test_learner_reaches_the_optimal_greedy_return_on_a_small_maze() -> None:
         assert _greedy_return(learner, grid, start) == best
 
 
-def test_gymnasium_and_tabular_paths_are_identical() -> None:
+@pytest.mark.parametrize("prior_use", PRIOR_USES)
+@pytest.mark.parametrize("seed", [7, 8])
+def test_gymnasium_and_tabular_paths_are_identical(prior_use: str, seed: int) -> None:
     curves, tables = [], []
     for tabular in (False, True):
         env = gym.make("actionpriors/LatticeMaze-v0", height=9, width=9, task_seed=2)
         keys = Occupancy8Encoder().keys(env.unwrapped.all_observations())
-        prior = TablePrior.from_counts(keys, np.eye(4)[np.arange(len(keys)) % 4], 1.0)
-        learner = QLearner(4, prior, Occupancy8Encoder(), QLearnerConfig(), np.random.default_rng(7))
+        # alpha0 0.1 and one count: every key has one supported action (and three pruned).
+        prior = TablePrior.from_counts(keys, np.eye(4)[np.arange(len(keys)) % 4], 0.1)
+        config = QLearnerConfig(prior_use=prior_use)  # type: ignore[arg-type]
+        learner = QLearner(4, prior, Occupancy8Encoder(), config, np.random.default_rng(seed))
         run = learner.learn_tabular if tabular else learner.learn
         curves.append(run(env, 20, seed=11))
-        tables.append(learner.to_q_table())
+        tables.append(learner.to_q_table(81, keys))
     np.testing.assert_array_equal(curves[0].returns, curves[1].returns)
     np.testing.assert_array_equal(curves[0].steps, curves[1].steps)
     np.testing.assert_array_equal(tables[0], tables[1])

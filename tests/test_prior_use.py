@@ -1,0 +1,135 @@
+"""How a learner uses its prior (QLearnerConfig.prior_use), on tiny hand-built tasks."""
+
+import numpy as np
+import pytest
+
+from actionpriors.encoders import StateEncoder
+from actionpriors.envs import GridWorld
+from actionpriors.learner import PRIOR_USES, QLearner, QLearnerConfig
+from actionpriors.priors import TablePrior, UniformPrior
+from actionpriors.solver import value_iteration
+
+N, S, E, W = range(4)
+GREEDY = {"eps_start": 0.0, "eps_end": 0.0}
+EXPLORE = {"eps_start": 1.0, "eps_end": 1.0}
+
+
+def corridor(n: int = 4, steps: int = 1000) -> GridWorld:
+    """0 1 .. [n-1 = goal]: every optimal move is E."""
+    return GridWorld(np.zeros((1, n), dtype=bool), goal=n - 1, max_episode_steps=steps)
+
+
+def prior_for(env: GridWorld, mean_by_cell: dict[int, list[float]]) -> TablePrior:
+    """A state prior with exactly these means (alpha scaled up), other cells unseen."""
+    keys = StateEncoder().keys(env.all_observations())
+    return TablePrior({keys[c]: np.asarray(m) * 1000 for c, m in mean_by_cell.items()}, 1.0)
+
+
+def learner(prior, seed: int = 0, **config) -> QLearner:
+    return QLearner(4, prior, StateEncoder(), QLearnerConfig(**config), np.random.default_rng(seed))
+
+
+def first_actions(env: GridWorld, prior, start: int, runs: int = 400, **config) -> np.ndarray:
+    """How often each action is the first one taken from ``start`` (one step per run)."""
+    env = GridWorld(env.blocked, goal=env.goal, max_episode_steps=1)
+    counts = np.zeros(4)
+    for seed in range(runs):
+        agent = learner(prior, seed, lr_start=1.0, lr_end=1.0, **config)
+        agent.learn_tabular(env, 1, reset_options={"start": start})
+        counts[
+            [a for a in range(4) if agent.q_table[start][a] != agent.initial_values(f"state.v1:{start}")[a]]
+        ] += 1
+    return counts / runs
+
+
+SKEWED = [0.04, 0.04, 0.88, 0.04]  # E supported; N, S, W below 0.2 / 4 = 0.05
+
+
+def test_explore_uses_the_prior_only_on_epsilon_draws() -> None:
+    env = corridor()
+    prior = prior_for(env, {1: SKEWED})
+    greedy = first_actions(env, prior, 1, prior_use="explore", **GREEDY)
+    np.testing.assert_allclose(greedy, 0.25, atol=0.07)  # greedy ties: uniform, whatever the prior says
+    explored = first_actions(env, prior, 1, prior_use="explore", **EXPLORE)
+    np.testing.assert_allclose(explored, SKEWED, atol=0.05)
+
+
+def test_tie_break_breaks_greedy_ties_by_the_prior() -> None:
+    env = corridor()
+    prior = prior_for(env, {1: SKEWED})
+    np.testing.assert_allclose(
+        first_actions(env, prior, 1, prior_use="tie_break", **GREEDY), SKEWED, atol=0.05
+    )
+    # An unseen cell breaks ties uniformly, as under a uniform prior.
+    np.testing.assert_allclose(first_actions(env, prior, 0, prior_use="tie_break", **GREEDY), 0.25, atol=0.07)
+
+
+def test_optimism_starts_unsupported_actions_pessimistic_but_still_explores_them() -> None:
+    env = corridor()
+    prior = prior_for(env, {1: SKEWED})
+    agent = learner(prior, prior_use="optimism")
+    np.testing.assert_allclose(agent.initial_values("state.v1:1"), [-20.0, -20.0, 0.0, -20.0])  # -1/(1-0.95)
+    assert agent.initial_values("state.v1:0") == [0.0] * 4  # unseen: all supported
+    assert learner(prior, prior_use="optimism", q_unsupported=-3.0).initial_values("state.v1:1")[0] == -3.0
+    np.testing.assert_allclose(first_actions(env, prior, 1, prior_use="optimism", **GREEDY), [0, 0, 1, 0])
+    np.testing.assert_allclose(
+        first_actions(env, prior, 1, prior_use="optimism", **EXPLORE), SKEWED, atol=0.05
+    )
+
+
+def test_prune_removes_unsupported_actions_from_greedy_steps_and_exploration() -> None:
+    env = corridor()
+    prior = prior_for(env, {1: SKEWED})
+    for config in (GREEDY, EXPLORE):
+        np.testing.assert_allclose(first_actions(env, prior, 1, prior_use="prune", **config), [0, 0, 1, 0])
+    # A support of 0.5 / 4 = 0.125 prunes only N here, and exploration draws the three
+    # others in proportion to their prior mean.
+    two = [0.1, 0.4, 0.35, 0.15]
+    prior = prior_for(env, {1: two})
+    drawn = first_actions(env, prior, 1, prior_use="prune", support=0.5, **EXPLORE)
+    np.testing.assert_allclose(drawn, [0, 0.4 / 0.9, 0.35 / 0.9, 0.15 / 0.9], atol=0.06)
+
+
+def test_prune_leaves_pruned_actions_out_of_the_bootstrap() -> None:
+    # With q_init 0 (optimistic) a pruned action kept at 0 in max(Q[s']) would hold every
+    # value at -1 + 0.95 * 0. Excluded, learning reaches the exact optimal Q of the moves E.
+    env = corridor(4)
+    prior = prior_for(env, {c: SKEWED for c in range(3)})
+    agent = learner(prior, prior_use="prune", lr_start=1.0, lr_end=1.0)
+    agent.learn_tabular(env, 60, seed=0)
+    optimal = value_iteration(*env.transition_table())
+    q = agent.to_q_table(4)
+    np.testing.assert_allclose(q[:3, E], optimal[:3, E])
+    assert np.all(np.isneginf(q[:3, [N, S, W]]))
+
+
+def test_prune_never_removes_every_action() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        n = int(rng.integers(2, 9))
+        mean = rng.dirichlet(np.full(n, 0.3))
+        prior = TablePrior({"k": mean * 10}, 1e-9)
+        config = QLearnerConfig(prior_use="prune", support=float(rng.uniform(0, 1)))
+        row = QLearner(n, prior, StateEncoder(), config, rng).initial_values("k")
+        assert any(np.isfinite(row)), (mean, config.support)
+
+
+@pytest.mark.parametrize("prior_use", PRIOR_USES)
+def test_unseen_observations_behave_exactly_as_under_a_uniform_prior(prior_use: str) -> None:
+    env = GridWorld(np.zeros((3, 3), dtype=bool), goal=8)
+    elsewhere = TablePrior({"state.v1:999": [0.1, 0.1, 5.0, 0.1]}, 1.0)  # knows no cell of env
+    curves = []
+    for prior in (elsewhere, UniformPrior(4)):
+        agent = learner(prior, 3, prior_use=prior_use)
+        curves.append(agent.learn_tabular(env, 30, seed=1))
+        curves.append(agent.learn(env, 5, seed=2))
+    for a, b in zip(curves[:2], curves[2:], strict=True):
+        np.testing.assert_array_equal(a.returns, b.returns)
+        np.testing.assert_array_equal(a.steps, b.steps)
+
+
+def test_an_unknown_prior_use_or_support_is_refused() -> None:
+    with pytest.raises(ValueError):
+        QLearnerConfig(prior_use="greedy")  # type: ignore[arg-type]
+    with pytest.raises(ValueError):
+        QLearnerConfig(support=1.5)
