@@ -1,0 +1,410 @@
+"""`claims`: the paper's three claims, under each way a learner can use its prior.
+
+1. eps-QSAP "immediately receives positive return" on the lattice;
+2. priors accelerate convergence on noise mazes (both noise worlds, new layouts);
+3. the benefit grows with the number of actions (4 to 32, in both noise worlds).
+
+Every cell runs Q-learning and, for each prior use of ``QLearnerConfig.prior_use``, eps-QSAP
+and eps-QPAP (the action-scaling cells: eps-QPAP only, plus the per-action pseudocount to
+compare with the total one). Runs are paired: every learner of a cell gets the same tasks
+and run seeds. Differences are against Q-learning, per task, with their standard error
+across tasks; the ratio of episodes to 90% gets a paired bootstrap interval. The cost of a
+mode is how often it cut a start cell off from the goal (a task where some start cell has
+no path through the actions the prior keeps) and the share of start cells whose every
+optimal action it excluded (prune) or started pessimistic (optimism).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
+from actionpriors.envs.grid import GridWorld
+from actionpriors.envs.mazes import LatticeMaze, LatticeNoiseMaze, NoiseMaze
+from actionpriors.experiments import plots
+from actionpriors.experiments.base import Experiment, Report
+from actionpriors.experiments.protocol import (
+    EARLY,
+    LEARNER,
+    WINDOW,
+    Context,
+    episodes_to_threshold,
+    optimal_return,
+    progress,
+)
+from actionpriors.experiments.results import table, write_comparison, write_rows
+from actionpriors.learner import PRIOR_USES, PriorUse, QLearner
+from actionpriors.lifelong import contribute, ensure_domain
+from actionpriors.priors import ActionPrior, TablePrior, UniformPrior
+from actionpriors.remote import RemotePrior
+from actionpriors.solver import policy_return
+from actionpriors.tasks import optimal_q
+
+NAME = "claims"
+WORLDS = {"lattice": LatticeMaze, "open noise": NoiseMaze, "lattice noise": LatticeNoiseMaze}
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """How big a run is (``--quick`` uses ``QUICK``)."""
+
+    train: int = 10  # training tasks per domain
+    test: int = 10  # held-out tasks per cell and seed
+    repeats: int = 3  # runs per held-out task
+    seeds: int = 2  # independent replications (new tasks, new priors)
+    episodes: int = 300
+    extras: tuple[int, ...] = (0, 4, 12, 28)  # no-ops added: 4, 8, 16, 32 actions
+    workers: int = 2
+
+
+FULL = Sizes()
+QUICK = Sizes(train=2, test=2, repeats=1, seeds=1, episodes=30, extras=(0, 4), workers=1)
+#: The pseudocount, as a total over the actions: alpha0 = TOTAL / |A| per action.
+TOTAL = 1.0
+#: The per-action pseudocount the earlier experiments used, measured against TOTAL.
+PER_ACTION = 1.0
+
+
+@dataclass(frozen=True)
+class Learner:
+    """One learner of a cell: its label, prior (None: uniform), encoder and prior use."""
+
+    label: str
+    domain: str | None
+    encoder: Encoder
+    prior_use: PriorUse = "explore"
+
+
+@dataclass(frozen=True)
+class Job:
+    """Every run of one learner in one cell: picklable, so a worker process can take it."""
+
+    learner: Learner
+    prior: TablePrior | None
+    tasks: list[GridWorld]
+    seeds: list[list[int]]
+    episodes: int
+
+
+def _run_job(job: Job) -> tuple[np.ndarray, np.ndarray]:
+    """[task, repeat, episode] returns and [task, repeat] greedy returns from all start cells."""
+    n_actions = len(job.tasks[0].action_names)
+    prior: ActionPrior = job.prior if job.prior is not None else UniformPrior(n_actions)
+    config = replace(LEARNER, prior_use=job.learner.prior_use)
+    returns = np.empty((len(job.tasks), len(job.seeds[0]), job.episodes))
+    greedy = np.empty(returns.shape[:2])
+    for t, task in enumerate(job.tasks):
+        model = task.tabular_model()
+        for r, seed in enumerate(job.seeds[t]):
+            agent = QLearner(n_actions, prior, job.learner.encoder, config, np.random.default_rng(seed))
+            returns[t, r] = agent.learn_tabular(task, job.episodes, seed=seed).returns
+            q = agent.to_q_table(len(model.terminal))
+            values = policy_return(*model, np.argmax(q, axis=1), task.max_episode_steps)
+            greedy[t, r] = values[task.start_cells].mean()
+    return returns, greedy
+
+
+def _costs(
+    prior: TablePrior, encoder: Encoder, tasks: Sequence[GridWorld], use: PriorUse
+) -> dict[str, float]:
+    """What a mode takes away: tasks with a start cell cut off from the goal, and the share of
+    start cells whose every optimal action is excluded (prune) or starts pessimistic (optimism)."""
+    if use not in ("prune", "optimism"):
+        return {"cut_off_tasks": 0.0, "optimal_excluded": 0.0}
+    cut, excluded = [], []
+    for task in tasks:
+        keys = task.observation_keys(encoder)
+        n = len(task.action_names)
+        kept = np.array([prior.probs(k) >= LEARNER.support / n for k in keys])
+        kept[~kept.any(axis=1)] = True
+        q = optimal_q(task, LEARNER.gamma)
+        best = q >= q.max(axis=1, keepdims=True) - 1e-9
+        starts = task.start_cells
+        excluded.append(float(np.mean(~(best & kept)[starts].any(axis=1))))
+        cut.append(use == "prune" and not _all_reach_goal(task, kept))
+    return {"cut_off_tasks": float(np.mean(cut)), "optimal_excluded": float(np.mean(excluded))}
+
+
+def _all_reach_goal(task: GridWorld, kept: np.ndarray) -> bool:
+    """Whether every start cell reaches the goal using only the kept actions."""
+    next_state = task.tabular_model().next_state
+    reaches = np.zeros(len(next_state), dtype=bool)
+    reaches[task.goal] = True
+    while True:
+        grown = reaches | (kept & reaches[next_state]).any(axis=1)
+        if (grown == reaches).all():
+            return bool(reaches[task.start_cells].all())
+        reaches = grown
+
+
+def _learners(domains: dict[str, str], scaling: bool) -> list[Learner]:
+    out = [Learner("Q-learning", None, StateEncoder())]
+    kinds: list[tuple[str, str, Encoder]] = [("eps-QPAP", "occ8", Occupancy8Encoder())]
+    if not scaling:
+        kinds.insert(0, ("eps-QSAP", "state", StateEncoder()))
+    for method, key, encoder in kinds:
+        out += [Learner(f"{method} {use}", domains[key], encoder, use) for use in PRIOR_USES]
+    if scaling:
+        out += [
+            Learner(f"eps-QPAP {use}, alpha0 1/action", domains["occ8-per-action"], Occupancy8Encoder(), use)
+            for use in ("explore", "optimism")
+        ]
+    return out
+
+
+def _train(ctx: Context, cell: str, tasks: list[GridWorld], scaling: bool) -> dict[str, str]:
+    """The cell's domains, trained on ``tasks``' optimal Q-functions; returns their names."""
+    total = TOTAL / len(tasks[0].action_names)
+    specs: list[tuple[str, Encoder, float]] = [("occ8", Occupancy8Encoder(), total)]
+    if scaling:
+        specs.append(("occ8-per-action", Occupancy8Encoder(), PER_ACTION))
+    else:
+        specs.append(("state", StateEncoder(), total))
+    names = {}
+    for key, encoder, pseudocount in specs:
+        name = names[key] = ctx.domain(NAME, cell.replace(" ", "-"), key)
+        ensure_domain(ctx.client, name, tasks[0].action_names, pseudocount=pseudocount, encoder=encoder.name)
+        for i, task in enumerate(tasks):
+            contribute(ctx.client, name, task, encoder, optimal_q(task, LEARNER.gamma), label=f"train {i}")
+    return names
+
+
+def _tasks(ctx: Context, world: str, n: int, extra: int) -> list[GridWorld]:
+    maker = WORLDS[world]
+    if maker is LatticeMaze:
+        return [LatticeMaze(task_seed=g, extra_actions=extra) for g in ctx.seeds(n)]
+    return [
+        maker(maze_seed=m, task_seed=g, extra_actions=extra)
+        for m, g in zip(ctx.seeds(n), ctx.seeds(n), strict=True)
+    ]
+
+
+def _cells(sizes: Sizes) -> list[tuple[str, str, int]]:
+    """(claim, world, extra actions) of every cell."""
+    cells = [("immediate return", "lattice", 0)]
+    cells += [("convergence", world, 0) for world in ("open noise", "lattice noise")]
+    cells += [
+        ("action scaling", world, extra)
+        for world in ("open noise", "lattice noise")
+        for extra in sizes.extras
+        if extra
+    ]
+    return cells
+
+
+def run(ctx: Context) -> Report:
+    sizes = QUICK if ctx.quick else FULL
+    cells = _cells(sizes)
+    jobs: list[tuple[tuple[str, str, int, int], Learner, Job, list[float], dict[str, float]]] = []
+    for replication in range(sizes.seeds):
+        for claim, world, extra in cells:
+            scaling = claim == "action scaling"
+            train_tasks = _tasks(ctx, world, sizes.train, extra)
+            test_tasks = _tasks(ctx, world, sizes.test, extra)
+            seeds = [ctx.seeds(sizes.repeats) for _ in test_tasks]
+            cell = f"{world} a{4 + extra} r{replication}"
+            domains = _train(ctx, cell, train_tasks, scaling)
+            priors = {d: RemotePrior(ctx.client, d).table for d in domains.values()}
+            optimal = [optimal_return(task) for task in test_tasks]
+            for learner in _learners(domains, scaling):
+                prior = priors[learner.domain] if learner.domain else None
+                costs = (
+                    _costs(prior, learner.encoder, test_tasks, learner.prior_use)
+                    if prior
+                    else {"cut_off_tasks": 0.0, "optimal_excluded": 0.0}
+                )
+                job = Job(learner, prior, test_tasks, seeds, sizes.episodes)
+                jobs.append(((claim, world, 4 + extra, replication), learner, job, optimal, costs))
+    results = _run_all([j[2] for j in jobs], sizes.workers)
+    return _report(ctx, sizes, jobs, results)
+
+
+def _run_all(jobs: list[Job], workers: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    with progress(len(jobs), "claims") as bar:
+        if workers <= 1:
+            out = []
+            for job in jobs:
+                out.append(_run_job(job))
+                bar.update()
+            return out
+        with multiprocessing.get_context("fork").Pool(workers) as pool:
+            out = []
+            for result in pool.imap(_run_job, jobs):
+                out.append(result)
+                bar.update()
+            return out
+
+
+def _to_90(returns: np.ndarray, optimal: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Per task: mean episodes to 90% (a miss counts as the budget) and the share reached."""
+    budget = returns.shape[2]
+    hits = [[episodes_to_threshold(run, optimal[t]) for run in task] for t, task in enumerate(returns)]
+    to_90 = np.array([[budget if h is None else h for h in task] for task in hits], dtype=float)
+    reached = np.array([[h is not None for h in task] for task in hits], dtype=float)
+    return to_90.mean(axis=1), reached.mean(axis=1)
+
+
+def _per_task(returns: np.ndarray, greedy: np.ndarray, optimal: Sequence[float]) -> dict[str, np.ndarray]:
+    to_90, reached = _to_90(returns, optimal)
+    return {
+        "early_return": returns[:, :, :EARLY].mean(axis=(1, 2)),
+        "episodes_to_90": to_90,
+        "reached": reached,
+        "final_return": returns[:, :, -WINDOW:].mean(axis=(1, 2)),
+        "greedy_return": greedy.mean(axis=1),
+    }
+
+
+def _paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Mean of the per-task difference a - b and its standard error."""
+    d = a - b
+    return float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+
+
+def _ratio_interval(
+    a: np.ndarray, b: np.ndarray, rng: np.random.Generator, n: int = 2000
+) -> tuple[float, float]:
+    """A paired bootstrap 95% interval of mean(a) / mean(b), resampling tasks."""
+    idx = rng.integers(len(a), size=(n, len(a)))
+    ratios = a[idx].mean(axis=1) / b[idx].mean(axis=1)
+    low, high = np.percentile(ratios, [2.5, 97.5])
+    return float(low), float(high)
+
+
+def _report(
+    ctx: Context, sizes: Sizes, jobs: list[Any], results: list[tuple[np.ndarray, np.ndarray]]
+) -> Report:
+    # Pool the replications: per cell and learner, per-task measures over every seed's tasks.
+    pooled: dict[tuple[str, str, int, str], dict[str, list[np.ndarray]]] = {}
+    costs: dict[tuple[str, str, int, str], list[dict[str, float]]] = {}
+    curves: dict[tuple[str, str, int, str], list[np.ndarray]] = {}
+    for (key, learner, _, optimal, cost), (returns, greedy) in zip(jobs, results, strict=True):
+        claim, world, n_actions, _ = key
+        cell = (claim, world, n_actions, learner.label)
+        for name, values in _per_task(returns, greedy, optimal).items():
+            pooled.setdefault(cell, {}).setdefault(name, []).append(values)
+        costs.setdefault(cell, []).append(cost)
+        curves.setdefault(cell, []).append(returns.mean(axis=1))
+    rng = np.random.default_rng(ctx.seed)
+    rows: list[dict[str, Any]] = []
+    for cell, measures in pooled.items():
+        claim, world, n_actions, label = cell
+        m = {name: np.concatenate(v) for name, v in measures.items()}
+        base = {
+            name: np.concatenate(v) for name, v in pooled[(claim, world, n_actions, "Q-learning")].items()
+        }
+        early_d, early_se = _paired(m["early_return"], base["early_return"])
+        to90_d, to90_se = _paired(m["episodes_to_90"], base["episodes_to_90"])
+        low, high = _ratio_interval(m["episodes_to_90"], base["episodes_to_90"], rng)
+        rows.append(
+            {
+                "claim": claim,
+                "world": world,
+                "actions": n_actions,
+                "method": label,
+                "tasks": len(m["early_return"]),
+                "early_return_mean": float(m["early_return"].mean()),
+                "early_return_sd": float(m["early_return"].std()),
+                "first10_return_mean": float(np.concatenate(curves[cell])[:, :10].mean()),
+                "early_gain": early_d,
+                "early_gain_se": early_se,
+                "episodes_to_90_mean": float(m["episodes_to_90"].mean()),
+                "episodes_to_90_sd": float(m["episodes_to_90"].std()),
+                "episodes_to_90_diff": to90_d,
+                "episodes_to_90_diff_se": to90_se,
+                "ratio_to_90": float(m["episodes_to_90"].mean() / base["episodes_to_90"].mean()),
+                "ratio_low": low,
+                "ratio_high": high,
+                "reached": float(m["reached"].mean()),
+                "final_return_mean": float(m["final_return"].mean()),
+                "greedy_return_mean": float(m["greedy_return"].mean()),
+                "greedy_return_sd": float(m["greedy_return"].std()),
+                "cut_off_tasks": float(np.mean([c["cut_off_tasks"] for c in costs[cell]])),
+                "optimal_excluded": float(np.mean([c["optimal_excluded"] for c in costs[cell]])),
+            }
+        )
+    series = {
+        f"{label} ({world}, {n} actions)": v for (_, world, n, label), v in _series_by_cell(curves).items()
+    }
+    out = ctx.out
+    files = [
+        *write_comparison(
+            out,
+            {"experiment": NAME, "seed": ctx.seed, "quick": ctx.quick},
+            rows,
+            series,
+            sizes=sizes.__dict__,
+            pseudocount_total=TOTAL,
+            support=LEARNER.support,
+        ),
+        write_rows(out / "scaling.csv", [r for r in rows if r["world"] != "lattice"]),
+    ]
+    by_cell = _series_by_cell(curves)
+    for claim, world in sorted({(r["claim"], r["world"]) for r in rows if r["actions"] == 4}):
+        picked = {
+            label: curve
+            for (c, w, n, label), curve in by_cell.items()
+            if (c, w, n) == (claim, world, 4) and ("QPAP" in label or label == "Q-learning")
+        }
+        files.append(
+            plots.curves(
+                out / f"curves_{world.replace(' ', '_')}.png",
+                picked,
+                title=f"{claim}, {world}: Q-learning and eps-QPAP by prior use",
+                ylim_bottom=-1200,
+            )
+        )
+    files.append(_ratio_plot(out, rows))
+    columns = (
+        "world",
+        "actions",
+        "method",
+        "first10_return_mean",
+        "early_return_mean",
+        "early_gain",
+        "early_gain_se",
+        "episodes_to_90_mean",
+        "ratio_to_90",
+        "ratio_low",
+        "ratio_high",
+        "reached",
+        "greedy_return_mean",
+        "cut_off_tasks",
+        "optimal_excluded",
+    )
+    return Report(table(sorted(rows, key=lambda r: (r["world"], r["actions"])), columns), files)
+
+
+def _series_by_cell(curves: dict[Any, list[np.ndarray]]) -> dict[Any, tuple[np.ndarray, np.ndarray]]:
+    """Mean and sd across tasks (every replication's) of the per-task mean curve."""
+    return {k: (np.concatenate(v).mean(axis=0), np.concatenate(v).std(axis=0)) for k, v in curves.items()}
+
+
+def _ratio_plot(out: Path, rows: list[dict[str, Any]]) -> Path:
+    """Episodes-to-90% ratio (eps-QPAP / Q-learning) against |A|: one line per mode and world,
+    with error bars of half the 95% paired bootstrap interval."""
+    picked = [r for r in rows if r["world"] != "lattice" and r["method"].startswith("eps-QPAP")]
+    actions = sorted({r["actions"] for r in picked})
+    lines: dict[str, tuple[list[float], list[float]]] = {}
+    for row in sorted(picked, key=lambda r: r["actions"]):
+        ys, errs = lines.setdefault(f"{row['method']} ({row['world']})", ([], []))
+        ys.append(row["ratio_to_90"])
+        errs.append((row["ratio_high"] - row["ratio_low"]) / 2)
+    complete = {name: line for name, line in lines.items() if len(line[0]) == len(actions)}
+    return plots.lines(
+        out / "ratio_to_90.png",
+        actions,
+        complete,
+        title="episodes to 90%: eps-QPAP / Q-learning (95% paired bootstrap)",
+        xlabel="actions",
+        ylabel="ratio (below 1: the prior helps)",
+    )
+
+
+EXPERIMENT = Experiment(NAME, "the paper's three claims under each prior use, with paired statistics", run)
