@@ -9,6 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 
+from actionpriors.client import PriorClient
 from priorstore.app import create_app
 from priorstore.migrate import upgrade_to_head
 from priorstore.settings import Settings
@@ -65,6 +66,14 @@ def client(settings: Settings) -> Iterator[TestClient]:
     """The real app in process, on the test's own database."""
     with TestClient(create_app(settings)) as test_client:
         yield test_client
+
+
+@pytest.fixture
+def store(tmp_path) -> Iterator[PriorClient]:
+    """The SDK on the real app in process, on a fresh SQLite file: for learner-side tests."""
+    settings = Settings(database_url=f"sqlite:///{tmp_path / 'store.sqlite'}", access_log=False)
+    with TestClient(create_app(settings)) as http:
+        yield PriorClient(http_client=http)
 
 
 @pytest.fixture

@@ -4,12 +4,9 @@ Each adapter passes the env checker and a short transfer run against the real st
 priors from training maps or seeds help on held-out ones.
 """
 
-from collections.abc import Iterator
-
 import gymnasium as gym
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 from gymnasium.utils.env_checker import check_env
 
 from actionpriors.adapters.frozen_lake import LakeTilesEncoder, frozen_lake, lake_encoder
@@ -21,17 +18,8 @@ from actionpriors.lifelong import contribute, ensure_domain
 from actionpriors.priors import UniformPrior
 from actionpriors.remote import RemotePrior
 from actionpriors.tasks import optimal_q, optimal_return
-from priorstore.app import create_app
-from priorstore.settings import Settings
 
 PRIOR_ALONE = QLearnerConfig(eps_start=1.0, eps_end=1.0)  # every action drawn from the prior
-
-
-@pytest.fixture
-def store(tmp_path) -> Iterator[PriorClient]:
-    settings = Settings(database_url=f"sqlite:///{tmp_path / 'store.sqlite'}", access_log=False)
-    with TestClient(create_app(settings)) as http:
-        yield PriorClient(http_client=http)
 
 
 def test_lake_tile_keys_on_a_hand_drawn_map() -> None:

@@ -30,7 +30,7 @@ def run(*args: str) -> str:
     return result.stdout
 
 
-@pytest.mark.parametrize("name", ["lattice", "noise", "lifelong", "actions"])
+@pytest.mark.parametrize("name", ["lattice", "noise", "lifelong", "actions", "claims"])
 def test_quick_run_writes_csv_json_png_and_prints_a_table(name: str, store_url: str, tmp_path: Path) -> None:
     output = run(name, "--quick", "--store-url", store_url, "--out", str(tmp_path), "--seed", "3")
 
@@ -81,3 +81,26 @@ def test_optimal_return_averages_the_optimal_path_over_start_cells() -> None:
     env = GridWorld(np.zeros((1, 4), dtype=bool), goal=3)
     # From cell 2: +100; from 1: -1 + 100; from 0: -2 + 100.
     assert optimal_return(env) == pytest.approx((100 + 99 + 98) / 3)
+
+
+def test_claims_quick_run_reports_every_mode_with_paired_statistics_and_costs(
+    store_url: str, tmp_path: Path
+) -> None:
+    run("claims", "--quick", "--store-url", store_url, "--out", str(tmp_path), "--seed", "1")
+
+    rows = json.loads((tmp_path / "results.json").read_text())["summary"]
+    by = {(r["world"], r["actions"], r["method"]): r for r in rows}
+    for world in ("lattice", "open noise", "lattice noise"):
+        for use in ("explore", "tie_break", "optimism", "prune"):
+            assert (world, 4, f"eps-QPAP {use}") in by and (world, 4, f"eps-QSAP {use}") in by
+    assert ("open noise", 8, "eps-QPAP optimism, alpha0 1/action") in by
+    for row in rows:
+        assert row["ratio_low"] <= row["ratio_to_90"] <= row["ratio_high"]
+        assert 0.0 <= row["cut_off_tasks"] <= 1.0 and 0.0 <= row["optimal_excluded"] <= 1.0
+        if not row["method"].endswith(("prune", "optimism")) and "alpha0" not in row["method"]:
+            assert row["cut_off_tasks"] == row["optimal_excluded"] == 0.0  # nothing excluded
+    base = by[("lattice", 4, "Q-learning")]
+    assert base["early_gain"] == 0.0 and base["ratio_to_90"] == 1.0
+    assert {p.name for p in tmp_path.glob("*.png")} >= {"ratio_to_90.png", "curves_lattice.png"}
+    scaling = list(csv.DictReader((tmp_path / "scaling.csv").read_text().splitlines()))
+    assert {r["actions"] for r in scaling} == {"4", "8"}

@@ -1,11 +1,8 @@
 """The learner on any Gymnasium env: state functions, tasks, resets, encoder and action guards."""
 
-from collections.abc import Iterator
-
 import gymnasium as gym
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 
 from actionpriors.adapters.frozen_lake import frozen_lake, lake_encoder
 from actionpriors.client import PriorClient
@@ -17,17 +14,8 @@ from actionpriors.priors import TablePrior, UniformPrior
 from actionpriors.recording import RecordKeys, evaluate_greedy
 from actionpriors.remote import RemotePrior
 from actionpriors.tasks import optimal_q
-from priorstore.app import create_app
-from priorstore.settings import Settings
 
 MAP = ["SFFF", "FHFH", "FFFH", "HFFG"]
-
-
-@pytest.fixture
-def store(tmp_path) -> Iterator[PriorClient]:
-    settings = Settings(database_url=f"sqlite:///{tmp_path / 'store.sqlite'}", access_log=False)
-    with TestClient(create_app(settings)) as http:
-        yield PriorClient(http_client=http)
 
 
 def _lake_prior(task) -> TablePrior:

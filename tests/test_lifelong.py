@@ -1,10 +1,7 @@
 """The lifelong loop against the real store: each task feeds the prior the next one uses."""
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 
 from actionpriors.client import PriorClient
 from actionpriors.encoders import Occupancy8Encoder, StateEncoder
@@ -18,17 +15,8 @@ from actionpriors.lifelong import (
     optimal_q,
     run_lifelong,
 )
-from priorstore.app import create_app
-from priorstore.settings import Settings
 
 MOVES = ["N", "S", "E", "W"]
-
-
-@pytest.fixture
-def store(tmp_path) -> Iterator[PriorClient]:
-    settings = Settings(database_url=f"sqlite:///{tmp_path / 'store.sqlite'}", access_log=False)
-    with TestClient(create_app(settings)) as http:
-        yield PriorClient(http_client=http)
 
 
 def corridor() -> GridWorld:

@@ -68,3 +68,20 @@ def test_uniform_prior_is_plain_q_learning_exploration() -> None:
     rng = np.random.default_rng(0)
     observed = np.bincount([prior.sample("x", rng) for _ in range(10_000)], minlength=5)
     assert stats.chisquare(observed).pvalue > 1e-3
+
+
+def test_a_total_pseudocount_is_spread_over_the_actions() -> None:
+    prior = TablePrior.from_counts(["k"], np.array([[3.0, 0.0, 0.0, 1.0]]), pseudocount_total=2.0)
+    np.testing.assert_allclose(prior.alpha("k"), [3.5, 0.5, 0.5, 1.5])
+    np.testing.assert_allclose(prior.alpha("unseen"), [0.5] * 4)
+    with pytest.raises(ValueError):
+        TablePrior.from_counts(["k"], np.ones((1, 4)), 1.0, pseudocount_total=2.0)
+    # The same total keeps a never-optimal action's share small however many actions there are.
+    for n in (4, 32):
+        counts = np.zeros((1, n))
+        counts[0, 0] = 10.0
+        total, per_action = (
+            TablePrior.from_counts(["k"], counts, **kw)
+            for kw in ({"pseudocount_total": 1.0}, {"alpha0": 1.0})
+        )
+        assert total.probs("k")[1:].sum() < 0.1 and (n == 4 or per_action.probs("k")[1:].sum() > 0.7)

@@ -1,12 +1,10 @@
 """RecordKeys: what an agent did, as trajectories the store counts exactly."""
 
-from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 
 from actionpriors.client import PriorClient
 from actionpriors.encoders import Occupancy8Encoder
@@ -14,15 +12,6 @@ from actionpriors.envs import MOVES, GridWorld
 from actionpriors.learner import QLearner, QLearnerConfig
 from actionpriors.priors import UniformPrior
 from actionpriors.recording import RecordKeys
-from priorstore.app import create_app
-from priorstore.settings import Settings
-
-
-@pytest.fixture
-def store(tmp_path) -> Iterator[PriorClient]:
-    settings = Settings(database_url=f"sqlite:///{tmp_path / 'store.sqlite'}", access_log=False)
-    with TestClient(create_app(settings)) as http:
-        yield PriorClient(http_client=http)
 
 
 class CellLog(gym.Wrapper):
