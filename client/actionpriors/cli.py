@@ -12,7 +12,8 @@ import typer
 from actionpriors.client import PriorClient
 from actionpriors.embedded import embedded_store
 from actionpriors.experiments import EXPERIMENTS
-from actionpriors.experiments.protocol import Context
+from actionpriors.experiments.protocol import PRIOR_USE, Context
+from actionpriors.learner import PRIOR_USES
 
 app = typer.Typer(help="Action priors: learners and experiments.", no_args_is_help=True, add_completion=False)
 
@@ -36,12 +37,18 @@ def experiment(
     quick: Annotated[
         bool, typer.Option("--quick", help="A much smaller run (seconds), for smoke tests.")
     ] = False,
+    prior_use: Annotated[
+        str, typer.Option(help=f"How learners use the prior: {', '.join(PRIOR_USES)}.")
+    ] = PRIOR_USE,
 ) -> None:
     """Run one experiment: results as CSV, JSON and PNG, and a table on stdout."""
     if name == "list":
         for known in EXPERIMENTS.values():
             typer.echo(f"{known.name:<11} {known.summary}")
         return
+    if prior_use not in PRIOR_USES:
+        typer.echo(f"unknown prior use {prior_use!r}; known: {', '.join(PRIOR_USES)}", err=True)
+        raise typer.Exit(2)
     chosen = EXPERIMENTS.get(name)
     if chosen is None:
         typer.echo(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}", err=True)
@@ -50,7 +57,8 @@ def experiment(
     with ExitStack() as stack:
         url = store_url or stack.enter_context(embedded_store())
         client = stack.enter_context(PriorClient(base_url=url, api_key=api_key))
-        report = chosen.run(Context(client, out or Path("results") / name, seed, quick))
+        context = Context(client, out or Path("results") / name, seed, quick, prior_use)
+        report = chosen.run(context)
     typer.echo(report.table)
     typer.echo(f"\n{name} took {time.perf_counter() - started:.1f} s; wrote:")
     for path in report.files:

@@ -61,7 +61,7 @@ def run(ctx: Context) -> Report:
         optimal = [optimal_return(env) for env in test_tasks]
         by_method = {}
         for method in (q_learning(), qpap(domains[n_actions])):
-            returns = learn(ctx.client, method, test_tasks, episodes, run_seeds)
+            returns = learn(ctx.client, method, test_tasks, episodes, run_seeds, ctx.learner)
             by_method[method.name] = summarise(method.name, returns, optimal, actions=n_actions)
             series[f"{method.name}, {n_actions} actions"] = curve_stats(returns)
         rows += by_method.values()
@@ -78,7 +78,7 @@ def run(ctx: Context) -> Report:
     files = [
         *write_comparison(
             out,
-            {"experiment": NAME, "seed": ctx.seed, "quick": ctx.quick},
+            ctx.header(NAME),
             rows,
             series,
             train_tasks=n_train,

@@ -336,7 +336,7 @@ def _report(
     files = [
         *write_comparison(
             out,
-            {"experiment": NAME, "seed": ctx.seed, "quick": ctx.quick},
+            ctx.header(NAME),
             rows,
             series,
             sizes=sizes.__dict__,

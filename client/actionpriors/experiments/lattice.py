@@ -48,14 +48,14 @@ def run(ctx: Context) -> Report:
     optimal = [optimal_return(env) for env in test_tasks]
     rows, series = [], {}
     for method in (q_learning(), qsap(state_domain), qpap(occ_domain)):
-        returns = learn(ctx.client, method, test_tasks, episodes, run_seeds)
+        returns = learn(ctx.client, method, test_tasks, episodes, run_seeds, ctx.learner)
         rows.append(summarise(method.name, returns, optimal))
         series[method.name] = curve_stats(returns)
     out = ctx.out
     files = [
         *write_comparison(
             out,
-            {"experiment": NAME, "seed": ctx.seed, "quick": ctx.quick},
+            ctx.header(NAME),
             rows,
             series,
             train_tasks=n_train,

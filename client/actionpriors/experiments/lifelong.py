@@ -23,7 +23,6 @@ from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import (
     ALPHA0,
     EARLY,
-    LEARNER,
     THRESHOLD,
     Context,
     curve_stats,
@@ -79,7 +78,7 @@ def run(ctx: Context) -> Report:
         actions = sequence[0].action_names
         ensure_domain(ctx.client, domain, actions, pseudocount=ALPHA0, description=f"lifelong, {rule}")
         prior = RemotePrior(ctx.client, domain)
-        config = LifelongConfig(episodes=task_episodes, source=source, form=form, learner=LEARNER)
+        config = LifelongConfig(episodes=task_episodes, source=source, form=form, learner=ctx.learner)
         done = 0
         sequence_curves[rule] = []
         for k in checkpoints:
@@ -95,7 +94,7 @@ def run(ctx: Context) -> Report:
                     }
                 )
             done = k
-            returns = learn(ctx.client, qpap(domain), test_tasks, episodes, run_seeds)
+            returns = learn(ctx.client, qpap(domain), test_tasks, episodes, run_seeds, ctx.learner)
             version = ctx.client.get_domain(domain).version
             rows.append(summarise(rule, returns, optimal, tasks_in_store=k, version=version))
             if k in (checkpoints[0], checkpoints[-1]):
@@ -107,7 +106,7 @@ def run(ctx: Context) -> Report:
     files = [
         *write_comparison(
             out,
-            {"experiment": NAME, "seed": ctx.seed, "quick": ctx.quick},
+            ctx.header(NAME),
             rows,
             series,
             checkpoints=checkpoints,

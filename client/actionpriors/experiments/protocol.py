@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +18,7 @@ from tqdm import tqdm
 
 from actionpriors.client import PriorClient
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
-from actionpriors.learner import QLearner, QLearnerConfig
+from actionpriors.learner import PriorUse, QLearner, QLearnerConfig
 from actionpriors.lifelong import contribute, ensure_domain
 from actionpriors.priors import ActionPrior, UniformPrior
 from actionpriors.remote import RemotePrior
@@ -28,6 +28,9 @@ from actionpriors.tasks import optimal_return as task_optimal_return
 #: The learner's documented defaults: gamma 0.95, constant learning rate 0.5, epsilon
 #: 0.5 -> 0.01 by a factor 0.95 per episode, Q initialised to 0 (optimistic: steps cost 1).
 LEARNER = QLearnerConfig()
+#: How the experiments' learners use their prior unless ``--prior-use`` says otherwise
+#: (``explore`` is the 2012 algorithm; the default follows the `claims` experiment).
+PRIOR_USE: PriorUse = "explore"
 #: Dirichlet pseudocount alpha0 of every experiment domain.
 ALPHA0 = 1.0
 #: "Reached" means the trailing mean return over this many episodes is >= THRESHOLD x optimal.
@@ -45,6 +48,7 @@ class Context:
     out: Path
     seed: int
     quick: bool
+    prior_use: PriorUse = PRIOR_USE
     rng: np.random.Generator = field(init=False)
     run_id: str = field(init=False)
 
@@ -60,6 +64,15 @@ class Context:
 
     def domain(self, experiment: str, *parts: str) -> str:
         return ".".join((experiment, *parts, self.run_id))
+
+    @property
+    def learner(self) -> QLearnerConfig:
+        """The protocol's learner, using its prior as this run says."""
+        return replace(LEARNER, prior_use=self.prior_use)
+
+    def header(self, experiment: str) -> dict[str, Any]:
+        """What every results.json starts with."""
+        return {"experiment": experiment, "seed": self.seed, "quick": self.quick, "prior_use": self.prior_use}
 
 
 @dataclass(frozen=True)
