@@ -121,6 +121,11 @@ def test_action_names_are_checked_against_the_env() -> None:
         learner.learn(env, 1)
     with pytest.raises(ValueError, match="actions"):
         QLearner(5, UniformPrior(5), StateEncoder(), QLearnerConfig(), np.random.default_rng(0)).learn(env, 1)
+    # A toy-text env names no actions itself; its task does, in env order.
+    lake = frozen_lake(MAP)
+    prior.actions = ["N", "S", "E", "W"]
+    with pytest.raises(ValueError, match="actions"):
+        QLearner(4, prior, StateEncoder(), QLearnerConfig(), np.random.default_rng(0)).learn_tabular(lake, 1)
 
 
 def test_greedy_evaluation_reports_success_and_return_from_given_starts() -> None:

@@ -259,7 +259,7 @@ class QLearner:
         """
         task = as_task(env)
         env = env if isinstance(env, gym.Env) else task.env
-        self._check_env(env)
+        self._check_env(env, task.action_names)
         model = model_of(task)
         if not model.deterministic:
             raise TypeError("learn_tabular needs a deterministic model; use learn for stochastic tasks")
@@ -337,11 +337,12 @@ class QLearner:
                 return ties[min(bisect_right(cdf.tolist(), u), len(ties) - 1)]
         return ties[int(u * len(ties))]
 
-    def _check_env(self, env: gym.Env[Any, Any]) -> None:
+    def _check_env(self, env: gym.Env[Any, Any], names: Sequence[str] | None = None) -> None:
+        """The env's action count, and its action names (its own or its task's) in order."""
         space = env.action_space
         if isinstance(space, spaces.Discrete) and int(space.n) != self.n_actions:
             raise ValueError(f"the env has {space.n} actions, the learner {self.n_actions}")
-        names = getattr(env.unwrapped, "action_names", None)
+        names = names if names is not None else getattr(env.unwrapped, "action_names", None)
         prior_names = getattr(self.prior, "actions", None)
         if names is not None and prior_names is not None and list(names) != list(prior_names):
             raise ValueError(f"the prior's actions {list(prior_names)} are not the env's {list(names)}")
