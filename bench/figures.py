@@ -362,7 +362,7 @@ def learner(config: Config) -> list[Row]:
         harness.priorstore(db) as (url, _),
         PriorClient(base_url=url) as client,
     ):
-        client.create_domain("maze", ACTIONS)
+        client.create_domain("maze", list(env.unwrapped.action_names))
         client.submit_q_function("maze", np.random.default_rng(0).normal(size=(len(keys), 4)), keys)
         remote = RemotePrior(client, "maze")
         table = TablePrior.from_snapshot(client.snapshot("maze"))
