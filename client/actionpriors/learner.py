@@ -143,7 +143,6 @@ class QLearner:
         self.prior = prior
         self.encoder = encoder
         self.config = config
-        self.rng = rng
         self.state_fn = state_fn
         self.success_fn = success_fn
         self.episodes_done = 0

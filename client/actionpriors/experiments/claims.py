@@ -32,8 +32,10 @@ from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import (
     EARLY,
     LEARNER,
+    PSEUDOCOUNT_TOTAL,
     WINDOW,
     Context,
+    alpha0,
     episodes_to_threshold,
     optimal_return,
     progress,
@@ -65,9 +67,7 @@ class Sizes:
 
 FULL = Sizes()
 QUICK = Sizes(train=2, test=2, repeats=1, seeds=1, episodes=30, extras=(0, 4), workers=1)
-#: The pseudocount, as a total over the actions: alpha0 = TOTAL / |A| per action.
-TOTAL = 1.0
-#: The per-action pseudocount the earlier experiments used, measured against TOTAL.
+#: The per-action pseudocount the earlier experiments used, measured against the total.
 PER_ACTION = 1.0
 
 
@@ -160,7 +160,7 @@ def _learners(domains: dict[str, str], scaling: bool) -> list[Learner]:
 
 def _train(ctx: Context, cell: str, tasks: list[GridWorld], scaling: bool) -> dict[str, str]:
     """The cell's domains, trained on ``tasks``' optimal Q-functions; returns their names."""
-    total = TOTAL / len(tasks[0].action_names)
+    total = alpha0(tasks[0].action_names)
     specs: list[tuple[str, Encoder, float]] = [("occ8", Occupancy8Encoder(), total)]
     if scaling:
         specs.append(("occ8-per-action", Occupancy8Encoder(), PER_ACTION))
@@ -340,7 +340,7 @@ def _report(
             rows,
             series,
             sizes=sizes.__dict__,
-            pseudocount_total=TOTAL,
+            pseudocount_total=PSEUDOCOUNT_TOTAL,
             support=LEARNER.support,
         ),
         write_rows(out / "scaling.csv", [r for r in rows if r["world"] != "lattice"]),

@@ -21,10 +21,10 @@ from actionpriors.envs.mazes import NoiseMaze
 from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import (
-    ALPHA0,
     EARLY,
     THRESHOLD,
     Context,
+    alpha0,
     curve_stats,
     learn,
     optimal_return,
@@ -76,7 +76,9 @@ def run(ctx: Context) -> Report:
         domain = ctx.domain(NAME, source, form)
         domains[rule] = domain
         actions = sequence[0].action_names
-        ensure_domain(ctx.client, domain, actions, pseudocount=ALPHA0, description=f"lifelong, {rule}")
+        ensure_domain(
+            ctx.client, domain, actions, pseudocount=alpha0(actions), description=f"lifelong, {rule}"
+        )
         prior = RemotePrior(ctx.client, domain)
         config = LifelongConfig(episodes=task_episodes, source=source, form=form, learner=ctx.learner)
         done = 0

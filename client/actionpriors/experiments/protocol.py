@@ -28,11 +28,13 @@ from actionpriors.tasks import optimal_return as task_optimal_return
 #: The learner's documented defaults: gamma 0.95, constant learning rate 0.5, epsilon
 #: 0.5 -> 0.01 by a factor 0.95 per episode, Q initialised to 0 (optimistic: steps cost 1).
 LEARNER = QLearnerConfig()
-#: How the experiments' learners use their prior unless ``--prior-use`` says otherwise
-#: (``explore`` is the 2012 algorithm; the default follows the `claims` experiment).
-PRIOR_USE: PriorUse = "explore"
-#: Dirichlet pseudocount alpha0 of every experiment domain.
-ALPHA0 = 1.0
+#: How the experiments' learners use their prior unless ``--prior-use`` says otherwise.
+#: ``explore`` is the 2012 algorithm; ``optimism`` won the `claims` experiment (README).
+PRIOR_USE: PriorUse = "optimism"
+#: The pseudocount of every experiment domain as a total over its actions (alpha0 =
+#: PSEUDOCOUNT_TOTAL / |A| each): a per-action alpha0 of 1 gave the no-ops of 32 actions
+#: most of the prior's mass, and the benefit shrank with |A| (`claims`).
+PSEUDOCOUNT_TOTAL = 1.0
 #: "Reached" means the trailing mean return over this many episodes is >= THRESHOLD x optimal.
 THRESHOLD = 0.9
 WINDOW = 20
@@ -103,10 +105,17 @@ def progress(total: int, desc: str) -> tqdm[Any]:
     return tqdm(total=total, desc=desc, unit="run", leave=False, dynamic_ncols=True)
 
 
+def alpha0(actions: Sequence[str]) -> float:
+    """The per-action pseudocount of a domain with these actions."""
+    return PSEUDOCOUNT_TOTAL / len(actions)
+
+
 def train(client: PriorClient, domain: str, tasks: Sequence[Task], encoder: Encoder, *, desc: str) -> int:
     """Create ``domain`` and submit each training task's optimal Q-function; returns its version."""
     actions = as_task(tasks[0]).action_names
-    ensure_domain(client, domain, actions, pseudocount=ALPHA0, description=desc, encoder=encoder.name)
+    ensure_domain(
+        client, domain, actions, pseudocount=alpha0(actions), description=desc, encoder=encoder.name
+    )
     with progress(len(tasks), f"train {desc}") as bar:
         for i, env in enumerate(tasks):
             contribute(client, domain, env, encoder, optimal_q(env, LEARNER.gamma), label=f"train {i}")
