@@ -355,7 +355,6 @@ def learner(config: Config) -> list[Row]:
     encoder = Occupancy8Encoder()
     q_config = QLearnerConfig()
     episodes = config.learner_episodes
-    floor = max(n / t for n, t in (_timed_floor(env, q_config, episodes) for _ in range(config.repeats)))
     keys = encoder.keys(env.unwrapped.all_observations())
     with (
         harness.sqlite_store() as db,
@@ -373,11 +372,13 @@ def learner(config: Config) -> list[Row]:
             curve = learner.learn_tabular(env, episodes, seed=0)
             return curve.steps.sum() / (time.perf_counter() - started)
 
-        table_rates, remote_rates = [], []
-        for _ in range(config.repeats):  # interleaved, so drift hits both alike
+        floor_rates, table_rates, remote_rates = [], [], []
+        for _ in range(config.repeats):  # interleaved, so drift on a shared machine hits all alike
+            steps, seconds = _timed_floor(env, q_config, episodes)
+            floor_rates.append(steps / seconds)
             table_rates.append(rate(table))
             remote_rates.append(rate(remote))
-    with_table, with_remote = median(table_rates), median(remote_rates)
+    with_table, with_remote, floor = median(table_rates), median(remote_rates), median(floor_rates)
     return [
         Row(
             "eps-QPAP with RemotePrior",

@@ -76,6 +76,11 @@ class RemotePrior:
         if previous is not None:  # coverage counts across refreshes
             table.hits, table.misses = previous.hits, previous.misses
         self._table = table
+        if self.refresh_every is None:
+            # Nothing to check per call: the learner's calls go straight to the table (one
+            # Python frame fewer per exploration step).
+            self.probs = table.probs  # type: ignore[method-assign]
+            self.sample = table.sample  # type: ignore[method-assign]
         self._version = snapshot["version"]
         self._etag = snapshot["etag"]
         self.n_actions = self._table.n_actions
