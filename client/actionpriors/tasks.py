@@ -1,7 +1,8 @@
 """`Task`: what lifelong learning and the experiments need from an environment.
 
-A task names its actions in the env's order, says where episodes start, maps an observation
-to a state index (the Q-table key) and every state to its observation key, and, when it
+A task names its actions in the env's order, says where episodes start and which states
+are live (non-terminal and reachable: the Q rows worth submitting), maps an observation to
+a state index (the Q-table key) and every state to its observation key, and, when it
 knows one, gives its exact model (for the solver, the fast learner path and evaluation).
 `GridWorld` is a task; `ToyTextTask` makes one of a Gymnasium toy-text env from its ``P``.
 """
