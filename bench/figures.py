@@ -385,14 +385,13 @@ def learner(config: Config) -> list[Row]:
     encoder = Occupancy8Encoder()
     q_config = QLearnerConfig()
     episodes = config.learner_episodes
-    floor = max(n / t for n, t in (_timed_floor(env, q_config, episodes) for _ in range(config.repeats)))
     keys = encoder.keys(env.unwrapped.all_observations())
     with (
         harness.sqlite_store() as db,
         harness.priorstore(db) as (url, _),
         PriorClient(base_url=url) as client,
     ):
-        client.create_domain("maze", ACTIONS)
+        client.create_domain("maze", list(env.unwrapped.action_names))
         client.submit_q_function("maze", np.random.default_rng(0).normal(size=(len(keys), 4)), keys)
         remote = RemotePrior(client, "maze")
         table = TablePrior.from_snapshot(client.snapshot("maze"))
@@ -403,11 +402,13 @@ def learner(config: Config) -> list[Row]:
             curve = learner.learn_tabular(env, episodes, seed=0)
             return curve.steps.sum() / (time.perf_counter() - started)
 
-        table_rates, remote_rates = [], []
-        for _ in range(config.repeats):  # interleaved, so drift hits both alike
+        floor_rates, table_rates, remote_rates = [], [], []
+        for _ in range(config.repeats):  # interleaved, so drift on a shared machine hits all alike
+            steps, seconds = _timed_floor(env, q_config, episodes)
+            floor_rates.append(steps / seconds)
             table_rates.append(rate(table))
             remote_rates.append(rate(remote))
-    with_table, with_remote = median(table_rates), median(remote_rates)
+    with_table, with_remote, floor = median(table_rates), median(remote_rates), median(floor_rates)
     return [
         Row(
             "eps-QPAP with RemotePrior",
@@ -419,11 +420,11 @@ def learner(config: Config) -> list[Row]:
         ),
         Row(
             "learner inner loop (TablePrior)",
-            ">= 0.3x minimal loop",
+            ">= 0.7x minimal loop",
             f"{with_table / 1e6:.2f} M steps/s",
             f"minimal loop {floor / 1e6:.2f} M steps/s",
             f"{with_table / floor:.2f}x minimal",
-            with_table >= 0.3 * floor,
+            with_table >= 0.7 * floor,
         ),
     ]
 

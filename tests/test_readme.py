@@ -43,3 +43,19 @@ def test_the_readme_curl_block_reruns_without_counting_twice(tmp_path):
     # two submissions and one retraction, once each: the rerun counted nothing
     assert (state["version"], state["n_contributions"]) == (3, 1)
     assert [c["retracted_at"] is not None for c in ledger] == [True, False]
+
+
+def test_the_readme_own_environment_example_runs(tmp_path, capsys):
+    section = README.read_text().split("## Your own environment", 1)[1]
+    example = re.search(r"```python\n(.*?)```", section, re.S)
+    assert example is not None
+    with running_server(f"sqlite:///{tmp_path / 'store.sqlite'}") as base_url:
+        script = tmp_path / "own_env.py"
+        script.write_text(example.group(1).replace("http://127.0.0.1:8000", base_url))
+        for _ in range(2):  # it runs twice: the domain is reused, not a 409
+            runpy.run_path(str(script), run_name="__main__")
+    out = capsys.readouterr().out
+    results = re.findall(r"goal in (\d+)% .* coverage (\d+)%", out)
+    assert len(results) == 2, out
+    for goal, coverage in results:
+        assert float(goal) > 50 and float(coverage) > 90, out

@@ -19,7 +19,15 @@ from actionpriors.client import (
     StoreInfo,
     ensure_domain,
 )
-from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder, observation_rows
+from actionpriors.encoders import (
+    Encoder,
+    FunctionEncoder,
+    Occupancy8Encoder,
+    StateEncoder,
+    get_encoder,
+    observation_rows,
+    register_encoder,
+)
 from actionpriors.errors import (
     APIConnectionError,
     APITimeoutError,
@@ -36,7 +44,7 @@ from actionpriors.errors import (
     RateLimitError,
     UnprocessableEntityError,
 )
-from actionpriors.priors import ActionPrior, TablePrior, UniformPrior
+from actionpriors.priors import ActionPrior, Coverage, TablePrior, UniformPrior
 from actionpriors.remote import RemotePrior
 from actionpriors.solver import value_iteration
 
@@ -51,10 +59,12 @@ __all__ = [
     "ConflictError",
     "Contribution",
     "ContributionPage",
+    "Coverage",
     "Domain",
     "DomainMismatchError",
     "DomainPage",
     "Encoder",
+    "FunctionEncoder",
     "ImportResult",
     "InternalServerError",
     "LedgerFilter",
@@ -75,6 +85,8 @@ __all__ = [
     "UniformPrior",
     "UnprocessableEntityError",
     "ensure_domain",
+    "get_encoder",
     "observation_rows",
+    "register_encoder",
     "value_iteration",
 ]

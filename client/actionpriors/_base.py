@@ -58,6 +58,8 @@ class Domain:
     n_observations: int
     n_contributions: int
     created_at: datetime
+    #: The encoder the domain's keys come from, when its creator said (a learner checks it).
+    encoder: str | None = None
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,7 @@ class Snapshot(TypedDict):
     observations: list[str]
     alpha: np.ndarray
     excluded: NotRequired[list[int] | None]
+    encoder: str | None
 
 
 @dataclass(frozen=True)
@@ -237,6 +240,7 @@ def _domain(data: Mapping[str, Any]) -> Domain:
         n_observations=int(data["n_observations"]),
         n_contributions=int(data["n_contributions"]),
         created_at=datetime.fromisoformat(data["created_at"]),
+        encoder=data.get("encoder"),
     )
 
 
@@ -337,6 +341,7 @@ def _snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]
                     observations=data["observations"].tolist(),
                     alpha=data["alpha"],
                     excluded=data["excluded"].tolist() if "excluded" in data.files else None,
+                    encoder=(str(data["encoder"]) or None) if "encoder" in data.files else None,
                 )
         body = _body(response)
         return Snapshot(
@@ -348,6 +353,7 @@ def _snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]
             observations=list(body["observations"]),
             alpha=np.asarray(body["alpha"], dtype=np.float64).reshape(len(body["observations"]), -1),
             excluded=body.get("excluded"),
+            encoder=body.get("encoder"),
         )
 
     return parse
@@ -473,16 +479,23 @@ class BaseClient:
         pseudocount: float | Sequence[float],
         tie_policy: str,
         description: str,
+        encoder: str | None = None,
+        pseudocount_total: float | None = None,
     ) -> Call[Domain]:
         values = np.asarray(pseudocount, dtype=np.float64)
         pseudo = float(values) if values.ndim == 0 else values.tolist()
-        body = {
+        body: dict[str, Any] = {
             "name": name,
             "actions": list(actions),
-            "pseudocount": pseudo,
             "tie_policy": tie_policy,
             "description": description,
         }
+        if pseudocount_total is None:
+            body["pseudocount"] = pseudo
+        else:
+            body["pseudocount_total"] = float(pseudocount_total)
+        if encoder is not None:
+            body["encoder"] = encoder
         return Call(
             "POST", "/v1/domains", lambda r: _domain(_body(r)), None, _json_bytes(body), _write_headers()
         )
@@ -680,14 +693,22 @@ class BaseClient:
         return Call("DELETE", f"/v1/keys/{prefix}", lambda r: _api_key(_body(r)))
 
 
-def check_same_actions(domain: Domain, actions: Sequence[str]) -> Domain:
-    """`ensure_domain` reuses an existing domain only when its actions are the ones asked for."""
+def check_same_actions(domain: Domain, actions: Sequence[str], encoder: str | None = None) -> Domain:
+    """`ensure_domain` reuses an existing domain only when its actions are the ones asked for,
+    and its encoder too when one is named."""
     if domain.actions != list(actions):
         raise DomainMismatchError(
             f"domain {domain.name!r} exists with actions {domain.actions}, not {list(actions)}",
             status=409,
             type="domain_mismatch",
             details={"domain": domain.name, "existing": domain.actions, "asked": list(actions)},
+        )
+    if encoder is not None and domain.encoder != encoder:
+        raise DomainMismatchError(
+            f"domain {domain.name!r} exists with encoder {domain.encoder!r}, not {encoder!r}",
+            status=409,
+            type="domain_mismatch",
+            details={"domain": domain.name, "existing": domain.encoder, "asked": encoder},
         )
     return domain
 

@@ -6,7 +6,7 @@ import json
 import time
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, cast
 
 import typer
 
@@ -14,7 +14,8 @@ from actionpriors.client import PriorClient
 from actionpriors.embedded import embedded_store
 from actionpriors.errors import NotFoundError, PriorStoreError
 from actionpriors.experiments import EXPERIMENTS
-from actionpriors.experiments.protocol import Context, ReplayError
+from actionpriors.experiments.protocol import PRIOR_USE, Context, ReplayError
+from actionpriors.learner import PRIOR_USES, PriorUse
 
 app = typer.Typer(help="Action priors: learners and experiments.", no_args_is_help=True, add_completion=False)
 
@@ -51,6 +52,9 @@ def experiment(
             "--keep", help="With --store-url, keep the run's domains (a later --replay needs them)."
         ),
     ] = False,
+    prior_use: Annotated[
+        str, typer.Option(help=f"How learners use the prior: {', '.join(PRIOR_USES)}.")
+    ] = PRIOR_USE,
 ) -> None:
     """Run one experiment: results as CSV, JSON and PNG, and a table on stdout."""
     if name == "list":
@@ -65,15 +69,21 @@ def experiment(
     if replay is not None:
         recorded = _recorded_run(replay, name)
         seed, quick = recorded["seed"], recorded["quick"]
+        prior_use = recorded.get("prior_use", prior_use)
         store_url = store_url or next((p["store"] for p in recorded["priors"]), None)
         out = out or replay.parent / "replay"
+    if prior_use not in PRIOR_USES:
+        typer.echo(f"unknown prior use {prior_use!r}; known: {', '.join(PRIOR_USES)}", err=True)
+        raise typer.Exit(2)
     started = time.perf_counter()
     with ExitStack() as stack:
         url = store_url or stack.enter_context(embedded_store())
         client = stack.enter_context(PriorClient(base_url=url, api_key=api_key))
         if recorded is not None:
             _check_reachable(client)
-        context = Context(client, out or Path("results") / name, seed, quick, recorded)
+        context = Context(
+            client, out or Path("results") / name, seed, quick, cast(PriorUse, prior_use), recorded
+        )
         if store_url and not keep and recorded is None:  # a replay uses the recorded run's domains
             stack.callback(_delete_domains, client, context.domains)
         try:

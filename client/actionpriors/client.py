@@ -145,8 +145,17 @@ class PriorClient(BaseClient):
         pseudocount: float | Sequence[float] = 1.0,
         tie_policy: Literal["split", "all", "first"] = "split",
         description: str = "",
+        *,
+        encoder: str | None = None,
+        pseudocount_total: float | None = None,
     ) -> Domain:
-        return self._send(self._create_domain(name, actions, pseudocount, tie_policy, description))
+        """``encoder``: the name of the encoder the keys come from; ``pseudocount_total``: a
+        total pseudo-mass spread over the actions, in place of ``pseudocount`` per action."""
+        return self._send(
+            self._create_domain(
+                name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
+            )
+        )
 
     def ensure_domain(
         self,
@@ -155,13 +164,25 @@ class PriorClient(BaseClient):
         pseudocount: float | Sequence[float] = 1.0,
         tie_policy: Literal["split", "all", "first"] = "split",
         description: str = "",
+        *,
+        encoder: str | None = None,
+        pseudocount_total: float | None = None,
     ) -> Domain:
-        """Create the domain, or return the existing one when its actions match, so a script
-        can run twice; other actions raise DomainMismatchError (a ConflictError)."""
+        """Create the domain, or return the existing one when its actions (and the encoder,
+        if given) match, so a script can run twice; a mismatch raises DomainMismatchError
+        (a ConflictError)."""
         try:
-            return self.create_domain(name, actions, pseudocount, tie_policy, description)
+            return self.create_domain(
+                name,
+                actions,
+                pseudocount,
+                tie_policy,
+                description,
+                encoder=encoder,
+                pseudocount_total=pseudocount_total,
+            )
         except ConflictError:
-            return check_same_actions(self.get_domain(name), actions)
+            return check_same_actions(self.get_domain(name), actions, encoder)
 
     def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
         """Every domain by name, fetched a page at a time."""
@@ -376,8 +397,15 @@ class AsyncPriorClient(BaseClient):
         pseudocount: float | Sequence[float] = 1.0,
         tie_policy: Literal["split", "all", "first"] = "split",
         description: str = "",
+        *,
+        encoder: str | None = None,
+        pseudocount_total: float | None = None,
     ) -> Domain:
-        return await self._send(self._create_domain(name, actions, pseudocount, tie_policy, description))
+        return await self._send(
+            self._create_domain(
+                name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
+            )
+        )
 
     async def ensure_domain(
         self,
@@ -386,11 +414,22 @@ class AsyncPriorClient(BaseClient):
         pseudocount: float | Sequence[float] = 1.0,
         tie_policy: Literal["split", "all", "first"] = "split",
         description: str = "",
+        *,
+        encoder: str | None = None,
+        pseudocount_total: float | None = None,
     ) -> Domain:
         try:
-            return await self.create_domain(name, actions, pseudocount, tie_policy, description)
+            return await self.create_domain(
+                name,
+                actions,
+                pseudocount,
+                tie_policy,
+                description,
+                encoder=encoder,
+                pseudocount_total=pseudocount_total,
+            )
         except ConflictError:
-            return check_same_actions(await self.get_domain(name), actions)
+            return check_same_actions(await self.get_domain(name), actions, encoder)
 
     async def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
         return [domain async for domain in self.iter_domains(page_size=page_size)]
@@ -523,6 +562,15 @@ def ensure_domain(
     *,
     pseudocount: float | Sequence[float] = 1.0,
     description: str = "",
+    encoder: str | None = None,
+    pseudocount_total: float | None = None,
 ) -> Domain:
     """`client.ensure_domain` as a function, the form the lifelong loop and experiments call."""
-    return client.ensure_domain(name, list(actions), pseudocount=pseudocount, description=description)
+    return client.ensure_domain(
+        name,
+        list(actions),
+        pseudocount=pseudocount,
+        description=description,
+        encoder=encoder,
+        pseudocount_total=pseudocount_total,
+    )

@@ -18,11 +18,10 @@ import numpy as np
 
 from actionpriors.client import Contribution, PriorClient
 from actionpriors.client import ensure_domain as ensure_domain  # re-exported: it moved into the SDK
-from actionpriors.encoders import Encoder, observation_rows
-from actionpriors.envs.grid import GridWorld
-from actionpriors.learner import Curve, QLearner, QLearnerConfig
+from actionpriors.encoders import Encoder
+from actionpriors.learner import Curve, QLearner, QLearnerConfig, SuccessFn, reached_goal
 from actionpriors.remote import RemotePrior
-from actionpriors.solver import value_iteration
+from actionpriors.tasks import Task, as_task, model_of, optimal_q
 
 #: Which Q-function a finished task contributes.
 Source = Literal["learned", "optimal"]
@@ -53,41 +52,43 @@ class TaskResult:
     contributions: list[Contribution]
 
 
-def optimal_q(env: gym.Env[Any, Any], gamma: float) -> np.ndarray:
-    """The task's exact optimal Q[S, A]."""
-    return value_iteration(*as_grid(env).transition_table(), gamma=gamma)
+def greedy_trajectories(
+    task: Any, encoder: Encoder, q: np.ndarray, success_fn: SuccessFn = reached_goal
+) -> list[Trajectory]:
+    """The greedy path of ``q`` from every start state, keeping only those that succeed.
 
-
-def greedy_trajectories(env: gym.Env[Any, Any], encoder: Encoder, q: np.ndarray) -> list[Trajectory]:
-    """The greedy path of ``q`` from every start cell, keeping only those that reach the goal.
-
-    A path that revisits a cell would loop forever under a deterministic greedy policy, so it
-    is dropped: only successful behaviour is evidence of a useful action. The goal step
-    carries no action.
+    A path succeeds when it enters a terminal state and ``success_fn(last reward, True, {})``
+    holds (by default: a positive reward, the goal). A path
+    that revisits a state would loop forever under a deterministic greedy policy, so it is
+    dropped: only successful behaviour is evidence of a useful action. The last step carries
+    no action. Needs a deterministic model.
     """
-    grid = as_grid(env)
-    model = grid.transition_table()
-    keys = encoder.keys(grid.all_observations())
+    task = as_task(task)
+    model = model_of(task)
+    if not model.deterministic:
+        raise TypeError("greedy trajectories need a deterministic model; record them with RecordKeys")
+    keys = task.observation_keys(encoder)
     best = np.argmax(q, axis=1).tolist()
-    next_state = model.next_state.tolist()
+    next_state, reward, terminal = model.next_state.tolist(), model.reward.tolist(), model.terminal.tolist()
     trajectories = []
-    for start in grid.start_cells:
+    for start in task.start_states:
         path: Trajectory = []
         seen = set()
-        cell = start
-        while cell != grid.goal and cell not in seen:
-            seen.add(cell)
-            path.append((keys[cell], best[cell]))
-            cell = next_state[cell][best[cell]]
-        if cell == grid.goal:
-            trajectories.append([*path, (keys[cell], None)])
+        state, last = start, 0.0
+        while not terminal[state] and state not in seen:
+            seen.add(state)
+            path.append((keys[state], best[state]))
+            last = reward[state][best[state]]
+            state = next_state[state][best[state]]
+        if terminal[state] and success_fn(last, True, {}):
+            trajectories.append([*path, (keys[state], None)])
     return trajectories
 
 
 def contribute(
     client: PriorClient,
     domain: str,
-    env: gym.Env[Any, Any],
+    task: Any,
     encoder: Encoder,
     q: np.ndarray,
     *,
@@ -95,32 +96,37 @@ def contribute(
     weight: float = 1.0,
     label: str = "",
     rows: np.ndarray | None = None,
+    tags: dict[str, str] | None = None,
 ) -> list[Contribution]:
     """Submit one task's Q-function to the store, as Q rows or as greedy trajectories.
 
-    Q rows go for every start cell, or only the cells where ``rows`` is True (e.g. those
-    a learner actually updated: an untouched row is all ties and says nothing).
+    Q rows go for every live state (non-terminal, reachable), or only those where ``rows`` is True (e.g. those
+    a learner actually updated: an untouched row is all ties and says nothing). Actions a
+    learner pruned (-inf) go as the lowest finite value: never an argmax.
     """
-    grid = as_grid(env)
+    task = as_task(task)
     if form == "trajectories":
-        trajectories = greedy_trajectories(env, encoder, q)
+        trajectories = greedy_trajectories(task, encoder, q)
         return (
-            client.submit_trajectories(domain, trajectories, weight=weight, label=label)
+            client.submit_trajectories(domain, trajectories, weight=weight, label=label, tags=tags)
             if trajectories
             else []
         )
-    cells = grid.start_cells if rows is None else [c for c in grid.start_cells if rows[c]]
-    if not cells:
+    states = [s for s in task.live_states if rows is None or rows[s]]
+    if not states:
         return []
-    keys, values = observation_rows(encoder, grid.all_observations(), q, cells)
-    return client.submit_q_function(domain, values, keys, weight=weight, label=label)
+    keys = task.observation_keys(encoder)
+    values = np.nan_to_num(np.asarray(q, dtype=np.float64)[states], neginf=-1e300)
+    return client.submit_q_function(
+        domain, values, [keys[s] for s in states], weight=weight, label=label, tags=tags
+    )
 
 
 def run_lifelong(
     client: PriorClient,
     domain: str,
-    tasks: Iterable[gym.Env[Any, Any]],
-    encoder: Encoder,
+    tasks: Iterable[Task | Any],
+    encoder: Encoder | Callable[[Task], Encoder],
     config: LifelongConfig,
     rng: np.random.Generator,
     *,
@@ -129,7 +135,9 @@ def run_lifelong(
 ) -> list[TaskResult]:
     """Learn each task with the domain's current prior, then contribute it; returns the curves.
 
-    ``prior`` may be passed to share its download with the caller; it is refreshed (one
+    ``encoder`` is one encoder for every task, or a function giving each task its own (an
+    encoder that reads a map, like FrozenLake's tiles). ``prior`` may be passed to share its
+    download with the caller; it is refreshed (one
     conditional request) before every task. ``on_task`` sees each result as it finishes.
     """
     prior = prior if prior is not None else RemotePrior(client, domain)
@@ -137,28 +145,36 @@ def run_lifelong(
     for index, env in enumerate(tasks):
         prior.refresh()
         version = prior.version
-        grid = as_grid(env)
-        learner = QLearner(len(grid.action_names), prior, encoder, config.learner, rng)
-        curve = learner.learn_tabular(env, config.episodes, seed=int(rng.integers(2**31)))
-        learned = learner.to_q_table(grid.height * grid.width)
-        if config.source == "learned":
-            q, touched = learned, np.any(learned != config.learner.q_init, axis=1)
+        task = as_task(env)
+        task_encoder = encoder if isinstance(encoder, Encoder) else encoder(task)
+        learner = QLearner(len(task.action_names), prior, task_encoder, config.learner, rng)
+        seed = int(rng.integers(2**31))
+        deterministic = task.tabular_model() is not None and model_of(task).deterministic
+        if deterministic:  # the fast path takes the task, or an env over one
+            curve = learner.learn_tabular(env, config.episodes, seed=seed)
         else:
-            q, touched = optimal_q(env, config.learner.gamma), None
+            curve = learner.learn(env if isinstance(env, gym.Env) else task.env, config.episodes, seed=seed)
+        keys = task.observation_keys(task_encoder)
+        learned = learner.to_q_table(len(keys), keys)
+        if config.source == "learned":
+            initial = np.array([learner.initial_values(k) for k in keys])
+            q, touched = learned, np.any(learned != initial, axis=1)
+        else:
+            q, touched = optimal_q(task, config.learner.gamma), None
         label = f"lifelong task {index} ({config.source} {config.form})"
         added = contribute(
-            client, domain, env, encoder, q, form=config.form, weight=config.weight, label=label, rows=touched
+            client,
+            domain,
+            env,
+            task_encoder,
+            q,
+            form=config.form,
+            weight=config.weight,
+            label=label,
+            rows=touched,
         )
         result = TaskResult(index, label, version, curve, added)
         results.append(result)
         if on_task is not None:
             on_task(result)
     return results
-
-
-def as_grid(env: gym.Env[Any, Any]) -> GridWorld:
-    """The GridWorld under any wrappers: the loop needs its model and start cells."""
-    grid = env.unwrapped
-    if not isinstance(grid, GridWorld):
-        raise TypeError("the lifelong loop needs GridWorld tasks")
-    return grid

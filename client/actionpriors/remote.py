@@ -16,7 +16,7 @@ import numpy as np
 
 from .client import LedgerFilter, PriorClient, TagTerms
 from .errors import PriorStoreError
-from .priors import TablePrior
+from .priors import Coverage, TablePrior, Uniforms
 
 logger = logging.getLogger(__name__)
 
@@ -33,6 +33,9 @@ class RemotePrior:
     `PriorClient.snapshot`. With `as_of` the prior is pinned: it is downloaded once and a
     refresh makes no request, since the counts as of a version never change. `pinned()`
     says which version is served, which is what a result should record to be rerun.
+
+    `encoder` and `actions` are the domain's (a learner checks them), and `coverage()`
+    counts look-ups across refreshes.
     """
 
     def __init__(
@@ -98,13 +101,34 @@ class RemotePrior:
                 self._due = self._clock() + self.refresh_every
         if snapshot is None:
             return False
-        self._table = TablePrior.from_snapshot(snapshot)
+        table = TablePrior.from_snapshot(snapshot)
+        previous: TablePrior | None = getattr(self, "_table", None)
+        if previous is not None:  # coverage counts across refreshes
+            table.hits, table.misses = previous.hits, previous.misses
+        self._table = table
+        if self.refresh_every is None:
+            # Nothing to check per call: the learner's calls go straight to the table (one
+            # Python frame fewer per exploration step).
+            self.probs = table.probs  # type: ignore[method-assign]
+            self.sample = table.sample  # type: ignore[method-assign]
         self._version = snapshot["version"]
         self._etag = snapshot["etag"]
         self.excluded = snapshot.get("excluded")
         self.n_actions = self._table.n_actions
         self.last_error = None
         return True
+
+    @property
+    def encoder(self) -> str | None:
+        """The encoder the domain records for its keys (None if it records none)."""
+        return self._table.encoder
+
+    @property
+    def actions(self) -> list[str] | None:
+        return self._table.actions
+
+    def coverage(self) -> Coverage:
+        return self._table.coverage()
 
     def _refresh_quietly(self) -> None:
         try:
@@ -118,7 +142,7 @@ class RemotePrior:
             self._refresh_quietly()
         return self._table.probs(key)
 
-    def sample(self, key: str, rng: np.random.Generator) -> int:
+    def sample(self, key: str, rng: Uniforms) -> int:
         if self.refresh_every is not None and self._clock() >= self._due:
             self._refresh_quietly()
         return self._table.sample(key, rng)

@@ -1,6 +1,6 @@
 """The paper's experiments (and two it predicts), each runnable as `actionpriors experiment NAME`."""
 
-from actionpriors.experiments import actions, lattice, lifelong, noise, priors_map
+from actionpriors.experiments import actions, claims, lattice, lifelong, noise, priors_map
 from actionpriors.experiments.base import Experiment, Report
 
 EXPERIMENTS: dict[str, Experiment] = {
@@ -12,6 +12,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         noise.LEAVE_ONE_OUT,
         lifelong.EXPERIMENT,
         actions.EXPERIMENT,
+        claims.EXPERIMENT,
     )
 }
 

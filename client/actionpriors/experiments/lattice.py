@@ -48,7 +48,7 @@ def run(ctx: Context) -> Report:
     optimal = [optimal_return(env) for env in test_tasks]
     rows, series = [], {}
     for method in (q_learning(), qsap(state_domain), qpap(occ_domain)):
-        returns = learn(ctx, method, test_tasks, episodes, run_seeds)
+        returns = learn(ctx, method, test_tasks, episodes, run_seeds, ctx.learner)
         rows.append(summarise(method.name, returns, optimal))
         series[method.name] = curve_stats(returns)
     out = ctx.out

@@ -22,11 +22,10 @@ from actionpriors.envs.mazes import NoiseMaze
 from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import (
-    ALPHA0,
     EARLY,
-    LEARNER,
     THRESHOLD,
     Context,
+    alpha0,
     curve_stats,
     learn,
     optimal_return,
@@ -63,10 +62,9 @@ def _learn_sequence(
     if ctx.replaying:
         return [], []
     source, form = RULES[rule]
-    ensure_domain(
-        ctx.client, domain, sequence[0].action_names, pseudocount=ALPHA0, description=f"lifelong, {rule}"
-    )
-    config = LifelongConfig(episodes=episodes, source=source, form=form, learner=LEARNER)
+    actions = sequence[0].action_names
+    ensure_domain(ctx.client, domain, actions, pseudocount=alpha0(actions), description=f"lifelong, {rule}")
+    config = LifelongConfig(episodes=episodes, source=source, form=form, learner=ctx.learner)
     prior = RemotePrior(ctx.client, domain)
     results = run_lifelong(ctx.client, domain, sequence, Occupancy8Encoder(), config, ctx.rng, prior=prior)
     records = [
@@ -107,7 +105,7 @@ def run(ctx: Context) -> Report:
         for k in checkpoints:
             # The store's prior as it was after k tasks: as_of pins it, nothing is rebuilt.
             method = dataclasses.replace(qpap(domain), as_of=after[k] if after else None)
-            returns = learn(ctx, method, test_tasks, episodes, run_seeds)
+            returns = learn(ctx, method, test_tasks, episodes, run_seeds, ctx.learner)
             version = ctx.served[-1]["version"]
             rows.append(summarise(rule, returns, optimal, tasks_in_store=k, version=version))
             if k in (checkpoints[0], checkpoints[-1]):

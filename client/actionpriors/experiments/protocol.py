@@ -10,27 +10,33 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit, urlunsplit
 
-import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
 from actionpriors.client import PriorClient
-from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder, observation_rows
-from actionpriors.learner import QLearner, QLearnerConfig
-from actionpriors.lifelong import as_grid, ensure_domain, optimal_q
+from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
+from actionpriors.learner import PriorUse, QLearner, QLearnerConfig
+from actionpriors.lifelong import contribute, ensure_domain
 from actionpriors.priors import ActionPrior, UniformPrior
 from actionpriors.remote import RemotePrior
+from actionpriors.tasks import Task, as_task, optimal_q
+from actionpriors.tasks import optimal_return as task_optimal_return
 
 #: The learner's documented defaults: gamma 0.95, constant learning rate 0.5, epsilon
 #: 0.5 -> 0.01 by a factor 0.95 per episode, Q initialised to 0 (optimistic: steps cost 1).
 LEARNER = QLearnerConfig()
-#: Dirichlet pseudocount alpha0 of every experiment domain.
-ALPHA0 = 1.0
+#: How the experiments' learners use their prior unless ``--prior-use`` says otherwise.
+#: ``explore`` is the 2012 algorithm; ``optimism`` won the `claims` experiment (README).
+PRIOR_USE: PriorUse = "optimism"
+#: The pseudocount of every experiment domain as a total over its actions (alpha0 =
+#: PSEUDOCOUNT_TOTAL / |A| each): a per-action alpha0 of 1 gave the no-ops of 32 actions
+#: most of the prior's mass, and the benefit shrank with |A| (`claims`).
+PSEUDOCOUNT_TOTAL = 1.0
 #: "Reached" means the trailing mean return over this many episodes is >= THRESHOLD x optimal.
 THRESHOLD = 0.9
 WINDOW = 20
@@ -76,6 +82,7 @@ class Context:
     out: Path
     seed: int
     quick: bool
+    prior_use: PriorUse = PRIOR_USE
     replay: Mapping[str, Any] | None = None
     rng: np.random.Generator = field(init=False)
     run_id: str = field(init=False)
@@ -129,6 +136,11 @@ class Context:
         )
         return prior
 
+    @property
+    def learner(self) -> QLearnerConfig:
+        """The protocol's learner, using its prior as this run says."""
+        return replace(LEARNER, prior_use=self.prior_use)
+
     def prior(self, method: Method, n_actions: int) -> ActionPrior:
         return UniformPrior(n_actions) if method.domain is None else self.remote_prior(method)
 
@@ -138,6 +150,7 @@ class Context:
             "experiment": experiment,
             "seed": self.seed,
             "quick": self.quick,
+            "prior_use": self.prior_use,
             "run_id": self.run_id,
             "priors": self.served,
         }
@@ -159,22 +172,26 @@ def progress(total: int, desc: str) -> tqdm[Any]:
     return tqdm(total=total, desc=desc, unit="run", leave=False, dynamic_ncols=True)
 
 
-def train(
-    ctx: Context, domain: str, tasks: Sequence[gym.Env[Any, Any]], encoder: Encoder, *, desc: str
-) -> int:
-    """Create ``domain`` and submit each training task's optimal Q-function of every start
-    cell, tagged ``task`` (its index) and ``run``; returns the domain's version. A replay
-    trains nothing: its priors are already in the store."""
+def alpha0(actions: Sequence[str]) -> float:
+    """The per-action pseudocount of a domain with these actions."""
+    return PSEUDOCOUNT_TOTAL / len(actions)
+
+
+def train(ctx: Context, domain: str, tasks: Sequence[Task], encoder: Encoder, *, desc: str) -> int:
+    """Create ``domain`` and submit each training task's optimal Q-function, tagged ``task``
+    (its index) and ``run``; returns the domain's version. A replay trains nothing: its
+    priors are already in the store."""
     client = ctx.client
     if not ctx.replaying:
-        ensure_domain(client, domain, as_grid(tasks[0]).action_names, pseudocount=ALPHA0, description=desc)
+        actions = as_task(tasks[0]).action_names
+        ensure_domain(
+            client, domain, actions, pseudocount=alpha0(actions), description=desc, encoder=encoder.name
+        )
         with progress(len(tasks), f"train {desc}") as bar:
             for i, env in enumerate(tasks):
-                grid = as_grid(env)
                 q = optimal_q(env, LEARNER.gamma)
-                keys, rows = observation_rows(encoder, grid.all_observations(), q, grid.start_cells)
                 tags = {"task": str(i), "run": ctx.run_id}
-                client.submit_q_function(domain, rows, keys, label=f"train {i}", tags=tags)
+                contribute(client, domain, env, encoder, q, label=f"train {i}", tags=tags)
                 bar.update()
     return client.get_domain(domain).version
 
@@ -182,7 +199,7 @@ def train(
 def learn(
     ctx: Context,
     method: Method,
-    tasks: Sequence[gym.Env[Any, Any]],
+    tasks: Sequence[Task],
     episodes: int,
     seeds: Sequence[Sequence[int]],
     config: QLearnerConfig = LEARNER,
@@ -192,7 +209,7 @@ def learn(
     ``seeds[t][r]`` seeds repeat r of task t (its starts and its learner), and every method
     is given the same seeds: paired comparisons, so differences are the prior's.
     """
-    n_actions = len(as_grid(tasks[0]).action_names)
+    n_actions = len(as_task(tasks[0]).action_names)
     prior = ctx.prior(method, n_actions)  # one download, shared by every run
     out = np.empty((len(tasks), len(seeds[0]), episodes))
     with progress(out.shape[0] * out.shape[1], method.name) as bar:
@@ -204,34 +221,33 @@ def learn(
     return out
 
 
-def optimal_return(env: gym.Env[Any, Any]) -> float:
-    """The optimal policy's undiscounted return from a start cell, averaged over start cells."""
-    grid = as_grid(env)
-    q = optimal_q(env, LEARNER.gamma)
-    model = grid.transition_table()
-    best = np.argmax(q, axis=1)
-    totals = []
-    for start in grid.start_cells:
-        cell, total = start, 0.0
-        while cell != grid.goal:
-            total += float(model.reward[cell, best[cell]])
-            cell = int(model.next_state[cell, best[cell]])
-        totals.append(total)
-    return float(np.mean(totals))
+def optimal_return(task: Task) -> float:
+    """The optimal policy's undiscounted return from a start state, averaged over start states."""
+    return task_optimal_return(task, LEARNER.gamma)
 
 
-def episodes_to_threshold(returns: np.ndarray, optimal: float) -> int | None:
-    """The first episode (1-based) whose trailing WINDOW-episode mean return reaches
-    THRESHOLD x ``optimal``; early episodes average what exists so far. None if never."""
+def episodes_to_threshold(
+    returns: np.ndarray, optimal: float, threshold: float = THRESHOLD, window: int = WINDOW
+) -> int | None:
+    """The first episode (1-based) whose trailing ``window``-episode mean return reaches
+    ``threshold`` x ``optimal``; early episodes average what exists so far. None if never."""
     sums = np.concatenate([[0.0], np.cumsum(returns)])
     end = np.arange(1, len(returns) + 1)
-    begin = np.maximum(0, end - WINDOW)
+    begin = np.maximum(0, end - window)
     trailing = (sums[end] - sums[begin]) / (end - begin)
-    hits = np.flatnonzero(trailing >= THRESHOLD * optimal)
+    hits = np.flatnonzero(trailing >= threshold * optimal)
     return int(hits[0]) + 1 if hits.size else None
 
 
-def summarise(label: str, returns: np.ndarray, optimal: Sequence[float], **extra: Any) -> dict[str, Any]:
+def summarise(
+    label: str,
+    returns: np.ndarray,
+    optimal: Sequence[float],
+    *,
+    threshold: float = THRESHOLD,
+    window: int = WINDOW,
+    **extra: Any,
+) -> dict[str, Any]:
     """One results row from [task, repeat, episode] returns.
 
     Per task the repeats are averaged first, so the spreads are across tasks. A run that
@@ -239,7 +255,10 @@ def summarise(label: str, returns: np.ndarray, optimal: Sequence[float], **extra
     and ``reached`` says how often that happened.
     """
     budget = returns.shape[2]
-    hits = [[episodes_to_threshold(run, optimal[t]) for run in task] for t, task in enumerate(returns)]
+    hits = [
+        [episodes_to_threshold(run, optimal[t], threshold, window) for run in task]
+        for t, task in enumerate(returns)
+    ]
     to_90 = np.array([[budget if h is None else h for h in task] for task in hits], dtype=float).mean(axis=1)
     early = returns[:, :, :EARLY].mean(axis=(1, 2))
     return {
@@ -250,7 +269,7 @@ def summarise(label: str, returns: np.ndarray, optimal: Sequence[float], **extra
         "episodes_to_90_mean": float(to_90.mean()),
         "episodes_to_90_sd": float(to_90.std()),
         "reached": float(np.mean([h is not None for task in hits for h in task])),
-        "final_return_mean": float(returns[:, :, -WINDOW:].mean()),
+        "final_return_mean": float(returns[:, :, -window:].mean()),
         "optimal_return_mean": float(np.mean(optimal)),
     }
 

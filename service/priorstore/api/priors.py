@@ -196,6 +196,7 @@ def _npz_snapshot(snapshot: priors.Snapshot) -> bytes:
         "alpha0": snapshot.record.alpha0,
         "actions": np.asarray(snapshot.record.actions, dtype=str),
         "version": np.int64(snapshot.record.version),
+        "encoder": np.asarray(snapshot.record.encoder or "", dtype=str),
     }
     if snapshot.excluded is not None:
         arrays["excluded"] = np.asarray(snapshot.excluded, dtype=np.int64)
@@ -211,6 +212,7 @@ def _json_snapshot(snapshot: priors.Snapshot) -> bytes:
             "version": snapshot.record.version,
             "actions": snapshot.record.actions,
             "alpha0": snapshot.record.alpha0,
+            "encoder": snapshot.record.encoder,
             "observations": snapshot.observations.tolist(),
             "alpha": snapshot.alpha,
             **({} if snapshot.excluded is None else {"excluded": snapshot.excluded}),
