@@ -105,20 +105,25 @@ def _require(sound: bool, field: str) -> None:
         raise _Refused(field)
 
 
-def _check_delta(delta: Delta, item: ExportedContribution, n_actions: int, max_key_length: int) -> None:
-    """The invariants of a delta the store computed itself (deltas._aggregate): str keys,
-    distinct and sorted, each used; integer cells, in range, sorted and distinct; counts
-    finite, positive and at most weight x rows."""
+def _check_shapes(delta: Delta, n_actions: int) -> None:
+    """The arrays' kinds and shapes: str keys, integer cells, float counts, all 1-D."""
     keys, key_index, action, count = delta.keys, delta.key_index, delta.action, delta.count
     _require(keys.dtype.kind == "U" and keys.ndim == 1, "delta.keys")
-    _require(payloads.unstorable_keys(keys, max_key_length) is None, "delta.keys")
-    _require(bool((keys[1:] > keys[:-1]).all()), "delta.keys")
     for field, column in (("delta.key_index", key_index), ("delta.action", action)):
         _require(column.dtype.kind in "iu" and column.shape == count.shape and column.ndim == 1, field)
-    _require(count.dtype.kind == "f", "delta.count")
+    _require(count.dtype.kind == "f" and count.ndim == 1, "delta.count")
+    _require(count.size > 0 or keys.size == 0, "delta.keys")
+
+
+def _check_values(delta: Delta, item: ExportedContribution, n_actions: int, max_key_length: int) -> None:
+    """The invariants of a delta the store computed itself (deltas._aggregate): keys storable,
+    distinct, sorted and each used; cells in range, sorted and distinct; counts finite,
+    positive and at most weight x rows."""
+    keys, key_index, action, count = delta.keys, delta.key_index, delta.action, delta.count
     if count.size == 0:
-        _require(keys.size == 0, "delta.keys")
         return
+    _require(payloads.unstorable_keys(keys, max_key_length) is None, "delta.keys")
+    _require(bool((keys[1:] > keys[:-1]).all()), "delta.keys")
     _require(action.min() >= 0 and action.max() < n_actions, "delta.action")
     steps = np.diff(key_index.astype(np.int64))
     _require(key_index[0] == 0 and key_index[-1] < keys.size and bool((steps >= 0).all()), "delta.key_index")
@@ -127,6 +132,43 @@ def _check_delta(delta: Delta, item: ExportedContribution, n_actions: int, max_k
     _require(bool((np.diff(cells) > 0).all()), "delta.action")  # sorted, no cell twice
     _require(bool(np.isfinite(count).all() and (count > 0).all()), "delta.count")
     _require(bool(count.max() <= item.weight * item.n_rows * COUNT_SLACK), "delta.count")
+
+
+def _batch_sound(
+    checked: list[tuple[ExportedContribution, Delta]], n_actions: int, max_key_length: int
+) -> bool:
+    """`_check_values` for a whole batch in one pass over its concatenated arrays (it was 40%
+    of an import one delta at a time); False sends the batch to the per-delta check, which
+    names the contribution and field."""
+    filled = [(item, delta) for item, delta in checked if delta.count.size]
+    if not filled:
+        return True
+    n_keys = np.array([delta.keys.size for _, delta in filled])
+    n_cells = np.array([delta.count.size for _, delta in filled])
+    keys = np.concatenate([delta.keys for _, delta in filled])
+    key_index = np.concatenate([delta.key_index for _, delta in filled]).astype(np.int64)
+    action = np.concatenate([delta.action for _, delta in filled]).astype(np.int64)
+    count = np.concatenate([delta.count for _, delta in filled]).astype(np.float64)
+    first_key = np.zeros(keys.size, dtype=bool)
+    first_key[np.cumsum(n_keys) - n_keys] = True
+    first_cell = np.zeros(count.size, dtype=bool)
+    first_cell[np.cumsum(n_cells) - n_cells] = True
+    last_cell = np.roll(first_cell, -1)
+    inner_steps = np.diff(key_index)[~first_cell[1:]]
+    bound = np.repeat([item.weight * item.n_rows * COUNT_SLACK for item, _ in filled], n_cells)
+    return bool(
+        payloads.unstorable_keys(keys, max_key_length) is None
+        and (keys[1:] > keys[:-1])[~first_key[1:]].all()
+        and action.min() >= 0
+        and action.max() < n_actions
+        and (key_index[first_cell] == 0).all()
+        and (key_index[last_cell] == n_keys - 1).all()
+        and (inner_steps.size == 0 or (inner_steps.min() >= 0 and inner_steps.max() <= 1))
+        and (np.diff(key_index * n_actions + action)[~first_cell[1:]] > 0).all()
+        and np.isfinite(count).all()
+        and (count > 0).all()
+        and (count <= bound).all()
+    )
 
 
 @dataclass(frozen=True)
@@ -147,33 +189,42 @@ class _Batch:
     live: Delta  # the sum of its live deltas, computed while checking
 
 
+def _refusal(index: int, item: ExportedContribution, field: str) -> InvalidInput:
+    return InvalidInput(
+        f"contribution {index} ({item.uid}) has an invalid {field}",
+        details={"contribution": index, "uid": item.uid, "field": field},
+    )
+
+
 def _checked_batches(document: ExportDocument, max_key_length: int) -> list[_Batch]:
     """Check every contribution before anything is written; a failure names it and the field."""
     n_actions = len(document.domain.actions)
     seen: set[str] = set()
     batches: list[_Batch] = []
     for start in range(0, len(document.contributions), IMPORT_BATCH):
-        checked: list[_Checked] = []
-        live: list[Delta] = []
+        checked: list[tuple[ExportedContribution, Delta]] = []
         for index, item in enumerate(document.contributions[start : start + IMPORT_BATCH], start):
             try:
                 _require(item.uid not in seen, "uid")
                 seen.add(item.uid)
                 try:
-                    blob = base64.b64decode(item.delta, validate=True)
-                    delta = Delta.from_bytes(blob)
+                    delta = Delta.from_bytes(base64.b64decode(item.delta, validate=True))
                 except Exception:  # base64, zip and numpy refusals all mean a corrupt delta
                     raise _Refused("delta") from None
-                _check_delta(delta, item, n_actions, max_key_length)
+                _check_shapes(delta, n_actions)
             except _Refused as refused:
-                raise InvalidInput(
-                    f"contribution {index} ({item.uid}) has an invalid {refused.field}",
-                    details={"contribution": index, "uid": item.uid, "field": refused.field},
-                ) from None
-            checked.append(_Checked(item, delta.n_cells))
-            if item.retracted_at is None:
-                live.append(delta)
-        batches.append(_Batch(checked, sum_deltas(live, n_actions)))
+                raise _refusal(index, item, refused.field) from None
+            checked.append((item, delta))
+        if not _batch_sound(checked, n_actions, max_key_length):
+            for index, (item, delta) in enumerate(checked, start):
+                try:
+                    _check_values(delta, item, n_actions, max_key_length)
+                except _Refused as refused:
+                    raise _refusal(index, item, refused.field) from None
+        live = [delta for item, delta in checked if item.retracted_at is None]
+        batches.append(
+            _Batch([_Checked(item, delta.n_cells) for item, delta in checked], sum_deltas(live, n_actions))
+        )
     return batches
 
 
