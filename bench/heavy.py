@@ -13,8 +13,8 @@
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
-import resource
 import sqlite3
 import subprocess
 import tempfile
@@ -153,18 +153,25 @@ def big_import(config: Config) -> list[Row]:
         _export_file(export, contributions)
         floor = repeat(config, lambda r: _parse_floor(export))
 
+        peaks: list[float] = []
+
         def once(r: int) -> float:
             url = f"sqlite:///{folder}/target-{r}.sqlite"
+            command = [str(harness.BIN / "priorstore"), "import", str(export), "--database-url", url]
             started = time.perf_counter()
-            subprocess.run(
-                [str(harness.BIN / "priorstore"), "import", str(export), "--database-url", url],
-                check=True,
-                capture_output=True,
-            )
-            return time.perf_counter() - started
+            process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            peak = 0
+            while process.poll() is None:  # the child's own high-water mark, since its exec
+                with contextlib.suppress(OSError, RuntimeError):
+                    peak = max(peak, _status_kib(process.pid, "VmHWM"))
+                time.sleep(0.05)
+            seconds = time.perf_counter() - started
+            assert process.returncode == 0
+            peaks.append(peak / 1024)
+            return seconds
 
         seconds = repeat(config, once)
-        peak_mib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        peak_mib = max(peaks)
         size_mib = export.stat().st_size / 2**20
     return [
         Row(

@@ -1,6 +1,7 @@
 """The CLI never clobbers a file, never writes onto the store itself, and fails in one line
 with an exit code per kind of failure."""
 
+import json
 import os
 import sqlite3
 from pathlib import Path
@@ -13,6 +14,8 @@ from priorstore import cli_errors
 from priorstore.app import create_app
 from priorstore.cli import app as cli
 from priorstore.settings import Settings
+
+from .test_hostile_import import GOOD, _arrays, _contribution, _document
 
 runner = CliRunner()
 
@@ -116,3 +119,22 @@ def test_restore_refuses_a_backup_that_does_not_verify_before_replacing_anything
     assert _contributions(target) == before
     assert _run("verify", "--database-url", target_url)[0] == 0
     assert [p for p in os.listdir(tmp_path) if ".restore-" in p] == []
+
+
+def test_the_cli_streams_an_import_and_refuses_a_corrupt_one_whole(
+    store: tuple[Path, str], tmp_path: Path
+) -> None:
+    _, url = store
+    good = _contribution("good1", **GOOD)
+    bad = _contribution("bad1", **_arrays(["a"], [0, 0], [0, 1], [4.0, -1.0]))
+    corrupt = tmp_path / "corrupt.json"
+    corrupt.write_text(json.dumps(_document(good, bad)))
+    result = runner.invoke(cli, ["import", str(corrupt), "--database-url", url])
+    assert (
+        result.exit_code == 1 and "contribution 1 (bad1)" in result.stderr and "delta.count" in result.stderr
+    )
+    sound = tmp_path / "sound.json"
+    sound.write_text(json.dumps(_document(good, _contribution("good2", **GOOD))))
+    assert "imported 2" in runner.invoke(cli, ["import", str(sound), "--database-url", url]).output
+    assert "imported 0" in runner.invoke(cli, ["import", str(sound), "--database-url", url]).output
+    assert _run("verify", "--database-url", url)[0] == 0

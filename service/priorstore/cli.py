@@ -143,9 +143,7 @@ def import_command(
     upgrade_to_head(settings.database_url)
     engine = make_engine(settings.database_url)
     try:
-        result = transfer.import_document(
-            engine, transfer.parse_document(path.read_bytes()), settings.max_actions, settings.max_key_length
-        )
+        result = transfer.import_file(engine, path, settings.max_actions, settings.max_key_length)
     except PriorStoreError as exc:
         typer.echo(f"import failed: {exc.message}", err=True)
         raise typer.Exit(1) from None

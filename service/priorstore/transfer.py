@@ -6,10 +6,15 @@ are commutative, so stores merge, and the same export imported twice counts once
 """
 
 import base64
+import itertools
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Annotated, Literal
 
+import ijson
 import numpy as np
+import orjson
 from pydantic import BaseModel, Field, StringConstraints, ValidationError
 from sqlalchemy import Connection, Engine, insert, select
 
@@ -196,14 +201,15 @@ def _refusal(index: int, item: ExportedContribution, field: str) -> InvalidInput
     )
 
 
-def _checked_batches(document: ExportDocument, max_key_length: int) -> list[_Batch]:
-    """Check every contribution before anything is written; a failure names it and the field."""
-    n_actions = len(document.domain.actions)
+def _checked_batches(
+    contributions: Iterable[ExportedContribution], n_actions: int, max_key_length: int
+) -> Iterator[_Batch]:
+    """Check contributions a batch at a time; a failure names the contribution and field."""
     seen: set[str] = set()
-    batches: list[_Batch] = []
-    for start in range(0, len(document.contributions), IMPORT_BATCH):
+    stream = iter(contributions)
+    for start in itertools.count(0, IMPORT_BATCH):
         checked: list[tuple[ExportedContribution, Delta]] = []
-        for index, item in enumerate(document.contributions[start : start + IMPORT_BATCH], start):
+        for index, item in enumerate(itertools.islice(stream, IMPORT_BATCH), start):
             try:
                 _require(item.uid not in seen, "uid")
                 seen.add(item.uid)
@@ -215,6 +221,8 @@ def _checked_batches(document: ExportDocument, max_key_length: int) -> list[_Bat
             except _Refused as refused:
                 raise _refusal(index, item, refused.field) from None
             checked.append((item, delta))
+        if not checked:
+            return
         if not _batch_sound(checked, n_actions, max_key_length):
             for index, (item, delta) in enumerate(checked, start):
                 try:
@@ -222,10 +230,7 @@ def _checked_batches(document: ExportDocument, max_key_length: int) -> list[_Bat
                 except _Refused as refused:
                     raise _refusal(index, item, refused.field) from None
         live = [delta for item, delta in checked if item.retracted_at is None]
-        batches.append(
-            _Batch([_Checked(item, delta.n_cells) for item, delta in checked], sum_deltas(live, n_actions))
-        )
-    return batches
+        yield _Batch([_Checked(item, delta.n_cells) for item, delta in checked], sum_deltas(live, n_actions))
 
 
 def _target_domain(conn: Connection, spec: DomainIn) -> domains.DomainRecord:
@@ -289,28 +294,97 @@ def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch) -> tuple[int,
     return len(new), version
 
 
-def import_document(
-    engine: Engine, document: ExportDocument, max_actions: int, max_key_length: int
+def import_contributions(
+    engine: Engine,
+    spec: DomainIn,
+    contributions: Callable[[], Iterable[ExportedContribution]],
+    max_actions: int,
+    max_key_length: int,
 ) -> ImportResult:
-    """Check the whole document, then add what the target lacks in batches that each commit.
+    """Check every contribution, then add what the target lacks in batches that each commit.
 
-    Nothing is written unless every contribution passes. A batch is one transaction, so other
-    writers take turns with a long import, and one that stops half-way is resumed safely by
-    importing the same document again: the uids already present are skipped.
+    `contributions` is read twice (once to check, once to apply), so a file can be streamed
+    with memory bounded by a batch. Nothing is written unless every contribution passes. A
+    batch is one transaction, so other writers take turns with a long import, and one that
+    stops half-way is resumed safely by importing the same document again: the uids already
+    present are skipped.
     """
-    spec = document.domain
     domains.check_actions(spec, max_actions)
-    batches = _checked_batches(document, max_key_length)
+    n_actions = len(spec.actions)
+    total = sum(
+        len(batch.contributions) for batch in _checked_batches(contributions(), n_actions, max_key_length)
+    )
     imported = 0
     with write_transaction(engine) as conn:  # the domain exists even for an empty ledger
         version = _target_domain(conn, spec).version
-    for batch in batches:
+    for batch in _checked_batches(contributions(), n_actions, max_key_length):
         with write_transaction(engine) as conn:
             added, version = _import_batch(conn, spec, batch)
         imported += added
     return ImportResult(
-        domain=spec.name,
-        imported=imported,
-        already_present=len(document.contributions) - imported,
-        version=version,
+        domain=spec.name, imported=imported, already_present=total - imported, version=version
     )
+
+
+def import_document(
+    engine: Engine, document: ExportDocument, max_actions: int, max_key_length: int
+) -> ImportResult:
+    return import_contributions(
+        engine, document.domain, lambda: document.contributions, max_actions, max_key_length
+    )
+
+
+def _not_an_export(exc: ValidationError | ijson.JSONError | ValueError, where: str) -> InvalidInput:
+    details = (
+        exc.errors(include_url=False, include_context=False, include_input=False)
+        if isinstance(exc, ValidationError)
+        else str(exc)
+    )
+    return InvalidInput(f"the file is not a priorstore export ({where})", details=details)
+
+
+def _file_member(path: Path, prefix: str) -> object:
+    with path.open("rb") as handle:
+        try:
+            return next(ijson.items(handle, prefix, use_float=True))
+        except StopIteration:
+            raise InvalidInput(f"the file is not a priorstore export (no `{prefix}`)") from None
+        except (ijson.JSONError, ValueError) as exc:
+            raise _not_an_export(exc, prefix) from None
+
+
+def _has_top_level_key(path: Path, key: str) -> bool:
+    with path.open("rb") as handle:
+        try:
+            return any(
+                prefix == "" and event == "map_key" and value == key
+                for prefix, event, value in ijson.parse(handle)
+            )
+        except (ijson.JSONError, ValueError) as exc:
+            raise _not_an_export(exc, key) from None
+
+
+def _file_contributions(path: Path) -> Iterator[ExportedContribution]:
+    with path.open("rb") as handle:
+        try:
+            for index, item in enumerate(ijson.items(handle, "contributions.item", use_float=True)):
+                try:  # through JSON, so the checks are exactly those of an HTTP import
+                    yield ExportedContribution.model_validate_json(orjson.dumps(item))
+                except ValidationError as exc:
+                    raise _not_an_export(exc, f"contribution {index}") from None
+        except (ijson.JSONError, ValueError) as exc:
+            raise _not_an_export(exc, "contributions") from None
+
+
+def import_file(engine: Engine, path: Path, max_actions: int, max_key_length: int) -> ImportResult:
+    """`import_document` for a file, streamed: memory stays bounded by a batch, whatever its size."""
+    format_ = _file_member(path, "format")
+    if format_ != EXPORT_FORMAT:
+        raise InvalidInput(f"unknown export format {format_!r}", details={"expected": EXPORT_FORMAT})
+    try:
+        spec = DomainIn.model_validate_json(orjson.dumps(_file_member(path, "domain")))
+    except ValidationError as exc:
+        raise _not_an_export(exc, "domain") from None
+    if not _has_top_level_key(path, "contributions"):
+        raise InvalidInput("the file is not a priorstore export (no `contributions`)")
+    return import_contributions(engine, spec, lambda: _file_contributions(path), max_actions, max_key_length)
