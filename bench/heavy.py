@@ -6,6 +6,8 @@
   above its idle RSS (the kernel's high-water mark, reset before the request).
 - import: `priorstore import FILE` of a generated export; the floor is the same process
   reading and parsing the file and decoding every delta (the checks need no less).
+- domain pages: the first page of `GET /v1/domains` over 10,000 domains, and the SDK
+  walking all of them, beside `/healthz` on the same server.
 - trajectory stall: the slowest small look-up while a 1,000,000-step trajectory is submitted
   to the same one-worker server, against the slowest one while it is idle.
 """
@@ -251,4 +253,49 @@ def trajectory_stall(config: Config) -> list[Row]:
     ]
 
 
-FIGURES = {"snapshot-npz": snapshot, "import-200k": big_import, "trajectory-stall": trajectory_stall}
+def domain_pages(config: Config) -> list[Row]:
+    """`GET /v1/domains` with 10,000 domains: the first page, and every page walked by the SDK."""
+    n = 1_000 if config.quick else 10_000
+    with harness.sqlite_store() as db:
+        subprocess.run([str(harness.BIN / "priorstore"), "migrate", "--database-url", db], check=True)
+        with sqlite3.connect(db.split("///", 1)[1]) as conn:
+            conn.executemany(
+                "INSERT INTO domains (name, actions, pseudocount, tie_policy, description, version, "
+                "created_at) "
+                "VALUES (?, '[\"a\", \"b\"]', '[1.0, 1.0]', 'split', '', 0, ?)",
+                [(f"d{i:05d}", "2026-12-01 00:00:00") for i in range(n)],
+            )
+        with (
+            harness.priorstore(db, ACCESS_LOG="false") as (url, _),
+            httpx.Client(base_url=url, timeout=600) as http,
+            PriorClient(base_url=url, timeout=600) as client,
+        ):
+            health = repeat(config, lambda r: _timed(lambda: http.get("/healthz")))
+            first = repeat(config, lambda r: _timed(lambda: http.get("/v1/domains")))
+            walk = repeat(config, lambda r: _timed(lambda: client.list_domains()))
+            assert len(client.list_domains()) == n
+    return [
+        Row(
+            f"GET /v1/domains, first page of {n:,} domains",
+            "informational",
+            f"{first * 1000:.1f} ms",
+            f"/healthz {health * 1000:.1f} ms",
+            f"{first / health:.0f}x /healthz",
+            None,
+        ),
+        Row(f"list_domains() walking all {n:,} domains", "informational", f"{walk:.2f} s", "-", "-", None),
+    ]
+
+
+def _timed(call: Callable[[], object]) -> float:
+    started = time.perf_counter()
+    call()
+    return time.perf_counter() - started
+
+
+FIGURES = {
+    "snapshot-npz": snapshot,
+    "import-200k": big_import,
+    "trajectory-stall": trajectory_stall,
+    "domain-pages": domain_pages,
+}
