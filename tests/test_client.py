@@ -16,6 +16,7 @@ from actionpriors import _base
 from actionpriors.client import PriorClient
 from actionpriors.errors import (
     APIConnectionError,
+    APIStatusError,
     APITimeoutError,
     AuthenticationError,
     ConflictError,
@@ -25,6 +26,7 @@ from actionpriors.errors import (
     PayloadTooLargeError,
     PermissionDeniedError,
     RateLimitError,
+    ServiceUnavailableError,
     UnprocessableEntityError,
 )
 from actionpriors.priors import TablePrior
@@ -360,11 +362,24 @@ def test_retry_after_is_honoured(app: TestClient) -> None:
 
 def test_backoff_is_jittered_and_bounded(app: TestClient) -> None:
     client, transport, sleeps = faulty_client(app, *[answer(503)] * 4, when=lambda r: True)
-    with pytest.raises(InternalServerError) as failed:
+    with pytest.raises(ServiceUnavailableError) as failed:
         client.list_domains()
     assert failed.value.status == 503 and len(transport.seen) == 4
     caps = [0.5, 1.0, 2.0]
     assert len(sleeps) == 3 and all(0 <= s <= cap for s, cap in zip(sleeps, caps, strict=True))
+
+
+@pytest.mark.parametrize(("status", "cls"), [(500, InternalServerError), (503, ServiceUnavailableError)])
+def test_status_errors_carry_the_status_and_the_answer(
+    app: TestClient, status: int, cls: type[APIStatusError]
+) -> None:
+    client, _, _ = faulty_client(app, answer(status), when=lambda r: True, max_retries=0)
+    with pytest.raises(APIStatusError) as failed:
+        client.list_domains()
+    assert type(failed.value) is cls and failed.value.status == status
+    assert failed.value.response is not None and failed.value.response.status_code == status
+    assert failed.value.response.json()["error"]["type"] == "throttled"
+    assert isinstance(failed.value, InternalServerError) == (status != 503)
 
 
 def test_too_long_retry_after_and_final_errors_are_not_retried(app: TestClient) -> None:

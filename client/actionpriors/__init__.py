@@ -30,6 +30,7 @@ from actionpriors.encoders import (
 )
 from actionpriors.errors import (
     APIConnectionError,
+    APIStatusError,
     APITimeoutError,
     AuthenticationError,
     BadRequestError,
@@ -42,6 +43,7 @@ from actionpriors.errors import (
     PermissionDeniedError,
     PriorStoreError,
     RateLimitError,
+    ServiceUnavailableError,
     UnprocessableEntityError,
 )
 from actionpriors.priors import ActionPrior, Coverage, TablePrior, UniformPrior
@@ -50,6 +52,7 @@ from actionpriors.solver import value_iteration
 
 __all__ = [
     "APIConnectionError",
+    "APIStatusError",
     "APITimeoutError",
     "ActionPrior",
     "ApiKey",
@@ -78,6 +81,7 @@ __all__ = [
     "Priors",
     "RateLimitError",
     "RemotePrior",
+    "ServiceUnavailableError",
     "Snapshot",
     "StateEncoder",
     "StoreInfo",

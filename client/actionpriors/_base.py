@@ -1,23 +1,22 @@
-"""What the sync and async clients share: configuration, request building, body encoding,
-response parsing, error mapping and the retry policy. Nothing here does I/O, so the two
-twins differ only in how they send a `Call` and sleep between attempts."""
+"""What the sync and async clients share: configuration, the sans-IO `Call`, the retry
+policy and one request builder per endpoint. Nothing here does I/O, so the two twins differ
+only in how they send a `Call` and sleep between attempts."""
 
 from __future__ import annotations
 
-import io
 import os
 import random
 import uuid
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from datetime import datetime
 from email.utils import parsedate_to_datetime
-from typing import Any, Generic, Literal, NotRequired, TypedDict, TypeVar
+from typing import Any, Generic, Literal, TypeVar
 
 import httpx
 import numpy as np
-import orjson
 
+from . import wire
 from .errors import (
     APIConnectionError,
     APITimeoutError,
@@ -25,6 +24,23 @@ from .errors import (
     PriorStoreError,
     error_for_status,
 )
+from .types import (
+    ApiKey,
+    Contribution,
+    ContributionPage,
+    Domain,
+    DomainPage,
+    ImportResult,
+    LedgerFilter,
+    PriorMode,
+    Priors,
+    Snapshot,
+    Step,
+    StoreInfo,
+    TagTerms,
+    tag_terms,
+)
+from .wire import JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE
 
 DEFAULT_BASE_URL = "http://127.0.0.1:8000"
 DEFAULT_CHUNK_ROWS = 250_000
@@ -35,130 +51,9 @@ CHUNK_BYTES = 32 * 2**20
 #: 409 is not here: the server's conflicts (domain exists, already retracted) are final, and
 #: SQLite lock waits are absorbed server-side by busy_timeout (a timeout there is a 500).
 RETRY_STATUSES = frozenset({408, 429, 500, 502, 503, 504})
-NPZ_MEDIA_TYPE = "application/x-npz"
-JSON_MEDIA_TYPE = "application/json"
 JSON_CONTENT = {"Content-Type": JSON_MEDIA_TYPE}  # for bodies that need no Idempotency-Key
 
 T = TypeVar("T")
-PriorMode = Literal["mean", "sample", "alpha"]
-#: A trajectory step: `(obs, action)` or `{"obs": ..., "action": ...}`; action None ends it.
-Step = Sequence[Any] | Mapping[str, Any]
-#: Tags to filter by: `{"task": "3"}` or `["task:3", "task:4"]` (the wire's `key:value`).
-TagTerms = Mapping[str, str] | Sequence[str]
-
-
-@dataclass(frozen=True)
-class Domain:
-    name: str
-    actions: list[str]
-    pseudocount: list[float]
-    tie_policy: str
-    description: str
-    version: int
-    n_observations: int
-    n_contributions: int
-    created_at: datetime
-    #: The encoder the domain's keys come from, when its creator said (a learner checks it).
-    encoder: str | None = None
-
-
-@dataclass(frozen=True)
-class Contribution:
-    """One ledger entry; `replayed` is True when the server answered a retry from its record."""
-
-    id: int
-    domain: str
-    kind: str
-    label: str
-    weight: float
-    n_rows: int
-    n_cells: int
-    version: int
-    created_at: datetime
-    retracted_at: datetime | None
-    retracted_version: int | None
-    replayed: bool = False
-    tags: dict[str, str] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class DomainPage:
-    domains: list[Domain]
-    next_after: str | None
-
-
-@dataclass(frozen=True)
-class ContributionPage:
-    contributions: list[Contribution]
-    next_after: int | None
-
-
-@dataclass(frozen=True)
-class Priors:
-    """Priors for a batch of keys: `values[i]` is the mean, a sample or alpha for `observations[i]`.
-
-    A query split into chunks is not one atomic read; `version` is then the oldest chunk's.
-    """
-
-    domain: str
-    version: int
-    mode: str
-    actions: list[str]
-    observations: list[str]
-    values: np.ndarray
-    known: np.ndarray
-    #: With exclude, exclude_tags or only_tags: the contribution ids the server left out.
-    excluded: list[int] | None = None
-
-
-class Snapshot(TypedDict):
-    """Every known observation's alpha (alpha0 included): what `TablePrior.from_snapshot` takes."""
-
-    domain: str
-    version: int
-    etag: str
-    actions: list[str]
-    alpha0: np.ndarray
-    observations: list[str]
-    alpha: np.ndarray
-    excluded: NotRequired[list[int] | None]
-    encoder: str | None
-
-
-@dataclass(frozen=True)
-class StoreInfo:
-    """What the store is (GET /v1/info): the facts `priorstore serve` prints at start-up."""
-
-    url: str
-    docs: str
-    version: str
-    database: str
-    schema_revision: str | None
-    schema_head: str | None
-    auth: bool
-    auth_reason: str
-    workers: int
-
-
-@dataclass(frozen=True)
-class ApiKey:
-    """An API key's record; `key` holds the secret only in the answer that created it."""
-
-    prefix: str
-    role: str
-    domain: str | None
-    label: str
-    created_at: datetime
-    revoked_at: datetime | None
-    key: str | None = None
-
-
-@dataclass(frozen=True)
-class ImportResult:
-    domain: str
-    imported: int
-    already_present: int
-    version: int
 
 
 @dataclass(frozen=True)
@@ -174,6 +69,13 @@ class Call(Generic[T]):
     headers: Mapping[str, str] = field(default_factory=dict)
     #: DELETE /domains has no idempotency key: a 404 on a retry means an earlier attempt won.
     missing_ok_on_retry: bool = False
+
+
+@dataclass(frozen=True)
+class Backoff:
+    """The answer to an attempt that will be retried: wait this long first."""
+
+    seconds: float
 
 
 @dataclass(frozen=True)
@@ -215,201 +117,6 @@ def _write_headers(content_type: str | None = JSON_MEDIA_TYPE) -> dict[str, str]
     if content_type:
         headers["Content-Type"] = content_type
     return headers
-
-
-def _json_bytes(payload: Any) -> bytes:
-    return orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
-
-
-def _body(response: httpx.Response) -> Any:
-    return orjson.loads(response.content)
-
-
-def _time(value: str | None) -> datetime | None:
-    return datetime.fromisoformat(value) if value else None
-
-
-def _domain(data: Mapping[str, Any]) -> Domain:
-    return Domain(
-        name=data["name"],
-        actions=list(data["actions"]),
-        pseudocount=[float(x) for x in data["pseudocount"]],
-        tie_policy=data["tie_policy"],
-        description=data["description"],
-        version=int(data["version"]),
-        n_observations=int(data["n_observations"]),
-        n_contributions=int(data["n_contributions"]),
-        created_at=datetime.fromisoformat(data["created_at"]),
-        encoder=data.get("encoder"),
-    )
-
-
-def _known_fields(cls: type[T], response: httpx.Response) -> T:
-    """The dataclass from the fields it knows, so a newer server's extra fields break nothing."""
-    data = _body(response)
-    return cls(**{f.name: data[f.name] for f in fields(cls) if f.name in data})  # type: ignore[arg-type]
-
-
-def _api_key(data: Mapping[str, Any]) -> ApiKey:
-    return ApiKey(
-        prefix=data["prefix"],
-        role=data["role"],
-        domain=data.get("domain"),
-        label=data["label"],
-        created_at=datetime.fromisoformat(data["created_at"]),
-        revoked_at=_time(data.get("revoked_at")),
-        key=data.get("key"),
-    )
-
-
-def _contribution(data: Mapping[str, Any], replayed: bool = False) -> Contribution:
-    return Contribution(
-        id=int(data["id"]),
-        domain=data["domain"],
-        kind=data["kind"],
-        label=data["label"],
-        weight=float(data["weight"]),
-        n_rows=int(data["n_rows"]),
-        n_cells=int(data["n_cells"]),
-        version=int(data["version"]),
-        created_at=datetime.fromisoformat(data["created_at"]),
-        retracted_at=_time(data.get("retracted_at")),
-        retracted_version=data.get("retracted_version"),
-        replayed=replayed,
-        tags=dict(data.get("tags") or {}),
-    )
-
-
-def _written(response: httpx.Response) -> Contribution:
-    return _contribution(_body(response), response.headers.get("Idempotent-Replayed") == "true")
-
-
-def _domain_page(response: httpx.Response) -> DomainPage:
-    data = _body(response)
-    return DomainPage([_domain(d) for d in data["domains"]], data.get("next_after"))
-
-
-def _page(response: httpx.Response) -> ContributionPage:
-    data = _body(response)
-    return ContributionPage([_contribution(c) for c in data["contributions"]], data.get("next_after"))
-
-
-def _priors(response: httpx.Response) -> Priors:
-    data = _body(response)
-    return Priors(
-        domain=data["domain"],
-        version=int(data["version"]),
-        mode=data["mode"],
-        actions=list(data["actions"]),
-        observations=list(data["observations"]),
-        values=np.asarray(data["priors"], dtype=np.float64).reshape(len(data["observations"]), -1),
-        known=np.asarray(data["known"], dtype=bool),
-        excluded=data.get("excluded"),
-    )
-
-
-def merge_priors(parts: Sequence[Priors]) -> Priors:
-    """One result from the chunks of a large query, in the order the keys were asked."""
-    if len(parts) == 1:
-        return parts[0]
-    first = parts[0]
-    return Priors(
-        domain=first.domain,
-        version=min(p.version for p in parts),
-        mode=first.mode,
-        actions=first.actions,
-        observations=[key for p in parts for key in p.observations],
-        values=np.concatenate([p.values for p in parts]),
-        known=np.concatenate([p.known for p in parts]),
-        excluded=first.excluded,
-    )
-
-
-def _snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]:
-    def parse(response: httpx.Response) -> Snapshot | None:
-        if response.status_code == 304:
-            return None
-        etag = response.headers.get("ETag", "")
-        if response.headers.get("Content-Type", "").startswith(NPZ_MEDIA_TYPE):
-            with np.load(io.BytesIO(response.content), allow_pickle=False) as data:
-                return Snapshot(
-                    domain=domain,
-                    version=int(data["version"]),
-                    etag=etag,
-                    actions=data["actions"].tolist(),
-                    alpha0=data["alpha0"],
-                    observations=data["observations"].tolist(),
-                    alpha=data["alpha"],
-                    excluded=data["excluded"].tolist() if "excluded" in data.files else None,
-                    encoder=(str(data["encoder"]) or None) if "encoder" in data.files else None,
-                )
-        body = _body(response)
-        return Snapshot(
-            domain=body["domain"],
-            version=int(body["version"]),
-            etag=etag,
-            actions=list(body["actions"]),
-            alpha0=np.asarray(body["alpha0"], dtype=np.float64),
-            observations=list(body["observations"]),
-            alpha=np.asarray(body["alpha"], dtype=np.float64).reshape(len(body["observations"]), -1),
-            excluded=body.get("excluded"),
-            encoder=body.get("encoder"),
-        )
-
-    return parse
-
-
-def require_string_keys(keys: Iterable[Any]) -> None:
-    """Observation keys are strings; numpy would quietly turn 5 into "5" and 5.0 into "5.0"."""
-    for position, key in enumerate(keys):
-        if not isinstance(key, str):
-            raise TypeError(
-                f"observation keys must be strings, got {type(key).__name__} {key!r} at position {position}"
-            )
-
-
-def _dictionary_encode(observations: Sequence[str] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distinct keys in first-seen order and each row's index into them.
-
-    A dict pass is ~4x faster than np.unique's sort on a million strings, and the server
-    wants no particular order. Only the distinct keys are type-checked.
-    """
-    if isinstance(observations, np.ndarray) and observations.dtype.kind != "U":
-        raise TypeError(f"observation keys must be strings, got an array of {observations.dtype}")
-    index: dict[Any, int] = {}
-    try:
-        rows = np.fromiter(
-            (index.setdefault(key, len(index)) for key in observations),
-            dtype=np.int64,
-            count=len(observations),
-        )
-    except TypeError:  # an unhashable key, such as a list
-        require_string_keys(observations)
-        raise
-    if not all(isinstance(key, str) for key in index):  # distinct keys only: cheap
-        require_string_keys(observations)  # raises, naming the first such row
-    return np.asarray(list(index), dtype=str), rows
-
-
-def _utf8(keys: np.ndarray) -> np.ndarray:
-    """ASCII keys (the usual case) cast in C, 2x faster than encoding each key."""
-    try:
-        return keys.astype(np.bytes_)
-    except UnicodeEncodeError:
-        return np.char.encode(keys, "utf-8")
-
-
-def _npz(keys: np.ndarray, obs_index: np.ndarray, q: np.ndarray) -> bytes:
-    """Uncompressed: compression saved under 10% on Q-values and cost ~30x the time."""
-    buffer = io.BytesIO()
-    small = keys.shape[0] < 2**31
-    np.savez(
-        buffer,
-        keys=_utf8(keys),  # UTF-8 bytes are a quarter of numpy's UTF-32
-        obs_index=obs_index.astype(np.int32 if small else np.int64),
-        q=q,
-    )
-    return buffer.getvalue()
 
 
 class BaseClient:
@@ -454,11 +161,11 @@ class BaseClient:
         if status < 400 or (status == 404 and call.missing_ok_on_retry and attempt > 0):
             return call.parse(response)
         try:
-            error = _body(response)["error"]
+            error = wire.json_body(response)["error"]
             kind, message, details = error["type"], error["message"], error.get("details")
         except (ValueError, KeyError, TypeError):  # not our error shape, e.g. a proxy's page
             kind, message, details = "http_error", response.text[:500], None
-        raise error_for_status(status, kind, message, details)
+        raise error_for_status(response, kind, message, details)
 
     @staticmethod
     def _transport_error(exc: httpx.TransportError) -> PriorStoreError:
@@ -469,6 +176,23 @@ class BaseClient:
             error = APIConnectionError(f"the request got no answer: {exc!r}")
         error.__cause__ = exc
         return error
+
+    def _outcome(
+        self, call: Call[T], attempt: int, answer: httpx.Response | httpx.TransportError
+    ) -> T | Backoff:
+        """The parsed answer, or how long to wait before the next attempt; raises the typed
+        error once the retry policy gives up."""
+        if isinstance(answer, httpx.TransportError):
+            error, retry_after = self._transport_error(answer), None
+        else:
+            try:
+                return self._result(call, answer, attempt)
+            except PriorStoreError as exc:
+                error, retry_after = exc, answer.headers.get("Retry-After")
+        delay = self.retry.delay(attempt, error, retry_after)
+        if delay is None:
+            raise error
+        return Backoff(delay)
 
     # The builders: one per endpoint. Writes get their Idempotency-Key here, once.
 
@@ -497,17 +221,17 @@ class BaseClient:
         if encoder is not None:
             body["encoder"] = encoder
         return Call(
-            "POST", "/v1/domains", lambda r: _domain(_body(r)), None, _json_bytes(body), _write_headers()
+            "POST", "/v1/domains", wire.parse_domain_response, None, wire.json_bytes(body), _write_headers()
         )
 
     def _list_domains(self, after: str | None, limit: int) -> Call[DomainPage]:
         params: dict[str, Any] = {"limit": limit}
         if after is not None:
             params["after"] = after
-        return Call("GET", "/v1/domains", _domain_page, params)
+        return Call("GET", "/v1/domains", wire.parse_domain_page, params)
 
     def _get_domain(self, name: str) -> Call[Domain]:
-        return Call("GET", f"/v1/domains/{name}", lambda r: _domain(_body(r)))
+        return Call("GET", f"/v1/domains/{name}", wire.parse_domain_response)
 
     def _delete_domain(self, name: str) -> Call[None]:
         return Call("DELETE", f"/v1/domains/{name}", lambda r: None, missing_ok_on_retry=True)
@@ -533,7 +257,7 @@ class BaseClient:
             raise ValueError("q must be an S x A matrix with one observation per row")
         if format not in ("npz", "json"):
             raise ValueError("format must be 'npz' or 'json'")
-        keys, obs_index = _dictionary_encode(observations)
+        keys, obs_index = wire.dictionary_encode(observations)
         size = self._rows_per_chunk(values.shape[1], values.itemsize if format == "npz" else 24)
         starts = range(0, max(1, values.shape[0]), size)
 
@@ -563,9 +287,9 @@ class BaseClient:
     ) -> Call[Contribution]:
         path = f"/v1/domains/{domain}/q-functions"
         if format == "npz":
-            params = {"weight": repr(float(weight)), "label": label, "tag": _tag_terms(tags)}
-            content = _npz(keys, obs_index, q)
-            return Call("POST", path, _written, params, content, _write_headers(NPZ_MEDIA_TYPE))
+            params = {"weight": repr(float(weight)), "label": label, "tag": tag_terms(tags)}
+            content = wire.npz_body(keys, obs_index, q)
+            return Call("POST", path, wire.parse_written, params, content, _write_headers(NPZ_MEDIA_TYPE))
         body = {
             "keys": keys.tolist(),
             "obs_index": obs_index,
@@ -574,7 +298,7 @@ class BaseClient:
             "label": label,
             "tags": dict(tags),
         }
-        return Call("POST", path, _written, None, _json_bytes(body), _write_headers())
+        return Call("POST", path, wire.parse_written, None, wire.json_bytes(body), _write_headers())
 
     def _trajectory_calls(
         self,
@@ -598,28 +322,28 @@ class BaseClient:
         def calls() -> Iterator[Call[Contribution]]:
             for group in groups:
                 body = {
-                    "trajectories": [[_step(step) for step in t] for t in group],
+                    "trajectories": [[wire.step_body(step) for step in t] for t in group],
                     "mode": mode,
                     "weight": float(weight),
                     "label": label,
                     "tags": dict(tags or {}),
                 }
                 path = f"/v1/domains/{domain}/trajectories"
-                yield Call("POST", path, _written, None, _json_bytes(body), _write_headers())
+                yield Call("POST", path, wire.parse_written, None, wire.json_bytes(body), _write_headers())
 
         return len(groups), calls()
 
     def _list_contributions(
         self, domain: str, after: int | None, limit: int, tags: TagTerms | None = None
     ) -> Call[ContributionPage]:
-        params: dict[str, Any] = {"limit": limit, "tag": _tag_terms(tags)}
+        params: dict[str, Any] = {"limit": limit, "tag": tag_terms(tags)}
         if after is not None:
             params["after"] = after
-        return Call("GET", f"/v1/domains/{domain}/contributions", _page, params)
+        return Call("GET", f"/v1/domains/{domain}/contributions", wire.parse_contribution_page, params)
 
     def _retract(self, domain: str, contribution_id: int) -> Call[Contribution]:
         path = f"/v1/domains/{domain}/contributions/{int(contribution_id)}"
-        return Call("DELETE", path, _written, headers=_write_headers(None))
+        return Call("DELETE", path, wire.parse_written, headers=_write_headers(None))
 
     def _priors_calls(
         self,
@@ -629,7 +353,7 @@ class BaseClient:
         seed: int | None,
         history: LedgerFilter | None = None,
     ) -> list[Call[Priors]]:
-        require_string_keys(observations)
+        wire.require_string_keys(observations)
         keys = [str(key) for key in observations]  # plain str, numpy's str_ included
         if not keys:
             raise ValueError("ask for at least one observation")
@@ -641,9 +365,9 @@ class BaseClient:
                 **(history or LedgerFilter()).wire(),
             }
             if seed is not None:
-                body["seed"] = _chunk_seed(seed, i)
+                body["seed"] = wire.chunk_seed(seed, i)
             path = f"/v1/domains/{domain}/priors/query"
-            calls.append(Call("POST", path, _priors, None, _json_bytes(body), JSON_CONTENT))
+            calls.append(Call("POST", path, wire.parse_priors, None, wire.json_bytes(body), JSON_CONTENT))
         return calls
 
     def _snapshot(
@@ -656,27 +380,27 @@ class BaseClient:
         headers = {"If-None-Match": etag} if etag else {}
         path = f"/v1/domains/{domain}/snapshot"
         params = {"format": format, **(history or LedgerFilter()).wire()}
-        return Call("GET", path, _snapshot_parser(domain), params, headers=headers)
+        return Call("GET", path, wire.snapshot_parser(domain), params, headers=headers)
 
     def _health(self, path: str) -> Call[dict[str, Any]]:
-        return Call("GET", path, _body)
+        return Call("GET", path, wire.json_body)
 
     def _info(self) -> Call[StoreInfo]:
-        return Call("GET", "/v1/info", lambda r: _known_fields(StoreInfo, r))
+        return Call("GET", "/v1/info", lambda r: wire.known_fields(StoreInfo, r))
 
     def _metrics(self) -> Call[str]:
         return Call("GET", "/metrics", lambda r: r.text, headers={"Accept": "text/plain"})
 
     def _export_domain(self, name: str) -> Call[dict[str, Any]]:
-        return Call("GET", f"/v1/domains/{name}/export", _body)
+        return Call("GET", f"/v1/domains/{name}/export", wire.json_body)
 
     def _import_document(self, document: Mapping[str, Any] | bytes) -> Call[ImportResult]:
         """Importing is idempotent by contribution uid, so no Idempotency-Key is needed."""
-        content = document if isinstance(document, bytes) else _json_bytes(document)
+        content = document if isinstance(document, bytes) else wire.json_bytes(document)
         return Call(
             "POST",
             "/v1/import",
-            lambda r: _known_fields(ImportResult, r),
+            lambda r: wire.known_fields(ImportResult, r),
             None,
             content,
             JSON_CONTENT,
@@ -684,13 +408,14 @@ class BaseClient:
 
     def _create_key(self, role: str, domain: str | None, label: str) -> Call[ApiKey]:
         body = {"role": role, "domain": domain, "label": label}
-        return Call("POST", "/v1/keys", lambda r: _api_key(_body(r)), None, _json_bytes(body), JSON_CONTENT)
+        content = wire.json_bytes(body)
+        return Call("POST", "/v1/keys", wire.parse_api_key_response, None, content, JSON_CONTENT)
 
     def _list_keys(self) -> Call[list[ApiKey]]:
-        return Call("GET", "/v1/keys", lambda r: [_api_key(k) for k in _body(r)["keys"]])
+        return Call("GET", "/v1/keys", lambda r: [wire.parse_api_key(k) for k in wire.json_body(r)["keys"]])
 
     def _revoke_key(self, prefix: str) -> Call[ApiKey]:
-        return Call("DELETE", f"/v1/keys/{prefix}", lambda r: _api_key(_body(r)))
+        return Call("DELETE", f"/v1/keys/{prefix}", wire.parse_api_key_response)
 
 
 def check_same_actions(domain: Domain, actions: Sequence[str], encoder: str | None = None) -> Domain:
@@ -711,69 +436,3 @@ def check_same_actions(domain: Domain, actions: Sequence[str], encoder: str | No
             details={"domain": domain.name, "existing": domain.encoder, "asked": encoder},
         )
     return domain
-
-
-def _tag_terms(tags: TagTerms | None) -> list[str]:
-    if tags is None:
-        return []
-    if isinstance(tags, Mapping):
-        return [f"{key}:{value}" for key, value in tags.items()]
-    if isinstance(tags, str):
-        raise TypeError("tags must be a mapping or a sequence of 'key:value' strings, not one string")
-    return list(tags)
-
-
-@dataclass(frozen=True)
-class LedgerFilter:
-    """Which part of the ledger a prior sums: the counts right after `as_of` (default: the
-    current version), without the `exclude` ids or anything tagged with one of
-    `exclude_tags`, and, when `only_tags` is given, only what carries all of them."""
-
-    as_of: int | None = None
-    exclude: tuple[int, ...] = ()
-    exclude_tags: tuple[str, ...] = ()
-    only_tags: tuple[str, ...] = ()
-
-    @classmethod
-    def of(
-        cls,
-        as_of: int | None = None,
-        exclude: Sequence[int] = (),
-        exclude_tags: TagTerms | None = None,
-        only_tags: TagTerms | None = None,
-    ) -> LedgerFilter:
-        return cls(
-            as_of,
-            tuple(int(i) for i in exclude),
-            tuple(_tag_terms(exclude_tags)),
-            tuple(_tag_terms(only_tags)),
-        )
-
-    def wire(self) -> dict[str, Any]:
-        """The request parameters (the same names in a query string and a JSON body)."""
-        params: dict[str, Any] = {} if self.as_of is None else {"as_of": int(self.as_of)}
-        for name, values in (
-            ("exclude", self.exclude),
-            ("exclude_tag", self.exclude_tags),
-            ("only_tag", self.only_tags),
-        ):
-            if values:
-                params[name] = list(values)
-        return params
-
-
-def _step(step: Step) -> dict[str, Any]:
-    if isinstance(step, Mapping):
-        obs, action = step["obs"], step.get("action")
-    else:
-        obs, action = step
-    require_string_keys([obs])
-    return {"obs": obs, "action": action}
-
-
-def _chunk_seed(seed: int, chunk: int) -> int:
-    """Chunk 0 keeps the caller's seed (an unchunked query is unchanged); later chunks get
-    independent streams derived from it, still reproducible."""
-    if chunk == 0:
-        return seed
-    return int(np.random.SeedSequence((seed, chunk)).generate_state(1, np.uint64)[0] >> np.uint64(1))

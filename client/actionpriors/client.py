@@ -19,11 +19,10 @@ from typing import Any, Literal, TypeVar
 import httpx
 import numpy as np
 
-from ._base import (
-    DEFAULT_CHUNK_ROWS,
+from ._base import DEFAULT_CHUNK_ROWS, Backoff, BaseClient, Call, check_same_actions
+from .errors import ConflictError, PartialSubmissionError, PriorStoreError
+from .types import (
     ApiKey,
-    BaseClient,
-    Call,
     Contribution,
     ContributionPage,
     Domain,
@@ -36,10 +35,8 @@ from ._base import (
     Step,
     StoreInfo,
     TagTerms,
-    check_same_actions,
-    merge_priors,
 )
-from .errors import ConflictError, PartialSubmissionError, PriorStoreError
+from .wire import merge_priors
 
 __all__ = [
     "ApiKey",
@@ -111,20 +108,15 @@ class PriorClient(BaseClient):
     def _send(self, call: Call[T]) -> T:
         attempt = 0
         while True:
-            retry_after = None
+            answer: httpx.Response | httpx.TransportError
             try:
-                response = self._http.request(**self._request_args(call))
+                answer = self._http.request(**self._request_args(call))
             except httpx.TransportError as exc:
-                error = self._transport_error(exc)
-            else:
-                try:
-                    return self._result(call, response, attempt)
-                except PriorStoreError as exc:
-                    error, retry_after = exc, response.headers.get("Retry-After")
-            delay = self.retry.delay(attempt, error, retry_after)
-            if delay is None:
-                raise error
-            self._sleep(delay)
+                answer = exc
+            outcome = self._outcome(call, attempt, answer)
+            if not isinstance(outcome, Backoff):
+                return outcome
+            self._sleep(outcome.seconds)
             attempt += 1
 
     def _send_chunks(self, n_chunks: int, calls: Iterator[Call[Contribution]]) -> list[Contribution]:
@@ -293,7 +285,7 @@ class PriorClient(BaseClient):
         return self._send(self._health("/healthz"))
 
     def ready(self) -> dict[str, Any]:
-        """Raises InternalServerError (503) when the database is unreachable or not migrated."""
+        """Raises ServiceUnavailableError (503) when the database is unreachable or not migrated."""
         return self._send(self._health("/readyz"))
 
     def info(self) -> StoreInfo:
@@ -363,20 +355,15 @@ class AsyncPriorClient(BaseClient):
     async def _send(self, call: Call[T]) -> T:
         attempt = 0
         while True:
-            retry_after = None
+            answer: httpx.Response | httpx.TransportError
             try:
-                response = await self._http.request(**self._request_args(call))
+                answer = await self._http.request(**self._request_args(call))
             except httpx.TransportError as exc:
-                error = self._transport_error(exc)
-            else:
-                try:
-                    return self._result(call, response, attempt)
-                except PriorStoreError as exc:
-                    error, retry_after = exc, response.headers.get("Retry-After")
-            delay = self.retry.delay(attempt, error, retry_after)
-            if delay is None:
-                raise error
-            await self._sleep(delay)
+                answer = exc
+            outcome = self._outcome(call, attempt, answer)
+            if not isinstance(outcome, Backoff):
+                return outcome
+            await self._sleep(outcome.seconds)
             attempt += 1
 
     async def _send_chunks(self, n_chunks: int, calls: Iterator[Call[Contribution]]) -> list[Contribution]:

@@ -10,7 +10,9 @@ import json
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from ._base import Contribution
+    import httpx
+
+    from .types import Contribution
 
 
 class PriorStoreError(Exception):
@@ -34,23 +36,42 @@ class PriorStoreError(Exception):
         return text
 
 
-class BadRequestError(PriorStoreError):
+class APIStatusError(PriorStoreError):
+    """An HTTP error answer: `status` is its code and `response` the answer itself (None for
+    an error the client raised on the server's behalf, such as a domain mismatch)."""
+
+    status: int
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        status: int,
+        type: str = "error",
+        details: Any = None,
+        response: httpx.Response | None = None,
+    ) -> None:
+        super().__init__(message, status=status, type=type, details=details)
+        self.response = response
+
+
+class BadRequestError(APIStatusError):
     """400: the request is malformed."""
 
 
-class AuthenticationError(PriorStoreError):
+class AuthenticationError(APIStatusError):
     """401: no API key, or an unknown one."""
 
 
-class PermissionDeniedError(PriorStoreError):
+class PermissionDeniedError(APIStatusError):
     """403: the key may not do this (e.g. delete a domain without the admin role)."""
 
 
-class NotFoundError(PriorStoreError):
+class NotFoundError(APIStatusError):
     """404: no such domain or contribution."""
 
 
-class ConflictError(PriorStoreError):
+class ConflictError(APIStatusError):
     """409: the request contradicts the current state (the domain exists, already retracted)."""
 
 
@@ -58,20 +79,25 @@ class DomainMismatchError(ConflictError, ValueError):
     """`ensure_domain` found the domain with other actions than the ones asked for."""
 
 
-class PayloadTooLargeError(PriorStoreError):
+class PayloadTooLargeError(APIStatusError):
     """413: the body is over the server's limit; lower `chunk_rows`."""
 
 
-class UnprocessableEntityError(PriorStoreError):
+class UnprocessableEntityError(APIStatusError):
     """422: the body is well-formed but invalid, or an Idempotency-Key was reused."""
 
 
-class RateLimitError(PriorStoreError):
+class RateLimitError(APIStatusError):
     """429: too many requests; retried with the server's Retry-After before it surfaces."""
 
 
-class InternalServerError(PriorStoreError):
-    """5xx: the server failed; the service guarantees the failed write changed nothing."""
+class InternalServerError(APIStatusError):
+    """5xx but 503: the server failed; the service guarantees the failed write changed nothing."""
+
+
+class ServiceUnavailableError(APIStatusError):
+    """503: the store cannot serve now (database unreachable or not migrated, shutting down);
+    retried before it surfaces, and nothing failed that a later attempt would not redo."""
 
 
 class APIConnectionError(PriorStoreError):
@@ -106,7 +132,7 @@ class PartialSubmissionError(PriorStoreError):
         self.n_chunks = n_chunks
 
 
-_BY_STATUS: dict[int, type[PriorStoreError]] = {
+_BY_STATUS: dict[int, type[APIStatusError]] = {
     400: BadRequestError,
     401: AuthenticationError,
     403: PermissionDeniedError,
@@ -115,10 +141,12 @@ _BY_STATUS: dict[int, type[PriorStoreError]] = {
     413: PayloadTooLargeError,
     422: UnprocessableEntityError,
     429: RateLimitError,
+    503: ServiceUnavailableError,
 }
 
 
-def error_for_status(status: int, type: str, message: str, details: Any) -> PriorStoreError:
-    """The typed error for an HTTP error status; unmapped 4xx get the base class."""
-    cls = InternalServerError if status >= 500 else _BY_STATUS.get(status, PriorStoreError)
-    return cls(message, status=status, type=type, details=details)
+def error_for_status(response: httpx.Response, type: str, message: str, details: Any) -> APIStatusError:
+    """The typed error for an HTTP error answer; unmapped 4xx get the `APIStatusError` base."""
+    status = response.status_code
+    cls = _BY_STATUS.get(status) or (InternalServerError if status >= 500 else APIStatusError)
+    return cls(message, status=status, type=type, details=details, response=response)

@@ -65,6 +65,8 @@ class RemotePrior:
         self._etag: str | None = None
         self._due = math.inf
         self.refresh()
+        #: Fixed by the domain, so known once its first snapshot is in.
+        self.n_actions = self._table.n_actions
 
     @property
     def table(self) -> TablePrior:
@@ -72,12 +74,14 @@ class RemotePrior:
 
     @property
     def version(self) -> int:
-        """The domain version of the counts in use."""
-        return self._version
+        """The domain version of the counts in use (the table's, kept nowhere else)."""
+        version = self._table.version
+        assert version is not None  # a table built from a snapshot has one
+        return version
 
     def pinned(self) -> int:
         """The version served: pass it as `as_of` to get exactly this prior again."""
-        return self._version
+        return self.version
 
     def refresh(self) -> bool:
         """Revalidate against the store; True when newer counts were downloaded. A prior
@@ -111,10 +115,8 @@ class RemotePrior:
             # Python frame fewer per exploration step).
             self.probs = table.probs  # type: ignore[method-assign]
             self.sample = table.sample  # type: ignore[method-assign]
-        self._version = snapshot["version"]
         self._etag = snapshot["etag"]
         self.excluded = snapshot.get("excluded")
-        self.n_actions = self._table.n_actions
         self.last_error = None
         return True
 
@@ -135,7 +137,7 @@ class RemotePrior:
             self.refresh()
         except PriorStoreError as exc:
             self.last_error = exc
-            logger.warning("keeping version %s of %r: refresh failed: %s", self._version, self.domain, exc)
+            logger.warning("keeping version %s of %r: refresh failed: %s", self.version, self.domain, exc)
 
     def probs(self, key: str) -> np.ndarray:
         if self.refresh_every is not None and self._clock() >= self._due:

@@ -1,0 +1,183 @@
+"""The SDK's public types: what the clients return and the filters they take.
+
+They hold data only; the wire codecs that build them from responses are in `wire.py`, so
+`errors.py` can name `Contribution` without importing the client.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any, Literal, NotRequired, TypedDict
+
+import numpy as np
+
+PriorMode = Literal["mean", "sample", "alpha"]
+#: A trajectory step: `(obs, action)` or `{"obs": ..., "action": ...}`; action None ends it.
+Step = Sequence[Any] | Mapping[str, Any]
+#: Tags to filter by: `{"task": "3"}` or `["task:3", "task:4"]` (the wire's `key:value`).
+TagTerms = Mapping[str, str] | Sequence[str]
+
+
+@dataclass(frozen=True)
+class Domain:
+    name: str
+    actions: list[str]
+    pseudocount: list[float]
+    tie_policy: str
+    description: str
+    version: int
+    n_observations: int
+    n_contributions: int
+    created_at: datetime
+    #: The encoder the domain's keys come from, when its creator said (a learner checks it).
+    encoder: str | None = None
+
+
+@dataclass(frozen=True)
+class Contribution:
+    """One ledger entry; `replayed` is True when the server answered a retry from its record."""
+
+    id: int
+    domain: str
+    kind: str
+    label: str
+    weight: float
+    n_rows: int
+    n_cells: int
+    version: int
+    created_at: datetime
+    retracted_at: datetime | None
+    retracted_version: int | None
+    replayed: bool = False
+    tags: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class DomainPage:
+    domains: list[Domain]
+    next_after: str | None
+
+
+@dataclass(frozen=True)
+class ContributionPage:
+    contributions: list[Contribution]
+    next_after: int | None
+
+
+@dataclass(frozen=True)
+class Priors:
+    """Priors for a batch of keys: `values[i]` is the mean, a sample or alpha for `observations[i]`.
+
+    A query split into chunks is not one atomic read; `version` is then the oldest chunk's.
+    """
+
+    domain: str
+    version: int
+    mode: str
+    actions: list[str]
+    observations: list[str]
+    values: np.ndarray
+    known: np.ndarray
+    #: With exclude, exclude_tags or only_tags: the contribution ids the server left out.
+    excluded: list[int] | None = None
+
+
+class Snapshot(TypedDict):
+    """Every known observation's alpha (alpha0 included): what `TablePrior.from_snapshot` takes."""
+
+    domain: str
+    version: int
+    etag: str
+    actions: list[str]
+    alpha0: np.ndarray
+    observations: list[str]
+    alpha: np.ndarray
+    excluded: NotRequired[list[int] | None]
+    encoder: str | None
+
+
+@dataclass(frozen=True)
+class StoreInfo:
+    """What the store is (GET /v1/info): the facts `priorstore serve` prints at start-up."""
+
+    url: str
+    docs: str
+    version: str
+    database: str
+    schema_revision: str | None
+    schema_head: str | None
+    auth: bool
+    auth_reason: str
+    workers: int
+
+
+@dataclass(frozen=True)
+class ApiKey:
+    """An API key's record; `key` holds the secret only in the answer that created it."""
+
+    prefix: str
+    role: str
+    domain: str | None
+    label: str
+    created_at: datetime
+    revoked_at: datetime | None
+    key: str | None = None
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    domain: str
+    imported: int
+    already_present: int
+    version: int
+
+
+def tag_terms(tags: TagTerms | None) -> list[str]:
+    if tags is None:
+        return []
+    if isinstance(tags, Mapping):
+        return [f"{key}:{value}" for key, value in tags.items()]
+    if isinstance(tags, str):
+        raise TypeError("tags must be a mapping or a sequence of 'key:value' strings, not one string")
+    return list(tags)
+
+
+@dataclass(frozen=True)
+class LedgerFilter:
+    """Which part of the ledger a prior sums: the counts right after `as_of` (default: the
+    current version), without the `exclude` ids or anything tagged with one of
+    `exclude_tags`, and, when `only_tags` is given, only what carries all of them."""
+
+    as_of: int | None = None
+    exclude: tuple[int, ...] = ()
+    exclude_tags: tuple[str, ...] = ()
+    only_tags: tuple[str, ...] = ()
+
+    @classmethod
+    def of(
+        cls,
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
+    ) -> LedgerFilter:
+        return cls(
+            as_of,
+            tuple(int(i) for i in exclude),
+            tuple(tag_terms(exclude_tags)),
+            tuple(tag_terms(only_tags)),
+        )
+
+    def wire(self) -> dict[str, Any]:
+        """The request parameters (the same names in a query string and a JSON body)."""
+        params: dict[str, Any] = {} if self.as_of is None else {"as_of": int(self.as_of)}
+        for name, values in (
+            ("exclude", self.exclude),
+            ("exclude_tag", self.exclude_tags),
+            ("only_tag", self.only_tags),
+        ):
+            if values:
+                params[name] = list(values)
+        return params

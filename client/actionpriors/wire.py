@@ -1,0 +1,252 @@
+"""Wire codecs: request bodies from arrays and trajectories, public types from responses.
+
+Pure functions of bytes and arrays; the request builders in `_base.py` call them.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import fields
+from datetime import datetime
+from typing import Any, TypeVar
+
+import httpx
+import numpy as np
+import orjson
+
+from .types import (
+    ApiKey,
+    Contribution,
+    ContributionPage,
+    Domain,
+    DomainPage,
+    Priors,
+    Snapshot,
+    Step,
+)
+
+NPZ_MEDIA_TYPE = "application/x-npz"
+JSON_MEDIA_TYPE = "application/json"
+
+T = TypeVar("T")
+
+
+def json_bytes(payload: Any) -> bytes:
+    return orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def json_body(response: httpx.Response) -> Any:
+    return orjson.loads(response.content)
+
+
+def _time(value: str | None) -> datetime | None:
+    return datetime.fromisoformat(value) if value else None
+
+
+def parse_domain(data: Mapping[str, Any]) -> Domain:
+    return Domain(
+        name=data["name"],
+        actions=list(data["actions"]),
+        pseudocount=[float(x) for x in data["pseudocount"]],
+        tie_policy=data["tie_policy"],
+        description=data["description"],
+        version=int(data["version"]),
+        n_observations=int(data["n_observations"]),
+        n_contributions=int(data["n_contributions"]),
+        created_at=datetime.fromisoformat(data["created_at"]),
+        encoder=data.get("encoder"),
+    )
+
+
+def parse_domain_response(response: httpx.Response) -> Domain:
+    return parse_domain(json_body(response))
+
+
+def known_fields(cls: type[T], response: httpx.Response) -> T:
+    """The dataclass from the fields it knows, so a newer server's extra fields break nothing."""
+    data = json_body(response)
+    return cls(**{f.name: data[f.name] for f in fields(cls) if f.name in data})  # type: ignore[arg-type]
+
+
+def parse_api_key(data: Mapping[str, Any]) -> ApiKey:
+    return ApiKey(
+        prefix=data["prefix"],
+        role=data["role"],
+        domain=data.get("domain"),
+        label=data["label"],
+        created_at=datetime.fromisoformat(data["created_at"]),
+        revoked_at=_time(data.get("revoked_at")),
+        key=data.get("key"),
+    )
+
+
+def parse_api_key_response(response: httpx.Response) -> ApiKey:
+    return parse_api_key(json_body(response))
+
+
+def _contribution(data: Mapping[str, Any], replayed: bool = False) -> Contribution:
+    return Contribution(
+        id=int(data["id"]),
+        domain=data["domain"],
+        kind=data["kind"],
+        label=data["label"],
+        weight=float(data["weight"]),
+        n_rows=int(data["n_rows"]),
+        n_cells=int(data["n_cells"]),
+        version=int(data["version"]),
+        created_at=datetime.fromisoformat(data["created_at"]),
+        retracted_at=_time(data.get("retracted_at")),
+        retracted_version=data.get("retracted_version"),
+        replayed=replayed,
+        tags=dict(data.get("tags") or {}),
+    )
+
+
+def parse_written(response: httpx.Response) -> Contribution:
+    return _contribution(json_body(response), response.headers.get("Idempotent-Replayed") == "true")
+
+
+def parse_domain_page(response: httpx.Response) -> DomainPage:
+    data = json_body(response)
+    return DomainPage([parse_domain(d) for d in data["domains"]], data.get("next_after"))
+
+
+def parse_contribution_page(response: httpx.Response) -> ContributionPage:
+    data = json_body(response)
+    return ContributionPage([_contribution(c) for c in data["contributions"]], data.get("next_after"))
+
+
+def parse_priors(response: httpx.Response) -> Priors:
+    data = json_body(response)
+    return Priors(
+        domain=data["domain"],
+        version=int(data["version"]),
+        mode=data["mode"],
+        actions=list(data["actions"]),
+        observations=list(data["observations"]),
+        values=np.asarray(data["priors"], dtype=np.float64).reshape(len(data["observations"]), -1),
+        known=np.asarray(data["known"], dtype=bool),
+        excluded=data.get("excluded"),
+    )
+
+
+def merge_priors(parts: Sequence[Priors]) -> Priors:
+    """One result from the chunks of a large query, in the order the keys were asked."""
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    return Priors(
+        domain=first.domain,
+        version=min(p.version for p in parts),
+        mode=first.mode,
+        actions=first.actions,
+        observations=[key for p in parts for key in p.observations],
+        values=np.concatenate([p.values for p in parts]),
+        known=np.concatenate([p.known for p in parts]),
+        excluded=first.excluded,
+    )
+
+
+def snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]:
+    def parse(response: httpx.Response) -> Snapshot | None:
+        if response.status_code == 304:
+            return None
+        etag = response.headers.get("ETag", "")
+        if response.headers.get("Content-Type", "").startswith(NPZ_MEDIA_TYPE):
+            with np.load(io.BytesIO(response.content), allow_pickle=False) as data:
+                return Snapshot(
+                    domain=domain,
+                    version=int(data["version"]),
+                    etag=etag,
+                    actions=data["actions"].tolist(),
+                    alpha0=data["alpha0"],
+                    observations=data["observations"].tolist(),
+                    alpha=data["alpha"],
+                    excluded=data["excluded"].tolist() if "excluded" in data.files else None,
+                    encoder=(str(data["encoder"]) or None) if "encoder" in data.files else None,
+                )
+        body = json_body(response)
+        return Snapshot(
+            domain=body["domain"],
+            version=int(body["version"]),
+            etag=etag,
+            actions=list(body["actions"]),
+            alpha0=np.asarray(body["alpha0"], dtype=np.float64),
+            observations=list(body["observations"]),
+            alpha=np.asarray(body["alpha"], dtype=np.float64).reshape(len(body["observations"]), -1),
+            excluded=body.get("excluded"),
+            encoder=body.get("encoder"),
+        )
+
+    return parse
+
+
+def require_string_keys(keys: Iterable[Any]) -> None:
+    """Observation keys are strings; numpy would quietly turn 5 into "5" and 5.0 into "5.0"."""
+    for position, key in enumerate(keys):
+        if not isinstance(key, str):
+            raise TypeError(
+                f"observation keys must be strings, got {type(key).__name__} {key!r} at position {position}"
+            )
+
+
+def dictionary_encode(observations: Sequence[str] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct keys in first-seen order and each row's index into them.
+
+    A dict pass is ~4x faster than np.unique's sort on a million strings, and the server
+    wants no particular order. Only the distinct keys are type-checked.
+    """
+    if isinstance(observations, np.ndarray) and observations.dtype.kind != "U":
+        raise TypeError(f"observation keys must be strings, got an array of {observations.dtype}")
+    index: dict[Any, int] = {}
+    try:
+        rows = np.fromiter(
+            (index.setdefault(key, len(index)) for key in observations),
+            dtype=np.int64,
+            count=len(observations),
+        )
+    except TypeError:  # an unhashable key, such as a list
+        require_string_keys(observations)
+        raise
+    if not all(isinstance(key, str) for key in index):  # distinct keys only: cheap
+        require_string_keys(observations)  # raises, naming the first such row
+    return np.asarray(list(index), dtype=str), rows
+
+
+def _utf8(keys: np.ndarray) -> np.ndarray:
+    """ASCII keys (the usual case) cast in C, 2x faster than encoding each key."""
+    try:
+        return keys.astype(np.bytes_)
+    except UnicodeEncodeError:
+        return np.char.encode(keys, "utf-8")
+
+
+def npz_body(keys: np.ndarray, obs_index: np.ndarray, q: np.ndarray) -> bytes:
+    """Uncompressed: compression saved under 10% on Q-values and cost ~30x the time."""
+    buffer = io.BytesIO()
+    small = keys.shape[0] < 2**31
+    np.savez(
+        buffer,
+        keys=_utf8(keys),  # UTF-8 bytes are a quarter of numpy's UTF-32
+        obs_index=obs_index.astype(np.int32 if small else np.int64),
+        q=q,
+    )
+    return buffer.getvalue()
+
+
+def step_body(step: Step) -> dict[str, Any]:
+    if isinstance(step, Mapping):
+        obs, action = step["obs"], step.get("action")
+    else:
+        obs, action = step
+    require_string_keys([obs])
+    return {"obs": obs, "action": action}
+
+
+def chunk_seed(seed: int, chunk: int) -> int:
+    """Chunk 0 keeps the caller's seed (an unchunked query is unchanged); later chunks get
+    independent streams derived from it, still reproducible."""
+    if chunk == 0:
+        return seed
+    return int(np.random.SeedSequence((seed, chunk)).generate_state(1, np.uint64)[0] >> np.uint64(1))
