@@ -53,6 +53,26 @@ def test_a_replay_reproduces_the_run_exactly_after_the_store_moved_on(
     assert "early_return_mean" in output
 
 
+def test_sizes_set_on_the_command_line_are_recorded_and_replayed(store_url: str, tmp_path: Path) -> None:
+    run("lattice", "--quick", "--episodes", "25", "--repeats", "2", "--store-url", store_url, "--keep",
+        "--out", str(tmp_path), "--seed", "7")  # fmt: skip
+    recorded = results(tmp_path)
+    assert recorded["sizes"] == {"train": 3, "tasks": 3, "repeats": 2, "episodes": 25}
+    assert all(len(curve["mean"]) == 25 for curve in recorded["curves"].values())
+    run("lattice", "--replay", str(tmp_path / "results.json"))
+    replayed = results(tmp_path / "replay")
+    for key in ("sizes", "summary", "curves", "priors"):
+        assert replayed[key] == recorded[key], key
+    both = runner.invoke(
+        app, ["experiment", "lattice", "--replay", str(tmp_path / "results.json"), "--tasks", "2"]
+    )
+    assert both.exit_code == 2 and "sizes from the results.json" in both.output
+    unknown = runner.invoke(
+        app, ["experiment", "priors-map", "--quick", "--episodes", "5", "--store-url", store_url]
+    )
+    assert unknown.exit_code == 2 and "has no --episodes" in unknown.output
+
+
 def test_the_lifelong_run_pins_the_version_after_each_count_of_tasks(store_url: str, tmp_path: Path) -> None:
     run("lifelong", "--quick", "--store-url", store_url, "--out", str(tmp_path), "--seed", "2")
     recorded = results(tmp_path)

@@ -14,7 +14,7 @@ from actionpriors.client import PriorClient
 from actionpriors.embedded import embedded_store
 from actionpriors.errors import NotFoundError, PriorStoreError
 from actionpriors.experiments import EXPERIMENTS
-from actionpriors.experiments.protocol import PRIOR_USE, Context, ReplayError
+from actionpriors.experiments.protocol import PRIOR_USE, Context, ReplayError, SizesError
 from actionpriors.learner import PRIOR_USES, PriorUse
 
 app = typer.Typer(help="Action priors: learners and experiments.", no_args_is_help=True, add_completion=False)
@@ -55,6 +55,9 @@ def experiment(
     prior_use: Annotated[
         str, typer.Option(help=f"How learners use the prior: {', '.join(PRIOR_USES)}.")
     ] = PRIOR_USE,
+    episodes: Annotated[int | None, typer.Option(min=1, help="Episodes per learning run.")] = None,
+    tasks: Annotated[int | None, typer.Option(min=1, help="Held-out tasks (or the tasks learned).")] = None,
+    repeats: Annotated[int | None, typer.Option(min=1, help="Runs per held-out task.")] = None,
 ) -> None:
     """Run one experiment: results as CSV, JSON and PNG, and a table on stdout."""
     if name == "list":
@@ -66,7 +69,15 @@ def experiment(
         typer.echo(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}", err=True)
         raise typer.Exit(2)
     recorded = None
+    overrides = {
+        size: value
+        for size, value in (("episodes", episodes), ("tasks", tasks), ("repeats", repeats))
+        if value is not None
+    }
     if replay is not None:
+        if overrides:
+            typer.echo("--replay takes its sizes from the results.json: drop the size options", err=True)
+            raise typer.Exit(2)
         recorded = _recorded_run(replay, name)
         seed, quick = recorded["seed"], recorded["quick"]
         prior_use = recorded.get("prior_use", prior_use)
@@ -82,7 +93,7 @@ def experiment(
         if recorded is not None:
             _check_reachable(client)
         context = Context(
-            client, out or Path("results") / name, seed, quick, cast(PriorUse, prior_use), recorded
+            client, out or Path("results") / name, seed, quick, cast(PriorUse, prior_use), recorded, overrides
         )
         if store_url and not keep and recorded is None:  # a replay uses the recorded run's domains
             stack.callback(_delete_domains, client, context.domains)
@@ -90,6 +101,9 @@ def experiment(
             report = chosen.run(context)
         except ReplayError as exc:
             typer.echo(f"cannot replay {replay}: {exc}", err=True)
+            raise typer.Exit(2) from None
+        except SizesError as exc:
+            typer.echo(f"{name}: {exc}", err=True)
             raise typer.Exit(2) from None
     typer.echo(report.table)
     typer.echo(f"\n{name} took {time.perf_counter() - started:.1f} s; wrote:")

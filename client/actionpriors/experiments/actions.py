@@ -9,7 +9,8 @@ and by eps-QPAP; the benefit is eps-QPAP's gain in early return and in episodes 
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Self
 
 import numpy as np
 
@@ -19,6 +20,7 @@ from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import (
     Context,
+    RunSizes,
     curve_stats,
     learn,
     optimal_return,
@@ -42,12 +44,27 @@ COLUMNS = (
 )
 
 
+@dataclass(frozen=True)
+class Sizes(RunSizes):
+    """Training and held-out mazes, runs per held-out maze, episodes per run, no-ops added."""
+
+    train: int = 10
+    tasks: int = 10
+    repeats: int = 3
+    episodes: int = 400
+    extras: tuple[int, ...] = EXTRA
+
+    @classmethod
+    def quick(cls) -> Self:
+        return cls(train=3, tasks=2, repeats=1, episodes=60, extras=EXTRA[:2])
+
+
 def run(ctx: Context) -> Report:
-    n_train, n_test, repeats, episodes = (3, 2, 1, 60) if ctx.quick else (10, 10, 3, 400)
-    extras = EXTRA[:2] if ctx.quick else EXTRA
-    train_seeds = list(zip(ctx.seeds(n_train), ctx.seeds(n_train), strict=True))
-    test_seeds = list(zip(ctx.seeds(n_test), ctx.seeds(n_test), strict=True))
-    run_seeds = [ctx.seeds(repeats) for _ in test_seeds]
+    sizes = ctx.sizes(Sizes)
+    extras = sizes.extras
+    train_seeds = list(zip(ctx.seeds(sizes.train), ctx.seeds(sizes.train), strict=True))
+    test_seeds = list(zip(ctx.seeds(sizes.tasks), ctx.seeds(sizes.tasks), strict=True))
+    run_seeds = [ctx.seeds(sizes.repeats) for _ in test_seeds]
     rows: list[dict[str, Any]] = []
     gains: list[dict[str, Any]] = []
     series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -61,7 +78,7 @@ def run(ctx: Context) -> Report:
         optimal = [optimal_return(env) for env in test_tasks]
         by_method = {}
         for method in (q_learning(), qpap(domains[n_actions])):
-            returns = learn(ctx, method, test_tasks, episodes, run_seeds, ctx.learner)
+            returns = learn(ctx, method, test_tasks, sizes.episodes, run_seeds, ctx.learner)
             by_method[method.name] = summarise(method.name, returns, optimal, actions=n_actions)
             series[f"{method.name}, {n_actions} actions"] = curve_stats(returns)
         rows += by_method.values()
@@ -81,10 +98,6 @@ def run(ctx: Context) -> Report:
             ctx.header(NAME),
             rows,
             series,
-            train_tasks=n_train,
-            test_tasks=n_test,
-            repeats=repeats,
-            episodes=episodes,
             domains=domains,
             gains=gains,
         ),

@@ -20,7 +20,7 @@ import multiprocessing
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -35,6 +35,7 @@ from actionpriors.experiments.protocol import (
     PSEUDOCOUNT_TOTAL,
     WINDOW,
     Context,
+    RunSizes,
     alpha0,
     episodes_to_threshold,
     optimal_return,
@@ -53,20 +54,22 @@ WORLDS = {"lattice": LatticeMaze, "open noise": NoiseMaze, "lattice noise": Latt
 
 
 @dataclass(frozen=True)
-class Sizes:
-    """How big a run is (``--quick`` uses ``QUICK``)."""
+class Sizes(RunSizes):
+    """How big a run is."""
 
     train: int = 10  # training tasks per domain
-    test: int = 10  # held-out tasks per cell and seed
+    tasks: int = 10  # held-out tasks per cell and seed
     repeats: int = 3  # runs per held-out task
     seeds: int = 2  # independent replications (new tasks, new priors)
     episodes: int = 300
     extras: tuple[int, ...] = (0, 4, 12, 28)  # no-ops added: 4, 8, 16, 32 actions
     workers: int = 2
 
+    @classmethod
+    def quick(cls) -> Self:
+        return cls(train=2, tasks=2, repeats=1, seeds=1, episodes=30, extras=(0, 4), workers=1)
 
-FULL = Sizes()
-QUICK = Sizes(train=2, test=2, repeats=1, seeds=1, episodes=30, extras=(0, 4), workers=1)
+
 #: The per-action pseudocount the earlier experiments used, measured against the total.
 PER_ACTION = 1.0
 
@@ -199,14 +202,14 @@ def _cells(sizes: Sizes) -> list[tuple[str, str, int]]:
 
 
 def run(ctx: Context) -> Report:
-    sizes = QUICK if ctx.quick else FULL
+    sizes = ctx.sizes(Sizes)
     cells = _cells(sizes)
     jobs: list[tuple[tuple[str, str, int, int], Learner, Job, list[float], dict[str, float]]] = []
     for replication in range(sizes.seeds):
         for claim, world, extra in cells:
             scaling = claim == "action scaling"
             train_tasks = _tasks(ctx, world, sizes.train, extra)
-            test_tasks = _tasks(ctx, world, sizes.test, extra)
+            test_tasks = _tasks(ctx, world, sizes.tasks, extra)
             seeds = [ctx.seeds(sizes.repeats) for _ in test_tasks]
             cell = f"{world} a{4 + extra} r{replication}"
             domains = _train(ctx, cell, train_tasks, scaling)
@@ -339,7 +342,6 @@ def _report(
             ctx.header(NAME),
             rows,
             series,
-            sizes=sizes.__dict__,
             pseudocount_total=PSEUDOCOUNT_TOTAL,
             support=LEARNER.support,
         ),

@@ -12,6 +12,7 @@ from actionpriors.envs.mazes import LatticeMaze
 from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import (
+    Comparison,
     Context,
     curve_stats,
     learn,
@@ -36,10 +37,10 @@ COLUMNS = (
 
 
 def run(ctx: Context) -> Report:
-    n_train, n_test, repeats, episodes = (3, 3, 1, 60) if ctx.quick else (10, 10, 5, 400)
-    train_tasks = [LatticeMaze(task_seed=s) for s in ctx.seeds(n_train)]
-    test_tasks = [LatticeMaze(task_seed=s) for s in ctx.seeds(n_test)]
-    run_seeds = [ctx.seeds(repeats) for _ in test_tasks]
+    sizes = ctx.sizes(Comparison)
+    train_tasks = [LatticeMaze(task_seed=s) for s in ctx.seeds(sizes.train)]
+    test_tasks = [LatticeMaze(task_seed=s) for s in ctx.seeds(sizes.tasks)]
+    run_seeds = [ctx.seeds(sizes.repeats) for _ in test_tasks]
     state_domain, occ_domain = ctx.domain(NAME, "state"), ctx.domain(NAME, "occ8")
     versions = {
         "state": train(ctx, state_domain, train_tasks, StateEncoder(), desc="lattice state keys"),
@@ -48,7 +49,7 @@ def run(ctx: Context) -> Report:
     optimal = [optimal_return(env) for env in test_tasks]
     rows, series = [], {}
     for method in (q_learning(), qsap(state_domain), qpap(occ_domain)):
-        returns = learn(ctx, method, test_tasks, episodes, run_seeds, ctx.learner)
+        returns = learn(ctx, method, test_tasks, sizes.episodes, run_seeds, ctx.learner)
         rows.append(summarise(method.name, returns, optimal))
         series[method.name] = curve_stats(returns)
     out = ctx.out
@@ -58,17 +59,13 @@ def run(ctx: Context) -> Report:
             ctx.header(NAME),
             rows,
             series,
-            train_tasks=n_train,
-            test_tasks=n_test,
-            repeats=repeats,
-            episodes=episodes,
             domains={"state": state_domain, "occ8": occ_domain},
             domain_versions=versions,
         ),
         plots.curves(
             out / "curves.png",
             series,
-            title=f"23x23 lattice: {n_test} new tasks, priors from {n_train} training tasks",
+            title=f"23x23 lattice: {sizes.tasks} new tasks, priors from {sizes.train} training tasks",
             optimal=float(sum(optimal) / len(optimal)),
             ylim_bottom=-1000,
         ),

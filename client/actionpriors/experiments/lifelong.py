@@ -13,7 +13,9 @@ with it. Three contribution rules run side by side, each in its own domain:
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Self
 
 import numpy as np
 
@@ -25,6 +27,7 @@ from actionpriors.experiments.protocol import (
     EARLY,
     THRESHOLD,
     Context,
+    RunSizes,
     alpha0,
     curve_stats,
     learn,
@@ -80,86 +83,109 @@ def _learn_sequence(
     return records, after
 
 
-def run(ctx: Context) -> Report:
-    checkpoints, n_test, repeats, episodes, task_episodes = (
-        ((0, 1, 2), 2, 1, 60, 40) if ctx.quick else ((0, 1, 2, 4, 8, 16), 8, 2, 300, 200)
-    )
-    n_tasks = checkpoints[-1]
-    sequence = [
-        NoiseMaze(maze_seed=m, task_seed=g)
-        for m, g in zip(ctx.seeds(n_tasks), ctx.seeds(n_tasks), strict=True)
-    ]
-    test_tasks = [
-        NoiseMaze(maze_seed=m, task_seed=g) for m, g in zip(ctx.seeds(n_test), ctx.seeds(n_test), strict=True)
-    ]
+@dataclass(frozen=True)
+class Sizes(RunSizes):
+    """Store sizes the prior is frozen at (the last is the sequence's length), held-out
+    mazes, runs per held-out maze, episodes per held-out run and per sequence task."""
+
+    checkpoints: tuple[int, ...] = (0, 1, 2, 4, 8, 16)
+    tasks: int = 8
+    repeats: int = 2
+    episodes: int = 300
+    task_episodes: int = 200
+
+    @classmethod
+    def quick(cls) -> Self:
+        return cls(checkpoints=(0, 1, 2), tasks=2, repeats=1, episodes=60, task_episodes=40)
+
+
+@dataclass
+class Evaluation:
+    """What the held-out runs gave: one summary row per rule and checkpoint, the curves
+    of the first and last checkpoint, each rule's sequence records and domain."""
+
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    series: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    sequence: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    domains: dict[str, str] = field(default_factory=dict)
+
+
+def _mazes(ctx: Context, n: int) -> list[NoiseMaze]:
+    return [NoiseMaze(maze_seed=m, task_seed=g) for m, g in zip(ctx.seeds(n), ctx.seeds(n), strict=True)]
+
+
+def _evaluate(ctx: Context, sizes: Sizes) -> Evaluation:
+    """Each rule's sequence through the loop, then the held-out mazes at each checkpoint."""
+    sequence = _mazes(ctx, sizes.checkpoints[-1])
+    test_tasks = _mazes(ctx, sizes.tasks)
     optimal = [optimal_return(env) for env in test_tasks]
-    run_seeds = [ctx.seeds(repeats) for _ in test_tasks]
-    rows: list[dict[str, Any]] = []
-    series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    sequence_curves: dict[str, list[dict[str, Any]]] = {}
-    domains = {}
+    run_seeds = [ctx.seeds(sizes.repeats) for _ in test_tasks]
+    done = Evaluation()
     for rule, (source, form) in RULES.items():
         domain = ctx.domain(NAME, source, form)
-        domains[rule] = domain
-        sequence_curves[rule], after = _learn_sequence(ctx, rule, domain, sequence, task_episodes)
-        for k in checkpoints:
+        done.domains[rule] = domain
+        done.sequence[rule], after = _learn_sequence(ctx, rule, domain, sequence, sizes.task_episodes)
+        for k in sizes.checkpoints:
             # The store's prior as it was after k tasks: as_of pins it, nothing is rebuilt.
             method = dataclasses.replace(qpap(domain), as_of=after[k] if after else None)
-            returns = learn(ctx, method, test_tasks, episodes, run_seeds, ctx.learner)
+            returns = learn(ctx, method, test_tasks, sizes.episodes, run_seeds, ctx.learner)
             version = ctx.served[-1]["version"]
-            rows.append(summarise(rule, returns, optimal, tasks_in_store=k, version=version))
-            if k in (checkpoints[0], checkpoints[-1]):
-                series[f"{rule}, {k} tasks"] = curve_stats(returns)
-    out = ctx.out
-    by_rule = {rule: [r for r in rows if r["method"] == rule] for rule in RULES}
-    for row in rows:
-        row["rule"] = row.pop("method")
-    files = [
-        *write_comparison(
-            out,
-            ctx.header(NAME),
-            rows,
-            series,
-            checkpoints=checkpoints,
-            test_tasks=n_test,
-            repeats=repeats,
-            episodes=episodes,
-            task_episodes=task_episodes,
-            domains=domains,
-            sequence=sequence_curves,
-        ),
+            done.rows.append(summarise(rule, returns, optimal, tasks_in_store=k, version=version))
+            if k in (sizes.checkpoints[0], sizes.checkpoints[-1]):
+                done.series[f"{rule}, {k} tasks"] = curve_stats(returns)
+    return done
+
+
+def _plots(ctx: Context, sizes: Sizes, done: Evaluation) -> list[Path]:
+    """Early return and episodes to 90% against the store's size, and the curves."""
+    by_rule = {rule: [r for r in done.rows if r["method"] == rule] for rule in RULES}
+    checkpoints = list(sizes.checkpoints)
+
+    def against_size(measure: str) -> dict[str, tuple[list[float], list[float]]]:
+        return {
+            rule: ([x[f"{measure}_mean"] for x in rows], [x[f"{measure}_sd"] for x in rows])
+            for rule, rows in by_rule.items()
+        }
+
+    return [
         plots.lines(
-            out / "early_return.png",
-            list(checkpoints),
-            {
-                r: ([x["early_return_mean"] for x in v], [x["early_return_sd"] for x in v])
-                for r, v in by_rule.items()
-            },
+            ctx.out / "early_return.png",
+            checkpoints,
+            against_size("early_return"),
             title=f"held-out noise mazes: mean return over the first {EARLY} episodes",
             xlabel="tasks in the store",
             ylabel="return (higher is better)",
             logx=True,
         ),
         plots.lines(
-            out / "episodes_to_90.png",
-            list(checkpoints),
-            {
-                r: ([x["episodes_to_90_mean"] for x in v], [x["episodes_to_90_sd"] for x in v])
-                for r, v in by_rule.items()
-            },
+            ctx.out / "episodes_to_90.png",
+            checkpoints,
+            against_size("episodes_to_90"),
             title=f"held-out noise mazes: episodes to {THRESHOLD:.0%} of optimal return",
             xlabel="tasks in the store",
             ylabel="episodes (lower is better)",
             logx=True,
         ),
         plots.curves(
-            out / "curves.png",
-            series,
+            ctx.out / "curves.png",
+            done.series,
             title="eps-QPAP on held-out mazes, empty vs full store",
             ylim_bottom=-1000,
         ),
     ]
-    return Report(table(rows, COLUMNS), files)
+
+
+def run(ctx: Context) -> Report:
+    sizes = ctx.sizes(Sizes)
+    done = _evaluate(ctx, sizes)
+    pictures = _plots(ctx, sizes, done)
+    for row in done.rows:
+        row["rule"] = row.pop("method")
+    header = ctx.header(NAME)
+    written = write_comparison(
+        ctx.out, header, done.rows, done.series, domains=done.domains, sequence=done.sequence
+    )
+    return Report(table(done.rows, COLUMNS), [*written, *pictures])
 
 
 EXPERIMENT = Experiment(NAME, "new-task cost as the store accumulates 0, 1, 2, 4, 8, 16 tasks", run)

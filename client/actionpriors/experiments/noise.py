@@ -21,7 +21,7 @@ other N-1 (``exclude_tag=task:i``), beside Q-learning and the in-sample prior of
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -30,7 +30,9 @@ from actionpriors.envs.mazes import LatticeNoiseMaze, NoiseMaze
 from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import (
+    Comparison,
     Context,
+    RunSizes,
     curve_stats,
     learn,
     optimal_return,
@@ -66,7 +68,7 @@ def _tasks(ctx: Context, n: int, layout: int | None, maze: type[NoiseMaze]) -> l
 
 
 def run(ctx: Context) -> Report:
-    n_train, n_test, repeats, episodes = (3, 3, 1, 60) if ctx.quick else (10, 10, 5, 400)
+    sizes = ctx.sizes(Comparison)
     rows: list[dict[str, Any]] = []
     series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     domains: dict[str, str] = {}
@@ -77,16 +79,16 @@ def run(ctx: Context) -> Report:
         for name, maze in (("same layout", layout), ("new layouts", None))
     ]
     for setting, maze, cls in settings:
-        train_tasks, test_tasks = _tasks(ctx, n_train, maze, cls), _tasks(ctx, n_test, maze, cls)
+        train_tasks, test_tasks = _tasks(ctx, sizes.train, maze, cls), _tasks(ctx, sizes.tasks, maze, cls)
         tag = setting.replace(", ", "-").replace(" ", "-")
         state_domain, occ_domain = ctx.domain(NAME, tag, "state"), ctx.domain(NAME, tag, "occ8")
         train(ctx, state_domain, train_tasks, StateEncoder(), desc=f"{setting} state keys")
         train(ctx, occ_domain, train_tasks, Occupancy8Encoder(), desc=f"{setting} occ8 keys")
         domains |= {f"{tag}.state": state_domain, f"{tag}.occ8": occ_domain}
         optimal = [optimal_return(env) for env in test_tasks]
-        run_seeds = [ctx.seeds(repeats) for _ in test_tasks]
+        run_seeds = [ctx.seeds(sizes.repeats) for _ in test_tasks]
         for method in (q_learning(), qsap(state_domain), qpap(occ_domain)):
-            returns = learn(ctx, method, test_tasks, episodes, run_seeds, ctx.learner)
+            returns = learn(ctx, method, test_tasks, sizes.episodes, run_seeds, ctx.learner)
             rows.append(summarise(method.name, returns, optimal, setting=setting))
             series[f"{method.name} ({setting})"] = curve_stats(returns)
     out = ctx.out
@@ -96,10 +98,6 @@ def run(ctx: Context) -> Report:
             ctx.header(NAME),
             rows,
             series,
-            train_tasks=n_train,
-            test_tasks=n_test,
-            repeats=repeats,
-            episodes=episodes,
             domains=domains,
         ),
     ]
@@ -109,7 +107,7 @@ def run(ctx: Context) -> Report:
             plots.curves(
                 out / f"curves_{setting.replace(', ', '_').replace(' ', '_')}.png",
                 picked,
-                title=f"noise mazes, {setting}: {n_test} new tasks, priors from {n_train}",
+                title=f"noise mazes, {setting}: {sizes.tasks} new tasks, priors from {sizes.train}",
                 ylim_bottom=-1000,
             )
         )
@@ -123,13 +121,27 @@ LOO_NAME = "noise-loo"
 LOO_COLUMNS = COLUMNS[1:]
 
 
+@dataclasses.dataclass(frozen=True)
+class LeaveOneOutSizes(RunSizes):
+    """Tasks (each learned with the prior of the others), runs per task, episodes per run."""
+
+    tasks: int = 10
+    repeats: int = 5
+    episodes: int = 400
+
+    @classmethod
+    def quick(cls) -> Self:
+        return cls(tasks=3, repeats=1, episodes=60)
+
+
 def run_leave_one_out(ctx: Context) -> Report:
-    n_tasks, repeats, episodes = (3, 1, 60) if ctx.quick else (10, 5, 400)
-    tasks = _tasks(ctx, n_tasks, None, NoiseMaze)
+    sizes = ctx.sizes(LeaveOneOutSizes)
+    episodes = sizes.episodes
+    tasks = _tasks(ctx, sizes.tasks, None, NoiseMaze)
     domain = ctx.domain(LOO_NAME, "occ8")
     train(ctx, domain, tasks, Occupancy8Encoder(), desc="every task, occ8 keys")
     optimal = [optimal_return(env) for env in tasks]
-    run_seeds = [ctx.seeds(repeats) for _ in tasks]
+    run_seeds = [ctx.seeds(sizes.repeats) for _ in tasks]
     in_sample = dataclasses.replace(qpap(domain), name="eps-QPAP, all N tasks (in-sample)")
     leave_out = dataclasses.replace(qpap(domain), name="eps-QPAP, the other N-1 (leave-one-out)")
     results = {
@@ -158,15 +170,12 @@ def run_leave_one_out(ctx: Context) -> Report:
             ctx.header(LOO_NAME),
             rows,
             series,
-            tasks=n_tasks,
-            repeats=repeats,
-            episodes=episodes,
             domains={"occ8": domain},
         ),
         plots.curves(
             out / "curves.png",
             series,
-            title=f"noise mazes, new layouts: each of {n_tasks} tasks with the prior of the others",
+            title=f"noise mazes, new layouts: each of {sizes.tasks} tasks with the prior of the others",
             ylim_bottom=-1000,
         ),
         *plots.summary_bars(out, rows),

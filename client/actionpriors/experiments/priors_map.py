@@ -16,6 +16,9 @@ how much of the action set it keeps:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Self
+
 import numpy as np
 
 from actionpriors.encoders import Occupancy8Encoder
@@ -23,7 +26,7 @@ from actionpriors.envs.grid import GOAL_REWARD, STEP_REWARD
 from actionpriors.envs.mazes import RandomMaze
 from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
-from actionpriors.experiments.protocol import Context, qpap, train
+from actionpriors.experiments.protocol import Context, RunSizes, qpap, train
 from actionpriors.experiments.results import table, write_json, write_rows
 from actionpriors.remote import RemotePrior
 
@@ -52,8 +55,21 @@ def _measure(prior: RemotePrior, maze: RandomMaze) -> tuple[np.ndarray, dict[str
     }
 
 
+@dataclass(frozen=True)
+class Sizes(RunSizes):
+    """Training mazes, and held-out mazes the prior is measured on."""
+
+    train: int = 50
+    tasks: int = 20
+
+    @classmethod
+    def quick(cls) -> Self:
+        return cls(train=8, tasks=3)
+
+
 def run(ctx: Context) -> Report:
-    n_train, n_heldout = (8, 3) if ctx.quick else (50, 20)
+    sizes = ctx.sizes(Sizes)
+    n_train, n_heldout = sizes.train, sizes.tasks
     train_tasks = [
         RandomMaze(maze_seed=m, task_seed=g)
         for m, g in zip(ctx.seeds(n_train), ctx.seeds(n_train), strict=True)
@@ -79,7 +95,6 @@ def run(ctx: Context) -> Report:
             out / "results.json",
             {
                 **ctx.header(NAME),
-                "train_mazes": n_train,
                 "domain": domain,
                 "domain_version": version,
                 "known_observations": len(prior.table),

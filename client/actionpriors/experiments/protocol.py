@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Self, TypeVar
 from urllib.parse import urlsplit, urlunsplit
 
 import numpy as np
@@ -46,6 +46,38 @@ EARLY = 50
 
 class ReplayError(ValueError):
     """A replayed run asked for a prior its results.json does not record."""
+
+
+class SizesError(ValueError):
+    """The command line set a size the experiment does not have."""
+
+
+@dataclass(frozen=True)
+class RunSizes:
+    """Base of each experiment's ``Sizes``: its defaults are the full run, ``quick()`` the
+    seconds-long one; the command line overrides fields by name."""
+
+    @classmethod
+    def quick(cls) -> Self:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Comparison(RunSizes):
+    """The sizes of a train-then-compare run (``lattice``, ``noise``): training tasks,
+    held-out tasks, runs per held-out task, episodes per run."""
+
+    train: int = 10
+    tasks: int = 10
+    repeats: int = 5
+    episodes: int = 400
+
+    @classmethod
+    def quick(cls) -> Self:
+        return cls(train=3, tasks=3, repeats=1, episodes=60)
+
+
+SizesT = TypeVar("SizesT", bound=RunSizes)
 
 
 def public_url(url: str) -> str:
@@ -84,11 +116,15 @@ class Context:
     quick: bool
     prior_use: PriorUse = PRIOR_USE
     replay: Mapping[str, Any] | None = None
+    #: Sizes the command line sets (``--episodes``, ``--tasks``, ``--repeats``).
+    overrides: Mapping[str, int] = field(default_factory=dict)
     rng: np.random.Generator = field(init=False)
     run_id: str = field(init=False)
     #: One record per store prior used, in order: store URL, domain, version, filters.
     served: list[dict[str, Any]] = field(init=False, default_factory=list)
     domains: list[str] = field(init=False, default_factory=list)  # every name handed out, to clean up
+    #: The sizes the run used, as results.json records them.
+    recorded_sizes: dict[str, Any] | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self.rng = np.random.default_rng(self.seed)
@@ -99,6 +135,21 @@ class Context:
     @property
     def replaying(self) -> bool:
         return self.replay is not None
+
+    def sizes(self, cls: type[SizesT]) -> SizesT:
+        """The run's sizes: a replay's recorded ones, else ``cls.quick()`` or ``cls()`` with
+        the command line's overrides. Recorded in the header, so a replay takes them back."""
+        names = {f.name for f in fields(cls)}
+        if self.replay is not None and "sizes" in self.replay:
+            recorded = self.replay["sizes"]
+            chosen = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in recorded.items()})
+        else:
+            unknown = sorted(set(self.overrides) - names)
+            if unknown:
+                raise SizesError(f"this experiment has no {', '.join('--' + n for n in unknown)}")
+            chosen = replace(cls.quick() if self.quick else cls(), **self.overrides)
+        self.recorded_sizes = asdict(chosen)
+        return chosen
 
     def seeds(self, n: int) -> list[int]:
         """``n`` fresh seeds from the run's generator (for mazes, goals, starts, learners)."""
@@ -152,6 +203,7 @@ class Context:
             "quick": self.quick,
             "prior_use": self.prior_use,
             "run_id": self.run_id,
+            "sizes": self.recorded_sizes,
             "priors": self.served,
         }
 
