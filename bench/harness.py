@@ -6,17 +6,19 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
-import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from sqlalchemy import create_engine, text
+from sqlalchemy import create_engine
 
 from actionpriors.embedded import free_port, server_process
 
 BIN = Path(sys.executable).parent
 BENCH = Path(__file__).resolve().parent
+sys.path.insert(0, str(BENCH.parent))  # the repository, for the tests' support module
+from tests.support import scratch_postgres_database  # noqa: E402
+
 PG_ADMIN_URL = os.environ.get(
     "PRIORSTORE_BENCH_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
 )
@@ -56,17 +58,9 @@ def sqlite_store() -> Iterator[str]:
 
 @contextmanager
 def postgres_store() -> Iterator[str]:
-    """A fresh PostgreSQL database, dropped afterwards even with connections open."""
-    name = f"priorstore_bench_{uuid.uuid4().hex[:10]}"
-    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
-    with admin.connect() as conn:
-        conn.execute(text(f'CREATE DATABASE "{name}"'))
-    try:
-        yield PG_ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
-    finally:
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-        admin.dispose()
+    """A fresh PostgreSQL database (unmigrated: `serve` migrates it), dropped afterwards."""
+    with scratch_postgres_database(PG_ADMIN_URL, "priorstore_bench", migrated=False) as url:
+        yield url
 
 
 def postgres_available() -> bool:

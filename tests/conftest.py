@@ -1,8 +1,6 @@
 """Shared fixtures: every API test runs on a fresh SQLite file and on the local PostgreSQL."""
 
-import uuid
 from collections.abc import Iterator
-from contextlib import contextmanager
 
 import pytest
 from fastapi.testclient import TestClient
@@ -10,10 +8,10 @@ from sqlalchemy import create_engine, text
 
 from actionpriors.client import PriorClient
 from priorstore.app import create_app
-from priorstore.migrate import upgrade_to_head
 from priorstore.settings import Settings
 
-from .pg_ready import PG_ADMIN_URL, PG_SKIPPED, unreachable
+from .pg_ready import PG_SKIPPED, unreachable
+from .support import new_postgres_database
 
 TABLES = "api_keys, counts, contributions, domains"
 
@@ -22,26 +20,6 @@ def pytest_configure(config: pytest.Config) -> None:
     message = unreachable()
     if message:
         raise pytest.UsageError(message)
-
-
-@contextmanager
-def new_postgres_database(migrated: bool = True) -> Iterator[str]:
-    """A PostgreSQL database of its own, dropped (even with open connections) afterwards."""
-    if PG_SKIPPED:
-        pytest.skip("PRIORSTORE_TEST_PG=skip: the PostgreSQL half does not run")
-    name = f"priorstore_test_{uuid.uuid4().hex[:10]}"
-    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
-    with admin.connect() as conn:
-        conn.execute(text(f'CREATE DATABASE "{name}"'))
-    url = PG_ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
-    try:
-        if migrated:
-            upgrade_to_head(url)
-        yield url
-    finally:
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-        admin.dispose()
 
 
 @pytest.fixture(scope="session")

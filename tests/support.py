@@ -1,20 +1,95 @@
-"""A `priorstore serve` process the reliability tests can kill -9, SIGTERM, and read the log of.
+"""What the tests share: the repository's root, a PostgreSQL database of one's own, and
+`priorstore serve` processes (through the library's one runner, `actionpriors.embedded`).
 
-Unlike `servers.running_server`, the process leads its own process group (so a kill reaches
-every uvicorn worker), and its output goes to a file rather than an unread pipe, which a busy
-server would fill and then block on.
+`running_server` is a store to talk to; `Server` is one the reliability tests can kill -9,
+SIGTERM and read the log of: it leads its own process group (so a kill reaches every
+uvicorn worker), and its output goes to a file rather than an unread pipe, which a busy
+server would fill and then block on. The bench harness makes its databases here too.
 """
 
 import os
 import signal
 import subprocess
+import sys
+import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
 
 import httpx
+import pytest
+from sqlalchemy import create_engine, text
 
-from .servers import PRIORSTORE, free_port, wait_until_ready
+from actionpriors.embedded import free_port, server_process, wait_until_ready
+from priorstore.migrate import upgrade_to_head
+
+from .pg_ready import PG_ADMIN_URL, PG_SKIPPED
+
+ROOT = Path(__file__).resolve().parents[1]
+PRIORSTORE = Path(sys.executable).parent / "priorstore"
+
+__all__ = [
+    "PG_ADMIN_URL",
+    "PRIORSTORE",
+    "ROOT",
+    "Server",
+    "all_contributions",
+    "free_port",
+    "new_postgres_database",
+    "rss_kib",
+    "running_process",
+    "running_server",
+    "scratch_postgres_database",
+    "serving",
+    "verify_cli",
+    "wait_until_ready",
+]
+
+
+@contextmanager
+def scratch_postgres_database(admin_url: str, prefix: str, migrated: bool) -> Iterator[str]:
+    """A PostgreSQL database of its own on `admin_url`'s server, dropped (even with open
+    connections) afterwards: the tests' and the benchmarks' one way to get one."""
+    name = f"{prefix}_{uuid.uuid4().hex[:10]}"
+    admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(text(f'CREATE DATABASE "{name}"'))
+    url = admin_url.rsplit("/", 1)[0] + f"/{name}"
+    try:
+        if migrated:
+            upgrade_to_head(url)
+        yield url
+    finally:
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        admin.dispose()
+
+
+@contextmanager
+def new_postgres_database(migrated: bool = True) -> Iterator[str]:
+    """A test's own PostgreSQL database (skipped under PRIORSTORE_TEST_PG=skip)."""
+    if PG_SKIPPED:
+        pytest.skip("PRIORSTORE_TEST_PG=skip: the PostgreSQL half does not run")
+    with scratch_postgres_database(PG_ADMIN_URL, "priorstore_test", migrated) as url:
+        yield url
+
+
+@contextmanager
+def running_process(
+    command: list[str], base_url: str, env: dict[str, str] | None = None, cwd: Path | None = None
+) -> Iterator[str]:
+    """Run a server command until its /readyz answers, yield its URL, then stop it (SIGTERM)."""
+    with server_process(command, f"{base_url}/readyz", env=env, cwd=cwd, startup_timeout=30):
+        yield base_url
+
+
+@contextmanager
+def running_server(database_url: str, *args: str, port: int | None = None) -> Iterator[str]:
+    """Start `priorstore serve` on a free port (or the one given) and yield its base URL."""
+    port = port or free_port()
+    command = [str(PRIORSTORE), "serve", "--port", str(port), "--database-url", database_url, *args]
+    with running_process(command, f"http://127.0.0.1:{port}") as base_url:
+        yield base_url
 
 
 class Server:

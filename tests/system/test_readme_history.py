@@ -3,7 +3,7 @@
 import re
 import runpy
 
-from .servers import running_server
+from ..support import running_server
 from .test_readme import README
 
 

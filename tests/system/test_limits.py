@@ -17,7 +17,7 @@ from fastapi.testclient import TestClient
 from priorstore.app import create_app
 from priorstore.settings import Settings
 
-from .procs import Server
+from ..support import Server
 
 DOMAIN = "maze"
 MAX_BODY = 20_000

@@ -8,10 +8,7 @@ from pathlib import Path
 
 import yaml
 
-from .conftest import new_postgres_database
-from .servers import PRIORSTORE, free_port, running_process
-
-ROOT = Path(__file__).resolve().parents[1]
+from ..support import PRIORSTORE, ROOT, free_port, new_postgres_database, running_process
 
 
 def _compose() -> dict:

@@ -6,11 +6,8 @@ import os
 import subprocess
 import sys
 import tomllib
-from pathlib import Path
 
-from .servers import free_port
-
-ROOT = Path(__file__).resolve().parents[1]
+from ..support import ROOT, free_port
 
 
 def make(*args: str) -> str:

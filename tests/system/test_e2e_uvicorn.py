@@ -2,7 +2,7 @@
 
 import httpx
 
-from .servers import PRIORSTORE, free_port, running_process, running_server
+from ..support import PRIORSTORE, free_port, running_process, running_server
 
 
 def test_counts_survive_a_restart(tmp_path):

@@ -12,8 +12,7 @@ from priorstore import cli_errors, keys
 from priorstore.cli import EXIT_USAGE
 from priorstore.db import make_engine
 
-from .conftest import new_postgres_database
-from .servers import PRIORSTORE, free_port
+from ..support import PRIORSTORE, free_port, new_postgres_database
 
 READ_ONLY = [["verify"], ["keys", "list"], ["export", "maze", "maze.json"]]
 

@@ -10,7 +10,7 @@ from actionpriors.client import PriorClient
 from actionpriors.errors import APIConnectionError, NotFoundError
 from actionpriors.remote import RemotePrior
 
-from .servers import free_port, running_server
+from ..support import free_port, running_server
 
 ACTIONS = ["N", "S", "E", "W"]
 

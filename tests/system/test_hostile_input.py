@@ -15,7 +15,7 @@ from fastapi.testclient import TestClient
 
 from priorstore.verify import check_all
 
-from .procs import Server, rss_kib
+from ..support import Server, rss_kib
 
 Q = "/v1/domains/maze/q-functions"
 NPZ = {"Content-Type": "application/x-npz"}

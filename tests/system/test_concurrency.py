@@ -18,7 +18,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from .procs import all_contributions, serving, verify_cli
+from ..support import all_contributions, serving, verify_cli
 
 DOMAIN = "maze"
 N_WRITERS = 4

@@ -19,7 +19,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from .procs import Server, all_contributions, verify_cli
+from ..support import Server, all_contributions, verify_cli
 
 DOMAIN = "maze"
 N_ACTIONS = 4

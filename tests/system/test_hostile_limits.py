@@ -20,8 +20,7 @@ from actionpriors import PriorClient
 from priorstore.app import create_app
 from priorstore.settings import Settings
 
-from .procs import Server, rss_kib
-from .servers import PRIORSTORE
+from ..support import PRIORSTORE, Server, rss_kib
 
 BIG = 128 * 1024 * 1024
 BODY_ROUTES = [

@@ -15,8 +15,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from .procs import Server, all_contributions, verify_cli
-from .servers import PRIORSTORE
+from ..support import PRIORSTORE, Server, all_contributions, verify_cli
 
 DOMAIN = "maze"
 TABLES = {

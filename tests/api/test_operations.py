@@ -13,8 +13,7 @@ from priorstore.migrate import alembic_config
 from priorstore.observe import ACCESS_LOGGER
 from priorstore.settings import Settings
 
-from .conftest import PG_ADMIN_URL, new_postgres_database
-from .servers import free_port
+from ..support import PG_ADMIN_URL, free_port, new_postgres_database
 
 
 def _sample(page: str, name: str, **labels: str) -> float:

@@ -23,7 +23,7 @@ from priorstore.app import create_app
 from priorstore.models import api_keys
 from priorstore.settings import Settings
 
-from .servers import PRIORSTORE, free_port, running_server
+from ..support import PRIORSTORE, free_port, running_server
 
 DOMAIN = "maze"
 ACTIONS = ["N", "S", "E", "W"]
@@ -361,7 +361,7 @@ def cli(*args: str, url: str) -> subprocess.CompletedProcess[str]:
 
 def test_cli_keys_create_list_revoke(tmp_path) -> None:  # type: ignore[no-untyped-def]
     url = f"sqlite:///{tmp_path / 'store.sqlite'}"
-    # --force: a writer as the first key is refused otherwise (tests/test_cli_safety.py)
+    # --force: a writer as the first key is refused otherwise (tests/system/test_cli_safety.py)
     created = cli(
         "keys", "create", "--role", "writer", "--domain", DOMAIN, "--label", "ci", "--force", url=url
     )

@@ -20,7 +20,7 @@ from priorstore.db import make_engine
 from priorstore.migrate import upgrade_to_head
 from priorstore.schemas import DomainIn
 
-from .procs import Server, all_contributions, verify_cli
+from ..support import Server, all_contributions, verify_cli
 
 DOMAIN = "maze"
 ROWS = 20_000

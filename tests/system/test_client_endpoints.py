@@ -19,7 +19,7 @@ from actionpriors import (
     ensure_domain,
 )
 
-from .servers import running_server
+from ..support import running_server
 
 ACTIONS = ["N", "S", "E", "W"]
 Q = np.array([[1.0, 0, 0, 0], [0, 0, 2, 0]])

@@ -4,8 +4,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 
-from .conftest import new_postgres_database
-from .servers import running_server
+from ..support import new_postgres_database, running_server
 
 WRITERS = 8
 SUBMISSIONS_PER_WRITER = 15

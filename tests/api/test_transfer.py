@@ -10,7 +10,7 @@ from priorstore.app import create_app
 from priorstore.cli import app as cli
 from priorstore.settings import Settings
 
-from .conftest import new_postgres_database
+from ..support import new_postgres_database
 
 runner = CliRunner()
 

@@ -7,8 +7,7 @@ import httpx
 import pytest
 from sqlalchemy import create_engine, text
 
-from .conftest import new_postgres_database
-from .servers import running_server
+from ..support import new_postgres_database, running_server
 
 ORPHANS = "SELECT count(*) FROM counts WHERE domain_id NOT IN (SELECT id FROM domains)"
 

@@ -3,13 +3,12 @@
 import re
 import runpy
 import subprocess
-from pathlib import Path
 
 import httpx
 
-from .servers import running_server
+from ..support import ROOT, running_server
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = ROOT / "README.md"
 
 
 def test_the_readme_python_example_runs_twice(tmp_path, capsys):

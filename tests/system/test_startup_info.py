@@ -18,8 +18,7 @@ from priorstore.db import make_engine
 from priorstore.migrate import head_revision, upgrade_to_head
 from priorstore.settings import Settings
 
-from .conftest import new_postgres_database
-from .servers import PRIORSTORE, free_port
+from ..support import PRIORSTORE, free_port, new_postgres_database
 
 
 def serve_until_ready(args: list[str], cwd: Path, env: dict[str, str] | None = None) -> tuple[str, str]:
