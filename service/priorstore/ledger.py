@@ -1,17 +1,18 @@
-"""Contributions: apply one whole or not at all, record its delta, and retract it exactly."""
+"""The ledger: the only module that writes `contributions`. It records new entries (from
+submissions and imports), retracts one exactly, and reads pages, history and deltas."""
 
 import uuid
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, fields
+from datetime import datetime
 from typing import Any
 
 from sqlalchemy import Connection, Engine, insert, select, update
-from sqlalchemy.exc import IntegrityError
 
 from . import counts_sql, domains, metrics
 from .db import read_transaction, write_transaction
 from .deltas import Delta
-from .errors import Conflict, IdempotencyKeyReused, NotFound
+from .errors import Conflict, NotFound
 from .models import contributions, utcnow
 from .schemas import ContributionList, ContributionOut, utc_text
 
@@ -19,20 +20,48 @@ IMPORTED_DIGEST = "imported"  # contributions brought in by an import have no re
 
 
 @dataclass(frozen=True)
-class Submission:
-    """A computed contribution waiting to be applied."""
+class NewEntry:
+    """A ledger row to write: a submission's (created now) or an imported one's (with the
+    times and retraction it had in its store)."""
 
+    uid: str
     kind: str
-    delta: Delta
-    weight: float
     label: str
+    weight: float
     n_rows: int
-    digest: str
-    idempotency_key: str | None
-    tags: dict[str, str] = field(default_factory=dict)
+    n_cells: int
+    request_digest: str
+    delta: bytes
+    version: int
+    tags: dict[str, str]
+    idempotency_key: str | None = None
+    created_at: datetime | None = None  # None: now
+    retracted_at: datetime | None = None
+    retracted_version: int | None = None
 
 
-def _out(row: Any, domain_name: str) -> ContributionOut:
+def new_uid() -> str:
+    """A contribution's identity across stores (what an import matches on)."""
+    return uuid.uuid4().hex
+
+
+def record(conn: Connection, domain_id: int, entries: Sequence[NewEntry]) -> None:
+    """Write new ledger rows, the one place contributions are inserted. The counts and the
+    domain's version are the caller's to change, in the same transaction."""
+    now = utcnow()
+    rows = [
+        {
+            **{f.name: getattr(entry, f.name) for f in fields(NewEntry)},
+            "domain_id": domain_id,
+            "created_at": entry.created_at or now,
+        }
+        for entry in entries
+    ]
+    if rows:
+        conn.execute(insert(contributions), rows)
+
+
+def contribution(row: Any, domain_name: str) -> ContributionOut:
     return ContributionOut(
         id=row.id,
         domain=domain_name,
@@ -52,70 +81,20 @@ def _out(row: Any, domain_name: str) -> ContributionOut:
 _SUMMARY = [c for c in contributions.c if c.name != "delta"]
 
 
-def _by_key(conn: Connection, domain_id: int, key: str):
+def by_uid(conn: Connection, domain_id: int, uid: str) -> Any:
+    """A contribution's summary row (no delta)."""
+    return conn.execute(
+        select(*_SUMMARY).where(contributions.c.domain_id == domain_id, contributions.c.uid == uid)
+    ).one()
+
+
+def by_idempotency_key(conn: Connection, domain_id: int, key: str) -> Any:
+    """The contribution an Idempotency-Key made, with its request digest, or None."""
     return conn.execute(
         select(*_SUMMARY, contributions.c.request_digest).where(
             contributions.c.domain_id == domain_id, contributions.c.idempotency_key == key
         )
     ).first()
-
-
-def _replay(conn: Connection, record: domains.DomainRecord, submission: Submission):
-    if submission.idempotency_key is None:
-        return None
-    row = _by_key(conn, record.id, submission.idempotency_key)
-    if row is not None and row.request_digest != submission.digest:
-        raise IdempotencyKeyReused(
-            "this Idempotency-Key was used for a different request",
-            details={"idempotency_key": submission.idempotency_key},
-        )
-    return row
-
-
-def apply(
-    engine: Engine, record: domains.DomainRecord, submission: Submission
-) -> tuple[ContributionOut, bool]:
-    """Add the delta, bump the version and write the ledger row in one transaction.
-
-    Returns the contribution and whether it is a replay of an earlier identical write.
-    """
-    try:
-        with write_transaction(engine) as conn:
-            replay = _replay(conn, record, submission)
-            if replay is not None:
-                return _out(replay, record.name), True
-            domains.hold(conn, record.id)
-            counts_sql.add_delta(conn, record.id, submission.delta)
-            version = domains.bump_version(conn, record.id)
-            contribution_id = conn.execute(
-                insert(contributions)
-                .values(
-                    uid=uuid.uuid4().hex,
-                    domain_id=record.id,
-                    kind=submission.kind,
-                    label=submission.label,
-                    weight=submission.weight,
-                    n_rows=submission.n_rows,
-                    n_cells=submission.delta.n_cells,
-                    idempotency_key=submission.idempotency_key,
-                    request_digest=submission.digest,
-                    delta=submission.delta.to_bytes(),
-                    version=version,
-                    tags=submission.tags,
-                )
-                .returning(contributions.c.id)
-            ).scalar_one()
-            row = conn.execute(select(*_SUMMARY).where(contributions.c.id == contribution_id)).one()
-        metrics.CONTRIBUTIONS_APPLIED.labels(submission.kind).inc()
-        metrics.ROWS_INGESTED.inc(submission.n_rows)
-        return _out(row, record.name), False
-    except IntegrityError:
-        # A concurrent write with the same key committed first: answer with its result.
-        with read_transaction(engine) as conn:
-            replay = _replay(conn, record, submission)
-        if replay is None:
-            raise
-        return _out(replay, record.name), True
 
 
 def retract(
@@ -137,7 +116,7 @@ def retract(
             )
         if row.retracted_at is not None:
             if idempotency_key is not None and idempotency_key == row.retraction_key:
-                return _out(row, record.name), True
+                return contribution(row, record.name), True
             raise Conflict(
                 f"contribution {contribution_id} was already retracted",
                 details={
@@ -154,7 +133,7 @@ def retract(
         )
         updated = conn.execute(select(*_SUMMARY).where(contributions.c.id == contribution_id)).one()
     metrics.CONTRIBUTIONS_RETRACTED.inc()
-    return _out(updated, record.name), False
+    return contribution(updated, record.name), False
 
 
 def list_page(
@@ -174,7 +153,7 @@ def list_page(
         for key, value in tags:
             query = query.where(contributions.c.tags[key].as_string() == value)
         rows = conn.execute(query.order_by(contributions.c.id).limit(limit + 1)).all()
-    page = [_out(row, record.name) for row in rows[:limit]]
+    page = [contribution(row, record.name) for row in rows[:limit]]
     return ContributionList(contributions=page, next_after=page[-1].id if len(rows) > limit else None)
 
 

@@ -1,13 +1,32 @@
 """From a request body to an applied contribution: parse, count in numpy, apply once."""
 
-from sqlalchemy import Engine
+from dataclasses import dataclass, field
+from typing import Any
 
-from . import domains, ledger, payloads
-from .deltas import q_function_delta, trajectory_delta
+from sqlalchemy import Connection, Engine
+from sqlalchemy.exc import IntegrityError
+
+from . import counts_sql, domains, ledger, metrics, payloads
+from .db import read_transaction, write_transaction
+from .deltas import Delta, q_function_delta, trajectory_delta
 from .digest import request_digest
-from .errors import InvalidInput
+from .errors import IdempotencyKeyReused, InvalidInput
 from .payloads import NPZ_MEDIA_TYPE, Limits
 from .schemas import ContributionOut
+
+
+@dataclass(frozen=True)
+class Submission:
+    """A computed contribution waiting to be applied."""
+
+    kind: str
+    delta: Delta
+    weight: float
+    label: str
+    n_rows: int
+    digest: str
+    idempotency_key: str | None
+    tags: dict[str, str] = field(default_factory=dict)
 
 
 def submit_q_function(
@@ -32,7 +51,7 @@ def submit_q_function(
         rows = payloads.q_function_from_json(body, record.n_actions, limits)
     delta = q_function_delta(rows.keys, rows.obs_index, rows.q, rows.weight, record.tie_policy)
     query_tags = [repr(sorted(tags.items()))] if tags else []  # unchanged digests without tags
-    submission = ledger.Submission(
+    submission = Submission(
         kind="q_function",
         delta=delta,
         weight=rows.weight,
@@ -42,7 +61,7 @@ def submit_q_function(
         idempotency_key=idempotency_key,
         tags=rows.tags if media_type != NPZ_MEDIA_TYPE else tags or {},
     )
-    return ledger.apply(engine, record, submission)
+    return apply(engine, record, submission)
 
 
 def submit_trajectories(
@@ -60,7 +79,7 @@ def submit_trajectories(
         steps.mode,
         record.n_actions,
     )
-    submission = ledger.Submission(
+    submission = Submission(
         kind="trajectories",
         delta=delta,
         weight=steps.weight,
@@ -70,4 +89,59 @@ def submit_trajectories(
         idempotency_key=idempotency_key,
         tags=steps.tags,
     )
-    return ledger.apply(engine, record, submission)
+    return apply(engine, record, submission)
+
+
+def _replay(conn: Connection, record: domains.DomainRecord, submission: Submission) -> Any:
+    if submission.idempotency_key is None:
+        return None
+    row = ledger.by_idempotency_key(conn, record.id, submission.idempotency_key)
+    if row is not None and row.request_digest != submission.digest:
+        raise IdempotencyKeyReused(
+            "this Idempotency-Key was used for a different request",
+            details={"idempotency_key": submission.idempotency_key},
+        )
+    return row
+
+
+def apply(
+    engine: Engine, record: domains.DomainRecord, submission: Submission
+) -> tuple[ContributionOut, bool]:
+    """Add the delta, bump the version and write the ledger row in one transaction.
+
+    Returns the contribution and whether it is a replay of an earlier identical write.
+    """
+    try:
+        with write_transaction(engine) as conn:
+            replay = _replay(conn, record, submission)
+            if replay is not None:
+                return ledger.contribution(replay, record.name), True
+            domains.hold(conn, record.id)
+            counts_sql.add_delta(conn, record.id, submission.delta)
+            version = domains.bump_version(conn, record.id)
+            uid = ledger.new_uid()
+            entry = ledger.NewEntry(
+                uid=uid,
+                kind=submission.kind,
+                label=submission.label,
+                weight=submission.weight,
+                n_rows=submission.n_rows,
+                n_cells=submission.delta.n_cells,
+                request_digest=submission.digest,
+                delta=submission.delta.to_bytes(),
+                version=version,
+                tags=submission.tags,
+                idempotency_key=submission.idempotency_key,
+            )
+            ledger.record(conn, record.id, [entry])
+            row = ledger.by_uid(conn, record.id, uid)
+        metrics.CONTRIBUTIONS_APPLIED.labels(submission.kind).inc()
+        metrics.ROWS_INGESTED.inc(submission.n_rows)
+        return ledger.contribution(row, record.name), False
+    except IntegrityError:
+        # A concurrent write with the same key committed first: answer with its result.
+        with read_transaction(engine) as conn:
+            replay = _replay(conn, record, submission)
+        if replay is None:
+            raise
+        return ledger.contribution(replay, record.name), True

@@ -11,7 +11,7 @@ from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import BaseModel, Field, StringConstraints, ValidationError
-from sqlalchemy import Connection, Engine, insert, select
+from sqlalchemy import Connection, Engine, select
 
 from . import counts_sql, domains, ledger, payloads
 from .db import write_transaction
@@ -218,26 +218,24 @@ def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch) -> tuple[int,
         if item.retracted_at is None:
             version += 1
         rows.append(
-            {
-                "uid": item.uid,
-                "domain_id": record.id,
-                "kind": item.kind,
-                "label": item.label,
-                "weight": item.weight,
-                "n_rows": item.n_rows,
-                "n_cells": checked.n_cells,
-                "idempotency_key": None,
-                "request_digest": ledger.IMPORTED_DIGEST,
-                "delta": checked.blob(),
-                "version": version,
-                "created_at": item.created_at,
-                "retracted_at": item.retracted_at,
-                "retracted_version": version if item.retracted_at is not None else None,
-                "tags": item.tags,
-            }
+            ledger.NewEntry(
+                uid=item.uid,
+                kind=item.kind,
+                label=item.label,
+                weight=item.weight,
+                n_rows=item.n_rows,
+                n_cells=checked.n_cells,
+                request_digest=ledger.IMPORTED_DIGEST,
+                delta=checked.blob(),
+                version=version,
+                tags=item.tags,
+                created_at=item.created_at,
+                retracted_at=item.retracted_at,
+                retracted_version=version if item.retracted_at is not None else None,
+            )
         )
     if rows:
-        conn.execute(insert(contributions), rows)
+        ledger.record(conn, record.id, rows)
         domains.set_version(conn, record.id, version)
     return len(new), version
 
