@@ -126,7 +126,7 @@ class TablePrior:
 
     @classmethod
     def from_snapshot(cls, snapshot: Mapping[str, Any]) -> TablePrior:
-        """Build from the server's JSON snapshot; its ``alpha`` already includes ``alpha0``."""
+        """Build from a `PriorClient.snapshot` (npz or JSON); its ``alpha`` already includes ``alpha0``."""
         prior = cls({}, snapshot["alpha0"])
         prior.update(snapshot["observations"], snapshot["alpha"], snapshot["alpha0"])
         prior.version = int(snapshot["version"])

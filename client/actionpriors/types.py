@@ -14,6 +14,9 @@ from typing import Any, Literal, NotRequired, TypedDict
 import numpy as np
 
 PriorMode = Literal["mean", "sample", "alpha"]
+#: The server's names: how tied maxima of a Q row share its weight, and how a trajectory counts.
+TiePolicy = Literal["split", "all", "first"]
+TrajectoryMode = Literal["presence", "visits"]
 #: A trajectory step: `(obs, action)` or `{"obs": ..., "action": ...}`; action None ends it.
 Step = Sequence[Any] | Mapping[str, Any]
 #: Tags to filter by: `{"task": "3"}` or `["task:3", "task:4"]` (the wire's `key:value`).

@@ -3,13 +3,16 @@
 import io
 import zipfile
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from . import npz_fast
 
-TIE_POLICIES = ("split", "all", "first")
-TRAJECTORY_MODES = ("presence", "visits")
+#: How tied maxima of a Q row share its weight: split it, each gets it all, or the first only.
+TiePolicy = Literal["split", "all", "first"]
+#: How a trajectory counts: each distinct (observation, action) once, or every step.
+TrajectoryMode = Literal["presence", "visits"]
 TIE_RELATIVE_TOLERANCE = 1e-9
 DENSE_CELLS_PER_ROW = 4  # use a dense bincount while the cell grid is at most this per row
 DENSE_CELLS_FLOOR = 1 << 16

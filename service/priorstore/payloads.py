@@ -13,6 +13,7 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from .errors import InvalidInput, UnsupportedMediaType
 from .schemas import QFunctionIn, Step, TrajectoriesIn
+from .settings import Settings
 
 Model = TypeVar("Model", bound=BaseModel)
 Parsed = TypeVar("Parsed")
@@ -23,9 +24,24 @@ NPZ_EXPANSION_LIMIT = 16  # an npz may unpack to at most this many times the bod
 
 @dataclass(frozen=True)
 class Limits:
+    """Every size the store refuses past: rows per submission, observation key length,
+    actions per domain, keys per query, and body bytes."""
+
     max_rows: int
     max_key_length: int
     max_body_bytes: int
+    max_actions: int
+    max_query_keys: int
+
+    @classmethod
+    def of(cls, settings: Settings) -> "Limits":
+        return cls(
+            max_rows=settings.max_rows_per_submission,
+            max_key_length=settings.max_key_length,
+            max_body_bytes=settings.max_body_bytes,
+            max_actions=settings.max_actions,
+            max_query_keys=settings.max_query_keys,
+        )
 
 
 @dataclass(frozen=True)
@@ -44,7 +60,6 @@ class TrajectorySteps:
     trajectory_id: np.ndarray
     obs_index: np.ndarray
     action: np.ndarray  # -1 where the step has no action
-    n_trajectories: int
     mode: str
     weight: float
     label: str
@@ -85,13 +100,20 @@ def reject_unstorable(keys: list[str]) -> None:
             raise InvalidInput(UNICODE_MESSAGE) from None
 
 
+def _key_length_problem(keys: np.ndarray, max_key_length: int) -> str | None:
+    """The one check of observation key lengths, for submissions and imports alike."""
+    if not keys.size:
+        return None
+    lengths = np.char.str_len(keys)
+    if lengths.min() == 0 or lengths.max() > max_key_length:
+        return f"observation keys must be 1..{max_key_length} characters long"
+    return None
+
+
 def _check_keys(keys: np.ndarray, limits: Limits) -> None:
-    lengths = np.char.str_len(keys) if keys.size else np.array([0])
-    if keys.size and (lengths.min() == 0 or lengths.max() > limits.max_key_length):
-        raise InvalidInput(
-            f"observation keys must be 1..{limits.max_key_length} characters long",
-            details={"max_key_length": limits.max_key_length},
-        )
+    problem = _key_length_problem(keys, limits.max_key_length)
+    if problem:
+        raise InvalidInput(problem, details={"max_key_length": limits.max_key_length})
 
 
 def _check_weight(weight: float) -> float:
@@ -274,10 +296,7 @@ def unstorable_keys(values: np.ndarray, max_key_length: int) -> str | None:
     """Why a 1-D str array is not a set of observation keys the store could have written."""
     if not values.size:
         return None
-    lengths = np.char.str_len(values)
-    if lengths.min() == 0 or lengths.max() > max_key_length:
-        return f"observation keys must be 1..{max_key_length} characters long"
-    return _text_problem(values)
+    return _key_length_problem(values, max_key_length) or _text_problem(values)
 
 
 def _string_array(values: np.ndarray, name: str) -> np.ndarray:
@@ -404,7 +423,6 @@ def trajectories_from_json(body: bytes, action_names: list[str], limits: Limits)
         trajectory_id=np.asarray(trajectory_id, dtype=np.int64),
         obs_index=obs_index,
         action=np.asarray(action, dtype=np.int64),
-        n_trajectories=len(payload.trajectories),
         mode=payload.mode,
         weight=_check_weight(payload.weight),
         label=payload.label,

@@ -5,6 +5,8 @@ from typing import Annotated, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PlainSerializer, StringConstraints
 
+from .deltas import TiePolicy, TrajectoryMode
+
 
 def _storable(text: str) -> str:
     """Both databases must be able to store it: PostgreSQL refuses NUL, neither takes a lone
@@ -85,7 +87,7 @@ class DomainIn(StrictModel):
     pseudocount: PositiveFloat | list[PositiveFloat] = 1.0
     #: Instead of `pseudocount`: a total pseudo-mass, stored as total / A per action.
     pseudocount_total: PositiveFloat | None = None
-    tie_policy: Literal["split", "all", "first"] = "split"
+    tie_policy: TiePolicy = "split"
     description: Annotated[str, StringConstraints(max_length=4096), Storable] = ""
     #: The encoder the domain's observation keys come from; learners check it.
     encoder: EncoderName | None = None
@@ -130,7 +132,7 @@ class Step(StrictModel):
 
 class TrajectoriesIn(StrictModel):
     trajectories: list[list[Step]]
-    mode: Literal["presence", "visits"] = "presence"
+    mode: TrajectoryMode = "presence"
     weight: PositiveFloat = 1.0
     label: Label = ""
     tags: Tags = Field(default_factory=dict)
@@ -211,7 +213,6 @@ class ErrorOut(BaseModel):
 
 class Health(BaseModel):
     status: str
-    detail: str | None = None
 
 
 class KeyIn(StrictModel):

@@ -5,7 +5,7 @@ a SQLite file. Every answer must be a documented status with a body matching its
 never a 5xx. The domain path parameter is pinned to a seeded domain, so the fuzzing reaches the
 counting code rather than stopping at 404.
 
-Two of schemathesis's checks are left out, for reasons the schema cannot carry:
+Three of schemathesis's checks are left out, for reasons the schema cannot carry:
 - `positive_data_acceptance` expects every schema-valid body to be accepted, but validity here
   depends on stored data (a q row needs one value per action of the domain, action names must
   name the domain's actions, a key already used conflicts), which no JSON schema can state.
@@ -66,11 +66,7 @@ atexit.register(shutil.rmtree, STORE_DIR, ignore_errors=True)
 SETTINGS = Settings(
     database_url=f"sqlite:///{STORE_DIR / 'store.sqlite'}", auth_cache_seconds=0, access_log=False
 )
-LIMITS = Limits(
-    max_rows=SETTINGS.max_rows_per_submission,
-    max_key_length=SETTINGS.max_key_length,
-    max_body_bytes=SETTINGS.max_body_bytes,
-)
+LIMITS = Limits.of(SETTINGS)
 APP = create_app(SETTINGS)
 schema = schemathesis.openapi.from_dict(
     APP.openapi(),

@@ -23,11 +23,7 @@ async def get_engine(request: Request) -> Engine:
 
 
 async def get_limits(settings: Annotated[Settings, Depends(get_settings)]) -> Limits:
-    return Limits(
-        max_rows=settings.max_rows_per_submission,
-        max_key_length=settings.max_key_length,
-        max_body_bytes=settings.max_body_bytes,
-    )
+    return Limits.of(settings)
 
 
 async def get_idempotency_key(
