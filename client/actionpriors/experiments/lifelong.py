@@ -136,43 +136,38 @@ def _evaluate(ctx: Context, sizes: Sizes) -> Evaluation:
     return done
 
 
+#: The measures drawn against the store's size: (summary column, title, y label).
+MEASURES = (
+    ("early_return", f"mean return over the first {EARLY} episodes", "return (higher is better)"),
+    ("episodes_to_90", f"episodes to {THRESHOLD:.0%} of optimal return", "episodes (lower is better)"),
+)
+
+
 def _plots(ctx: Context, sizes: Sizes, done: Evaluation) -> list[Path]:
-    """Early return and episodes to 90% against the store's size, and the curves."""
+    """Each measure against the store's size, and the curves of the empty and full store."""
     by_rule = {rule: [r for r in done.rows if r["method"] == rule] for rule in RULES}
-    checkpoints = list(sizes.checkpoints)
-
-    def against_size(measure: str) -> dict[str, tuple[list[float], list[float]]]:
-        return {
-            rule: ([x[f"{measure}_mean"] for x in rows], [x[f"{measure}_sd"] for x in rows])
-            for rule, rows in by_rule.items()
-        }
-
-    return [
+    files = [
         plots.lines(
-            ctx.out / "early_return.png",
-            checkpoints,
-            against_size("early_return"),
-            title=f"held-out noise mazes: mean return over the first {EARLY} episodes",
+            ctx.out / f"{measure}.png",
+            list(sizes.checkpoints),
+            {
+                rule: ([x[f"{measure}_mean"] for x in rows], [x[f"{measure}_sd"] for x in rows])
+                for rule, rows in by_rule.items()
+            },
+            title=f"held-out noise mazes: {title}",
             xlabel="tasks in the store",
-            ylabel="return (higher is better)",
+            ylabel=ylabel,
             logx=True,
-        ),
-        plots.lines(
-            ctx.out / "episodes_to_90.png",
-            checkpoints,
-            against_size("episodes_to_90"),
-            title=f"held-out noise mazes: episodes to {THRESHOLD:.0%} of optimal return",
-            xlabel="tasks in the store",
-            ylabel="episodes (lower is better)",
-            logx=True,
-        ),
-        plots.curves(
-            ctx.out / "curves.png",
-            done.series,
-            title="eps-QPAP on held-out mazes, empty vs full store",
-            ylim_bottom=-1000,
-        ),
+        )
+        for measure, title, ylabel in MEASURES
     ]
+    curves = plots.curves(
+        ctx.out / "curves.png",
+        done.series,
+        title="eps-QPAP on held-out mazes, empty vs full store",
+        ylim_bottom=-1000,
+    )
+    return [*files, curves]
 
 
 def run(ctx: Context) -> Report:
