@@ -56,6 +56,22 @@ def find(conn: Connection, name: str) -> DomainRecord:
     return _record(row)
 
 
+def find_or_create(conn: Connection, spec: DomainIn) -> DomainRecord:
+    """The domain named in `spec`, inserted from it when the store has none (imports)."""
+    exists = conn.execute(select(domains.c.id).where(domains.c.name == spec.name)).first()
+    return find(conn, spec.name) if exists else insert_new(conn, spec)
+
+
+def names(conn: Connection) -> list[str]:
+    """Every domain's name, sorted."""
+    return list(conn.execute(select(domains.c.name).order_by(domains.c.name)).scalars())
+
+
+def versions(conn: Connection) -> list[tuple[str, int]]:
+    """Every domain's name and current version."""
+    return [(name, version) for name, version in conn.execute(select(domains.c.name, domains.c.version))]
+
+
 def load(engine: Engine, name: str) -> DomainRecord:
     with engine.connect() as conn:
         return find(conn, name)

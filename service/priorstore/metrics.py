@@ -7,9 +7,9 @@ from collections.abc import Iterator
 from prometheus_client import CollectorRegistry, Counter, Histogram, generate_latest, multiprocess
 from prometheus_client.core import GaugeMetricFamily, Metric
 from prometheus_client.registry import REGISTRY, Collector
-from sqlalchemy import Engine, select
+from sqlalchemy import Engine
 
-from .models import domains
+from . import domains
 
 REQUESTS = Counter("priorstore_http_requests", "HTTP requests answered.", ["method", "route", "status"])
 LATENCY = Histogram(
@@ -33,7 +33,7 @@ class DomainVersions(Collector):
     def collect(self) -> Iterator[Metric]:
         family = GaugeMetricFamily("priorstore_domain_version", "The domain's version.", labels=["domain"])
         with self._engine.connect() as conn:
-            for name, version in conn.execute(select(domains.c.name, domains.c.version)):
+            for name, version in domains.versions(conn):
                 family.add_metric([name], version)
         yield family
 

@@ -213,6 +213,7 @@ class ErrorOut(BaseModel):
 
 class Health(BaseModel):
     status: str
+    detail: str | None = None
 
 
 class KeyIn(StrictModel):

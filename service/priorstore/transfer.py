@@ -18,7 +18,6 @@ from .db import write_transaction
 from .deltas import Delta, sum_deltas
 from .errors import Conflict, InvalidInput
 from .models import contributions
-from .models import domains as domains_table
 from .schemas import MAX_ID, DomainIn, Label, NaiveUtcDatetime, PositiveFloat, StrictModel, Tags
 
 EXPORT_FORMAT = "priorstore-export/1"
@@ -181,8 +180,7 @@ def _checked_batches(document: ExportDocument, max_key_length: int) -> list[_Bat
 
 
 def _target_domain(conn: Connection, spec: DomainIn) -> domains.DomainRecord:
-    exists = conn.execute(select(domains_table.c.id).where(domains_table.c.name == spec.name)).first()
-    record = domains.find(conn, spec.name) if exists else domains.insert_new(conn, spec)
+    record = domains.find_or_create(conn, spec)
     domains.hold(conn, record.id)
     if record.actions != spec.actions:
         raise Conflict(

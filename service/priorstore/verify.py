@@ -7,12 +7,11 @@ nothing, up to its version.
 from dataclasses import dataclass
 
 import numpy as np
-from sqlalchemy import Connection, Engine, select
+from sqlalchemy import Connection, Engine
 
 from . import checkpoints, counts_sql, domains, history, ledger
 from .db import read_transaction
 from .deltas import sum_deltas
-from .models import domains as domains_table
 
 TOLERANCE = 1e-6
 
@@ -77,5 +76,5 @@ def check_domain(engine: Engine, name: str) -> DomainCheck:
 
 def check_all(engine: Engine) -> list[DomainCheck]:
     with engine.connect() as conn:
-        names = conn.execute(select(domains_table.c.name).order_by(domains_table.c.name)).scalars().all()
+        names = domains.names(conn)
     return [check_domain(engine, name) for name in names]
