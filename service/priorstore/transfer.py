@@ -16,14 +16,13 @@ import ijson
 import numpy as np
 import orjson
 from pydantic import BaseModel, Field, StringConstraints, ValidationError
-from sqlalchemy import Connection, Engine, insert, select
+from sqlalchemy import Connection, Engine, select
 
 from . import counts_sql, domains, ledger, payloads
 from .db import write_transaction
 from .deltas import Delta, sum_deltas
 from .errors import Conflict, InvalidInput
 from .models import contributions
-from .models import domains as domains_table
 from .schemas import MAX_ID, DomainIn, Label, NaiveUtcDatetime, PositiveFloat, StrictModel, Tags
 
 EXPORT_FORMAT = "priorstore-export/1"
@@ -237,8 +236,7 @@ def _checked_batches(
 
 
 def _target_domain(conn: Connection, spec: DomainIn) -> domains.DomainRecord:
-    exists = conn.execute(select(domains_table.c.id).where(domains_table.c.name == spec.name)).first()
-    record = domains.find(conn, spec.name) if exists else domains.insert_new(conn, spec)
+    record = domains.find_or_create(conn, spec)
     domains.hold(conn, record.id)
     if record.actions != spec.actions:
         raise Conflict(
@@ -274,26 +272,24 @@ def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch) -> tuple[int,
         if item.retracted_at is None:
             version += 1
         rows.append(
-            {
-                "uid": item.uid,
-                "domain_id": record.id,
-                "kind": item.kind,
-                "label": item.label,
-                "weight": item.weight,
-                "n_rows": item.n_rows,
-                "n_cells": checked.n_cells,
-                "idempotency_key": None,
-                "request_digest": ledger.IMPORTED_DIGEST,
-                "delta": checked.blob(),
-                "version": version,
-                "created_at": item.created_at,
-                "retracted_at": item.retracted_at,
-                "retracted_version": version if item.retracted_at is not None else None,
-                "tags": item.tags,
-            }
+            ledger.NewEntry(
+                uid=item.uid,
+                kind=item.kind,
+                label=item.label,
+                weight=item.weight,
+                n_rows=item.n_rows,
+                n_cells=checked.n_cells,
+                request_digest=ledger.IMPORTED_DIGEST,
+                delta=checked.blob(),
+                version=version,
+                tags=item.tags,
+                created_at=item.created_at,
+                retracted_at=item.retracted_at,
+                retracted_version=version if item.retracted_at is not None else None,
+            )
         )
     if rows:
-        conn.execute(insert(contributions), rows)
+        ledger.record(conn, record.id, rows)
         domains.set_version(conn, record.id, version)
     return len(new), version
 
