@@ -213,7 +213,6 @@ class ErrorOut(BaseModel):
 
 class Health(BaseModel):
     status: str
-    detail: str | None = None
 
 
 class KeyIn(StrictModel):

@@ -313,7 +313,7 @@ def test_environment_configures_url_and_key(monkeypatch, app: TestClient) -> Non
     seen: list[httpx.Request] = []
     app.event_hooks["request"].append(seen.append)
     client = PriorClient(http_client=app)
-    assert client.health() == {"status": "ok", "detail": None}
+    assert client.health() == {"status": "ok"}
     assert str(seen[0].url) == "http://store.example:9000/healthz"
     assert seen[0].headers["Authorization"] == "Bearer sk-test"
     explicit = PriorClient(http_client=app, base_url="http://other:1", api_key="")

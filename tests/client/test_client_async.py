@@ -45,7 +45,7 @@ class DropFirstSubmission(httpx.AsyncBaseTransport):
 async def test_every_method(app: FastAPI) -> None:
     http = httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://store")
     async with http, AsyncPriorClient(http_client=http) as client:
-        assert await client.health() == {"status": "ok", "detail": None}
+        assert await client.health() == {"status": "ok"}
         assert (await client.ready())["status"] == "ready"
         assert (await client.create_domain("maze", ACTIONS)).version == 0
         assert [d.name for d in await client.list_domains()] == ["maze"]
