@@ -20,9 +20,8 @@ from .keys import KeyCache
 from .limits_asgi import RequestLimits
 from .migrate import head_revision, upgrade_to_head
 from .observe import RequestObserver, configure_access_log
-from .schemas import PriorQueryIn, QFunctionIn, TrajectoriesIn
+from .schemas import ExportDocument, PriorQueryIn, QFunctionIn, TrajectoriesIn
 from .settings import Settings
-from .transfer import ExportDocument
 
 HTTP_ERROR_TYPES = {
     404: "not_found",

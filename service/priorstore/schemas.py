@@ -250,3 +250,29 @@ class InfoOut(BaseModel):
     auth: bool = Field(description="Whether callers must send an API key.")
     auth_reason: str
     workers: int = Field(description="uvicorn worker processes serving this store.")
+
+
+# Export and import: a domain's ledger as one JSON document.
+class ExportedContribution(StrictModel):
+    uid: Annotated[str, StringConstraints(min_length=1, max_length=32, pattern=r"^[0-9A-Za-z_-]+$")]
+    kind: Literal["q_function", "trajectories"]
+    label: Label
+    weight: PositiveFloat
+    n_rows: Annotated[int, Field(ge=1, le=MAX_ID)]
+    created_at: NaiveUtcDatetime
+    retracted_at: NaiveUtcDatetime | None
+    delta: str  # base64 of the delta's npz
+    tags: Tags = Field(default_factory=dict)  # exports written before tags existed have none
+
+
+class ExportDocument(StrictModel):
+    format: str
+    domain: DomainIn
+    contributions: list[ExportedContribution]
+
+
+class ImportResult(BaseModel):
+    domain: str
+    imported: int
+    already_present: int
+    version: int

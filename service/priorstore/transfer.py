@@ -10,12 +10,11 @@ import itertools
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Literal
 
 import ijson
 import numpy as np
 import orjson
-from pydantic import BaseModel, Field, StringConstraints, ValidationError
+from pydantic import ValidationError
 from sqlalchemy import Connection, Engine, select
 
 from . import counts_sql, domains, ledger, payloads
@@ -23,34 +22,9 @@ from .db import write_transaction
 from .deltas import Delta, sum_deltas
 from .errors import Conflict, InvalidInput
 from .models import contributions
-from .schemas import MAX_ID, DomainIn, Label, NaiveUtcDatetime, PositiveFloat, StrictModel, Tags
+from .schemas import DomainIn, ExportDocument, ExportedContribution, ImportResult
 
 EXPORT_FORMAT = "priorstore-export/1"
-
-
-class ExportedContribution(StrictModel):
-    uid: Annotated[str, StringConstraints(min_length=1, max_length=32, pattern=r"^[0-9A-Za-z_-]+$")]
-    kind: Literal["q_function", "trajectories"]
-    label: Label
-    weight: PositiveFloat
-    n_rows: Annotated[int, Field(ge=1, le=MAX_ID)]
-    created_at: NaiveUtcDatetime
-    retracted_at: NaiveUtcDatetime | None
-    delta: str  # base64 of the delta's npz
-    tags: Tags = Field(default_factory=dict)  # exports written before tags existed have none
-
-
-class ExportDocument(StrictModel):
-    format: str
-    domain: DomainIn
-    contributions: list[ExportedContribution]
-
-
-class ImportResult(BaseModel):
-    domain: str
-    imported: int
-    already_present: int
-    version: int
 
 
 def export_domain(engine: Engine, name: str) -> ExportDocument:

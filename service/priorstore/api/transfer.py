@@ -4,7 +4,7 @@ from fastapi import APIRouter, Response
 from starlette.concurrency import run_in_threadpool
 
 from .. import transfer
-from ..schemas import DomainName
+from ..schemas import DomainName, ExportDocument, ImportResult
 from .auth import AdminDep, ReaderDep, require_domain_scope
 from .deps import BodyDep, EngineDep, SettingsDep
 from .media import JSON_ONLY
@@ -13,14 +13,14 @@ from .responses import errors, json_response
 router = APIRouter(prefix="/v1", tags=["transfer"])
 
 
-@router.get("/domains/{name}/export", response_model=transfer.ExportDocument, responses=errors(401, 403, 404))
+@router.get("/domains/{name}/export", response_model=ExportDocument, responses=errors(401, 403, 404))
 async def export_domain(name: DomainName, engine: EngineDep, _: ReaderDep) -> Response:
     return json_response(await run_in_threadpool(transfer.export_domain, engine, name))
 
 
 @router.post(
     "/import",
-    response_model=transfer.ImportResult,
+    response_model=ImportResult,
     responses=errors(401, 403, 409, 413, 415, 422),
     dependencies=[JSON_ONLY],
     openapi_extra={
