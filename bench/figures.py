@@ -223,11 +223,11 @@ def batched_lookup(config: Config) -> list[Row]:
     return [
         Row(
             "priors/query, 10,000 keys, mode=sample",
-            "<= 50 ms",
+            "<= 1.2x floor",
             f"{seconds * 1e3:.1f} ms",
             f"floor {floor * 1e3:.1f} ms",
-            f"{seconds / floor:.1f}x floor",
-            seconds <= 0.050,
+            f"{seconds / floor:.2f}x floor",
+            seconds <= 1.2 * floor,
         )
     ]
 
@@ -285,22 +285,19 @@ def small_lookups(config: Config) -> list[Row]:
     return [
         Row(
             f"GET priors?obs=K, {CONNECTIONS} connections ({lookup.tool})",
-            ">= 2,000 req/s, p99 <= 20 ms, >= 0.3x trivial",
+            ">= 0.5x trivial, <= 2x its CPU/req",
             f"{lookup.rate:,.0f} req/s, p99 {lookup.p99_ms:.1f} ms, {lookup_cpu:.0f} us CPU/req",
             f"{note}; {lookup.tool} {1000 * lookup.client_cpu_s_per_1k:.0f} us CPU/req",
-            f"{lookup.rate / trivial.rate:.2f}x trivial",
-            lookup.rate >= 2000
-            and lookup.p99_ms <= 20
-            and lookup.rate >= 0.3 * trivial.rate
-            and not lookup.errors,
+            f"{lookup.rate / trivial.rate:.2f}x trivial, {lookup_cpu / trivial_cpu:.2f}x its CPU",
+            lookup.rate >= 0.5 * trivial.rate and lookup_cpu <= 2 * trivial_cpu and not lookup.errors,
         ),
         Row(
             f"snapshot If-None-Match -> 304, {CONNECTIONS} connections",
-            ">= 3,000 req/s",
+            ">= 0.6x trivial",
             f"{revalidate.rate:,.0f} req/s, p99 {revalidate.p99_ms:.1f} ms, {revalidate_cpu:.0f} us CPU/req",
             note,
             f"{revalidate.rate / trivial.rate:.2f}x trivial",
-            revalidate.rate >= 3000 and not revalidate.errors,
+            revalidate.rate >= 0.6 * trivial.rate and not revalidate.errors,
         ),
     ]
 
@@ -369,13 +366,14 @@ def _reads_during_writes(config: Config, workers: int) -> Row:
             busy.append(load.paced(target, CONNECTIONS, config.seconds, rate).p99_ms)
             written += int(writer.communicate()[0] or 0)
     p_idle, p_busy = median(idle), median(busy)
+    bound = 2.0 if workers == 1 else 1.5
     return Row(
         f"look-up p99 at {rate} req/s while a writer streams, {workers} worker{'s' * (workers > 1)}",
-        "<= 2x idle p99",
+        f"<= {bound:g}x idle p99",
         f"{p_busy:.1f} ms ({written / (config.repeats * (config.seconds + 1)):,.0f} rows/s written)",
         f"idle {p_idle:.1f} ms",
         f"{p_busy / p_idle:.2f}x idle",
-        p_busy <= 2 * p_idle,
+        p_busy <= bound * p_idle,
     )
 
 

@@ -12,8 +12,8 @@ from fastapi_offline import FastAPIOffline
 from sqlalchemy.exc import InterfaceError, OperationalError, SQLAlchemyError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from . import metrics
-from .api import contributions, domains, health, info, keys, priors, transfer
+from . import inline_reads, metrics
+from .api import contributions, domains, health, info, keys, prior_reads, priors, transfer
 from .db import make_engine
 from .errors import PriorStoreError
 from .keys import KeyCache
@@ -22,6 +22,7 @@ from .migrate import head_revision, upgrade_to_head
 from .observe import RequestObserver, configure_access_log
 from .schemas import PriorQueryIn, QFunctionIn, TrajectoriesIn
 from .settings import Settings
+from .snapshot_cache import SnapshotCache
 from .transfer import ExportDocument
 
 HTTP_ERROR_TYPES = {
@@ -77,7 +78,9 @@ def _install_error_handlers(app: FastAPI) -> None:
 def _openapi_with_raw_bodies(app: FastAPI) -> dict[str, Any]:
     """Routes that read raw bodies (JSON or npz) reference these schemas by name."""
     if app.openapi_schema is None:
-        schema = get_openapi(title=app.title, version=app.version, routes=app.routes)
+        # The hot GET reads are plain Starlette routes: their description is `described`'s.
+        routes = [*prior_reads.described.routes, *app.routes]
+        schema = get_openapi(title=app.title, version=app.version, routes=routes)
         components = schema.setdefault("components", {}).setdefault("schemas", {})
         for model in (QFunctionIn, TrajectoriesIn, PriorQueryIn, ExportDocument):
             model_schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
@@ -98,9 +101,11 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         app.state.engine = make_engine(settings.database_url, settings.sqlite_busy_timeout_ms)
         app.state.schema_head = head_revision(settings.database_url)
         app.state.key_cache = KeyCache(app.state.engine, settings.auth_cache_seconds)
+        app.state.snapshot_cache = SnapshotCache(settings.snapshot_cache_bytes)
         try:
             yield
         finally:
+            inline_reads.release(app.state.engine)
             app.state.engine.dispose()
 
     # Swagger UI and ReDoc from assets in an installed package, so /docs works offline.
@@ -118,6 +123,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     if settings.access_log:  # outermost, so it logs the limits' refusals too
         app.add_middleware(RequestObserver, logger=configure_access_log())
     # The hottest routes first: a request is matched against the routes in this order.
+    app.router.routes[:0] = prior_reads.ROUTES
     for module in (priors, contributions, domains, transfer, keys, info, health):
         app.include_router(module.router)
     app.openapi = lambda: _openapi_with_raw_bodies(app)  # type: ignore[method-assign]

@@ -2,6 +2,8 @@
 
 import dataclasses
 import weakref
+from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
@@ -15,6 +17,9 @@ from .errors import NotFound
 from .models import domains as domains_table
 from .tags import LedgerFilter
 
+#: Where a small read gets its DBAPI cursor: the pool (`db.dbapi_read`), or the event
+#: loop's own connection (`inline_reads.inline_read`).
+Reader = Callable[[Engine], AbstractContextManager[Any]]
 RECORD_CACHE_SIZE = 1024
 _DOMAIN_COLUMNS = (
     "id",
@@ -95,9 +100,16 @@ def _current_record(engine: Engine, cursor: Any, name: str) -> domains.DomainRec
     return record if record.version == row[2] else dataclasses.replace(record, version=row[2])
 
 
-def query(engine: Engine, domain_name: str, observations: list[str], mode: str, seed: int | None) -> Priors:
+def query(
+    engine: Engine,
+    domain_name: str,
+    observations: list[str],
+    mode: str,
+    seed: int | None,
+    reader: Reader = dbapi_read,
+) -> Priors:
     """Priors for a batch of observation keys; unseen keys get alpha0 and known=False."""
-    with dbapi_read(engine) as cursor:
+    with reader(engine) as cursor:
         # The version is read before the counts, so counts are never older than the version.
         record = _current_record(engine, cursor, domain_name)
         counts, known = counts_sql.counts_for_keys(
@@ -107,9 +119,9 @@ def query(engine: Engine, domain_name: str, observations: list[str], mode: str, 
     return Priors(record, observations, values, known)
 
 
-def current_tag(engine: Engine, domain_name: str) -> str:
+def current_tag(engine: Engine, domain_name: str, reader: Reader = dbapi_read) -> str:
     """The domain's snapshot ETag, read the cheap way: most snapshot calls are revalidations."""
-    with dbapi_read(engine) as cursor:
+    with reader(engine) as cursor:
         record = _current_record(engine, cursor, domain_name)
     return etag(record, record.version)
 
@@ -150,9 +162,9 @@ def query_past(
     return Priors(past.record, observations, values, known, past.excluded)
 
 
-def past_tag(engine: Engine, domain_name: str, flt: LedgerFilter) -> str:
+def past_tag(engine: Engine, domain_name: str, flt: LedgerFilter, reader: Reader = dbapi_read) -> str:
     """The ETag of a filtered snapshot, without computing it (for revalidation)."""
-    with dbapi_read(engine) as cursor:
+    with reader(engine) as cursor:
         record = _current_record(engine, cursor, domain_name)
     return etag(record, history.target_version(record, flt), flt)
 

@@ -38,6 +38,8 @@ class Settings(BaseSettings):
     sqlite_busy_timeout_ms: int = Field(60_000, gt=0)
     require_auth: bool = False
     auth_cache_seconds: float = Field(1.0, ge=0)
+    # Encoded snapshots kept per process, by ETag (a body larger than this is not kept).
+    snapshot_cache_bytes: int = Field(64 * 1024 * 1024, ge=0)
     access_log: bool = True
     workers: int = Field(1, ge=1)  # set by `serve --workers`, reported by /v1/info
 

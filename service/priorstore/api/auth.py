@@ -36,7 +36,7 @@ def authenticate(request: Request) -> KeyInfo | None:
     return info
 
 
-def _check(request: Request, role: str) -> KeyInfo | None:
+def check_role(request: Request, role: str) -> KeyInfo | None:
     state = request.scope.get("state", {})
     info = state["api_key"] if "api_key" in state else authenticate(request)
     if info is None:
@@ -53,7 +53,7 @@ def _check(request: Request, role: str) -> KeyInfo | None:
 def requires(role: str):
     # Inline, not in a thread: the cache answers most calls without touching the database.
     async def dependency(request: Request) -> KeyInfo | None:
-        return _check(request, role)
+        return check_role(request, role)
 
     return Depends(dependency)
 

@@ -1,0 +1,283 @@
+"""The two hottest reads, `GET .../priors` and `GET .../snapshot`, as plain Starlette routes.
+
+FastAPI's routing and dependency solving were half of a one-key look-up's server time, so
+these endpoints take the request and read their parameters themselves, as strictly as
+FastAPI would, with the same 422 in the one error shape. Everything around a route stays:
+the limits layer (and its key look-up), the access log, metrics and request ids, and the
+app's error handlers. `described` carries their OpenAPI description (the parameters are
+declared by hand, as the endpoints read them); the app mounts the Starlette routes
+`ROUTES`, ahead of every other route.
+"""
+
+import io
+import re
+from typing import Any
+
+import numpy as np
+import orjson
+from fastapi import APIRouter, Request, Response
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import QueryParams
+from starlette.routing import Match, Route
+from starlette.types import Scope
+
+from .. import priors
+from ..errors import InvalidInput
+from ..payloads import NPZ_MEDIA_TYPE
+from ..schemas import MAX_FILTER_TERMS, MAX_ID, PriorsOut, SnapshotOut
+from ..tags import LedgerFilter, ledger_filter
+from .auth import check_role
+from .priors import answer_query, past_headers, plain, small_read
+from .responses import errors
+
+PREFIX = "/v1/domains/{name}"
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$"  # schemas.DomainName
+MAX_NAME = 128
+MODES = ("mean", "sample", "alpha")
+FORMATS = {"json": "application/json", "npz": NPZ_MEDIA_TYPE}
+MAX_SEED = 2**63 - 1
+HISTORY_KEYS = ("as_of", "exclude", "exclude_tag", "only_tag")
+PLAIN = LedgerFilter()
+_name = re.compile(NAME_PATTERN)
+
+
+def _parameter(name: str, schema: dict[str, Any], description: str, where: str = "query") -> dict[str, Any]:
+    return {"name": name, "in": where, "required": False, "schema": schema, "description": description}
+
+
+NAME_PARAMETER = {
+    **_parameter(
+        "name",
+        {"type": "string", "minLength": 1, "maxLength": MAX_NAME, "pattern": NAME_PATTERN},
+        "The domain.",
+        "path",
+    ),
+    "required": True,
+}
+#: The history parameters of both GET routes, read by `_history`: declared as FastAPI
+#: parameters they cost every look-up about 50 us of CPU, a sixth of it.
+HISTORY_PARAMETERS = [
+    _parameter(
+        "as_of",
+        {"type": "integer", "minimum": 0, "maximum": MAX_ID},
+        "The counts right after this version (default: the current one).",
+    ),
+    _parameter(
+        "exclude",
+        {"type": "array", "items": {"type": "integer", "minimum": 0, "maximum": MAX_ID}},
+        "Leave out these contribution ids; repeatable.",
+    ),
+    _parameter(
+        "exclude_tag",
+        {"type": "array", "items": {"type": "string"}},
+        "Leave out contributions tagged `key:value`; repeatable (any matches).",
+    ),
+    _parameter(
+        "only_tag",
+        {"type": "array", "items": {"type": "string"}},
+        "Only contributions tagged `key:value`; repeatable (all must match).",
+    ),
+]
+PRIORS_PARAMETERS = [
+    NAME_PARAMETER,
+    {
+        **_parameter(
+            "obs",
+            {"type": "array", "items": {"type": "string"}, "minItems": 1},
+            "Observation keys; repeat for several.",
+        ),
+        "required": True,
+    },
+    _parameter("mode", {"type": "string", "enum": list(MODES), "default": "mean"}, "What to return."),
+    _parameter(
+        "seed", {"type": "integer", "minimum": 0, "maximum": MAX_SEED}, "Makes mode=sample reproducible."
+    ),
+    *HISTORY_PARAMETERS,
+]
+SNAPSHOT_PARAMETERS = [
+    NAME_PARAMETER,
+    _parameter("format", {"type": "string", "enum": list(FORMATS), "default": "json"}, "JSON or npz."),
+    _parameter(
+        "If-None-Match", {"type": "string"}, "ETags the caller holds: 304 if one is current.", "header"
+    ),
+    *HISTORY_PARAMETERS,
+]
+
+described = APIRouter(prefix=PREFIX, tags=["priors"], responses=errors(401, 403))
+
+
+def _invalid(location: str, name: str, message: str, error_type: str) -> InvalidInput:
+    """The 422 FastAPI gives for a bad parameter, in the one error shape."""
+    return InvalidInput(
+        "the request does not match the schema",
+        details=[{"loc": [location, name], "msg": message, "type": error_type}],
+    )
+
+
+def _domain_name(request: Request) -> str:
+    name: str = request.path_params["name"]
+    if len(name) > MAX_NAME or _name.match(name) is None:
+        raise _invalid(
+            "path", "name", f"a domain name is 1..{MAX_NAME} of [A-Za-z0-9_.-]", "string_pattern_mismatch"
+        )
+    return name
+
+
+def _choice(params: QueryParams, name: str, choices: tuple[str, ...] | dict[str, str]) -> str:
+    value = params.get(name)  # the last one, as FastAPI reads a repeated scalar
+    if value is None:
+        return next(iter(choices))
+    if value not in choices:
+        raise _invalid("query", name, f"Input should be one of {', '.join(choices)}", "literal_error")
+    return value
+
+
+def _seed(params: QueryParams) -> int | None:
+    value = params.get("seed")
+    if value is None:
+        return None
+    if not (value.isascii() and value.isdigit()) or int(value) > MAX_SEED:
+        raise _invalid("query", "seed", f"Input should be an integer in 0..{MAX_SEED}", "int_parsing")
+    return int(value)
+
+
+def _id(value: str, name: str) -> int:
+    if not (value.isascii() and value.isdigit()) or int(value) > MAX_ID:
+        raise InvalidInput(f"{name} must be an integer in 0..{MAX_ID}", details={name: value[:40]})
+    return int(value)
+
+
+def _history(params: QueryParams) -> LedgerFilter:
+    """The history parameters, checked as strictly as a body would be."""
+    if not any(key in params for key in HISTORY_KEYS):
+        return PLAIN
+    as_of = params.getlist("as_of")
+    if len(as_of) > 1:
+        raise InvalidInput("give as_of once", details={"as_of": as_of[:10]})
+    return ledger_filter(
+        _id(as_of[0], "as_of") if as_of else None,
+        [_id(value, "exclude") for value in params.getlist("exclude")[: MAX_FILTER_TERMS + 1]],
+        params.getlist("exclude_tag"),
+        params.getlist("only_tag"),
+    )
+
+
+@described.get(
+    "/priors",
+    response_model=PriorsOut,
+    responses=errors(404, 422),
+    openapi_extra={"parameters": PRIORS_PARAMETERS},
+)
+async def get_priors(request: Request) -> Response:
+    """Priors for a few observation keys: mean, a Dirichlet sample, or alpha."""
+    name = _domain_name(request)
+    check_role(request, "reader")
+    params = request.query_params
+    observations = params.getlist("obs")
+    if not observations:
+        raise _invalid("query", "obs", "Field required", "missing")
+    mode, seed, flt = _choice(params, "mode", MODES), _seed(params), _history(params)
+    state = request.app.state
+    return await answer_query(state.engine, state.settings, name, observations, mode, seed, flt)
+
+
+def _npz_snapshot(snapshot: priors.Snapshot) -> bytes:
+    arrays: dict[str, Any] = {
+        "observations": np.asarray(snapshot.observations, dtype=str),
+        "alpha": snapshot.alpha,
+        "alpha0": snapshot.record.alpha0,
+        "actions": np.asarray(snapshot.record.actions, dtype=str),
+        "version": np.int64(snapshot.record.version),
+        "encoder": np.asarray(snapshot.record.encoder or "", dtype=str),
+    }
+    if snapshot.excluded is not None:
+        arrays["excluded"] = np.asarray(snapshot.excluded, dtype=np.int64)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def _json_snapshot(snapshot: priors.Snapshot) -> bytes:
+    return orjson.dumps(
+        {
+            "domain": snapshot.record.name,
+            "version": snapshot.record.version,
+            "actions": snapshot.record.actions,
+            "alpha0": snapshot.record.alpha0,
+            "encoder": snapshot.record.encoder,
+            "observations": snapshot.observations.tolist(),
+            "alpha": snapshot.alpha,
+            **({} if snapshot.excluded is None else {"excluded": snapshot.excluded}),
+        },
+        option=orjson.OPT_SERIALIZE_NUMPY,
+    )
+
+
+ENCODERS = {"json": _json_snapshot, "npz": _npz_snapshot}
+
+
+@described.get(
+    "/snapshot",
+    response_model=SnapshotOut,
+    responses={
+        **errors(404, 422),
+        200: {"content": {NPZ_MEDIA_TYPE: {}}, "description": "JSON, or npz with format=npz"},
+        304: {"description": "The snapshot has not changed since the ETag sent."},
+    },
+    openapi_extra={"parameters": SNAPSHOT_PARAMETERS},
+)
+async def get_snapshot(request: Request) -> Response:
+    """Every known observation's alpha, with its ETag; `If-None-Match` revalidates a copy.
+
+    The current tag is one cheap read of the domain row; an encoded body is kept by its tag
+    (`snapshot_cache`), so learners fetching the same version share one encoding."""
+    name = _domain_name(request)
+    check_role(request, "reader")
+    params = request.query_params
+    format = _choice(params, "format", FORMATS)
+    flt = _history(params)
+    state = request.app.state
+    engine = state.engine
+    header = request.headers.get("if-none-match")
+    held = [t.strip() for t in header.split(",")] if header else []
+    if plain(flt):
+        tag = await small_read(engine, 1, priors.current_tag, name)
+    else:
+        tag = await small_read(engine, 1, priors.past_tag, name, flt)
+    headers = past_headers(flt, tag)
+    if tag in held:
+        return Response(status_code=304, headers=headers)
+    media_type = FORMATS[format]
+    body = state.snapshot_cache.get(tag, media_type)
+    if body is None:
+        if plain(flt):
+            tag, snapshot = await run_in_threadpool(priors.snapshot, engine, name, held)
+        else:
+            every = state.settings.checkpoint_every
+            tag, snapshot = await run_in_threadpool(priors.snapshot_past, engine, name, held, flt, every)
+        headers = past_headers(flt, tag)  # a write may have landed since the first read
+        if snapshot is None:
+            return Response(status_code=304, headers=headers)
+        # Encoding a million observations takes a while: in the pool, so small reads go on.
+        body = await run_in_threadpool(ENCODERS[format], snapshot)
+        state.snapshot_cache.put(tag, media_type, body)
+    return Response(body, media_type=media_type, headers=headers)
+
+
+class HotRoute(Route):
+    """A GET-only Starlette route that names itself in the scope, as FastAPI's routes do, so
+    the access log and metrics see its path template. (Starlette would add HEAD, which the
+    OpenAPI description does not list.)"""
+
+    def __init__(self, path: str, endpoint: Any) -> None:
+        super().__init__(path, endpoint, methods=["GET"])
+        self.methods = {"GET"}
+
+    def matches(self, scope: Scope) -> tuple[Match, Scope]:
+        match, child_scope = super().matches(scope)
+        if match != Match.NONE:
+            child_scope["route"] = self
+        return match, child_scope
+
+
+ROUTES = [HotRoute(route.path, route.endpoint) for route in described.routes if isinstance(route, Route)]
