@@ -119,6 +119,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     )
     app.state.settings = settings
     _install_error_handlers(app)
+    app.add_middleware(prior_reads.HotReads)  # innermost: after the limits, before FastAPI's layers
     app.add_middleware(RequestLimits, settings=settings)
     if settings.access_log:  # outermost, so it logs the limits' refusals too
         app.add_middleware(RequestObserver, logger=configure_access_log())

@@ -19,7 +19,7 @@ from fastapi import APIRouter, Request, Response
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import QueryParams
 from starlette.routing import Match, Route
-from starlette.types import Scope
+from starlette.types import ASGIApp, Receive, Scope, Send
 
 from .. import priors
 from ..errors import InvalidInput
@@ -281,3 +281,44 @@ class HotRoute(Route):
 
 
 ROUTES = [HotRoute(route.path, route.endpoint) for route in described.routes if isinstance(route, Route)]
+_BY_LEAF = {route.path.rsplit("/", 1)[1]: route for route in ROUTES}
+_DOMAINS = "/v1/domains/"
+
+
+class HotReads:
+    """Answers the GETs of `ROUTES` in front of FastAPI's exception layer, router and route
+    wrapper (a sixth of a one-key look-up's server time), inside the limits layer and the
+    access log; errors go through the app's own exception handlers, in the one shape. Other
+    methods on these paths go on to the router, where `ROUTES` are mounted too (a 405)."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    @staticmethod
+    def _route(scope: Scope) -> tuple[HotRoute, str] | None:
+        path: str = scope.get("path", "")
+        if scope["type"] != "http" or scope["method"] != "GET" or not path.startswith(_DOMAINS):
+            return None
+        name, _, leaf = path[len(_DOMAINS) :].partition("/")
+        route = _BY_LEAF.get(leaf)
+        return (route, name) if route is not None and name else None
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        found = self._route(scope)
+        if found is None:
+            await self.app(scope, receive, send)
+            return
+        scope["route"], scope["path_params"] = found[0], {"name": found[1]}
+        request = Request(scope, receive, send)
+        try:
+            response = await found[0].endpoint(request)
+        except Exception as exc:
+            response = await _handled(request, exc)
+        await response(scope, receive, send)
+
+
+async def _handled(request: Request, exc: Exception) -> Response:
+    """The app's handler for this exception (the nearest class registered)."""
+    handlers = request.app.exception_handlers
+    handler = next(handlers[cls] for cls in type(exc).__mro__ if cls in handlers)
+    return await handler(request, exc)
