@@ -11,26 +11,28 @@ from threading import Lock
 
 
 class SnapshotCache:
+    """Bodies by (ETag, variant): the variant names the format and how the counts were read."""
+
     def __init__(self, max_bytes: int) -> None:
         self.max_bytes = max_bytes
         self._bodies: OrderedDict[tuple[str, str], bytes] = OrderedDict()
         self._size = 0
         self._lock = Lock()  # snapshots are encoded in the thread pool
 
-    def get(self, tag: str, media_type: str) -> bytes | None:
+    def get(self, tag: str, variant: str) -> bytes | None:
         with self._lock:
-            body = self._bodies.get((tag, media_type))
+            body = self._bodies.get((tag, variant))
             if body is not None:
-                self._bodies.move_to_end((tag, media_type))
+                self._bodies.move_to_end((tag, variant))
             return body
 
-    def put(self, tag: str, media_type: str, body: bytes) -> None:
+    def put(self, tag: str, variant: str, body: bytes) -> None:
         if len(body) > self.max_bytes:
             return
         with self._lock:
-            previous = self._bodies.pop((tag, media_type), None)
+            previous = self._bodies.pop((tag, variant), None)
             self._size += len(body) - (len(previous) if previous is not None else 0)
-            self._bodies[(tag, media_type)] = body
+            self._bodies[(tag, variant)] = body
             while self._size > self.max_bytes:
                 _, evicted = self._bodies.popitem(last=False)
                 self._size -= len(evicted)

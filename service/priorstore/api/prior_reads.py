@@ -248,7 +248,10 @@ async def get_snapshot(request: Request) -> Response:
     if tag in held:
         return Response(status_code=304, headers=headers)
     media_type = FORMATS[format]
-    body = state.snapshot_cache.get(tag, media_type)
+    # The live table and a replay of the ledger agree only to rounding at one version (see
+    # `history`), and a replayed answer must reproduce to the bit: they are kept apart.
+    variant = f"{format}.{'live' if plain(flt) else 'ledger'}"
+    body = state.snapshot_cache.get(tag, variant)
     if body is None:
         if plain(flt):
             tag, snapshot = await run_in_threadpool(priors.snapshot, engine, name, held)
@@ -260,7 +263,7 @@ async def get_snapshot(request: Request) -> Response:
             return Response(status_code=304, headers=headers)
         # Encoding a million observations takes a while: in the pool, so small reads go on.
         body = await run_in_threadpool(ENCODERS[format], snapshot)
-        state.snapshot_cache.put(tag, media_type, body)
+        state.snapshot_cache.put(tag, variant, body)
     return Response(body, media_type=media_type, headers=headers)
 
 
