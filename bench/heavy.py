@@ -62,7 +62,8 @@ def snapshot(config: Config) -> list[Row]:
     observations, q = many_key_q(config.rows)
     with (
         harness.sqlite_store() as db,
-        harness.priorstore(db, ACCESS_LOG="false") as (url, pid),
+        # The snapshot cache off: each timed fetch reads and encodes, as a new version's first does.
+        harness.priorstore(db, ACCESS_LOG="false", SNAPSHOT_CACHE_BYTES="0") as (url, pid),
         PriorClient(base_url=url, timeout=600) as client,
         httpx.Client(base_url=url, timeout=600) as http,
     ):
