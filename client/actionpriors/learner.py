@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from actionpriors import fastloop
 from actionpriors.encoders import Encoder
 from actionpriors.priors import ActionPrior
 from actionpriors.tasks import as_task, episode_limit, model_of
@@ -250,11 +251,14 @@ class QLearner:
         *,
         reset_seed: ResetSeed = None,
         reset_options: ResetOptions = None,
+        compiled: bool | None = None,
     ) -> Curve:
         """``learn`` without Gymnasium step overhead: the loop runs on the task's model.
 
         ``env`` is a ``Task`` or an env whose ``unwrapped`` is one (a ``gym.make`` grid
         world); its model must be deterministic. The env is only reset, for each start.
+        The loop is compiled (``fastloop``, same curves) when numba is installed and the
+        prior is one it knows; ``compiled=True`` insists on it, ``False`` runs Python.
         """
         task = as_task(env)
         env = env if isinstance(env, gym.Env) else task.env
@@ -272,6 +276,9 @@ class QLearner:
         tie_break = self.config.prior_use == "tie_break"
         uniform = self._uniform
         resets = _resets(episodes, seed, reset_seed, reset_options)
+        if fastloop.chosen(self.prior, compiled):
+            starts: list[int] = [task.state_of(*env.reset(seed=r, options=o)) for r, o in resets]  # type: ignore[misc]
+            return _curve([Episode(*x) for x in fastloop.learn(self, model, keys, q, kept, starts, limit)])
         stats = []
         for i in range(episodes):
             eps = epsilon(self.config, self.episodes_done)

@@ -18,6 +18,7 @@ from urllib.parse import urlsplit, urlunsplit
 import numpy as np
 from tqdm import tqdm
 
+from actionpriors import fastloop
 from actionpriors.client import PriorClient
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
 from actionpriors.learner import PriorUse, QLearner, QLearnerConfig
@@ -151,6 +152,7 @@ class Context:
             "seed": self.seed,
             "quick": self.quick,
             "prior_use": self.prior_use,
+            "learner_loop": fastloop.loop_name(),  # numba's version, or python
             "run_id": self.run_id,
             "priors": self.served,
         }
