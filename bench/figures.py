@@ -22,6 +22,7 @@ import floors
 import harness
 import load
 import peer
+from actionpriors import fastloop
 from actionpriors.client import PriorClient
 from actionpriors.encoders import Occupancy8Encoder
 from actionpriors.learner import QLearner, QLearnerConfig
@@ -380,7 +381,8 @@ def _reads_during_writes(config: Config, workers: int) -> Row:
 
 
 def learner(config: Config) -> list[Row]:
-    """eps-QPAP on the lattice maze: RemotePrior vs TablePrior, and vs the minimal loop."""
+    """eps-QPAP on the lattice maze: RemotePrior vs TablePrior, and the Python and compiled
+    loops vs the minimal pure-Python loop."""
     env = gym.make("actionpriors/LatticeMaze-v0", task_seed=1)
     encoder = Occupancy8Encoder()
     q_config = QLearnerConfig()
@@ -396,20 +398,24 @@ def learner(config: Config) -> list[Row]:
         remote = RemotePrior(client, "maze")
         table = TablePrior.from_snapshot(client.snapshot("maze"))
 
-        def rate(prior: object) -> float:
+        def rate(prior: object, compiled: bool = False) -> float:
             learner = QLearner(4, prior, encoder, q_config, np.random.default_rng(0))
             started = time.perf_counter()
-            curve = learner.learn_tabular(env, episodes, seed=0)
+            curve = learner.learn_tabular(env, episodes, seed=0, compiled=compiled)
             return curve.steps.sum() / (time.perf_counter() - started)
 
-        floor_rates, table_rates, remote_rates = [], [], []
+        if fastloop.AVAILABLE:
+            rate(table, compiled=True)  # compiles (or loads numba's cache) outside the timing
+        floor_rates, table_rates, remote_rates, compiled_rates = [], [], [], []
         for _ in range(config.repeats):  # interleaved, so drift on a shared machine hits all alike
             steps, seconds = _timed_floor(env, q_config, episodes)
             floor_rates.append(steps / seconds)
             table_rates.append(rate(table))
             remote_rates.append(rate(remote))
+            if fastloop.AVAILABLE:
+                compiled_rates.append(rate(table, compiled=True))
     with_table, with_remote, floor = median(table_rates), median(remote_rates), median(floor_rates)
-    return [
+    rows = [
         Row(
             "eps-QPAP with RemotePrior",
             ">= 0.9x TablePrior",
@@ -425,6 +431,21 @@ def learner(config: Config) -> list[Row]:
             f"minimal loop {floor / 1e6:.2f} M steps/s",
             f"{with_table / floor:.2f}x minimal",
             with_table >= 0.7 * floor,
+        ),
+    ]
+    if not compiled_rates:
+        skipped = Row("compiled learner loop", ">= 5x minimal loop", "numba not installed", "", "", None)
+        return [*rows, skipped]
+    compiled = median(compiled_rates)
+    return [
+        *rows,
+        Row(
+            "compiled learner loop (TablePrior)",
+            ">= 5x minimal loop",
+            f"{compiled / 1e6:.2f} M steps/s",
+            f"minimal loop {floor / 1e6:.2f} M steps/s",
+            f"{compiled / floor:.2f}x minimal",
+            compiled >= 5 * floor,
         ),
     ]
 

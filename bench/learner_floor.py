@@ -1,7 +1,8 @@
 """How fast is QLearner.learn_tabular next to a minimal pure-Python Q-learning loop?
 
 The floor loop is the least a tabular learner can do per step (stdlib random, first-index
-argmax, no prior, no tie-breaking). The learner should reach >= 0.7x its steps/s.
+argmax, no prior, no tie-breaking). The Python learner should reach >= 0.7x its steps/s, the
+compiled one (``actionpriors.fastloop``, the ``fast`` extra) >= 5x.
 Run: ``.venv/bin/python bench/learner_floor.py``.
 """
 
@@ -14,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 
 import actionpriors.envs  # noqa: F401  (registers the ids)
+from actionpriors import fastloop
 from actionpriors.encoders import Occupancy8Encoder
 from actionpriors.learner import QLearner, QLearnerConfig, epsilon
 from actionpriors.priors import TablePrior, UniformPrior
@@ -61,14 +63,19 @@ def main() -> None:
     encoder = Occupancy8Encoder()
     keys = encoder.keys(env.unwrapped.all_observations())
     table = TablePrior.from_counts(keys, np.ones((len(keys), 4)), 1.0)
-    for name, prior in (("uniform prior", UniformPrior(4)), ("table prior", table)):
-        rate = 0.0
-        for _ in range(REPEATS):
-            learner = QLearner(4, prior, encoder, config, np.random.default_rng(0))
-            t = time.perf_counter()
-            curve = learner.learn_tabular(env, EPISODES, seed=0)
-            rate = max(rate, curve.steps.sum() / (time.perf_counter() - t))
-        print(f"learn_tabular ({name}) {rate / 1e6:.2f} M steps/s = {rate / floor:.2f}x floor")
+    loops = [False, True] if fastloop.AVAILABLE else [False]
+    for compiled in loops:
+        for name, prior in (("uniform prior", UniformPrior(4)), ("table prior", table)):
+            learn = QLearner(4, prior, encoder, config, np.random.default_rng(0)).learn_tabular
+            learn(env, 1, seed=0, compiled=compiled)  # numba compiles (or loads its cache) here
+            rate = 0.0
+            for _ in range(REPEATS):
+                learn = QLearner(4, prior, encoder, config, np.random.default_rng(0)).learn_tabular
+                t = time.perf_counter()
+                curve = learn(env, EPISODES, seed=0, compiled=compiled)
+                rate = max(rate, curve.steps.sum() / (time.perf_counter() - t))
+            loop = "compiled" if compiled else "python"
+            print(f"learn_tabular {loop} ({name}) {rate / 1e6:.2f} M steps/s = {rate / floor:.2f}x floor")
 
 
 if __name__ == "__main__":

@@ -266,19 +266,19 @@ class QLearner:
         model = model_of(task)
         if not model.deterministic:
             raise TypeError("learn_tabular needs a deterministic model; use learn for stochastic tasks")
-        next_state, reward = model.next_state.tolist(), model.reward.tolist()
-        terminal = model.terminal.tolist()
         keys = task.observation_keys(self.encoder)
         limit = min(x for x in (episode_limit(env), self.config.max_steps, 2**62) if x)
-        q = [self._row(s, None, keys[s]) for s in range(len(terminal))]
-        kept = [self._kept.get(s) for s in range(len(terminal))]
-        sample, rng, gamma, success_fn = self.prior.sample, self._random, self.config.gamma, self.success_fn
-        tie_break = self.config.prior_use == "tie_break"
-        uniform = self._uniform
+        q = [self._row(s, None, keys[s]) for s in range(len(model.terminal))]
+        kept = [self._kept.get(s) for s in range(len(model.terminal))]
         resets = _resets(episodes, seed, reset_seed, reset_options)
         if fastloop.chosen(self.prior, compiled):
             starts: list[int] = [task.state_of(*env.reset(seed=r, options=o)) for r, o in resets]  # type: ignore[misc]
-            return _curve([Episode(*x) for x in fastloop.learn(self, model, keys, q, kept, starts, limit)])
+            return Curve(*fastloop.learn(self, model, keys, q, kept, starts, limit))
+        next_state, reward = model.next_state.tolist(), model.reward.tolist()
+        terminal = model.terminal.tolist()
+        sample, rng, gamma, success_fn = self.prior.sample, self._random, self.config.gamma, self.success_fn
+        tie_break = self.config.prior_use == "tie_break"
+        uniform = self._uniform
         stats = []
         for i in range(episodes):
             eps = epsilon(self.config, self.episodes_done)
