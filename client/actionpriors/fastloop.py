@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from functools import lru_cache
 from importlib.metadata import version
 from itertools import chain
 from typing import TYPE_CHECKING, Any
@@ -23,7 +24,7 @@ from actionpriors.priors import ActionPrior, TablePrior, UniformPrior
 from actionpriors.remote import RemotePrior
 
 if TYPE_CHECKING:
-    from actionpriors.learner import QLearner
+    from actionpriors.learner import QLearner, QLearnerConfig
     from actionpriors.tabular import TabularModel
 
 #: Whether the compiled loop can run here: numba (the ``fast`` extra) is installed.
@@ -71,12 +72,11 @@ def learn(
     return, steps, whether it terminated and whether it succeeded. ``q`` holds the rows of
     states 0..S-1; the learner's Q-table gets the learned ones, and its generator, episode
     count and the prior's coverage counts move on as the Python loop would move them."""
-    from actionpriors.learner import epsilon, learning_rate, reached_goal
+    from actionpriors.learner import reached_goal
 
     prior, config = learner.prior, learner.config
     table = prior.table if type(prior) is RemotePrior else prior
-    first = learner.episodes_done
-    episodes = range(first, first + len(starts))
+    eps, lr = _schedules(config, learner.episodes_done, len(starts))
     tie_break = config.prior_use == "tie_break"
     with _uncounted(table):  # the kernel's own look-ups are counted after it
         explore = _explore_arrays(table, keys, kept)
@@ -91,8 +91,8 @@ def learn(
         model.reward.astype(np.float64),
         model.terminal.astype(np.bool_),
         np.array(starts, dtype=np.int64),
-        np.array([epsilon(config, e) for e in episodes], dtype=np.float64),
-        np.array([learning_rate(config, e) for e in episodes], dtype=np.float64),
+        eps,
+        lr,
         float(config.gamma),
         int(limit),
         *explore,
@@ -114,6 +114,19 @@ def learn(
             [success_fn(r, d, {}) for r, d in zip(last.tolist(), done.tolist(), strict=True)], dtype=bool
         )
     return returns, steps, done, success
+
+
+@lru_cache(maxsize=64)
+def _schedules(config: QLearnerConfig, first: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Epsilon and the learning rate of episodes first..first+count-1 (runs share them)."""
+    from actionpriors.learner import epsilon, learning_rate
+
+    episodes = range(first, first + count)
+    eps = np.array([epsilon(config, e) for e in episodes], dtype=np.float64)
+    lr = np.array([learning_rate(config, e) for e in episodes], dtype=np.float64)
+    eps.setflags(write=False)
+    lr.setflags(write=False)
+    return eps, lr
 
 
 def _explore_arrays(
