@@ -13,10 +13,12 @@ from typer.testing import CliRunner
 import actionpriors.envs  # noqa: F401  (registers the ids)
 from actionpriors import fastloop
 from actionpriors.cli import app
+from actionpriors.client import PriorClient
 from actionpriors.embedded import embedded_store
 from actionpriors.encoders import Occupancy8Encoder
 from actionpriors.learner import PRIOR_USES, QLearner, QLearnerConfig
 from actionpriors.priors import TablePrior, UniformPrior
+from actionpriors.remote import RemotePrior
 
 GRID_WORLDS = [
     ("actionpriors/LatticeMaze-v0", {"height": 11, "width": 11, "task_seed": 2}),
@@ -72,6 +74,24 @@ def test_uniform_prior_curves_are_identical(prior_use: str) -> None:
     env_id, kwargs = GRID_WORLDS[0]
     python = run(env_id, kwargs, prior_use, 4, compiled=False, uniform=True)
     assert_same(python, run(env_id, kwargs, prior_use, 4, compiled=True, uniform=True))
+
+
+@pytest.mark.parametrize("prior_use", ["explore", "prune"])
+def test_a_remote_prior_gives_the_same_curves_compiled(store: PriorClient, prior_use: str) -> None:
+    env = gym.make("actionpriors/LatticeMaze-v0", height=11, width=11, task_seed=2)
+    keys = Occupancy8Encoder().keys(env.unwrapped.all_observations())
+    store.create_domain("maze", list(env.unwrapped.action_names), encoder=Occupancy8Encoder().name)
+    store.submit_q_function("maze", np.random.default_rng(3).normal(size=(len(keys), 4)), keys)
+    results = []
+    for compiled in (False, True):
+        prior = RemotePrior(store, "maze")
+        config = QLearnerConfig(prior_use=prior_use)  # type: ignore[arg-type]
+        learner = QLearner(4, prior, Occupancy8Encoder(), config, np.random.default_rng(9))
+        curves = [learner.learn_tabular(env, 30, seed=4, compiled=compiled)]
+        q = learner.to_q_table(len(keys), keys)
+        results.append((curves, q, prior.coverage(), learner._random.random()))
+    assert_same(*results)
+    assert not fastloop.supports(RemotePrior(store, "maze", refresh_every=60.0)), "it may refresh mid-run"
 
 
 class CountingPrior(UniformPrior):
