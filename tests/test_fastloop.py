@@ -41,6 +41,7 @@ def run(env_id: str, kwargs: dict, prior_use: str, seed: int, compiled: bool, un
     config = QLearnerConfig(prior_use=prior_use, eps_decay=0.9)  # type: ignore[arg-type]
     learner = QLearner(4, prior, encoder, config, np.random.default_rng(seed))
     curves = [
+        learner.learn(env, 3, seed=seed + 100),  # rows for some states before the tabular loop starts
         learner.learn_tabular(env, 40, seed=seed, compiled=compiled),
         learner.learn_tabular(env, 10, reset_seed=list(range(10)), compiled=compiled),  # goes on
     ]
@@ -65,7 +66,7 @@ def test_compiled_and_python_loops_give_identical_curves(
     env_id: str, kwargs: dict, prior_use: str, seed: int
 ) -> None:
     python = run(env_id, kwargs, prior_use, seed, compiled=False)
-    assert python[0][0].steps.sum() > 500, "too short a run to compare"
+    assert python[0][1].steps.sum() > 500, "too short a run to compare"
     assert_same(python, run(env_id, kwargs, prior_use, seed, compiled=True))
 
 

@@ -15,7 +15,6 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from functools import lru_cache
 from importlib.metadata import version
-from itertools import chain
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -63,26 +62,24 @@ def learn(
     learner: QLearner,
     model: TabularModel,
     keys: Sequence[str],
-    q: list[list[float]],
-    kept: list[tuple[list[float], list[int]] | None],
     starts: list[int],
     limit: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Run ``len(starts)`` episodes of ``learner`` from these start states; per episode its
-    return, steps, whether it terminated and whether it succeeded. ``q`` holds the rows of
-    states 0..S-1; the learner's Q-table gets the learned ones, and its generator, episode
-    count and the prior's coverage counts move on as the Python loop would move them."""
+    return, steps, whether it terminated and whether it succeeded. The learner's Q-table
+    gets a row for each of the states 0..S-1 (``keys[s]`` is a state's observation key), and
+    its generator, episode count and the prior's coverage counts move on as the Python loop
+    would move them."""
     from actionpriors.learner import reached_goal
 
     prior, config = learner.prior, learner.config
     table = prior.table if type(prior) is RemotePrior else prior
     eps, lr = _schedules(config, learner.episodes_done, len(starts))
     tie_break = config.prior_use == "tie_break"
+    values, kept = _initial_rows(learner, keys)
     with _uncounted(table):  # the kernel's own look-ups are counted after it
         explore = _explore_arrays(table, keys, kept)
         means = np.array([table.probs(k) for k in keys] if tie_break else np.zeros((0, learner.n_actions)))
-    shape = (len(q), learner.n_actions)
-    values = np.fromiter(chain.from_iterable(q), dtype=np.float64, count=shape[0] * shape[1]).reshape(shape)
     version_, words, gauss = learner._random.getstate()
     state = np.array(words, dtype=np.int64)
     returns, steps, done, last, explored, asked = _kernel(
@@ -114,6 +111,25 @@ def learn(
             [success_fn(r, d, {}) for r, d in zip(last.tolist(), done.tolist(), strict=True)], dtype=bool
         )
     return returns, steps, done, success
+
+
+def _initial_rows(
+    learner: QLearner, keys: Sequence[str]
+) -> tuple[np.ndarray, list[tuple[list[float], list[int]] | None]]:
+    """Q[S, A] as the Python loop starts it, and the kept actions of each state (``prune``).
+
+    Without prior-shaped values a new row is ``q_init`` throughout: filled in one go, where
+    ``learner._row`` would build each of them in Python."""
+    n_states = len(keys)
+    if learner.config.prior_use in ("optimism", "prune"):
+        rows = [learner._row(s, None, keys[s]) for s in range(n_states)]
+        values = np.array(rows, dtype=np.float64).reshape(n_states, learner.n_actions)
+        return values, [learner._kept.get(s) for s in range(n_states)]
+    values = np.full((n_states, learner.n_actions), learner.config.q_init)
+    for s, row in learner.q_table.items():
+        if isinstance(s, int) and 0 <= s < n_states:
+            values[s] = row
+    return values, [None] * n_states
 
 
 @lru_cache(maxsize=64)

@@ -268,12 +268,12 @@ class QLearner:
             raise TypeError("learn_tabular needs a deterministic model; use learn for stochastic tasks")
         keys = task.observation_keys(self.encoder)
         limit = min(x for x in (episode_limit(env), self.config.max_steps, 2**62) if x)
-        q = [self._row(s, None, keys[s]) for s in range(len(model.terminal))]
-        kept = [self._kept.get(s) for s in range(len(model.terminal))]
         resets = _resets(episodes, seed, reset_seed, reset_options)
         if fastloop.chosen(self.prior, compiled):
             starts: list[int] = [task.state_of(*env.reset(seed=r, options=o)) for r, o in resets]  # type: ignore[misc]
-            return Curve(*fastloop.learn(self, model, keys, q, kept, starts, limit))
+            return Curve(*fastloop.learn(self, model, keys, starts, limit))
+        q = [self._row(s, None, keys[s]) for s in range(len(model.terminal))]
+        kept = [self._kept.get(s) for s in range(len(model.terminal))]
         next_state, reward = model.next_state.tolist(), model.reward.tolist()
         terminal = model.terminal.tolist()
         sample, rng, gamma, success_fn = self.prior.sample, self._random, self.config.gamma, self.success_fn
