@@ -466,8 +466,7 @@ def redis_peer(config: Config) -> list[Row]:
         peer_ingest = repeat(config, lambda r: peer.ingest(redis, f"{prefix}{r}:", observations, q))
         peer_read = median([peer.lookup(redis, f"{prefix}0:", asked, 4) for _ in range(15)])
     finally:
-        for key in redis.scan_iter(f"{prefix}*", count=10_000):
-            redis.delete(key)
+        peer.delete_prefixed(redis, prefix)
     with harness.sqlite_store() as db, harness.priorstore(db) as (url, _), PriorClient(base_url=url) as c:
 
         def submit(r: int) -> float:

@@ -63,3 +63,15 @@ def lookup(client: Any, prefix: str, keys: list[str], n_actions: int, alpha0: fl
             alpha[i, int(action)] += float(count)
     _ = alpha / alpha.sum(axis=1, keepdims=True)
     return time.perf_counter() - started
+
+
+def delete_prefixed(client: Any, prefix: str) -> None:
+    """Remove the figure's keys (and only those): one UNLINK per 10,000 scanned keys."""
+    batch = []
+    for key in client.scan_iter(f"{prefix}*", count=PIPELINE):
+        batch.append(key)
+        if len(batch) == PIPELINE:
+            client.unlink(*batch)
+            batch.clear()
+    if batch:
+        client.unlink(*batch)
