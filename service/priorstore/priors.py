@@ -13,6 +13,7 @@ from sqlalchemy import Engine
 
 from . import counts_sql, domains, history
 from .db import dbapi_read, is_sqlite, read_transaction
+from .deltas import transform
 from .errors import NotFound
 from .models import domains as domains_table
 from .tags import LedgerFilter
@@ -52,29 +53,6 @@ class Snapshot:
     observations: np.ndarray  # str, sorted
     alpha: np.ndarray
     excluded: list[int] | None = None
-
-
-def dirichlet_rows(alpha: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """theta ~ Dir(alpha) for every row at once, by normalised Gamma draws.
-
-    `Generator.dirichlet` takes one alpha vector per call; normalising independent
-    Gamma(alpha_a, 1) draws is the same distribution, for every row in one call. Rows whose
-    draws all underflow (tiny alpha) fall back to `Generator.dirichlet`, which handles them.
-    """
-    gamma = rng.standard_gamma(alpha)
-    total = gamma.sum(axis=1, keepdims=True)
-    for row in np.flatnonzero(total[:, 0] <= 0):
-        gamma[row] = rng.dirichlet(alpha[row])
-        total[row] = 1.0
-    return gamma / total
-
-
-def transform(alpha: np.ndarray, mode: str, seed: int | None) -> np.ndarray:
-    if mode == "alpha":
-        return alpha
-    if mode == "mean":
-        return alpha / alpha.sum(axis=1, keepdims=True)
-    return dirichlet_rows(alpha, np.random.default_rng(seed))
 
 
 def _current_record(engine: Engine, cursor: Any, name: str) -> domains.DomainRecord:

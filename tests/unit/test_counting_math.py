@@ -7,12 +7,13 @@ import pytest
 
 from priorstore.deltas import (
     Delta,
+    dirichlet_rows,
     q_function_delta,
     sum_deltas,
     tied_actions,
     trajectory_delta,
+    transform,
 )
-from priorstore.priors import dirichlet_rows, transform
 
 
 def cells(delta: Delta) -> dict[tuple[str, int], float]:
