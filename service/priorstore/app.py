@@ -13,7 +13,16 @@ from sqlalchemy.exc import InterfaceError, OperationalError, SQLAlchemyError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from . import inline_reads, metrics
-from .api import contributions, domains, health, info, keys, prior_reads, priors, transfer
+from .api import (
+    contribution_routes,
+    domain_routes,
+    health_routes,
+    info_routes,
+    key_routes,
+    prior_read_routes,
+    prior_routes,
+    transfer_routes,
+)
 from .db import make_engine
 from .errors import PriorStoreError
 from .keys import KeyCache
@@ -78,7 +87,7 @@ def _openapi_with_raw_bodies(app: FastAPI) -> dict[str, Any]:
     """Routes that read raw bodies (JSON or npz) reference these schemas by name."""
     if app.openapi_schema is None:
         # The hot GET reads are plain Starlette routes: their description is `described`'s.
-        routes = [*prior_reads.described.routes, *app.routes]
+        routes = [*prior_read_routes.described.routes, *app.routes]
         schema = get_openapi(title=app.title, version=app.version, routes=routes)
         components = schema.setdefault("components", {}).setdefault("schemas", {})
         for model in (QFunctionIn, TrajectoriesIn, PriorQueryIn, ExportDocument):
@@ -118,13 +127,21 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     )
     app.state.settings = settings
     _install_error_handlers(app)
-    app.add_middleware(prior_reads.HotReads)  # innermost: after the limits, before FastAPI's layers
+    app.add_middleware(prior_read_routes.HotReads)  # innermost: after the limits, before FastAPI's layers
     app.add_middleware(RequestLimits, settings=settings)
     if settings.access_log:  # outermost, so it logs the limits' refusals too
         app.add_middleware(RequestObserver, logger=configure_access_log())
     # The hottest routes first: a request is matched against the routes in this order.
-    app.router.routes[:0] = prior_reads.ROUTES
-    for module in (priors, contributions, domains, transfer, keys, info, health):
+    app.router.routes[:0] = prior_read_routes.ROUTES
+    for module in (
+        prior_routes,
+        contribution_routes,
+        domain_routes,
+        transfer_routes,
+        key_routes,
+        info_routes,
+        health_routes,
+    ):
         app.include_router(module.router)
     app.openapi = lambda: _openapi_with_raw_bodies(app)  # type: ignore[method-assign]
     return app

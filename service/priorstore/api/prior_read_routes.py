@@ -9,12 +9,9 @@ declared by hand, as the endpoints read them); the app mounts the Starlette rout
 `ROUTES`, ahead of every other route.
 """
 
-import io
 import re
 from typing import Any
 
-import numpy as np
-import orjson
 from fastapi import APIRouter, Request, Response
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import QueryParams
@@ -27,8 +24,8 @@ from ..payloads import NPZ_MEDIA_TYPE
 from ..schemas import MAX_FILTER_TERMS, MAX_ID, PriorsOut, SnapshotOut
 from ..tags import LedgerFilter, ledger_filter
 from .auth import check_role
-from .priors import answer_query, past_headers, plain, small_read
-from .responses import errors
+from .prior_routes import answer_query, past_headers, plain, small_read
+from .responses import errors, json_snapshot, npz_snapshot
 
 PREFIX = "/v1/domains/{name}"
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$"  # schemas.DomainName
@@ -181,39 +178,7 @@ async def get_priors(request: Request) -> Response:
     return await answer_query(state.engine, state.settings, name, observations, mode, seed, flt)
 
 
-def _npz_snapshot(snapshot: priors.Snapshot) -> bytes:
-    arrays: dict[str, Any] = {
-        "observations": np.asarray(snapshot.observations, dtype=str),
-        "alpha": snapshot.alpha,
-        "alpha0": snapshot.record.alpha0,
-        "actions": np.asarray(snapshot.record.actions, dtype=str),
-        "version": np.int64(snapshot.record.version),
-        "encoder": np.asarray(snapshot.record.encoder or "", dtype=str),
-    }
-    if snapshot.excluded is not None:
-        arrays["excluded"] = np.asarray(snapshot.excluded, dtype=np.int64)
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    return buffer.getvalue()
-
-
-def _json_snapshot(snapshot: priors.Snapshot) -> bytes:
-    return orjson.dumps(
-        {
-            "domain": snapshot.record.name,
-            "version": snapshot.record.version,
-            "actions": snapshot.record.actions,
-            "alpha0": snapshot.record.alpha0,
-            "encoder": snapshot.record.encoder,
-            "observations": snapshot.observations.tolist(),
-            "alpha": snapshot.alpha,
-            **({} if snapshot.excluded is None else {"excluded": snapshot.excluded}),
-        },
-        option=orjson.OPT_SERIALIZE_NUMPY,
-    )
-
-
-ENCODERS = {"json": _json_snapshot, "npz": _npz_snapshot}
+ENCODERS = {"json": json_snapshot, "npz": npz_snapshot}
 
 
 @described.get(

@@ -1,4 +1,4 @@
-"""Prior routes: the batched query, and what it shares with the hot GET reads of `prior_reads`."""
+"""Prior routes: the batched query, and what it shares with the hot GET reads of `prior_read_routes`."""
 
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -18,7 +18,7 @@ from ..tags import LedgerFilter, ledger_filter
 from .auth import ReaderDep
 from .deps import BodyDep, EngineDep, SettingsDep
 from .media import JSON_ONLY
-from .responses import errors, json_response
+from .responses import errors, json_response, priors_body
 
 router = APIRouter(prefix="/v1/domains/{name}", tags=["priors"], responses=errors(401, 403))
 
@@ -37,19 +37,6 @@ async def small_read(engine: Engine, n_keys: int, read: Callable[..., T], *args:
     if n_keys <= INLINE_KEYS and is_sqlite(engine):
         return read(engine, *args, reader=inline_read)
     return await run_in_threadpool(read, engine, *args)
-
-
-def _priors_body(result: priors.Priors, mode: str) -> dict:
-    body = {
-        "domain": result.record.name,
-        "version": result.record.version,
-        "mode": mode,
-        "actions": result.record.actions,
-        "observations": result.observations,
-        "priors": result.values,
-        "known": result.known,
-    }
-    return body if result.excluded is None else {**body, "excluded": result.excluded}
 
 
 def plain(flt: LedgerFilter) -> bool:
@@ -74,11 +61,11 @@ async def answer_query(
     _check_keys(observations, settings.max_query_keys, settings.max_key_length)
     if plain(flt):
         result = await small_read(engine, len(observations), priors.query, name, observations, mode, seed)
-        return json_response(_priors_body(result, mode))
+        return json_response(priors_body(result, mode))
     result = await run_in_threadpool(
         priors.query_past, engine, name, observations, mode, seed, flt, settings.checkpoint_every
     )
-    return json_response(_priors_body(result, mode), 200, **past_headers(flt))
+    return json_response(priors_body(result, mode), 200, **past_headers(flt))
 
 
 def _check_keys(observations: list[str], max_keys: int, max_length: int) -> None:

@@ -1,11 +1,15 @@
-"""Shared response helpers: fast JSON, replay headers, and the error responses routes declare."""
+"""Shared response helpers: fast JSON, replay headers, the error responses routes declare,
+and the bodies of prior reads and snapshots."""
 
+import io
 from typing import Any
 
+import numpy as np
 import orjson
 from fastapi import Response
 from pydantic import BaseModel
 
+from .. import priors
 from ..schemas import ErrorOut
 
 REPLAY_HEADER = "Idempotent-Replayed"
@@ -29,3 +33,51 @@ def written(payload: BaseModel, replayed: bool, status_code: int = 201) -> Respo
 
 def errors(*statuses: int) -> dict[int | str, dict[str, Any]]:
     return {status: {"model": ErrorOut} for status in statuses}
+
+
+def priors_body(result: priors.Priors, mode: str) -> dict:
+    """A prior read's answer: one row of values per observation key asked."""
+    body = {
+        "domain": result.record.name,
+        "version": result.record.version,
+        "mode": mode,
+        "actions": result.record.actions,
+        "observations": result.observations,
+        "priors": result.values,
+        "known": result.known,
+    }
+    return body if result.excluded is None else {**body, "excluded": result.excluded}
+
+
+def npz_snapshot(snapshot: priors.Snapshot) -> bytes:
+    """A snapshot as npz: arrays, no per-row Python objects (no pickle)."""
+    arrays: dict[str, Any] = {
+        "observations": np.asarray(snapshot.observations, dtype=str),
+        "alpha": snapshot.alpha,
+        "alpha0": snapshot.record.alpha0,
+        "actions": np.asarray(snapshot.record.actions, dtype=str),
+        "version": np.int64(snapshot.record.version),
+        "encoder": np.asarray(snapshot.record.encoder or "", dtype=str),
+    }
+    if snapshot.excluded is not None:
+        arrays["excluded"] = np.asarray(snapshot.excluded, dtype=np.int64)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def json_snapshot(snapshot: priors.Snapshot) -> bytes:
+    """A snapshot as JSON bytes, numpy arrays serialised by orjson directly."""
+    return orjson.dumps(
+        {
+            "domain": snapshot.record.name,
+            "version": snapshot.record.version,
+            "actions": snapshot.record.actions,
+            "alpha0": snapshot.record.alpha0,
+            "encoder": snapshot.record.encoder,
+            "observations": snapshot.observations.tolist(),
+            "alpha": snapshot.alpha,
+            **({} if snapshot.excluded is None else {"excluded": snapshot.excluded}),
+        },
+        option=orjson.OPT_SERIALIZE_NUMPY,
+    )
