@@ -1,7 +1,10 @@
 """Domains: an action set, its pseudocount and tie policy, and the version of its counts."""
 
+import dataclasses
+import weakref
 from dataclasses import dataclass
 from datetime import datetime
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -9,7 +12,7 @@ from sqlalchemy import Connection, Engine, delete, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
 from . import counts_sql
-from .db import read_transaction, write_transaction
+from .db import is_sqlite, read_transaction, write_transaction
 from .digest import request_digest
 from .errors import Conflict, IdempotencyKeyReused, InvalidInput, NotFound
 from .models import checkpoints, contributions, counts, domains
@@ -54,6 +57,46 @@ def find(conn: Connection, name: str) -> DomainRecord:
     if row is None:
         raise NotFound(f"no domain named {name!r}", details={"domain": name})
     return _record(row)
+
+
+RECORD_CACHE_SIZE = 1024
+_DOMAIN_COLUMNS = (
+    "id",
+    "created_at",
+    "version",
+    "name",
+    "actions",
+    "pseudocount",
+    "tie_policy",
+    "description",
+    "encoder",
+)
+_records: "weakref.WeakKeyDictionary[Engine, dict[tuple[Any, Any], DomainRecord]]" = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def current_record(engine: Engine, cursor: Any, name: str) -> DomainRecord:
+    """`domains.find` on a DBAPI cursor. Only the version of a domain row ever changes, so
+    the decoded record is cached by the row's identity (id, creation time) and only the
+    version is taken fresh; decoding through the column types keeps it the same as `find`."""
+    mark = "?" if is_sqlite(engine) else "%s"
+    cursor.execute(f"SELECT {', '.join(_DOMAIN_COLUMNS)} FROM domains WHERE name = {mark}", (name,))
+    row = cursor.fetchone()
+    if row is None:
+        raise NotFound(f"no domain named {name!r}", details={"domain": name})
+    cache = _records.setdefault(engine, {})
+    record = cache.get((row[0], row[1]))
+    if record is None:
+        if len(cache) >= RECORD_CACHE_SIZE:
+            cache.clear()
+        decoded = {}
+        for column, value in zip(_DOMAIN_COLUMNS, row, strict=True):
+            impl = domains.c[column].type.dialect_impl(engine.dialect)
+            process = impl.result_processor(engine.dialect, None)
+            decoded[column] = process(value) if process is not None and value is not None else value
+        record = cache[(row[0], row[1])] = _record(SimpleNamespace(**decoded))
+    return record if record.version == row[2] else dataclasses.replace(record, version=row[2])
 
 
 def find_or_create(conn: Connection, spec: DomainIn) -> DomainRecord:

@@ -1,11 +1,8 @@
 """Priors from counts: the Dirichlet mean, a vectorised Dirichlet draw, or the raw alpha."""
 
-import dataclasses
-import weakref
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -14,28 +11,11 @@ from sqlalchemy import Engine
 from . import counts_sql, domains, history
 from .db import dbapi_read, is_sqlite, read_transaction
 from .deltas import transform
-from .errors import NotFound
-from .models import domains as domains_table
 from .tags import LedgerFilter
 
 #: Where a small read gets its DBAPI cursor: the pool (`db.dbapi_read`), or the event
 #: loop's own connection (`inline_reads.inline_read`).
 Reader = Callable[[Engine], AbstractContextManager[Any]]
-RECORD_CACHE_SIZE = 1024
-_DOMAIN_COLUMNS = (
-    "id",
-    "created_at",
-    "version",
-    "name",
-    "actions",
-    "pseudocount",
-    "tie_policy",
-    "description",
-    "encoder",
-)
-_records: "weakref.WeakKeyDictionary[Engine, dict[tuple[Any, Any], domains.DomainRecord]]" = (
-    weakref.WeakKeyDictionary()
-)
 
 
 @dataclass(frozen=True)
@@ -55,29 +35,6 @@ class Snapshot:
     excluded: list[int] | None = None
 
 
-def _current_record(engine: Engine, cursor: Any, name: str) -> domains.DomainRecord:
-    """`domains.find` on a DBAPI cursor. Only the version of a domain row ever changes, so
-    the decoded record is cached by the row's identity (id, creation time) and only the
-    version is taken fresh; decoding through the column types keeps it the same as `find`."""
-    mark = "?" if is_sqlite(engine) else "%s"
-    cursor.execute(f"SELECT {', '.join(_DOMAIN_COLUMNS)} FROM domains WHERE name = {mark}", (name,))
-    row = cursor.fetchone()
-    if row is None:
-        raise NotFound(f"no domain named {name!r}", details={"domain": name})
-    cache = _records.setdefault(engine, {})
-    record = cache.get((row[0], row[1]))
-    if record is None:
-        if len(cache) >= RECORD_CACHE_SIZE:
-            cache.clear()
-        decoded = {}
-        for column, value in zip(_DOMAIN_COLUMNS, row, strict=True):
-            impl = domains_table.c[column].type.dialect_impl(engine.dialect)
-            process = impl.result_processor(engine.dialect, None)
-            decoded[column] = process(value) if process is not None and value is not None else value
-        record = cache[(row[0], row[1])] = domains._record(SimpleNamespace(**decoded))
-    return record if record.version == row[2] else dataclasses.replace(record, version=row[2])
-
-
 def query(
     engine: Engine,
     domain_name: str,
@@ -89,7 +46,7 @@ def query(
     """Priors for a batch of observation keys; unseen keys get alpha0 and known=False."""
     with reader(engine) as cursor:
         # The version is read before the counts, so counts are never older than the version.
-        record = _current_record(engine, cursor, domain_name)
+        record = domains.current_record(engine, cursor, domain_name)
         counts, known = counts_sql.counts_for_keys(
             cursor, is_sqlite(engine), record.id, observations, record.n_actions
         )
@@ -100,7 +57,7 @@ def query(
 def current_tag(engine: Engine, domain_name: str, reader: Reader = dbapi_read) -> str:
     """The domain's snapshot ETag, read the cheap way: most snapshot calls are revalidations."""
     with reader(engine) as cursor:
-        record = _current_record(engine, cursor, domain_name)
+        record = domains.current_record(engine, cursor, domain_name)
     return etag(record, record.version)
 
 
@@ -143,7 +100,7 @@ def query_past(
 def past_tag(engine: Engine, domain_name: str, flt: LedgerFilter, reader: Reader = dbapi_read) -> str:
     """The ETag of a filtered snapshot, without computing it (for revalidation)."""
     with reader(engine) as cursor:
-        record = _current_record(engine, cursor, domain_name)
+        record = domains.current_record(engine, cursor, domain_name)
     return etag(record, history.target_version(record, flt), flt)
 
 
