@@ -1,4 +1,5 @@
-"""The README's Python example and curl block run as written, twice, against a real store."""
+"""The README's Python examples and curl block run as written against a real store; the
+examples a newcomer reruns run twice."""
 
 import re
 import runpy
@@ -11,15 +12,22 @@ from ..support import ROOT, running_server
 README = ROOT / "README.md"
 
 
-def test_the_readme_python_example_runs_twice(tmp_path, capsys):
-    """As a newcomer does: run it, then run it again on the same store (no 409 the second time)."""
-    example = re.search(r"```python\n(.*?)```", README.read_text(), re.S)
+def run_example(tmp_path, heading: str, times: int) -> None:
+    """Run the first Python block after ``heading`` (``""``: the README's first) ``times``
+    times on one store, as a user pastes it."""
+    section = README.read_text().split(heading, 1)[1] if heading else README.read_text()
+    example = re.search(r"```python\n(.*?)```", section, re.S)
     assert example is not None
     with running_server(f"sqlite:///{tmp_path / 'store.sqlite'}") as base_url:
         script = tmp_path / "example.py"
         script.write_text(example.group(1).replace("http://127.0.0.1:8000", base_url))
-        for _ in range(2):
+        for _ in range(times):
             runpy.run_path(str(script), run_name="__main__")
+
+
+def test_the_readme_python_example_runs_twice(tmp_path, capsys):
+    """As a newcomer does: run it, then run it again on the same store (no 409 the second time)."""
+    run_example(tmp_path, "", times=2)
     assert capsys.readouterr().out.count("mean return over the first 30 episodes:") == 2
 
 
@@ -45,16 +53,15 @@ def test_the_readme_curl_block_reruns_without_counting_twice(tmp_path):
 
 
 def test_the_readme_own_environment_example_runs(tmp_path, capsys):
-    section = README.read_text().split("## Your own environment", 1)[1]
-    example = re.search(r"```python\n(.*?)```", section, re.S)
-    assert example is not None
-    with running_server(f"sqlite:///{tmp_path / 'store.sqlite'}") as base_url:
-        script = tmp_path / "own_env.py"
-        script.write_text(example.group(1).replace("http://127.0.0.1:8000", base_url))
-        for _ in range(2):  # it runs twice: the domain is reused, not a 409
-            runpy.run_path(str(script), run_name="__main__")
+    run_example(tmp_path, "## Your own environment", times=2)  # the domain is reused, not a 409
     out = capsys.readouterr().out
     results = re.findall(r"goal in (\d+)% .* coverage (\d+)%", out)
     assert len(results) == 2, out
     for goal, coverage in results:
         assert float(goal) > 50 and float(coverage) > 90, out
+
+
+def test_the_reproducible_priors_example_runs(tmp_path, capsys):
+    run_example(tmp_path, "### Reproducible priors", times=1)
+    printed = capsys.readouterr().out
+    assert "left out [1] - probs at a: [0.16666667 0.33333333 0.33333333 0.16666667]" in printed, printed
