@@ -41,7 +41,7 @@ lint: $(EVERYTHING) ## ruff and mypy, as CI runs them
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 
-bench: $(EVERYTHING) ## the benchmark table (bench/run.py, about 4 minutes)
+bench: $(EVERYTHING) ## the benchmark table (bench/run.py, about 15 minutes)
 	$(BIN)/python bench/run.py
 
 clean: ## remove the virtualenv and ./data/
