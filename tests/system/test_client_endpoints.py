@@ -52,13 +52,13 @@ def test_info_and_metrics(client: PriorClient, server: str, tmp_path: Path) -> N
 
 def test_ensure_domain_runs_twice_and_refuses_other_actions(client: PriorClient) -> None:
     first = client.ensure_domain("maze", ACTIONS, description="shared")
-    again = ensure_domain(client, "maze", ACTIONS)  # the top-level form, as lifelong.py calls it
+    again = ensure_domain(client, "maze", ACTIONS)  # the top-level form, as lifelong_loop.py calls it
     assert again.created_at == first.created_at and len(client.list_domains()) == 1
     with pytest.raises(DomainMismatchError) as caught:
         client.ensure_domain("maze", ["N", "S"])
     assert caught.value.status == 409 and caught.value.details["existing"] == ACTIONS
-    assert isinstance(caught.value, ValueError)  # what lifelong.ensure_domain raised before
-    from actionpriors.lifelong import ensure_domain as lifelong_ensure_domain
+    assert isinstance(caught.value, ValueError)  # what lifelong_loop.ensure_domain raised before
+    from actionpriors.lifelong_loop import ensure_domain as lifelong_ensure_domain
 
     assert lifelong_ensure_domain is actionpriors.ensure_domain
 

@@ -11,12 +11,12 @@ from gymnasium.utils.env_checker import check_env
 
 from actionpriors.adapters.frozen_lake import LakeTilesEncoder, frozen_lake, lake_encoder
 from actionpriors.adapters.toy_text import cliff_success, cliff_walking, taxi
-from actionpriors.client import PriorClient
+from actionpriors.client import PriorClient, ensure_domain
 from actionpriors.encoders import StateEncoder
 from actionpriors.learner import QLearner, QLearnerConfig
-from actionpriors.lifelong import contribute, ensure_domain
 from actionpriors.priors import UniformPrior
 from actionpriors.remote import RemotePrior
+from actionpriors.task_contributions import contribute
 from actionpriors.tasks import optimal_q, optimal_return
 
 PRIOR_ALONE = QLearnerConfig(eps_start=1.0, eps_end=1.0)  # every action drawn from the prior

@@ -9,10 +9,10 @@ from actionpriors.client import PriorClient
 from actionpriors.encoders import FunctionEncoder, Occupancy8Encoder, StateEncoder
 from actionpriors.envs import GridWorld
 from actionpriors.learner import PRIOR_USES, QLearner, QLearnerConfig
-from actionpriors.lifelong import contribute
 from actionpriors.priors import TablePrior, UniformPrior
 from actionpriors.recording import RecordKeys, evaluate_greedy
 from actionpriors.remote import RemotePrior
+from actionpriors.task_contributions import contribute
 from actionpriors.tasks import optimal_q
 
 MAP = ["SFFF", "FHFH", "FFFH", "HFFG"]

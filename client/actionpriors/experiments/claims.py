@@ -24,6 +24,7 @@ from typing import Any, Self
 
 import numpy as np
 
+from actionpriors.client import ensure_domain
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
 from actionpriors.envs.grid import GridWorld
 from actionpriors.envs.mazes import LatticeMaze, LatticeNoiseMaze, NoiseMaze
@@ -43,10 +44,10 @@ from actionpriors.experiments.protocol import (
 )
 from actionpriors.experiments.results import table, write_comparison, write_rows
 from actionpriors.learner import PRIOR_USES, PriorUse, QLearner
-from actionpriors.lifelong import contribute, ensure_domain
 from actionpriors.priors import ActionPrior, TablePrior, UniformPrior
 from actionpriors.remote import RemotePrior
 from actionpriors.solver import policy_return
+from actionpriors.task_contributions import contribute
 from actionpriors.tasks import optimal_q
 
 NAME = "claims"

@@ -36,8 +36,9 @@ from actionpriors.experiments.protocol import (
     summarise,
 )
 from actionpriors.experiments.results import table, write_comparison
-from actionpriors.lifelong import Form, LifelongConfig, Source, ensure_domain, run_lifelong
+from actionpriors.lifelong_loop import LifelongConfig, Source, ensure_domain, run_lifelong
 from actionpriors.remote import RemotePrior
+from actionpriors.task_contributions import Form
 
 NAME = "lifelong"
 RULES: dict[str, tuple[Source, Form]] = {

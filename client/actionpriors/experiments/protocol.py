@@ -19,12 +19,12 @@ import numpy as np
 from tqdm import tqdm
 
 from actionpriors import fastloop
-from actionpriors.client import PriorClient
+from actionpriors.client import PriorClient, ensure_domain
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
 from actionpriors.learner import PriorUse, QLearner, QLearnerConfig
-from actionpriors.lifelong import contribute, ensure_domain
 from actionpriors.priors import ActionPrior, UniformPrior
 from actionpriors.remote import RemotePrior
+from actionpriors.task_contributions import contribute
 from actionpriors.tasks import Task, as_task, optimal_q
 from actionpriors.tasks import optimal_return as task_optimal_return
 

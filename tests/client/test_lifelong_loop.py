@@ -7,14 +7,9 @@ from actionpriors.client import PriorClient
 from actionpriors.encoders import Occupancy8Encoder, StateEncoder
 from actionpriors.envs import GridWorld, LatticeMaze
 from actionpriors.learner import QLearnerConfig
-from actionpriors.lifelong import (
-    LifelongConfig,
-    contribute,
-    ensure_domain,
-    greedy_trajectories,
-    optimal_q,
-    run_lifelong,
-)
+from actionpriors.lifelong_loop import LifelongConfig, ensure_domain, run_lifelong
+from actionpriors.task_contributions import contribute, greedy_trajectories
+from actionpriors.tasks import optimal_q
 
 MOVES = ["N", "S", "E", "W"]
 

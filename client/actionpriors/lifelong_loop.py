@@ -17,17 +17,15 @@ import gymnasium as gym
 import numpy as np
 
 from actionpriors.client import Contribution, PriorClient
-from actionpriors.client import ensure_domain as ensure_domain  # re-exported: it moved into the SDK
+from actionpriors.client import ensure_domain as ensure_domain  # re-exported: callers make the domain
 from actionpriors.encoders import Encoder
-from actionpriors.learner import Curve, QLearner, QLearnerConfig, SuccessFn, reached_goal
+from actionpriors.learner import Curve, QLearner, QLearnerConfig
 from actionpriors.remote import RemotePrior
+from actionpriors.task_contributions import Form, contribute
 from actionpriors.tasks import Task, as_task, model_of, optimal_q
 
 #: Which Q-function a finished task contributes.
 Source = Literal["learned", "optimal"]
-#: What is sent: Q rows (argmax counts) or greedy trajectories (presence counts).
-Form = Literal["q", "trajectories"]
-Trajectory = list[tuple[str, int | None]]
 
 
 @dataclass(frozen=True)
@@ -50,76 +48,6 @@ class TaskResult:
     prior_version: int  # the domain version the task explored with
     curve: Curve
     contributions: list[Contribution]
-
-
-def greedy_trajectories(
-    task: Any, encoder: Encoder, q: np.ndarray, success_fn: SuccessFn = reached_goal
-) -> list[Trajectory]:
-    """The greedy path of ``q`` from every start state, keeping only those that succeed.
-
-    A path succeeds when it enters a terminal state and ``success_fn(last reward, True, {})``
-    holds (by default: a positive reward, the goal). A path
-    that revisits a state would loop forever under a deterministic greedy policy, so it is
-    dropped: only successful behaviour is evidence of a useful action. The last step carries
-    no action. Needs a deterministic model.
-    """
-    task = as_task(task)
-    model = model_of(task)
-    if not model.deterministic:
-        raise TypeError("greedy trajectories need a deterministic model; record them with RecordKeys")
-    keys = task.observation_keys(encoder)
-    best = np.argmax(q, axis=1).tolist()
-    next_state, reward, terminal = model.next_state.tolist(), model.reward.tolist(), model.terminal.tolist()
-    trajectories = []
-    for start in task.start_states:
-        path: Trajectory = []
-        seen = set()
-        state, last = start, 0.0
-        while not terminal[state] and state not in seen:
-            seen.add(state)
-            path.append((keys[state], best[state]))
-            last = reward[state][best[state]]
-            state = next_state[state][best[state]]
-        if terminal[state] and success_fn(last, True, {}):
-            trajectories.append([*path, (keys[state], None)])
-    return trajectories
-
-
-def contribute(
-    client: PriorClient,
-    domain: str,
-    task: Any,
-    encoder: Encoder,
-    q: np.ndarray,
-    *,
-    form: Form = "q",
-    weight: float = 1.0,
-    label: str = "",
-    rows: np.ndarray | None = None,
-    tags: dict[str, str] | None = None,
-) -> list[Contribution]:
-    """Submit one task's Q-function to the store, as Q rows or as greedy trajectories.
-
-    Q rows go for every live state (non-terminal, reachable), or only those where ``rows`` is True (e.g. those
-    a learner actually updated: an untouched row is all ties and says nothing). Actions a
-    learner pruned (-inf) go as the lowest finite value: never an argmax.
-    """
-    task = as_task(task)
-    if form == "trajectories":
-        trajectories = greedy_trajectories(task, encoder, q)
-        return (
-            client.submit_trajectories(domain, trajectories, weight=weight, label=label, tags=tags)
-            if trajectories
-            else []
-        )
-    states = [s for s in task.live_states if rows is None or rows[s]]
-    if not states:
-        return []
-    keys = task.observation_keys(encoder)
-    values = np.nan_to_num(np.asarray(q, dtype=np.float64)[states], neginf=-1e300)
-    return client.submit_q_function(
-        domain, values, [keys[s] for s in states], weight=weight, label=label, tags=tags
-    )
 
 
 def run_lifelong(
