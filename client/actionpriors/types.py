@@ -71,7 +71,8 @@ class ContributionPage:
 
 @dataclass(frozen=True)
 class Priors:
-    """Priors for a batch of keys: `values[i]` is the mean, a sample or alpha for `observations[i]`.
+    """Priors for a batch of observation keys: `priors[i]` is the mean, a sample or alpha for
+    `observations[i]` (the wire's field names).
 
     A query split into chunks is not one atomic read; `version` is then the oldest chunk's.
     """
@@ -81,7 +82,7 @@ class Priors:
     mode: str
     actions: list[str]
     observations: list[str]
-    values: np.ndarray
+    priors: np.ndarray
     known: np.ndarray
     #: With exclude, exclude_tags or only_tags: the contribution ids the server left out.
     excluded: list[int] | None = None

@@ -125,7 +125,7 @@ def parse_priors(response: httpx.Response) -> Priors:
         mode=data["mode"],
         actions=list(data["actions"]),
         observations=list(data["observations"]),
-        values=np.asarray(data["priors"], dtype=np.float64).reshape(len(data["observations"]), -1),
+        priors=np.asarray(data["priors"], dtype=np.float64).reshape(len(data["observations"]), -1),
         known=np.asarray(data["known"], dtype=bool),
         excluded=data.get("excluded"),
     )
@@ -142,7 +142,7 @@ def merge_priors(parts: Sequence[Priors]) -> Priors:
         mode=first.mode,
         actions=first.actions,
         observations=[key for p in parts for key in p.observations],
-        values=np.concatenate([p.values for p in parts]),
+        priors=np.concatenate([p.priors for p in parts]),
         known=np.concatenate([p.known for p in parts]),
         excluded=first.excluded,
     )

@@ -201,14 +201,14 @@ def test_priors_modes(store: PriorClient) -> None:
     store.create_domain("maze", ACTIONS)
     store.submit_q_function("maze", np.array([[0, 0, 0, 1.0]] * 3), ["a"] * 3)
     alpha = store.priors("maze", ["a", "unseen"], mode="alpha")
-    assert alpha.values.tolist() == [[1, 1, 1, 4], [1, 1, 1, 1]]
+    assert alpha.priors.tolist() == [[1, 1, 1, 4], [1, 1, 1, 1]]
     assert alpha.known.tolist() == [True, False] and alpha.version == 1 and alpha.actions == ACTIONS
     mean = store.priors("maze", ["a"])
-    np.testing.assert_allclose(mean.values, [[1 / 7, 1 / 7, 1 / 7, 4 / 7]])
+    np.testing.assert_allclose(mean.priors, [[1 / 7, 1 / 7, 1 / 7, 4 / 7]])
     first = store.priors("maze", ["a", "unseen"], mode="sample", seed=7)
     again = store.priors("maze", ["a", "unseen"], mode="sample", seed=7)
-    np.testing.assert_array_equal(first.values, again.values)
-    np.testing.assert_allclose(first.values.sum(axis=1), 1.0)
+    np.testing.assert_array_equal(first.priors, again.priors)
+    np.testing.assert_allclose(first.priors.sum(axis=1), 1.0)
 
 
 def test_snapshot_revalidates_and_builds_a_table_prior(store: PriorClient) -> None:
@@ -426,10 +426,10 @@ def test_large_queries_are_chunked(app: TestClient, monkeypatch) -> None:  # typ
     seeded = client.priors("maze", keys, mode="sample", seed=5)
     monkeypatch.setattr(_base, "QUERY_CHUNK_KEYS", 10)
     chunked = client.priors("maze", [*keys, "new"], mode="alpha")
-    np.testing.assert_array_equal(chunked.values, whole.values)
+    np.testing.assert_array_equal(chunked.priors, whole.priors)
     assert chunked.observations == whole.observations and chunked.known.tolist() == whole.known.tolist()
     chunked_sample = client.priors("maze", keys, mode="sample", seed=5)
-    np.testing.assert_array_equal(chunked_sample.values[:10], seeded.values[:10])  # chunk 0 keeps the seed
+    np.testing.assert_array_equal(chunked_sample.priors[:10], seeded.priors[:10])  # chunk 0 keeps the seed
     np.testing.assert_array_equal(
-        client.priors("maze", keys, mode="sample", seed=5).values, chunked_sample.values
+        client.priors("maze", keys, mode="sample", seed=5).priors, chunked_sample.priors
     )

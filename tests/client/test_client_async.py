@@ -56,7 +56,7 @@ async def test_every_method(app: FastAPI) -> None:
         assert (walk.kind, walk.version) == ("trajectories", 3)
 
         priors = await client.priors("maze", ["a", "b", "c", "new"], mode="alpha")
-        assert priors.values.tolist() == [[2, 1, 1.5, 2.5], [2, 1, 1, 1], [1, 1, 1.5, 1.5], [1, 1, 1, 1]]
+        assert priors.priors.tolist() == [[2, 1, 1.5, 2.5], [2, 1, 1, 1], [1, 1, 1.5, 1.5], [1, 1, 1, 1]]
         assert priors.known.tolist() == [True, True, True, False]
         snapshot = await client.snapshot("maze")
         assert snapshot is not None and snapshot["observations"] == ["a", "b", "c"]
@@ -93,4 +93,4 @@ async def test_a_retried_write_counts_once(app: FastAPI) -> None:
         assert again.replayed
         domain = await client.get_domain("maze")
         assert (domain.version, domain.n_contributions) == (1, 1)
-        assert (await client.priors("maze", ["a"], mode="alpha")).values.tolist() == [[1, 2, 1, 1]]
+        assert (await client.priors("maze", ["a"], mode="alpha")).priors.tolist() == [[1, 2, 1, 1]]

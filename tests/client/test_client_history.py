@@ -50,7 +50,7 @@ def test_a_chunked_submission_tags_every_chunk(http: TestClient) -> None:
 def test_priors_and_snapshots_as_of_a_version(store: PriorClient) -> None:
     past = store.priors("maze", ["a", "b"], mode="alpha", as_of=1)
     assert past.version == 1 and past.excluded is None
-    np.testing.assert_array_equal(past.values, [[2, 1, 1, 1], [1, 1, 1, 1]])
+    np.testing.assert_array_equal(past.priors, [[2, 1, 1, 1], [1, 1, 1, 1]])
     snapshot = store.snapshot("maze", as_of=2)
     assert snapshot is not None and snapshot["version"] == 2 and snapshot["observations"] == ["a"]
     np.testing.assert_array_equal(snapshot["alpha"], [[2, 1, 2, 1]])
@@ -70,7 +70,7 @@ def test_a_leave_one_out_snapshot_names_what_it_left_out(store: PriorClient, fmt
 def test_priors_exclude_by_id_and_refuse_a_future_version(store: PriorClient) -> None:
     without = store.priors("maze", ["a"], mode="alpha", exclude=[2])
     assert without.excluded == [2]
-    np.testing.assert_array_equal(without.values, [[2, 1, 1, 1]])
+    np.testing.assert_array_equal(without.priors, [[2, 1, 1, 1]])
     with pytest.raises(UnprocessableEntityError) as error:
         store.priors("maze", ["a"], as_of=4)
     assert error.value.details == {"as_of": 4, "version": 3}
@@ -85,7 +85,7 @@ async def test_the_async_client_takes_the_same_filters(http: TestClient) -> None
         await client.submit_trajectories("maze", [[("a", "E")]], tags={"task": "2"})
         priors = await client.priors("maze", ["a"], mode="alpha", as_of=2, exclude_tags=["task:2"])
         assert priors.excluded == [2]
-        np.testing.assert_array_equal(priors.values, [[2, 1, 1, 1]])
+        np.testing.assert_array_equal(priors.priors, [[2, 1, 1, 1]])
         snapshot = await client.snapshot("maze", as_of=1)
         assert snapshot is not None and snapshot["version"] == 1
         tagged = [c.tags async for c in client.iter_contributions("maze", tags={"task": "2"})]

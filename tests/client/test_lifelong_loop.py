@@ -42,7 +42,7 @@ def test_learned_trajectories_feed_the_store_too(store: PriorClient) -> None:
     assert [r.prior_version for r in results] == [0, 1]
     assert all(c.kind == "trajectories" for r in results for c in r.contributions)
     east = store.priors("corridor", ["state.v1:0", "state.v1:3"], mode="mean")
-    assert np.all(east.values.argmax(axis=1) == MOVES.index("E"))
+    assert np.all(east.priors.argmax(axis=1) == MOVES.index("E"))
 
 
 def test_greedy_trajectories_follow_the_optimal_path_to_the_goal() -> None:

@@ -77,8 +77,8 @@ def test_export_then_import_into_another_store(client: PriorClient, tmp_path: Pa
         assert (first.imported, first.already_present) == (1, 0)
         assert (again.imported, again.already_present, again.version) == (0, 1, first.version)
         np.testing.assert_allclose(
-            other.priors("maze", ["a", "b"], mode="alpha").values,
-            client.priors("maze", ["a", "b"], mode="alpha").values,
+            other.priors("maze", ["a", "b"], mode="alpha").priors,
+            client.priors("maze", ["a", "b"], mode="alpha").priors,
         )
 
 

@@ -54,7 +54,7 @@ def test_end_to_end(server: str) -> None:
         for k in (0, 17, 4_999):
             np.testing.assert_allclose(prior.table.alpha(f"o{k}"), counts[k] + 1)
         looked_up = client.priors("maze", ["o17", "missing"], mode="alpha")
-        np.testing.assert_allclose(looked_up.values, [counts[17] + 1, [1, 1, 1, 1]])
+        np.testing.assert_allclose(looked_up.priors, [counts[17] + 1, [1, 1, 1, 1]])
 
         for part in parts:
             client.retract("maze", part.id)
@@ -69,7 +69,7 @@ def test_a_lost_answer_is_retried_over_a_real_socket(server: str) -> None:
         client.create_domain("maze", ACTIONS)
         [submitted] = client.submit_q_function("maze", np.array([[0, 0, 1.0, 0]]), ["a"])
         assert submitted.replayed and client.get_domain("maze").version == 1
-        assert client.priors("maze", ["a"], mode="alpha").values.tolist() == [[1, 1, 2, 1]]
+        assert client.priors("maze", ["a"], mode="alpha").priors.tolist() == [[1, 1, 2, 1]]
 
 
 def test_a_stopped_server_is_a_connection_error() -> None:
