@@ -353,14 +353,14 @@ class BaseClient:
         seed: int | None,
         history: LedgerFilter | None = None,
     ) -> list[Call[Priors]]:
-        wire.require_string_keys(observations)
-        keys = [str(key) for key in observations]  # plain str, numpy's str_ included
-        if not keys:
+        wire.require_string_observations(observations)
+        asked = [str(observation) for observation in observations]  # plain str, numpy's str_ included
+        if not asked:
             raise ValueError("ask for at least one observation")
         calls = []
-        for i, start in enumerate(range(0, len(keys), QUERY_CHUNK_KEYS)):
+        for i, start in enumerate(range(0, len(asked), QUERY_CHUNK_KEYS)):
             body: dict[str, Any] = {
-                "observations": keys[start : start + QUERY_CHUNK_KEYS],
+                "observations": asked[start : start + QUERY_CHUNK_KEYS],
                 "mode": mode,
                 **(history or LedgerFilter()).wire(),
             }

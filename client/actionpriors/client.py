@@ -143,8 +143,9 @@ class PriorClient(BaseClient):
         encoder: str | None = None,
         pseudocount_total: float | None = None,
     ) -> Domain:
-        """``encoder``: the name of the encoder the keys come from; ``pseudocount_total``: a
-        total pseudo-mass spread over the actions, in place of ``pseudocount`` per action."""
+        """``encoder``: the name of the encoder the observation keys come from. Give
+        ``pseudocount`` (alpha0 per action) or ``pseudocount_total`` (spread over the
+        actions): see `actionpriors.priors`."""
         return self._send(
             self._create_domain(
                 name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
@@ -224,7 +225,8 @@ class PriorClient(BaseClient):
         label: str = "",
         tags: Mapping[str, str] | None = None,
     ) -> list[Contribution]:
-        """Count (obs, action) steps; chunks hold whole trajectories, one contribution each."""
+        """Count (observation key, action) steps; chunks hold whole trajectories, one
+        contribution each."""
         return self._send_chunks(*self._trajectory_calls(domain, trajectories, mode, weight, label, tags))
 
     def list_contributions(
@@ -261,7 +263,7 @@ class PriorClient(BaseClient):
         exclude_tags: TagTerms | None = None,
         only_tags: TagTerms | None = None,
     ) -> Priors:
-        """Priors for these keys; `as_of` and the exclusions pick part of the ledger (see
+        """Priors for these observation keys; `as_of` and the exclusions pick part of the ledger (see
         `LedgerFilter`), and `Priors.excluded` names what was left out."""
         history = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
         calls = self._priors_calls(domain, observations, mode, seed, history)

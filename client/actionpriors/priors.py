@@ -3,6 +3,11 @@
 A prior holds a Dirichlet ``alpha_o`` per observation key ``o``. Exploring draws
 ``theta ~ Dir(alpha_o)`` and then ``a ~ theta``. For one draw that marginal is exactly
 ``a ~ alpha_o / sum(alpha_o)``, so implementations sample from the mean directly.
+
+``alpha0`` is the pseudocount: ``alpha_o = alpha0 + counts_o``, and an unseen key gets
+``alpha0`` alone. It is given per action (a domain's ``pseudocount``), or as a total spread
+evenly over the actions, ``alpha0 = pseudocount_total / |A|`` each (`alpha0_from_total`).
+The SDK states this here only; elsewhere "pseudocount" and "alpha0" refer to it.
 """
 
 from __future__ import annotations
@@ -19,6 +24,22 @@ import numpy as np
 Uniforms = np.random.Generator | random.Random
 
 
+def alpha0_from_total(pseudocount_total: float, n_actions: int) -> float:
+    """Each action's alpha0 when ``pseudocount_total`` is spread evenly over ``n_actions``."""
+    return pseudocount_total / n_actions
+
+
+def alpha0_of(
+    alpha0: float | Sequence[float] | None, pseudocount_total: float | None, n_actions: int
+) -> float | Sequence[float]:
+    """The per-action alpha0 from exactly one of ``alpha0`` and ``pseudocount_total``."""
+    if alpha0 is not None and pseudocount_total is None:
+        return alpha0
+    if alpha0 is None and pseudocount_total is not None:
+        return alpha0_from_total(pseudocount_total, n_actions)
+    raise ValueError("give alpha0 (per action) or pseudocount_total, one of them")
+
+
 class Coverage(NamedTuple):
     """Look-ups a prior answered from its table (hits) or with alpha0 (misses)."""
 
@@ -27,7 +48,7 @@ class Coverage(NamedTuple):
 
     @property
     def share(self) -> float:
-        """The share of look-ups that found their key (1.0 before any look-up)."""
+        """The share of look-ups that found their observation key (1.0 before any look-up)."""
         total = self.hits + self.misses
         return self.hits / total if total else 1.0
 
@@ -37,12 +58,12 @@ class ActionPrior(Protocol):
 
     n_actions: int
 
-    def probs(self, key: str) -> np.ndarray:
-        """The Dirichlet mean ``alpha / sum(alpha)`` for observation ``key``."""
+    def probs(self, observation: str) -> np.ndarray:
+        """The Dirichlet mean ``alpha / sum(alpha)`` for this observation key."""
         ...
 
-    def sample(self, key: str, rng: Uniforms) -> int:
-        """An exploration action for ``key``, from one ``rng.random()`` draw."""
+    def sample(self, observation: str, rng: Uniforms) -> int:
+        """An exploration action for this observation key, from one ``rng.random()`` draw."""
         ...
 
 
@@ -56,25 +77,25 @@ class UniformPrior:
         self._probs = np.full(n_actions, 1.0 / n_actions)
         self._probs.setflags(write=False)
 
-    def probs(self, key: str) -> np.ndarray:
+    def probs(self, observation: str) -> np.ndarray:
         return self._probs
 
-    def sample(self, key: str, rng: Uniforms) -> int:
+    def sample(self, observation: str, rng: Uniforms) -> int:
         # One uniform float is cheaper than rng.integers; the floor of u * n is uniform.
         return min(int(rng.random() * self.n_actions), self.n_actions - 1)
 
 
 class TablePrior:
-    """A local, in-memory Dirichlet table; keys it has never seen get ``alpha0``.
+    """A local, in-memory Dirichlet table; observation keys it has never seen get ``alpha0``.
 
     ``sample`` draws ``theta ~ Dir(alpha)`` then ``a ~ theta``, which for a single draw is
     the same distribution as ``a ~ mean(alpha)``; it is implemented as one uniform float
-    and a bisection into cumulative mean probabilities precomputed per key.
+    and a bisection into cumulative mean probabilities precomputed per observation key.
 
-    ``pseudocount_total`` spreads a total pseudo-mass over the actions (alpha0 = total / A
-    each) instead of ``alpha0`` per action. ``encoder`` names the encoder the keys came from
-    (a learner refuses a prior built with another), and ``coverage()`` counts how many
-    look-ups found their key: a wrong encoder shows as all misses, not as a uniform prior.
+    Give ``alpha0`` or ``pseudocount_total`` (see the module docstring). ``encoder`` names
+    the encoder the observation keys came from (a learner refuses a prior built with
+    another), and ``coverage()`` counts how many look-ups found their observation key: a
+    wrong encoder shows as all misses, not as a uniform prior.
     """
 
     def __init__(
@@ -89,38 +110,32 @@ class TablePrior:
         if first is None and (alpha0 is None or np.ndim(alpha0) == 0):
             raise ValueError("an empty table needs a per-action alpha0 to know n_actions")
         self.n_actions = len(first) if first is not None else int(np.size(alpha0))  # type: ignore[arg-type]
-        if (alpha0 is None) == (pseudocount_total is None):
-            raise ValueError("give alpha0 (per action) or pseudocount_total, one of them")
-        if pseudocount_total is not None:
-            alpha0 = pseudocount_total / self.n_actions
+        alpha0 = alpha0_of(alpha0, pseudocount_total, self.n_actions)
         #: The server's snapshot version and action names, when built from a snapshot.
         self.version: int | None = None
         self.actions: list[str] | None = None
         self.encoder = encoder
         self.hits = self.misses = 0
-        self.update(list(alpha.keys()), list(alpha.values()), alpha0)  # type: ignore[arg-type]
+        self.update(list(alpha.keys()), list(alpha.values()), alpha0)
 
     @classmethod
     def from_counts(
         cls,
-        keys: Sequence[str],
+        observations: Sequence[str],
         counts: np.ndarray,
         alpha0: float | Sequence[float] | None = None,
         *,
         pseudocount_total: float | None = None,
         encoder: str | None = None,
     ) -> TablePrior:
-        """``alpha = alpha0 + counts`` per key; repeated keys have their counts summed."""
+        """``alpha = alpha0 + counts`` per observation key; a repeated key has its counts summed."""
         counts = np.asarray(counts, dtype=np.float64)
-        if counts.ndim != 2 or counts.shape[0] != len(keys):
-            raise ValueError("counts must be a [len(keys), n_actions] matrix")
-        unique, inverse = np.unique(np.asarray(keys, dtype=str), return_inverse=True)
+        if counts.ndim != 2 or counts.shape[0] != len(observations):
+            raise ValueError("counts must be a [len(observations), n_actions] matrix")
+        unique, inverse = np.unique(np.asarray(observations, dtype=str), return_inverse=True)
         summed = np.zeros((len(unique), counts.shape[1]))
         np.add.at(summed, inverse, counts)
-        if (alpha0 is None) == (pseudocount_total is None):
-            raise ValueError("give alpha0 (per action) or pseudocount_total, one of them")
-        if pseudocount_total is not None:
-            alpha0 = pseudocount_total / counts.shape[1]
+        alpha0 = alpha0_of(alpha0, pseudocount_total, counts.shape[1])
         a0 = np.broadcast_to(np.asarray(alpha0, dtype=np.float64), (counts.shape[1],))
         return cls(dict(zip(unique.tolist(), summed + a0, strict=True)), a0.tolist(), encoder=encoder)
 
@@ -160,34 +175,34 @@ class TablePrior:
         self._mean0.setflags(write=False)
         self._cdf0 = np.cumsum(self._mean0).tolist()
 
-    def __contains__(self, key: object) -> bool:
-        return key in self._alpha
+    def __contains__(self, observation: object) -> bool:
+        return observation in self._alpha
 
     def __len__(self) -> int:
         return len(self._alpha)
 
     def observations(self) -> list[str]:
-        """The keys the table knows."""
+        """The observation keys the table knows."""
         return list(self._alpha)
 
-    def alpha(self, key: str) -> np.ndarray:
-        """The raw Dirichlet parameters (``alpha0`` for an unseen key)."""
-        return self._alpha.get(key, self.alpha0)
+    def alpha(self, observation: str) -> np.ndarray:
+        """The raw Dirichlet parameters (``alpha0`` for an unseen observation key)."""
+        return self._alpha.get(observation, self.alpha0)
 
     def coverage(self) -> Coverage:
         """Hits and misses of ``probs`` and ``sample`` so far."""
         return Coverage(self.hits, self.misses)
 
-    def probs(self, key: str) -> np.ndarray:
-        mean = self._mean.get(key)
+    def probs(self, observation: str) -> np.ndarray:
+        mean = self._mean.get(observation)
         if mean is None:
             self.misses += 1
             return self._mean0
         self.hits += 1
         return mean
 
-    def sample(self, key: str, rng: Uniforms) -> int:
-        cdf = self._cdf.get(key)
+    def sample(self, observation: str, rng: Uniforms) -> int:
+        cdf = self._cdf.get(observation)
         if cdf is None:
             self.misses += 1
             cdf = self._cdf0

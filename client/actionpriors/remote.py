@@ -27,7 +27,7 @@ class RemotePrior:
     With `refresh_every` set, a `probs`/`sample` call at least that many seconds after the
     last check revalidates first; the per-call cost is one `time.monotonic()`. A failed
     automatic refresh keeps the current table (the learner goes on) and is kept in
-    `last_error`; an explicit `refresh()` raises instead. Unseen observations get alpha0.
+    `last_error`; an explicit `refresh()` raises instead. Unseen observation keys get alpha0.
 
     `as_of`, `exclude`, `exclude_tags` and `only_tags` pick part of the ledger, as in
     `PriorClient.snapshot`. With `as_of` the prior is pinned: it is downloaded once and a
@@ -122,7 +122,7 @@ class RemotePrior:
 
     @property
     def encoder(self) -> str | None:
-        """The encoder the domain records for its keys (None if it records none)."""
+        """The encoder the domain records for its observation keys (None if it records none)."""
         return self._table.encoder
 
     @property
@@ -139,12 +139,12 @@ class RemotePrior:
             self.last_error = exc
             logger.warning("keeping version %s of %r: refresh failed: %s", self.version, self.domain, exc)
 
-    def probs(self, key: str) -> np.ndarray:
+    def probs(self, observation: str) -> np.ndarray:
         if self.refresh_every is not None and self._clock() >= self._due:
             self._refresh_quietly()
-        return self._table.probs(key)
+        return self._table.probs(observation)
 
-    def sample(self, key: str, rng: Uniforms) -> int:
+    def sample(self, observation: str, rng: Uniforms) -> int:
         if self.refresh_every is not None and self._clock() >= self._due:
             self._refresh_quietly()
-        return self._table.sample(key, rng)
+        return self._table.sample(observation, rng)

@@ -17,7 +17,8 @@ PriorMode = Literal["mean", "sample", "alpha"]
 #: The server's names: how tied maxima of a Q row share its weight, and how a trajectory counts.
 TiePolicy = Literal["split", "all", "first"]
 TrajectoryMode = Literal["presence", "visits"]
-#: A trajectory step: `(obs, action)` or `{"obs": ..., "action": ...}`; action None ends it.
+#: A trajectory step, (observation key, action): `(obs, action)` or `{"obs": ..., "action": ...}`
+#: as on the wire; action None ends it.
 Step = Sequence[Any] | Mapping[str, Any]
 #: Tags to filter by: `{"task": "3"}` or `["task:3", "task:4"]` (the wire's `key:value`).
 TagTerms = Mapping[str, str] | Sequence[str]
@@ -34,7 +35,7 @@ class Domain:
     n_observations: int
     n_contributions: int
     created_at: datetime
-    #: The encoder the domain's keys come from, when its creator said (a learner checks it).
+    #: The encoder the domain's observation keys come from, when its creator said (a learner checks it).
     encoder: str | None = None
 
 

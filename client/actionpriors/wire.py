@@ -132,7 +132,7 @@ def parse_priors(response: httpx.Response) -> Priors:
 
 
 def merge_priors(parts: Sequence[Priors]) -> Priors:
-    """One result from the chunks of a large query, in the order the keys were asked."""
+    """One result from the chunks of a large query, in the order the observations were asked."""
     if len(parts) == 1:
         return parts[0]
     first = parts[0]
@@ -141,7 +141,7 @@ def merge_priors(parts: Sequence[Priors]) -> Priors:
         version=min(p.version for p in parts),
         mode=first.mode,
         actions=first.actions,
-        observations=[key for p in parts for key in p.observations],
+        observations=[observation for p in parts for observation in p.observations],
         priors=np.concatenate([p.priors for p in parts]),
         known=np.concatenate([p.known for p in parts]),
         excluded=first.excluded,
@@ -182,17 +182,19 @@ def snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]:
     return parse
 
 
-def require_string_keys(keys: Iterable[Any]) -> None:
+def require_string_observations(observations: Iterable[Any]) -> None:
     """Observation keys are strings; numpy would quietly turn 5 into "5" and 5.0 into "5.0"."""
-    for position, key in enumerate(keys):
-        if not isinstance(key, str):
+    for position, observation in enumerate(observations):
+        if not isinstance(observation, str):
             raise TypeError(
-                f"observation keys must be strings, got {type(key).__name__} {key!r} at position {position}"
+                f"observation keys must be strings, got {type(observation).__name__} {observation!r} "
+                f"at position {position}"
             )
 
 
 def dictionary_encode(observations: Sequence[str] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distinct keys in first-seen order and each row's index into them.
+    """The distinct observation keys in first-seen order and each row's index into them:
+    the wire's ``keys`` and ``obs_index``.
 
     A dict pass is ~4x faster than np.unique's sort on a million strings, and the server
     wants no particular order. Only the distinct keys are type-checked.
@@ -202,15 +204,15 @@ def dictionary_encode(observations: Sequence[str] | np.ndarray) -> tuple[np.ndar
     index: dict[Any, int] = {}
     try:
         rows = np.fromiter(
-            (index.setdefault(key, len(index)) for key in observations),
+            (index.setdefault(observation, len(index)) for observation in observations),
             dtype=np.int64,
             count=len(observations),
         )
     except TypeError:  # an unhashable key, such as a list
-        require_string_keys(observations)
+        require_string_observations(observations)
         raise
-    if not all(isinstance(key, str) for key in index):  # distinct keys only: cheap
-        require_string_keys(observations)  # raises, naming the first such row
+    if not all(isinstance(observation, str) for observation in index):  # distinct keys only: cheap
+        require_string_observations(observations)  # raises, naming the first such row
     return np.asarray(list(index), dtype=str), rows
 
 
@@ -240,7 +242,7 @@ def step_body(step: Step) -> dict[str, Any]:
         obs, action = step["obs"], step.get("action")
     else:
         obs, action = step
-    require_string_keys([obs])
+    require_string_observations([obs])
     return {"obs": obs, "action": action}
 
 

@@ -22,7 +22,7 @@ from actionpriors import fastloop
 from actionpriors.client import PriorClient, ensure_domain
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
 from actionpriors.learner import PriorUse, QLearner, QLearnerConfig
-from actionpriors.priors import ActionPrior, UniformPrior
+from actionpriors.priors import ActionPrior, UniformPrior, alpha0_from_total
 from actionpriors.remote import RemotePrior
 from actionpriors.task_contributions import contribute
 from actionpriors.tasks import Task, as_task, optimal_q
@@ -34,9 +34,9 @@ LEARNER = QLearnerConfig()
 #: How the experiments' learners use their prior unless ``--prior-use`` says otherwise.
 #: ``explore`` is the 2012 algorithm; ``optimism`` won the `claims` experiment (README).
 PRIOR_USE: PriorUse = "optimism"
-#: The pseudocount of every experiment domain as a total over its actions (alpha0 =
-#: PSEUDOCOUNT_TOTAL / |A| each): a per-action alpha0 of 1 gave the no-ops of 32 actions
-#: most of the prior's mass, and the benefit shrank with |A| (`claims`).
+#: The pseudocount of every experiment domain as a total over its actions (see
+#: `actionpriors.priors`): a per-action alpha0 of 1 gave the no-ops of 32 actions most of
+#: the prior's mass, and the benefit shrank with |A| (`claims`).
 PSEUDOCOUNT_TOTAL = 1.0
 #: "Reached" means the trailing mean return over this many episodes is >= THRESHOLD x optimal.
 THRESHOLD = 0.9
@@ -227,8 +227,8 @@ def progress(total: int, desc: str) -> tqdm[Any]:
 
 
 def alpha0(actions: Sequence[str]) -> float:
-    """The per-action pseudocount of a domain with these actions."""
-    return PSEUDOCOUNT_TOTAL / len(actions)
+    """The per-action pseudocount of an experiment domain with these actions."""
+    return alpha0_from_total(PSEUDOCOUNT_TOTAL, len(actions))
 
 
 def train(ctx: Context, domain: str, tasks: Sequence[Task], encoder: Encoder, *, desc: str) -> int:
