@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from email.utils import parsedate_to_datetime
-from typing import Any, Generic, Literal, TypeVar
+from typing import Any, Generic, TypeVar
 
 import httpx
 import numpy as np
@@ -25,11 +25,13 @@ from .errors import (
     error_for_status,
 )
 from .types import (
+    FORMATS,
     ApiKey,
     Contribution,
     ContributionPage,
     Domain,
     DomainPage,
+    Format,
     ImportResult,
     LedgerFilter,
     PriorMode,
@@ -246,7 +248,7 @@ class BaseClient:
         observations: Sequence[str] | np.ndarray,
         weight: float,
         label: str,
-        format: Literal["npz", "json"],
+        format: Format,
         tags: Mapping[str, str] | None = None,
     ) -> tuple[int, Iterator[Call[Contribution]]]:
         """The chunk count and a lazy stream of calls, so only one chunk's body is in memory."""
@@ -255,8 +257,8 @@ class BaseClient:
             values = values.astype(np.float64)
         if values.ndim != 2 or values.shape[0] != len(observations):
             raise ValueError("q must be an S x A matrix with one observation per row")
-        if format not in ("npz", "json"):
-            raise ValueError("format must be 'npz' or 'json'")
+        if format not in FORMATS:
+            raise ValueError(f"format must be {' or '.join(map(repr, FORMATS))}")
         keys, obs_index = wire.dictionary_encode(observations)
         size = self._rows_per_chunk(values.shape[1], values.itemsize if format == "npz" else 24)
         starts = range(0, max(1, values.shape[0]), size)
@@ -374,7 +376,7 @@ class BaseClient:
         self,
         domain: str,
         etag: str | None,
-        format: Literal["npz", "json"],
+        format: Format,
         history: LedgerFilter | None = None,
     ) -> Call[Snapshot | None]:
         headers = {"If-None-Match": etag} if etag else {}

@@ -27,6 +27,7 @@ from .types import (
     ContributionPage,
     Domain,
     DomainPage,
+    Format,
     ImportResult,
     LedgerFilter,
     PriorMode,
@@ -59,7 +60,6 @@ __all__ = [
 Role = Literal["reader", "writer", "admin"]
 
 T = TypeVar("T")
-Format = Literal["npz", "json"]
 
 
 class PriorClient(BaseClient):

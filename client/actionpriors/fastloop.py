@@ -121,7 +121,7 @@ def _initial_rows(
     Without prior-shaped values a new row is ``q_init`` throughout: filled in one go, where
     ``learner._row`` would build each of them in Python."""
     n_states = len(keys)
-    if learner.config.prior_use in ("optimism", "prune"):
+    if learner._shaped:
         rows = [learner._row(s, None, keys[s]) for s in range(n_states)]
         values = np.array(rows, dtype=np.float64).reshape(n_states, learner.n_actions)
         return values, [learner._kept.get(s) for s in range(n_states)]

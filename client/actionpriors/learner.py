@@ -12,7 +12,7 @@ import random
 from bisect import bisect_right
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal, NamedTuple, get_args
 
 import gymnasium as gym
 import numpy as np
@@ -34,7 +34,9 @@ from actionpriors.tasks import as_task, episode_limit, model_of
 #:   0.2/|A|): unsupported actions are removed from the greedy argmax, from exploration and
 #:   from the bootstrap max (their Q is -inf); never every action.
 PriorUse = Literal["explore", "tie_break", "optimism", "prune"]
-PRIOR_USES: tuple[PriorUse, ...] = ("explore", "tie_break", "optimism", "prune")
+PRIOR_USES: tuple[PriorUse, ...] = get_args(PriorUse)
+#: The uses that shape a state's initial Q row by the prior.
+SHAPING_USES: frozenset[PriorUse] = frozenset({"optimism", "prune"})
 #: ``success_fn(last_reward, terminated, info)``: did the episode reach its goal?
 SuccessFn = Callable[[float, bool, dict[str, Any]], bool]
 StateFn = Callable[[Any, dict[str, Any]], Hashable]
@@ -154,7 +156,7 @@ class QLearner:
         # generator seeded once from ``rng``: one C call, 8x cheaper than numpy's scalar draw.
         self._random = random.Random(int(rng.integers(2**63)))
         self._uniform = self._random.random
-        self._shaped = config.prior_use in ("optimism", "prune")
+        self._shaped = config.prior_use in SHAPING_USES
 
     @property
     def q_table(self) -> dict[Hashable, list[float]]:

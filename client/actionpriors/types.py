@@ -9,14 +9,17 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
-from typing import Any, Literal, NotRequired, TypedDict
+from typing import Any, Literal, NotRequired, TypedDict, get_args
 
 import numpy as np
 
+#: The server's names, each defined here only: what a prior query answers, how tied maxima
+#: of a Q row share its weight, how a trajectory counts, and how a body or snapshot travels.
 PriorMode = Literal["mean", "sample", "alpha"]
-#: The server's names: how tied maxima of a Q row share its weight, and how a trajectory counts.
 TiePolicy = Literal["split", "all", "first"]
 TrajectoryMode = Literal["presence", "visits"]
+Format = Literal["npz", "json"]
+FORMATS: tuple[Format, ...] = get_args(Format)
 #: A trajectory step, (observation key, action): `(obs, action)` or `{"obs": ..., "action": ...}`
 #: as on the wire; action None ends it.
 Step = Sequence[Any] | Mapping[str, Any]
@@ -29,7 +32,7 @@ class Domain:
     name: str
     actions: list[str]
     pseudocount: list[float]
-    tie_policy: str
+    tie_policy: TiePolicy
     description: str
     version: int
     n_observations: int
@@ -80,7 +83,7 @@ class Priors:
 
     domain: str
     version: int
-    mode: str
+    mode: PriorMode
     actions: list[str]
     observations: list[str]
     priors: np.ndarray

@@ -43,7 +43,7 @@ from actionpriors.experiments.protocol import (
     progress,
 )
 from actionpriors.experiments.results import table, write_comparison, write_rows
-from actionpriors.learner import PRIOR_USES, PriorUse, QLearner
+from actionpriors.learner import PRIOR_USES, SHAPING_USES, PriorUse, QLearner
 from actionpriors.priors import ActionPrior, TablePrior, UniformPrior
 from actionpriors.remote import RemotePrior
 from actionpriors.solver import policy_return
@@ -119,7 +119,7 @@ def _costs(
 ) -> dict[str, float]:
     """What a mode takes away: tasks with a start cell cut off from the goal, and the share of
     start cells whose every optimal action is excluded (prune) or starts pessimistic (optimism)."""
-    if use not in ("prune", "optimism"):
+    if use not in SHAPING_USES:
         return {"cut_off_tasks": 0.0, "optimal_excluded": 0.0}
     cut, excluded = [], []
     for task in tasks:
