@@ -19,29 +19,19 @@ from actionpriors.envs.mazes import NoiseMaze
 from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import (
+    SUMMARY_COLUMNS,
     Context,
     RunSizes,
-    curve_stats,
-    learn,
-    optimal_return,
+    compare,
     q_learning,
     qpap,
-    summarise,
     train,
 )
-from actionpriors.experiments.results import table, write_comparison, write_rows
+from actionpriors.experiments.results import table, write_rows
 
 NAME = "actions"
 EXTRA = (0, 4, 12, 28)
-COLUMNS = (
-    "actions",
-    "method",
-    "early_return_mean",
-    "early_return_sd",
-    "episodes_to_90_mean",
-    "episodes_to_90_sd",
-    "reached",
-)
+COLUMNS = ("actions", "method", *SUMMARY_COLUMNS)
 
 
 @dataclass(frozen=True)
@@ -75,14 +65,19 @@ def run(ctx: Context) -> Report:
         test_tasks = [NoiseMaze(maze_seed=m, task_seed=g, extra_actions=extra) for m, g in test_seeds]
         domains[n_actions] = ctx.domain(NAME, f"a{n_actions}", "occ8")
         train(ctx, domains[n_actions], train_tasks, Occupancy8Encoder(), desc=f"{n_actions} actions")
-        optimal = [optimal_return(env) for env in test_tasks]
-        by_method = {}
-        for method in (q_learning(), qpap(domains[n_actions])):
-            returns = learn(ctx, method, test_tasks, sizes.episodes, run_seeds, ctx.learner)
-            by_method[method.name] = summarise(method.name, returns, optimal, actions=n_actions)
-            series[f"{method.name}, {n_actions} actions"] = curve_stats(returns)
-        rows += by_method.values()
-        base, prior = by_method["Q-learning"], by_method["eps-QPAP"]
+        methods = (q_learning(), qpap(domains[n_actions]))
+        method_rows, method_series = compare(
+            ctx,
+            methods,
+            test_tasks,
+            sizes.episodes,
+            run_seeds,
+            "{method}, {actions} actions",
+            actions=n_actions,
+        )
+        rows += method_rows
+        series |= method_series
+        base, prior = method_rows
         gains.append(
             {
                 "actions": n_actions,
@@ -93,14 +88,7 @@ def run(ctx: Context) -> Report:
         )
     out = ctx.out
     files = [
-        *write_comparison(
-            out,
-            ctx.header(NAME),
-            rows,
-            series,
-            domains=domains,
-            gains=gains,
-        ),
+        *ctx.write_results(NAME, rows, series, domains=domains, gains=gains),
         write_rows(out / "gains.csv", gains),
         plots.curves(
             out / "curves.png",

@@ -42,7 +42,7 @@ from actionpriors.experiments.protocol import (
     optimal_return,
     progress,
 )
-from actionpriors.experiments.results import table, write_comparison, write_rows
+from actionpriors.experiments.results import table, write_rows
 from actionpriors.learner import PRIOR_USES, SHAPING_USES, PriorUse, QLearner
 from actionpriors.priors import ActionPrior, TablePrior, UniformPrior
 from actionpriors.remote import RemotePrior
@@ -338,14 +338,7 @@ def _report(
     }
     out = ctx.out
     files = [
-        *write_comparison(
-            out,
-            ctx.header(NAME),
-            rows,
-            series,
-            pseudocount_total=PSEUDOCOUNT_TOTAL,
-            support=LEARNER.support,
-        ),
+        *ctx.write_results(NAME, rows, series, pseudocount_total=PSEUDOCOUNT_TOTAL, support=LEARNER.support),
         write_rows(out / "scaling.csv", [r for r in rows if r["world"] != "lattice"]),
     ]
     by_cell = _series_by_cell(curves)

@@ -12,28 +12,19 @@ from actionpriors.envs.mazes import LatticeMaze
 from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import (
+    SUMMARY_COLUMNS,
     Comparison,
     Context,
-    curve_stats,
-    learn,
-    optimal_return,
+    compare,
     q_learning,
     qpap,
     qsap,
-    summarise,
     train,
 )
-from actionpriors.experiments.results import table, write_comparison
+from actionpriors.experiments.results import table
 
 NAME = "lattice"
-COLUMNS = (
-    "method",
-    "early_return_mean",
-    "early_return_sd",
-    "episodes_to_90_mean",
-    "episodes_to_90_sd",
-    "reached",
-)
+COLUMNS = ("method", *SUMMARY_COLUMNS)
 
 
 def run(ctx: Context) -> Report:
@@ -46,30 +37,19 @@ def run(ctx: Context) -> Report:
         "state": train(ctx, state_domain, train_tasks, StateEncoder(), desc="lattice state keys"),
         "occ8": train(ctx, occ_domain, train_tasks, Occupancy8Encoder(), desc="lattice occ8 keys"),
     }
-    optimal = [optimal_return(env) for env in test_tasks]
-    rows, series = [], {}
-    for method in (q_learning(), qsap(state_domain), qpap(occ_domain)):
-        returns = learn(ctx, method, test_tasks, sizes.episodes, run_seeds, ctx.learner)
-        rows.append(summarise(method.name, returns, optimal))
-        series[method.name] = curve_stats(returns)
-    out = ctx.out
+    methods = (q_learning(), qsap(state_domain), qpap(occ_domain))
+    rows, series = compare(ctx, methods, test_tasks, sizes.episodes, run_seeds)
+    domains = {"state": state_domain, "occ8": occ_domain}
     files = [
-        *write_comparison(
-            out,
-            ctx.header(NAME),
-            rows,
-            series,
-            domains={"state": state_domain, "occ8": occ_domain},
-            domain_versions=versions,
-        ),
+        *ctx.write_results(NAME, rows, series, domains=domains, domain_versions=versions),
         plots.curves(
-            out / "curves.png",
+            ctx.out / "curves.png",
             series,
             title=f"23x23 lattice: {sizes.tasks} new tasks, priors from {sizes.train} training tasks",
-            optimal=float(sum(optimal) / len(optimal)),
+            optimal=rows[0]["optimal_return_mean"],
             ylim_bottom=-1000,
         ),
-        *plots.summary_bars(out, rows),
+        *plots.summary_bars(ctx.out, rows),
     ]
     return Report(table(rows, COLUMNS), files)
 

@@ -25,6 +25,7 @@ from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import (
     EARLY,
+    SUMMARY_COLUMNS,
     THRESHOLD,
     Context,
     RunSizes,
@@ -35,7 +36,7 @@ from actionpriors.experiments.protocol import (
     qpap,
     summarise,
 )
-from actionpriors.experiments.results import table, write_comparison
+from actionpriors.experiments.results import table
 from actionpriors.lifelong_loop import LifelongConfig, Source, ensure_domain, run_lifelong
 from actionpriors.remote import RemotePrior
 from actionpriors.task_contributions import Form
@@ -46,16 +47,7 @@ RULES: dict[str, tuple[Source, Form]] = {
     "learned Q": ("learned", "q"),
     "learned trajectories": ("learned", "trajectories"),
 }
-COLUMNS = (
-    "rule",
-    "tasks_in_store",
-    "version",
-    "early_return_mean",
-    "early_return_sd",
-    "episodes_to_90_mean",
-    "episodes_to_90_sd",
-    "reached",
-)
+COLUMNS = ("rule", "tasks_in_store", "version", *SUMMARY_COLUMNS)
 
 
 def _learn_sequence(
@@ -177,10 +169,7 @@ def run(ctx: Context) -> Report:
     pictures = _plots(ctx, sizes, done)
     for row in done.rows:
         row["rule"] = row.pop("method")
-    header = ctx.header(NAME)
-    written = write_comparison(
-        ctx.out, header, done.rows, done.series, domains=done.domains, sequence=done.sequence
-    )
+    written = ctx.write_results(NAME, done.rows, done.series, domains=done.domains, sequence=done.sequence)
     return Report(table(done.rows, COLUMNS), [*written, *pictures])
 
 

@@ -30,9 +30,11 @@ from actionpriors.envs.mazes import LatticeNoiseMaze, NoiseMaze
 from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import (
+    SUMMARY_COLUMNS,
     Comparison,
     Context,
     RunSizes,
+    compare,
     curve_stats,
     learn,
     optimal_return,
@@ -42,18 +44,10 @@ from actionpriors.experiments.protocol import (
     summarise,
     train,
 )
-from actionpriors.experiments.results import table, write_comparison
+from actionpriors.experiments.results import table
 
 NAME = "noise"
-COLUMNS = (
-    "setting",
-    "method",
-    "early_return_mean",
-    "early_return_sd",
-    "episodes_to_90_mean",
-    "episodes_to_90_sd",
-    "reached",
-)
+COLUMNS = ("setting", "method", *SUMMARY_COLUMNS)
 
 
 WORLDS = {"open noise": NoiseMaze, "lattice noise": LatticeNoiseMaze}
@@ -85,22 +79,21 @@ def run(ctx: Context) -> Report:
         train(ctx, state_domain, train_tasks, StateEncoder(), desc=f"{setting} state keys")
         train(ctx, occ_domain, train_tasks, Occupancy8Encoder(), desc=f"{setting} occ8 keys")
         domains |= {f"{tag}.state": state_domain, f"{tag}.occ8": occ_domain}
-        optimal = [optimal_return(env) for env in test_tasks]
         run_seeds = [ctx.seeds(sizes.repeats) for _ in test_tasks]
-        for method in (q_learning(), qsap(state_domain), qpap(occ_domain)):
-            returns = learn(ctx, method, test_tasks, sizes.episodes, run_seeds, ctx.learner)
-            rows.append(summarise(method.name, returns, optimal, setting=setting))
-            series[f"{method.name} ({setting})"] = curve_stats(returns)
+        methods = (q_learning(), qsap(state_domain), qpap(occ_domain))
+        setting_rows, setting_series = compare(
+            ctx,
+            methods,
+            test_tasks,
+            sizes.episodes,
+            run_seeds,
+            "{method} ({setting})",
+            setting=setting,
+        )
+        rows += setting_rows
+        series |= setting_series
     out = ctx.out
-    files = [
-        *write_comparison(
-            out,
-            ctx.header(NAME),
-            rows,
-            series,
-            domains=domains,
-        ),
-    ]
+    files = ctx.write_results(NAME, rows, series, domains=domains)
     for setting, _, _ in settings:
         picked = {k.split(" (")[0]: v for k, v in series.items() if k.endswith(f"({setting})")}
         files.append(
@@ -163,22 +156,15 @@ def run_leave_one_out(ctx: Context) -> Report:
     }
     rows = [summarise(name, returns, optimal) for name, returns in results.items()]
     series = {name: curve_stats(returns) for name, returns in results.items()}
-    out = ctx.out
     files = [
-        *write_comparison(
-            out,
-            ctx.header(LOO_NAME),
-            rows,
-            series,
-            domains={"occ8": domain},
-        ),
+        *ctx.write_results(LOO_NAME, rows, series, domains={"occ8": domain}),
         plots.curves(
-            out / "curves.png",
+            ctx.out / "curves.png",
             series,
             title=f"noise mazes, new layouts: each of {sizes.tasks} tasks with the prior of the others",
             ylim_bottom=-1000,
         ),
-        *plots.summary_bars(out, rows),
+        *plots.summary_bars(ctx.out, rows),
     ]
     return Report(table(rows, LOO_COLUMNS), files)
 

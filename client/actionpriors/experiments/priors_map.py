@@ -27,7 +27,7 @@ from actionpriors.envs.mazes import RandomMaze
 from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import Context, RunSizes, qpap, train
-from actionpriors.experiments.results import table, write_json, write_rows
+from actionpriors.experiments.results import table
 from actionpriors.remote import RemotePrior
 
 NAME = "priors-map"
@@ -88,24 +88,19 @@ def run(ctx: Context) -> Report:
             **{k: float(np.mean([h[k] for h in heldout])) for k in shown_stats},
         },
     ]
-    out = ctx.out
     files = [
-        write_rows(out / "summary.csv", rows),
-        write_json(
-            out / "results.json",
-            {
-                **ctx.header(NAME),
-                "domain": domain,
-                "domain_version": version,
-                "known_observations": len(prior.table),
-                "keep_share": KEEP_SHARE,
-                "summary": rows,
-                "shown_blocked": shown.blocked.astype(int),
-                "shown_means": means,
-            },
+        *ctx.write_results(
+            NAME,
+            rows,
+            domain=domain,
+            domain_version=version,
+            known_observations=len(prior.table),
+            keep_share=KEEP_SHARE,
+            shown_blocked=shown.blocked.astype(int),
+            shown_means=means,
         ),
         plots.prior_map(
-            out / "priors_map.png",
+            ctx.out / "priors_map.png",
             shown.blocked,
             means,
             title=f"occ8 prior mean from {n_train} optimal policies on 7x7 mazes (held-out maze)",

@@ -21,6 +21,7 @@ from tqdm import tqdm
 from actionpriors import fastloop
 from actionpriors.client import PriorClient, ensure_domain
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
+from actionpriors.experiments.results import write_results
 from actionpriors.learner import PriorUse, QLearner, QLearnerConfig
 from actionpriors.priors import ActionPrior, UniformPrior, alpha0_from_total
 from actionpriors.remote import RemotePrior
@@ -196,6 +197,17 @@ class Context:
     def prior(self, method: Method, n_actions: int) -> ActionPrior:
         return UniformPrior(n_actions) if method.domain is None else self.remote_prior(method)
 
+    def write_results(
+        self,
+        experiment: str,
+        rows: Sequence[Mapping[str, Any]],
+        series: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+        **details: Any,
+    ) -> list[Path]:
+        """The run's summary, curves and results.json (see `results.write_results`) in ``out``,
+        the JSON headed by `header`."""
+        return write_results(self.out, self.header(experiment), rows, series, **details)
+
     def header(self, experiment: str) -> dict[str, Any]:
         """What every results.json starts with: enough to rerun it with ``--replay``."""
         return {
@@ -326,6 +338,36 @@ def summarise(
         "final_return_mean": float(returns[:, :, -window:].mean()),
         "optimal_return_mean": float(np.mean(optimal)),
     }
+
+
+#: The columns of `summarise` a results table shows, after an experiment's own.
+SUMMARY_COLUMNS = (
+    "early_return_mean",
+    "early_return_sd",
+    "episodes_to_90_mean",
+    "episodes_to_90_sd",
+    "reached",
+)
+
+
+def compare(
+    ctx: Context,
+    methods: Sequence[Method],
+    tasks: Sequence[Task],
+    episodes: int,
+    seeds: Sequence[Sequence[int]],
+    series: str = "{method}",
+    **extra: Any,
+) -> tuple[list[dict[str, Any]], dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """Each method `learn`ed on the same tasks and seeds: its `summarise` row (with ``extra``)
+    and its `curve_stats`, named ``series`` formatted with ``method`` (its name) and ``extra``."""
+    optimal = [optimal_return(task) for task in tasks]
+    rows, curves = [], {}
+    for method in methods:
+        returns = learn(ctx, method, tasks, episodes, seeds, ctx.learner)
+        rows.append(summarise(method.name, returns, optimal, **extra))
+        curves[series.format(method=method.name, **extra)] = curve_stats(returns)
+    return rows, curves
 
 
 def curve_stats(returns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -36,20 +36,21 @@ def write_json(path: Path, payload: Mapping[str, Any]) -> Path:
     return path
 
 
-def write_comparison(
+def write_results(
     out: Path,
     header: Mapping[str, Any],
     rows: Sequence[Mapping[str, Any]],
-    series: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    series: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
     **details: Any,
 ) -> list[Path]:
-    """What every learner comparison writes: summary.csv, curves.csv and results.json."""
-    curves = {name: {"mean": mean, "sd": sd} for name, (mean, sd) in series.items()}
-    return [
-        write_rows(out / "summary.csv", rows),
-        write_curves(out / "curves.csv", series),
-        write_json(out / "results.json", {**header, **details, "summary": rows, "curves": curves}),
-    ]
+    """What every experiment writes: summary.csv and results.json (header, details, summary),
+    and for a learner comparison's ``series`` curves.csv, its curves also in the JSON."""
+    files = [write_rows(out / "summary.csv", rows)]
+    payload = {**header, **details, "summary": rows}
+    if series is not None:
+        files.append(write_curves(out / "curves.csv", series))
+        payload["curves"] = {name: {"mean": mean, "sd": sd} for name, (mean, sd) in series.items()}
+    return [*files, write_json(out / "results.json", payload)]
 
 
 def _plain(value: Any) -> Any:
