@@ -56,6 +56,8 @@ RETRY_STATUSES = frozenset({408, 429, 500, 502, 503, 504})
 JSON_CONTENT = {"Content-Type": JSON_MEDIA_TYPE}  # for bodies that need no Idempotency-Key
 
 T = TypeVar("T")
+#: The transport a twin sends with: an `httpx.Client` or an `httpx.AsyncClient`.
+HttpT = TypeVar("HttpT", httpx.Client, httpx.AsyncClient)
 
 
 @dataclass(frozen=True)
@@ -121,25 +123,31 @@ def _write_headers(content_type: str | None = JSON_MEDIA_TYPE) -> dict[str, str]
     return headers
 
 
-class BaseClient:
-    """Configuration and the request builders of every v1 endpoint."""
+class BaseClient(Generic[HttpT]):
+    """Configuration, the transport, and the request builders of every v1 endpoint.
+
+    An injected ``http_client`` lends its base URL and is the caller's to close; without one
+    the twin's ``new_http()`` makes the client's own."""
 
     def __init__(
         self,
-        *,
         base_url: str | None,
         api_key: str | None,
         max_retries: int,
         chunk_rows: int,
-        injected_base_url: str = "",
+        http_client: HttpT | None,
+        new_http: Callable[[], HttpT],
     ) -> None:
         if max_retries < 0:
             raise ValueError("max_retries must be >= 0")
         if chunk_rows < 1:
             raise ValueError("chunk_rows must be >= 1")
+        injected_base_url = str(http_client.base_url) if http_client is not None else ""
         self.base_url = (
             base_url or os.environ.get("PRIORSTORE_URL") or injected_base_url or DEFAULT_BASE_URL
         ).rstrip("/")
+        self._owns_http = http_client is None
+        self._http: HttpT = http_client if http_client is not None else new_http()
         self.api_key = api_key if api_key is not None else os.environ.get("PRIORSTORE_API_KEY")
         self.retry = RetryPolicy(max_retries=max_retries)
         self.chunk_rows = chunk_rows

@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable, Iterable, Iterator, Mapping, Sequence
+from functools import partial
 from types import TracebackType
 from typing import Any, Literal, TypeVar
 
@@ -62,7 +63,7 @@ Role = Literal["reader", "writer", "admin"]
 T = TypeVar("T")
 
 
-class PriorClient(BaseClient):
+class PriorClient(BaseClient[httpx.Client]):
     """A blocking client; reuse one per process (it pools connections).
 
     `base_url` and `api_key` default to PRIORSTORE_URL and PRIORSTORE_API_KEY (then to an
@@ -84,15 +85,8 @@ class PriorClient(BaseClient):
         chunk_rows: int = DEFAULT_CHUNK_ROWS,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
-        super().__init__(
-            base_url=base_url,
-            api_key=api_key,
-            max_retries=max_retries,
-            chunk_rows=chunk_rows,
-            injected_base_url=str(http_client.base_url) if http_client is not None else "",
-        )
-        self._owns_http = http_client is None
-        self._http = http_client if http_client is not None else httpx.Client(timeout=timeout)
+        new_http = partial(httpx.Client, timeout=timeout)
+        super().__init__(base_url, api_key, max_retries, chunk_rows, http_client, new_http)
         self._sleep = sleep
 
     def close(self) -> None:
@@ -166,16 +160,11 @@ class PriorClient(BaseClient):
         """Create the domain, or return the existing one when its actions (and the encoder,
         if given) match, so a script can run twice; a mismatch raises DomainMismatchError
         (a ConflictError)."""
+        call = self._create_domain(
+            name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
+        )
         try:
-            return self.create_domain(
-                name,
-                actions,
-                pseudocount,
-                tie_policy,
-                description,
-                encoder=encoder,
-                pseudocount_total=pseudocount_total,
-            )
+            return self._send(call)
         except ConflictError:
             return check_same_actions(self.get_domain(name), actions, encoder)
 
@@ -319,7 +308,7 @@ class PriorClient(BaseClient):
         return self._send(self._revoke_key(prefix))
 
 
-class AsyncPriorClient(BaseClient):
+class AsyncPriorClient(BaseClient[httpx.AsyncClient]):
     """The asyncio twin of `PriorClient`, with the same methods awaited."""
 
     def __init__(
@@ -333,15 +322,8 @@ class AsyncPriorClient(BaseClient):
         chunk_rows: int = DEFAULT_CHUNK_ROWS,
         sleep: Callable[[float], Awaitable[None]] = asyncio.sleep,
     ) -> None:
-        super().__init__(
-            base_url=base_url,
-            api_key=api_key,
-            max_retries=max_retries,
-            chunk_rows=chunk_rows,
-            injected_base_url=str(http_client.base_url) if http_client is not None else "",
-        )
-        self._owns_http = http_client is None
-        self._http = http_client if http_client is not None else httpx.AsyncClient(timeout=timeout)
+        new_http = partial(httpx.AsyncClient, timeout=timeout)
+        super().__init__(base_url, api_key, max_retries, chunk_rows, http_client, new_http)
         self._sleep = sleep
 
     async def close(self) -> None:
@@ -409,16 +391,11 @@ class AsyncPriorClient(BaseClient):
         encoder: str | None = None,
         pseudocount_total: float | None = None,
     ) -> Domain:
+        call = self._create_domain(
+            name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
+        )
         try:
-            return await self.create_domain(
-                name,
-                actions,
-                pseudocount,
-                tie_policy,
-                description,
-                encoder=encoder,
-                pseudocount_total=pseudocount_total,
-            )
+            return await self._send(call)
         except ConflictError:
             return check_same_actions(await self.get_domain(name), actions, encoder)
 
