@@ -57,7 +57,7 @@ def test_ensure_domain_runs_twice_and_refuses_other_actions(client: PriorClient)
     with pytest.raises(DomainMismatchError) as caught:
         client.ensure_domain("maze", ["N", "S"])
     assert caught.value.status == 409 and caught.value.details["existing"] == ACTIONS
-    assert isinstance(caught.value, ValueError)  # what lifelong_loop.ensure_domain raised before
+    assert isinstance(caught.value, ValueError)  # what lifelong.ensure_domain raised before
     from actionpriors.lifelong_loop import ensure_domain as lifelong_ensure_domain
 
     assert lifelong_ensure_domain is actionpriors.ensure_domain
