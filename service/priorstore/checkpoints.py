@@ -13,16 +13,15 @@ from sqlalchemy.exc import IntegrityError
 
 from .db import write_transaction
 from .deltas import Delta
-from .models import checkpoints
-from .models import domains as domains_table
+from .models import checkpoints_table, domains_table
 
 
 def latest(conn: Connection, domain_id: int, at_most: int) -> tuple[int, Delta] | None:
     """The newest checkpoint at or before `at_most`, with its counts."""
     row = conn.execute(
-        select(checkpoints.c.version, checkpoints.c.counts)
-        .where(checkpoints.c.domain_id == domain_id, checkpoints.c.version <= at_most)
-        .order_by(checkpoints.c.version.desc())
+        select(checkpoints_table.c.version, checkpoints_table.c.counts)
+        .where(checkpoints_table.c.domain_id == domain_id, checkpoints_table.c.version <= at_most)
+        .order_by(checkpoints_table.c.version.desc())
         .limit(1)
     ).first()
     return None if row is None else (row.version, Delta.from_bytes(row.counts))
@@ -31,9 +30,9 @@ def latest(conn: Connection, domain_id: int, at_most: int) -> tuple[int, Delta] 
 def latest_version(conn: Connection, domain_id: int, at_most: int) -> int:
     """The version of the newest checkpoint at or before `at_most`; 0 (the empty prior) if none."""
     version = conn.execute(
-        select(checkpoints.c.version)
-        .where(checkpoints.c.domain_id == domain_id, checkpoints.c.version <= at_most)
-        .order_by(checkpoints.c.version.desc())
+        select(checkpoints_table.c.version)
+        .where(checkpoints_table.c.domain_id == domain_id, checkpoints_table.c.version <= at_most)
+        .order_by(checkpoints_table.c.version.desc())
         .limit(1)
     ).scalar()
     return int(version) if version is not None else 0
@@ -42,9 +41,9 @@ def latest_version(conn: Connection, domain_id: int, at_most: int) -> int:
 def all_of(conn: Connection, domain_id: int) -> list[tuple[int, Delta]]:
     """Every checkpoint of a domain, oldest first (for `verify`)."""
     rows = conn.execute(
-        select(checkpoints.c.version, checkpoints.c.counts)
-        .where(checkpoints.c.domain_id == domain_id)
-        .order_by(checkpoints.c.version)
+        select(checkpoints_table.c.version, checkpoints_table.c.counts)
+        .where(checkpoints_table.c.domain_id == domain_id)
+        .order_by(checkpoints_table.c.version)
     ).all()
     return [(row.version, Delta.from_bytes(row.counts)) for row in rows]
 
@@ -65,6 +64,8 @@ def store(engine: Engine, domain_id: int, created_at: object, built: Sequence[tu
                 ).first()
                 if same is None:
                     return
-                conn.execute(insert(checkpoints).values(domain_id=domain_id, version=version, counts=counts))
+                conn.execute(
+                    insert(checkpoints_table).values(domain_id=domain_id, version=version, counts=counts)
+                )
         except IntegrityError:
             continue  # stored by a concurrent reader: the same counts

@@ -15,7 +15,7 @@ from . import counts_sql
 from .db import is_sqlite, read_transaction, write_transaction
 from .digest import request_digest
 from .errors import Conflict, IdempotencyKeyReused, InvalidInput, NotFound
-from .models import checkpoints, contributions, counts, domains
+from .models import checkpoints_table, contributions_table, counts_table, domains_table
 from .schemas import DomainIn, DomainList, DomainOut
 
 
@@ -53,7 +53,7 @@ def _record(row: Any) -> DomainRecord:
 
 
 def find(conn: Connection, name: str) -> DomainRecord:
-    row = conn.execute(select(domains).where(domains.c.name == name)).first()
+    row = conn.execute(select(domains_table).where(domains_table.c.name == name)).first()
     if row is None:
         raise NotFound(f"no domain named {name!r}", details={"domain": name})
     return _record(row)
@@ -92,7 +92,7 @@ def current_record(engine: Engine, cursor: Any, name: str) -> DomainRecord:
             cache.clear()
         decoded = {}
         for column, value in zip(_DOMAIN_COLUMNS, row, strict=True):
-            impl = domains.c[column].type.dialect_impl(engine.dialect)
+            impl = domains_table.c[column].type.dialect_impl(engine.dialect)
             process = impl.result_processor(engine.dialect, None)
             decoded[column] = process(value) if process is not None and value is not None else value
         record = cache[(row[0], row[1])] = _record(SimpleNamespace(**decoded))
@@ -101,18 +101,21 @@ def current_record(engine: Engine, cursor: Any, name: str) -> DomainRecord:
 
 def find_or_create(conn: Connection, spec: DomainIn) -> DomainRecord:
     """The domain named in `spec`, inserted from it when the store has none (imports)."""
-    exists = conn.execute(select(domains.c.id).where(domains.c.name == spec.name)).first()
+    exists = conn.execute(select(domains_table.c.id).where(domains_table.c.name == spec.name)).first()
     return find(conn, spec.name) if exists else insert_new(conn, spec)
 
 
 def names(conn: Connection) -> list[str]:
     """Every domain's name, sorted."""
-    return list(conn.execute(select(domains.c.name).order_by(domains.c.name)).scalars())
+    return list(conn.execute(select(domains_table.c.name).order_by(domains_table.c.name)).scalars())
 
 
 def versions(conn: Connection) -> list[tuple[str, int]]:
     """Every domain's name and current version."""
-    return [(name, version) for name, version in conn.execute(select(domains.c.name, domains.c.version))]
+    return [
+        (name, version)
+        for name, version in conn.execute(select(domains_table.c.name, domains_table.c.version))
+    ]
 
 
 def load(engine: Engine, name: str) -> DomainRecord:
@@ -129,7 +132,7 @@ def hold(conn: Connection, domain_id: int) -> None:
     a stream of writers starve `remove`. SQLite serialises its writers anyway.
     """
     held = conn.execute(
-        select(domains.c.id).where(domains.c.id == domain_id).with_for_update(key_share=True)
+        select(domains_table.c.id).where(domains_table.c.id == domain_id).with_for_update(key_share=True)
     ).first()
     if held is None:
         raise NotFound("the domain was deleted while the request ran")
@@ -138,10 +141,10 @@ def hold(conn: Connection, domain_id: int) -> None:
 def bump_version(conn: Connection, domain_id: int) -> int:
     """Advance the domain's version by one inside the caller's transaction."""
     version = conn.execute(
-        update(domains)
-        .where(domains.c.id == domain_id)
-        .values(version=domains.c.version + 1)
-        .returning(domains.c.version)
+        update(domains_table)
+        .where(domains_table.c.id == domain_id)
+        .values(version=domains_table.c.version + 1)
+        .returning(domains_table.c.version)
     ).scalar()
     if version is None:
         raise NotFound("the domain was deleted while the request ran")
@@ -151,8 +154,8 @@ def bump_version(conn: Connection, domain_id: int) -> int:
 def describe(conn: Connection, record: DomainRecord) -> DomainOut:
     n_contributions = conn.execute(
         select(func.count())
-        .select_from(contributions)
-        .where(contributions.c.domain_id == record.id, contributions.c.retracted_at.is_(None))
+        .select_from(contributions_table)
+        .where(contributions_table.c.domain_id == record.id, contributions_table.c.retracted_at.is_(None))
     ).scalar_one()
     return DomainOut(
         name=record.name,
@@ -194,7 +197,7 @@ def check_actions(spec: DomainIn, max_actions: int) -> None:
 
 def set_version(conn: Connection, domain_id: int, version: int) -> None:
     """Set the version after a batch of contributions numbered in Python (imports)."""
-    conn.execute(update(domains).where(domains.c.id == domain_id).values(version=version))
+    conn.execute(update(domains_table).where(domains_table.c.id == domain_id).values(version=version))
 
 
 def insert_new(
@@ -202,7 +205,7 @@ def insert_new(
 ) -> DomainRecord:
     """Insert a domain inside the caller's transaction (the name must be free)."""
     conn.execute(
-        insert(domains).values(
+        insert(domains_table).values(
             name=spec.name,
             actions=spec.actions,
             pseudocount=_pseudocount(spec),
@@ -229,7 +232,7 @@ def create(
                 replay = _replay(conn, idempotency_key, digest)
                 if replay is not None:
                     return describe(conn, replay), True
-            if conn.execute(select(domains.c.id).where(domains.c.name == spec.name)).first():
+            if conn.execute(select(domains_table.c.id).where(domains_table.c.name == spec.name)).first():
                 raise Conflict(f"a domain named {spec.name!r} exists", details={"domain": spec.name})
             return describe(conn, insert_new(conn, spec, idempotency_key, digest)), False
     except IntegrityError:  # a concurrent create won the race on the name or the key
@@ -241,7 +244,7 @@ def create(
 
 
 def _replay(conn: Connection, key: str, digest: str) -> DomainRecord | None:
-    row = conn.execute(select(domains).where(domains.c.idempotency_key == key)).first()
+    row = conn.execute(select(domains_table).where(domains_table.c.idempotency_key == key)).first()
     if row is None:
         return None
     if row.request_digest != digest:
@@ -251,13 +254,13 @@ def _replay(conn: Connection, key: str, digest: str) -> DomainRecord | None:
 
 def list_page(engine: Engine, after: str | None, limit: int, only: str | None = None) -> DomainList:
     """Domains by name, a page at a time (`only`: the one domain a scoped key may see)."""
-    query = select(domains)
+    query = select(domains_table)
     if after is not None:
-        query = query.where(domains.c.name > after)
+        query = query.where(domains_table.c.name > after)
     if only is not None:
-        query = query.where(domains.c.name == only)
+        query = query.where(domains_table.c.name == only)
     with read_transaction(engine) as conn:
-        rows = conn.execute(query.order_by(domains.c.name).limit(limit + 1)).all()
+        rows = conn.execute(query.order_by(domains_table.c.name).limit(limit + 1)).all()
         page = [describe(conn, _record(row)) for row in rows[:limit]]
     return DomainList(domains=page, next_after=page[-1].name if len(rows) > limit else None)
 
@@ -277,7 +280,7 @@ def remove(engine: Engine, name: str) -> None:
     """
     with write_transaction(engine) as conn:
         record = find(conn, name)
-        conn.execute(select(domains.c.id).where(domains.c.id == record.id).with_for_update())
-        for table in (counts, contributions, checkpoints):
+        conn.execute(select(domains_table.c.id).where(domains_table.c.id == record.id).with_for_update())
+        for table in (counts_table, contributions_table, checkpoints_table):
             conn.execute(delete(table).where(table.c.domain_id == record.id))
-        conn.execute(delete(domains).where(domains.c.id == record.id))
+        conn.execute(delete(domains_table).where(domains_table.c.id == record.id))

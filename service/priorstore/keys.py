@@ -16,7 +16,7 @@ from sqlalchemy import Engine, exists, insert, select, update
 
 from .db import write_transaction
 from .errors import InvalidInput, NotFound
-from .models import api_keys, utcnow
+from .models import api_keys_table, utcnow
 
 ROLES = ("reader", "writer", "admin")
 KEY_PREFIX = "ps_"
@@ -55,25 +55,29 @@ def create(engine: Engine, role: str, domain: str | None = None, label: str = ""
     key = f"{KEY_PREFIX}{prefix}_{secrets.token_urlsafe(32)}"
     with write_transaction(engine) as conn:
         conn.execute(
-            insert(api_keys).values(prefix=prefix, key_hash=_hash(key), role=role, domain=domain, label=label)
+            insert(api_keys_table).values(
+                prefix=prefix, key_hash=_hash(key), role=role, domain=domain, label=label
+            )
         )
-        row = conn.execute(select(api_keys).where(api_keys.c.prefix == prefix)).one()
+        row = conn.execute(select(api_keys_table).where(api_keys_table.c.prefix == prefix)).one()
     return key, _info(row)
 
 
 def list_all(engine: Engine) -> list[KeyInfo]:
     with engine.connect() as conn:
-        return [_info(row) for row in conn.execute(select(api_keys).order_by(api_keys.c.id))]
+        return [_info(row) for row in conn.execute(select(api_keys_table).order_by(api_keys_table.c.id))]
 
 
 def revoke(engine: Engine, prefix: str) -> KeyInfo:
     with write_transaction(engine) as conn:
-        row = conn.execute(select(api_keys).where(api_keys.c.prefix == prefix)).first()
+        row = conn.execute(select(api_keys_table).where(api_keys_table.c.prefix == prefix)).first()
         if row is None:
             raise NotFound(f"no key with prefix {prefix!r}")
         if row.revoked_at is None:
-            conn.execute(update(api_keys).where(api_keys.c.prefix == prefix).values(revoked_at=utcnow()))
-        return _info(conn.execute(select(api_keys).where(api_keys.c.prefix == prefix)).one())
+            conn.execute(
+                update(api_keys_table).where(api_keys_table.c.prefix == prefix).values(revoked_at=utcnow())
+            )
+        return _info(conn.execute(select(api_keys_table).where(api_keys_table.c.prefix == prefix)).one())
 
 
 def _lookup(engine: Engine, key: str) -> KeyInfo | None:
@@ -84,7 +88,9 @@ def _lookup(engine: Engine, key: str) -> KeyInfo | None:
     digest = _hash(key)
     with engine.connect() as conn:
         rows = conn.execute(
-            select(api_keys).where(api_keys.c.prefix == parts[1], api_keys.c.revoked_at.is_(None))
+            select(api_keys_table).where(
+                api_keys_table.c.prefix == parts[1], api_keys_table.c.revoked_at.is_(None)
+            )
         ).all()
     match = None
     for row in rows:
@@ -96,12 +102,16 @@ def _lookup(engine: Engine, key: str) -> KeyInfo | None:
 def any_key_created(engine: Engine) -> bool:
     """Auth stays on once a key has existed: revoking the last key must not open the store."""
     with engine.connect() as conn:
-        return bool(conn.execute(select(exists().where(api_keys.c.id.is_not(None)))).scalar())
+        return bool(conn.execute(select(exists().where(api_keys_table.c.id.is_not(None)))).scalar())
 
 
 def admin_exists(engine: Engine) -> bool:
     """Whether a live admin key for every domain exists: the key that can manage the others."""
-    live_admin = (api_keys.c.role == "admin") & api_keys.c.domain.is_(None) & api_keys.c.revoked_at.is_(None)
+    live_admin = (
+        (api_keys_table.c.role == "admin")
+        & api_keys_table.c.domain.is_(None)
+        & api_keys_table.c.revoked_at.is_(None)
+    )
     with engine.connect() as conn:
         return bool(conn.execute(select(exists().where(live_admin))).scalar())
 

@@ -13,7 +13,7 @@ from . import counts_sql, domains, metrics
 from .db import read_transaction, write_transaction
 from .deltas import Delta
 from .errors import Conflict, NotFound
-from .models import contributions, utcnow
+from .models import contributions_table, utcnow
 from .schemas import ContributionList, ContributionOut, utc_text
 
 IMPORTED_DIGEST = "imported"  # contributions brought in by an import have no request of their own
@@ -58,7 +58,7 @@ def record(conn: Connection, domain_id: int, entries: Sequence[NewEntry]) -> Non
         for entry in entries
     ]
     if rows:
-        conn.execute(insert(contributions), rows)
+        conn.execute(insert(contributions_table), rows)
 
 
 def contribution(row: Any, domain_name: str) -> ContributionOut:
@@ -78,21 +78,23 @@ def contribution(row: Any, domain_name: str) -> ContributionOut:
     )
 
 
-_SUMMARY = [c for c in contributions.c if c.name != "delta"]
+_SUMMARY = [c for c in contributions_table.c if c.name != "delta"]
 
 
 def by_uid(conn: Connection, domain_id: int, uid: str) -> Any:
     """A contribution's summary row (no delta)."""
     return conn.execute(
-        select(*_SUMMARY).where(contributions.c.domain_id == domain_id, contributions.c.uid == uid)
+        select(*_SUMMARY).where(
+            contributions_table.c.domain_id == domain_id, contributions_table.c.uid == uid
+        )
     ).one()
 
 
 def by_idempotency_key(conn: Connection, domain_id: int, key: str) -> Any:
     """The contribution an Idempotency-Key made, with its request digest, or None."""
     return conn.execute(
-        select(*_SUMMARY, contributions.c.request_digest).where(
-            contributions.c.domain_id == domain_id, contributions.c.idempotency_key == key
+        select(*_SUMMARY, contributions_table.c.request_digest).where(
+            contributions_table.c.domain_id == domain_id, contributions_table.c.idempotency_key == key
         )
     ).first()
 
@@ -105,8 +107,8 @@ def retract(
         record = domains.find(conn, domain_name)
         domains.hold(conn, record.id)
         row = conn.execute(
-            select(contributions)
-            .where(contributions.c.id == contribution_id, contributions.c.domain_id == record.id)
+            select(contributions_table)
+            .where(contributions_table.c.id == contribution_id, contributions_table.c.domain_id == record.id)
             .with_for_update()
         ).first()
         if row is None:
@@ -127,11 +129,11 @@ def retract(
         counts_sql.remove_delta(conn, record.id, Delta.from_bytes(row.delta))
         version = domains.bump_version(conn, record.id)
         conn.execute(
-            update(contributions)
-            .where(contributions.c.id == contribution_id)
+            update(contributions_table)
+            .where(contributions_table.c.id == contribution_id)
             .values(retracted_at=utcnow(), retraction_key=idempotency_key, retracted_version=version)
         )
-        updated = conn.execute(select(*_SUMMARY).where(contributions.c.id == contribution_id)).one()
+        updated = conn.execute(select(*_SUMMARY).where(contributions_table.c.id == contribution_id)).one()
     metrics.CONTRIBUTIONS_RETRACTED.inc()
     return contribution(updated, record.name), False
 
@@ -147,12 +149,12 @@ def list_page(
     those carrying every one of them."""
     with read_transaction(engine) as conn:
         record = domains.find(conn, domain_name)
-        query = select(*_SUMMARY).where(contributions.c.domain_id == record.id)
+        query = select(*_SUMMARY).where(contributions_table.c.domain_id == record.id)
         if after is not None:
-            query = query.where(contributions.c.id > after)
+            query = query.where(contributions_table.c.id > after)
         for key, value in tags:
-            query = query.where(contributions.c.tags[key].as_string() == value)
-        rows = conn.execute(query.order_by(contributions.c.id).limit(limit + 1)).all()
+            query = query.where(contributions_table.c.tags[key].as_string() == value)
+        rows = conn.execute(query.order_by(contributions_table.c.id).limit(limit + 1)).all()
     page = [contribution(row, record.name) for row in rows[:limit]]
     return ContributionList(contributions=page, next_after=page[-1].id if len(rows) > limit else None)
 
@@ -177,13 +179,13 @@ def history(conn: Connection, domain_id: int) -> list[Entry]:
     """Every contribution of a domain, without its delta, in the order it was applied."""
     rows = conn.execute(
         select(
-            contributions.c.id,
-            contributions.c.version,
-            contributions.c.retracted_version,
-            contributions.c.tags,
+            contributions_table.c.id,
+            contributions_table.c.version,
+            contributions_table.c.retracted_version,
+            contributions_table.c.tags,
         )
-        .where(contributions.c.domain_id == domain_id)
-        .order_by(contributions.c.id)
+        .where(contributions_table.c.domain_id == domain_id)
+        .order_by(contributions_table.c.id)
     ).all()
     return [Entry(row.id, row.version, row.retracted_version, row.tags or {}) for row in rows]
 
@@ -195,9 +197,9 @@ def deltas(conn: Connection, contribution_ids: Sequence[int]) -> list[Delta]:
     ids = sorted(contribution_ids)
     for start in range(0, len(ids), 10_000):  # under every driver's parameter limit
         blobs = conn.execute(
-            select(contributions.c.delta)
-            .where(contributions.c.id.in_(ids[start : start + 10_000]))
-            .order_by(contributions.c.id)
+            select(contributions_table.c.delta)
+            .where(contributions_table.c.id.in_(ids[start : start + 10_000]))
+            .order_by(contributions_table.c.id)
         ).scalars()
         found.extend(Delta.from_bytes(blob) for blob in blobs)
     return found
@@ -206,8 +208,8 @@ def deltas(conn: Connection, contribution_ids: Sequence[int]) -> list[Delta]:
 def live_deltas(conn: Connection, domain_id: int) -> list[Delta]:
     """The deltas of every contribution that is not retracted."""
     blobs = conn.execute(
-        select(contributions.c.delta).where(
-            contributions.c.domain_id == domain_id, contributions.c.retracted_at.is_(None)
+        select(contributions_table.c.delta).where(
+            contributions_table.c.domain_id == domain_id, contributions_table.c.retracted_at.is_(None)
         )
     ).scalars()
     return [Delta.from_bytes(blob) for blob in blobs]

@@ -124,8 +124,10 @@ class ApiKey(Base):
     revoked_at: Mapped[datetime | None] = mapped_column(default=None)
 
 
-domains = cast(Table, Domain.__table__)
-counts = cast(Table, Count.__table__)
-contributions = cast(Table, Contribution.__table__)
-api_keys = cast(Table, ApiKey.__table__)
-checkpoints = cast(Table, Checkpoint.__table__)
+# Table handles for Core queries; each table is written by one module (domains, counts_sql,
+# ledger, checkpoints, keys).
+domains_table = cast(Table, Domain.__table__)
+counts_table = cast(Table, Count.__table__)
+contributions_table = cast(Table, Contribution.__table__)
+api_keys_table = cast(Table, ApiKey.__table__)
+checkpoints_table = cast(Table, Checkpoint.__table__)

@@ -21,7 +21,7 @@ from . import counts_sql, domains, ledger, payloads
 from .db import write_transaction
 from .deltas import Delta, sum_deltas
 from .errors import Conflict, InvalidInput
-from .models import contributions
+from .models import contributions_table
 from .schemas import DomainIn, ExportDocument, ExportedContribution, ImportResult
 
 EXPORT_FORMAT = "priorstore-export/1"
@@ -31,7 +31,9 @@ def export_domain(engine: Engine, name: str) -> ExportDocument:
     with engine.connect() as conn:
         record = domains.find(conn, name)
         rows = conn.execute(
-            select(contributions).where(contributions.c.domain_id == record.id).order_by(contributions.c.id)
+            select(contributions_table)
+            .where(contributions_table.c.domain_id == record.id)
+            .order_by(contributions_table.c.id)
         ).all()
     pseudocount = record.alpha0.tolist()
     spec = DomainIn(
@@ -226,8 +228,8 @@ def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch) -> tuple[int,
     uids = [checked.item.uid for checked in batch.contributions]
     present = set(
         conn.execute(
-            select(contributions.c.uid).where(
-                contributions.c.domain_id == record.id, contributions.c.uid.in_(uids)
+            select(contributions_table.c.uid).where(
+                contributions_table.c.domain_id == record.id, contributions_table.c.uid.in_(uids)
             )
         ).scalars()
     )

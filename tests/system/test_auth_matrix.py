@@ -20,7 +20,7 @@ from sqlalchemy import create_engine, select
 
 from priorstore import keys
 from priorstore.app import create_app
-from priorstore.models import api_keys
+from priorstore.models import api_keys_table
 from priorstore.settings import Settings
 
 from ..support import PRIORSTORE, free_port, running_server
@@ -380,7 +380,7 @@ def test_cli_keys_create_list_revoke(tmp_path) -> None:  # type: ignore[no-untyp
     engine = create_engine(url)
     keys.create(engine, "admin")  # another live key, so auth stays on after the revocation below
     with engine.connect() as conn:
-        row = conn.execute(select(api_keys).where(api_keys.c.prefix == prefix)).one()
+        row = conn.execute(select(api_keys_table).where(api_keys_table.c.prefix == prefix)).one()
     engine.dispose()
     assert row.key_hash == hashlib.sha256(key.encode()).hexdigest()  # only the hash is kept
     assert key not in " ".join(str(value) for value in row)
