@@ -1,4 +1,5 @@
-"""The checkpoints table: a domain's counts right after every K-th version.
+"""The checkpoints table, and the only module that reads or writes it: a domain's counts right
+after every K-th version.
 
 The counts right after version v depend only on contributions applied or retracted at or
 before v, and those never change once v is committed. So a checkpoint is derived from the
@@ -6,14 +7,10 @@ ledger alone, built outside any write (`history.ensure_checkpoints`), and never 
 without `verify` recomputing it.
 """
 
-from collections.abc import Sequence
+from sqlalchemy import Connection, delete, insert, select
 
-from sqlalchemy import Connection, Engine, insert, select
-from sqlalchemy.exc import IntegrityError
-
-from .db import write_transaction
 from .deltas import Delta
-from .models import checkpoints_table, domains_table
+from .models import checkpoints_table
 
 
 def latest(conn: Connection, domain_id: int, at_most: int) -> tuple[int, Delta] | None:
@@ -48,24 +45,11 @@ def all_of(conn: Connection, domain_id: int) -> list[tuple[int, Delta]]:
     return [(row.version, Delta.from_bytes(row.counts)) for row in rows]
 
 
-def store(engine: Engine, domain_id: int, created_at: object, built: Sequence[tuple[int, bytes]]) -> None:
-    """Insert checkpoints of one domain, skipping any a concurrent reader stored first.
+def insert_one(conn: Connection, domain_id: int, version: int, counts: bytes) -> None:
+    """Store one checkpoint (a concurrent reader may have stored the same: an IntegrityError)."""
+    conn.execute(insert(checkpoints_table).values(domain_id=domain_id, version=version, counts=counts))
 
-    The domain's creation time is checked under its row lock: SQLite hands a deleted
-    domain's id out again, and a checkpoint must never land on its successor.
-    """
-    for version, counts in built:
-        try:
-            with write_transaction(engine) as conn:
-                same = conn.execute(
-                    select(domains_table.c.id)
-                    .where(domains_table.c.id == domain_id, domains_table.c.created_at == created_at)
-                    .with_for_update(key_share=True)
-                ).first()
-                if same is None:
-                    return
-                conn.execute(
-                    insert(checkpoints_table).values(domain_id=domain_id, version=version, counts=counts)
-                )
-        except IntegrityError:
-            continue  # stored by a concurrent reader: the same counts
+
+def forget_domain(conn: Connection, domain_id: int) -> None:
+    """Delete a domain's checkpoints (`domains.remove`, under its lock)."""
+    conn.execute(delete(checkpoints_table).where(checkpoints_table.c.domain_id == domain_id))

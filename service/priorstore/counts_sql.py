@@ -1,4 +1,5 @@
-"""The hot SQL on the counts table, one statement per batch, for SQLite and PostgreSQL alike."""
+"""The counts table, and the only module that reads or writes it: one statement per batch, for
+SQLite and PostgreSQL alike."""
 
 from collections.abc import Iterator
 from typing import Any
@@ -159,6 +160,11 @@ def n_observations(conn: Connection, domain_id: int) -> int:
             (domain_id,),
         ).scalar_one()
     )
+
+
+def forget_domain(conn: Connection, domain_id: int) -> None:
+    """Delete a domain's counts (`domains.remove`, under its lock)."""
+    conn.exec_driver_sql(_param("DELETE FROM counts WHERE domain_id = {}", conn), (domain_id,))
 
 
 def _param(sql: str, conn: Connection) -> str:

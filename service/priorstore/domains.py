@@ -1,4 +1,5 @@
-"""Domains: an action set, its pseudocount and tie policy, and the version of its counts."""
+"""Domains: an action set, its pseudocount and tie policy, and the version of its counts. The only
+module that reads or writes the `domains` table."""
 
 import dataclasses
 import weakref
@@ -8,14 +9,14 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Connection, Engine, delete, func, insert, select, update
+from sqlalchemy import Connection, Engine, delete, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
-from . import counts_sql
+from . import checkpoints, counts_sql, ledger
 from .db import is_sqlite, read_transaction, write_transaction
 from .digest import request_digest
 from .errors import Conflict, IdempotencyKeyReused, InvalidInput, NotFound
-from .models import checkpoints_table, contributions_table, counts_table, domains_table
+from .models import domains_table
 from .schemas import DomainIn, DomainList, DomainOut
 
 
@@ -138,6 +139,17 @@ def hold(conn: Connection, domain_id: int) -> None:
         raise NotFound("the domain was deleted while the request ran")
 
 
+def hold_if_same(conn: Connection, domain_id: int, created_at: datetime) -> bool:
+    """`hold` the domain row if it is still the one created at `created_at` (SQLite hands a
+    deleted domain's id out again); False if it is gone."""
+    held = conn.execute(
+        select(domains_table.c.id)
+        .where(domains_table.c.id == domain_id, domains_table.c.created_at == created_at)
+        .with_for_update(key_share=True)
+    ).first()
+    return held is not None
+
+
 def bump_version(conn: Connection, domain_id: int) -> int:
     """Advance the domain's version by one inside the caller's transaction."""
     version = conn.execute(
@@ -152,11 +164,6 @@ def bump_version(conn: Connection, domain_id: int) -> int:
 
 
 def describe(conn: Connection, record: DomainRecord) -> DomainOut:
-    n_contributions = conn.execute(
-        select(func.count())
-        .select_from(contributions_table)
-        .where(contributions_table.c.domain_id == record.id, contributions_table.c.retracted_at.is_(None))
-    ).scalar_one()
     return DomainOut(
         name=record.name,
         actions=record.actions,
@@ -166,7 +173,7 @@ def describe(conn: Connection, record: DomainRecord) -> DomainOut:
         encoder=record.encoder,
         version=record.version,
         n_observations=counts_sql.n_observations(conn, record.id),
-        n_contributions=int(n_contributions),
+        n_contributions=ledger.n_live(conn, record.id),
         created_at=record.created_at,
     )
 
@@ -281,6 +288,7 @@ def remove(engine: Engine, name: str) -> None:
     with write_transaction(engine) as conn:
         record = find(conn, name)
         conn.execute(select(domains_table.c.id).where(domains_table.c.id == record.id).with_for_update())
-        for table in (counts_table, contributions_table, checkpoints_table):
-            conn.execute(delete(table).where(table.c.domain_id == record.id))
+        counts_sql.forget_domain(conn, record.id)
+        ledger.forget_domain(conn, record.id)
+        checkpoints.forget_domain(conn, record.id)
         conn.execute(delete(domains_table).where(domains_table.c.id == record.id))

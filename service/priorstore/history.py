@@ -18,10 +18,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from sqlalchemy import Connection, Engine
+from sqlalchemy.exc import IntegrityError
 
 from . import checkpoints, domains, ledger
 from .counts_sql import ZERO_TOLERANCE
-from .db import read_transaction
+from .db import read_transaction, write_transaction
 from .deltas import Delta, sum_deltas
 from .errors import InvalidInput
 from .tags import LedgerFilter
@@ -168,4 +169,22 @@ def ensure_checkpoints(engine: Engine, domain_name: str, version: int, every: in
             table = replay(conn, table, entries, since, at)
             built.append((at, table.to_delta().to_bytes()))
             since = at
-    checkpoints.store(engine, record.id, record.created_at, built)
+    _store_checkpoints(engine, record, built)
+
+
+def _store_checkpoints(
+    engine: Engine, record: domains.DomainRecord, built: Sequence[tuple[int, bytes]]
+) -> None:
+    """Insert checkpoints of one domain, skipping any a concurrent reader stored first.
+
+    The domain's creation time is checked under its row lock: SQLite hands a deleted
+    domain's id out again, and a checkpoint must never land on its successor.
+    """
+    for version, counts in built:
+        try:
+            with write_transaction(engine) as conn:
+                if not domains.hold_if_same(conn, record.id, record.created_at):
+                    return
+                checkpoints.insert_one(conn, record.id, version, counts)
+        except IntegrityError:
+            continue  # stored by a concurrent reader: the same counts

@@ -1,5 +1,6 @@
-"""The ledger: the only module that writes `contributions`. It records new entries (from
-submissions and imports), retracts one exactly, and reads pages, history and deltas."""
+"""The ledger: the only module that reads or writes the `contributions` table. It records new
+entries (from submissions and imports), marks one retracted, and reads pages, history and
+deltas; the transactions are its callers'."""
 
 import uuid
 from collections.abc import Sequence
@@ -7,14 +8,11 @@ from dataclasses import dataclass, fields
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import Connection, Engine, insert, select, update
+from sqlalchemy import Connection, delete, func, insert, select, update
 
-from . import counts_sql, domains, metrics
-from .db import read_transaction, write_transaction
 from .deltas import Delta
-from .errors import Conflict, NotFound
 from .models import contributions_table, utcnow
-from .schemas import ContributionList, ContributionOut, utc_text
+from .schemas import ContributionOut
 
 IMPORTED_DIGEST = "imported"  # contributions brought in by an import have no request of their own
 
@@ -99,64 +97,75 @@ def by_idempotency_key(conn: Connection, domain_id: int, key: str) -> Any:
     ).first()
 
 
-def retract(
-    engine: Engine, domain_name: str, contribution_id: int, idempotency_key: str | None
-) -> tuple[ContributionOut, bool]:
-    """Subtract exactly what a contribution added; a second retraction is a conflict."""
-    with write_transaction(engine) as conn:
-        record = domains.find(conn, domain_name)
-        domains.hold(conn, record.id)
-        row = conn.execute(
-            select(contributions_table)
-            .where(contributions_table.c.id == contribution_id, contributions_table.c.domain_id == record.id)
-            .with_for_update()
-        ).first()
-        if row is None:
-            raise NotFound(
-                f"no contribution {contribution_id} in domain {domain_name!r}",
-                details={"contribution": contribution_id},
-            )
-        if row.retracted_at is not None:
-            if idempotency_key is not None and idempotency_key == row.retraction_key:
-                return contribution(row, record.name), True
-            raise Conflict(
-                f"contribution {contribution_id} was already retracted",
-                details={
-                    "contribution": contribution_id,
-                    "retracted_at": utc_text(row.retracted_at),
-                },
-            )
-        counts_sql.remove_delta(conn, record.id, Delta.from_bytes(row.delta))
-        version = domains.bump_version(conn, record.id)
+def locked(conn: Connection, domain_id: int, contribution_id: int) -> Any:
+    """A contribution of the domain, delta included, locked for a retraction; or None."""
+    return conn.execute(
+        select(contributions_table)
+        .where(contributions_table.c.id == contribution_id, contributions_table.c.domain_id == domain_id)
+        .with_for_update()
+    ).first()
+
+
+def mark_retracted(conn: Connection, contribution_id: int, retraction_key: str | None, version: int) -> Any:
+    """Mark a contribution retracted at `version` (its counts are the caller's to subtract);
+    returns its summary row."""
+    conn.execute(
+        update(contributions_table)
+        .where(contributions_table.c.id == contribution_id)
+        .values(retracted_at=utcnow(), retraction_key=retraction_key, retracted_version=version)
+    )
+    return conn.execute(select(*_SUMMARY).where(contributions_table.c.id == contribution_id)).one()
+
+
+def page(
+    conn: Connection, domain_id: int, after: int | None, limit: int, tags: Sequence[tuple[str, str]] = ()
+) -> list[Any]:
+    """Up to `limit` summary rows in the order they were applied, after the id `after`; with
+    `tags`, only those carrying every one of them."""
+    query = select(*_SUMMARY).where(contributions_table.c.domain_id == domain_id)
+    if after is not None:
+        query = query.where(contributions_table.c.id > after)
+    for key, value in tags:
+        query = query.where(contributions_table.c.tags[key].as_string() == value)
+    return list(conn.execute(query.order_by(contributions_table.c.id).limit(limit)).all())
+
+
+def n_live(conn: Connection, domain_id: int) -> int:
+    """How many contributions of the domain are not retracted."""
+    return int(
         conn.execute(
-            update(contributions_table)
-            .where(contributions_table.c.id == contribution_id)
-            .values(retracted_at=utcnow(), retraction_key=idempotency_key, retracted_version=version)
-        )
-        updated = conn.execute(select(*_SUMMARY).where(contributions_table.c.id == contribution_id)).one()
-    metrics.CONTRIBUTIONS_RETRACTED.inc()
-    return contribution(updated, record.name), False
+            select(func.count())
+            .select_from(contributions_table)
+            .where(contributions_table.c.domain_id == domain_id, contributions_table.c.retracted_at.is_(None))
+        ).scalar_one()
+    )
 
 
-def list_page(
-    engine: Engine,
-    domain_name: str,
-    after: int | None,
-    limit: int,
-    tags: Sequence[tuple[str, str]] = (),
-) -> ContributionList:
-    """Contributions in the order they were applied, a page at a time; with `tags`, only
-    those carrying every one of them."""
-    with read_transaction(engine) as conn:
-        record = domains.find(conn, domain_name)
-        query = select(*_SUMMARY).where(contributions_table.c.domain_id == record.id)
-        if after is not None:
-            query = query.where(contributions_table.c.id > after)
-        for key, value in tags:
-            query = query.where(contributions_table.c.tags[key].as_string() == value)
-        rows = conn.execute(query.order_by(contributions_table.c.id).limit(limit + 1)).all()
-    page = [contribution(row, record.name) for row in rows[:limit]]
-    return ContributionList(contributions=page, next_after=page[-1].id if len(rows) > limit else None)
+def present_uids(conn: Connection, domain_id: int, uids: Sequence[str]) -> set[str]:
+    """Which of these uids the domain's ledger holds already (what an import skips)."""
+    return set(
+        conn.execute(
+            select(contributions_table.c.uid).where(
+                contributions_table.c.domain_id == domain_id, contributions_table.c.uid.in_(uids)
+            )
+        ).scalars()
+    )
+
+
+def full_rows(conn: Connection, domain_id: int) -> list[Any]:
+    """Every contribution of a domain with its delta, in the order it was applied (exports)."""
+    return list(
+        conn.execute(
+            select(contributions_table)
+            .where(contributions_table.c.domain_id == domain_id)
+            .order_by(contributions_table.c.id)
+        ).all()
+    )
+
+
+def forget_domain(conn: Connection, domain_id: int) -> None:
+    """Delete a domain's ledger (`domains.remove`, under its lock)."""
+    conn.execute(delete(contributions_table).where(contributions_table.c.domain_id == domain_id))
 
 
 @dataclass(frozen=True)

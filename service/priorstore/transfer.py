@@ -15,13 +15,12 @@ import ijson
 import numpy as np
 import orjson
 from pydantic import ValidationError
-from sqlalchemy import Connection, Engine, select
+from sqlalchemy import Connection, Engine
 
 from . import counts_sql, domains, ledger, payloads
 from .db import write_transaction
 from .deltas import Delta, sum_deltas
 from .errors import Conflict, InvalidInput
-from .models import contributions_table
 from .schemas import DomainIn, ExportDocument, ExportedContribution, ImportResult
 
 EXPORT_FORMAT = "priorstore-export/1"
@@ -30,11 +29,7 @@ EXPORT_FORMAT = "priorstore-export/1"
 def export_domain(engine: Engine, name: str) -> ExportDocument:
     with engine.connect() as conn:
         record = domains.find(conn, name)
-        rows = conn.execute(
-            select(contributions_table)
-            .where(contributions_table.c.domain_id == record.id)
-            .order_by(contributions_table.c.id)
-        ).all()
+        rows = ledger.full_rows(conn, record.id)
     pseudocount = record.alpha0.tolist()
     spec = DomainIn(
         name=record.name,
@@ -226,13 +221,7 @@ def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch) -> tuple[int,
     """Add one batch's contributions the store lacks; returns (imported, version)."""
     record = _target_domain(conn, spec)
     uids = [checked.item.uid for checked in batch.contributions]
-    present = set(
-        conn.execute(
-            select(contributions_table.c.uid).where(
-                contributions_table.c.domain_id == record.id, contributions_table.c.uid.in_(uids)
-            )
-        ).scalars()
-    )
+    present = ledger.present_uids(conn, record.id, uids)
     new = [checked for checked in batch.contributions if checked.item.uid not in present]
     live = batch.live
     if present:  # a part of this export is here already: sum only the rest

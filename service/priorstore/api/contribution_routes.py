@@ -5,7 +5,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from .. import ledger, submissions, tags
+from .. import contributions, submissions, tags
 from ..errors import InvalidInput
 from ..payloads import JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE, require_media_type
 from ..schemas import (
@@ -115,7 +115,7 @@ async def list_contributions(
     wanted = [tags.parse_term(term) for term in tag[: tags.MAX_FILTER_TERMS + 1]]
     if len(wanted) > tags.MAX_FILTER_TERMS:
         raise InvalidInput(f"at most {tags.MAX_FILTER_TERMS} tag filters", details={"got": len(tag)})
-    return json_response(await run_in_threadpool(ledger.list_page, engine, name, after, limit, wanted))
+    return json_response(await run_in_threadpool(contributions.list_page, engine, name, after, limit, wanted))
 
 
 @router.delete("/contributions/{contribution_id}", response_model=ContributionOut, responses=errors(404, 409))
@@ -127,6 +127,6 @@ async def retract_contribution(
     _: WriterDep,
 ) -> Response:
     contribution, replayed = await run_in_threadpool(
-        ledger.retract, engine, name, contribution_id, idempotency_key
+        contributions.retract, engine, name, contribution_id, idempotency_key
     )
     return written(contribution, replayed, status_code=200)
