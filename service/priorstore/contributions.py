@@ -8,12 +8,12 @@ from . import counts_sql, domains, ledger, metrics
 from .db import read_transaction, write_transaction
 from .deltas import Delta
 from .errors import Conflict, NotFound
-from .schemas import ContributionList, ContributionOut, utc_text
+from .schemas import utc_text
 
 
 def retract(
     engine: Engine, domain_name: str, contribution_id: int, idempotency_key: str | None
-) -> tuple[ContributionOut, bool]:
+) -> tuple[ledger.ContributionRecord, bool]:
     """Subtract exactly what a contribution added; a second retraction is a conflict."""
     with write_transaction(engine) as conn:
         record = domains.find(conn, domain_name)
@@ -47,11 +47,11 @@ def list_page(
     after: int | None,
     limit: int,
     tags: Sequence[tuple[str, str]] = (),
-) -> ContributionList:
+) -> ledger.ContributionPage:
     """Contributions in the order they were applied, a page at a time; with `tags`, only
     those carrying every one of them."""
     with read_transaction(engine) as conn:
         record = domains.find(conn, domain_name)
         rows = ledger.page(conn, record.id, after, limit + 1, tags)
     page = [ledger.contribution(row, record.name) for row in rows[:limit]]
-    return ContributionList(contributions=page, next_after=page[-1].id if len(rows) > limit else None)
+    return ledger.ContributionPage(contributions=page, next_after=page[-1].id if len(rows) > limit else None)

@@ -17,7 +17,7 @@ from .db import is_sqlite, read_transaction, write_transaction
 from .digest import request_digest
 from .errors import Conflict, IdempotencyKeyReused, InvalidInput, NotFound
 from .models import domains_table
-from .schemas import DomainIn, DomainList, DomainOut
+from .schemas import DomainIn
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,28 @@ class DomainRecord:
     @property
     def n_actions(self) -> int:
         return len(self.actions)
+
+
+@dataclass(frozen=True)
+class DomainSummary:
+    """A domain as the store describes it: its record with how much it holds."""
+
+    name: str
+    actions: list[str]
+    pseudocount: list[float]
+    tie_policy: str
+    description: str
+    encoder: str | None
+    version: int
+    n_observations: int
+    n_contributions: int
+    created_at: datetime
+
+
+@dataclass(frozen=True)
+class DomainPage:
+    domains: list[DomainSummary]
+    next_after: str | None  # the name to page on from; None on the last page
 
 
 def _record(row: Any) -> DomainRecord:
@@ -163,8 +185,8 @@ def bump_version(conn: Connection, domain_id: int) -> int:
     return int(version)
 
 
-def describe(conn: Connection, record: DomainRecord) -> DomainOut:
-    return DomainOut(
+def describe(conn: Connection, record: DomainRecord) -> DomainSummary:
+    return DomainSummary(
         name=record.name,
         actions=record.actions,
         pseudocount=record.alpha0.tolist(),
@@ -229,7 +251,7 @@ def insert_new(
 
 def create(
     engine: Engine, spec: DomainIn, max_actions: int, idempotency_key: str | None
-) -> tuple[DomainOut, bool]:
+) -> tuple[DomainSummary, bool]:
     """Create a domain; returns it and whether this was a replay of an earlier identical call."""
     check_actions(spec, max_actions)
     digest = request_digest(spec.model_dump_json())
@@ -259,7 +281,7 @@ def _replay(conn: Connection, key: str, digest: str) -> DomainRecord | None:
     return _record(row)
 
 
-def list_page(engine: Engine, after: str | None, limit: int, only: str | None = None) -> DomainList:
+def list_page(engine: Engine, after: str | None, limit: int, only: str | None = None) -> DomainPage:
     """Domains by name, a page at a time (`only`: the one domain a scoped key may see)."""
     query = select(domains_table)
     if after is not None:
@@ -269,10 +291,10 @@ def list_page(engine: Engine, after: str | None, limit: int, only: str | None = 
     with read_transaction(engine) as conn:
         rows = conn.execute(query.order_by(domains_table.c.name).limit(limit + 1)).all()
         page = [describe(conn, _record(row)) for row in rows[:limit]]
-    return DomainList(domains=page, next_after=page[-1].name if len(rows) > limit else None)
+    return DomainPage(domains=page, next_after=page[-1].name if len(rows) > limit else None)
 
 
-def get(engine: Engine, name: str) -> DomainOut:
+def get(engine: Engine, name: str) -> DomainSummary:
     with read_transaction(engine) as conn:
         return describe(conn, find(conn, name))
 

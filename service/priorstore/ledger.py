@@ -12,7 +12,6 @@ from sqlalchemy import Connection, delete, func, insert, select, update
 
 from .deltas import Delta
 from .models import contributions_table, utcnow
-from .schemas import ContributionOut
 
 IMPORTED_DIGEST = "imported"  # contributions brought in by an import have no request of their own
 
@@ -59,8 +58,32 @@ def record(conn: Connection, domain_id: int, entries: Sequence[NewEntry]) -> Non
         conn.execute(insert(contributions_table), rows)
 
 
-def contribution(row: Any, domain_name: str) -> ContributionOut:
-    return ContributionOut(
+@dataclass(frozen=True)
+class ContributionRecord:
+    """A ledger entry without its delta: what a write answers and a page of the ledger lists."""
+
+    id: int
+    domain: str
+    kind: str
+    label: str
+    weight: float
+    n_rows: int
+    n_cells: int
+    version: int
+    created_at: datetime
+    retracted_at: datetime | None
+    retracted_version: int | None
+    tags: dict[str, str]
+
+
+@dataclass(frozen=True)
+class ContributionPage:
+    contributions: list[ContributionRecord]
+    next_after: int | None  # the id to page on from; None on the last page
+
+
+def contribution(row: Any, domain_name: str) -> ContributionRecord:
+    return ContributionRecord(
         id=row.id,
         domain=domain_name,
         kind=row.kind,

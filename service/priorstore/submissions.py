@@ -12,7 +12,6 @@ from .deltas import Delta, q_function_delta, trajectory_delta
 from .digest import request_digest
 from .errors import IdempotencyKeyReused, InvalidInput
 from .payloads import NPZ_MEDIA_TYPE, Limits
-from .schemas import ContributionOut
 
 
 @dataclass(frozen=True)
@@ -39,7 +38,7 @@ def submit_q_function(
     limits: Limits,
     idempotency_key: str | None,
     tags: dict[str, str] | None = None,
-) -> tuple[ContributionOut, bool]:
+) -> tuple[ledger.ContributionRecord, bool]:
     """Count the argmax action of each row; JSON carries weight, label and tags, npz the query
     string (`tags` here)."""
     record = domains.load(engine, domain_name)
@@ -66,7 +65,7 @@ def submit_q_function(
 
 def submit_trajectories(
     engine: Engine, domain_name: str, body: bytes, limits: Limits, idempotency_key: str | None
-) -> tuple[ContributionOut, bool]:
+) -> tuple[ledger.ContributionRecord, bool]:
     """Count (observation, action) pairs by presence per trajectory, or by visits."""
     record = domains.load(engine, domain_name)
     steps = payloads.trajectories_from_json(body, record.actions, limits)
@@ -106,7 +105,7 @@ def _replay(conn: Connection, record: domains.DomainRecord, submission: Submissi
 
 def apply(
     engine: Engine, record: domains.DomainRecord, submission: Submission
-) -> tuple[ContributionOut, bool]:
+) -> tuple[ledger.ContributionRecord, bool]:
     """Add the delta, bump the version and write the ledger row in one transaction.
 
     Returns the contribution and whether it is a replay of an earlier identical write.

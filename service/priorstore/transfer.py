@@ -21,7 +21,7 @@ from . import counts_sql, domains, ledger, payloads
 from .db import write_transaction
 from .deltas import Delta, sum_deltas
 from .errors import Conflict, InvalidInput
-from .schemas import DomainIn, ExportDocument, ExportedContribution, ImportResult
+from .schemas import DomainIn, ExportDocument, ExportedContribution
 
 EXPORT_FORMAT = "priorstore-export/1"
 
@@ -67,6 +67,17 @@ def parse_document(body: bytes) -> ExportDocument:
     if document.format != EXPORT_FORMAT:
         raise InvalidInput(f"unknown export format {document.format!r}", details={"expected": EXPORT_FORMAT})
     return document
+
+
+@dataclass(frozen=True)
+class Imported:
+    """What an import did: how many contributions it added, how many were here already, and
+    the domain's version after it."""
+
+    domain: str
+    imported: int
+    already_present: int
+    version: int
 
 
 IMPORT_BATCH = 1000  # contributions per transaction: other writers get the lock between batches
@@ -265,7 +276,7 @@ def import_contributions(
     contributions: Callable[[], Iterable[ExportedContribution]],
     max_actions: int,
     max_key_length: int,
-) -> ImportResult:
+) -> Imported:
     """Check every contribution, then add what the target lacks in batches that each commit.
 
     `contributions` is read twice (once to check, once to apply), so a file can be streamed
@@ -286,14 +297,12 @@ def import_contributions(
         with write_transaction(engine) as conn:
             added, version = _import_batch(conn, spec, batch)
         imported += added
-    return ImportResult(
-        domain=spec.name, imported=imported, already_present=total - imported, version=version
-    )
+    return Imported(domain=spec.name, imported=imported, already_present=total - imported, version=version)
 
 
 def import_document(
     engine: Engine, document: ExportDocument, max_actions: int, max_key_length: int
-) -> ImportResult:
+) -> Imported:
     return import_contributions(
         engine, document.domain, lambda: document.contributions, max_actions, max_key_length
     )
@@ -341,7 +350,7 @@ def _file_contributions(path: Path) -> Iterator[ExportedContribution]:
             raise _not_an_export(exc, "contributions") from None
 
 
-def import_file(engine: Engine, path: Path, max_actions: int, max_key_length: int) -> ImportResult:
+def import_file(engine: Engine, path: Path, max_actions: int, max_key_length: int) -> Imported:
     """`import_document` for a file, streamed: memory stays bounded by a batch, whatever its size."""
     format_ = _file_member(path, "format")
     if format_ != EXPORT_FORMAT:

@@ -21,7 +21,7 @@ from ..schemas import (
 from .auth import ReaderDep, WriterDep
 from .deps import BodyDep, EngineDep, IdempotencyKeyDep, LimitsDep
 from .media import JSON_ONLY
-from .responses import errors, json_response, written
+from .responses import contribution_list, contribution_out, errors, json_response, written
 
 router = APIRouter(prefix="/v1/domains/{name}", tags=["contributions"], responses=errors(401, 403))
 
@@ -74,7 +74,7 @@ async def submit_q_function(
         idempotency_key,
         tags.tags_from_terms(tag),
     )
-    return written(contribution, replayed)
+    return written(contribution_out(contribution), replayed)
 
 
 @router.post(
@@ -96,7 +96,7 @@ async def submit_trajectories(
     contribution, replayed = await run_in_threadpool(
         submissions.submit_trajectories, engine, name, body, limits, idempotency_key
     )
-    return written(contribution, replayed)
+    return written(contribution_out(contribution), replayed)
 
 
 @router.get("/contributions", response_model=ContributionList, responses=errors(404))
@@ -115,7 +115,8 @@ async def list_contributions(
     wanted = [tags.parse_term(term) for term in tag[: tags.MAX_FILTER_TERMS + 1]]
     if len(wanted) > tags.MAX_FILTER_TERMS:
         raise InvalidInput(f"at most {tags.MAX_FILTER_TERMS} tag filters", details={"got": len(tag)})
-    return json_response(await run_in_threadpool(contributions.list_page, engine, name, after, limit, wanted))
+    page = await run_in_threadpool(contributions.list_page, engine, name, after, limit, wanted)
+    return json_response(contribution_list(page))
 
 
 @router.delete("/contributions/{contribution_id}", response_model=ContributionOut, responses=errors(404, 409))
@@ -129,4 +130,4 @@ async def retract_contribution(
     contribution, replayed = await run_in_threadpool(
         contributions.retract, engine, name, contribution_id, idempotency_key
     )
-    return written(contribution, replayed, status_code=200)
+    return written(contribution_out(contribution), replayed, status_code=200)

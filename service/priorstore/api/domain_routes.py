@@ -10,7 +10,7 @@ from ..schemas import DomainIn, DomainList, DomainName, DomainOut
 from .auth import AdminDep, ReaderDep, require_domain_scope
 from .deps import EngineDep, IdempotencyKeyDep, SettingsDep
 from .media import JSON_ONLY
-from .responses import errors, json_response, written
+from .responses import domain_list, domain_out, errors, json_response, written
 
 router = APIRouter(prefix="/v1/domains", tags=["domains"], responses=errors(401, 403))
 
@@ -33,7 +33,7 @@ async def create_domain(
     created, replayed = await run_in_threadpool(
         domains.create, engine, body, settings.max_actions, idempotency_key
     )
-    return written(created, replayed)
+    return written(domain_out(created), replayed)
 
 
 @router.get("", response_model=DomainList, responses=errors(422))
@@ -46,12 +46,12 @@ async def list_domains(
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> Response:
     only = key.domain if key is not None else None
-    return json_response(await run_in_threadpool(domains.list_page, engine, after, limit, only))
+    return json_response(domain_list(await run_in_threadpool(domains.list_page, engine, after, limit, only)))
 
 
 @router.get("/{name}", response_model=DomainOut, responses=errors(404))
 async def get_domain(name: DomainName, engine: EngineDep, _: ReaderDep) -> Response:
-    return json_response(await run_in_threadpool(domains.get, engine, name))
+    return json_response(domain_out(await run_in_threadpool(domains.get, engine, name)))
 
 
 @router.delete("/{name}", status_code=204, responses=errors(404))

@@ -1,6 +1,7 @@
 """Shared response helpers: fast JSON, replay headers, the error responses routes declare,
-and the bodies of prior reads and snapshots."""
+the wire models of the core's records, and the bodies of prior reads and snapshots."""
 
+import dataclasses
 import io
 from typing import Any
 
@@ -9,8 +10,8 @@ import orjson
 from fastapi import Response
 from pydantic import BaseModel
 
-from .. import priors
-from ..schemas import ErrorOut
+from .. import domains, ledger, priors, transfer
+from ..schemas import ContributionList, ContributionOut, DomainList, DomainOut, ErrorOut, ImportResult
 
 REPLAY_HEADER = "Idempotent-Replayed"
 
@@ -33,6 +34,28 @@ def written(payload: BaseModel, replayed: bool, status_code: int = 201) -> Respo
 
 def errors(*statuses: int) -> dict[int | str, dict[str, Any]]:
     return {status: {"model": ErrorOut} for status in statuses}
+
+
+def domain_out(summary: domains.DomainSummary) -> DomainOut:
+    return DomainOut(**dataclasses.asdict(summary))
+
+
+def domain_list(page: domains.DomainPage) -> DomainList:
+    return DomainList(domains=[domain_out(summary) for summary in page.domains], next_after=page.next_after)
+
+
+def contribution_out(record: ledger.ContributionRecord) -> ContributionOut:
+    return ContributionOut(**dataclasses.asdict(record))
+
+
+def contribution_list(page: ledger.ContributionPage) -> ContributionList:
+    return ContributionList(
+        contributions=[contribution_out(record) for record in page.contributions], next_after=page.next_after
+    )
+
+
+def import_result(imported: transfer.Imported) -> ImportResult:
+    return ImportResult(**dataclasses.asdict(imported))
 
 
 def priors_body(result: priors.Priors, mode: str) -> dict:

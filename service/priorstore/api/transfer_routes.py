@@ -8,7 +8,7 @@ from ..schemas import DomainName, ExportDocument, ImportResult
 from .auth import AdminDep, ReaderDep, require_domain_scope
 from .deps import BodyDep, EngineDep, SettingsDep
 from .media import JSON_ONLY
-from .responses import errors, json_response
+from .responses import errors, import_result, json_response
 
 router = APIRouter(prefix="/v1", tags=["transfer"])
 
@@ -36,4 +36,4 @@ async def import_domain(body: BodyDep, engine: EngineDep, settings: SettingsDep,
     result = await run_in_threadpool(
         transfer.import_document, engine, document, settings.max_actions, settings.max_key_length
     )
-    return json_response(result)
+    return json_response(import_result(result))
