@@ -29,6 +29,7 @@ from .keys import KeyCache
 from .limits_asgi import RequestLimits
 from .migrate import head_revision, upgrade_to_head
 from .observe import RequestObserver, configure_access_log
+from .payloads import Limits
 from .schemas import ExportDocument, PriorQueryIn, QFunctionIn, TrajectoriesIn
 from .settings import Settings
 from .snapshot_cache import SnapshotCache
@@ -126,6 +127,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         telemetry={"tracing": False, "metrics": False, "logs": False, "operation_spans": False},
     )
     app.state.settings = settings
+    app.state.limits = Limits.of(settings)
     _install_error_handlers(app)
     app.add_middleware(prior_read_routes.HotReads)  # innermost: after the limits, before FastAPI's layers
     app.add_middleware(RequestLimits, settings=settings)

@@ -16,6 +16,7 @@ from .cli_errors import one_line_errors
 from .db import make_engine
 from .errors import PriorStoreError
 from .migrate import current_revision, head_revision, upgrade_to_head
+from .payloads import Limits
 from .settings import Settings
 from .slow_clients import BoundedHttpToolsProtocol
 from .verify import check_all
@@ -205,7 +206,7 @@ def import_command(
     upgrade_to_head(settings.database_url)
     engine = make_engine(settings.database_url)
     try:
-        result = transfer.import_file(engine, path, settings.max_actions, settings.max_key_length)
+        result = transfer.import_file(engine, path, Limits.of(settings))
     except PriorStoreError as exc:
         typer.echo(f"import failed: {exc.message}", err=True)
         raise typer.Exit(1) from None

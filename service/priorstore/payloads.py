@@ -100,20 +100,37 @@ def reject_unstorable(keys: list[str]) -> None:
             raise InvalidInput(UNICODE_MESSAGE) from None
 
 
+def _length_problem(shortest: int, longest: int, max_key_length: int) -> str | None:
+    """The one rule for observation key lengths, for submissions, queries and imports alike."""
+    if shortest == 0 or longest > max_key_length:
+        return f"observation keys must be 1..{max_key_length} characters long"
+    return None
+
+
 def _key_length_problem(keys: np.ndarray, max_key_length: int) -> str | None:
-    """The one check of observation key lengths, for submissions and imports alike."""
     if not keys.size:
         return None
     lengths = np.char.str_len(keys)
-    if lengths.min() == 0 or lengths.max() > max_key_length:
-        return f"observation keys must be 1..{max_key_length} characters long"
-    return None
+    return _length_problem(int(lengths.min()), int(lengths.max()), max_key_length)
 
 
 def _check_keys(keys: np.ndarray, limits: Limits) -> None:
     problem = _key_length_problem(keys, limits.max_key_length)
     if problem:
         raise InvalidInput(problem, details={"max_key_length": limits.max_key_length})
+
+
+def check_query_keys(observations: list[str], limits: Limits) -> None:
+    """The observation keys of a prior read: how many, how long, and storable text."""
+    if len(observations) > limits.max_query_keys:
+        raise InvalidInput(
+            f"at most {limits.max_query_keys} observations per query", details={"got": len(observations)}
+        )
+    lengths = [len(observation) for observation in observations] or [1]
+    problem = _length_problem(min(lengths), max(lengths), limits.max_key_length)
+    if problem:
+        raise InvalidInput(problem)
+    reject_unstorable(observations)
 
 
 def _check_weight(weight: float) -> float:

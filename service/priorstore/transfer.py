@@ -274,8 +274,7 @@ def import_contributions(
     engine: Engine,
     spec: DomainIn,
     contributions: Callable[[], Iterable[ExportedContribution]],
-    max_actions: int,
-    max_key_length: int,
+    limits: payloads.Limits,
 ) -> Imported:
     """Check every contribution, then add what the target lacks in batches that each commit.
 
@@ -285,8 +284,8 @@ def import_contributions(
     stops half-way is resumed safely by importing the same document again: the uids already
     present are skipped.
     """
-    domains.check_actions(spec, max_actions)
-    n_actions = len(spec.actions)
+    domains.check_actions(spec, limits.max_actions)
+    n_actions, max_key_length = len(spec.actions), limits.max_key_length
     total = sum(
         len(batch.contributions) for batch in _checked_batches(contributions(), n_actions, max_key_length)
     )
@@ -300,12 +299,8 @@ def import_contributions(
     return Imported(domain=spec.name, imported=imported, already_present=total - imported, version=version)
 
 
-def import_document(
-    engine: Engine, document: ExportDocument, max_actions: int, max_key_length: int
-) -> Imported:
-    return import_contributions(
-        engine, document.domain, lambda: document.contributions, max_actions, max_key_length
-    )
+def import_document(engine: Engine, document: ExportDocument, limits: payloads.Limits) -> Imported:
+    return import_contributions(engine, document.domain, lambda: document.contributions, limits)
 
 
 def _not_an_export(exc: ValidationError | ijson.JSONError | ValueError, where: str) -> InvalidInput:
@@ -350,7 +345,7 @@ def _file_contributions(path: Path) -> Iterator[ExportedContribution]:
             raise _not_an_export(exc, "contributions") from None
 
 
-def import_file(engine: Engine, path: Path, max_actions: int, max_key_length: int) -> Imported:
+def import_file(engine: Engine, path: Path, limits: payloads.Limits) -> Imported:
     """`import_document` for a file, streamed: memory stays bounded by a batch, whatever its size."""
     format_ = _file_member(path, "format")
     if format_ != EXPORT_FORMAT:
@@ -361,4 +356,4 @@ def import_file(engine: Engine, path: Path, max_actions: int, max_key_length: in
         raise _not_an_export(exc, "domain") from None
     if not _has_top_level_key(path, "contributions"):
         raise InvalidInput("the file is not a priorstore export (no `contributions`)")
-    return import_contributions(engine, spec, lambda: _file_contributions(path), max_actions, max_key_length)
+    return import_contributions(engine, spec, lambda: _file_contributions(path), limits)

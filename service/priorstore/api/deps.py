@@ -22,8 +22,8 @@ async def get_engine(request: Request) -> Engine:
     return request.app.state.engine
 
 
-async def get_limits(settings: Annotated[Settings, Depends(get_settings)]) -> Limits:
-    return Limits.of(settings)
+async def get_limits(request: Request) -> Limits:
+    return request.app.state.limits
 
 
 async def get_idempotency_key(

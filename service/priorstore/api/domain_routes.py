@@ -8,7 +8,7 @@ from starlette.concurrency import run_in_threadpool
 from .. import domains
 from ..schemas import DomainIn, DomainList, DomainName, DomainOut
 from .auth import AdminDep, ReaderDep, require_domain_scope
-from .deps import EngineDep, IdempotencyKeyDep, SettingsDep
+from .deps import EngineDep, IdempotencyKeyDep, LimitsDep
 from .media import JSON_ONLY
 from .responses import domain_list, domain_out, errors, json_response, written
 
@@ -25,13 +25,13 @@ router = APIRouter(prefix="/v1/domains", tags=["domains"], responses=errors(401,
 async def create_domain(
     body: DomainIn,
     engine: EngineDep,
-    settings: SettingsDep,
+    limits: LimitsDep,
     idempotency_key: IdempotencyKeyDep,
     key: AdminDep,
 ) -> Response:
     require_domain_scope(key, body.name)
     created, replayed = await run_in_threadpool(
-        domains.create, engine, body, settings.max_actions, idempotency_key
+        domains.create, engine, body, limits.max_actions, idempotency_key
     )
     return written(domain_out(created), replayed)
 

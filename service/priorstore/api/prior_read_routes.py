@@ -175,7 +175,8 @@ async def get_priors(request: Request) -> Response:
         raise _invalid("query", "obs", "Field required", "missing")
     mode, seed, flt = _choice(params, "mode", MODES), _seed(params), _history(params)
     state = request.app.state
-    return await answer_query(state.engine, state.settings, name, observations, mode, seed, flt)
+    every = state.settings.checkpoint_every
+    return await answer_query(state.engine, state.limits, every, name, observations, mode, seed, flt)
 
 
 ENCODERS = {"json": json_snapshot, "npz": npz_snapshot}

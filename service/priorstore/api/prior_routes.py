@@ -9,14 +9,12 @@ from starlette.concurrency import run_in_threadpool
 
 from .. import priors
 from ..db import is_sqlite
-from ..errors import InvalidInput
 from ..inline_reads import inline_read
-from ..payloads import JSON_MEDIA_TYPE, parse_json, reject_unstorable
+from ..payloads import JSON_MEDIA_TYPE, Limits, check_query_keys, parse_json
 from ..schemas import DomainName, PriorQueryIn, PriorsOut
-from ..settings import Settings
 from ..tags import LedgerFilter, ledger_filter
 from .auth import ReaderDep
-from .deps import BodyDep, EngineDep, SettingsDep
+from .deps import BodyDep, EngineDep, LimitsDep, SettingsDep
 from .media import JSON_ONLY
 from .responses import errors, json_response, priors_body
 
@@ -51,29 +49,22 @@ def past_headers(flt: LedgerFilter, tag: str | None = None) -> dict[str, str]:
 
 async def answer_query(
     engine: Engine,
-    settings: Settings,
+    limits: Limits,
+    checkpoint_every: int,
     name: str,
     observations: list[str],
     mode: str,
     seed: int | None,
     flt: LedgerFilter,
 ) -> Response:
-    _check_keys(observations, settings.max_query_keys, settings.max_key_length)
+    check_query_keys(observations, limits)
     if plain(flt):
         result = await small_read(engine, len(observations), priors.query, name, observations, mode, seed)
         return json_response(priors_body(result, mode))
     result = await run_in_threadpool(
-        priors.query_past, engine, name, observations, mode, seed, flt, settings.checkpoint_every
+        priors.query_past, engine, name, observations, mode, seed, flt, checkpoint_every
     )
     return json_response(priors_body(result, mode), 200, **past_headers(flt))
-
-
-def _check_keys(observations: list[str], max_keys: int, max_length: int) -> None:
-    if len(observations) > max_keys:
-        raise InvalidInput(f"at most {max_keys} observations per query", details={"got": len(observations)})
-    if any(not 1 <= len(key) <= max_length for key in observations):
-        raise InvalidInput(f"observation keys must be 1..{max_length} characters long")
-    reject_unstorable(observations)
 
 
 @router.post(
@@ -89,11 +80,17 @@ def _check_keys(observations: list[str], max_keys: int, max_length: int) -> None
     },
 )
 async def query_priors(
-    name: DomainName, raw: BodyDep, engine: EngineDep, settings: SettingsDep, _: ReaderDep
+    name: DomainName,
+    raw: BodyDep,
+    engine: EngineDep,
+    limits: LimitsDep,
+    settings: SettingsDep,
+    _: ReaderDep,
 ) -> Response:
     if len(raw) <= INLINE_BODY_BYTES:
         body = parse_json(PriorQueryIn, raw)
     else:  # a big body is parsed in the pool: on the event loop it stalls every other request
         body = await run_in_threadpool(parse_json, PriorQueryIn, raw)
     flt = ledger_filter(body.as_of, body.exclude, body.exclude_tag, body.only_tag)
-    return await answer_query(engine, settings, name, body.observations, body.mode, body.seed, flt)
+    every = settings.checkpoint_every
+    return await answer_query(engine, limits, every, name, body.observations, body.mode, body.seed, flt)

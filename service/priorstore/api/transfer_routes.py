@@ -6,7 +6,7 @@ from starlette.concurrency import run_in_threadpool
 from .. import transfer
 from ..schemas import DomainName, ExportDocument, ImportResult
 from .auth import AdminDep, ReaderDep, require_domain_scope
-from .deps import BodyDep, EngineDep, SettingsDep
+from .deps import BodyDep, EngineDep, LimitsDep
 from .media import JSON_ONLY
 from .responses import errors, import_result, json_response
 
@@ -30,10 +30,8 @@ async def export_domain(name: DomainName, engine: EngineDep, _: ReaderDep) -> Re
         }
     },
 )
-async def import_domain(body: BodyDep, engine: EngineDep, settings: SettingsDep, key: AdminDep) -> Response:
+async def import_domain(body: BodyDep, engine: EngineDep, limits: LimitsDep, key: AdminDep) -> Response:
     document = await run_in_threadpool(transfer.parse_document, body)  # big bodies: off the event loop
     require_domain_scope(key, document.domain.name)
-    result = await run_in_threadpool(
-        transfer.import_document, engine, document, settings.max_actions, settings.max_key_length
-    )
+    result = await run_in_threadpool(transfer.import_document, engine, document, limits)
     return json_response(import_result(result))
