@@ -17,6 +17,8 @@ TIE_RELATIVE_TOLERANCE = 1e-9
 DENSE_CELLS_PER_ROW = 4  # use a dense bincount while the cell grid is at most this per row
 DENSE_CELLS_FLOOR = 1 << 16
 DELTA_COMPRESSLEVEL = 1
+#: The name `obs_index` is stored under in delta npz blobs (ledger rows, checkpoints, exports).
+STORED_INDEX = "key_index"
 
 
 @dataclass(frozen=True)
@@ -24,7 +26,7 @@ class Delta:
     """Counts to add, one row per distinct (observation, action), sorted by key then action."""
 
     keys: np.ndarray  # str, distinct observation keys, sorted
-    key_index: np.ndarray  # int, row -> index into keys
+    obs_index: np.ndarray  # int, row -> index into keys (stored as STORED_INDEX)
     action: np.ndarray  # int, row -> action index
     count: np.ndarray  # float, row -> amount added
 
@@ -32,11 +34,11 @@ class Delta:
     def n_cells(self) -> int:
         return int(self.count.shape[0])
 
-    def row_keys(self) -> np.ndarray:
-        return self.keys[self.key_index]
+    def row_observations(self) -> np.ndarray:
+        return self.keys[self.obs_index]
 
     def negated(self) -> "Delta":
-        return Delta(self.keys, self.key_index, self.action, -self.count)
+        return Delta(self.keys, self.obs_index, self.action, -self.count)
 
     def to_bytes(self) -> bytes:
         """An npz, deflated at level 1: numpy's default level took 7x as long (0.43 s for
@@ -44,7 +46,7 @@ class Delta:
         buffer = io.BytesIO()
         arrays = {
             "keys": self.keys.astype(str),
-            "key_index": self.key_index,
+            STORED_INDEX: self.obs_index,
             "action": self.action,
             "count": self.count,
         }
@@ -57,18 +59,18 @@ class Delta:
     @classmethod
     def from_bytes(cls, blob: bytes) -> "Delta":
         data = npz_fast.load_1d(blob)
-        return cls(data["keys"], data["key_index"], data["action"], data["count"])
+        return cls(data["keys"], data[STORED_INDEX], data["action"], data["count"])
 
 
 def _aggregate(
-    keys: np.ndarray, key_index: np.ndarray, action: np.ndarray, amount: np.ndarray, n_actions: int
+    keys: np.ndarray, obs_index: np.ndarray, action: np.ndarray, amount: np.ndarray, n_actions: int
 ) -> Delta:
     """Sum amounts per (key, action) cell, then drop unused keys.
 
     When the K x A grid of cells is not much larger than the rows, a dense bincount needs no
     sort at all; otherwise one sort of the integer cells does.
     """
-    flat = key_index.astype(np.int64) * n_actions + action.astype(np.int64)
+    flat = obs_index.astype(np.int64) * n_actions + action.astype(np.int64)
     n_cells = int(keys.shape[0]) * n_actions
     if n_cells <= DENSE_CELLS_PER_ROW * flat.shape[0] + DENSE_CELLS_FLOOR:
         dense = np.bincount(flat, weights=amount, minlength=n_cells)
@@ -80,7 +82,7 @@ def _aggregate(
     used, compact_index = np.unique(cells // n_actions, return_inverse=True)
     return Delta(
         keys=keys[used],
-        key_index=compact_index.astype(np.int32),
+        obs_index=compact_index.astype(np.int32),
         action=(cells % n_actions).astype(np.int32),
         count=sums.astype(np.float64),
     )
@@ -143,11 +145,11 @@ def sum_deltas(deltas: list[Delta], n_actions: int) -> Delta:
     if not deltas:
         empty = np.array([], dtype=str)
         return Delta(empty, np.array([], np.int32), np.array([], np.int32), np.array([]))
-    row_keys = np.concatenate([d.row_keys() for d in deltas])
-    keys, key_index = np.unique(row_keys, return_inverse=True)
+    row_observations = np.concatenate([d.row_observations() for d in deltas])
+    keys, obs_index = np.unique(row_observations, return_inverse=True)
     action = np.concatenate([d.action for d in deltas])
     amount = np.concatenate([d.count for d in deltas])
-    return _aggregate(keys, key_index, action, amount, n_actions)
+    return _aggregate(keys, obs_index, action, amount, n_actions)
 
 
 # The Dirichlet side: what the counts mean as a prior.

@@ -27,7 +27,7 @@ class DomainRecord:
     id: int
     name: str
     actions: list[str]
-    alpha0: np.ndarray
+    alpha0: np.ndarray  # the pseudocount of each action (see `_alpha0`)
     tie_policy: str
     description: str
     encoder: str | None
@@ -200,7 +200,11 @@ def describe(conn: Connection, record: DomainRecord) -> DomainSummary:
     )
 
 
-def _pseudocount(spec: DomainIn) -> list[float]:
+def _alpha0(spec: DomainIn) -> list[float]:
+    """alpha0, the Dirichlet's prior mass per action, is the domain's pseudocount per action:
+    `pseudocount` gives it (one number for all, or one per action), or `pseudocount_total`
+    spreads a total evenly, alpha0 = pseudocount_total / |A|. The `pseudocount` column and
+    every answer's `pseudocount`/`alpha0` hold this per-action list."""
     if spec.pseudocount_total is not None:
         if "pseudocount" in spec.model_fields_set:
             raise InvalidInput("give pseudocount (per action) or pseudocount_total, not both")
@@ -237,7 +241,7 @@ def insert_new(
         insert(domains_table).values(
             name=spec.name,
             actions=spec.actions,
-            pseudocount=_pseudocount(spec),
+            pseudocount=_alpha0(spec),
             tie_policy=spec.tie_policy,
             description=spec.description,
             encoder=spec.encoder,

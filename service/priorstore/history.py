@@ -43,7 +43,7 @@ class CountsTable:
     def from_delta(cls, delta: Delta, n_actions: int) -> "CountsTable":
         """A checkpoint's sparse cells (sorted, distinct keys) as a table."""
         counts = np.zeros((delta.keys.shape[0], n_actions))
-        counts[delta.key_index, delta.action] = delta.count
+        counts[delta.obs_index, delta.action] = delta.count
         return cls(delta.keys, counts)
 
     def to_delta(self) -> Delta:
@@ -64,7 +64,7 @@ class CountsTable:
         dtype = np.result_type(self.keys.dtype, change.keys.dtype)
         keys = np.insert(self.keys.astype(dtype), position[~found], change.keys[~found])
         counts = np.insert(self.counts, position[~found], 0.0, axis=0)
-        rows = np.searchsorted(keys, change.keys)[change.key_index]
+        rows = np.searchsorted(keys, change.keys)[change.obs_index]
         np.add.at(counts, (rows, change.action), change.count)
         touched = counts[rows]
         touched[np.abs(touched) < ZERO_TOLERANCE] = 0.0
@@ -73,7 +73,7 @@ class CountsTable:
         return CountsTable(keys[keep], counts[keep]) if not keep.all() else CountsTable(keys, counts)
 
     def lookup(self, observations: list[str]) -> tuple[np.ndarray, np.ndarray]:
-        """Counts (len(observations) x A) and which observations have any, as `counts_for_keys`."""
+        """Counts (len(observations) x A) and which observations have any, as `counts_for_observations`."""
         wanted = np.asarray(observations, dtype=str)
         position = np.searchsorted(self.keys, wanted)
         known = position < self.keys.shape[0]

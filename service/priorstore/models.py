@@ -43,7 +43,7 @@ class Domain(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     name: Mapped[str] = mapped_column(String(128), unique=True)
     actions: Mapped[list[str]] = mapped_column(JSON)
-    pseudocount: Mapped[list[float]] = mapped_column(JSON)
+    pseudocount: Mapped[list[float]] = mapped_column(JSON)  # alpha0, per action (domains._alpha0)
     tie_policy: Mapped[str] = mapped_column(String(16))
     description: Mapped[str] = mapped_column(Text, default="")
     encoder: Mapped[str | None] = mapped_column(String(128))  # revision 0004
@@ -63,7 +63,7 @@ class Count(Base):
     __table_args__ = {"sqlite_with_rowid": False}  # noqa: RUF012
 
     domain_id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    obs_key: Mapped[str] = mapped_column(String(512), primary_key=True)
+    obs_key: Mapped[str] = mapped_column(String(512), primary_key=True)  # the observation key
     action: Mapped[int] = mapped_column(Integer, primary_key=True)
     count: Mapped[float] = mapped_column(Float(precision=53))
 

@@ -87,10 +87,10 @@ MAX_CODE_POINT = 0x10FFFF
 SURROGATES = (0xD800, 0xDFFF)
 
 
-def reject_unstorable(keys: list[str]) -> None:
+def reject_unstorable(observations: list[str]) -> None:
     """Before numpy and the database: numpy drops trailing NULs (so "a\\0" would count as
     "a"), PostgreSQL refuses NULs, and neither database can store a lone surrogate."""
-    text = "".join(keys)
+    text = "".join(observations)
     if "\x00" in text:
         raise InvalidInput(NUL_MESSAGE)
     if not text.isascii():
@@ -417,7 +417,7 @@ def trajectories_from_json(body: bytes, action_names: list[str], limits: Limits)
     if n_steps > limits.max_rows:
         raise InvalidInput(f"at most {limits.max_rows} steps per submission", details={"steps": n_steps})
     actions = {name: index for index, name in enumerate(action_names)}
-    obs: list[str] = []
+    observations: list[str] = []
     trajectory_id: list[int] = []
     action: list[int] = []
     for t, trajectory in enumerate(payload.trajectories):
@@ -429,10 +429,10 @@ def trajectories_from_json(body: bytes, action_names: list[str], limits: Limits)
                     details={"trajectory": t, "step": s},
                 )
             action.append(_action_index(step.action, actions, {"trajectory": t, "step": s}))
-            obs.append(step.obs)
+            observations.append(step.obs)
             trajectory_id.append(t)
-    reject_unstorable(obs)
-    keys = np.asarray(obs, dtype=str)
+    reject_unstorable(observations)
+    keys = np.asarray(observations, dtype=str)
     _check_keys(keys, limits)
     distinct, obs_index = np.unique(keys, return_inverse=True)
     return TrajectorySteps(

@@ -22,7 +22,7 @@ Reader = Callable[[Engine], AbstractContextManager[Any]]
 class Priors:
     record: domains.DomainRecord  # as of the read, version included
     observations: list[str]
-    values: np.ndarray  # len(observations) x A
+    priors: np.ndarray  # len(observations) x A: the mean, a draw, or alpha (the read's mode)
     known: np.ndarray
     excluded: list[int] | None = None  # with a filter that excludes: the contributions left out
 
@@ -47,11 +47,10 @@ def query(
     with reader(engine) as cursor:
         # The version is read before the counts, so counts are never older than the version.
         record = domains.current_record(engine, cursor, domain_name)
-        counts, known = counts_sql.counts_for_keys(
+        counts, known = counts_sql.counts_for_observations(
             cursor, is_sqlite(engine), record.id, observations, record.n_actions
         )
-    values = transform(counts + record.alpha0, mode, seed)
-    return Priors(record, observations, values, known)
+    return Priors(record, observations, transform(counts + record.alpha0, mode, seed), known)
 
 
 def current_tag(engine: Engine, domain_name: str, reader: Reader = dbapi_read) -> str:
@@ -93,8 +92,8 @@ def query_past(
     """`query` over part of the ledger: as of a version, without some contributions."""
     past = history.read(engine, domain_name, flt, checkpoint_every)
     counts, known = past.table.lookup(observations)
-    values = transform(counts + past.record.alpha0, mode, seed)
-    return Priors(past.record, observations, values, known, past.excluded)
+    priors = transform(counts + past.record.alpha0, mode, seed)
+    return Priors(past.record, observations, priors, known, past.excluded)
 
 
 def past_tag(engine: Engine, domain_name: str, flt: LedgerFilter, reader: Reader = dbapi_read) -> str:

@@ -85,7 +85,7 @@ class DomainIn(StrictModel):
     name: DomainName
     actions: list[ActionName] = Field(min_length=2)
     pseudocount: PositiveFloat | list[PositiveFloat] = 1.0
-    #: Instead of `pseudocount`: a total pseudo-mass, stored as total / A per action.
+    #: Instead of `pseudocount`: a total pseudo-mass (its relation to alpha0: `domains._alpha0`).
     pseudocount_total: PositiveFloat | None = None
     tie_policy: TiePolicy = "split"
     description: Annotated[str, StringConstraints(max_length=4096), Storable] = ""

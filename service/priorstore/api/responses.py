@@ -59,14 +59,14 @@ def import_result(imported: transfer.Imported) -> ImportResult:
 
 
 def priors_body(result: priors.Priors, mode: str) -> dict:
-    """A prior read's answer: one row of values per observation key asked."""
+    """A prior read's answer: one row of priors per observation key asked."""
     body = {
         "domain": result.record.name,
         "version": result.record.version,
         "mode": mode,
         "actions": result.record.actions,
         "observations": result.observations,
-        "priors": result.values,
+        "priors": result.priors,
         "known": result.known,
     }
     return body if result.excluded is None else {**body, "excluded": result.excluded}
