@@ -10,7 +10,7 @@ import time
 from dataclasses import dataclass
 from datetime import datetime
 from threading import Lock
-from typing import Any
+from typing import Any, Literal, get_args
 
 from sqlalchemy import Engine, exists, insert, select, update
 
@@ -18,7 +18,9 @@ from .db import write_transaction
 from .errors import InvalidInput, NotFound
 from .models import api_keys_table, utcnow
 
-ROLES = ("reader", "writer", "admin")
+#: Key roles, each allowing what the ones before it do.
+Role = Literal["reader", "writer", "admin"]
+ROLES: tuple[str, ...] = get_args(Role)
 KEY_PREFIX = "ps_"
 PREFIX_LENGTH = 8
 

@@ -6,6 +6,7 @@ from typing import Annotated, Literal
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PlainSerializer, StringConstraints
 
 from .deltas import TiePolicy, TrajectoryMode
+from .keys import Role
 
 
 def _storable(text: str) -> str:
@@ -22,15 +23,17 @@ def _storable(text: str) -> str:
 
 
 Storable = AfterValidator(_storable)
-DomainName = Annotated[
-    str, StringConstraints(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
-]
+#: Domain and encoder names: a word that is safe in a URL path and a file name.
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$"
+MAX_NAME = 128  # the columns are VARCHAR(128)
+DomainName = Annotated[str, StringConstraints(min_length=1, max_length=MAX_NAME, pattern=NAME_PATTERN)]
 ActionName = Annotated[str, StringConstraints(min_length=1, max_length=64), Storable]
 #: Weights and pseudocounts: positive, finite, and small enough that sums stay finite.
 MAX_AMOUNT = 1e12
 PositiveFloat = Annotated[float, Field(gt=0, le=MAX_AMOUNT, allow_inf_nan=False)]
 Label = Annotated[str, StringConstraints(max_length=256), Storable]
 PriorMode = Literal["mean", "sample", "alpha"]
+MAX_SEED = 2**63 - 1  # a seed is a signed 64-bit integer
 MAX_ID = 2**31 - 1  # ids and indices are SQL INTEGER: 32-bit on PostgreSQL
 #: Contribution tags: at most MAX_TAGS pairs; a key is a word (no ":", which splits "key:value"
 #: filters), a value any text without control characters.
@@ -76,9 +79,7 @@ class StrictModel(BaseModel):
 
 
 #: A versioned encoder name, as the client library's encoders spell it ("occ8.v1").
-EncoderName = Annotated[
-    str, StringConstraints(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
-]
+EncoderName = Annotated[str, StringConstraints(min_length=1, max_length=MAX_NAME, pattern=NAME_PATTERN)]
 
 
 class DomainIn(StrictModel):
@@ -172,7 +173,7 @@ class LedgerFilterIn(StrictModel):
 class PriorQueryIn(LedgerFilterIn):
     observations: list[str] = Field(min_length=1)
     mode: PriorMode = "mean"
-    seed: Annotated[int, Field(ge=0, lt=2**63)] | None = None
+    seed: Annotated[int, Field(ge=0, lt=MAX_SEED + 1)] | None = None
 
 
 class PriorsOut(BaseModel):
@@ -216,7 +217,7 @@ class Health(BaseModel):
 
 
 class KeyIn(StrictModel):
-    role: Literal["reader", "writer", "admin"]
+    role: Role
     domain: DomainName | None = None
     label: Label = ""
 

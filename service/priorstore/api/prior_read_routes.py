@@ -10,7 +10,7 @@ declared by hand, as the endpoints read them); the app mounts the Starlette rout
 """
 
 import re
-from typing import Any
+from typing import Any, get_args
 
 from fastapi import APIRouter, Request, Response
 from starlette.concurrency import run_in_threadpool
@@ -21,18 +21,24 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 from .. import priors
 from ..errors import InvalidInput
 from ..payloads import NPZ_MEDIA_TYPE
-from ..schemas import MAX_FILTER_TERMS, MAX_ID, PriorsOut, SnapshotOut
+from ..schemas import (
+    MAX_FILTER_TERMS,
+    MAX_ID,
+    MAX_NAME,
+    MAX_SEED,
+    NAME_PATTERN,
+    PriorMode,
+    PriorsOut,
+    SnapshotOut,
+)
 from ..tags import LedgerFilter, ledger_filter
 from .auth import check_role
 from .prior_routes import answer_query, past_headers, plain, small_read
 from .responses import errors, json_snapshot, npz_snapshot
 
 PREFIX = "/v1/domains/{name}"
-NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$"  # schemas.DomainName
-MAX_NAME = 128
-MODES = ("mean", "sample", "alpha")
+MODES: tuple[str, ...] = get_args(PriorMode)
 FORMATS = {"json": "application/json", "npz": NPZ_MEDIA_TYPE}
-MAX_SEED = 2**63 - 1
 HISTORY_KEYS = ("as_of", "exclude", "exclude_tag", "only_tag")
 PLAIN = LedgerFilter()
 _name = re.compile(NAME_PATTERN)
