@@ -124,10 +124,9 @@ class ApiKey(Base):
     revoked_at: Mapped[datetime | None] = mapped_column(default=None)
 
 
-# Table handles for Core queries; each table is written by one module (domains, counts_sql,
-# ledger, checkpoints, keys).
+# Table handles for Core queries, each used by the one module that owns its table (domains,
+# ledger, checkpoints, keys); counts_sql owns `counts` with SQL of its own.
 domains_table = cast(Table, Domain.__table__)
-counts_table = cast(Table, Count.__table__)
 contributions_table = cast(Table, Contribution.__table__)
 api_keys_table = cast(Table, ApiKey.__table__)
 checkpoints_table = cast(Table, Checkpoint.__table__)

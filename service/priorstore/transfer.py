@@ -95,7 +95,7 @@ def _require(sound: bool, field: str) -> None:
         raise _Refused(field)
 
 
-def _check_shapes(delta: Delta, n_actions: int) -> None:
+def _check_shapes(delta: Delta) -> None:
     """The arrays' kinds and shapes: str keys, integer cells, float counts, all 1-D."""
     keys, obs_index, action, count = delta.keys, delta.obs_index, delta.action, delta.count
     _require(keys.dtype.kind == "U" and keys.ndim == 1, "delta.keys")
@@ -202,7 +202,7 @@ def _checked_batches(
                     delta = Delta.from_bytes(base64.b64decode(item.delta, validate=True))
                 except Exception:  # base64, zip and numpy refusals all mean a corrupt delta
                     raise _Refused("delta") from None
-                _check_shapes(delta, n_actions)
+                _check_shapes(delta)
             except _Refused as refused:
                 raise _refusal(index, item, refused.field) from None
             checked.append((item, delta))
