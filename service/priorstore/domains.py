@@ -41,18 +41,11 @@ class DomainRecord:
 
 @dataclass(frozen=True)
 class DomainSummary:
-    """A domain as the store describes it: its record with how much it holds."""
+    """A domain as the store describes it: its record, and how much it holds."""
 
-    name: str
-    actions: list[str]
-    pseudocount: list[float]
-    tie_policy: str
-    description: str
-    encoder: str | None
-    version: int
+    record: DomainRecord
     n_observations: int
     n_contributions: int
-    created_at: datetime
 
 
 @dataclass(frozen=True)
@@ -186,18 +179,7 @@ def bump_version(conn: Connection, domain_id: int) -> int:
 
 
 def describe(conn: Connection, record: DomainRecord) -> DomainSummary:
-    return DomainSummary(
-        name=record.name,
-        actions=record.actions,
-        pseudocount=record.alpha0.tolist(),
-        tie_policy=record.tie_policy,
-        description=record.description,
-        encoder=record.encoder,
-        version=record.version,
-        n_observations=counts_sql.n_observations(conn, record.id),
-        n_contributions=ledger.n_live(conn, record.id),
-        created_at=record.created_at,
-    )
+    return DomainSummary(record, counts_sql.n_observations(conn, record.id), ledger.n_live(conn, record.id))
 
 
 def _alpha0(spec: DomainIn) -> list[float]:
@@ -295,7 +277,7 @@ def list_page(engine: Engine, after: str | None, limit: int, only: str | None = 
     with read_transaction(engine) as conn:
         rows = conn.execute(query.order_by(domains_table.c.name).limit(limit + 1)).all()
         page = [describe(conn, _record(row)) for row in rows[:limit]]
-    return DomainPage(domains=page, next_after=page[-1].name if len(rows) > limit else None)
+    return DomainPage(domains=page, next_after=page[-1].record.name if len(rows) > limit else None)
 
 
 def get(engine: Engine, name: str) -> DomainSummary:

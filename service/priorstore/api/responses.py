@@ -37,7 +37,19 @@ def errors(*statuses: int) -> dict[int | str, dict[str, Any]]:
 
 
 def domain_out(summary: domains.DomainSummary) -> DomainOut:
-    return DomainOut(**dataclasses.asdict(summary))
+    record = summary.record
+    return DomainOut(
+        name=record.name,
+        actions=record.actions,
+        pseudocount=record.alpha0.tolist(),
+        tie_policy=record.tie_policy,
+        description=record.description,
+        encoder=record.encoder,
+        version=record.version,
+        n_observations=summary.n_observations,
+        n_contributions=summary.n_contributions,
+        created_at=record.created_at,
+    )
 
 
 def domain_list(page: domains.DomainPage) -> DomainList:
