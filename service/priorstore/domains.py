@@ -1,4 +1,5 @@
-"""Domains: an action set, its pseudocount and tie policy, and the version of its counts."""
+"""Domains: an action set, its pseudocount and tie policy, and the version of its counts. The only
+module that reads or writes the `domains` table."""
 
 import dataclasses
 import weakref
@@ -8,15 +9,15 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Connection, Engine, delete, func, insert, select, update
+from sqlalchemy import Connection, Engine, delete, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
-from . import counts_sql
+from . import checkpoints, counts_sql, ledger
 from .db import is_sqlite, read_transaction, write_transaction
 from .digest import request_digest
 from .errors import Conflict, IdempotencyKeyReused, InvalidInput, NotFound
-from .models import checkpoints, contributions, counts, domains
-from .schemas import DomainIn, DomainList, DomainOut
+from .models import domains_table
+from .schemas import DomainIn
 
 
 @dataclass(frozen=True)
@@ -26,7 +27,7 @@ class DomainRecord:
     id: int
     name: str
     actions: list[str]
-    alpha0: np.ndarray
+    alpha0: np.ndarray  # the pseudocount of each action (see `_alpha0`)
     tie_policy: str
     description: str
     encoder: str | None
@@ -36,6 +37,21 @@ class DomainRecord:
     @property
     def n_actions(self) -> int:
         return len(self.actions)
+
+
+@dataclass(frozen=True)
+class DomainSummary:
+    """A domain as the store describes it: its record, and how much it holds."""
+
+    record: DomainRecord
+    n_observations: int
+    n_contributions: int
+
+
+@dataclass(frozen=True)
+class DomainPage:
+    domains: list[DomainSummary]
+    next_after: str | None  # the name to page on from; None on the last page
 
 
 def _record(row: Any) -> DomainRecord:
@@ -53,7 +69,7 @@ def _record(row: Any) -> DomainRecord:
 
 
 def find(conn: Connection, name: str) -> DomainRecord:
-    row = conn.execute(select(domains).where(domains.c.name == name)).first()
+    row = conn.execute(select(domains_table).where(domains_table.c.name == name)).first()
     if row is None:
         raise NotFound(f"no domain named {name!r}", details={"domain": name})
     return _record(row)
@@ -92,7 +108,7 @@ def current_record(engine: Engine, cursor: Any, name: str) -> DomainRecord:
             cache.clear()
         decoded = {}
         for column, value in zip(_DOMAIN_COLUMNS, row, strict=True):
-            impl = domains.c[column].type.dialect_impl(engine.dialect)
+            impl = domains_table.c[column].type.dialect_impl(engine.dialect)
             process = impl.result_processor(engine.dialect, None)
             decoded[column] = process(value) if process is not None and value is not None else value
         record = cache[(row[0], row[1])] = _record(SimpleNamespace(**decoded))
@@ -101,18 +117,21 @@ def current_record(engine: Engine, cursor: Any, name: str) -> DomainRecord:
 
 def find_or_create(conn: Connection, spec: DomainIn) -> DomainRecord:
     """The domain named in `spec`, inserted from it when the store has none (imports)."""
-    exists = conn.execute(select(domains.c.id).where(domains.c.name == spec.name)).first()
+    exists = conn.execute(select(domains_table.c.id).where(domains_table.c.name == spec.name)).first()
     return find(conn, spec.name) if exists else insert_new(conn, spec)
 
 
 def names(conn: Connection) -> list[str]:
     """Every domain's name, sorted."""
-    return list(conn.execute(select(domains.c.name).order_by(domains.c.name)).scalars())
+    return list(conn.execute(select(domains_table.c.name).order_by(domains_table.c.name)).scalars())
 
 
 def versions(conn: Connection) -> list[tuple[str, int]]:
     """Every domain's name and current version."""
-    return [(name, version) for name, version in conn.execute(select(domains.c.name, domains.c.version))]
+    return [
+        (name, version)
+        for name, version in conn.execute(select(domains_table.c.name, domains_table.c.version))
+    ]
 
 
 def load(engine: Engine, name: str) -> DomainRecord:
@@ -129,46 +148,45 @@ def hold(conn: Connection, domain_id: int) -> None:
     a stream of writers starve `remove`. SQLite serialises its writers anyway.
     """
     held = conn.execute(
-        select(domains.c.id).where(domains.c.id == domain_id).with_for_update(key_share=True)
+        select(domains_table.c.id).where(domains_table.c.id == domain_id).with_for_update(key_share=True)
     ).first()
     if held is None:
         raise NotFound("the domain was deleted while the request ran")
 
 
+def hold_if_same(conn: Connection, domain_id: int, created_at: datetime) -> bool:
+    """`hold` the domain row if it is still the one created at `created_at` (SQLite hands a
+    deleted domain's id out again); False if it is gone."""
+    held = conn.execute(
+        select(domains_table.c.id)
+        .where(domains_table.c.id == domain_id, domains_table.c.created_at == created_at)
+        .with_for_update(key_share=True)
+    ).first()
+    return held is not None
+
+
 def bump_version(conn: Connection, domain_id: int) -> int:
     """Advance the domain's version by one inside the caller's transaction."""
     version = conn.execute(
-        update(domains)
-        .where(domains.c.id == domain_id)
-        .values(version=domains.c.version + 1)
-        .returning(domains.c.version)
+        update(domains_table)
+        .where(domains_table.c.id == domain_id)
+        .values(version=domains_table.c.version + 1)
+        .returning(domains_table.c.version)
     ).scalar()
     if version is None:
         raise NotFound("the domain was deleted while the request ran")
     return int(version)
 
 
-def describe(conn: Connection, record: DomainRecord) -> DomainOut:
-    n_contributions = conn.execute(
-        select(func.count())
-        .select_from(contributions)
-        .where(contributions.c.domain_id == record.id, contributions.c.retracted_at.is_(None))
-    ).scalar_one()
-    return DomainOut(
-        name=record.name,
-        actions=record.actions,
-        pseudocount=record.alpha0.tolist(),
-        tie_policy=record.tie_policy,
-        description=record.description,
-        encoder=record.encoder,
-        version=record.version,
-        n_observations=counts_sql.n_observations(conn, record.id),
-        n_contributions=int(n_contributions),
-        created_at=record.created_at,
-    )
+def describe(conn: Connection, record: DomainRecord) -> DomainSummary:
+    return DomainSummary(record, counts_sql.n_observations(conn, record.id), ledger.n_live(conn, record.id))
 
 
-def _pseudocount(spec: DomainIn) -> list[float]:
+def _alpha0(spec: DomainIn) -> list[float]:
+    """alpha0, the Dirichlet's prior mass per action, is the domain's pseudocount per action:
+    `pseudocount` gives it (one number for all, or one per action), or `pseudocount_total`
+    spreads a total evenly, alpha0 = pseudocount_total / |A|. The `pseudocount` column and
+    every answer's `pseudocount`/`alpha0` hold this per-action list."""
     if spec.pseudocount_total is not None:
         if "pseudocount" in spec.model_fields_set:
             raise InvalidInput("give pseudocount (per action) or pseudocount_total, not both")
@@ -194,7 +212,7 @@ def check_actions(spec: DomainIn, max_actions: int) -> None:
 
 def set_version(conn: Connection, domain_id: int, version: int) -> None:
     """Set the version after a batch of contributions numbered in Python (imports)."""
-    conn.execute(update(domains).where(domains.c.id == domain_id).values(version=version))
+    conn.execute(update(domains_table).where(domains_table.c.id == domain_id).values(version=version))
 
 
 def insert_new(
@@ -202,10 +220,10 @@ def insert_new(
 ) -> DomainRecord:
     """Insert a domain inside the caller's transaction (the name must be free)."""
     conn.execute(
-        insert(domains).values(
+        insert(domains_table).values(
             name=spec.name,
             actions=spec.actions,
-            pseudocount=_pseudocount(spec),
+            pseudocount=_alpha0(spec),
             tie_policy=spec.tie_policy,
             description=spec.description,
             encoder=spec.encoder,
@@ -219,7 +237,7 @@ def insert_new(
 
 def create(
     engine: Engine, spec: DomainIn, max_actions: int, idempotency_key: str | None
-) -> tuple[DomainOut, bool]:
+) -> tuple[DomainSummary, bool]:
     """Create a domain; returns it and whether this was a replay of an earlier identical call."""
     check_actions(spec, max_actions)
     digest = request_digest(spec.model_dump_json())
@@ -229,7 +247,7 @@ def create(
                 replay = _replay(conn, idempotency_key, digest)
                 if replay is not None:
                     return describe(conn, replay), True
-            if conn.execute(select(domains.c.id).where(domains.c.name == spec.name)).first():
+            if conn.execute(select(domains_table.c.id).where(domains_table.c.name == spec.name)).first():
                 raise Conflict(f"a domain named {spec.name!r} exists", details={"domain": spec.name})
             return describe(conn, insert_new(conn, spec, idempotency_key, digest)), False
     except IntegrityError:  # a concurrent create won the race on the name or the key
@@ -241,7 +259,7 @@ def create(
 
 
 def _replay(conn: Connection, key: str, digest: str) -> DomainRecord | None:
-    row = conn.execute(select(domains).where(domains.c.idempotency_key == key)).first()
+    row = conn.execute(select(domains_table).where(domains_table.c.idempotency_key == key)).first()
     if row is None:
         return None
     if row.request_digest != digest:
@@ -249,20 +267,20 @@ def _replay(conn: Connection, key: str, digest: str) -> DomainRecord | None:
     return _record(row)
 
 
-def list_page(engine: Engine, after: str | None, limit: int, only: str | None = None) -> DomainList:
+def list_page(engine: Engine, after: str | None, limit: int, only: str | None = None) -> DomainPage:
     """Domains by name, a page at a time (`only`: the one domain a scoped key may see)."""
-    query = select(domains)
+    query = select(domains_table)
     if after is not None:
-        query = query.where(domains.c.name > after)
+        query = query.where(domains_table.c.name > after)
     if only is not None:
-        query = query.where(domains.c.name == only)
+        query = query.where(domains_table.c.name == only)
     with read_transaction(engine) as conn:
-        rows = conn.execute(query.order_by(domains.c.name).limit(limit + 1)).all()
+        rows = conn.execute(query.order_by(domains_table.c.name).limit(limit + 1)).all()
         page = [describe(conn, _record(row)) for row in rows[:limit]]
-    return DomainList(domains=page, next_after=page[-1].name if len(rows) > limit else None)
+    return DomainPage(domains=page, next_after=page[-1].record.name if len(rows) > limit else None)
 
 
-def get(engine: Engine, name: str) -> DomainOut:
+def get(engine: Engine, name: str) -> DomainSummary:
     with read_transaction(engine) as conn:
         return describe(conn, find(conn, name))
 
@@ -277,7 +295,8 @@ def remove(engine: Engine, name: str) -> None:
     """
     with write_transaction(engine) as conn:
         record = find(conn, name)
-        conn.execute(select(domains.c.id).where(domains.c.id == record.id).with_for_update())
-        for table in (counts, contributions, checkpoints):
-            conn.execute(delete(table).where(table.c.domain_id == record.id))
-        conn.execute(delete(domains).where(domains.c.id == record.id))
+        conn.execute(select(domains_table.c.id).where(domains_table.c.id == record.id).with_for_update())
+        counts_sql.forget_domain(conn, record.id)
+        ledger.forget_domain(conn, record.id)
+        checkpoints.forget_domain(conn, record.id)
+        conn.execute(delete(domains_table).where(domains_table.c.id == record.id))

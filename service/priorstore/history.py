@@ -18,10 +18,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from sqlalchemy import Connection, Engine
+from sqlalchemy.exc import IntegrityError
 
 from . import checkpoints, domains, ledger
 from .counts_sql import ZERO_TOLERANCE
-from .db import read_transaction
+from .db import read_transaction, write_transaction
 from .deltas import Delta, sum_deltas
 from .errors import InvalidInput
 from .tags import LedgerFilter
@@ -42,7 +43,7 @@ class CountsTable:
     def from_delta(cls, delta: Delta, n_actions: int) -> "CountsTable":
         """A checkpoint's sparse cells (sorted, distinct keys) as a table."""
         counts = np.zeros((delta.keys.shape[0], n_actions))
-        counts[delta.key_index, delta.action] = delta.count
+        counts[delta.obs_index, delta.action] = delta.count
         return cls(delta.keys, counts)
 
     def to_delta(self) -> Delta:
@@ -63,7 +64,7 @@ class CountsTable:
         dtype = np.result_type(self.keys.dtype, change.keys.dtype)
         keys = np.insert(self.keys.astype(dtype), position[~found], change.keys[~found])
         counts = np.insert(self.counts, position[~found], 0.0, axis=0)
-        rows = np.searchsorted(keys, change.keys)[change.key_index]
+        rows = np.searchsorted(keys, change.keys)[change.obs_index]
         np.add.at(counts, (rows, change.action), change.count)
         touched = counts[rows]
         touched[np.abs(touched) < ZERO_TOLERANCE] = 0.0
@@ -72,7 +73,7 @@ class CountsTable:
         return CountsTable(keys[keep], counts[keep]) if not keep.all() else CountsTable(keys, counts)
 
     def lookup(self, observations: list[str]) -> tuple[np.ndarray, np.ndarray]:
-        """Counts (len(observations) x A) and which observations have any, as `counts_for_keys`."""
+        """Counts (len(observations) x A) and which observations have any, as `counts_for_observations`."""
         wanted = np.asarray(observations, dtype=str)
         position = np.searchsorted(self.keys, wanted)
         known = position < self.keys.shape[0]
@@ -168,4 +169,22 @@ def ensure_checkpoints(engine: Engine, domain_name: str, version: int, every: in
             table = replay(conn, table, entries, since, at)
             built.append((at, table.to_delta().to_bytes()))
             since = at
-    checkpoints.store(engine, record.id, record.created_at, built)
+    _store_checkpoints(engine, record, built)
+
+
+def _store_checkpoints(
+    engine: Engine, record: domains.DomainRecord, built: Sequence[tuple[int, bytes]]
+) -> None:
+    """Insert checkpoints of one domain, skipping any a concurrent reader stored first.
+
+    The domain's creation time is checked under its row lock: SQLite hands a deleted
+    domain's id out again, and a checkpoint must never land on its successor.
+    """
+    for version, counts in built:
+        try:
+            with write_transaction(engine) as conn:
+                if not domains.hold_if_same(conn, record.id, record.created_at):
+                    return
+                checkpoints.insert_one(conn, record.id, version, counts)
+        except IntegrityError:
+            continue  # stored by a concurrent reader: the same counts

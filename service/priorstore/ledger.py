@@ -1,5 +1,6 @@
-"""The ledger: the only module that writes `contributions`. It records new entries (from
-submissions and imports), retracts one exactly, and reads pages, history and deltas."""
+"""The ledger: the only module that reads or writes the `contributions` table. It records new
+entries (from submissions and imports), marks one retracted, and reads pages, history and
+deltas; the transactions are its callers'."""
 
 import uuid
 from collections.abc import Sequence
@@ -7,14 +8,10 @@ from dataclasses import dataclass, fields
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import Connection, Engine, insert, select, update
+from sqlalchemy import Connection, delete, func, insert, select, update
 
-from . import counts_sql, domains, metrics
-from .db import read_transaction, write_transaction
 from .deltas import Delta
-from .errors import Conflict, NotFound
-from .models import contributions, utcnow
-from .schemas import ContributionList, ContributionOut, utc_text
+from .models import contributions_table, utcnow
 
 IMPORTED_DIGEST = "imported"  # contributions brought in by an import have no request of their own
 
@@ -58,11 +55,35 @@ def record(conn: Connection, domain_id: int, entries: Sequence[NewEntry]) -> Non
         for entry in entries
     ]
     if rows:
-        conn.execute(insert(contributions), rows)
+        conn.execute(insert(contributions_table), rows)
 
 
-def contribution(row: Any, domain_name: str) -> ContributionOut:
-    return ContributionOut(
+@dataclass(frozen=True)
+class ContributionRecord:
+    """A ledger entry without its delta: what a write answers and a page of the ledger lists."""
+
+    id: int
+    domain: str
+    kind: str
+    label: str
+    weight: float
+    n_rows: int
+    n_cells: int
+    version: int
+    created_at: datetime
+    retracted_at: datetime | None
+    retracted_version: int | None
+    tags: dict[str, str]
+
+
+@dataclass(frozen=True)
+class ContributionPage:
+    contributions: list[ContributionRecord]
+    next_after: int | None  # the id to page on from; None on the last page
+
+
+def contribution(row: Any, domain_name: str) -> ContributionRecord:
+    return ContributionRecord(
         id=row.id,
         domain=domain_name,
         kind=row.kind,
@@ -78,83 +99,96 @@ def contribution(row: Any, domain_name: str) -> ContributionOut:
     )
 
 
-_SUMMARY = [c for c in contributions.c if c.name != "delta"]
+_SUMMARY = [c for c in contributions_table.c if c.name != "delta"]
 
 
 def by_uid(conn: Connection, domain_id: int, uid: str) -> Any:
     """A contribution's summary row (no delta)."""
     return conn.execute(
-        select(*_SUMMARY).where(contributions.c.domain_id == domain_id, contributions.c.uid == uid)
+        select(*_SUMMARY).where(
+            contributions_table.c.domain_id == domain_id, contributions_table.c.uid == uid
+        )
     ).one()
 
 
 def by_idempotency_key(conn: Connection, domain_id: int, key: str) -> Any:
     """The contribution an Idempotency-Key made, with its request digest, or None."""
     return conn.execute(
-        select(*_SUMMARY, contributions.c.request_digest).where(
-            contributions.c.domain_id == domain_id, contributions.c.idempotency_key == key
+        select(*_SUMMARY, contributions_table.c.request_digest).where(
+            contributions_table.c.domain_id == domain_id, contributions_table.c.idempotency_key == key
         )
     ).first()
 
 
-def retract(
-    engine: Engine, domain_name: str, contribution_id: int, idempotency_key: str | None
-) -> tuple[ContributionOut, bool]:
-    """Subtract exactly what a contribution added; a second retraction is a conflict."""
-    with write_transaction(engine) as conn:
-        record = domains.find(conn, domain_name)
-        domains.hold(conn, record.id)
-        row = conn.execute(
-            select(contributions)
-            .where(contributions.c.id == contribution_id, contributions.c.domain_id == record.id)
-            .with_for_update()
-        ).first()
-        if row is None:
-            raise NotFound(
-                f"no contribution {contribution_id} in domain {domain_name!r}",
-                details={"contribution": contribution_id},
-            )
-        if row.retracted_at is not None:
-            if idempotency_key is not None and idempotency_key == row.retraction_key:
-                return contribution(row, record.name), True
-            raise Conflict(
-                f"contribution {contribution_id} was already retracted",
-                details={
-                    "contribution": contribution_id,
-                    "retracted_at": utc_text(row.retracted_at),
-                },
-            )
-        counts_sql.remove_delta(conn, record.id, Delta.from_bytes(row.delta))
-        version = domains.bump_version(conn, record.id)
+def locked(conn: Connection, domain_id: int, contribution_id: int) -> Any:
+    """A contribution of the domain, delta included, locked for a retraction; or None."""
+    return conn.execute(
+        select(contributions_table)
+        .where(contributions_table.c.id == contribution_id, contributions_table.c.domain_id == domain_id)
+        .with_for_update()
+    ).first()
+
+
+def mark_retracted(conn: Connection, contribution_id: int, retraction_key: str | None, version: int) -> Any:
+    """Mark a contribution retracted at `version` (its counts are the caller's to subtract);
+    returns its summary row."""
+    conn.execute(
+        update(contributions_table)
+        .where(contributions_table.c.id == contribution_id)
+        .values(retracted_at=utcnow(), retraction_key=retraction_key, retracted_version=version)
+    )
+    return conn.execute(select(*_SUMMARY).where(contributions_table.c.id == contribution_id)).one()
+
+
+def page(
+    conn: Connection, domain_id: int, after: int | None, limit: int, tags: Sequence[tuple[str, str]] = ()
+) -> list[Any]:
+    """Up to `limit` summary rows in the order they were applied, after the id `after`; with
+    `tags`, only those carrying every one of them."""
+    query = select(*_SUMMARY).where(contributions_table.c.domain_id == domain_id)
+    if after is not None:
+        query = query.where(contributions_table.c.id > after)
+    for key, value in tags:
+        query = query.where(contributions_table.c.tags[key].as_string() == value)
+    return list(conn.execute(query.order_by(contributions_table.c.id).limit(limit)).all())
+
+
+def n_live(conn: Connection, domain_id: int) -> int:
+    """How many contributions of the domain are not retracted."""
+    return int(
         conn.execute(
-            update(contributions)
-            .where(contributions.c.id == contribution_id)
-            .values(retracted_at=utcnow(), retraction_key=idempotency_key, retracted_version=version)
-        )
-        updated = conn.execute(select(*_SUMMARY).where(contributions.c.id == contribution_id)).one()
-    metrics.CONTRIBUTIONS_RETRACTED.inc()
-    return contribution(updated, record.name), False
+            select(func.count())
+            .select_from(contributions_table)
+            .where(contributions_table.c.domain_id == domain_id, contributions_table.c.retracted_at.is_(None))
+        ).scalar_one()
+    )
 
 
-def list_page(
-    engine: Engine,
-    domain_name: str,
-    after: int | None,
-    limit: int,
-    tags: Sequence[tuple[str, str]] = (),
-) -> ContributionList:
-    """Contributions in the order they were applied, a page at a time; with `tags`, only
-    those carrying every one of them."""
-    with read_transaction(engine) as conn:
-        record = domains.find(conn, domain_name)
-        query = select(*_SUMMARY).where(contributions.c.domain_id == record.id)
-        if after is not None:
-            query = query.where(contributions.c.id > after)
-        for key, value in tags:
-            query = query.where(contributions.c.tags[key].as_string() == value)
-        rows = conn.execute(query.order_by(contributions.c.id).limit(limit + 1)).all()
-    page = [contribution(row, record.name) for row in rows[:limit]]
-    return ContributionList(contributions=page, next_after=page[-1].id if len(rows) > limit else None)
+def present_uids(conn: Connection, domain_id: int, uids: Sequence[str]) -> set[str]:
+    """Which of these uids the domain's ledger holds already (what an import skips)."""
+    return set(
+        conn.execute(
+            select(contributions_table.c.uid).where(
+                contributions_table.c.domain_id == domain_id, contributions_table.c.uid.in_(uids)
+            )
+        ).scalars()
+    )
+
+
+def full_rows(conn: Connection, domain_id: int) -> list[Any]:
+    """Every contribution of a domain with its delta, in the order it was applied (exports)."""
+    return list(
+        conn.execute(
+            select(contributions_table)
+            .where(contributions_table.c.domain_id == domain_id)
+            .order_by(contributions_table.c.id)
+        ).all()
+    )
+
+
+def forget_domain(conn: Connection, domain_id: int) -> None:
+    """Delete a domain's ledger (`domains.remove`, under its lock)."""
+    conn.execute(delete(contributions_table).where(contributions_table.c.domain_id == domain_id))
 
 
 @dataclass(frozen=True)
@@ -177,13 +211,13 @@ def history(conn: Connection, domain_id: int) -> list[Entry]:
     """Every contribution of a domain, without its delta, in the order it was applied."""
     rows = conn.execute(
         select(
-            contributions.c.id,
-            contributions.c.version,
-            contributions.c.retracted_version,
-            contributions.c.tags,
+            contributions_table.c.id,
+            contributions_table.c.version,
+            contributions_table.c.retracted_version,
+            contributions_table.c.tags,
         )
-        .where(contributions.c.domain_id == domain_id)
-        .order_by(contributions.c.id)
+        .where(contributions_table.c.domain_id == domain_id)
+        .order_by(contributions_table.c.id)
     ).all()
     return [Entry(row.id, row.version, row.retracted_version, row.tags or {}) for row in rows]
 
@@ -195,9 +229,9 @@ def deltas(conn: Connection, contribution_ids: Sequence[int]) -> list[Delta]:
     ids = sorted(contribution_ids)
     for start in range(0, len(ids), 10_000):  # under every driver's parameter limit
         blobs = conn.execute(
-            select(contributions.c.delta)
-            .where(contributions.c.id.in_(ids[start : start + 10_000]))
-            .order_by(contributions.c.id)
+            select(contributions_table.c.delta)
+            .where(contributions_table.c.id.in_(ids[start : start + 10_000]))
+            .order_by(contributions_table.c.id)
         ).scalars()
         found.extend(Delta.from_bytes(blob) for blob in blobs)
     return found
@@ -206,8 +240,8 @@ def deltas(conn: Connection, contribution_ids: Sequence[int]) -> list[Delta]:
 def live_deltas(conn: Connection, domain_id: int) -> list[Delta]:
     """The deltas of every contribution that is not retracted."""
     blobs = conn.execute(
-        select(contributions.c.delta).where(
-            contributions.c.domain_id == domain_id, contributions.c.retracted_at.is_(None)
+        select(contributions_table.c.delta).where(
+            contributions_table.c.domain_id == domain_id, contributions_table.c.retracted_at.is_(None)
         )
     ).scalars()
     return [Delta.from_bytes(blob) for blob in blobs]

@@ -43,7 +43,7 @@ class Domain(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     name: Mapped[str] = mapped_column(String(128), unique=True)
     actions: Mapped[list[str]] = mapped_column(JSON)
-    pseudocount: Mapped[list[float]] = mapped_column(JSON)
+    pseudocount: Mapped[list[float]] = mapped_column(JSON)  # alpha0, per action (domains._alpha0)
     tie_policy: Mapped[str] = mapped_column(String(16))
     description: Mapped[str] = mapped_column(Text, default="")
     encoder: Mapped[str | None] = mapped_column(String(128))  # revision 0004
@@ -63,7 +63,7 @@ class Count(Base):
     __table_args__ = {"sqlite_with_rowid": False}  # noqa: RUF012
 
     domain_id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    obs_key: Mapped[str] = mapped_column(String(512), primary_key=True)
+    obs_key: Mapped[str] = mapped_column(String(512), primary_key=True)  # the observation key
     action: Mapped[int] = mapped_column(Integer, primary_key=True)
     count: Mapped[float] = mapped_column(Float(precision=53))
 
@@ -124,8 +124,9 @@ class ApiKey(Base):
     revoked_at: Mapped[datetime | None] = mapped_column(default=None)
 
 
-domains = cast(Table, Domain.__table__)
-counts = cast(Table, Count.__table__)
-contributions = cast(Table, Contribution.__table__)
-api_keys = cast(Table, ApiKey.__table__)
-checkpoints = cast(Table, Checkpoint.__table__)
+# Table handles for Core queries, each used by the one module that owns its table (domains,
+# ledger, checkpoints, keys); counts_sql owns `counts` with SQL of its own.
+domains_table = cast(Table, Domain.__table__)
+contributions_table = cast(Table, Contribution.__table__)
+api_keys_table = cast(Table, ApiKey.__table__)
+checkpoints_table = cast(Table, Checkpoint.__table__)

@@ -87,10 +87,10 @@ MAX_CODE_POINT = 0x10FFFF
 SURROGATES = (0xD800, 0xDFFF)
 
 
-def reject_unstorable(keys: list[str]) -> None:
+def reject_unstorable(observations: list[str]) -> None:
     """Before numpy and the database: numpy drops trailing NULs (so "a\\0" would count as
     "a"), PostgreSQL refuses NULs, and neither database can store a lone surrogate."""
-    text = "".join(keys)
+    text = "".join(observations)
     if "\x00" in text:
         raise InvalidInput(NUL_MESSAGE)
     if not text.isascii():
@@ -100,20 +100,37 @@ def reject_unstorable(keys: list[str]) -> None:
             raise InvalidInput(UNICODE_MESSAGE) from None
 
 
+def _length_problem(shortest: int, longest: int, max_key_length: int) -> str | None:
+    """The one rule for observation key lengths, for submissions, queries and imports alike."""
+    if shortest == 0 or longest > max_key_length:
+        return f"observation keys must be 1..{max_key_length} characters long"
+    return None
+
+
 def _key_length_problem(keys: np.ndarray, max_key_length: int) -> str | None:
-    """The one check of observation key lengths, for submissions and imports alike."""
     if not keys.size:
         return None
     lengths = np.char.str_len(keys)
-    if lengths.min() == 0 or lengths.max() > max_key_length:
-        return f"observation keys must be 1..{max_key_length} characters long"
-    return None
+    return _length_problem(int(lengths.min()), int(lengths.max()), max_key_length)
 
 
 def _check_keys(keys: np.ndarray, limits: Limits) -> None:
     problem = _key_length_problem(keys, limits.max_key_length)
     if problem:
         raise InvalidInput(problem, details={"max_key_length": limits.max_key_length})
+
+
+def check_query_keys(observations: list[str], limits: Limits) -> None:
+    """The observation keys of a prior read: how many, how long, and storable text."""
+    if len(observations) > limits.max_query_keys:
+        raise InvalidInput(
+            f"at most {limits.max_query_keys} observations per query", details={"got": len(observations)}
+        )
+    lengths = [len(observation) for observation in observations] or [1]
+    problem = _length_problem(min(lengths), max(lengths), limits.max_key_length)
+    if problem:
+        raise InvalidInput(problem)
+    reject_unstorable(observations)
 
 
 def _check_weight(weight: float) -> float:
@@ -400,7 +417,7 @@ def trajectories_from_json(body: bytes, action_names: list[str], limits: Limits)
     if n_steps > limits.max_rows:
         raise InvalidInput(f"at most {limits.max_rows} steps per submission", details={"steps": n_steps})
     actions = {name: index for index, name in enumerate(action_names)}
-    obs: list[str] = []
+    observations: list[str] = []
     trajectory_id: list[int] = []
     action: list[int] = []
     for t, trajectory in enumerate(payload.trajectories):
@@ -412,10 +429,10 @@ def trajectories_from_json(body: bytes, action_names: list[str], limits: Limits)
                     details={"trajectory": t, "step": s},
                 )
             action.append(_action_index(step.action, actions, {"trajectory": t, "step": s}))
-            obs.append(step.obs)
+            observations.append(step.obs)
             trajectory_id.append(t)
-    reject_unstorable(obs)
-    keys = np.asarray(obs, dtype=str)
+    reject_unstorable(observations)
+    keys = np.asarray(observations, dtype=str)
     _check_keys(keys, limits)
     distinct, obs_index = np.unique(keys, return_inverse=True)
     return TrajectorySteps(

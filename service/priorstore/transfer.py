@@ -15,14 +15,13 @@ import ijson
 import numpy as np
 import orjson
 from pydantic import ValidationError
-from sqlalchemy import Connection, Engine, select
+from sqlalchemy import Connection, Engine
 
 from . import counts_sql, domains, ledger, payloads
 from .db import write_transaction
-from .deltas import Delta, sum_deltas
+from .deltas import STORED_INDEX, Delta, sum_deltas
 from .errors import Conflict, InvalidInput
-from .models import contributions
-from .schemas import DomainIn, ExportDocument, ExportedContribution, ImportResult
+from .schemas import DomainIn, ExportDocument, ExportedContribution
 
 EXPORT_FORMAT = "priorstore-export/1"
 
@@ -30,9 +29,7 @@ EXPORT_FORMAT = "priorstore-export/1"
 def export_domain(engine: Engine, name: str) -> ExportDocument:
     with engine.connect() as conn:
         record = domains.find(conn, name)
-        rows = conn.execute(
-            select(contributions).where(contributions.c.domain_id == record.id).order_by(contributions.c.id)
-        ).all()
+        rows = ledger.full_rows(conn, record.id)
     pseudocount = record.alpha0.tolist()
     spec = DomainIn(
         name=record.name,
@@ -72,6 +69,18 @@ def parse_document(body: bytes) -> ExportDocument:
     return document
 
 
+@dataclass(frozen=True)
+class Imported:
+    """What an import did: how many contributions it added, how many were here already, and
+    the domain's version after it."""
+
+    domain: str
+    imported: int
+    already_present: int
+    version: int
+
+
+INDEX_FIELD = f"delta.{STORED_INDEX}"  # a refusal names the member as the export stores it
 IMPORT_BATCH = 1000  # contributions per transaction: other writers get the lock between batches
 COUNT_SLACK = 1 + 1e-9  # a cell never gets more than weight x rows, up to rounding
 
@@ -86,11 +95,11 @@ def _require(sound: bool, field: str) -> None:
         raise _Refused(field)
 
 
-def _check_shapes(delta: Delta, n_actions: int) -> None:
+def _check_shapes(delta: Delta) -> None:
     """The arrays' kinds and shapes: str keys, integer cells, float counts, all 1-D."""
-    keys, key_index, action, count = delta.keys, delta.key_index, delta.action, delta.count
+    keys, obs_index, action, count = delta.keys, delta.obs_index, delta.action, delta.count
     _require(keys.dtype.kind == "U" and keys.ndim == 1, "delta.keys")
-    for field, column in (("delta.key_index", key_index), ("delta.action", action)):
+    for field, column in ((INDEX_FIELD, obs_index), ("delta.action", action)):
         _require(column.dtype.kind in "iu" and column.shape == count.shape and column.ndim == 1, field)
     _require(count.dtype.kind == "f" and count.ndim == 1, "delta.count")
     _require(count.size > 0 or keys.size == 0, "delta.keys")
@@ -100,16 +109,16 @@ def _check_values(delta: Delta, item: ExportedContribution, n_actions: int, max_
     """The invariants of a delta the store computed itself (deltas._aggregate): keys storable,
     distinct, sorted and each used; cells in range, sorted and distinct; counts finite,
     positive and at most weight x rows."""
-    keys, key_index, action, count = delta.keys, delta.key_index, delta.action, delta.count
+    keys, obs_index, action, count = delta.keys, delta.obs_index, delta.action, delta.count
     if count.size == 0:
         return
     _require(payloads.unstorable_keys(keys, max_key_length) is None, "delta.keys")
     _require(bool((keys[1:] > keys[:-1]).all()), "delta.keys")
     _require(action.min() >= 0 and action.max() < n_actions, "delta.action")
-    steps = np.diff(key_index.astype(np.int64))
-    _require(key_index[0] == 0 and key_index[-1] < keys.size and bool((steps >= 0).all()), "delta.key_index")
-    _require(key_index[-1] == keys.size - 1 and bool((steps <= 1).all()), "delta.keys")  # each key used
-    cells = key_index.astype(np.int64) * n_actions + action
+    steps = np.diff(obs_index.astype(np.int64))
+    _require(obs_index[0] == 0 and obs_index[-1] < keys.size and bool((steps >= 0).all()), INDEX_FIELD)
+    _require(obs_index[-1] == keys.size - 1 and bool((steps <= 1).all()), "delta.keys")  # each key used
+    cells = obs_index.astype(np.int64) * n_actions + action
     _require(bool((np.diff(cells) > 0).all()), "delta.action")  # sorted, no cell twice
     _require(bool(np.isfinite(count).all() and (count > 0).all()), "delta.count")
     _require(bool(count.max() <= item.weight * item.n_rows * COUNT_SLACK), "delta.count")
@@ -127,7 +136,7 @@ def _batch_sound(
     n_keys = np.array([delta.keys.size for _, delta in filled])
     n_cells = np.array([delta.count.size for _, delta in filled])
     keys = np.concatenate([delta.keys for _, delta in filled])
-    key_index = np.concatenate([delta.key_index for _, delta in filled]).astype(np.int64)
+    obs_index = np.concatenate([delta.obs_index for _, delta in filled]).astype(np.int64)
     action = np.concatenate([delta.action for _, delta in filled]).astype(np.int64)
     count = np.concatenate([delta.count for _, delta in filled]).astype(np.float64)
     first_key = np.zeros(keys.size, dtype=bool)
@@ -135,17 +144,17 @@ def _batch_sound(
     first_cell = np.zeros(count.size, dtype=bool)
     first_cell[np.cumsum(n_cells) - n_cells] = True
     last_cell = np.roll(first_cell, -1)
-    inner_steps = np.diff(key_index)[~first_cell[1:]]
+    inner_steps = np.diff(obs_index)[~first_cell[1:]]
     bound = np.repeat([item.weight * item.n_rows * COUNT_SLACK for item, _ in filled], n_cells)
     return bool(
         payloads.unstorable_keys(keys, max_key_length) is None
         and (keys[1:] > keys[:-1])[~first_key[1:]].all()
         and action.min() >= 0
         and action.max() < n_actions
-        and (key_index[first_cell] == 0).all()
-        and (key_index[last_cell] == n_keys - 1).all()
+        and (obs_index[first_cell] == 0).all()
+        and (obs_index[last_cell] == n_keys - 1).all()
         and (inner_steps.size == 0 or (inner_steps.min() >= 0 and inner_steps.max() <= 1))
-        and (np.diff(key_index * n_actions + action)[~first_cell[1:]] > 0).all()
+        and (np.diff(obs_index * n_actions + action)[~first_cell[1:]] > 0).all()
         and np.isfinite(count).all()
         and (count > 0).all()
         and (count <= bound).all()
@@ -193,7 +202,7 @@ def _checked_batches(
                     delta = Delta.from_bytes(base64.b64decode(item.delta, validate=True))
                 except Exception:  # base64, zip and numpy refusals all mean a corrupt delta
                     raise _Refused("delta") from None
-                _check_shapes(delta, n_actions)
+                _check_shapes(delta)
             except _Refused as refused:
                 raise _refusal(index, item, refused.field) from None
             checked.append((item, delta))
@@ -224,13 +233,7 @@ def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch) -> tuple[int,
     """Add one batch's contributions the store lacks; returns (imported, version)."""
     record = _target_domain(conn, spec)
     uids = [checked.item.uid for checked in batch.contributions]
-    present = set(
-        conn.execute(
-            select(contributions.c.uid).where(
-                contributions.c.domain_id == record.id, contributions.c.uid.in_(uids)
-            )
-        ).scalars()
-    )
+    present = ledger.present_uids(conn, record.id, uids)
     new = [checked for checked in batch.contributions if checked.item.uid not in present]
     live = batch.live
     if present:  # a part of this export is here already: sum only the rest
@@ -272,9 +275,8 @@ def import_contributions(
     engine: Engine,
     spec: DomainIn,
     contributions: Callable[[], Iterable[ExportedContribution]],
-    max_actions: int,
-    max_key_length: int,
-) -> ImportResult:
+    limits: payloads.Limits,
+) -> Imported:
     """Check every contribution, then add what the target lacks in batches that each commit.
 
     `contributions` is read twice (once to check, once to apply), so a file can be streamed
@@ -283,8 +285,8 @@ def import_contributions(
     stops half-way is resumed safely by importing the same document again: the uids already
     present are skipped.
     """
-    domains.check_actions(spec, max_actions)
-    n_actions = len(spec.actions)
+    domains.check_actions(spec, limits.max_actions)
+    n_actions, max_key_length = len(spec.actions), limits.max_key_length
     total = sum(
         len(batch.contributions) for batch in _checked_batches(contributions(), n_actions, max_key_length)
     )
@@ -295,17 +297,11 @@ def import_contributions(
         with write_transaction(engine) as conn:
             added, version = _import_batch(conn, spec, batch)
         imported += added
-    return ImportResult(
-        domain=spec.name, imported=imported, already_present=total - imported, version=version
-    )
+    return Imported(domain=spec.name, imported=imported, already_present=total - imported, version=version)
 
 
-def import_document(
-    engine: Engine, document: ExportDocument, max_actions: int, max_key_length: int
-) -> ImportResult:
-    return import_contributions(
-        engine, document.domain, lambda: document.contributions, max_actions, max_key_length
-    )
+def import_document(engine: Engine, document: ExportDocument, limits: payloads.Limits) -> Imported:
+    return import_contributions(engine, document.domain, lambda: document.contributions, limits)
 
 
 def _not_an_export(exc: ValidationError | ijson.JSONError | ValueError, where: str) -> InvalidInput:
@@ -350,7 +346,7 @@ def _file_contributions(path: Path) -> Iterator[ExportedContribution]:
             raise _not_an_export(exc, "contributions") from None
 
 
-def import_file(engine: Engine, path: Path, max_actions: int, max_key_length: int) -> ImportResult:
+def import_file(engine: Engine, path: Path, limits: payloads.Limits) -> Imported:
     """`import_document` for a file, streamed: memory stays bounded by a batch, whatever its size."""
     format_ = _file_member(path, "format")
     if format_ != EXPORT_FORMAT:
@@ -361,4 +357,4 @@ def import_file(engine: Engine, path: Path, max_actions: int, max_key_length: in
         raise _not_an_export(exc, "domain") from None
     if not _has_top_level_key(path, "contributions"):
         raise InvalidInput("the file is not a priorstore export (no `contributions`)")
-    return import_contributions(engine, spec, lambda: _file_contributions(path), max_actions, max_key_length)
+    return import_contributions(engine, spec, lambda: _file_contributions(path), limits)

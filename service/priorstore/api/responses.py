@@ -1,6 +1,7 @@
 """Shared response helpers: fast JSON, replay headers, the error responses routes declare,
-and the bodies of prior reads and snapshots."""
+the wire models of the core's records, and the bodies of prior reads and snapshots."""
 
+import dataclasses
 import io
 from typing import Any
 
@@ -9,8 +10,8 @@ import orjson
 from fastapi import Response
 from pydantic import BaseModel
 
-from .. import priors
-from ..schemas import ErrorOut
+from .. import domains, ledger, priors, transfer
+from ..schemas import ContributionList, ContributionOut, DomainList, DomainOut, ErrorOut, ImportResult
 
 REPLAY_HEADER = "Idempotent-Replayed"
 
@@ -35,15 +36,49 @@ def errors(*statuses: int) -> dict[int | str, dict[str, Any]]:
     return {status: {"model": ErrorOut} for status in statuses}
 
 
+def domain_out(summary: domains.DomainSummary) -> DomainOut:
+    record = summary.record
+    return DomainOut(
+        name=record.name,
+        actions=record.actions,
+        pseudocount=record.alpha0.tolist(),
+        tie_policy=record.tie_policy,
+        description=record.description,
+        encoder=record.encoder,
+        version=record.version,
+        n_observations=summary.n_observations,
+        n_contributions=summary.n_contributions,
+        created_at=record.created_at,
+    )
+
+
+def domain_list(page: domains.DomainPage) -> DomainList:
+    return DomainList(domains=[domain_out(summary) for summary in page.domains], next_after=page.next_after)
+
+
+def contribution_out(record: ledger.ContributionRecord) -> ContributionOut:
+    return ContributionOut(**dataclasses.asdict(record))
+
+
+def contribution_list(page: ledger.ContributionPage) -> ContributionList:
+    return ContributionList(
+        contributions=[contribution_out(record) for record in page.contributions], next_after=page.next_after
+    )
+
+
+def import_result(imported: transfer.Imported) -> ImportResult:
+    return ImportResult(**dataclasses.asdict(imported))
+
+
 def priors_body(result: priors.Priors, mode: str) -> dict:
-    """A prior read's answer: one row of values per observation key asked."""
+    """A prior read's answer: one row of priors per observation key asked."""
     body = {
         "domain": result.record.name,
         "version": result.record.version,
         "mode": mode,
         "actions": result.record.actions,
         "observations": result.observations,
-        "priors": result.values,
+        "priors": result.priors,
         "known": result.known,
     }
     return body if result.excluded is None else {**body, "excluded": result.excluded}
