@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import Connection, Engine, create_engine, event
+from sqlalchemy.exc import DBAPIError
 
 WRITE_OPTION = "priorstore_write"
 DISCARDED_SQLITE_ERRORS = ("SQLITE_READONLY", "SQLITE_CANTOPEN")
@@ -79,16 +80,35 @@ def dbapi_read(engine: Engine) -> Iterator[Any]:
 
     SQLAlchemy's per-statement work (~0.2 ms) was most of a one-key look-up; the driver's own
     cursor does the same two statements in ~30 us. Parameters are `?` on SQLite, `%s` on psycopg.
+    A connection that failed in the database is discarded, not handed back to the pool.
     """
     connection = engine.raw_connection()
     try:
-        cursor = connection.cursor()
-        if is_sqlite(engine):
-            cursor.execute("BEGIN")  # one snapshot for both statements
-        yield cursor
-    finally:
-        connection.rollback()  # a read keeps nothing
-        connection.close()  # back to the pool
+        with driver_errors(engine):
+            cursor = connection.cursor()
+            if is_sqlite(engine):
+                cursor.execute("BEGIN")  # one snapshot for both statements
+            yield cursor
+    except DBAPIError:
+        connection.invalidate()
+        raise
+    except BaseException:
+        connection.rollback()
+        connection.close()
+        raise
+    connection.rollback()  # a read keeps nothing
+    connection.close()  # back to the pool
+
+
+@contextmanager
+def driver_errors(engine: Engine) -> Iterator[None]:
+    """Raise the driver's own errors as SQLAlchemy's (an OperationalError stays one), so a
+    read on a raw cursor fails like every other: 503 when the database is unavailable."""
+    driver_error = engine.dialect.loaded_dbapi.Error
+    try:
+        yield
+    except driver_error as exc:
+        raise DBAPIError.instance(None, None, exc, driver_error) from exc
 
 
 @contextmanager

@@ -14,6 +14,7 @@ from typing import Any
 
 from sqlalchemy import Engine
 
+from .db import driver_errors
 from .errors import PriorStoreError
 
 _held: "weakref.WeakKeyDictionary[Engine, Any]" = weakref.WeakKeyDictionary()
@@ -26,9 +27,10 @@ def inline_read(engine: Engine) -> Iterator[Any]:
     if connection is None:
         connection = _held[engine] = engine.raw_connection()
     try:
-        cursor = connection.cursor()
-        cursor.execute("BEGIN")  # one snapshot for every statement of the read
-        yield cursor
+        with driver_errors(engine):
+            cursor = connection.cursor()
+            cursor.execute("BEGIN")  # one snapshot for every statement of the read
+            yield cursor
     except PriorStoreError:  # the caller's mistake (an unknown domain): the connection is fine
         connection.rollback()
         raise

@@ -1,0 +1,59 @@
+"""A read that fails in the database answers 503 (retry later), not 500, and costs its
+connection: the next read takes a fresh one.
+
+The reads that run on the driver's own cursor (the inline look-ups and the pooled ones)
+used to let the driver's errors escape unwrapped, as a 500. SQLite's progress handler
+makes a real connection abort its statements with SQLITE_INTERRUPT, the same
+OperationalError a database that went away raises.
+"""
+
+from pathlib import Path
+
+import httpx
+from fastapi.testclient import TestClient
+
+from priorstore.app import create_app
+from priorstore.settings import Settings
+
+PRIORS = "/v1/domains/maze/priors?obs=a"
+QUERY = "/v1/domains/maze/priors/query"
+MANY = {"observations": [f"k{i}" for i in range(500)]}  # past the inline look-ups: the pool's
+
+
+def _interrupt(dbapi_connection: object) -> None:
+    dbapi_connection.set_progress_handler(lambda: 1, 1)  # type: ignore[attr-defined]
+
+
+def _store(tmp_path: Path) -> TestClient:
+    settings = Settings(database_url=f"sqlite:///{tmp_path / 'store.sqlite'}", access_log=False)
+    return TestClient(create_app(settings))
+
+
+def _unavailable(response: httpx.Response) -> bool:
+    return response.status_code == 503 and response.json()["error"]["type"] == "unavailable"
+
+
+def test_an_inline_read_that_fails_answers_503_then_recovers(tmp_path: Path) -> None:
+    from priorstore import inline_reads
+
+    with _store(tmp_path) as http:
+        assert http.post("/v1/domains", json={"name": "maze", "actions": list("NSEW")}).status_code == 201
+        assert http.get(PRIORS).status_code == 200  # the loop now holds its connection
+        engine = http.app.state.engine  # type: ignore[attr-defined]
+        _interrupt(inline_reads._held[engine].driver_connection)
+        failed = http.get(PRIORS)
+        assert _unavailable(failed) and failed.headers["retry-after"] == "1"
+        assert http.get(PRIORS).status_code == 200
+
+
+def test_a_pooled_read_that_fails_answers_503_then_recovers(tmp_path: Path) -> None:
+    with _store(tmp_path) as http:
+        assert http.post("/v1/domains", json={"name": "maze", "actions": list("NSEW")}).status_code == 201
+        engine = http.app.state.engine  # type: ignore[attr-defined]
+        engine.dispose()
+        pooled = engine.raw_connection()  # the pool's only connection from now on
+        _interrupt(pooled.driver_connection)
+        pooled.close()
+        assert _unavailable(http.post(QUERY, json=MANY))
+        recovered = http.post(QUERY, json=MANY)
+        assert recovered.status_code == 200 and len(recovered.json()["priors"]) == 500
