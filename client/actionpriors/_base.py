@@ -419,7 +419,7 @@ class BaseClient(Generic[HttpT]):
     def _create_key(self, role: str, domain: str | None, label: str) -> Call[ApiKey]:
         body = {"role": role, "domain": domain, "label": label}
         content = wire.json_bytes(body)
-        return Call("POST", "/v1/keys", wire.parse_api_key_response, None, content, JSON_CONTENT)
+        return Call("POST", "/v1/keys", wire.parse_api_key_response, None, content, _write_headers())
 
     def _list_keys(self) -> Call[list[ApiKey]]:
         return Call("GET", "/v1/keys", lambda r: [wire.parse_api_key(k) for k in wire.json_body(r)["keys"]])

@@ -12,10 +12,12 @@ from datetime import datetime
 from threading import Lock
 from typing import Any, Literal, get_args
 
-from sqlalchemy import Engine, exists, insert, select, update
+from sqlalchemy import Connection, Engine, exists, func, insert, select, update
+from sqlalchemy.exc import IntegrityError
 
 from .db import write_transaction
-from .errors import InvalidInput, NotFound
+from .digest import request_digest
+from .errors import IdempotencyKeyReused, InvalidInput, NotFound
 from .models import api_keys_table, utcnow
 
 #: Key roles, each allowing what the ones before it do.
@@ -49,20 +51,54 @@ def _info(row: Any) -> KeyInfo:
     return KeyInfo(row.prefix, row.role, row.domain, row.label, row.created_at, row.revoked_at)
 
 
-def create(engine: Engine, role: str, domain: str | None = None, label: str = "") -> tuple[str, KeyInfo]:
-    """Make a key; the full key is returned here and never again."""
+def create(
+    engine: Engine,
+    role: str,
+    domain: str | None = None,
+    label: str = "",
+    idempotency_key: str | None = None,
+) -> tuple[str, KeyInfo]:
+    """Make a key; the full key is returned here and never again.
+
+    A retry with the same Idempotency-Key cannot be shown the first secret (only its hash is
+    kept), so it revokes the key the first attempt made and answers with a new one: a
+    retried creation leaves one live key, whose secret the caller has.
+    """
     if role not in ROLES:
         raise InvalidInput(f"role must be one of {', '.join(ROLES)}", details={"role": role})
+    digest = request_digest(role, domain or "", label) if idempotency_key else None
     prefix = secrets.token_hex(PREFIX_LENGTH // 2)
     key = f"{KEY_PREFIX}{prefix}_{secrets.token_urlsafe(32)}"
+    values = {"prefix": prefix, "key_hash": _hash(key), "role": role, "domain": domain, "label": label}
+    values |= {"idempotency_key": idempotency_key, "request_digest": digest}
+    try:
+        return key, _insert(engine, values)
+    except IntegrityError:
+        if not idempotency_key:
+            raise
+        return key, _insert(engine, values)  # a concurrent twin inserted first: replace its key
+
+
+def _insert(engine: Engine, values: dict[str, Any]) -> KeyInfo:
     with write_transaction(engine) as conn:
-        conn.execute(
-            insert(api_keys_table).values(
-                prefix=prefix, key_hash=_hash(key), role=role, domain=domain, label=label
-            )
+        if values["idempotency_key"]:
+            _retire_earlier(conn, values["idempotency_key"], values["request_digest"])
+        conn.execute(insert(api_keys_table).values(**values))
+        return _info(
+            conn.execute(select(api_keys_table).where(api_keys_table.c.prefix == values["prefix"])).one()
         )
-        row = conn.execute(select(api_keys_table).where(api_keys_table.c.prefix == prefix)).one()
-    return key, _info(row)
+
+
+def _retire_earlier(conn: Connection, idempotency_key: str, digest: str | None) -> None:
+    """Revoke the key an earlier attempt of this request made, and take its Idempotency-Key."""
+    earlier = api_keys_table.c.idempotency_key == idempotency_key
+    row = conn.execute(select(api_keys_table.c.request_digest).where(earlier).with_for_update()).first()
+    if row is None:
+        return
+    if row.request_digest != digest:
+        raise IdempotencyKeyReused("this Idempotency-Key was used for a different request")
+    revoked = func.coalesce(api_keys_table.c.revoked_at, utcnow())
+    conn.execute(update(api_keys_table).where(earlier).values(revoked_at=revoked, idempotency_key=None))
 
 
 def list_all(engine: Engine) -> list[KeyInfo]:

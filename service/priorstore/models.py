@@ -122,6 +122,9 @@ class ApiKey(Base):
     label: Mapped[str] = mapped_column(String(256), default="")
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     revoked_at: Mapped[datetime | None] = mapped_column(default=None)
+    #: The Idempotency-Key of the request that made this key: a retry replaces it.
+    idempotency_key: Mapped[str | None] = mapped_column(String(256), unique=True)
+    request_digest: Mapped[str | None] = mapped_column(String(64))
 
 
 # Table handles for Core queries, each used by the one module that owns its table (domains,

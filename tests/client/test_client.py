@@ -343,6 +343,16 @@ def test_a_retried_write_counts_once(app: TestClient, lost: type[httpx.Transport
     assert len(set(keys)) == 3  # one key per logical write
 
 
+def test_a_retried_key_creation_leaves_one_live_key(app: TestClient) -> None:
+    admin, _ = keys.create(app.app.state.engine, "admin")  # type: ignore[attr-defined]
+    client, transport, _ = faulty_client(app, drop_after_applying(httpx.ReadTimeout), api_key=admin)
+    made = client.create_key("reader", label="ci")
+    assert len([r for r in transport.seen if r.url.path == "/v1/keys"]) == 2  # the lost answer, the retry
+    readers = [k for k in client.list_keys() if k.role == "reader"]
+    assert [k.prefix for k in readers if k.revoked_at is None] == [made.prefix]
+    assert PriorClient(http_client=app, api_key=made.key).list_domains() == []
+
+
 def test_a_retried_delete_that_already_happened_succeeds(app: TestClient) -> None:
     client, _, _ = faulty_client(app, drop_after_applying(httpx.ReadTimeout))
     client.create_domain("maze", ACTIONS)  # consumes the fault: counted once, replayed

@@ -8,7 +8,7 @@ from starlette.concurrency import run_in_threadpool
 from .. import keys
 from ..schemas import KeyCreated, KeyIn, KeyList, KeyOut
 from .auth import AdminDep, require_unscoped
-from .deps import EngineDep
+from .deps import EngineDep, IdempotencyKeyDep
 from .media import JSON_ONLY
 from .responses import errors, json_response
 
@@ -22,9 +22,15 @@ router = APIRouter(prefix="/v1/keys", tags=["keys"])
     responses=errors(400, 401, 403, 413, 415, 422),
     dependencies=[JSON_ONLY],
 )
-async def create_key(body: KeyIn, engine: EngineDep, key: AdminDep) -> Response:
+async def create_key(
+    body: KeyIn, engine: EngineDep, key: AdminDep, idempotency_key: IdempotencyKeyDep
+) -> Response:
+    """A retry with the same Idempotency-Key revokes the key its first attempt made and
+    answers with a new one (the first secret cannot be shown again)."""
     require_unscoped(key)
-    secret, info = await run_in_threadpool(keys.create, engine, body.role, body.domain, body.label)
+    secret, info = await run_in_threadpool(
+        keys.create, engine, body.role, body.domain, body.label, idempotency_key
+    )
     return json_response(KeyCreated(key=secret, **asdict(info)), status_code=201)
 
 
