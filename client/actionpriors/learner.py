@@ -28,8 +28,12 @@ from actionpriors.tasks import as_task, episode_limit, model_of
 #: - ``explore`` (Rosman & Ramamoorthy 2012, eps-QPAP): only the epsilon draws come from it;
 #: - ``tie_break``: greedy ties are also broken by the prior's mean, not uniformly;
 #: - ``optimism``: actions the prior does not support (mean below ``support / |A|``) start
-#:   at ``q_unsupported`` (default ``-1 / (1 - gamma)``), the rest at ``q_init``; greedy
-#:   steps and exploration still see every action (prior-shaped initial values);
+#:   at ``q_unsupported``, the rest at ``q_init``; greedy steps and exploration still see
+#:   every action (prior-shaped initial values). The default, ``-gamma / (1 - gamma)``, is
+#:   one step's cost above ``-1 / (1 - gamma)``, the value a move that only loops at unit
+#:   cost falls towards but never below: so a wrong supported move sinks under the
+#:   unsupported ones and the greedy step tries them (started at the loop's value, it never
+#:   does, and a confident but wrong prior traps the learner);
 #: - ``prune`` (Rosman & Ramamoorthy 2015's context pruning; Abel et al. 2015 prune below
 #:   0.2/|A|): unsupported actions are removed from the greedy argmax, from exploration and
 #:   from the bootstrap max (their Q is -inf); never every action.
@@ -55,7 +59,7 @@ class QLearnerConfig:
     max_steps: int | None = None  # per-episode cap on top of the env's own truncation
     prior_use: PriorUse = "explore"  # how the prior shapes learning (see PriorUse)
     support: float = 0.2  # c: an action is unsupported when its prior mean < c / |A|
-    q_unsupported: float | None = None  # optimism's start value; None: -1 / (1 - gamma)
+    q_unsupported: float | None = None  # optimism's start value; None: -gamma / (1 - gamma)
 
     def __post_init__(self) -> None:
         if self.prior_use not in PRIOR_USES:
@@ -65,7 +69,7 @@ class QLearnerConfig:
 
     @property
     def pessimistic(self) -> float:
-        return -1.0 / (1.0 - self.gamma) if self.q_unsupported is None else self.q_unsupported
+        return -self.gamma / (1.0 - self.gamma) if self.q_unsupported is None else self.q_unsupported
 
 
 def decayed(start: float, end: float, decay: float, episode: int) -> float:

@@ -68,13 +68,49 @@ def test_optimism_starts_unsupported_actions_pessimistic_but_still_explores_them
     env = corridor()
     prior = prior_for(env, {1: SKEWED})
     agent = learner(prior, prior_use="optimism")
-    np.testing.assert_allclose(agent.initial_values("state.v1:1"), [-20.0, -20.0, 0.0, -20.0])  # -1/(1-0.95)
+    np.testing.assert_allclose(agent.initial_values("state.v1:1"), [-19.0, -19.0, 0.0, -19.0])  # -0.95/0.05
     assert agent.initial_values("state.v1:0") == [0.0] * 4  # unseen: all supported
     assert learner(prior, prior_use="optimism", q_unsupported=-3.0).initial_values("state.v1:1")[0] == -3.0
     np.testing.assert_allclose(first_actions(env, prior, 1, prior_use="optimism", **GREEDY), [0, 0, 1, 0])
     np.testing.assert_allclose(
         first_actions(env, prior, 1, prior_use="optimism", **EXPLORE), SKEWED, atol=0.05
     )
+
+
+ONLY_W = [0.04, 0.04, 0.04, 0.88]  # W supported; N, S, E not
+
+
+@pytest.mark.parametrize("gamma", [0.5, 0.9, 0.95, 0.99])
+def test_optimism_starts_unsupported_actions_one_step_above_the_value_of_a_loop(gamma: float) -> None:
+    # A move that only loops at unit cost converges to -1/(1-gamma) from above.
+    start = QLearnerConfig(gamma=gamma, prior_use="optimism").pessimistic
+    assert start == pytest.approx(-1.0 / (1.0 - gamma) + 1.0)
+
+
+def test_optimism_abandons_a_wrong_supported_move_that_only_loops() -> None:
+    # Cell 1's prior supports only W (back to cell 0, whose prior supports only E): a loop
+    # at unit cost, its Q falling towards -1/(1-0.95) = -20 and never below. Greedy leaves
+    # it once its Q sinks under the unsupported moves' start (-19), reaches the goal, and
+    # then takes the optimal path; started at -20 it loops for the whole episode.
+    env = corridor(4, steps=1000)
+    prior = prior_for(env, {0: SKEWED, 1: ONLY_W, 2: SKEWED})
+    for seed in range(3):
+        fresh = [learner(prior, seed, prior_use="optimism", **GREEDY) for _ in range(3)]
+        from_cell_0 = {"start": 0}
+        curves = [
+            fresh[0].learn_tabular(env, 3, reset_options=from_cell_0),  # compiled when numba is here
+            fresh[1].learn_tabular(env, 3, reset_options=from_cell_0, compiled=False),
+            fresh[2].learn(env, 3, reset_options=from_cell_0),
+        ]
+        for curve in curves:
+            np.testing.assert_array_equal(curve.steps, curves[0].steps)
+            assert curve.success.all()
+            assert curve.steps[0] <= 1 + 2 * 100  # W abandoned within 100 visits of cell 1
+            assert curve.steps[1:].tolist() == [3, 3]
+        trapped = learner(prior, seed, prior_use="optimism", q_unsupported=-20.0, **GREEDY)
+        stuck = trapped.learn_tabular(env, 3, reset_options={"start": 0})
+        assert not stuck.success.any()
+        assert stuck.steps.tolist() == [1000, 1000, 1000]
 
 
 def test_prune_removes_unsupported_actions_from_greedy_steps_and_exploration() -> None:
