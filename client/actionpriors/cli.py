@@ -14,7 +14,7 @@ from actionpriors.client import PriorClient
 from actionpriors.embedded import embedded_store
 from actionpriors.errors import NotFoundError, PriorStoreError
 from actionpriors.experiments import EXPERIMENTS
-from actionpriors.experiments.protocol import PRIOR_USE, Context, ReplayError, SizesError
+from actionpriors.experiments.protocol import PRIOR_USE, PSEUDOCOUNT_TOTAL, Context, ReplayError, SizesError
 from actionpriors.learner import PRIOR_USES, PriorUse
 
 app = typer.Typer(help="Action priors: learners and experiments.", no_args_is_help=True, add_completion=False)
@@ -55,6 +55,13 @@ def experiment(
     prior_use: Annotated[
         str, typer.Option(help=f"How learners use the prior: {', '.join(PRIOR_USES)}.")
     ] = PRIOR_USE,
+    pseudocount_per_action: Annotated[
+        float | None,
+        typer.Option(
+            help="alpha0 of each action of the run's domains (the paper's: 1), "
+            f"instead of a pseudocount of {PSEUDOCOUNT_TOTAL:g} in total over the actions."
+        ),
+    ] = None,
     episodes: Annotated[int | None, typer.Option(min=1, help="Episodes per learning run.")] = None,
     tasks: Annotated[int | None, typer.Option(min=1, help="Held-out tasks (or the tasks learned).")] = None,
     repeats: Annotated[int | None, typer.Option(min=1, help="Runs per held-out task.")] = None,
@@ -81,10 +88,14 @@ def experiment(
         recorded = _recorded_run(replay, name)
         seed, quick = recorded["seed"], recorded["quick"]
         prior_use = recorded.get("prior_use", prior_use)
+        pseudocount_per_action = recorded.get("pseudocount_per_action", pseudocount_per_action)
         store_url = store_url or next((p["store"] for p in recorded["priors"]), None)
         out = out or replay.parent / "replay"
     if prior_use not in PRIOR_USES:
         typer.echo(f"unknown prior use {prior_use!r}; known: {', '.join(PRIOR_USES)}", err=True)
+        raise typer.Exit(2)
+    if pseudocount_per_action is not None and not pseudocount_per_action > 0:
+        typer.echo(f"--pseudocount-per-action must be positive, not {pseudocount_per_action:g}", err=True)
         raise typer.Exit(2)
     started = time.perf_counter()
     with ExitStack() as stack:
@@ -93,7 +104,14 @@ def experiment(
         if recorded is not None:
             _check_reachable(client)
         context = Context(
-            client, out or Path("results") / name, seed, quick, cast(PriorUse, prior_use), recorded, overrides
+            client,
+            out or Path("results") / name,
+            seed,
+            quick,
+            cast(PriorUse, prior_use),
+            pseudocount_per_action,
+            recorded,
+            overrides,
         )
         if store_url and not keep and recorded is None:  # a replay uses the recorded run's domains
             stack.callback(_delete_domains, client, context.domains)

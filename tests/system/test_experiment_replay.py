@@ -73,6 +73,32 @@ def test_sizes_set_on_the_command_line_are_recorded_and_replayed(store_url: str,
     assert unknown.exit_code == 2 and "has no --episodes" in unknown.output
 
 
+def domain_pseudocounts(store_url: str, recorded: dict) -> dict[str, list[float]]:
+    with PriorClient(base_url=store_url) as client:
+        return {p["domain"]: client.get_domain(p["domain"]).pseudocount for p in recorded["priors"]}
+
+
+def test_the_paper_prior_is_created_recorded_and_replayed(store_url: str, tmp_path: Path) -> None:
+    """--pseudocount-per-action 1 (the paper's alpha0) against the default total of 1."""
+    paper, default = tmp_path / "paper", tmp_path / "default"
+    run("lattice", "--quick", "--prior-use", "explore", "--pseudocount-per-action", "1",
+        "--store-url", store_url, "--keep", "--out", str(paper), "--seed", "8")  # fmt: skip
+    run("lattice", "--quick", "--store-url", store_url, "--keep", "--out", str(default), "--seed", "8")
+    recorded = results(paper)
+    assert (recorded["prior_use"], recorded["pseudocount_per_action"]) == ("explore", 1.0)
+    assert set(map(tuple, domain_pseudocounts(store_url, recorded).values())) == {(1.0,) * 4}
+    assert (results(default)["prior_use"], results(default)["pseudocount_per_action"]) == ("optimism", None)
+    assert set(map(tuple, domain_pseudocounts(store_url, results(default)).values())) == {(0.25,) * 4}
+
+    run("lattice", "--replay", str(paper / "results.json"))
+    replayed = results(paper / "replay")
+    for key in ("prior_use", "pseudocount_per_action", "summary", "priors"):
+        assert replayed[key] == recorded[key], key
+    for bad in ("0", "-1"):
+        refused = runner.invoke(app, ["experiment", "lattice", "--quick", "--pseudocount-per-action", bad])
+        assert refused.exit_code == 2 and "must be positive" in refused.output
+
+
 def test_the_lifelong_run_pins_the_version_after_each_count_of_tasks(store_url: str, tmp_path: Path) -> None:
     run("lifelong", "--quick", "--store-url", store_url, "--out", str(tmp_path), "--seed", "2")
     recorded = results(tmp_path)

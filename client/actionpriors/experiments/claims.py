@@ -37,14 +37,13 @@ from actionpriors.experiments.protocol import (
     WINDOW,
     Context,
     RunSizes,
-    alpha0,
     episodes_to_threshold,
     optimal_return,
     progress,
 )
 from actionpriors.experiments.results import table, write_rows
 from actionpriors.learner import PRIOR_USES, SHAPING_USES, PriorUse, QLearner
-from actionpriors.priors import ActionPrior, TablePrior, UniformPrior
+from actionpriors.priors import ActionPrior, TablePrior, UniformPrior, alpha0_from_total
 from actionpriors.remote import RemotePrior
 from actionpriors.solver import policy_return
 from actionpriors.task_contributions import contribute
@@ -163,8 +162,9 @@ def _learners(domains: dict[str, str], scaling: bool) -> list[Learner]:
 
 
 def _train(ctx: Context, cell: str, tasks: list[GridWorld], scaling: bool) -> dict[str, str]:
-    """The cell's domains, trained on ``tasks``' optimal Q-functions; returns their names."""
-    total = alpha0(tasks[0].action_names)
+    """The cell's domains, trained on ``tasks``' optimal Q-functions; returns their names.
+    Their pseudocounts are the ones the claims compare, whatever ``--pseudocount-per-action``."""
+    total = alpha0_from_total(PSEUDOCOUNT_TOTAL, len(tasks[0].action_names))
     specs: list[tuple[str, Encoder, float]] = [("occ8", Occupancy8Encoder(), total)]
     if scaling:
         specs.append(("occ8-per-action", Occupancy8Encoder(), PER_ACTION))

@@ -29,7 +29,6 @@ from actionpriors.experiments.protocol import (
     THRESHOLD,
     Context,
     RunSizes,
-    alpha0,
     curve_stats,
     learn,
     optimal_return,
@@ -59,7 +58,9 @@ def _learn_sequence(
         return [], []
     source, form = RULES[rule]
     actions = sequence[0].action_names
-    ensure_domain(ctx.client, domain, actions, pseudocount=alpha0(actions), description=f"lifelong, {rule}")
+    ensure_domain(
+        ctx.client, domain, actions, pseudocount=ctx.alpha0(actions), description=f"lifelong, {rule}"
+    )
     config = LifelongConfig(episodes=episodes, source=source, form=form, learner=ctx.learner)
     prior = RemotePrior(ctx.client, domain)
     results = run_lifelong(ctx.client, domain, sequence, Occupancy8Encoder(), config, ctx.rng, prior=prior)

@@ -36,8 +36,9 @@ LEARNER = QLearnerConfig()
 #: ``explore`` is the 2012 algorithm; ``optimism`` won the `claims` experiment (README).
 PRIOR_USE: PriorUse = "optimism"
 #: The pseudocount of every experiment domain as a total over its actions (see
-#: `actionpriors.priors`): a per-action alpha0 of 1 gave the no-ops of 32 actions most of
-#: the prior's mass, and the benefit shrank with |A| (`claims`).
+#: `actionpriors.priors`) unless ``--pseudocount-per-action`` says otherwise: a per-action
+#: alpha0 of 1 gave the no-ops of 32 actions most of the prior's mass, and the benefit
+#: shrank with |A| (`claims`).
 PSEUDOCOUNT_TOTAL = 1.0
 #: "Reached" means the trailing mean return over this many episodes is >= THRESHOLD x optimal.
 THRESHOLD = 0.9
@@ -117,6 +118,8 @@ class Context:
     seed: int
     quick: bool
     prior_use: PriorUse = PRIOR_USE
+    #: alpha0 of each action of the run's domains (the paper's is 1); None: `PSEUDOCOUNT_TOTAL`.
+    pseudocount_per_action: float | None = None
     replay: Mapping[str, Any] | None = None
     #: Sizes the command line sets (``--episodes``, ``--tasks``, ``--repeats``).
     overrides: Mapping[str, int] = field(default_factory=dict)
@@ -194,6 +197,12 @@ class Context:
         """The protocol's learner, using its prior as this run says."""
         return replace(LEARNER, prior_use=self.prior_use)
 
+    def alpha0(self, actions: Sequence[str]) -> float:
+        """The per-action pseudocount of the run's domains with these actions."""
+        if self.pseudocount_per_action is not None:
+            return self.pseudocount_per_action
+        return alpha0_from_total(PSEUDOCOUNT_TOTAL, len(actions))
+
     def prior(self, method: Method, n_actions: int) -> ActionPrior:
         return UniformPrior(n_actions) if method.domain is None else self.remote_prior(method)
 
@@ -215,6 +224,7 @@ class Context:
             "seed": self.seed,
             "quick": self.quick,
             "prior_use": self.prior_use,
+            "pseudocount_per_action": self.pseudocount_per_action,
             "learner_loop": fastloop.loop_name(),  # numba's version, or python
             "run_id": self.run_id,
             "sizes": self.recorded_sizes,
@@ -238,11 +248,6 @@ def progress(total: int, desc: str) -> tqdm[Any]:
     return tqdm(total=total, desc=desc, unit="run", leave=False, dynamic_ncols=True)
 
 
-def alpha0(actions: Sequence[str]) -> float:
-    """The per-action pseudocount of an experiment domain with these actions."""
-    return alpha0_from_total(PSEUDOCOUNT_TOTAL, len(actions))
-
-
 def train(ctx: Context, domain: str, tasks: Sequence[Task], encoder: Encoder, *, desc: str) -> int:
     """Create ``domain`` and submit each training task's optimal Q-function, tagged ``task``
     (its index) and ``run``; returns the domain's version. A replay trains nothing: its
@@ -251,7 +256,7 @@ def train(ctx: Context, domain: str, tasks: Sequence[Task], encoder: Encoder, *,
     if not ctx.replaying:
         actions = as_task(tasks[0]).action_names
         ensure_domain(
-            client, domain, actions, pseudocount=alpha0(actions), description=desc, encoder=encoder.name
+            client, domain, actions, pseudocount=ctx.alpha0(actions), description=desc, encoder=encoder.name
         )
         with progress(len(tasks), f"train {desc}") as bar:
             for i, env in enumerate(tasks):
