@@ -53,8 +53,9 @@ def experiment(
         ),
     ] = False,
     prior_use: Annotated[
-        str, typer.Option(help=f"How learners use the prior: {', '.join(PRIOR_USES)}.")
-    ] = PRIOR_USE,
+        str | None,
+        typer.Option(help=f"How learners use the prior: {', '.join(PRIOR_USES)} (default: {PRIOR_USE})."),
+    ] = None,
     pseudocount_per_action: Annotated[
         float | None,
         typer.Option(
@@ -75,6 +76,11 @@ def experiment(
     if chosen is None:
         typer.echo(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}", err=True)
         raise typer.Exit(2)
+    passed = {"--prior-use": prior_use, "--pseudocount-per-action": pseudocount_per_action}
+    refused = [flag for flag, value in passed.items() if value is not None and flag not in chosen.options]
+    if refused:
+        typer.echo(f"{name} does not take {' '.join(refused)}: it sets how its priors are used itself", err=True)
+        raise typer.Exit(2)
     recorded = None
     overrides = {
         size: value
@@ -91,7 +97,8 @@ def experiment(
         pseudocount_per_action = recorded.get("pseudocount_per_action", pseudocount_per_action)
         store_url = store_url or next((p["store"] for p in recorded["priors"]), None)
         out = out or replay.parent / "replay"
-    if prior_use not in PRIOR_USES:
+    prior_use = (prior_use or PRIOR_USE) if "--prior-use" in chosen.options else None
+    if prior_use is not None and prior_use not in PRIOR_USES:
         typer.echo(f"unknown prior use {prior_use!r}; known: {', '.join(PRIOR_USES)}", err=True)
         raise typer.Exit(2)
     if pseudocount_per_action is not None and not pseudocount_per_action > 0:
@@ -108,7 +115,7 @@ def experiment(
             out or Path("results") / name,
             seed,
             quick,
-            cast(PriorUse, prior_use),
+            cast(PriorUse | None, prior_use),
             pseudocount_per_action,
             recorded,
             overrides,

@@ -99,6 +99,14 @@ def test_the_paper_prior_is_created_recorded_and_replayed(store_url: str, tmp_pa
         assert refused.exit_code == 2 and "must be positive" in refused.output
 
 
+def test_experiments_that_set_their_own_prior_refuse_the_prior_options() -> None:
+    """claims compares every prior use and both pseudocounts; priors-map has no learner."""
+    for argv in (["claims", "--prior-use", "explore"], ["claims", "--pseudocount-per-action", "1"],
+                 ["priors-map", "--prior-use", "explore"]):  # fmt: skip
+        refused = runner.invoke(app, ["experiment", *argv, "--quick"])
+        assert refused.exit_code == 2 and f"does not take {argv[1]}" in refused.output
+
+
 def test_the_lifelong_run_pins_the_version_after_each_count_of_tasks(store_url: str, tmp_path: Path) -> None:
     run("lifelong", "--quick", "--store-url", store_url, "--out", str(tmp_path), "--seed", "2")
     recorded = results(tmp_path)

@@ -17,8 +17,13 @@ class Report:
     files: list[Path]
 
 
+#: The options that say how learners use their prior; an experiment that sets its own refuses them.
+PRIOR_OPTIONS = frozenset({"--prior-use", "--pseudocount-per-action"})
+
+
 @dataclass(frozen=True)
 class Experiment:
     name: str
     summary: str
     run: Callable[[Context], Report]
+    options: frozenset[str] = PRIOR_OPTIONS  # which of PRIOR_OPTIONS the run honours

@@ -403,4 +403,7 @@ def _ratio_plot(out: Path, rows: list[dict[str, Any]]) -> Path:
     )
 
 
-EXPERIMENT = Experiment(NAME, "the paper's three claims under each prior use, with paired statistics", run)
+#: Every prior use and both pseudocounts are what it compares, so it takes neither option.
+EXPERIMENT = Experiment(
+    NAME, "the paper's three claims under each prior use, with paired statistics", run, frozenset()
+)

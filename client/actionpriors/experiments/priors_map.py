@@ -109,4 +109,9 @@ def run(ctx: Context) -> Report:
     return Report(table(rows, COLUMNS), files)
 
 
-EXPERIMENT = Experiment(NAME, "Figure 1: arrows of the prior's useful moves on a 7x7 maze", run)
+EXPERIMENT = Experiment(  # no learner: only the pseudocount applies
+    NAME,
+    "Figure 1: arrows of the prior's useful moves on a 7x7 maze",
+    run,
+    frozenset({"--pseudocount-per-action"}),
+)

@@ -117,7 +117,8 @@ class Context:
     out: Path
     seed: int
     quick: bool
-    prior_use: PriorUse = PRIOR_USE
+    #: None: the experiment sets its own (``claims`` runs every prior use; ``priors-map`` has no learner).
+    prior_use: PriorUse | None = PRIOR_USE
     #: alpha0 of each action of the run's domains (the paper's is 1); None: `PSEUDOCOUNT_TOTAL`.
     pseudocount_per_action: float | None = None
     replay: Mapping[str, Any] | None = None
@@ -195,7 +196,7 @@ class Context:
     @property
     def learner(self) -> QLearnerConfig:
         """The protocol's learner, using its prior as this run says."""
-        return replace(LEARNER, prior_use=self.prior_use)
+        return replace(LEARNER, prior_use=self.prior_use or PRIOR_USE)
 
     def alpha0(self, actions: Sequence[str]) -> float:
         """The per-action pseudocount of the run's domains with these actions."""
