@@ -71,15 +71,18 @@ def contribute(
     Q rows go for every live state (non-terminal, reachable), or only those where ``rows`` is True (e.g. those
     a learner actually updated: an untouched row is all ties and says nothing). Actions a
     learner pruned (-inf) go as the lowest finite value: never an argmax.
+
+    A task's n greedy trajectories share its ``weight`` (each counts weight / n): they all
+    head for one goal, so counted one by one they made one task's moves look like the
+    evidence of n tasks, and `optimism` then started every other move pessimistic.
     """
     task = as_task(task)
     if form == "trajectories":
         trajectories = greedy_trajectories(task, encoder, q)
-        return (
-            client.submit_trajectories(domain, trajectories, weight=weight, label=label, tags=tags)
-            if trajectories
-            else []
-        )
+        if not trajectories:
+            return []
+        share = weight / len(trajectories)
+        return client.submit_trajectories(domain, trajectories, weight=share, label=label, tags=tags)
     states = [s for s in task.live_states if rows is None or rows[s]]
     if not states:
         return []

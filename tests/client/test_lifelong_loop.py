@@ -45,6 +45,19 @@ def test_learned_trajectories_feed_the_store_too(store: PriorClient) -> None:
     assert np.all(east.priors.argmax(axis=1) == MOVES.index("E"))
 
 
+def test_a_task_s_trajectories_share_its_weight(store: PriorClient) -> None:
+    """However many start cells a task has, its greedy paths weigh one task in total."""
+    ensure_domain(store, "corridor", MOVES)
+    task = corridor()
+    q = optimal_q(task, 0.95)
+    n_paths = len(greedy_trajectories(task, StateEncoder(), q))
+    assert n_paths > 1
+    (contribution,) = contribute(store, "corridor", task, StateEncoder(), q, form="trajectories", weight=2.0)
+    assert contribution.weight == pytest.approx(2.0 / n_paths)
+    alpha = store.priors("corridor", ["state.v1:3"], mode="alpha").priors[0]  # beside the goal: on every path
+    assert alpha[MOVES.index("E")] - 1.0 == pytest.approx(2.0)
+
+
 def test_greedy_trajectories_follow_the_optimal_path_to_the_goal() -> None:
     env = corridor()
     trajectories = greedy_trajectories(env, StateEncoder(), optimal_q(env, 0.95))
