@@ -79,7 +79,8 @@ def experiment(
     passed = {"--prior-use": prior_use, "--pseudocount-per-action": pseudocount_per_action}
     refused = [flag for flag, value in passed.items() if value is not None and flag not in chosen.options]
     if refused:
-        typer.echo(f"{name} does not take {' '.join(refused)}: it sets how its priors are used itself", err=True)
+        flags = " ".join(refused)
+        typer.echo(f"{name} does not take {flags}: it sets how its priors are used itself", err=True)
         raise typer.Exit(2)
     recorded = None
     overrides = {
