@@ -174,7 +174,10 @@ def snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]:
             actions=list(body["actions"]),
             alpha0=np.asarray(body["alpha0"], dtype=np.float64),
             observations=list(body["observations"]),
-            alpha=np.asarray(body["alpha"], dtype=np.float64).reshape(len(body["observations"]), -1),
+            # The width is the action count: a domain with no counts sends "alpha": [].
+            alpha=np.asarray(body["alpha"], dtype=np.float64).reshape(
+                len(body["observations"]), len(body["actions"])
+            ),
             excluded=body.get("excluded"),
             encoder=body.get("encoder"),
         )
