@@ -21,7 +21,13 @@ import httpx
 import numpy as np
 
 from ._base import DEFAULT_CHUNK_ROWS, Backoff, BaseClient, Call, check_same_actions
-from .errors import ConflictError, PartialSubmissionError, PriorStoreError
+from .errors import (
+    ConflictError,
+    NotFoundError,
+    PartialSubmissionError,
+    PermissionDeniedError,
+    PriorStoreError,
+)
 from .types import (
     ApiKey,
     Contribution,
@@ -159,7 +165,8 @@ class PriorClient(BaseClient[httpx.Client]):
     ) -> Domain:
         """Create the domain, or return the existing one when its actions (and the encoder,
         if given) match, so a script can run twice; a mismatch raises DomainMismatchError
-        (a ConflictError)."""
+        (a ConflictError). A key that may not create domains (a writer's, a reader's) gets
+        the existing one too; the 403 stands only when there is none."""
         call = self._create_domain(
             name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
         )
@@ -167,6 +174,12 @@ class PriorClient(BaseClient[httpx.Client]):
             return self._send(call)
         except ConflictError:
             return check_same_actions(self.get_domain(name), actions, encoder)
+        except PermissionDeniedError as denied:
+            try:
+                existing = self.get_domain(name)
+            except NotFoundError:
+                raise denied from None
+            return check_same_actions(existing, actions, encoder)
 
     def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
         """Every domain by name, fetched a page at a time."""
@@ -398,6 +411,12 @@ class AsyncPriorClient(BaseClient[httpx.AsyncClient]):
             return await self._send(call)
         except ConflictError:
             return check_same_actions(await self.get_domain(name), actions, encoder)
+        except PermissionDeniedError as denied:
+            try:
+                existing = await self.get_domain(name)
+            except NotFoundError:
+                raise denied from None
+            return check_same_actions(existing, actions, encoder)
 
     async def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
         return [domain async for domain in self.iter_domains(page_size=page_size)]

@@ -1,7 +1,17 @@
 """What a review of the SDK found, each pinned by the test that first failed."""
 
-from actionpriors.client import PriorClient
+from collections.abc import Iterator
+
+import httpx
+import pytest
+from fastapi.testclient import TestClient
+
+from actionpriors.client import AsyncPriorClient, PriorClient
+from actionpriors.errors import DomainMismatchError, PermissionDeniedError
 from actionpriors.priors import TablePrior
+from priorstore import keys
+from priorstore.app import create_app
+from priorstore.settings import Settings
 
 ACTIONS = ["N", "S", "E", "W"]
 
@@ -13,3 +23,39 @@ def test_a_json_snapshot_of_a_domain_with_no_counts_parses(store: PriorClient) -
     assert snapshot["alpha"].shape == (0, 4)
     prior = TablePrior.from_snapshot(snapshot)
     assert prior.probs("anything").tolist() == [0.1, 0.2, 0.3, 0.4]
+
+
+@pytest.fixture
+def secured(tmp_path) -> Iterator[tuple[TestClient, dict[str, str]]]:
+    """A store that demands keys, with a domain made by its admin, and a key per role."""
+    settings = Settings(database_url=f"sqlite:///{tmp_path / 's.sqlite'}", require_auth=True)
+    with TestClient(create_app(settings)) as http:
+        engine = http.app.state.engine  # type: ignore[attr-defined]
+        made = {role: keys.create(engine, role)[0] for role in ("admin", "writer", "reader")}
+        PriorClient(http_client=http, api_key=made["admin"]).create_domain("maze", ACTIONS)
+        yield http, made
+
+
+@pytest.mark.parametrize("role", ["writer", "reader"])
+def test_ensure_domain_with_a_key_that_may_not_create_reuses_the_domain(
+    secured: tuple[TestClient, dict[str, str]], role: str
+) -> None:
+    http, made = secured
+    client = PriorClient(http_client=http, api_key=made[role])
+    assert client.ensure_domain("maze", ACTIONS).name == "maze"
+    with pytest.raises(DomainMismatchError):
+        client.ensure_domain("maze", ["N", "S"])
+    with pytest.raises(PermissionDeniedError):  # a domain it would have to create: still refused
+        client.ensure_domain("other", ACTIONS)
+
+
+async def test_the_async_ensure_domain_reuses_the_domain_for_a_writer(
+    secured: tuple[TestClient, dict[str, str]],
+) -> None:
+    http, made = secured
+    transport = httpx.ASGITransport(app=http.app)
+    async with httpx.AsyncClient(transport=transport, base_url="http://store") as inner:
+        client = AsyncPriorClient(http_client=inner, api_key=made["writer"])
+        assert (await client.ensure_domain("maze", ACTIONS)).name == "maze"
+        with pytest.raises(PermissionDeniedError):
+            await client.ensure_domain("other", ACTIONS)
