@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from .client import LedgerFilter, PriorClient, TagTerms
-from .errors import PriorStoreError
+from .errors import DomainMismatchError, PriorStoreError
 from .priors import Coverage, TablePrior, Uniforms
 
 logger = logging.getLogger(__name__)
@@ -35,7 +35,8 @@ class RemotePrior:
     says which version is served, which is what a result should record to be rerun.
 
     `encoder` and `actions` are the domain's (a learner checks them), and `coverage()`
-    counts look-ups across refreshes.
+    counts look-ups across refreshes. A domain deleted and made again with other actions or
+    another encoder is refused (`DomainMismatchError`): the learner was built for the first.
     """
 
     def __init__(
@@ -107,8 +108,9 @@ class RemotePrior:
             return False
         table = TablePrior.from_snapshot(snapshot)
         previous: TablePrior | None = getattr(self, "_table", None)
-        if previous is not None:  # coverage counts across refreshes
-            table.hits, table.misses = previous.hits, previous.misses
+        if previous is not None:
+            _check_same_domain(self.domain, previous, table)
+            table.hits, table.misses = previous.hits, previous.misses  # coverage counts across refreshes
         self._table = table
         if self.refresh_every is None:
             # Nothing to check per call: the learner's calls go straight to the table (one
@@ -148,3 +150,15 @@ class RemotePrior:
         if self.refresh_every is not None and self._clock() >= self._due:
             self._refresh_quietly()
         return self._table.sample(observation, rng)
+
+
+def _check_same_domain(domain: str, served: TablePrior, new: TablePrior) -> None:
+    """A refresh may bring new counts, never other actions or another encoder."""
+    if (new.actions, new.encoder) != (served.actions, served.encoder):
+        raise DomainMismatchError(
+            f"domain {domain!r} now has actions {new.actions} and encoder {new.encoder!r}, "
+            f"not the {served.actions} and {served.encoder!r} this prior serves",
+            status=409,
+            type="domain_mismatch",
+            details={"domain": domain, "actions": new.actions, "encoder": new.encoder},
+        )
