@@ -23,7 +23,8 @@ from actionpriors.encoders import Encoder
 from actionpriors.priors import ActionPrior
 from actionpriors.tasks import as_task, episode_limit, model_of
 
-#: How the learner uses the prior; unseen observations behave as under a uniform prior in all:
+#: How the learner uses the prior; an unseen observation gets alpha0, so with one pseudocount for
+#: every action it behaves as under a uniform prior in all:
 #:
 #: - ``explore`` (Rosman & Ramamoorthy 2012, eps-QPAP): only the epsilon draws come from it;
 #: - ``tie_break``: greedy ties are also broken by the prior's mean, not uniformly;
