@@ -25,6 +25,7 @@ Role = Literal["reader", "writer", "admin"]
 ROLES: tuple[str, ...] = get_args(Role)
 KEY_PREFIX = "ps_"
 PREFIX_LENGTH = 8
+TWIN_ATTEMPTS = 32  # tries of one creation against concurrent twins of its Idempotency-Key
 
 
 @dataclass(frozen=True)
@@ -71,12 +72,15 @@ def create(
     key = f"{KEY_PREFIX}{prefix}_{secrets.token_urlsafe(32)}"
     values = {"prefix": prefix, "key_hash": _hash(key), "role": role, "domain": domain, "label": label}
     values |= {"idempotency_key": idempotency_key, "request_digest": digest}
-    try:
-        return key, _insert(engine, values)
-    except IntegrityError:
-        if not idempotency_key:
-            raise
-        return key, _insert(engine, values)  # a concurrent twin inserted first: replace its key
+    for _ in range(TWIN_ATTEMPTS - 1):
+        try:
+            return key, _insert(engine, values)
+        except IntegrityError:
+            if not idempotency_key:
+                raise
+            # A concurrent twin took the Idempotency-Key first: replace its key. On PostgreSQL
+            # twins that waited on the same row lock lose to each other one at a time.
+    return key, _insert(engine, values)
 
 
 def _insert(engine: Engine, values: dict[str, Any]) -> KeyInfo:

@@ -1,0 +1,36 @@
+"""Bugs found by the adversarial review of the service, each pinned by the request that showed it."""
+
+import threading
+
+from fastapi.testclient import TestClient
+from sqlalchemy import Engine
+
+from priorstore import keys
+
+TWINS = 6
+
+
+def test_concurrent_twins_of_a_key_creation_leave_one_live_key_and_no_500(
+    client: TestClient, engine: Engine
+) -> None:
+    """On PostgreSQL, twins that lost the Idempotency-Key to a concurrent twin and then waited
+    on the same row lock lost again to each other: the second loss was a 500."""
+    secret, _ = keys.create(engine, "admin")
+    admin = {"Authorization": f"Bearer {secret}"}
+    headers = {**admin, "Idempotency-Key": "twin"}
+    start = threading.Barrier(TWINS)
+    answers = []
+
+    def create() -> None:
+        start.wait()
+        answers.append(client.post("/v1/keys", json={"role": "reader"}, headers=headers))
+
+    threads = [threading.Thread(target=create) for _ in range(TWINS)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert [answer.status_code for answer in answers] == [201] * TWINS
+    listed = client.get("/v1/keys", headers=admin).json()["keys"]
+    live = [k["prefix"] for k in listed if k["role"] == "reader" and k["revoked_at"] is None]
+    assert len(live) == 1 and live[0] in {answer.json()["prefix"] for answer in answers}
