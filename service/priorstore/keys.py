@@ -5,6 +5,7 @@ Keys are 256-bit random tokens, so a fast hash is enough: nothing can be guessed
 
 import hashlib
 import hmac
+import re
 import secrets
 import time
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ Role = Literal["reader", "writer", "admin"]
 ROLES: tuple[str, ...] = get_args(Role)
 KEY_PREFIX = "ps_"
 PREFIX_LENGTH = 8
+_PREFIX = re.compile(f"[0-9a-f]{{{PREFIX_LENGTH}}}")
 TWIN_ATTEMPTS = 32  # tries of one creation against concurrent twins of its Idempotency-Key
 
 
@@ -111,6 +113,8 @@ def list_all(engine: Engine) -> list[KeyInfo]:
 
 
 def revoke(engine: Engine, prefix: str) -> KeyInfo:
+    if not _PREFIX.fullmatch(prefix):  # not one `create` makes (and PostgreSQL refuses a NUL)
+        raise NotFound(f"no key with prefix {prefix[:40]!r}")
     with write_transaction(engine) as conn:
         row = conn.execute(select(api_keys_table).where(api_keys_table.c.prefix == prefix)).first()
         if row is None:

@@ -34,3 +34,15 @@ def test_concurrent_twins_of_a_key_creation_leave_one_live_key_and_no_500(
     listed = client.get("/v1/keys", headers=admin).json()["keys"]
     live = [k["prefix"] for k in listed if k["role"] == "reader" and k["revoked_at"] is None]
     assert len(live) == 1 and live[0] in {answer.json()["prefix"] for answer in answers}
+
+
+def test_revoking_a_prefix_no_key_can_have_is_a_404_on_every_database(
+    client: TestClient, engine: Engine
+) -> None:
+    """A NUL in the prefix reached PostgreSQL, which refuses it in text: a 500."""
+    secret, _ = keys.create(engine, "admin")
+    admin = {"Authorization": f"Bearer {secret}"}
+    for prefix in ("%00", "ab%00cdef", "x" * 300):
+        answer = client.delete(f"/v1/keys/{prefix}", headers=admin)
+        assert answer.status_code == 404 and answer.json()["error"]["type"] == "not_found"
+    assert len(client.get("/v1/keys", headers=admin).json()["keys"]) == 1
