@@ -46,3 +46,15 @@ def test_revoking_a_prefix_no_key_can_have_is_a_404_on_every_database(
         answer = client.delete(f"/v1/keys/{prefix}", headers=admin)
         assert answer.status_code == 404 and answer.json()["error"]["type"] == "not_found"
     assert len(client.get("/v1/keys", headers=admin).json()["keys"]) == 1
+
+
+def test_the_hot_reads_refuse_a_domain_name_with_a_trailing_newline_as_every_route_does(
+    client: TestClient,
+) -> None:
+    """Python's `$` matches before a final newline, so the hot GETs took `d\\n` for a name
+    (a 404) where FastAPI's pattern refuses it (a 422)."""
+    assert client.post("/v1/domains", json={"name": "d", "actions": ["a", "b"]}).status_code == 201
+    for path in ("/v1/domains/d%0A", "/v1/domains/d%0A/priors?obs=x", "/v1/domains/d%0A/snapshot"):
+        answer = client.get(path)
+        assert answer.status_code == 422, path
+        assert answer.json()["error"]["details"][0]["loc"] == ["path", "name"]

@@ -119,7 +119,7 @@ def _invalid(location: str, name: str, message: str, error_type: str) -> Invalid
 
 def _domain_name(request: Request) -> str:
     name: str = request.path_params["name"]
-    if len(name) > MAX_NAME or _name.match(name) is None:
+    if len(name) > MAX_NAME or _name.fullmatch(name) is None:
         raise _invalid(
             "path", "name", f"a domain name is 1..{MAX_NAME} of [A-Za-z0-9_.-]", "string_pattern_mismatch"
         )
