@@ -250,7 +250,9 @@ def create(
             if conn.execute(select(domains_table.c.id).where(domains_table.c.name == spec.name)).first():
                 raise Conflict(f"a domain named {spec.name!r} exists", details={"domain": spec.name})
             return describe(conn, insert_new(conn, spec, idempotency_key, digest)), False
-    except IntegrityError:  # a concurrent create won the race on the name or the key
+    except (IntegrityError, Conflict):
+        # A concurrent create won the race on the name or the key. On PostgreSQL it may have
+        # committed between the key's look-up and the name's: a twin of it is a replay.
         with read_transaction(engine) as conn:
             replay = _replay(conn, idempotency_key, digest) if idempotency_key else None
             if replay is not None:
