@@ -5,6 +5,7 @@ Keys are 256-bit random tokens, so a fast hash is enough: nothing can be guessed
 
 import hashlib
 import hmac
+import re
 import secrets
 import time
 from dataclasses import dataclass
@@ -25,6 +26,8 @@ Role = Literal["reader", "writer", "admin"]
 ROLES: tuple[str, ...] = get_args(Role)
 KEY_PREFIX = "ps_"
 PREFIX_LENGTH = 8
+_PREFIX = re.compile(f"[0-9a-f]{{{PREFIX_LENGTH}}}")
+TWIN_ATTEMPTS = 32  # tries of one creation against concurrent twins of its Idempotency-Key
 
 
 @dataclass(frozen=True)
@@ -71,12 +74,15 @@ def create(
     key = f"{KEY_PREFIX}{prefix}_{secrets.token_urlsafe(32)}"
     values = {"prefix": prefix, "key_hash": _hash(key), "role": role, "domain": domain, "label": label}
     values |= {"idempotency_key": idempotency_key, "request_digest": digest}
-    try:
-        return key, _insert(engine, values)
-    except IntegrityError:
-        if not idempotency_key:
-            raise
-        return key, _insert(engine, values)  # a concurrent twin inserted first: replace its key
+    for _ in range(TWIN_ATTEMPTS - 1):
+        try:
+            return key, _insert(engine, values)
+        except IntegrityError:
+            if not idempotency_key:
+                raise
+            # A concurrent twin took the Idempotency-Key first: replace its key. On PostgreSQL
+            # twins that waited on the same row lock lose to each other one at a time.
+    return key, _insert(engine, values)
 
 
 def _insert(engine: Engine, values: dict[str, Any]) -> KeyInfo:
@@ -107,6 +113,8 @@ def list_all(engine: Engine) -> list[KeyInfo]:
 
 
 def revoke(engine: Engine, prefix: str) -> KeyInfo:
+    if not _PREFIX.fullmatch(prefix):  # not one `create` makes (and PostgreSQL refuses a NUL)
+        raise NotFound(f"no key with prefix {prefix[:40]!r}")
     with write_transaction(engine) as conn:
         row = conn.execute(select(api_keys_table).where(api_keys_table.c.prefix == prefix)).first()
         if row is None:
