@@ -165,7 +165,8 @@ def admin_exists(engine: Engine) -> bool:
 class KeyCache:
     """Remembers answers for a second, so auth costs no query on most requests.
 
-    A key revoked from another process stops working within `ttl` seconds.
+    A key revoked from another process stops working within `ttl` seconds; this process's
+    own key changes `forget` what it remembered, so they take effect at once.
     """
 
     def __init__(self, engine: Engine, ttl: float) -> None:
@@ -196,3 +197,8 @@ class KeyCache:
                 self._keys.clear()
             self._keys[digest] = (now, info)
         return info
+
+    def forget(self) -> None:
+        with self._lock:
+            self._keys.clear()
+            self._enabled = None

@@ -2,7 +2,7 @@
 
 from dataclasses import asdict
 
-from fastapi import APIRouter, Response
+from fastapi import APIRouter, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from .. import keys
@@ -23,14 +23,16 @@ router = APIRouter(prefix="/v1/keys", tags=["keys"])
     dependencies=[JSON_ONLY],
 )
 async def create_key(
-    body: KeyIn, engine: EngineDep, key: AdminDep, idempotency_key: IdempotencyKeyDep
+    request: Request, body: KeyIn, engine: EngineDep, key: AdminDep, idempotency_key: IdempotencyKeyDep
 ) -> Response:
     """A retry with the same Idempotency-Key revokes the key its first attempt made and
-    answers with a new one (the first secret cannot be shown again)."""
+    answers with a new one (the first secret cannot be shown again). The first key turns
+    auth on for the very next request."""
     require_unscoped(key)
     secret, info = await run_in_threadpool(
         keys.create, engine, body.role, body.domain, body.label, idempotency_key
     )
+    request.app.state.key_cache.forget()
     return json_response(KeyCreated(key=secret, **asdict(info)), status_code=201)
 
 
@@ -42,6 +44,8 @@ async def list_keys(engine: EngineDep, key: AdminDep) -> Response:
 
 
 @router.delete("/{prefix}", response_model=KeyOut, responses=errors(401, 403, 404))
-async def revoke_key(prefix: str, engine: EngineDep, key: AdminDep) -> Response:
+async def revoke_key(request: Request, prefix: str, engine: EngineDep, key: AdminDep) -> Response:
     require_unscoped(key)
-    return json_response(KeyOut(**asdict(await run_in_threadpool(keys.revoke, engine, prefix))))
+    revoked = await run_in_threadpool(keys.revoke, engine, prefix)
+    request.app.state.key_cache.forget()  # the revoked key stops working with this answer
+    return json_response(KeyOut(**asdict(revoked)))

@@ -210,14 +210,13 @@ async def get_snapshot(request: Request) -> Response:
     flt = _history(params)
     state = request.app.state
     engine = state.engine
-    header = request.headers.get("if-none-match")
-    held = [t.strip() for t in header.split(",")] if header else []
+    held = _held_tags(request.headers.get("if-none-match"))
     if plain(flt):
         tag = await small_read(engine, 1, priors.current_tag, name)
     else:
         tag = await small_read(engine, 1, priors.past_tag, name, flt)
     headers = past_headers(flt, tag)
-    if tag in held:
+    if tag in held or "*" in held:  # `*`: any current copy (the domain exists: the read found it)
         return Response(status_code=304, headers=headers)
     media_type = FORMATS[format]
     # The live table and a replay of the ledger agree only to rounding at one version (see
@@ -237,6 +236,12 @@ async def get_snapshot(request: Request) -> Response:
         body = await run_in_threadpool(ENCODERS[format], snapshot)
         state.snapshot_cache.put(tag, variant, body)
     return Response(body, media_type=media_type, headers=headers)
+
+
+def _held_tags(header: str | None) -> list[str]:
+    """The tags of an If-None-Match header, compared weakly (RFC 9110): a proxy that marks
+    ours weak (`W/"..."`, as compressing ones do) still gets its 304."""
+    return [tag.strip().removeprefix("W/") for tag in header.split(",")] if header else []
 
 
 class HotRoute(Route):
