@@ -186,6 +186,16 @@ def full_rows(conn: Connection, domain_id: int) -> list[Any]:
     )
 
 
+def versions(conn: Connection, domain_id: int) -> dict[str, tuple[int, int | None]]:
+    """Each contribution's uid with the versions it was applied and retracted at (imports)."""
+    rows = conn.execute(
+        select(
+            contributions_table.c.uid, contributions_table.c.version, contributions_table.c.retracted_version
+        ).where(contributions_table.c.domain_id == domain_id)
+    )
+    return {row.uid: (row.version, row.retracted_version) for row in rows}
+
+
 def forget_domain(conn: Connection, domain_id: int) -> None:
     """Delete a domain's ledger (`domains.remove`, under its lock)."""
     conn.execute(delete(contributions_table).where(contributions_table.c.domain_id == domain_id))

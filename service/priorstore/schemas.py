@@ -264,6 +264,10 @@ class ExportedContribution(StrictModel):
     retracted_at: NaiveUtcDatetime | None
     delta: str  # base64 of the delta's npz
     tags: Tags = Field(default_factory=dict)  # exports written before tags existed have none
+    #: The versions it was applied and retracted at; exports written before have none, and
+    #: their imports number the contributions anew.
+    version: Annotated[int, Field(ge=1, le=MAX_ID)] | None = None
+    retracted_version: Annotated[int, Field(ge=1, le=MAX_ID)] | None = None
 
 
 class ExportDocument(StrictModel):

@@ -7,7 +7,7 @@ are commutative, so stores merge, and the same export imported twice counts once
 
 import base64
 import itertools
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,6 +50,8 @@ def export_domain(engine: Engine, name: str) -> ExportDocument:
             retracted_at=row.retracted_at,
             delta=base64.b64encode(row.delta).decode(),
             tags=row.tags or {},
+            version=row.version,
+            retracted_version=row.retracted_version,
         )
         for row in rows
     ]
@@ -179,6 +181,36 @@ class _Batch:
     live: Delta  # the sum of its live deltas, computed while checking
 
 
+class _History:
+    """The versions an export recorded, checked as they stream by: each event (an apply or
+    a retraction) at its own version, a retraction after its apply. A document records
+    them for every contribution or for none (an export written before they were kept)."""
+
+    def __init__(self) -> None:
+        self.versions: dict[str, tuple[int, int | None]] = {}
+        self.unversioned = 0
+        self._events: set[int] = set()
+
+    def check(self, item: ExportedContribution) -> None:
+        if item.version is None:
+            _require(not self.versions and item.retracted_version is None, "version")
+            self.unversioned += 1
+            return
+        _require(not self.unversioned and item.version not in self._events, "version")
+        retracted = item.retracted_version
+        _require((retracted is None) == (item.retracted_at is None), "retracted_version")
+        _require(
+            retracted is None or (retracted > item.version and retracted not in self._events),
+            "retracted_version",
+        )
+        self._events.update(v for v in (item.version, retracted) if v is not None)
+        self.versions[item.uid] = (item.version, retracted)
+
+    @property
+    def last(self) -> int:
+        return max(self._events, default=0)
+
+
 def _refusal(index: int, item: ExportedContribution, field: str) -> InvalidInput:
     return InvalidInput(
         f"contribution {index} ({item.uid}) has an invalid {field}",
@@ -187,9 +219,13 @@ def _refusal(index: int, item: ExportedContribution, field: str) -> InvalidInput
 
 
 def _checked_batches(
-    contributions: Iterable[ExportedContribution], n_actions: int, max_key_length: int
+    contributions: Iterable[ExportedContribution],
+    n_actions: int,
+    max_key_length: int,
+    history: _History | None = None,
 ) -> Iterator[_Batch]:
     """Check contributions a batch at a time; a failure names the contribution and field."""
+    history = history or _History()
     seen: set[str] = set()
     stream = iter(contributions)
     for start in itertools.count(0, IMPORT_BATCH):
@@ -198,6 +234,7 @@ def _checked_batches(
             try:
                 _require(item.uid not in seen, "uid")
                 seen.add(item.uid)
+                history.check(item)
                 try:
                     delta = Delta.from_bytes(base64.b64decode(item.delta, validate=True))
                 except Exception:  # base64, zip and numpy refusals all mean a corrupt delta
@@ -229,8 +266,11 @@ def _target_domain(conn: Connection, spec: DomainIn) -> domains.DomainRecord:
     return domains.find(conn, spec.name)  # the version as of this lock
 
 
-def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch) -> tuple[int, int]:
-    """Add one batch's contributions the store lacks; returns (imported, version)."""
+def _import_batch(
+    conn: Connection, spec: DomainIn, batch: _Batch, kept: Mapping[str, tuple[int, int | None]] | None
+) -> tuple[int, int]:
+    """Add one batch's contributions the store lacks; returns (imported, version). With
+    `kept`, each keeps the versions it had; otherwise they are numbered after the domain's."""
     record = _target_domain(conn, spec)
     uids = [checked.item.uid for checked in batch.contributions]
     present = ledger.present_uids(conn, record.id, uids)
@@ -246,8 +286,11 @@ def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch) -> tuple[int,
     rows = []
     for checked in new:
         item = checked.item
-        if item.retracted_at is None:
-            version += 1
+        if kept is not None:
+            applied, retracted = kept[item.uid]
+        else:
+            version += 1 if item.retracted_at is None else 0
+            applied, retracted = version, version if item.retracted_at is not None else None
         rows.append(
             ledger.NewEntry(
                 uid=item.uid,
@@ -258,16 +301,17 @@ def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch) -> tuple[int,
                 n_cells=checked.n_cells,
                 request_digest=ledger.IMPORTED_DIGEST,
                 delta=checked.blob(),
-                version=version,
+                version=applied,
                 tags=item.tags,
                 created_at=item.created_at,
                 retracted_at=item.retracted_at,
-                retracted_version=version if item.retracted_at is not None else None,
+                retracted_version=retracted,
             )
         )
     if rows:
         ledger.record(conn, record.id, rows)
-        domains.set_version(conn, record.id, version)
+        if kept is None:
+            domains.set_version(conn, record.id, version)
     return len(new), version
 
 
@@ -284,18 +328,31 @@ def import_contributions(
     batch is one transaction, so other writers take turns with a long import, and one that
     stops half-way is resumed safely by importing the same document again: the uids already
     present are skipped.
+
+    A domain whose ledger holds nothing but this export's contributions, at the versions the
+    export recorded (a new copy, or an import resumed), gets every version as the export
+    has it, so the copy's past priors (`as_of`) are the original's. Into any other domain,
+    contributions are numbered after its own.
     """
     domains.check_actions(spec, limits.max_actions)
     n_actions, max_key_length = len(spec.actions), limits.max_key_length
+    history = _History()
     total = sum(
-        len(batch.contributions) for batch in _checked_batches(contributions(), n_actions, max_key_length)
+        len(batch.contributions)
+        for batch in _checked_batches(contributions(), n_actions, max_key_length, history)
     )
     imported = 0
     with write_transaction(engine) as conn:  # the domain exists even for an empty ledger
-        version = _target_domain(conn, spec).version
+        record = _target_domain(conn, spec)
+        present = ledger.versions(conn, record.id)
+        keep = bool(history.versions) and all(history.versions.get(uid) == v for uid, v in present.items())
+        version = max(record.version, history.last) if keep else record.version
+        if keep:  # writers that come between batches number theirs after the export's
+            domains.set_version(conn, record.id, version)
     for batch in _checked_batches(contributions(), n_actions, max_key_length):
         with write_transaction(engine) as conn:
-            added, version = _import_batch(conn, spec, batch)
+            added, batch_version = _import_batch(conn, spec, batch, history.versions if keep else None)
+        version = version if keep else batch_version
         imported += added
     return Imported(domain=spec.name, imported=imported, already_present=total - imported, version=version)
 

@@ -188,9 +188,10 @@ def test_an_import_in_batches_resumes_where_a_partial_one_stopped(
     half["contributions"] = half["contributions"][:4]
     assert client.post("/v1/import", json=half).json()["imported"] == 4
     result = client.post("/v1/import", json=document).json()
-    assert (result["imported"], result["already_present"], result["version"]) == (4, 4, 7)
+    # The original's version: 8 applied and 1 retracted (a copy keeps the export's history).
+    assert (result["imported"], result["already_present"], result["version"]) == (4, 4, 9)
     domain = client.get("/v1/domains/maze").json()
-    assert (domain["version"], domain["n_contributions"]) == (7, 7)
+    assert (domain["version"], domain["n_contributions"]) == (9, 7)
     alpha = dict(
         zip(
             *(client.get("/v1/domains/maze/snapshot").json()[k] for k in ("observations", "alpha")),
