@@ -31,7 +31,7 @@ def grow(store_url: str, recorded: dict) -> None:
             client.submit_q_function(domain, q, keys, weight=5.0, label="someone else")
 
 
-@pytest.mark.parametrize("name", ["lattice", "lifelong", "noise-loo"])
+@pytest.mark.parametrize("name", ["lattice", "lifelong", "noise-loo", "claims"])
 def test_a_replay_reproduces_the_run_exactly_after_the_store_moved_on(
     name: str, store_url: str, tmp_path: Path
 ) -> None:

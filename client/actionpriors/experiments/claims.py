@@ -36,6 +36,7 @@ from actionpriors.experiments.protocol import (
     PSEUDOCOUNT_TOTAL,
     WINDOW,
     Context,
+    Method,
     RunSizes,
     episodes_to_threshold,
     optimal_return,
@@ -44,7 +45,6 @@ from actionpriors.experiments.protocol import (
 from actionpriors.experiments.results import table, write_rows
 from actionpriors.learner import PRIOR_USES, SHAPING_USES, PriorUse, QLearner
 from actionpriors.priors import ActionPrior, TablePrior, UniformPrior, alpha0_from_total
-from actionpriors.remote import RemotePrior
 from actionpriors.solver import policy_return
 from actionpriors.task_contributions import contribute
 from actionpriors.tasks import optimal_q
@@ -72,6 +72,13 @@ class Sizes(RunSizes):
 
 #: The per-action pseudocount the earlier experiments used, measured against the total.
 PER_ACTION = 1.0
+#: Each cell's domains by their key: the perception prior (pseudocount 1 in total, or
+#: 1 per action in the scaling cells) and the state prior.
+DOMAIN_ENCODERS: dict[str, Encoder] = {
+    "occ8": Occupancy8Encoder(),
+    "occ8-per-action": Occupancy8Encoder(),
+    "state": StateEncoder(),
+}
 
 
 @dataclass(frozen=True)
@@ -163,19 +170,20 @@ def _learners(domains: dict[str, str], scaling: bool) -> list[Learner]:
 
 def _train(ctx: Context, cell: str, tasks: list[GridWorld], scaling: bool) -> dict[str, str]:
     """The cell's domains, trained on ``tasks``' optimal Q-functions; returns their names.
-    Their pseudocounts are the ones the claims compare, whatever ``--pseudocount-per-action``."""
+    Their pseudocounts are the ones the claims compare. A replay trains nothing: the
+    recorded run's domains are in the store."""
     total = alpha0_from_total(PSEUDOCOUNT_TOTAL, len(tasks[0].action_names))
-    specs: list[tuple[str, Encoder, float]] = [("occ8", Occupancy8Encoder(), total)]
-    if scaling:
-        specs.append(("occ8-per-action", Occupancy8Encoder(), PER_ACTION))
-    else:
-        specs.append(("state", StateEncoder(), total))
+    specs = [("occ8", total), ("occ8-per-action", PER_ACTION) if scaling else ("state", total)]
     names = {}
-    for key, encoder, pseudocount in specs:
+    for key, pseudocount in specs:
         name = names[key] = ctx.domain(NAME, cell.replace(" ", "-"), key)
+        encoder = DOMAIN_ENCODERS[key]
+        if ctx.replaying:
+            continue
         ensure_domain(ctx.client, name, tasks[0].action_names, pseudocount=pseudocount, encoder=encoder.name)
         for i, task in enumerate(tasks):
-            contribute(ctx.client, name, task, encoder, optimal_q(task, LEARNER.gamma), label=f"train {i}")
+            q, tags = optimal_q(task, LEARNER.gamma), {"task": str(i), "run": ctx.run_id}
+            contribute(ctx.client, name, task, encoder, q, label=f"train {i}", tags=tags)
     return names
 
 
@@ -214,7 +222,7 @@ def run(ctx: Context) -> Report:
             seeds = [ctx.seeds(sizes.repeats) for _ in test_tasks]
             cell = f"{world} a{4 + extra} r{replication}"
             domains = _train(ctx, cell, train_tasks, scaling)
-            priors = {d: RemotePrior(ctx.client, d).table for d in domains.values()}
+            priors = {d: ctx.remote_prior(Method(k, DOMAIN_ENCODERS[k], d)).table for k, d in domains.items()}
             optimal = [optimal_return(task) for task in test_tasks]
             for learner in _learners(domains, scaling):
                 prior = priors[learner.domain] if learner.domain else None
