@@ -131,6 +131,7 @@ def _export_file(path: Path, contributions: int) -> None:
                 "created_at": "2026-12-01T00:00:00Z",
                 "retracted_at": None,
                 "delta": blob,
+                "version": i + 1,  # as an export records it: a copy keeps its versions
             }
         )
     document = {

@@ -10,6 +10,7 @@ import itertools
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import ijson
 import numpy as np
@@ -18,9 +19,9 @@ from pydantic import ValidationError
 from sqlalchemy import Connection, Engine
 
 from . import counts_sql, domains, ledger, payloads
-from .db import write_transaction
+from .db import read_transaction, write_transaction
 from .deltas import STORED_INDEX, Delta, sum_deltas
-from .errors import Conflict, InvalidInput
+from .errors import Conflict, InvalidInput, NotFound
 from .schemas import DomainIn, ExportDocument, ExportedContribution
 
 EXPORT_FORMAT = "priorstore-export/1"
@@ -182,33 +183,43 @@ class _Batch:
 
 
 class _History:
-    """The versions an export recorded, checked as they stream by: each event (an apply or
-    a retraction) at its own version, a retraction after its apply. A document records
-    them for every contribution or for none (an export written before they were kept)."""
+    """The versions an export recorded, checked as they stream by: applies in increasing
+    order (an export lists contributions as they were applied), each retraction after its
+    apply, no version twice. A document records them for every contribution or for none
+    (an export written before they were kept). Only retraction versions are remembered, so
+    memory stays bounded by the retractions, not the ledger.
 
-    def __init__(self) -> None:
-        self.versions: dict[str, tuple[int, int | None]] = {}
-        self.unversioned = 0
-        self._events: set[int] = set()
+    `present` is the target's ledger (uid: versions): the export is a copy of it when it
+    holds each of those contributions at the same versions (`keeps`).
+    """
+
+    def __init__(self, present: Mapping[str, tuple[int, int | None]] | None = None) -> None:
+        self.present = present or {}
+        self.versioned = self.unversioned = self.matched = self.last = 0
+        self._applied = 0
+        self._retractions: set[int] = set()
 
     def check(self, item: ExportedContribution) -> None:
         if item.version is None:
-            _require(not self.versions and item.retracted_version is None, "version")
+            _require(not self.versioned and item.retracted_version is None, "version")
             self.unversioned += 1
             return
-        _require(not self.unversioned and item.version not in self._events, "version")
-        retracted = item.retracted_version
+        version, retracted = item.version, item.retracted_version
+        _require(not self.unversioned and version > self._applied, "version")
+        _require(version not in self._retractions, "version")
         _require((retracted is None) == (item.retracted_at is None), "retracted_version")
-        _require(
-            retracted is None or (retracted > item.version and retracted not in self._events),
-            "retracted_version",
-        )
-        self._events.update(v for v in (item.version, retracted) if v is not None)
-        self.versions[item.uid] = (item.version, retracted)
+        if retracted is not None:
+            _require(retracted > version and retracted not in self._retractions, "retracted_version")
+            self._retractions.add(retracted)
+        self._applied = version
+        self.versioned += 1
+        self.last = max(self.last, retracted or version)
+        self.matched += self.present.get(item.uid) == (version, retracted)
 
-    @property
-    def last(self) -> int:
-        return max(self._events, default=0)
+    def keeps(self, present: Mapping[str, tuple[int, int | None]]) -> bool:
+        """Whether a target whose ledger is `present` (read again, under its lock) holds
+        nothing but this export's contributions, at the versions it recorded."""
+        return bool(self.versioned) and present == self.present and self.matched == len(present)
 
 
 def _refusal(index: int, item: ExportedContribution, field: str) -> InvalidInput:
@@ -266,11 +277,9 @@ def _target_domain(conn: Connection, spec: DomainIn) -> domains.DomainRecord:
     return domains.find(conn, spec.name)  # the version as of this lock
 
 
-def _import_batch(
-    conn: Connection, spec: DomainIn, batch: _Batch, kept: Mapping[str, tuple[int, int | None]] | None
-) -> tuple[int, int]:
+def _import_batch(conn: Connection, spec: DomainIn, batch: _Batch, keep: bool) -> tuple[int, int]:
     """Add one batch's contributions the store lacks; returns (imported, version). With
-    `kept`, each keeps the versions it had; otherwise they are numbered after the domain's."""
+    `keep`, each keeps the versions it had; otherwise they are numbered after the domain's."""
     record = _target_domain(conn, spec)
     uids = [checked.item.uid for checked in batch.contributions]
     present = ledger.present_uids(conn, record.id, uids)
@@ -286,8 +295,8 @@ def _import_batch(
     rows = []
     for checked in new:
         item = checked.item
-        if kept is not None:
-            applied, retracted = kept[item.uid]
+        if keep:  # `_History.keeps`: every contribution has its versions
+            applied, retracted = cast(int, item.version), item.retracted_version
         else:
             version += 1 if item.retracted_at is None else 0
             applied, retracted = version, version if item.retracted_at is not None else None
@@ -310,7 +319,7 @@ def _import_batch(
         )
     if rows:
         ledger.record(conn, record.id, rows)
-        if kept is None:
+        if not keep:
             domains.set_version(conn, record.id, version)
     return len(new), version
 
@@ -336,7 +345,7 @@ def import_contributions(
     """
     domains.check_actions(spec, limits.max_actions)
     n_actions, max_key_length = len(spec.actions), limits.max_key_length
-    history = _History()
+    history = _History(_ledger_versions(engine, spec.name))
     total = sum(
         len(batch.contributions)
         for batch in _checked_batches(contributions(), n_actions, max_key_length, history)
@@ -344,17 +353,25 @@ def import_contributions(
     imported = 0
     with write_transaction(engine) as conn:  # the domain exists even for an empty ledger
         record = _target_domain(conn, spec)
-        present = ledger.versions(conn, record.id)
-        keep = bool(history.versions) and all(history.versions.get(uid) == v for uid, v in present.items())
+        keep = history.keeps(ledger.versions(conn, record.id))
         version = max(record.version, history.last) if keep else record.version
         if keep:  # writers that come between batches number theirs after the export's
             domains.set_version(conn, record.id, version)
     for batch in _checked_batches(contributions(), n_actions, max_key_length):
         with write_transaction(engine) as conn:
-            added, batch_version = _import_batch(conn, spec, batch, history.versions if keep else None)
+            added, batch_version = _import_batch(conn, spec, batch, keep)
         version = version if keep else batch_version
         imported += added
     return Imported(domain=spec.name, imported=imported, already_present=total - imported, version=version)
+
+
+def _ledger_versions(engine: Engine, name: str) -> dict[str, tuple[int, int | None]]:
+    """The target domain's ledger as `_History` compares it; empty when there is no domain."""
+    with read_transaction(engine) as conn:
+        try:
+            return ledger.versions(conn, domains.find(conn, name).id)
+        except NotFound:
+            return {}
 
 
 def import_document(engine: Engine, document: ExportDocument, limits: payloads.Limits) -> Imported:

@@ -4,7 +4,9 @@ took a retracted one as never live, so a copy of a ledger with a retraction answ
 `as_of` differently, and a replay against the copy broke."""
 
 import json
+from collections.abc import Callable
 
+import pytest
 from fastapi.testclient import TestClient
 
 Q = "/v1/domains/maze/q-functions"
@@ -53,16 +55,27 @@ def test_an_import_into_a_domain_with_its_own_ledger_numbers_after_it(client: Te
     assert merged["version"] == 1 + 3  # the export's three live contributions, numbered after it
 
 
-def test_an_export_whose_versions_clash_is_refused_and_changes_nothing(client: TestClient) -> None:
+@pytest.mark.parametrize(
+    ("index", "field", "value_of"),
+    [
+        (2, "version", lambda c: c[1]["version"]),  # an apply at an earlier apply's version
+        (1, "version", lambda c: c[0]["retracted_version"]),  # an apply at a retraction's
+        (0, "retracted_version", lambda c: c[0]["version"]),  # a retraction before its apply
+    ],
+)
+def test_an_export_whose_versions_clash_is_refused_and_changes_nothing(
+    client: TestClient, index: int, field: str, value_of: Callable[[list[dict]], int]
+) -> None:
     _ledger_with_a_retraction(client)
     export = client.get("/v1/domains/maze/export").json()
     client.delete("/v1/domains/maze")
-    export["contributions"][2]["version"] = export["contributions"][1]["version"]
+    contributions = export["contributions"]
+    contributions[index][field] = value_of(contributions)
     refused = client.post("/v1/import", content=json.dumps(export))
     assert refused.status_code == 422
     assert refused.json()["error"]["details"] == {
-        "contribution": 2,
-        "uid": export["contributions"][2]["uid"],
-        "field": "version",
+        "contribution": index,
+        "uid": contributions[index]["uid"],
+        "field": field,
     }
     assert client.get("/v1/domains/maze").status_code == 404
