@@ -4,22 +4,21 @@ It runs the Python loop's algorithm step for step and consumes the same random n
 the same order, so curves and Q-tables match the Python path bit for bit: the learner's
 stdlib Mersenne Twister goes into the kernel as its 624-word state (and comes back after),
 and the prior comes in as arrays per state (its exploration CDF or the ``prune`` CDF of the
-kept actions, and its mean for ``tie_break``), built by the same numpy calls as the Python
+kept actions, and its mean where ties are broken by it), built by the same numpy calls as the Python
 path's. Only priors whose ``sample`` is known are compiled (``supports``); any other
 falls back to the Python loop, as does everything when numba is not installed.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from functools import lru_cache
 from importlib.metadata import version
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from actionpriors.priors import ActionPrior, TablePrior, UniformPrior
+from actionpriors.priors import ActionPrior, TablePrior, UniformPrior, uncounted
 from actionpriors.remote import RemotePrior
 
 if TYPE_CHECKING:
@@ -64,25 +63,26 @@ def learn(
     keys: Sequence[str],
     starts: list[int],
     limit: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """Run ``len(starts)`` episodes of ``learner`` from these start states; per episode its
-    return, steps, whether it terminated and whether it succeeded. The learner's Q-table
+    return, steps, whether it terminated and whether it succeeded, and the steps taken in
+    each state. The learner's Q-table
     gets a row for each of the states 0..S-1 (``keys[s]`` is a state's observation key), and
     its generator, episode count and the prior's coverage counts move on as the Python loop
     would move them."""
-    from actionpriors.learner import reached_goal
+    from actionpriors.learner import TIE_BREAKING_USES, reached_goal
 
     prior, config = learner.prior, learner.config
     table = prior.table if type(prior) is RemotePrior else prior
     eps, lr = _schedules(config, learner.episodes_done, len(starts))
-    tie_break = config.prior_use == "tie_break"
+    tie_break = config.prior_use in TIE_BREAKING_USES
     values, kept = _initial_rows(learner, keys)
-    with _uncounted(table):  # the kernel's own look-ups are counted after it
+    with uncounted(table):  # the kernel's own look-ups are counted after it
         explore = _explore_arrays(table, keys, kept)
         means = np.array([table.probs(k) for k in keys] if tie_break else np.zeros((0, learner.n_actions)))
     version_, words, gauss = learner._random.getstate()
     state = np.array(words, dtype=np.int64)
-    returns, steps, done, last, explored, asked = _kernel(
+    returns, steps, done, last, explored, asked, visits = _kernel(
         values,
         model.next_state.astype(np.int64),
         model.reward.astype(np.float64),
@@ -110,7 +110,7 @@ def learn(
         success = np.array(
             [success_fn(r, d, {}) for r, d in zip(last.tolist(), done.tolist(), strict=True)], dtype=bool
         )
-    return returns, steps, done, success
+    return (returns, steps, done, success), visits
 
 
 def _initial_rows(
@@ -165,17 +165,6 @@ def _explore_arrays(
             cdf[s, : length[s]] = restricted[0]
             actions[s, : length[s]] = restricted[1]
     return by_index, cdf, actions, length
-
-
-@contextmanager
-def _uncounted(prior: ActionPrior) -> Iterator[None]:
-    """Look-ups inside leave a table's coverage counts as they were."""
-    saved = getattr(prior, "hits", 0), getattr(prior, "misses", 0)
-    try:
-        yield
-    finally:
-        if isinstance(prior, TablePrior):
-            prior.hits, prior.misses = saved
 
 
 def _count_lookups(table: TablePrior, keys: Sequence[str], calls: np.ndarray) -> None:
@@ -247,7 +236,7 @@ def _kernel(
     tie_break: bool,
     means: np.ndarray,
     state: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``QLearner.learn_tabular``'s loop; see its Python twin for each line's meaning."""
     n_episodes, n_actions = len(starts), q.shape[1]
     returns = np.zeros(n_episodes)
@@ -255,7 +244,8 @@ def _kernel(
     terminated = np.zeros(n_episodes, dtype=np.bool_)
     last_reward = np.zeros(n_episodes)
     explored = np.zeros(q.shape[0], dtype=np.int64)  # exploration draws per state
-    asked = np.zeros(q.shape[0], dtype=np.int64)  # prior.probs calls per state (tie_break)
+    asked = np.zeros(q.shape[0], dtype=np.int64)  # prior.probs calls per state (tie-breaking)
+    visits = np.zeros(q.shape[0], dtype=np.int64)  # steps taken per state (coverage)
     ties = np.zeros(n_actions, dtype=np.int64)
     weights = np.zeros(n_actions)
     for episode in range(n_episodes):
@@ -264,6 +254,7 @@ def _kernel(
         total, r, done, steps = 0.0, 0.0, False, 0
         while steps < limit:
             steps += 1
+            visits[s] += 1
             u = _uniform(state)
             if u < eps:
                 explored[s] += 1
@@ -318,4 +309,4 @@ def _kernel(
                 break
         returns[episode], steps_taken[episode] = total, steps
         terminated[episode], last_reward[episode] = done, r
-    return returns, steps_taken, terminated, last_reward, explored, asked
+    return returns, steps_taken, terminated, last_reward, explored, asked, visits

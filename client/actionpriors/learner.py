@@ -20,28 +20,42 @@ from gymnasium import spaces
 
 from actionpriors import fastloop
 from actionpriors.encoders import Encoder
-from actionpriors.priors import ActionPrior
-from actionpriors.tasks import as_task, episode_limit, model_of
+from actionpriors.priors import ActionPrior, Coverage, TablePrior, uncounted
+from actionpriors.tabular import TabularModel
+from actionpriors.tasks import Task, as_task, episode_limit, model_of
 
 #: How the learner uses the prior; an unseen observation gets alpha0, so with one pseudocount for
-#: every action it behaves as under a uniform prior in all:
+#: every action it behaves as under a uniform prior in all. ``c`` below is the task's cheapest
+#: step cost (``step_cost``): 1 where every step costs -1, 0 where rewards are sparse.
 #:
-#: - ``explore`` (Rosman & Ramamoorthy 2012, eps-QPAP): only the epsilon draws come from it;
-#: - ``tie_break``: greedy ties are also broken by the prior's mean, not uniformly;
-#: - ``optimism``: actions the prior does not support (mean below ``support / |A|``) start
-#:   at ``q_unsupported``, the rest at ``q_init``; greedy steps and exploration still see
-#:   every action (prior-shaped initial values). The default, ``-gamma / (1 - gamma)``, is
-#:   one step's cost above ``-1 / (1 - gamma)``, the value a move that only loops at unit
-#:   cost falls towards but never below: so a wrong supported move sinks under the
-#:   unsupported ones and the greedy step tries them (started at the loop's value, it never
-#:   does, and a confident but wrong prior traps the learner);
+#: - ``guided`` (the default): greedy ties are broken by the prior's mean, so the prior orders
+#:   which untried action goes first, and actions it does not support (mean below
+#:   ``support / |A|``) start ``gamma * c / (1 - gamma)`` below the rest: one cheapest step
+#:   above ``-c / (1 - gamma)``, the value a move that only loops falls towards, so a wrong
+#:   supported move sinks under them and they get tried. With sparse rewards (c = 0) that gap
+#:   is 0: nothing starts lower and no goal is cut off; with a step cost it uses the prior
+#:   as ``optimism`` does. Needs no knowledge of the reward scale: ``c`` comes from the
+#:   task's model, or from the rewards seen so far;
+#: - ``explore`` (Rosman & Ramamoorthy 2012, eps-QPAP): only the epsilon draws come from it.
+#:   Helps where every step costs (Q = 0 is optimistic, the greedy step tries everything
+#:   anyway) only on the draws, and barely where rewards are sparse (all Q tie at 0);
+#: - ``tie_break``: greedy ties are also broken by the prior's mean. Best where rewards are
+#:   sparse (Q ties until the goal is found, so the prior leads); with a step cost the
+#:   greedy step still tries every action once before it repeats one;
+#: - ``optimism``: unsupported actions start at ``q_unsupported`` (default as ``guided``'s,
+#:   from the step cost), the rest at ``q_init``; ties stay uniform. Best with many actions
+#:   and a step cost; with sparse rewards its gap is 0 and it is ``explore``. A prior that
+#:   points elsewhere costs the loop's fall to ``-c / (1 - gamma)`` per wrong move;
 #: - ``prune`` (Rosman & Ramamoorthy 2015's context pruning; Abel et al. 2015 prune below
 #:   0.2/|A|): unsupported actions are removed from the greedy argmax, from exploration and
-#:   from the bootstrap max (their Q is -inf); never every action.
-PriorUse = Literal["explore", "tie_break", "optimism", "prune"]
+#:   from the bootstrap max (their Q is -inf); never every action. It can cut a start off
+#:   its goal when the prior points elsewhere: check with ``reachability.cut_off_starts``.
+PriorUse = Literal["guided", "explore", "tie_break", "optimism", "prune"]
 PRIOR_USES: tuple[PriorUse, ...] = get_args(PriorUse)
 #: The uses that shape a state's initial Q row by the prior.
-SHAPING_USES: frozenset[PriorUse] = frozenset({"optimism", "prune"})
+SHAPING_USES: frozenset[PriorUse] = frozenset({"guided", "optimism", "prune"})
+#: The uses that break greedy ties by the prior's mean.
+TIE_BREAKING_USES: frozenset[PriorUse] = frozenset({"guided", "tie_break"})
 #: ``success_fn(last_reward, terminated, info)``: did the episode reach its goal?
 SuccessFn = Callable[[float, bool, dict[str, Any]], bool]
 StateFn = Callable[[Any, dict[str, Any]], Hashable]
@@ -58,21 +72,39 @@ class QLearnerConfig:
     eps_start: float = 0.5  # exploration probability in episode 0
     eps_end: float = 0.01  # exploration floor
     eps_decay: float = 0.95  # per-episode factor towards eps_end
-    q_init: float = 0.0  # initial Q value (0 is optimistic here: every step costs >= 1)
+    q_init: float = 0.0  # initial Q value (optimistic under step costs, neutral if sparse)
     max_steps: int | None = None  # per-episode cap on top of the env's own truncation
-    prior_use: PriorUse = "explore"  # how the prior shapes learning (see PriorUse)
-    support: float = 0.2  # c: an action is unsupported when its prior mean < c / |A|
-    q_unsupported: float | None = None  # optimism's start value; None: -gamma / (1 - gamma)
+    prior_use: PriorUse = "guided"  # how the prior shapes learning (see PriorUse)
+    support: float = 0.2  # an action is unsupported when its prior mean < support / |A|
+    #: The unsupported actions' start under guided and optimism; None: one cheapest step above
+    #: the value of a loop, ``q_init - gamma * step_cost / (1 - gamma)``.
+    q_unsupported: float | None = None
+    #: The cheapest step's cost; None: from the task's model, or from the rewards seen so far.
+    step_cost: float | None = None
 
     def __post_init__(self) -> None:
         if self.prior_use not in PRIOR_USES:
             raise ValueError(f"prior_use must be one of {PRIOR_USES}")
         if not 0.0 <= self.support <= 1.0:
             raise ValueError("support must be in [0, 1]: some action always has mean >= 1/|A|")
+        if self.step_cost is not None and not 0.0 <= self.step_cost < float("inf"):
+            raise ValueError("step_cost must be finite and >= 0")
 
-    @property
-    def pessimistic(self) -> float:
-        return -self.gamma / (1.0 - self.gamma) if self.q_unsupported is None else self.q_unsupported
+    def unsupported_start(self, step_cost: float) -> float:
+        """Where an unsupported action starts: one cheapest step above a loop's value."""
+        if self.q_unsupported is not None:
+            return self.q_unsupported
+        return self.q_init - self.gamma * step_cost / (1.0 - self.gamma)
+
+
+def step_cost_of(model: TabularModel) -> float:
+    """The cheapest step's cost in a model: ``-max`` reward over moves that do not end the
+    episode, and 0 where some such move is free or pays (sparse rewards)."""
+    enters_live = ~model.terminal[model.next_state]
+    if model.prob is not None:
+        enters_live &= model.prob > 0
+    rewards = model.reward[enters_live]
+    return max(0.0, -float(rewards.max())) if rewards.size else 0.0
 
 
 def decayed(start: float, end: float, decay: float, episode: int) -> float:
@@ -119,14 +151,17 @@ ResetOptions = dict[str, Any] | Sequence[dict[str, Any]] | None
 class QLearner:
     """eps-greedy Q-learning keyed by ``state_fn``, using ``prior`` by ``config.prior_use``.
 
-    Greedy ties are broken uniformly at random (by the prior under ``tie_break``). Targets
+    Greedy ties are broken uniformly at random (by the prior under ``guided`` and
+    ``tie_break``). Targets
     bootstrap through truncation but not through termination. ``learn`` steps any
     Gymnasium env; ``learn_tabular`` runs the same algorithm, consuming the same random
     numbers, on a task's deterministic model, so given the same seeds both give identical
     Q-tables and curves.
 
-    ``state_fn(obs, info)`` is the Q-table key; by default the observation itself for a
-    ``Discrete`` space and the ``cell`` of the grid worlds' ``Dict`` observation. A prior
+    ``state_fn(obs, info)`` is the Q-table key; by default a task's ``state_of``, the
+    observation itself for a ``Discrete`` space and the ``cell`` of the grid worlds' ``Dict``
+    observation. ``coverage()`` is the share of this learner's steps whose observation key
+    the prior knows. A prior
     that records its encoder (``prior.encoder``) must have been built with ``encoder``,
     and one that records action names must list the env's actions in the env's order.
     """
@@ -162,29 +197,66 @@ class QLearner:
         self._random = random.Random(int(rng.integers(2**63)))
         self._uniform = self._random.random
         self._shaped = config.prior_use in SHAPING_USES
+        self._ties_by_prior = config.prior_use in TIE_BREAKING_USES
+        #: The cheapest step's cost: the config's, a task model's, else the rewards seen.
+        self._model_step_cost: float | None = None
+        self._best_step_reward = -np.inf
+        #: Steps taken per state, and each visited state's observation key (coverage).
+        self._visits: dict[Hashable, int] = {}
+        self._key_of: dict[Hashable, str] = {}
 
     @property
     def q_table(self) -> dict[Hashable, list[float]]:
         """Q values per visited state (pruned actions hold -inf)."""
         return self._q
 
+    @property
+    def step_cost(self) -> float:
+        """The cheapest step's cost ``c`` that sets how far unsupported actions start below."""
+        if self.config.step_cost is not None:
+            return self.config.step_cost
+        if self._model_step_cost is not None:
+            return self._model_step_cost
+        return max(0.0, -float(self._best_step_reward)) if self._best_step_reward > -np.inf else 0.0
+
     def initial_values(self, key: str | None) -> list[float]:
         """The Q row a state with observation ``key`` starts from."""
         n, cfg = self.n_actions, self.config
         if not self._shaped or key is None:
             return [cfg.q_init] * n
-        low = (self.prior.probs(key) < cfg.support / n).tolist()
+        with uncounted(self.prior):  # coverage counts what a learner explores with, not this
+            low = (self.prior.probs(key) < cfg.support / n).tolist()
         if all(low):
             return [cfg.q_init] * n
-        bad = -np.inf if cfg.prior_use == "prune" else cfg.pessimistic
+        bad = -np.inf if cfg.prior_use == "prune" else cfg.unsupported_start(self.step_cost)
         return [bad if x else cfg.q_init for x in low]
 
-    def greedy(self, state: Hashable) -> int:
-        """The lowest-index greedy action in ``state``: a deterministic evaluation policy."""
+    def greedy(self, state: Hashable, key: str | None = None) -> int:
+        """The greedy action in ``state``, deterministic for evaluation: among ties, the
+        prior's likeliest when this learner breaks ties by it and ``key`` is given, else
+        the lowest index."""
         row = self._q.get(state)
         if row is None:
-            return 0
-        return row.index(max(row))
+            row = self.initial_values(key)
+        m = max(row)
+        ties = [a for a, v in enumerate(row) if v == m]
+        if len(ties) > 1 and self._ties_by_prior and key is not None:
+            with uncounted(self.prior):
+                probs = self.prior.probs(key)
+            return max(ties, key=lambda a: float(probs[a]))
+        return ties[0]
+
+    def coverage(self) -> Coverage:
+        """This learner's steps whose observation key the prior knows (hits) or not."""
+        table = getattr(self.prior, "table", self.prior)
+        hits = misses = 0
+        for state, visits in self._visits.items():
+            key = self._key_of.get(state)
+            if key is not None and isinstance(table, TablePrior) and key in table:
+                hits += visits
+            else:
+                misses += visits
+        return Coverage(hits, misses)
 
     def to_q_table(self, n_states: int | None = None, keys: Sequence[str] | None = None) -> np.ndarray:
         """Q[S, A] over integer states. A state not yet in the table holds its initial values:
@@ -200,23 +272,36 @@ class QLearner:
 
     def learn(
         self,
-        env: gym.Env[Any, Any],
+        env: gym.Env[Any, Any] | Task,
         episodes: int,
         seed: int | None = None,
         *,
         reset_seed: ResetSeed = None,
         reset_options: ResetOptions = None,
     ) -> Curve:
-        """Learn for ``episodes`` episodes by stepping ``env``.
+        """Learn for ``episodes`` episodes by stepping ``env`` (a Gymnasium env, or a ``Task``,
+        whose env is stepped and whose ``state_of`` keys the Q-table).
 
         ``seed`` seeds the first reset only (then the env's generator goes on). ``reset_seed``
         seeds every reset instead: one int holds the task fixed across episodes (MiniGrid
         draws a new layout at every unseeded reset), a sequence gives each episode its own.
         ``reset_options`` goes to every reset (or one dict per episode).
         """
-        self._check_env(env)
+        env = self._adopt(env)
         resets = _resets(episodes, seed, reset_seed, reset_options)
         return _curve([self.learn_episode(env, *resets[i]) for i in range(episodes)])
+
+    def _adopt(self, env: gym.Env[Any, Any] | Task) -> gym.Env[Any, Any]:
+        """The env to step, checked against the prior; a task's state keys and step cost."""
+        task = _task_or_none(env)
+        if task is not None:
+            self.state_fn = self.state_fn or task.state_of
+            model = task.tabular_model()
+            if model is not None and self._model_step_cost is None:
+                self._model_step_cost = step_cost_of(model)
+        env = env if isinstance(env, gym.Env) else task.env  # type: ignore[union-attr]
+        self._check_env(env, task.action_names if task is not None else None)
+        return env
 
     def learn_episode(
         self, env: gym.Env[Any, Any], seed: int | None = None, options: dict[str, Any] | None = None
@@ -229,8 +314,10 @@ class QLearner:
         obs, info = env.reset(seed=seed, options=options)
         s = state_fn(obs, info)
         qs = self._row(s, obs)
+        visits, best_step = self._visits, self._best_step_reward
         total, steps = 0.0, 0
         while True:
+            visits[s] = visits.get(s, 0) + 1
             u = self._uniform()
             if u < eps:
                 a = self._explore(s, self.encoder.key(obs))
@@ -240,6 +327,8 @@ class QLearner:
             s2 = state_fn(obs, info)
             q2 = self._row(s2, obs)
             r = float(r)
+            if not terminated and r > best_step:
+                best_step = self._best_step_reward = r
             target = r if terminated else r + gamma * max(q2)
             qs[a] += lr * (target - qs[a])
             total += r
@@ -273,18 +362,25 @@ class QLearner:
         model = model_of(task)
         if not model.deterministic:
             raise TypeError("learn_tabular needs a deterministic model; use learn for stochastic tasks")
+        if self._model_step_cost is None:
+            self._model_step_cost = step_cost_of(model)
+        self.state_fn = self.state_fn or task.state_of  # what evaluate_greedy then keys by
         keys = task.observation_keys(self.encoder)
         limit = min(x for x in (episode_limit(env), self.config.max_steps, 2**62) if x)
         resets = _resets(episodes, seed, reset_seed, reset_options)
         if fastloop.chosen(self.prior, compiled):
             starts: list[int] = [task.state_of(*env.reset(seed=r, options=o)) for r, o in resets]  # type: ignore[misc]
-            return Curve(*fastloop.learn(self, model, keys, starts, limit))
-        q = [self._row(s, None, keys[s]) for s in range(len(model.terminal))]
-        kept = [self._kept.get(s) for s in range(len(model.terminal))]
+            curve, steps_in = fastloop.learn(self, model, keys, starts, limit)
+            self._count_visits(keys, steps_in)
+            return Curve(*curve)
+        n_states = len(model.terminal)
+        q = [self._row(s, None, keys[s]) for s in range(n_states)]
+        kept = [self._kept.get(s) for s in range(n_states)]
+        visits = [0] * n_states
         next_state, reward = model.next_state.tolist(), model.reward.tolist()
         terminal = model.terminal.tolist()
         sample, rng, gamma, success_fn = self.prior.sample, self._random, self.config.gamma, self.success_fn
-        tie_break = self.config.prior_use == "tie_break"
+        tie_break = self._ties_by_prior
         uniform = self._uniform
         stats = []
         for i in range(episodes):
@@ -294,6 +390,7 @@ class QLearner:
             s: int = task.state_of(obs, info)  # type: ignore[assignment]
             total = 0.0
             for steps in range(1, limit + 1):  # noqa: B007 (steps is read after the loop)
+                visits[s] += 1
                 u = uniform()
                 qs = q[s]
                 if u < eps:
@@ -316,15 +413,22 @@ class QLearner:
                     break
             self.episodes_done += 1
             stats.append(Episode(total, steps, done, success_fn(r, done, {})))
+        self._count_visits(keys, np.array(visits))
         return _curve(stats)
+
+    def _count_visits(self, keys: Sequence[str], visits: np.ndarray) -> None:
+        """Add a tabular run's steps per state index to the coverage counts."""
+        for s in np.flatnonzero(visits).tolist():
+            self._visits[s] = self._visits.get(s, 0) + int(visits[s])
+            self._key_of[s] = keys[s]
 
     def _row(self, state: Hashable, obs: Any, key: str | None = None) -> list[float]:
         """The Q row of ``state``, shaped by the prior at its first visit."""
         row = self._q.get(state)
         if row is not None:
             return row
-        if self._shaped and key is None:
-            key = self.encoder.key(obs)
+        if key is None and obs is not None:
+            key = self._key_of[state] = self.encoder.key(obs)
         row = self._q[state] = self.initial_values(key)
         if key is not None and -np.inf in row:
             kept = [a for a, v in enumerate(row) if v != -np.inf]
@@ -342,7 +446,7 @@ class QLearner:
         ties = [a for a, v in enumerate(row) if v == m]
         if len(ties) == 1:
             return ties[0]
-        if self.config.prior_use == "tie_break":
+        if self._ties_by_prior:
             probs = self.prior.probs(key if key is not None else self.encoder.key(obs))
             weights = [float(probs[a]) for a in ties]
             if max(weights) != min(weights):
@@ -355,10 +459,21 @@ class QLearner:
         space = env.action_space
         if isinstance(space, spaces.Discrete) and int(space.n) != self.n_actions:
             raise ValueError(f"the env has {space.n} actions, the learner {self.n_actions}")
-        names = names if names is not None else getattr(env.unwrapped, "action_names", None)
+        if names is None:
+            try:
+                names = env.get_wrapper_attr("action_names")
+            except AttributeError:
+                names = None
         prior_names = getattr(self.prior, "actions", None)
         if names is not None and prior_names is not None and list(names) != list(prior_names):
             raise ValueError(f"the prior's actions {list(prior_names)} are not the env's {list(names)}")
+
+
+def _task_or_none(env: Any) -> Task | None:
+    try:
+        return as_task(env)
+    except TypeError:
+        return None
 
 
 def _random_tie(row: list[float], u: float) -> int:

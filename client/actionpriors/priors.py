@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import random
 from bisect import bisect_right
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
@@ -51,6 +52,18 @@ class Coverage(NamedTuple):
         """The share of look-ups that found their observation key (1.0 before any look-up)."""
         total = self.hits + self.misses
         return self.hits / total if total else 1.0
+
+
+@contextmanager
+def uncounted(prior: Any) -> Iterator[None]:
+    """Look-ups inside leave a table's coverage counts (``hits``, ``misses``) as they were."""
+    table = getattr(prior, "table", prior)
+    saved = getattr(table, "hits", 0), getattr(table, "misses", 0)
+    try:
+        yield
+    finally:
+        if isinstance(table, TablePrior):
+            table.hits, table.misses = saved
 
 
 class ActionPrior(Protocol):

@@ -59,11 +59,28 @@ class Task(Protocol):
 
 
 def as_task(env_or_task: Any) -> Task:
-    """The task itself, or the task under an env's wrappers (e.g. a ``gym.make`` GridWorld)."""
-    for candidate in (env_or_task, getattr(env_or_task, "unwrapped", None)):
+    """The task itself, the task under an env's wrappers (e.g. a ``gym.make`` GridWorld), or
+    the task whose env this is (``TaskEnv``)."""
+    owner = None
+    if isinstance(env_or_task, gym.Env):
+        try:
+            owner = env_or_task.get_wrapper_attr("task")
+        except AttributeError:
+            owner = None
+    for candidate in (env_or_task, getattr(env_or_task, "unwrapped", None), owner):
         if isinstance(candidate, Task):
             return candidate
     raise TypeError(f"{type(env_or_task).__name__} is not a Task (see actionpriors.tasks.Task)")
+
+
+class TaskEnv(gym.Wrapper[Any, Any, Any, Any]):
+    """A task's env, knowing its task: a learner given ``task.env`` still checks the task's
+    action names against the prior's and keys the Q-table as the task does."""
+
+    def __init__(self, env: gym.Env[Any, Any], task: Task) -> None:
+        super().__init__(env)
+        self.task = task
+        self.action_names = tuple(task.action_names)
 
 
 def model_of(task: Task) -> TabularModel:
@@ -128,6 +145,7 @@ class ToyTextTask:
         if len(action_names) != env.action_space.n:  # type: ignore[attr-defined]
             raise ValueError("one action name per action of the env")
         self._actions = tuple(action_names)
+        self._env = TaskEnv(env, self)
         initial = np.asarray(env.unwrapped.initial_state_distrib)  # type: ignore[attr-defined]
         self._starts = np.flatnonzero(initial > 0).tolist()
         self._live = reachable(self._model, self._starts)

@@ -1,13 +1,16 @@
 """How a learner uses its prior (QLearnerConfig.prior_use), on tiny hand-built tasks."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
+from actionpriors.adapters.toy_text import cliff_walking
 from actionpriors.encoders import StateEncoder
 from actionpriors.envs import GridWorld
-from actionpriors.learner import PRIOR_USES, QLearner, QLearnerConfig
+from actionpriors.learner import PRIOR_USES, QLearner, QLearnerConfig, step_cost_of
 from actionpriors.priors import TablePrior, UniformPrior
 from actionpriors.solver import value_iteration
+from actionpriors.tasks import ToyTextTask
 
 N, S, E, W = range(4)
 GREEDY = {"eps_start": 0.0, "eps_end": 0.0}
@@ -67,7 +70,7 @@ def test_tie_break_breaks_greedy_ties_by_the_prior() -> None:
 def test_optimism_starts_unsupported_actions_pessimistic_but_still_explores_them() -> None:
     env = corridor()
     prior = prior_for(env, {1: SKEWED})
-    agent = learner(prior, prior_use="optimism")
+    agent = learner(prior, prior_use="optimism", step_cost=1.0)
     np.testing.assert_allclose(agent.initial_values("state.v1:1"), [-19.0, -19.0, 0.0, -19.0])  # -0.95/0.05
     assert agent.initial_values("state.v1:0") == [0.0] * 4  # unseen: all supported
     assert learner(prior, prior_use="optimism", q_unsupported=-3.0).initial_values("state.v1:1")[0] == -3.0
@@ -83,8 +86,10 @@ ONLY_W = [0.04, 0.04, 0.04, 0.88]  # W supported; N, S, E not
 @pytest.mark.parametrize("gamma", [0.5, 0.9, 0.95, 0.99])
 def test_optimism_starts_unsupported_actions_one_step_above_the_value_of_a_loop(gamma: float) -> None:
     # A move that only loops at unit cost converges to -1/(1-gamma) from above.
-    start = QLearnerConfig(gamma=gamma, prior_use="optimism").pessimistic
-    assert start == pytest.approx(-1.0 / (1.0 - gamma) + 1.0)
+    config = QLearnerConfig(gamma=gamma, prior_use="optimism")
+    assert config.unsupported_start(1.0) == pytest.approx(-1.0 / (1.0 - gamma) + 1.0)
+    assert config.unsupported_start(3.0) == pytest.approx(3 * (-1.0 / (1.0 - gamma) + 1.0))
+    assert config.unsupported_start(0.0) == config.q_init  # no step cost: nothing starts lower
 
 
 def test_optimism_abandons_a_wrong_supported_move_that_only_loops() -> None:
@@ -169,3 +174,71 @@ def test_an_unknown_prior_use_or_support_is_refused() -> None:
         QLearnerConfig(prior_use="greedy")  # type: ignore[arg-type]
     with pytest.raises(ValueError):
         QLearnerConfig(support=1.5)
+
+
+def lake_row(desc: str = "SFFFG") -> ToyTextTask:
+    """A one-row FrozenLake: sparse rewards (0 a step, 1 at the goal); every optimal move is E."""
+    return ToyTextTask(gym.make("FrozenLake-v1", desc=[desc], is_slippery=False))
+
+
+LAKE_E = [0.04, 0.04, 0.88, 0.04]  # FrozenLake's order is W, S, E, N: E supported
+
+
+def lake_prior(task: ToyTextTask, cells: range, mean: list[float]) -> TablePrior:
+    keys = StateEncoder().keys(range(len(task.tabular_model().terminal)))
+    return TablePrior({keys[c]: np.asarray(mean) * 1000 for c in cells}, 1.0, encoder="state.v1")
+
+
+def test_the_step_cost_comes_from_the_task_or_from_the_rewards_seen() -> None:
+    assert step_cost_of(corridor().tabular_model()) == 1.0
+    assert step_cost_of(lake_row().tabular_model()) == 0.0
+    assert step_cost_of(cliff_walking().tabular_model()) == 1.0
+    for task_or_env, expected in ((corridor(), 1.0), (lake_row(), 0.0), (lake_row().env, 0.0)):
+        agent = learner(UniformPrior(4))
+        agent.learn(task_or_env, 2, seed=0)
+        assert agent.step_cost == expected
+    raw = gym.make("FrozenLake-v1", desc=["SFFFG"], is_slippery=False)  # no task: rewards seen
+    agent = learner(UniformPrior(4))
+    agent.learn(raw, 2, seed=0)
+    assert agent.step_cost == 0.0
+
+
+def test_guided_with_sparse_rewards_tries_the_prior_first_and_starts_nothing_lower() -> None:
+    task = lake_row()
+    prior = lake_prior(task, range(4), LAKE_E)
+    agent = learner(prior, prior_use="guided", **GREEDY)
+    agent.learn_tabular(task, 1, seed=0)
+    # No step cost: every action starts at q_init, so none is made unreachable...
+    assert agent.step_cost == 0.0
+    assert agent.initial_values("state.v1:1") == [0.0] * 4
+
+    # ...and the prior orders the tied greedy steps: E with probability 0.88 at each, so
+    # most first episodes go straight to the goal, where uniform ties wander.
+    def first_episode_steps(use: str) -> np.ndarray:
+        runs = [learner(prior, seed, prior_use=use, **GREEDY).learn_tabular(task, 1) for seed in range(200)]
+        return np.array([curve.steps[0] for curve in runs])
+
+    guided, uniform = first_episode_steps("guided"), first_episode_steps("explore")
+    assert guided.max() < 100  # never truncated at FrozenLake's limit
+    assert np.mean(guided == 4) == pytest.approx(0.88**4, abs=0.1)
+    assert np.mean(guided) < 6 < 3 * 6 < np.mean(uniform)
+
+
+def test_guided_with_a_step_cost_starts_unsupported_moves_one_step_above_a_loop() -> None:
+    env = corridor()
+    prior = prior_for(env, {1: SKEWED})
+    agent = learner(prior, prior_use="guided", **GREEDY)
+    agent.learn_tabular(env, 1, reset_options={"start": 1})
+    np.testing.assert_allclose(agent.initial_values("state.v1:1"), [-19.0, -19.0, 0.0, -19.0])
+    np.testing.assert_allclose(first_actions(env, prior, 1, prior_use="guided", **GREEDY), [0, 0, 1, 0])
+
+
+def test_guided_abandons_a_wrong_supported_move_that_only_loops() -> None:
+    env = corridor(4, steps=1000)
+    prior = prior_for(env, {0: SKEWED, 1: ONLY_W, 2: SKEWED})
+    for seed in range(3):
+        for compiled in (None, False):
+            agent = learner(prior, seed, prior_use="guided", **GREEDY)
+            curve = agent.learn_tabular(env, 3, reset_options={"start": 0}, compiled=compiled)
+            assert curve.success.all()
+            assert curve.steps[1:].tolist() == [3, 3]
