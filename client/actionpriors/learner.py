@@ -97,13 +97,16 @@ class QLearnerConfig:
         return self.q_init - self.gamma * step_cost / (1.0 - self.gamma)
 
 
-def step_cost_of(model: TabularModel) -> float:
-    """The cheapest step's cost in a model: ``-max`` reward over moves that do not end the
-    episode, and 0 where some such move is free or pays (sparse rewards)."""
-    enters_live = ~model.terminal[model.next_state]
+def step_cost_of(model: TabularModel, states: Sequence[int] | None = None) -> float:
+    """The cheapest step's cost in a model, from ``states`` (a task's live ones; default
+    all): ``-max`` reward over moves that do not end the episode, and 0 where some such move
+    is free or pays (sparse rewards)."""
+    rows = slice(None) if states is None else np.asarray(states, dtype=np.int64)
+    next_state, reward = model.next_state[rows], model.reward[rows]
+    enters_live = ~model.terminal[next_state]
     if model.prob is not None:
-        enters_live &= model.prob > 0
-    rewards = model.reward[enters_live]
+        enters_live &= model.prob[rows] > 0
+    rewards = reward[enters_live]
     return max(0.0, -float(rewards.max())) if rewards.size else 0.0
 
 
@@ -298,7 +301,7 @@ class QLearner:
             self.state_fn = self.state_fn or task.state_of
             model = task.tabular_model()
             if model is not None and self._model_step_cost is None:
-                self._model_step_cost = step_cost_of(model)
+                self._model_step_cost = step_cost_of(model, task.live_states)
         env = env if isinstance(env, gym.Env) else task.env  # type: ignore[union-attr]
         self._check_env(env, task.action_names if task is not None else None)
         return env
@@ -363,7 +366,7 @@ class QLearner:
         if not model.deterministic:
             raise TypeError("learn_tabular needs a deterministic model; use learn for stochastic tasks")
         if self._model_step_cost is None:
-            self._model_step_cost = step_cost_of(model)
+            self._model_step_cost = step_cost_of(model, task.live_states)
         self.state_fn = self.state_fn or task.state_of  # what evaluate_greedy then keys by
         keys = task.observation_keys(self.encoder)
         limit = min(x for x in (episode_limit(env), self.config.max_steps, 2**62) if x)

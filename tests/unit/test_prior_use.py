@@ -7,6 +7,7 @@ import pytest
 from actionpriors.adapters.toy_text import cliff_walking
 from actionpriors.encoders import StateEncoder
 from actionpriors.envs import GridWorld
+from actionpriors.envs.mazes import NoiseMaze
 from actionpriors.learner import PRIOR_USES, QLearner, QLearnerConfig, step_cost_of
 from actionpriors.priors import TablePrior, UniformPrior
 from actionpriors.solver import value_iteration
@@ -191,6 +192,8 @@ def lake_prior(task: ToyTextTask, cells: range, mean: list[float]) -> TablePrior
 
 def test_the_step_cost_comes_from_the_task_or_from_the_rewards_seen() -> None:
     assert step_cost_of(corridor().tabular_model()) == 1.0
+    maze = NoiseMaze(maze_seed=1, task_seed=2, extra_actions=4)  # its walls' rows are inert (0)
+    assert step_cost_of(maze.tabular_model(), maze.live_states) == 1.0
     assert step_cost_of(lake_row().tabular_model()) == 0.0
     assert step_cost_of(cliff_walking().tabular_model()) == 1.0
     for task_or_env, expected in ((corridor(), 1.0), (lake_row(), 0.0), (lake_row().env, 0.0)):

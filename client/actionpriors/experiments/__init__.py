@@ -1,6 +1,6 @@
 """The paper's experiments (and two it predicts), each runnable as `actionpriors experiment NAME`."""
 
-from actionpriors.experiments import actions, claims, lattice, lifelong, noise, priors_map
+from actionpriors.experiments import actions, claims, lattice, lifelong, noise, priors_map, transfer
 from actionpriors.experiments.base import Experiment, Report
 
 EXPERIMENTS: dict[str, Experiment] = {
@@ -13,6 +13,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         lifelong.EXPERIMENT,
         actions.EXPERIMENT,
         claims.EXPERIMENT,
+        transfer.EXPERIMENT,
     )
 }
 

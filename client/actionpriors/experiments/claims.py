@@ -43,6 +43,7 @@ from actionpriors.experiments.protocol import (
     progress,
 )
 from actionpriors.experiments.results import table, write_rows
+from actionpriors.experiments.stats import paired_difference, ratio_interval
 from actionpriors.learner import PRIOR_USES, SHAPING_USES, PriorUse, QLearner
 from actionpriors.priors import ActionPrior, TablePrior, UniformPrior, alpha0_from_total
 from actionpriors.solver import policy_return
@@ -273,22 +274,6 @@ def _per_task(returns: np.ndarray, greedy: np.ndarray, optimal: Sequence[float])
     }
 
 
-def _paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """Mean of the per-task difference a - b and its standard error."""
-    d = a - b
-    return float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
-
-
-def _ratio_interval(
-    a: np.ndarray, b: np.ndarray, rng: np.random.Generator, n: int = 2000
-) -> tuple[float, float]:
-    """A paired bootstrap 95% interval of mean(a) / mean(b), resampling tasks."""
-    idx = rng.integers(len(a), size=(n, len(a)))
-    ratios = a[idx].mean(axis=1) / b[idx].mean(axis=1)
-    low, high = np.percentile(ratios, [2.5, 97.5])
-    return float(low), float(high)
-
-
 def _report(
     ctx: Context, sizes: Sizes, jobs: list[Any], results: list[tuple[np.ndarray, np.ndarray]]
 ) -> Report:
@@ -311,9 +296,9 @@ def _report(
         base = {
             name: np.concatenate(v) for name, v in pooled[(claim, world, n_actions, "Q-learning")].items()
         }
-        early_d, early_se = _paired(m["early_return"], base["early_return"])
-        to90_d, to90_se = _paired(m["episodes_to_90"], base["episodes_to_90"])
-        low, high = _ratio_interval(m["episodes_to_90"], base["episodes_to_90"], rng)
+        early_d, early_se = paired_difference(m["early_return"], base["early_return"])
+        to90_d, to90_se = paired_difference(m["episodes_to_90"], base["episodes_to_90"])
+        low, high = ratio_interval(m["episodes_to_90"], base["episodes_to_90"], rng)
         rows.append(
             {
                 "claim": claim,
