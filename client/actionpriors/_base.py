@@ -24,6 +24,7 @@ from .errors import (
     PriorStoreError,
     error_for_status,
 )
+from .priors import alpha0_of
 from .types import (
     FORMATS,
     ApiKey,
@@ -210,23 +211,22 @@ class BaseClient(Generic[HttpT]):
         self,
         name: str,
         actions: Sequence[str],
-        pseudocount: float | Sequence[float],
+        pseudocount: float | Sequence[float] | None,
         tie_policy: str,
         description: str,
         encoder: str | None = None,
         pseudocount_total: float | None = None,
     ) -> Call[Domain]:
-        values = np.asarray(pseudocount, dtype=np.float64)
-        pseudo = float(values) if values.ndim == 0 else values.tolist()
         body: dict[str, Any] = {
             "name": name,
             "actions": list(actions),
             "tie_policy": tie_policy,
             "description": description,
         }
-        if pseudocount_total is None:
-            body["pseudocount"] = pseudo
-        else:
+        if pseudocount is not None:
+            values = np.asarray(pseudocount, dtype=np.float64)
+            body["pseudocount"] = float(values) if values.ndim == 0 else values.tolist()
+        if pseudocount_total is not None:
             body["pseudocount_total"] = float(pseudocount_total)
         if encoder is not None:
             body["encoder"] = encoder
@@ -428,21 +428,35 @@ class BaseClient(Generic[HttpT]):
         return Call("DELETE", f"/v1/keys/{prefix}", wire.parse_api_key_response)
 
 
-def check_same_actions(domain: Domain, actions: Sequence[str], encoder: str | None = None) -> Domain:
+def check_same_domain(
+    domain: Domain,
+    actions: Sequence[str],
+    encoder: str | None = None,
+    pseudocount: float | Sequence[float] | None = None,
+    pseudocount_total: float | None = None,
+) -> Domain:
     """`ensure_domain` reuses an existing domain only when its actions are the ones asked for,
-    and its encoder too when one is named."""
-    if domain.actions != list(actions):
+    and its encoder and pseudocount too when they are given."""
+    asked_alpha0 = None
+    if pseudocount is not None or pseudocount_total is not None:
+        asked_alpha0 = np.broadcast_to(
+            alpha0_of(pseudocount, pseudocount_total, len(actions)), (len(actions),)
+        ).tolist()
+    for what, existing, asked in (
+        ("actions", domain.actions, list(actions)),
+        ("encoder", domain.encoder, encoder),
+        ("pseudocount", domain.pseudocount, asked_alpha0),
+    ):
+        if asked is None or existing == asked or (what == "pseudocount" and _close(existing, asked)):
+            continue
         raise DomainMismatchError(
-            f"domain {domain.name!r} exists with actions {domain.actions}, not {list(actions)}",
+            f"domain {domain.name!r} exists with {what} {existing!r}, not {asked!r}",
             status=409,
             type="domain_mismatch",
-            details={"domain": domain.name, "existing": domain.actions, "asked": list(actions)},
-        )
-    if encoder is not None and domain.encoder != encoder:
-        raise DomainMismatchError(
-            f"domain {domain.name!r} exists with encoder {domain.encoder!r}, not {encoder!r}",
-            status=409,
-            type="domain_mismatch",
-            details={"domain": domain.name, "existing": domain.encoder, "asked": encoder},
+            details={"domain": domain.name, "existing": existing, "asked": asked},
         )
     return domain
+
+
+def _close(a: Any, b: Any) -> bool:
+    return len(a) == len(b) and bool(np.allclose(a, b, rtol=1e-9, atol=0))

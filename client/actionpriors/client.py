@@ -20,7 +20,7 @@ from typing import Any, Literal, TypeVar
 import httpx
 import numpy as np
 
-from ._base import DEFAULT_CHUNK_ROWS, Backoff, BaseClient, Call, check_same_actions
+from ._base import DEFAULT_CHUNK_ROWS, Backoff, BaseClient, Call, check_same_domain
 from .errors import (
     ConflictError,
     NotFoundError,
@@ -136,7 +136,7 @@ class PriorClient(BaseClient[httpx.Client]):
         self,
         name: str,
         actions: Sequence[str],
-        pseudocount: float | Sequence[float] = 1.0,
+        pseudocount: float | Sequence[float] | None = None,
         tie_policy: TiePolicy = "split",
         description: str = "",
         *,
@@ -145,7 +145,7 @@ class PriorClient(BaseClient[httpx.Client]):
     ) -> Domain:
         """``encoder``: the name of the encoder the observation keys come from. Give
         ``pseudocount`` (alpha0 per action) or ``pseudocount_total`` (spread over the
-        actions): see `actionpriors.priors`."""
+        actions; neither: the store's default, a total of 1): see `actionpriors.priors`."""
         return self._send(
             self._create_domain(
                 name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
@@ -156,15 +156,15 @@ class PriorClient(BaseClient[httpx.Client]):
         self,
         name: str,
         actions: Sequence[str],
-        pseudocount: float | Sequence[float] = 1.0,
+        pseudocount: float | Sequence[float] | None = None,
         tie_policy: TiePolicy = "split",
         description: str = "",
         *,
         encoder: str | None = None,
         pseudocount_total: float | None = None,
     ) -> Domain:
-        """Create the domain, or return the existing one when its actions (and the encoder,
-        if given) match, so a script can run twice; a mismatch raises DomainMismatchError
+        """Create the domain, or return the existing one when its actions (and the encoder and
+        pseudocount, if given) match, so a script can run twice; a mismatch raises DomainMismatchError
         (a ConflictError). A key that may not create domains (a writer's, a reader's) gets
         the existing one too; the 403 stands only when there is none."""
         call = self._create_domain(
@@ -173,13 +173,13 @@ class PriorClient(BaseClient[httpx.Client]):
         try:
             return self._send(call)
         except ConflictError:
-            return check_same_actions(self.get_domain(name), actions, encoder)
+            return check_same_domain(self.get_domain(name), actions, encoder, pseudocount, pseudocount_total)
         except PermissionDeniedError as denied:
             try:
                 existing = self.get_domain(name)
             except NotFoundError:
                 raise denied from None
-            return check_same_actions(existing, actions, encoder)
+            return check_same_domain(existing, actions, encoder, pseudocount, pseudocount_total)
 
     def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
         """Every domain by name, fetched a page at a time."""
@@ -380,7 +380,7 @@ class AsyncPriorClient(BaseClient[httpx.AsyncClient]):
         self,
         name: str,
         actions: Sequence[str],
-        pseudocount: float | Sequence[float] = 1.0,
+        pseudocount: float | Sequence[float] | None = None,
         tie_policy: TiePolicy = "split",
         description: str = "",
         *,
@@ -397,7 +397,7 @@ class AsyncPriorClient(BaseClient[httpx.AsyncClient]):
         self,
         name: str,
         actions: Sequence[str],
-        pseudocount: float | Sequence[float] = 1.0,
+        pseudocount: float | Sequence[float] | None = None,
         tie_policy: TiePolicy = "split",
         description: str = "",
         *,
@@ -410,13 +410,15 @@ class AsyncPriorClient(BaseClient[httpx.AsyncClient]):
         try:
             return await self._send(call)
         except ConflictError:
-            return check_same_actions(await self.get_domain(name), actions, encoder)
+            return check_same_domain(
+                await self.get_domain(name), actions, encoder, pseudocount, pseudocount_total
+            )
         except PermissionDeniedError as denied:
             try:
                 existing = await self.get_domain(name)
             except NotFoundError:
                 raise denied from None
-            return check_same_actions(existing, actions, encoder)
+            return check_same_domain(existing, actions, encoder, pseudocount, pseudocount_total)
 
     async def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
         return [domain async for domain in self.iter_domains(page_size=page_size)]
@@ -547,7 +549,7 @@ def ensure_domain(
     name: str,
     actions: Iterable[str],
     *,
-    pseudocount: float | Sequence[float] = 1.0,
+    pseudocount: float | Sequence[float] | None = None,
     description: str = "",
     encoder: str | None = None,
     pseudocount_total: float | None = None,

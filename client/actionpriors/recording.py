@@ -10,6 +10,7 @@ import numpy as np
 
 from actionpriors.encoders import Encoder
 from actionpriors.learner import QLearner, SuccessFn, default_state_fn, reached_goal
+from actionpriors.tasks import Task, as_task
 
 #: One trajectory: (observation key, action) per step; the last step's action is None.
 Trajectory = list[tuple[str, int | None]]
@@ -66,26 +67,32 @@ class Evaluation(NamedTuple):
 
 def evaluate_greedy(
     learner: QLearner,
-    env: gym.Env[Any, Any],
+    env: gym.Env[Any, Any] | Task,
     *,
     seeds: Sequence[int | None] = (None,),
     options: Sequence[dict[str, Any] | None] | None = None,
     max_steps: int | None = None,
 ) -> Evaluation:
-    """Success rate and mean undiscounted return of the learner's greedy policy (lowest-index
-    greedy action, no exploration, no learning), one episode per reset seed (or option:
-    e.g. ``{"start": cell}`` for the grid worlds) given. ``max_steps`` caps an episode on
-    top of the env's own truncation."""
+    """Success rate and mean undiscounted return of the learner's greedy policy (no
+    exploration, no learning; ties broken as ``QLearner.greedy`` does, by the prior where
+    the learner breaks them by it), one episode per reset seed (or option: e.g.
+    ``{"start": cell}`` for the grid worlds) given. ``env`` is an env or a ``Task`` (its env
+    is stepped); states are keyed as the learner keyed them. ``max_steps`` caps an episode
+    on top of the env's own truncation."""
+    task = None if isinstance(env, gym.Env) else as_task(env)
+    stepped: gym.Env[Any, Any] = env if isinstance(env, gym.Env) else as_task(env).env
     options = list(options) if options is not None else [None] * len(seeds)
     if len(seeds) == 1 and len(options) > 1:
         seeds = list(seeds) * len(options)
-    state_fn = learner.state_fn or default_state_fn(env)
+    state_fn = learner.state_fn or (task.state_of if task is not None else default_state_fn(stepped))
+    key = learner.encoder.key
     returns, successes = [], []
     for seed, option in zip(seeds, options, strict=True):
-        obs, info = env.reset(seed=seed, options=option)
+        obs, info = stepped.reset(seed=seed, options=option)
         total, steps, success = 0.0, 0, False
         while True:
-            obs, reward, terminated, truncated, info = env.step(learner.greedy(state_fn(obs, info)))
+            action = learner.greedy(state_fn(obs, info), key(obs))
+            obs, reward, terminated, truncated, info = stepped.step(action)
             total += float(reward)
             steps += 1
             if terminated or truncated or steps == max_steps:

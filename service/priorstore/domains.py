@@ -182,15 +182,21 @@ def describe(conn: Connection, record: DomainRecord) -> DomainSummary:
     return DomainSummary(record, counts_sql.n_observations(conn, record.id), ledger.n_live(conn, record.id))
 
 
+DEFAULT_PSEUDOCOUNT_TOTAL = 1.0
+
+
 def _alpha0(spec: DomainIn) -> list[float]:
     """alpha0, the Dirichlet's prior mass per action, is the domain's pseudocount per action:
     `pseudocount` gives it (one number for all, or one per action), or `pseudocount_total`
     spreads a total evenly, alpha0 = pseudocount_total / |A|. The `pseudocount` column and
-    every answer's `pseudocount`/`alpha0` hold this per-action list."""
-    if spec.pseudocount_total is not None:
-        if "pseudocount" in spec.model_fields_set:
-            raise InvalidInput("give pseudocount (per action) or pseudocount_total, not both")
-        return [spec.pseudocount_total / len(spec.actions)] * len(spec.actions)
+    every answer's `pseudocount`/`alpha0` hold this per-action list. With neither, the total
+    is `DEFAULT_PSEUDOCOUNT_TOTAL`: 1 per action gave the useless actions of a large action
+    set most of the prior's mass (the `claims` experiment)."""
+    if spec.pseudocount_total is not None and spec.pseudocount is not None:
+        raise InvalidInput("give pseudocount (per action) or pseudocount_total, not both")
+    if spec.pseudocount is None:
+        total = DEFAULT_PSEUDOCOUNT_TOTAL if spec.pseudocount_total is None else spec.pseudocount_total
+        return [total / len(spec.actions)] * len(spec.actions)
     if isinstance(spec.pseudocount, list):
         if len(spec.pseudocount) != len(spec.actions):
             raise InvalidInput(

@@ -85,7 +85,8 @@ EncoderName = Annotated[str, StringConstraints(min_length=1, max_length=MAX_NAME
 class DomainIn(StrictModel):
     name: DomainName
     actions: list[ActionName] = Field(min_length=2)
-    pseudocount: PositiveFloat | list[PositiveFloat] = 1.0
+    #: alpha0 per action; with neither this nor `pseudocount_total`, a total of 1 (`domains._alpha0`).
+    pseudocount: PositiveFloat | list[PositiveFloat] | None = None
     #: Instead of `pseudocount`: a total pseudo-mass (its relation to alpha0: `domains._alpha0`).
     pseudocount_total: PositiveFloat | None = None
     tie_policy: TiePolicy = "split"

@@ -25,11 +25,16 @@ class TestLifecycle:
         body = response.json()
         assert body["name"] == "grid"
         assert body["actions"] == ACTIONS
-        assert body["pseudocount"] == [1.0] * 4  # a scalar is one value per action
+        assert body["pseudocount"] == [0.25] * 4  # a total of 1, spread over the actions
         assert body["tie_policy"] == "split"
         assert body["description"] == ""
         assert (body["version"], body["n_observations"], body["n_contributions"]) == (0, 0, 0)
         assert body["created_at"]
+
+    def test_a_scalar_pseudocount_is_one_value_per_action(self, client):
+        response = client.post("/v1/domains", json={"name": "g", "actions": ACTIONS, "pseudocount": 1.0})
+        assert response.status_code == 201
+        assert response.json()["pseudocount"] == [1.0] * 4
 
     def test_create_keeps_what_was_given(self, client):
         spec = {

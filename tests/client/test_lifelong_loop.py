@@ -47,7 +47,7 @@ def test_learned_trajectories_feed_the_store_too(store: PriorClient) -> None:
 
 def test_a_task_s_trajectories_share_its_weight(store: PriorClient) -> None:
     """However many start cells a task has, its greedy paths weigh one task in total."""
-    ensure_domain(store, "corridor", MOVES)
+    ensure_domain(store, "corridor", MOVES, pseudocount=1.0)
     task = corridor()
     q = optimal_q(task, 0.95)
     n_paths = len(greedy_trajectories(task, StateEncoder(), q))
@@ -90,6 +90,17 @@ def test_ensure_domain_reuses_a_matching_domain_and_refuses_other_actions(store:
     assert ensure_domain(store, "shared", MOVES).created_at == first.created_at
     with pytest.raises(ValueError, match="exists with actions"):
         ensure_domain(store, "shared", [*MOVES, "NOOP0"])
+
+
+def test_ensure_domain_refuses_a_domain_with_another_pseudocount(store: PriorClient) -> None:
+    first = ensure_domain(store, "sparse", MOVES, pseudocount_total=0.01)
+    assert first.pseudocount == pytest.approx([0.0025] * 4)
+    assert ensure_domain(store, "sparse", MOVES, pseudocount=0.0025).created_at == first.created_at
+    assert ensure_domain(store, "sparse", MOVES).created_at == first.created_at  # none asked: any
+    store.create_domain("paper", MOVES, pseudocount=1.0)
+    with pytest.raises(ValueError, match="exists with pseudocount"):
+        ensure_domain(store, "paper", MOVES, pseudocount_total=0.01)
+    assert store.create_domain("default", MOVES).pseudocount == [0.25] * 4  # a total of 1 by default
 
 
 def test_the_loop_runs_on_third_party_tasks_with_an_encoder_per_map(store: PriorClient) -> None:

@@ -57,8 +57,9 @@ def test_the_readme_own_environment_example_runs(tmp_path, capsys):
     out = capsys.readouterr().out
     results = re.findall(r"goal in (\d+)% .* coverage (\d+)%", out)
     assert len(results) == 2, out
-    for goal, coverage in results:
-        assert float(goal) > 50 and float(coverage) > 90, out
+    assert results[0] == results[1], out  # a rerun submits nothing again: the same answer
+    shown = re.search(r"It prints `(goal in .*?)`", README.read_text().split("## Your own environment", 1)[1])
+    assert shown is not None and shown.group(1) in out, out
 
 
 def test_the_reproducible_priors_example_runs(tmp_path, capsys):

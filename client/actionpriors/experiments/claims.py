@@ -46,6 +46,7 @@ from actionpriors.experiments.results import table, write_rows
 from actionpriors.experiments.stats import paired_difference, ratio_interval
 from actionpriors.learner import PRIOR_USES, SHAPING_USES, PriorUse, QLearner
 from actionpriors.priors import ActionPrior, TablePrior, UniformPrior, alpha0_from_total
+from actionpriors.reachability import reachability
 from actionpriors.solver import policy_return
 from actionpriors.task_contributions import contribute
 from actionpriors.tasks import optimal_q
@@ -124,34 +125,15 @@ def _run_job(job: Job) -> tuple[np.ndarray, np.ndarray]:
 def _costs(
     prior: TablePrior, encoder: Encoder, tasks: Sequence[GridWorld], use: PriorUse
 ) -> dict[str, float]:
-    """What a mode takes away: tasks with a start cell cut off from the goal, and the share of
-    start cells whose every optimal action is excluded (prune) or starts pessimistic (optimism)."""
+    """What a mode takes away: tasks with a start cell cut off from the goal (prune), and the
+    share of start cells whose every optimal action is excluded or starts lower."""
     if use not in SHAPING_USES:
         return {"cut_off_tasks": 0.0, "optimal_excluded": 0.0}
-    cut, excluded = [], []
-    for task in tasks:
-        keys = task.observation_keys(encoder)
-        n = len(task.action_names)
-        kept = np.array([prior.probs(k) >= LEARNER.support / n for k in keys])
-        kept[~kept.any(axis=1)] = True
-        q = optimal_q(task, LEARNER.gamma)
-        best = q >= q.max(axis=1, keepdims=True) - 1e-9
-        starts = task.start_cells
-        excluded.append(float(np.mean(~(best & kept)[starts].any(axis=1))))
-        cut.append(use == "prune" and not _all_reach_goal(task, kept))
-    return {"cut_off_tasks": float(np.mean(cut)), "optimal_excluded": float(np.mean(excluded))}
-
-
-def _all_reach_goal(task: GridWorld, kept: np.ndarray) -> bool:
-    """Whether every start cell reaches the goal using only the kept actions."""
-    next_state = task.tabular_model().next_state
-    reaches = np.zeros(len(next_state), dtype=bool)
-    reaches[task.goal] = True
-    while True:
-        grown = reaches | (kept & reaches[next_state]).any(axis=1)
-        if (grown == reaches).all():
-            return bool(reaches[task.start_cells].all())
-        reaches = grown
+    found = [reachability(t, prior, encoder, support=LEARNER.support, gamma=LEARNER.gamma) for t in tasks]
+    return {
+        "cut_off_tasks": float(np.mean([use == "prune" and bool(r.cut_off) for r in found])),
+        "optimal_excluded": float(np.mean([r.optimal_unsupported for r in found])),
+    }
 
 
 def _learners(domains: dict[str, str], scaling: bool) -> list[Learner]:
