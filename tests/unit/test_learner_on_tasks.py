@@ -87,7 +87,6 @@ def test_coverage_counts_the_learners_steps_the_same_in_every_loop() -> None:
 
 def test_reachability_finds_the_starts_a_prior_cuts_off() -> None:
     corridor = GridWorld(np.zeros((1, 4), dtype=bool), goal=3)  # 0 1 2 [3]; E is optimal
-    n, e, s, w = range(4)
     good = state_prior(4, {c: [0.04, 0.04, 0.88, 0.04] for c in range(3)})
     assert reachability(corridor, good, StateEncoder()) == ([], 0.0)
     back = state_prior(4, {1: [0.04, 0.04, 0.04, 0.88]})  # cell 1 supports only W
