@@ -11,7 +11,9 @@ NPZ = {"Content-Type": "application/x-npz"}
 
 
 def create(client, name: str = "grid", **extra) -> dict:
-    response = client.post("/v1/domains", json={"name": name, "actions": ACTIONS, **extra})
+    response = client.post(
+        "/v1/domains", json={"name": name, "actions": ACTIONS, "pseudocount": 1.0, **extra}
+    )
     assert response.status_code == 201, response.text
     return response.json()
 

@@ -87,7 +87,7 @@ class TestLifecycle:
         assert (fresh["actions"], fresh["version"], fresh["n_observations"]) == (["x", "y"], 0, 0)
         assert client.get("/v1/domains/grid/contributions").json()["contributions"] == []
         alpha = client.get("/v1/domains/grid/priors", params={"obs": "a", "mode": "alpha"}).json()
-        assert alpha["priors"] == [[1, 1]] and alpha["known"] == [False]
+        assert alpha["priors"] == [[0.5, 0.5]] and alpha["known"] == [False]
         assert client.get("/v1/domains/kept").json()["version"] == 1
 
     def test_unknown_domain_is_not_found(self, client):

@@ -50,7 +50,10 @@ def ledger(store):
     v4 c3  y: E+1                 tags task=3
     v5     c3 retracted (after as_of=4)
     """
-    assert store.post("/v1/domains", json={"name": "grid", "actions": ACTIONS}).status_code == 201
+    assert (
+        store.post("/v1/domains", json={"name": "grid", "actions": ACTIONS, "pseudocount": 1.0}).status_code
+        == 201
+    )
     c1 = q_function(store, ["x"], [[1, 0, 0, 0]])
     c2 = q_function(store, ["x", "y"], [[0, 1, 0, 0], [1, 0, 0, 0]], {"task": "2"})
     assert store.delete(f"{BASE}/contributions/{c1}").status_code == 200
@@ -267,7 +270,10 @@ def test_checkpoints_agree_with_replay_on_random_ledgers(hypothesis_store, ledge
     http = hypothesis_store
     engine = http.app.state.engine
     name = f"h{uuid.uuid4().hex}"
-    assert http.post("/v1/domains", json={"name": name, "actions": ACTIONS}).status_code == 201
+    assert (
+        http.post("/v1/domains", json={"name": name, "actions": ACTIONS, "pseudocount": 1.0}).status_code
+        == 201
+    )
     # Per version, by hand: the cells each live contribution added, and its task.
     added: dict[int, tuple[dict[tuple[str, int], float], int]] = {}
     live: list[int] = []
@@ -319,7 +325,10 @@ def test_checkpoints_agree_with_replay_on_random_ledgers(hypothesis_store, ledge
 
 def test_concurrent_first_reads_build_each_checkpoint_once(store, engine):
     """Readers racing to build the same checkpoints store one each and agree."""
-    assert store.post("/v1/domains", json={"name": "grid", "actions": ACTIONS}).status_code == 201
+    assert (
+        store.post("/v1/domains", json={"name": "grid", "actions": ACTIONS, "pseudocount": 1.0}).status_code
+        == 201
+    )
     for i in range(9):
         q_function(store, [f"k{i % 4}"], [[0, 0, 0, 1]], {"task": str(i % 3)})
     with ThreadPoolExecutor(4) as pool:

@@ -166,7 +166,7 @@ def test_a_nul_in_the_domain_description_is_refused(client: TestClient) -> None:
 
 
 def _export(http: TestClient) -> Document:
-    http.post("/v1/domains", json={"name": "maze", "actions": ["N", "S", "E", "W"]})
+    http.post("/v1/domains", json={"name": "maze", "actions": ["N", "S", "E", "W"], "pseudocount": 1.0})
     for i in range(7):
         http.post(
             "/v1/domains/maze/q-functions", json={"observations": [f"o{i}", "x"], "q": [[1, 0, 0, 0]] * 2}

@@ -17,7 +17,10 @@ SNAPSHOT = "/v1/domains/grid/snapshot"
 
 
 def _grid(client: TestClient) -> None:
-    assert client.post("/v1/domains", json={"name": "grid", "actions": ACTIONS}).status_code == 201
+    assert (
+        client.post("/v1/domains", json={"name": "grid", "actions": ACTIONS, "pseudocount": 1.0}).status_code
+        == 201
+    )
     submit(client, ["a", "b"], [[1, 0, 0, 0], [0, 0, 2, 0]])
 
 
@@ -128,7 +131,12 @@ def test_a_snapshot_as_of_a_version_is_the_ledger_replay_even_after_the_live_one
     must not answer an as-of request that shares its ETag."""
     url = f"sqlite:///{tmp_path / 'store.sqlite'}"
     with TestClient(create_app(Settings(database_url=url))) as client:
-        assert client.post("/v1/domains", json={"name": "grid", "actions": ACTIONS}).status_code == 201
+        assert (
+            client.post(
+                "/v1/domains", json={"name": "grid", "actions": ACTIONS, "pseudocount": 1.0}
+            ).status_code
+            == 201
+        )
         ids = []
         for weight in (0.1, 0.3, 0.001):
             body = {"observations": ["a"], "q": [[1, 0, 0, 0]], "weight": weight}

@@ -2,7 +2,9 @@
 
 
 def test_create_submit_query_retract(client):
-    created = client.post("/v1/domains", json={"name": "grid", "actions": ["N", "S", "E", "W"]})
+    created = client.post(
+        "/v1/domains", json={"name": "grid", "actions": ["N", "S", "E", "W"], "pseudocount": 1.0}
+    )
     assert created.status_code == 201
     submitted = client.post(
         "/v1/domains/grid/q-functions",

@@ -79,7 +79,7 @@ def test_importing_the_same_export_twice_counts_once(client):
 def test_import_merges_by_adding_counts(tmp_path, client):
     _fill(client)
     with TestClient(create_app(Settings(database_url=f"sqlite:///{tmp_path / 'other.sqlite'}"))) as other:
-        other.post("/v1/domains", json={"name": "maze", "actions": ["N", "S", "E", "W"]})
+        other.post("/v1/domains", json={"name": "maze", "actions": ["N", "S", "E", "W"], "pseudocount": 1.0})
         other.post("/v1/domains/maze/q-functions", json={"observations": ["a"], "q": [[9, 0, 0, 0]]})
         result = other.post("/v1/import", content=json.dumps(client.get("/v1/domains/maze/export").json()))
         assert result.status_code == 200 and result.json()["imported"] == 3
@@ -114,7 +114,7 @@ def test_import_into_a_domain_with_other_actions_is_a_conflict(client):
     _fill(client)
     document = client.get("/v1/domains/maze/export").json()
     client.delete("/v1/domains/maze")
-    client.post("/v1/domains", json={"name": "maze", "actions": ["up", "down"]})
+    client.post("/v1/domains", json={"name": "maze", "actions": ["up", "down"], "pseudocount": 1.0})
     refused = client.post("/v1/import", content=json.dumps(document))
     assert refused.status_code == 409 and refused.json()["error"]["type"] == "conflict"
     assert client.get("/v1/domains/maze").json()["version"] == 0

@@ -150,7 +150,7 @@ def test_domain_lifecycle(store: PriorClient) -> None:
 
 @pytest.mark.parametrize("format", ["npz", "json"])
 def test_q_function_counts_argmax_and_splits_ties(store: PriorClient, format) -> None:  # type: ignore[no-untyped-def]
-    store.create_domain("maze", ACTIONS)
+    store.create_domain("maze", ACTIONS, pseudocount=1.0)
     q = np.array([[1, 2, 3, 3], [0, 0, 0, 1], [5, 0, 0, 0]], dtype=float)
     [contribution] = store.submit_q_function("maze", q, ["a", "a", "b"], label="task-1", format=format)
     assert (contribution.kind, contribution.n_rows, contribution.label) == ("q_function", 3, "task-1")
@@ -161,14 +161,14 @@ def test_q_function_counts_argmax_and_splits_ties(store: PriorClient, format) ->
 
 
 def test_weights_and_float32_q(store: PriorClient) -> None:
-    store.create_domain("maze", ACTIONS)
+    store.create_domain("maze", ACTIONS, pseudocount=1.0)
     q = np.array([[0, 0, 1, 0], [0, 0, 1, 1]], dtype=np.float32)
     store.submit_q_function("maze", q, np.array(["x", "x"]), weight=2.0)
     assert alpha_table(store, "maze") == {"x": [1, 1, 4, 2]}
 
 
 def test_trajectories_presence_and_visits(store: PriorClient) -> None:
-    store.create_domain("maze", ACTIONS)
+    store.create_domain("maze", ACTIONS, pseudocount=1.0)
     loop = [("a", "E"), ("b", 1), ("a", "E"), {"obs": "goal", "action": None}]
     [presence] = store.submit_trajectories("maze", [loop])
     assert (presence.kind, presence.n_rows) == ("trajectories", 4)
@@ -178,7 +178,7 @@ def test_trajectories_presence_and_visits(store: PriorClient) -> None:
 
 
 def test_ledger_pages_and_exact_retraction(store: PriorClient) -> None:
-    store.create_domain("maze", ACTIONS)
+    store.create_domain("maze", ACTIONS, pseudocount=1.0)
     ids = [
         store.submit_q_function("maze", np.eye(4)[[i % 4]], [f"o{i}"], label=str(i))[0].id for i in range(5)
     ]
@@ -198,7 +198,7 @@ def test_ledger_pages_and_exact_retraction(store: PriorClient) -> None:
 
 
 def test_priors_modes(store: PriorClient) -> None:
-    store.create_domain("maze", ACTIONS)
+    store.create_domain("maze", ACTIONS, pseudocount=1.0)
     store.submit_q_function("maze", np.array([[0, 0, 0, 1.0]] * 3), ["a"] * 3)
     alpha = store.priors("maze", ["a", "unseen"], mode="alpha")
     assert alpha.priors.tolist() == [[1, 1, 1, 4], [1, 1, 1, 1]]
@@ -238,7 +238,7 @@ def test_chunked_submissions_count_like_one(store: PriorClient) -> None:
     trajectories = [[(f"o{k}", int(rng.integers(4))) for k in rng.integers(0, 40, size=9)] for _ in range(30)]
     chunked = PriorClient(http_client=store._http, chunk_rows=32)
     for name, client in (("whole", store), ("chunked", chunked)):
-        store.create_domain(name, ACTIONS)
+        store.create_domain(name, ACTIONS, pseudocount=1.0)
         q_parts = client.submit_q_function(name, q, observations)
         t_parts = client.submit_trajectories(name, trajectories)
         assert len(q_parts) == (1 if client is store else 10)
@@ -258,15 +258,15 @@ def test_typed_errors(app: TestClient) -> None:
     client = PriorClient(http_client=app)
     with pytest.raises(NotFoundError):
         client.submit_q_function("nowhere", np.ones((1, 4)), ["a"])
-    client.create_domain("maze", ACTIONS)
+    client.create_domain("maze", ACTIONS, pseudocount=1.0)
     with pytest.raises(ConflictError) as exists:
-        client.create_domain("maze", ACTIONS)
+        client.create_domain("maze", ACTIONS, pseudocount=1.0)
     assert exists.value.type == "conflict"
     with pytest.raises(UnprocessableEntityError) as width:
         client.submit_q_function("maze", np.ones((2, 3)), ["a", "b"])
     assert width.value.details == {"expected": 4, "got": 3}
     with pytest.raises(UnprocessableEntityError):
-        client.create_domain("bad name!", ACTIONS)
+        client.create_domain("bad name!", ACTIONS, pseudocount=1.0)
     with pytest.raises(UnprocessableEntityError):
         client.submit_trajectories("maze", [[("a", "UP")]])
     with pytest.raises(ValueError, match="one observation per row"):
@@ -277,7 +277,7 @@ def test_payload_too_large(tmp_path) -> None:  # type: ignore[no-untyped-def]
     settings = Settings(database_url=f"sqlite:///{tmp_path / 's.sqlite'}", max_body_bytes=2048)
     with TestClient(create_app(settings)) as app:
         client = PriorClient(http_client=app)
-        client.create_domain("maze", ACTIONS)
+        client.create_domain("maze", ACTIONS, pseudocount=1.0)
         with pytest.raises(PayloadTooLargeError) as large:
             client.submit_q_function("maze", np.ones((500, 4)), ["a"] * 500)
         assert large.value.details == {"max_body_bytes": 2048}
@@ -299,7 +299,7 @@ def test_api_keys_and_roles(tmp_path) -> None:  # type: ignore[no-untyped-def]
         assert anonymous.value.status == 401
         with pytest.raises(AuthenticationError):
             PriorClient(http_client=app, api_key="ps_not-a-key").list_domains()
-        PriorClient(http_client=app, api_key=admin).create_domain("maze", ACTIONS)
+        PriorClient(http_client=app, api_key=admin).create_domain("maze", ACTIONS, pseudocount=1.0)
         as_reader = PriorClient(http_client=app, api_key=reader)
         assert [d.name for d in as_reader.list_domains()] == ["maze"]
         with pytest.raises(PermissionDeniedError) as denied:
@@ -329,7 +329,7 @@ def test_environment_configures_url_and_key(monkeypatch, app: TestClient) -> Non
 @pytest.mark.parametrize("lost", [httpx.ConnectError, httpx.ReadTimeout])
 def test_a_retried_write_counts_once(app: TestClient, lost: type[httpx.TransportError]) -> None:
     client, transport, sleeps = faulty_client(app, *[drop_after_applying(lost)] * 3)
-    client.create_domain("maze", ACTIONS)
+    client.create_domain("maze", ACTIONS, pseudocount=1.0)
     [contribution] = client.submit_q_function("maze", np.array([[0, 0, 0, 1.0]]), ["a"])
     assert contribution.replayed and contribution.version == 1
     assert alpha_table(client, "maze") == {"a": [1, 1, 1, 2]}
@@ -355,7 +355,7 @@ def test_a_retried_key_creation_leaves_one_live_key(app: TestClient) -> None:
 
 def test_a_retried_delete_that_already_happened_succeeds(app: TestClient) -> None:
     client, _, _ = faulty_client(app, drop_after_applying(httpx.ReadTimeout))
-    client.create_domain("maze", ACTIONS)  # consumes the fault: counted once, replayed
+    client.create_domain("maze", ACTIONS, pseudocount=1.0)  # consumes the fault: counted once, replayed
     client, _, _ = faulty_client(app, drop_after_applying(httpx.ReadTimeout))
     client.delete_domain("maze")
     with pytest.raises(NotFoundError):
@@ -366,7 +366,7 @@ def test_a_retried_delete_that_already_happened_succeeds(app: TestClient) -> Non
 
 def test_retry_after_is_honoured(app: TestClient) -> None:
     client, transport, sleeps = faulty_client(app, answer(429, **{"Retry-After": "2"}), when=lambda r: True)
-    assert client.create_domain("maze", ACTIONS).version == 0
+    assert client.create_domain("maze", ACTIONS, pseudocount=1.0).version == 0
     assert sleeps == [2.0] and len(transport.seen) == 2
 
 
@@ -398,7 +398,7 @@ def test_too_long_retry_after_and_final_errors_are_not_retried(app: TestClient) 
     )
     with pytest.raises(RateLimitError):
         client.list_domains()
-    client.create_domain("maze", ACTIONS)
+    client.create_domain("maze", ACTIONS, pseudocount=1.0)
     [contribution] = client.submit_q_function("maze", np.ones((1, 4)), ["a"])
     client.retract("maze", contribution.id)
     before = len(transport.seen)
@@ -417,7 +417,7 @@ def test_unreachable_server_raises_connection_error() -> None:
 
 
 def test_a_failed_chunk_reports_what_was_applied(app: TestClient) -> None:
-    PriorClient(http_client=app).create_domain("maze", ACTIONS)
+    PriorClient(http_client=app).create_domain("maze", ACTIONS, pseudocount=1.0)
     # First chunk: a 503, then applied on its retry; second chunk: a final 422.
     client, _, _ = faulty_client(app, answer(503), answer(422), chunk_rows=2)
     with pytest.raises(PartialSubmissionError) as partial:
@@ -429,7 +429,7 @@ def test_a_failed_chunk_reports_what_was_applied(app: TestClient) -> None:
 
 def test_large_queries_are_chunked(app: TestClient, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     client = PriorClient(http_client=app)
-    client.create_domain("maze", ACTIONS)
+    client.create_domain("maze", ACTIONS, pseudocount=1.0)
     keys = [f"o{i}" for i in range(25)]
     client.submit_q_function("maze", np.eye(4)[np.arange(25) % 4], keys)
     whole = client.priors("maze", [*keys, "new"], mode="alpha")

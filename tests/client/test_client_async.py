@@ -47,7 +47,7 @@ async def test_every_method(app: FastAPI) -> None:
     async with http, AsyncPriorClient(http_client=http) as client:
         assert await client.health() == {"status": "ok"}
         assert (await client.ready())["status"] == "ready"
-        assert (await client.create_domain("maze", ACTIONS)).version == 0
+        assert (await client.create_domain("maze", ACTIONS, pseudocount=1.0)).version == 0
         assert [d.name for d in await client.list_domains()] == ["maze"]
         q = np.array([[1, 2, 3, 3], [0, 0, 0, 1], [5, 0, 0, 0]], dtype=float)
         [first] = await client.submit_q_function("maze", q, ["a", "a", "b"])
@@ -87,7 +87,7 @@ async def test_a_retried_write_counts_once(app: FastAPI) -> None:
 
     async with httpx.AsyncClient(transport=transport) as http:
         client = AsyncPriorClient(http_client=http, sleep=sleep)
-        await client.create_domain("maze", ACTIONS)
+        await client.create_domain("maze", ACTIONS, pseudocount=1.0)
         [again] = await client.submit_q_function("maze", np.array([[0, 1.0, 0, 0]]), ["a"])
         assert transport.writes[0] == transport.writes[1] and len(sleeps) == 1
         assert again.replayed

@@ -24,7 +24,7 @@ def http(client: TestClient) -> TestClient:
 def store(http: TestClient) -> PriorClient:
     """Task 1 says N at "a" (v1), task 2 says E at "a" (v2), a trajectory of task 3 (v3)."""
     client = PriorClient(http_client=http)
-    client.create_domain("maze", ACTIONS)
+    client.create_domain("maze", ACTIONS, pseudocount=1.0)
     client.submit_q_function("maze", np.array([NORTH]), ["a"], tags={"task": "1", "run": "r"})
     client.submit_q_function("maze", np.array([EAST]), ["a"], tags={"task": "2", "run": "r"}, format="json")
     client.submit_trajectories("maze", [[("b", "S")]], tags={"task": "3"})
@@ -42,7 +42,7 @@ def test_both_submits_carry_tags_and_the_ledger_filters_by_them(store: PriorClie
 
 def test_a_chunked_submission_tags_every_chunk(http: TestClient) -> None:
     client = PriorClient(http_client=http, chunk_rows=2)
-    client.create_domain("maze", ACTIONS)
+    client.create_domain("maze", ACTIONS, pseudocount=1.0)
     chunks = client.submit_q_function("maze", np.eye(4)[[0, 1, 2, 3, 0]], list("abcde"), tags={"task": "9"})
     assert len(chunks) == 3 and all(c.tags == {"task": "9"} for c in chunks)
 
@@ -80,7 +80,7 @@ async def test_the_async_client_takes_the_same_filters(http: TestClient) -> None
     transport = httpx.ASGITransport(app=http.app)
     async with httpx.AsyncClient(transport=transport, base_url="http://store") as raw:
         client = AsyncPriorClient(http_client=raw)
-        await client.create_domain("maze", ACTIONS)
+        await client.create_domain("maze", ACTIONS, pseudocount=1.0)
         await client.submit_q_function("maze", np.array([NORTH]), ["a"], tags={"task": "1"})
         await client.submit_trajectories("maze", [[("a", "E")]], tags={"task": "2"})
         priors = await client.priors("maze", ["a"], mode="alpha", as_of=2, exclude_tags=["task:2"])

@@ -44,7 +44,7 @@ def responses(http: TestClient) -> list[httpx.Response]:
 
 def seeded(http: httpx.Client) -> PriorClient:
     client = PriorClient(http_client=http)
-    client.create_domain("maze", ACTIONS)
+    client.create_domain("maze", ACTIONS, pseudocount=1.0)
     client.submit_q_function("maze", np.array([[0, 0, 0, 1.0], [1.0, 0, 0, 0]]), ["a", "b"])
     return client
 

@@ -7,7 +7,7 @@ from scipy import stats
 
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder, observation_rows
 from actionpriors.envs import GridWorld
-from actionpriors.learner import PRIOR_USES, QLearner, QLearnerConfig, epsilon, learning_rate
+from actionpriors.learner import PRIOR_USES, PriorUse, QLearner, QLearnerConfig, epsilon, learning_rate
 from actionpriors.priors import ActionPrior, TablePrior, UniformPrior
 from actionpriors.solver import value_iteration
 
@@ -141,27 +141,31 @@ def _prior_from_training_tasks(encoder: Encoder, make_env, seeds: range) -> Tabl
 
 
 @pytest.mark.parametrize(
-    ("name", "encoder", "make_env"),
+    ("name", "encoder", "make_env", "prior_use"),
     [
-        # eps-QSAP: state priors from other goals in the same maze.
+        # eps-QSAP: state priors from other goals in the same maze. They point towards those
+        # goals, so the default's lower start for the other moves costs more than it saves
+        # here (README, "How a learner uses the prior"); breaking ties by them pays.
         (
             "qsap",
             StateEncoder(),
             lambda s: gym.make("actionpriors/LatticeNoiseMaze-v0", height=15, width=15, task_seed=s),
+            "tie_break",
         ),
-        # eps-QPAP: perception priors transfer to mazes never seen in training.
+        # eps-QPAP: perception priors transfer to mazes never seen in training, by default.
         (
             "qpap",
             Occupancy8Encoder(),
             lambda s: gym.make("actionpriors/RandomMaze-v0", size=9, maze_seed=s, task_seed=s),
+            QLearnerConfig().prior_use,
         ),
     ],
 )
 def test_priors_from_training_tasks_speed_up_learning_of_new_tasks(
-    name: str, encoder: Encoder, make_env
+    name: str, encoder: Encoder, make_env, prior_use: PriorUse
 ) -> None:
     prior = _prior_from_training_tasks(encoder, make_env, range(100, 120))
-    cfg = QLearnerConfig()
+    cfg = QLearnerConfig(prior_use=prior_use)
     with_prior, plain = [], []
     for task in range(10):
         for results, p in ((with_prior, prior), (plain, UniformPrior(4))):

@@ -30,11 +30,12 @@ from actionpriors.tasks import Task, as_task, optimal_q
 from actionpriors.tasks import optimal_return as task_optimal_return
 
 #: The learner's documented defaults: gamma 0.95, constant learning rate 0.5, epsilon
-#: 0.5 -> 0.01 by a factor 0.95 per episode, Q initialised to 0 (optimistic: steps cost 1).
+#: 0.5 -> 0.01 by a factor 0.95 per episode, Q initialised to 0 (optimistic: steps cost 1),
+#: the prior used as ``guided``.
 LEARNER = QLearnerConfig()
-#: How the experiments' learners use their prior unless ``--prior-use`` says otherwise.
-#: ``explore`` is the 2012 algorithm; ``optimism`` won the `claims` experiment (README).
-PRIOR_USE: PriorUse = "optimism"
+#: How the experiments' learners use their prior unless ``--prior-use`` says otherwise: the
+#: learner's own default. ``explore`` is the 2012 algorithm (`claims` and `transfer`, README).
+PRIOR_USE: PriorUse = QLearnerConfig().prior_use
 #: The pseudocount of every experiment domain as a total over its actions (see
 #: `actionpriors.priors`) unless ``--pseudocount-per-action`` says otherwise: a per-action
 #: alpha0 of 1 gave the no-ops of 32 actions most of the prior's mass, and the benefit

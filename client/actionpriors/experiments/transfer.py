@@ -16,11 +16,13 @@ from __future__ import annotations
 import multiprocessing
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any, Self
 
 import numpy as np
 
 from actionpriors.adapters.frozen_lake import frozen_lake, lake_encoder
+from actionpriors.adapters.toy_text import TaxiTargetEncoder, taxi, taxi_pairs
 from actionpriors.client import ensure_domain
 from actionpriors.encoders import Encoder, Occupancy8Encoder
 from actionpriors.envs.mazes import LatticeMaze, NoiseMaze
@@ -51,6 +53,8 @@ class World:
     episodes: int
     #: Stochastic worlds step the Gymnasium env (``learn``); the rest run on the model.
     stochastic: bool = False
+    #: A world with few tasks: its seeds are ``range(pool)``, training and held-out apart.
+    pool: int | None = None
 
 
 def _lake8(seed: int) -> Task:
@@ -77,33 +81,42 @@ def _occ8(task: Task) -> Encoder:
     return Occupancy8Encoder()
 
 
-def _minigrid(env_id: str, view: int) -> tuple[Callable[[int], Task], Callable[[Task], Encoder]]:
-    from actionpriors.adapters import minigrid
+def _taxi(seed: int) -> Task:
+    return taxi(*taxi_pairs()[seed])
 
-    def make(seed: int) -> Task:
-        return minigrid.minigrid_task(env_id, seed=seed)
 
-    def encoder(task: Task) -> Encoder:
-        return minigrid.EgoViewEncoder(view)
+def _taxi_target(task: Task) -> Encoder:
+    return TaxiTargetEncoder()
 
-    return make, encoder
+
+def _minigrid_task(env_id: str, seed: int) -> Task:
+    from actionpriors.adapters.minigrid import minigrid_task
+
+    return minigrid_task(env_id, seed=seed)
+
+
+def _ego_view(task: Task) -> Encoder:
+    from actionpriors.adapters.minigrid import EgoViewEncoder
+
+    return EgoViewEncoder(3)
 
 
 def worlds(quick: bool) -> list[World]:
     """Every world, at full size or (``quick``) a seconds-long one."""
-    crossing = _minigrid("MiniGrid-SimpleCrossingS9N2-v0", 3)
-    doorkey = _minigrid("MiniGrid-DoorKey-6x6-v0", 3)
+    crossing = partial(_minigrid_task, "MiniGrid-SimpleCrossingS9N2-v0")
+    doorkey = partial(_minigrid_task, "MiniGrid-DoorKey-6x6-v0")
     full = [
         World("FrozenLake 8x8", _lake8, _lake4, train=30, tasks=10, episodes=1000),
         World("FrozenLake 4x4 slippery", _lake4_slippery, _lake4, 30, 10, 600, stochastic=True),
-        World("MiniGrid Crossing S9N2", *crossing, train=30, tasks=20, episodes=300),
-        World("MiniGrid DoorKey 6x6", *doorkey, train=30, tasks=10, episodes=400),
+        World("MiniGrid Crossing S9N2", crossing, _ego_view, train=30, tasks=20, episodes=300),
+        World("MiniGrid DoorKey 6x6", doorkey, _ego_view, train=30, tasks=10, episodes=400),
+        World("Taxi, new pairs", _taxi, _taxi_target, train=8, tasks=4, episodes=300, pool=len(taxi_pairs())),
         World("open noise, 32 actions", _open_noise_32, _occ8, train=10, tasks=10, episodes=300),
         World("lattice", _lattice, _occ8, train=10, tasks=10, episodes=200),
     ]
     if not quick:
         return full
-    return [replace(w, train=2, tasks=2, episodes=40) for w in full]
+    return [replace(w, train=min(w.train, 2), tasks=2, episodes=40) for w in full]
 
 
 @dataclass(frozen=True)
@@ -200,11 +213,19 @@ def _measures(success: np.ndarray, early: int) -> dict[str, np.ndarray]:
     }
 
 
+def _seeds(ctx: Context, world: World) -> tuple[list[int], list[int]]:
+    """The world's training and held-out task seeds: fresh ones, or apart from its pool."""
+    if world.pool is None:
+        return ctx.seeds(world.train), ctx.seeds(world.tasks)
+    order = ctx.rng.permutation(world.pool).tolist()
+    return order[: world.train], order[world.train : world.train + world.tasks]
+
+
 def run(ctx: Context) -> Report:
     sizes = ctx.sizes(Sizes)
     jobs: list[Job] = []
     for world in worlds(ctx.quick):
-        train_seeds, task_seeds = ctx.seeds(world.train), ctx.seeds(world.tasks)
+        train_seeds, task_seeds = _seeds(ctx, world)
         run_seeds = [ctx.seeds(sizes.repeats) for _ in task_seeds]
         prior = _train(ctx, world, train_seeds)
         jobs.append(Job(world, None, None, task_seeds, run_seeds))
