@@ -131,8 +131,12 @@ def backup(database_url: str, destination: Path, *, force: bool = False) -> Stor
 
 def _staged_copy(backup_conn: sqlite3.Connection, staged: Path) -> None:
     """Copy the backup beside the target, migrate it to head and verify its counts there, so
-    a backup that would not verify is refused before anything of the target is replaced."""
-    from .db import make_engine
+    a backup that would not verify is refused before anything of the target is replaced.
+    Each domain of the copy gets a new epoch: its versions may repeat ones the target served
+    with other counts, and a server running on the target must never answer them under an
+    old ETag (or from a cache keyed by one)."""
+    from .db import make_engine, write_transaction
+    from .domains import renew_all_epochs
     from .migrate import upgrade_to_head  # Alembic is heavy; only restore needs it
     from .verify import check_all
 
@@ -146,6 +150,9 @@ def _staged_copy(backup_conn: sqlite3.Connection, staged: Path) -> None:
     engine = make_engine(url)
     try:
         failed = [check.domain for check in check_all(engine) if not check.ok]
+        if not failed:
+            with write_transaction(engine) as conn:
+                renew_all_epochs(conn)
     finally:
         engine.dispose()
     if failed:

@@ -19,7 +19,7 @@ from .migrate import current_revision, head_revision, upgrade_to_head
 from .payloads import Limits
 from .settings import Settings
 from .slow_clients import BoundedHttpToolsProtocol
-from .verify import check_all
+from .verify import check_all, check_domain, repair_checkpoints
 
 app = typer.Typer(help="The action-prior store.", no_args_is_help=True, add_completion=False)
 keys_app = typer.Typer(help="Create, list and revoke API keys.", no_args_is_help=True)
@@ -163,11 +163,22 @@ def migrate(database_url: DatabaseUrl = None) -> None:
 
 
 @app.command()
-def verify(database_url: DatabaseUrl = None) -> None:
-    """Recompute every domain's counts from its ledger; exit 1 on any mismatch."""
-    engine = _existing_store(_settings(database_url).database_url)
+def verify(
+    database_url: DatabaseUrl = None,
+    repair: Annotated[
+        bool, typer.Option("--repair", help="Rebuild checkpoints that differ from the ledger.")
+    ] = False,
+) -> None:
+    """Recompute every domain's counts and checkpoints from its ledger; exit 1 on any
+    mismatch left (with --repair, bad checkpoints are rebuilt and checked again)."""
+    settings = _settings(database_url)
+    engine = _existing_store(settings.database_url)
     failed = False
     for check in check_all(engine):
+        if repair and not check.checkpoints_ok:
+            repair_checkpoints(engine, check.domain, settings.checkpoint_every)
+            typer.echo(f"{check.domain}: checkpoints rebuilt from the ledger")
+            check = check_domain(engine, check.domain)
         status = "ok" if check.ok else "MISMATCH"
         typer.echo(f"{check.domain}: {status} ({check.n_observations} observations)")
         for problem in check.mismatches:

@@ -2,6 +2,7 @@
 module that reads or writes the `domains` table."""
 
 import dataclasses
+import secrets
 import weakref
 from dataclasses import dataclass
 from datetime import datetime
@@ -33,10 +34,21 @@ class DomainRecord:
     encoder: str | None
     version: int
     created_at: datetime
+    epoch: str  # the identity of its history (`models.Domain.epoch`): in every ETag
+    importing: bool = False  # an import that keeps versions has not finished
 
     @property
     def n_actions(self) -> int:
         return len(self.actions)
+
+    def check_readable(self) -> None:
+        """Refuse to read a ledger that an import is still filling in (409)."""
+        if self.importing:
+            raise Conflict(
+                f"domain {self.name!r} is being imported: its ledger is not complete yet; "
+                "wait for the import to finish, or resume a cut-off one by importing the same export again",
+                details={"domain": self.name, "importing": True},
+            )
 
 
 @dataclass(frozen=True)
@@ -65,7 +77,14 @@ def _record(row: Any) -> DomainRecord:
         encoder=row.encoder,
         version=row.version,
         created_at=row.created_at,
+        epoch=row.epoch,
+        importing=bool(row.importing),
     )
+
+
+def new_epoch() -> str:
+    """A fresh identity for a domain's history."""
+    return secrets.token_hex(8)
 
 
 def find(conn: Connection, name: str) -> DomainRecord:
@@ -78,8 +97,10 @@ def find(conn: Connection, name: str) -> DomainRecord:
 RECORD_CACHE_SIZE = 1024
 _DOMAIN_COLUMNS = (
     "id",
-    "created_at",
+    "epoch",
     "version",
+    "importing",
+    "created_at",
     "name",
     "actions",
     "pseudocount",
@@ -93,9 +114,10 @@ _records: "weakref.WeakKeyDictionary[Engine, dict[tuple[Any, Any], DomainRecord]
 
 
 def current_record(engine: Engine, cursor: Any, name: str) -> DomainRecord:
-    """`domains.find` on a DBAPI cursor. Only the version of a domain row ever changes, so
-    the decoded record is cached by the row's identity (id, creation time) and only the
-    version is taken fresh; decoding through the column types keeps it the same as `find`."""
+    """`domains.find` on a DBAPI cursor. Only the version (and the import flag) of a domain
+    row ever change under one epoch, so the decoded record is cached by the row's identity
+    (id, epoch) and those are taken fresh; decoding through the column types keeps it the
+    same as `find`."""
     mark = "?" if is_sqlite(engine) else "%s"
     cursor.execute(f"SELECT {', '.join(_DOMAIN_COLUMNS)} FROM domains WHERE name = {mark}", (name,))
     row = cursor.fetchone()
@@ -112,7 +134,10 @@ def current_record(engine: Engine, cursor: Any, name: str) -> DomainRecord:
             process = impl.result_processor(engine.dialect, None)
             decoded[column] = process(value) if process is not None and value is not None else value
         record = cache[(row[0], row[1])] = _record(SimpleNamespace(**decoded))
-    return record if record.version == row[2] else dataclasses.replace(record, version=row[2])
+    importing = bool(row[3])
+    if record.version == row[2] and record.importing == importing:
+        return record
+    return dataclasses.replace(record, version=row[2], importing=importing)
 
 
 def find_or_create(conn: Connection, spec: DomainIn) -> DomainRecord:
@@ -154,15 +179,43 @@ def hold(conn: Connection, domain_id: int) -> None:
         raise NotFound("the domain was deleted while the request ran")
 
 
-def hold_if_same(conn: Connection, domain_id: int, created_at: datetime) -> bool:
-    """`hold` the domain row if it is still the one created at `created_at` (SQLite hands a
-    deleted domain's id out again); False if it is gone."""
+def hold_if_same(conn: Connection, domain_id: int, epoch: str) -> bool:
+    """`hold` the domain row if its history is still the one of `epoch` (SQLite hands a
+    deleted domain's id out again, and a rewrite gives a new epoch) and no import is filling
+    it in; False otherwise."""
     held = conn.execute(
         select(domains_table.c.id)
-        .where(domains_table.c.id == domain_id, domains_table.c.created_at == created_at)
+        .where(
+            domains_table.c.id == domain_id,
+            domains_table.c.epoch == epoch,
+            domains_table.c.importing.is_(False),
+        )
         .with_for_update(key_share=True)
     ).first()
     return held is not None
+
+
+def rewrite_history(conn: Connection, domain_id: int, *, importing: bool) -> None:
+    """Give the domain a new epoch (every ETag and cache entry of it is then never matched
+    again) and forget its checkpoints, inside the caller's transaction, holding its lock."""
+    conn.execute(
+        update(domains_table)
+        .where(domains_table.c.id == domain_id)
+        .values(epoch=new_epoch(), importing=importing)
+    )
+    checkpoints.forget_domain(conn, domain_id)
+
+
+def renew_all_epochs(conn: Connection) -> None:
+    """A new epoch for every domain (a restored store: its versions may repeat ones served
+    before, with other counts), one each, inside the caller's transaction."""
+    for domain_id in conn.execute(select(domains_table.c.id)).scalars().all():
+        conn.execute(update(domains_table).where(domains_table.c.id == domain_id).values(epoch=new_epoch()))
+
+
+def finish_import(conn: Connection, domain_id: int) -> None:
+    """The import that keeps versions is complete: reads may go on."""
+    conn.execute(update(domains_table).where(domains_table.c.id == domain_id).values(importing=False))
 
 
 def bump_version(conn: Connection, domain_id: int) -> int:
@@ -228,6 +281,7 @@ def insert_new(
             description=spec.description,
             encoder=spec.encoder,
             version=0,
+            epoch=new_epoch(),
             idempotency_key=idempotency_key,
             request_digest=digest,
         )

@@ -128,18 +128,23 @@ def target_version(record: domains.DomainRecord, flt: LedgerFilter) -> int:
     return flt.as_of
 
 
+def check_known(unknown: Sequence[int]) -> None:
+    """Refuse an exclusion of contributions the domain does not have (a 422)."""
+    if unknown:
+        raise InvalidInput(
+            "exclude names contributions this domain does not have", details={"unknown": list(unknown[:100])}
+        )
+
+
 def read(engine: Engine, domain_name: str, flt: LedgerFilter, every: int) -> Past:
     """The counts right after `flt.as_of` (default: now) without the contributions it excludes."""
     ensure_checkpoints(engine, domain_name, target_version(domains.load(engine, domain_name), flt), every)
     with read_transaction(engine, snapshot=True) as conn:
         record = domains.find(conn, domain_name)  # newer, or even re-created: check again
+        record.check_readable()
         version = target_version(record, flt)
         entries = ledger.history(conn, record.id)
-        unknown = sorted(flt.exclude - {e.id for e in entries})
-        if unknown:
-            raise InvalidInput(
-                "exclude names contributions this domain does not have", details={"unknown": unknown[:100]}
-            )
+        check_known(sorted(flt.exclude - {e.id for e in entries}))
         live = [e for e in entries if e.live_at(version)]
         kept = [e.id for e in live if flt.keeps(e.id, e.tags)]
         excluded = [e.id for e in live if not flt.keeps(e.id, e.tags)]
@@ -151,40 +156,56 @@ def read(engine: Engine, domain_name: str, flt: LedgerFilter, every: int) -> Pas
     return Past(past_record, table, excluded if flt.excludes else None)
 
 
-def ensure_checkpoints(engine: Engine, domain_name: str, version: int, every: int) -> None:
-    """Build the checkpoints at every multiple of `every` up to `version` that are missing,
-    each from the one before it (so the first read after a long run of writes pays once)."""
+#: Checkpoints one read builds at most: the rest of the way is replayed, and later reads
+#: build on, so no single request pays for a long history at once.
+BUILT_PER_READ = 16
+
+
+def ensure_checkpoints(engine: Engine, domain_name: str, version: int, every: int) -> int:
+    """Build the missing checkpoints at multiples of `every` up to `version`, each from the
+    one before it, the oldest first and at most `BUILT_PER_READ` of them; returns how many
+    were stored (0 too when the domain's history changed meanwhile)."""
     target = version // every * every
     if target == 0:
-        return
+        return 0
     with read_transaction(engine, snapshot=True) as conn:
         record = domains.find(conn, domain_name)
+        record.check_readable()  # a checkpoint only ever covers a complete ledger
         since = checkpoints.latest_version(conn, record.id, target)
         if since == target:
-            return
+            return 0
         entries = ledger.history(conn, record.id)
         table = _replayed(conn, record, entries, since)
         built = []
-        for at in range(since + every, target + 1, every):
+        for at in range(since + every, target + 1, every)[:BUILT_PER_READ]:
             table = replay(conn, table, entries, since, at)
             built.append((at, table.to_delta().to_bytes()))
             since = at
-    _store_checkpoints(engine, record, built)
+    return _store_checkpoints(engine, record, built)
+
+
+def build_all_checkpoints(engine: Engine, domain_name: str, every: int) -> None:
+    """Every checkpoint up to the domain's current version (`verify --repair`), a bounded
+    batch at a time."""
+    while ensure_checkpoints(engine, domain_name, domains.load(engine, domain_name).version, every):
+        pass
 
 
 def _store_checkpoints(
     engine: Engine, record: domains.DomainRecord, built: Sequence[tuple[int, bytes]]
-) -> None:
+) -> int:
     """Insert checkpoints of one domain, skipping any a concurrent reader stored first.
 
-    The domain's creation time is checked under its row lock: SQLite hands a deleted
-    domain's id out again, and a checkpoint must never land on its successor.
+    The domain's epoch is checked under its row lock: SQLite hands a deleted domain's id out
+    again, and a rewrite of its history gives a new epoch; a checkpoint must never land on
+    a successor, nor on a ledger an import is filling in.
     """
-    for version, counts in built:
+    for stored, (version, counts) in enumerate(built):
         try:
             with write_transaction(engine) as conn:
-                if not domains.hold_if_same(conn, record.id, record.created_at):
-                    return
+                if not domains.hold_if_same(conn, record.id, record.epoch):
+                    return stored
                 checkpoints.insert_one(conn, record.id, version, counts)
         except IntegrityError:
             continue  # stored by a concurrent reader: the same counts
+    return len(built)

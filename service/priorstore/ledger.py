@@ -3,7 +3,7 @@ entries (from submissions and imports), marks one retracted, and reads pages, hi
 deltas; the transactions are its callers'."""
 
 import uuid
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, fields
 from datetime import datetime
 from typing import Any
@@ -173,6 +173,19 @@ def present_uids(conn: Connection, domain_id: int, uids: Sequence[str]) -> set[s
             )
         ).scalars()
     )
+
+
+def unknown_ids(cursor: Any, sqlite: bool, domain_id: int, ids: Collection[int]) -> list[int]:
+    """Which of these contribution ids the domain does not have, on a DBAPI cursor (the
+    revalidation of a filtered snapshot checks them before it may answer 304)."""
+    if not ids:
+        return []
+    mark = "?" if sqlite else "%s"
+    marks = ", ".join([mark] * len(ids))
+    cursor.execute(
+        f"SELECT id FROM contributions WHERE domain_id = {mark} AND id IN ({marks})", (domain_id, *ids)
+    )
+    return sorted(set(ids) - {row[0] for row in cursor.fetchall()})
 
 
 def full_rows(conn: Connection, domain_id: int) -> list[Any]:

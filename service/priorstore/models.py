@@ -5,6 +5,8 @@ from typing import cast
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
+    Boolean,
     Float,
     ForeignKey,
     Index,
@@ -15,6 +17,7 @@ from sqlalchemy import (
     Table,
     Text,
     UniqueConstraint,
+    false,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
@@ -47,10 +50,17 @@ class Domain(Base):
     tie_policy: Mapped[str] = mapped_column(String(16))
     description: Mapped[str] = mapped_column(Text, default="")
     encoder: Mapped[str | None] = mapped_column(String(128))  # revision 0004
-    version: Mapped[int] = mapped_column(Integer, default=0)
+    version: Mapped[int] = mapped_column(BigInteger, default=0)  # revision 0007: BIGINT
     idempotency_key: Mapped[str | None] = mapped_column(String(256), unique=True)
     request_digest: Mapped[str | None] = mapped_column(String(64))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    # Revision 0007: the identity of the domain's history, in every ETag and cache key. New
+    # with the domain, and whenever its history is rewritten (a restore, an import that keeps
+    # an export's versions, a repair of its checkpoints), so no tag ever names two bodies.
+    epoch: Mapped[str] = mapped_column(String(32))
+    # Revision 0007: an import that keeps an export's versions is under way (or was cut off):
+    # the version is already the export's, the ledger not yet complete, so reads refuse.
+    importing: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
 
 
 class Count(Base):
@@ -89,11 +99,11 @@ class Contribution(Base):
     idempotency_key: Mapped[str | None] = mapped_column(String(256))
     request_digest: Mapped[str] = mapped_column(String(64))
     delta: Mapped[bytes] = mapped_column(LargeBinary)
-    version: Mapped[int] = mapped_column(Integer)
+    version: Mapped[int] = mapped_column(BigInteger)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     retracted_at: Mapped[datetime | None] = mapped_column(default=None)
     retraction_key: Mapped[str | None] = mapped_column(String(256))
-    retracted_version: Mapped[int | None] = mapped_column(Integer)
+    retracted_version: Mapped[int | None] = mapped_column(BigInteger)
     # Revision 0005: a small string-to-string map (task id, encoder, run id...) to filter on.
     tags: Mapped[dict[str, str]] = mapped_column(JSON, default=dict, server_default="{}")
 
@@ -104,7 +114,7 @@ class Checkpoint(Base):
     __tablename__ = "checkpoints"
 
     domain_id: Mapped[int] = mapped_column(ForeignKey("domains.id", ondelete="CASCADE"), primary_key=True)
-    version: Mapped[int] = mapped_column(Integer, primary_key=True)
+    version: Mapped[int] = mapped_column(BigInteger, primary_key=True)
     counts: Mapped[bytes] = mapped_column(LargeBinary)  # a Delta holding every non-zero count
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 

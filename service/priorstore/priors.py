@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy import Engine
 
-from . import counts_sql, domains, history
+from . import counts_sql, domains, history, ledger
 from .db import dbapi_read, is_sqlite, read_transaction
 from .deltas import transform
 from .tags import LedgerFilter
@@ -47,6 +47,7 @@ def query(
     with reader(engine) as cursor:
         # The version is read before the counts, so counts are never older than the version.
         record = domains.current_record(engine, cursor, domain_name)
+        record.check_readable()
         counts, known = counts_sql.counts_for_observations(
             cursor, is_sqlite(engine), record.id, observations, record.n_actions
         )
@@ -57,6 +58,7 @@ def current_tag(engine: Engine, domain_name: str, reader: Reader = dbapi_read) -
     """The domain's snapshot ETag, read the cheap way: most snapshot calls are revalidations."""
     with reader(engine) as cursor:
         record = domains.current_record(engine, cursor, domain_name)
+    record.check_readable()
     return etag(record, record.version)
 
 
@@ -64,6 +66,7 @@ def snapshot(engine: Engine, domain_name: str, cached_tags: list[str]) -> tuple[
     """Every known observation's alpha, or only the ETag when the caller's copy is current."""
     with read_transaction(engine) as conn:
         record = domains.find(conn, domain_name)
+        record.check_readable()
         tag = etag(record, record.version)
         if tag in cached_tags:
             return tag, None
@@ -72,12 +75,13 @@ def snapshot(engine: Engine, domain_name: str, cached_tags: list[str]) -> tuple[
 
 
 def etag(record: domains.DomainRecord, version: int, flt: LedgerFilter | None = None) -> str:
-    """Names the domain's id and creation time, so a deleted and re-created domain never
-    matches an old tag (SQLite hands the highest id out again once its row is deleted), and
-    the exclusions of a filtered prior. Without exclusions, the prior as of version N and the
-    live prior at version N share a tag: they are the same counts."""
-    exclusions = f".x{flt.digest()}" if flt is not None and flt.excludes else ""
-    return f'"{record.id}.{record.created_at:%Y%m%d%H%M%S%f}.{version}{exclusions}"'
+    """Names the domain's id and the epoch of its history, so neither a deleted and
+    re-created domain (SQLite hands the highest id out again) nor a restored or re-imported
+    one ever matches an old tag; and, for a read of the ledger (`flt` given), how it was
+    read. The live counts and the ledger replayed to the same version agree only to rounding
+    (see `history`), so they are tagged apart (`.h`): one tag, one body."""
+    source = "" if flt is None else f".x{flt.digest()}" if flt.excludes else ".h"
+    return f'"{record.id}.{record.epoch}.{version}{source}"'
 
 
 def query_past(
@@ -100,7 +104,11 @@ def past_tag(engine: Engine, domain_name: str, flt: LedgerFilter, reader: Reader
     """The ETag of a filtered snapshot, without computing it (for revalidation)."""
     with reader(engine) as cursor:
         record = domains.current_record(engine, cursor, domain_name)
-    return etag(record, history.target_version(record, flt), flt)
+        record.check_readable()
+        version = history.target_version(record, flt)  # a 422 comes before any 304
+        unknown = ledger.unknown_ids(cursor, is_sqlite(engine), record.id, flt.exclude)
+    history.check_known(unknown)
+    return etag(record, version, flt)
 
 
 def snapshot_past(

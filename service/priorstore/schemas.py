@@ -35,6 +35,7 @@ Label = Annotated[str, StringConstraints(max_length=256), Storable]
 PriorMode = Literal["mean", "sample", "alpha"]
 MAX_SEED = 2**63 - 1  # a seed is a signed 64-bit integer
 MAX_ID = 2**31 - 1  # ids and indices are SQL INTEGER: 32-bit on PostgreSQL
+MAX_VERSION = 2**63 - 1  # versions are BIGINT (revision 0007)
 #: Contribution tags: at most MAX_TAGS pairs; a key is a word (no ":", which splits "key:value"
 #: filters), a value any text without control characters.
 MAX_TAGS = 16
@@ -164,7 +165,7 @@ class ContributionList(BaseModel):
 class LedgerFilterIn(StrictModel):
     """Which part of the ledger a prior sums: as of a version, without some contributions."""
 
-    as_of: Annotated[int, Field(ge=0, le=MAX_ID)] | None = None
+    as_of: Annotated[int, Field(ge=0, le=MAX_VERSION)] | None = None
     exclude: list[Annotated[int, Field(ge=0, le=MAX_ID)]] = Field(default_factory=list)
     exclude_tag: list[TagFilter] = Field(default_factory=list)
     only_tag: list[TagFilter] = Field(default_factory=list)
@@ -266,8 +267,8 @@ class ExportedContribution(StrictModel):
     tags: Tags = Field(default_factory=dict)  # exports written before tags existed have none
     #: The versions it was applied and retracted at; exports written before have none, and
     #: their imports number the contributions anew.
-    version: Annotated[int, Field(ge=1, le=MAX_ID)] | None = None
-    retracted_version: Annotated[int, Field(ge=1, le=MAX_ID)] | None = None
+    version: Annotated[int, Field(ge=1, le=MAX_VERSION)] | None = None
+    retracted_version: Annotated[int, Field(ge=1, le=MAX_VERSION)] | None = None
 
 
 class ExportDocument(StrictModel):

@@ -18,7 +18,7 @@ Tag = tuple[str, str]
 def parse_term(term: str) -> Tag:
     """`key:value` split at its first colon (keys have none), or a 422 naming the rule."""
     key, colon, value = term.partition(":")
-    if not colon or not _KEY.match(key) or not _VALUE.match(value):
+    if not colon or not _KEY.fullmatch(key) or not _VALUE.fullmatch(value):  # `$` lets a final \n by
         raise InvalidInput(f"bad tag {term[:80]!r}: {TAG_RULE}", details={"tag": term[:80]})
     return key, value
 

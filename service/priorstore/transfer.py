@@ -28,8 +28,12 @@ EXPORT_FORMAT = "priorstore-export/1"
 
 
 def export_domain(engine: Engine, name: str) -> ExportDocument:
-    with engine.connect() as conn:
+    """The domain's ledger as a document. It is built without validation: what the store
+    holds is written out as it is (an import checks it), so no stored value can make an
+    export fail."""
+    with read_transaction(engine, snapshot=True) as conn:
         record = domains.find(conn, name)
+        record.check_readable()  # a ledger an import is filling in is not a whole history
         rows = ledger.full_rows(conn, record.id)
     pseudocount = record.alpha0.tolist()
     spec = DomainIn(
@@ -41,7 +45,7 @@ def export_domain(engine: Engine, name: str) -> ExportDocument:
         encoder=record.encoder,
     )
     exported = [
-        ExportedContribution(
+        ExportedContribution.model_construct(
             uid=row.uid,
             kind=row.kind,
             label=row.label,
@@ -56,7 +60,7 @@ def export_domain(engine: Engine, name: str) -> ExportDocument:
         )
         for row in rows
     ]
-    return ExportDocument(format=EXPORT_FORMAT, domain=spec, contributions=exported)
+    return ExportDocument.model_construct(format=EXPORT_FORMAT, domain=spec, contributions=exported)
 
 
 def parse_document(body: bytes) -> ExportDocument:
@@ -195,7 +199,7 @@ class _History:
 
     def __init__(self, present: Mapping[str, tuple[int, int | None]] | None = None) -> None:
         self.present = present or {}
-        self.versioned = self.unversioned = self.matched = self.last = 0
+        self.versioned = self.unversioned = self.matched = self.last = self.n_versions = 0
         self._applied = 0
         self._retractions: set[int] = set()
 
@@ -213,8 +217,20 @@ class _History:
             self._retractions.add(retracted)
         self._applied = version
         self.versioned += 1
+        self.n_versions += 1 if retracted is None else 2
         self.last = max(self.last, retracted or version)
         self.matched += self.present.get(item.uid) == (version, retracted)
+
+    def check_dense(self) -> None:
+        """Versions are distinct (`check`), so they are 1..n exactly when the highest is n,
+        as a store numbers them: an export whose versions jump is refused (a 422), so an
+        import can never move a domain to a version far beyond its history."""
+        if self.last != self.n_versions:
+            raise InvalidInput(
+                f"the export's versions are not dense: it records {self.n_versions} versions "
+                f"(applies and retractions), but the highest is {self.last}",
+                details={"field": "version", "versions": self.n_versions, "highest": self.last},
+            )
 
     def keeps(self, present: Mapping[str, tuple[int, int | None]]) -> bool:
         """Whether a target whose ledger is `present` (read again, under its lock) holds
@@ -341,7 +357,10 @@ def import_contributions(
     A domain whose ledger holds nothing but this export's contributions, at the versions the
     export recorded (a new copy, or an import resumed), gets every version as the export
     has it, so the copy's past priors (`as_of`) are the original's. Into any other domain,
-    contributions are numbered after its own.
+    contributions are numbered after its own. While such a copy fills in (or after one was
+    cut off, until it is resumed) the domain is marked importing and reads of it refuse
+    (`DomainRecord.check_readable`); it gets a new epoch and no checkpoint is built, so
+    nothing derived from a partial ledger is ever kept or served.
     """
     domains.check_actions(spec, limits.max_actions)
     n_actions, max_key_length = len(spec.actions), limits.max_key_length
@@ -350,18 +369,25 @@ def import_contributions(
         len(batch.contributions)
         for batch in _checked_batches(contributions(), n_actions, max_key_length, history)
     )
+    history.check_dense()
     imported = 0
     with write_transaction(engine) as conn:  # the domain exists even for an empty ledger
         record = _target_domain(conn, spec)
-        keep = history.keeps(ledger.versions(conn, record.id))
+        present = ledger.versions(conn, record.id)
+        keep = history.keeps(present)
         version = max(record.version, history.last) if keep else record.version
         if keep:  # writers that come between batches number theirs after the export's
             domains.set_version(conn, record.id, version)
+            if len(present) < history.versioned:  # versions up to `last` fill in: reads wait
+                domains.rewrite_history(conn, record.id, importing=True)
     for batch in _checked_batches(contributions(), n_actions, max_key_length):
         with write_transaction(engine) as conn:
             added, batch_version = _import_batch(conn, spec, batch, keep)
         version = version if keep else batch_version
         imported += added
+    if keep:
+        with write_transaction(engine) as conn:
+            domains.finish_import(conn, _target_domain(conn, spec).id)
     return Imported(domain=spec.name, imported=imported, already_present=total - imported, version=version)
 
 

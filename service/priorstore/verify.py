@@ -1,7 +1,8 @@
 """The invariant every reliability test leans on: counts equal the sum of live contributions.
 
 Checkpoints are held to the same standard: each must equal the ledger replayed, from
-nothing, up to its version.
+nothing, up to its version. They are derived data, so `repair_checkpoints` can rebuild
+them; the counts are not rebuilt here (a mismatch there needs a person to look).
 """
 
 from dataclasses import dataclass
@@ -10,7 +11,7 @@ import numpy as np
 from sqlalchemy import Connection, Engine
 
 from . import checkpoints, counts_sql, domains, history, ledger
-from .db import read_transaction
+from .db import read_transaction, write_transaction
 from .deltas import sum_deltas
 
 TOLERANCE = 1e-6
@@ -22,6 +23,10 @@ class DomainCheck:
     ok: bool
     n_observations: int
     mismatches: list[str]
+
+    @property
+    def checkpoints_ok(self) -> bool:
+        return not any(problem.startswith("checkpoint ") for problem in self.mismatches)
 
 
 def _differences(
@@ -78,3 +83,15 @@ def check_all(engine: Engine) -> list[DomainCheck]:
     with engine.connect() as conn:
         names = domains.names(conn)
     return [check_domain(engine, name) for name in names]
+
+
+def repair_checkpoints(engine: Engine, name: str, every: int) -> None:
+    """Forget a domain's checkpoints and build them again from its ledger. Its epoch is
+    renewed with them: a past prior served from a bad checkpoint is never matched again by
+    its old ETag, nor answered from a cache keyed by it."""
+    with write_transaction(engine) as conn:
+        record = domains.find(conn, name)
+        domains.hold(conn, record.id)
+        domains.rewrite_history(conn, record.id, importing=record.importing)
+    if not record.importing:  # a cut-off import is resumed first; reads then build them
+        history.build_all_checkpoints(engine, name, every)

@@ -103,17 +103,36 @@ def test_priors_as_of_a_version_match_the_hand_counts(ledger):
     assert posted["version"] == 2 and posted["priors"] == [[2, 1, 1, 1]]
 
 
-def test_as_of_the_current_version_is_the_live_snapshot(ledger):
+def test_as_of_the_current_version_is_the_live_snapshot_under_its_own_tag(ledger):
+    """The same counts here (dyadic weights), but the ledger's replay and the live table
+    agree only to rounding in general: one tag names one body, so they are tagged apart."""
     http, _ = ledger
     live, past = snapshot(http), snapshot(http, as_of=5)
     assert past.json() == live.json()
-    assert past.headers["ETag"] == live.headers["ETag"]
+    assert past.headers["ETag"] != live.headers["ETag"]
     for fmt in ("npz",):
         a, b = snapshot(http, format=fmt).content, snapshot(http, format=fmt, as_of=5).content
         with np.load(io.BytesIO(a)) as left, np.load(io.BytesIO(b)) as right:
             assert left.files == right.files
             for name in left.files:
                 np.testing.assert_array_equal(left[name], right[name])
+
+
+def test_live_and_replayed_counts_that_differ_never_share_a_tag(store):
+    """A weight of 1e-10 is a live count, but the replay drops cells that close to zero:
+    the live snapshot and the one as of the same version differ, so a tag held for one
+    must not revalidate the other (it did: both were tagged by the version alone)."""
+    assert store.post("/v1/domains", json={"name": "grid", "actions": ACTIONS}).status_code == 201
+    body = {"observations": ["tiny"], "q": [[1, 0, 0, 0]], "weight": 1e-10}
+    assert store.post(f"{BASE}/q-functions", json=body).status_code == 201
+    live, past = snapshot(store), snapshot(store, as_of=1)
+    assert live.json()["observations"] == ["tiny"] and past.json()["observations"] == []
+    assert live.headers["ETag"] != past.headers["ETag"]
+    held = {"If-None-Match": live.headers["ETag"]}
+    crossed = store.get(f"{BASE}/snapshot", params={"as_of": 1}, headers=held)
+    assert crossed.status_code == 200 and crossed.json() == past.json()
+    back = store.get(f"{BASE}/snapshot", headers={"If-None-Match": past.headers["ETag"]})
+    assert back.status_code == 200 and back.json() == live.json()
 
 
 def test_a_past_snapshot_revalidates_with_a_304_and_never_changes(ledger):
@@ -197,6 +216,30 @@ def test_bad_history_requests_are_a_422(ledger, params):
         assert set(response.json()["error"]) == {"type", "message", "details"}
 
 
+@pytest.mark.parametrize("name", ["as_of", "exclude", "seed"])
+def test_an_integer_too_long_for_python_to_parse_is_a_422(ledger, name):
+    """4,301 digits and more make Python's int() raise: that was a 500."""
+    http, _ = ledger
+    digits = "9" * 5000
+    requests = [(f"{BASE}/priors", {"obs": "x", "mode": "sample", name: digits})]
+    if name != "seed":
+        requests.append((f"{BASE}/snapshot", {name: digits}))
+    for path, params in requests:
+        response = http.get(path, params=params)
+        assert response.status_code == 422, (path, response.text)
+        assert set(response.json()["error"]) == {"type", "message", "details"}
+
+
+def test_a_star_on_a_request_that_is_a_422_answers_the_422(ledger):
+    """`If-None-Match: *` matches any current snapshot, but a request that names unknown
+    contributions has none: validation comes first (it answered 304)."""
+    http, _ = ledger
+    for params in ({"exclude": 999}, {"as_of": 2, "exclude": 999}, {"as_of": 6}):
+        response = http.get(f"{BASE}/snapshot", params=params, headers={"If-None-Match": "*"})
+        assert response.status_code == 422, (params, response.text)
+        assert response.json()["error"]["type"] == "invalid_input"
+
+
 def test_as_of_beyond_the_version_names_both(ledger):
     http, _ = ledger
     error = http.get(f"{BASE}/snapshot", params={"as_of": 6}).json()["error"]
@@ -226,6 +269,43 @@ def test_verify_catches_a_tampered_checkpoint(ledger, engine, database_url):
     assert not any(m.startswith("checkpoint 4:") for m in check.mismatches)
     result = CliRunner().invoke(cli, ["verify", "--database-url", database_url])
     assert result.exit_code == 1 and "checkpoint 2:" in result.output
+
+
+def test_verify_repair_rebuilds_bad_checkpoints_under_a_new_tag(ledger, engine, database_url):
+    """A bad checkpoint is derived data: `verify --repair` rebuilds it from the ledger, and
+    the past priors it served get new tags, so no client keeps the wrong ones by a 304."""
+    http, _ = ledger
+    snapshot(http, as_of=5, exclude_tag="task:2")
+    with engine.begin() as conn:
+        good = conn.execute(text("SELECT counts FROM checkpoints WHERE version = 4")).scalar_one()
+        conn.execute(text("UPDATE checkpoints SET counts = :c WHERE version = 2"), {"c": good})
+    served = snapshot(http, as_of=3)
+    assert counts(served.json()) != COUNTS_AS_OF[3]  # replayed from the bad checkpoint
+    runner = CliRunner()
+    repaired = runner.invoke(cli, ["verify", "--repair", "--database-url", database_url])
+    assert repaired.exit_code == 0, repaired.output
+    assert "checkpoints rebuilt" in repaired.output
+    assert runner.invoke(cli, ["verify", "--database-url", database_url]).exit_code == 0
+    held = {"If-None-Match": served.headers["ETag"]}
+    again = http.get(f"{BASE}/snapshot", params={"as_of": 3}, headers=held)
+    assert again.status_code == 200 and again.headers["ETag"] != served.headers["ETag"]
+    for version, expected in COUNTS_AS_OF.items():
+        assert counts(snapshot(http, as_of=version).json()) == expected
+
+
+def test_one_read_builds_a_bounded_number_of_checkpoints(store, engine):
+    """A long history is checkpointed a bounded stretch per request (one read built them
+    all: 20,000 in one request after a jump of the version), and the answer is the same."""
+    assert store.post("/v1/domains", json={"name": "grid", "actions": ACTIONS}).status_code == 201
+    n = EVERY * (history.BUILT_PER_READ + 5)
+    for i in range(n):
+        q_function(store, [f"k{i % 3}"], [[0, 1, 0, 0]])
+    expected = {f"k{k}": [0, len(range(k, n, 3)), 0, 0] for k in range(3)}
+    for built, task in ((history.BUILT_PER_READ, 8), (history.BUILT_PER_READ + 5, 9)):
+        assert counts(snapshot(store, as_of=n, exclude_tag=f"task:{task}").json()) == expected
+        with engine.connect() as conn:
+            assert conn.execute(text("SELECT COUNT(*) FROM checkpoints")).scalar_one() == built
+    assert check_domain(engine, "grid").ok
 
 
 def test_deleting_a_domain_deletes_its_checkpoints(ledger, engine):

@@ -6,8 +6,11 @@ import json
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import text
+from typer.testing import CliRunner
 
 from priorstore.app import create_app
+from priorstore.cli import app as cli
 from priorstore.settings import Settings
 
 ACTIONS = ["N", "S", "E", "W"]
@@ -115,6 +118,8 @@ def test_bad_tags_are_a_422_and_change_nothing(grid, tags):
         pytest.param({"tag": ["task:1", "task:2"]}, id="repeated-key"),
         pytest.param({"tag": [f"k{i}:v" for i in range(17)]}, id="too-many"),
         pytest.param({"tag": ":v"}, id="empty-key"),
+        pytest.param({"tag": "task:v\n"}, id="newline-after-value"),  # Python's `$` let it by
+        pytest.param({"tag": "task\n:v"}, id="newline-after-key"),
     ],
 )
 def test_bad_npz_tags_are_a_422_and_change_nothing(grid, params):
@@ -171,3 +176,21 @@ def test_an_import_with_bad_tags_is_a_422_and_creates_nothing(grid, tmp_path):
         response = other.post("/v1/import", content=json.dumps(document))
         assert response.status_code == 422 and response.json()["error"]["type"] == "invalid_input"
         assert other.get("/v1/domains").json()["domains"] == []
+
+
+def test_export_writes_out_any_stored_tag(grid, engine, database_url, tmp_path):
+    """A value the checks refuse today (stored before them, or by hand) must not make every
+    export of the domain a 500: the export writes it out, and an import checks it."""
+    submit(grid, {"task": "v"})
+    with engine.begin() as conn:
+        conn.execute(text("UPDATE contributions SET tags = :t"), {"t": json.dumps({"task": "v\n"})})
+    exported = grid.get("/v1/domains/grid/export")
+    assert exported.status_code == 200, exported.text
+    assert exported.json()["contributions"][0]["tags"] == {"task": "v\n"}
+    path = tmp_path / "grid.json"
+    written = CliRunner().invoke(cli, ["export", "grid", str(path), "--database-url", database_url])
+    assert written.exit_code == 0, written.output
+    assert json.loads(path.read_text())["contributions"][0]["tags"] == {"task": "v\n"}
+    assert grid.delete("/v1/domains/grid").status_code == 204
+    refused = grid.post("/v1/import", content=exported.content)
+    assert refused.status_code == 422 and grid.get("/v1/domains/grid").status_code == 404

@@ -26,6 +26,7 @@ from ..schemas import (
     MAX_ID,
     MAX_NAME,
     MAX_SEED,
+    MAX_VERSION,
     NAME_PATTERN,
     PriorMode,
     PriorsOut,
@@ -62,7 +63,7 @@ NAME_PARAMETER = {
 HISTORY_PARAMETERS = [
     _parameter(
         "as_of",
-        {"type": "integer", "minimum": 0, "maximum": MAX_ID},
+        {"type": "integer", "minimum": 0, "maximum": MAX_VERSION},
         "The counts right after this version (default: the current one).",
     ),
     _parameter(
@@ -135,19 +136,29 @@ def _choice(params: QueryParams, name: str, choices: tuple[str, ...] | dict[str,
     return value
 
 
+def _bounded_int(value: str, maximum: int) -> int | None:
+    """`value` as an integer in 0..maximum, or None; its length is checked before `int`
+    (Python refuses to convert 4,301 digits or more, with a ValueError)."""
+    if not (value.isascii() and value.isdigit()) or len(value) > len(str(maximum)) or int(value) > maximum:
+        return None
+    return int(value)
+
+
 def _seed(params: QueryParams) -> int | None:
     value = params.get("seed")
     if value is None:
         return None
-    if not (value.isascii() and value.isdigit()) or int(value) > MAX_SEED:
+    seed = _bounded_int(value, MAX_SEED)
+    if seed is None:
         raise _invalid("query", "seed", f"Input should be an integer in 0..{MAX_SEED}", "int_parsing")
-    return int(value)
+    return seed
 
 
-def _id(value: str, name: str) -> int:
-    if not (value.isascii() and value.isdigit()) or int(value) > MAX_ID:
-        raise InvalidInput(f"{name} must be an integer in 0..{MAX_ID}", details={name: value[:40]})
-    return int(value)
+def _id(value: str, name: str, maximum: int = MAX_ID) -> int:
+    number = _bounded_int(value, maximum)
+    if number is None:
+        raise InvalidInput(f"{name} must be an integer in 0..{maximum}", details={name: value[:40]})
+    return number
 
 
 def _history(params: QueryParams) -> LedgerFilter:
@@ -158,7 +169,7 @@ def _history(params: QueryParams) -> LedgerFilter:
     if len(as_of) > 1:
         raise InvalidInput("give as_of once", details={"as_of": as_of[:10]})
     return ledger_filter(
-        _id(as_of[0], "as_of") if as_of else None,
+        _id(as_of[0], "as_of", MAX_VERSION) if as_of else None,
         [_id(value, "exclude") for value in params.getlist("exclude")[: MAX_FILTER_TERMS + 1]],
         params.getlist("exclude_tag"),
         params.getlist("only_tag"),
