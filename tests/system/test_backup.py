@@ -13,7 +13,11 @@ import time
 from pathlib import Path
 
 import httpx
+import numpy as np
 import pytest
+
+from actionpriors.client import PriorClient
+from actionpriors.remote import RemotePrior
 
 from ..support import PRIORSTORE, Server, all_contributions, verify_cli
 
@@ -32,12 +36,16 @@ def priorstore(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def rows(path: Path) -> dict[str, list[tuple]]:
-    """Every row of every table of a store file, in a fixed order."""
+    """Every row of every table of a store file, in a fixed order; a domain's epoch is left
+    out (a restore gives each domain a new one, so that no ETag names two bodies)."""
     with sqlite3.connect(path) as conn:
-        return {
-            table: conn.execute(f"SELECT * FROM {table} ORDER BY {order}").fetchall()
-            for table, order in TABLES.items()
-        }
+        found = {}
+        for table, order in TABLES.items():
+            columns = [row[1] for row in conn.execute(f"PRAGMA table_info({table})") if row[1] != "epoch"]
+            found[table] = conn.execute(
+                f"SELECT {', '.join(columns)} FROM {table} ORDER BY {order}"
+            ).fetchall()
+        return found
 
 
 class Writer(threading.Thread):
@@ -156,3 +164,44 @@ def test_backup_and_restore_refuse_what_they_cannot_do_safely(live, tmp_path: Pa
     not_a_store.write_bytes(b"not a database at all" * 100)
     junk = priorstore("restore", str(not_a_store), "--database-url", target)
     assert junk.returncode == 1 and "not a SQLite database" in junk.stderr
+
+
+def _write(http: httpx.Client, key: str, action: int) -> int:
+    q = [[1.0 if a == action else 0.0 for a in range(4)]]
+    response = http.post(f"/v1/domains/{DOMAIN}/q-functions", json={"observations": [key], "q": q})
+    assert response.status_code == 201, response.text
+    return int(response.json()["version"])
+
+
+def test_a_restore_under_a_running_server_changes_every_tag_it_could_serve(live, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """A restore brings back versions the running server has served with other counts:
+    version 4 was zz -> N, after the restore and a new write it is zz -> W. The server's
+    snapshot cache and the old ETag served [2,1,1,1] for good, and a RemotePrior revalidated
+    into a 304. The restore gives the store's domains new epochs, so every tag changes."""
+    store, server = live
+    url = f"sqlite:///{store}"
+    with httpx.Client(base_url=server.base_url) as http, PriorClient(base_url=server.base_url) as sdk:
+        for i in range(3):
+            _write(http, f"k{i}", i)
+        assert priorstore("backup", str(tmp_path / "b2.sqlite"), "--database-url", url).returncode == 0
+        assert _write(http, "zz", 0) == 4
+        prior = RemotePrior(sdk, DOMAIN)
+        np.testing.assert_allclose(prior.probs("zz"), [0.4, 0.2, 0.2, 0.2])
+        past = http.get(f"/v1/domains/{DOMAIN}/snapshot", params={"as_of": 4})
+        assert past.status_code == 200  # cached by the server under its tag
+
+        restored = priorstore("restore", str(tmp_path / "b2.sqlite"), "--force", "--database-url", url)
+        assert restored.returncode == 0, restored.stderr
+        assert _write(http, "zz", 3) == 4  # version 4 again, with other counts
+
+        assert prior.refresh() is True  # new counts, not a 304
+        assert prior.version == 4
+        np.testing.assert_allclose(prior.probs("zz"), [0.2, 0.2, 0.2, 0.4])
+        held = {"If-None-Match": past.headers["ETag"]}
+        again = http.get(f"/v1/domains/{DOMAIN}/snapshot", params={"as_of": 4}, headers=held)
+        assert again.status_code == 200 and again.headers["ETag"] != past.headers["ETag"]
+        alpha = dict(zip(again.json()["observations"], again.json()["alpha"], strict=True))
+        assert alpha["zz"] == [1, 1, 1, 2]
+        looked_up = http.get(f"/v1/domains/{DOMAIN}/priors", params={"obs": "zz", "mode": "alpha"})
+        assert looked_up.json()["priors"] == [[1, 1, 1, 2]]
+    assert verify_cli(url).returncode == 0
