@@ -13,7 +13,8 @@ from sqlalchemy.exc import DBAPIError
 
 from . import about, cli_errors, keys, store_files, transfer
 from .cli_errors import one_line_errors
-from .db import make_engine
+from .db import make_engine, write_transaction
+from .domains import renew_all_epochs
 from .errors import PriorStoreError
 from .migrate import current_revision, head_revision, upgrade_to_head
 from .payloads import Limits
@@ -284,6 +285,19 @@ def keys_revoke(prefix: str, database_url: DatabaseUrl = None) -> None:
     info = keys.revoke(engine, prefix)
     engine.dispose()
     typer.echo(f"revoked {info.prefix}")
+
+
+@app.command("renew-epochs")
+def renew_epochs_command(database_url: DatabaseUrl = None) -> None:
+    """Give every domain a new epoch, so no ETag served before matches again: run it after
+    bringing back a PostgreSQL dump (pg_restore) into a store a server uses."""
+    engine = _existing_store(_settings(database_url).database_url)
+    try:
+        with write_transaction(engine) as conn:
+            renew_all_epochs(conn)
+    finally:
+        engine.dispose()
+    typer.echo("every domain has a new epoch: ETags served before no longer match")
 
 
 @app.command("backup")

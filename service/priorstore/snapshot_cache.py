@@ -1,7 +1,8 @@
 """Encoded snapshots kept in process, by ETag: a version makes a snapshot immutable.
 
-An ETag names the domain's id, creation time, version and exclusions, so an entry can never
-be served for other counts: a write moves the domain to a new tag and the old entry is
+An ETag names the domain's id, the epoch of its history, its version and how it was read,
+so an entry can never be served for other counts: a write, a restore or a rewrite of the
+history moves the domain to a new tag and the old entry is
 simply never asked for again, and falls out as newer ones arrive. The cache is bounded by
 the bytes it holds (least recently used out first); a body larger than the bound is not kept.
 """
