@@ -125,7 +125,7 @@ def test_the_held_connection_is_closed_when_the_app_stops(tmp_path):
 def test_a_snapshot_as_of_a_version_is_the_ledger_replay_even_after_the_live_one_was_cached(tmp_path):
     """At one version the live table and a replay agree only to rounding (0.1 + 0.3 + 0.001 - 0.1
     is not 0.3 + 0.001), and a run pinned to a version must reproduce to the bit: the cached live body
-    must not answer an as-of request that shares its ETag."""
+    must not answer an as-of request, and the two are tagged apart (one tag, one body)."""
     url = f"sqlite:///{tmp_path / 'store.sqlite'}"
     with TestClient(create_app(Settings(database_url=url))) as client:
         assert client.post("/v1/domains", json={"name": "grid", "actions": ACTIONS}).status_code == 201
@@ -136,7 +136,7 @@ def test_a_snapshot_as_of_a_version_is_the_ledger_replay_even_after_the_live_one
         assert client.delete(f"/v1/domains/grid/contributions/{ids[0]}").status_code == 200
         live = client.get(SNAPSHOT)
         pinned = client.get(SNAPSHOT, params={"as_of": 4})
-        assert pinned.headers["etag"] == live.headers["etag"]
+        assert pinned.headers["etag"] != live.headers["etag"]
     with TestClient(create_app(Settings(database_url=url))) as fresh:  # nothing cached
         replayed = fresh.get(SNAPSHOT, params={"as_of": 4})
     assert pinned.json()["alpha"] == replayed.json()["alpha"]
