@@ -299,7 +299,10 @@ def test_verify_repair_rebuilds_bad_checkpoints_under_a_new_tag(ledger, engine, 
 def test_one_read_builds_a_bounded_number_of_checkpoints(store, engine):
     """A long history is checkpointed a bounded stretch per request (one read built them
     all: 20,000 in one request after a jump of the version), and the answer is the same."""
-    assert store.post("/v1/domains", json={"name": "grid", "actions": ACTIONS}).status_code == 201
+    assert (
+        store.post("/v1/domains", json={"name": "grid", "actions": ACTIONS, "pseudocount": 1.0}).status_code
+        == 201
+    )
     n = EVERY * (history.BUILT_PER_READ + 5)
     for i in range(n):
         q_function(store, [f"k{i % 3}"], [[0, 1, 0, 0]])

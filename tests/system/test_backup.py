@@ -82,7 +82,12 @@ def live(tmp_path: Path):  # type: ignore[no-untyped-def]
     store = tmp_path / "live.sqlite"
     server = Server(f"sqlite:///{store}", tmp_path / "server.log")
     with httpx.Client(base_url=server.base_url) as http:
-        assert http.post("/v1/domains", json={"name": DOMAIN, "actions": list("NSEW")}).status_code == 201
+        assert (
+            http.post(
+                "/v1/domains", json={"name": DOMAIN, "actions": list("NSEW"), "pseudocount": 1.0}
+            ).status_code
+            == 201
+        )
     yield store, server
     server.stop()
 
