@@ -14,6 +14,7 @@ from actionpriors.embedded import embedded_store
 from actionpriors.envs import GridWorld
 from actionpriors.experiments import EXPERIMENTS
 from actionpriors.experiments.protocol import THRESHOLD, WINDOW, episodes_to_threshold, optimal_return
+from actionpriors.learner import PRIOR_USES, SHAPING_USES
 
 runner = CliRunner()
 
@@ -91,16 +92,37 @@ def test_claims_quick_run_reports_every_mode_with_paired_statistics_and_costs(
     rows = json.loads((tmp_path / "results.json").read_text())["summary"]
     by = {(r["world"], r["actions"], r["method"]): r for r in rows}
     for world in ("lattice", "open noise", "lattice noise"):
-        for use in ("explore", "tie_break", "optimism", "prune"):
+        for use in PRIOR_USES:
             assert (world, 4, f"eps-QPAP {use}") in by and (world, 4, f"eps-QSAP {use}") in by
     assert ("open noise", 8, "eps-QPAP optimism, alpha0 1/action") in by
     for row in rows:
         assert row["ratio_low"] <= row["ratio_to_90"] <= row["ratio_high"]
         assert 0.0 <= row["cut_off_tasks"] <= 1.0 and 0.0 <= row["optimal_excluded"] <= 1.0
-        if not row["method"].endswith(("prune", "optimism")) and "alpha0" not in row["method"]:
+        if not row["method"].endswith(tuple(SHAPING_USES)) and "alpha0" not in row["method"]:
             assert row["cut_off_tasks"] == row["optimal_excluded"] == 0.0  # nothing excluded
     base = by[("lattice", 4, "Q-learning")]
     assert base["early_gain"] == 0.0 and base["ratio_to_90"] == 1.0
     assert {p.name for p in tmp_path.glob("*.png")} >= {"ratio_to_90.png", "curves_lattice.png"}
     scaling = list(csv.DictReader((tmp_path / "scaling.csv").read_text().splitlines()))
     assert {r["actions"] for r in scaling} == {"4", "8"}
+
+
+def test_transfer_quick_run_compares_every_mode_on_every_world(store_url: str, tmp_path: Path) -> None:
+    output = run("transfer", "--quick", "--store-url", store_url, "--out", str(tmp_path), "--seed", "2")
+
+    results = json.loads((tmp_path / "results.json").read_text())
+    rows = results["summary"]
+    assert len(list(csv.DictReader((tmp_path / "summary.csv").read_text().splitlines()))) == len(rows)
+    worlds = {r["world"] for r in rows}
+    assert {"FrozenLake 8x8", "FrozenLake 4x4 slippery", "MiniGrid DoorKey 6x6", "Taxi, new pairs"} <= worlds
+    for world in worlds:
+        methods = [r["method"] for r in rows if r["world"] == world]
+        assert methods == ["Q-learning", *PRIOR_USES]
+    for row in rows:
+        assert 0.0 <= row["early_success"] <= 1.0 and 0.0 <= row["reached"] <= 1.0
+        assert row["to_90_ratio_low"] <= row["to_90_ratio"] <= row["to_90_ratio_high"]
+        if row["method"] == "Q-learning":
+            assert row["early_gain"] == 0.0 and row["to_90_ratio"] == 1.0
+    assert {p.name for p in tmp_path.glob("*.png")} == {"early_success.png", "episodes_to_90.png"}
+    assert len(results["priors"]) == len(worlds)  # one pinned prior per world, for --replay
+    assert "guided" in output

@@ -182,7 +182,9 @@ def _train(ctx: Context, world: World, seeds: Sequence[int]) -> TablePrior:
     encoder = world.encoder(first)
     if not ctx.replaying:
         actions = first.action_names
-        ensure_domain(ctx.client, domain, actions, pseudocount=ctx.alpha0(actions), encoder=encoder.name)
+        # No pseudocount unless the run gives one: the store's default, as a user gets it.
+        pseudocount = ctx.pseudocount_per_action
+        ensure_domain(ctx.client, domain, actions, pseudocount=pseudocount, encoder=encoder.name)
         with progress(len(seeds), f"train {world.name}") as bar:
             for i, seed in enumerate(seeds):
                 task = first if i == 0 else world.make(seed)
