@@ -59,8 +59,10 @@ class Task(Protocol):
 
 
 def as_task(env_or_task: Any) -> Task:
-    """The task itself, or the task under an env's wrappers (e.g. a ``gym.make`` GridWorld)."""
-    for candidate in (env_or_task, getattr(env_or_task, "unwrapped", None)):
+    """The task itself, the task under an env's wrappers (e.g. a ``gym.make`` GridWorld), or
+    the task an env carries as ``task`` (a MiniGrid layout's env)."""
+    candidates = (env_or_task, getattr(env_or_task, "unwrapped", None), getattr(env_or_task, "task", None))
+    for candidate in candidates:
         if isinstance(candidate, Task):
             return candidate
     raise TypeError(f"{type(env_or_task).__name__} is not a Task (see actionpriors.tasks.Task)")
@@ -93,11 +95,15 @@ def reachable(model: TabularModel, starts: Sequence[int]) -> list[int]:
     return np.flatnonzero(seen & ~model.terminal).tolist()
 
 
+#: Where envs keep their own step limit: the grid worlds, MiniGrid.
+_OWN_LIMITS = ("max_episode_steps", "max_steps")
+
+
 def episode_limit(env: gym.Env[Any, Any]) -> int | None:
     """The step at which ``env`` truncates: its own limit or a TimeLimit from make, the tighter."""
-    own = getattr(env.unwrapped, "max_episode_steps", None)
+    own = [getattr(env.unwrapped, name, None) for name in _OWN_LIMITS]
     spec = env.spec.max_episode_steps if env.spec is not None else None
-    limits = [x for x in (own, spec) if x]
+    limits = [int(x) for x in (*own, spec) if isinstance(x, int | np.integer) and x > 0]
     return min(limits) if limits else None
 
 

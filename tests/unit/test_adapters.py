@@ -110,7 +110,7 @@ def test_minigrid_adapter_passes_the_checker_and_its_view_prior_transfers_to_new
     ensure_domain(store, "mg", ACTIONS, encoder="mgview3.v1")
     for seed in range(4):  # training seeds: learn each, submit its successful late episodes
         env = gym.make(env_id)
-        encoder = EgoViewEncoder(3, env)
+        encoder = EgoViewEncoder(3)
         recorder = RecordKeys(env, encoder)
         learner = QLearner(
             7, UniformPrior(7), encoder, QLearnerConfig(), np.random.default_rng(seed), state_fn=state_fn(env)
@@ -129,7 +129,7 @@ def test_minigrid_adapter_passes_the_checker_and_its_view_prior_transfers_to_new
             learner = QLearner(
                 7,
                 p,
-                EgoViewEncoder(3, env),
+                EgoViewEncoder(3),
                 QLearnerConfig(prior_use="tie_break"),
                 np.random.default_rng(seed),
                 state_fn=state_fn(env),

@@ -1,22 +1,31 @@
-"""MiniGrid (the optional ``minigrid`` extra): a (position, direction) state and a small
-egocentric-view encoder.
+"""MiniGrid (the optional ``minigrid`` extra): one layout as a `Task` with its exact model,
+a Markov state function and a small egocentric-view encoder.
 
-MiniGrid observes a 7x7x3 egocentric image (the agent at the bottom middle, facing up) and a
-direction. The Q-table key is the agent's (x, y, direction), which is Markov within one
-layout: learn with ``reset_seed`` fixed (MiniGrid draws a new layout at every unseeded
-reset). The prior's key is the object type of the ``size`` x ``size`` cells ahead of and
-beside the agent (``mgview3.v1:...``), which transfers across layouts and seeds.
+MiniGrid draws a new layout at every unseeded reset. `minigrid_task(env_id, seed=N)` holds
+the layout of seed N: its env resets to that seed every episode and pays 1 at the goal (see
+`minigrid_model` for why not MiniGrid's step-dependent reward), and its model covers every
+state reachable from the start, so `optimal_q`, `learn_tabular` and `run_lifelong` work on
+it. Its observations carry the state index as ``cell`` (the Q-table key, as in the grid
+worlds). Without a task, `state_fn(env)` keys the Q-table by the full Markov state (with
+``reset_seed`` fixed). The prior's key is the object type of the ``size`` x ``size`` cells
+ahead of and beside the agent (``mgview3.v1:...``), which transfers across layouts and seeds.
 """
 
 from __future__ import annotations
 
-from collections.abc import Hashable
+import copy
+from collections.abc import Hashable, Iterable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
+from actionpriors.adapters.minigrid_model import LayoutObjects, LayoutState, build_model, goal_reward
+from actionpriors.adapters.minigrid_model import observations as layout_observations
 from actionpriors.encoders import Encoder
+from actionpriors.tabular import TabularModel
+from actionpriors.tasks import reachable
 
 try:
     import minigrid  # noqa: F401  (registers the MiniGrid ids)
@@ -28,47 +37,127 @@ ACTIONS = ("left", "right", "forward", "pickup", "drop", "toggle", "done")
 
 
 def state_fn(env: gym.Env[Any, Any]) -> Any:
-    """``state_fn(obs, info) -> (x, y, direction)`` of ``env``'s agent."""
+    """``state_fn(obs, info)``: ``env``'s Markov state within one layout (position, direction,
+    carried object, object cells and door states; see `minigrid_model`). Call it right after
+    each reset, as learners do: that call takes stock of the new layout's objects."""
     base = env.unwrapped
+    tracked: list[LayoutObjects] = []
 
     def state(obs: Any, info: dict[str, Any]) -> Hashable:
-        x, y = base.agent_pos  # type: ignore[attr-defined]
-        return (int(x), int(y), int(base.agent_dir))  # type: ignore[attr-defined]
+        if not tracked or tracked[0].grid is not base.grid:  # type: ignore[attr-defined]
+            tracked[:] = [LayoutObjects(base)]  # a reset made a new grid
+        return tracked[0].read()
 
     return state
 
 
 class EgoViewEncoder(Encoder):
-    """Object types of the ``size`` x ``size`` cells ahead of and beside the agent.
+    """Object types of the ``size`` x ``size`` cells ahead of and beside the agent (the
+    agent's own cell shows what it carries), read from each observation as it comes."""
 
-    With ``env`` given, keys are cached per (layout, state): the view of a state does not
-    change while the layout does not, which holds in layouts without doors or keys to move
-    (Empty, SimpleCrossing, FourRooms). Leave ``env`` out for layouts that change.
-    """
-
-    def __init__(self, size: int = 3, env: gym.Env[Any, Any] | None = None) -> None:
+    def __init__(self, size: int = 3) -> None:
         if size < 1 or size > 7 or size % 2 == 0:
             raise ValueError("size must be odd, 1 to 7")
         self.name = f"mgview{size}.v1"
         half = size // 2
         self._cols = slice(3 - half, 4 + half)
         self._rows = slice(7 - size, 7)
-        self._base = env.unwrapped if env is not None else None
-        self._grid: object = None
-        self._cache: dict[tuple[int, int, int], str] = {}
 
     def key(self, obs: Any) -> str:
-        if self._base is None:
-            return self._encode(obs)
-        base = self._base
-        if base.grid is not self._grid:  # type: ignore[attr-defined]
-            self._grid, self._cache = base.grid, {}  # type: ignore[attr-defined]
-        state = (*map(int, base.agent_pos), int(base.agent_dir))  # type: ignore[attr-defined]
-        key = self._cache.get(state)  # type: ignore[arg-type]
-        if key is None:
-            key = self._cache[state] = self._encode(obs)  # type: ignore[index]
-        return key
-
-    def _encode(self, obs: Any) -> str:
         view = np.asarray(obs["image"])[self._cols, self._rows, 0]
         return f"{self.name}:" + ".".join(map(str, view.T.ravel().tolist()))
+
+
+class LayoutEnv(gym.Wrapper[dict[str, Any], int, dict[str, Any], int]):
+    """One MiniGrid layout as an env: every reset draws the layout's seed (whatever seed is
+    passed: a learner's seed then seeds only the learner), the reward is 1 at the goal and 0
+    elsewhere, and the observation adds ``cell``, the state's index in the task's model
+    (``task``)."""
+
+    def __init__(self, env: gym.Env[Any, Any], task: MiniGridTask) -> None:
+        super().__init__(env)
+        self.task = task  # so learn_tabular(task.env) finds its model
+        self.action_names = task.action_names
+        self.layout_seed = task.seed
+        self._index = {state: i for i, state in enumerate(task.states)}
+        self._objects: LayoutObjects | None = None
+        inner = env.observation_space.spaces  # type: ignore[attr-defined]
+        self.observation_space = spaces.Dict({**inner, "cell": spaces.Discrete(len(self._index))})
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        obs, info = self.env.reset(seed=self.layout_seed, options=options)
+        self._objects = LayoutObjects(self.env.unwrapped)
+        return self._with_cell(obs, False), info
+
+    def step(self, action: int) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._with_cell(obs, terminated), goal_reward(float(reward)), terminated, truncated, info
+
+    def _with_cell(self, obs: dict[str, Any], terminated: bool) -> dict[str, Any]:
+        assert self._objects is not None
+        state = (*self._objects.read(), int(terminated))
+        if state not in self._index:
+            raise RuntimeError(f"state {state} is not in the layout's model: the layout changed")
+        return {**obs, "cell": self._index[state]}
+
+
+class MiniGridTask:
+    """The `Task` of one MiniGrid layout: the one ``env.reset(seed=seed)`` draws.
+
+    States are indices into the layout's reachable states (state 0 is the start); the
+    model is exact and deterministic (`minigrid_model.build_model`). ``env`` is a
+    `LayoutEnv` over the given env; ``max_steps``, MiniGrid's own, truncates its episodes.
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], seed: int) -> None:
+        #: The env's actions: MiniGrid's, or the first few of them (moving obstacles: 3).
+        self.action_names = ACTIONS[: int(env.action_space.n)]  # type: ignore[attr-defined]
+        env.reset(seed=seed)
+        self.seed = seed
+        self._layout = copy.deepcopy(env.unwrapped)  # the start, kept: the env itself moves on
+        self._states, self._model = build_model(self._layout)
+        self._env = LayoutEnv(env, self)
+        self._live = reachable(self._model, [0])
+        self._keys: dict[str, list[str]] = {}
+
+    @property
+    def start_states(self) -> list[int]:
+        return [0]
+
+    @property
+    def env(self) -> LayoutEnv:
+        return self._env
+
+    @property
+    def live_states(self) -> list[int]:
+        return self._live
+
+    @property
+    def states(self) -> list[LayoutState]:
+        """Each state index's Markov state (see `minigrid_model`)."""
+        return self._states
+
+    def state_of(self, obs: Any, info: dict[str, Any]) -> int:
+        return int(obs["cell"])
+
+    def observation_keys(self, encoder: Encoder) -> list[str]:
+        """Each state's key of the observation MiniGrid renders in it (cached per encoder name)."""
+        if encoder.name not in self._keys:
+            seen = layout_observations(self._layout, self._states)
+            self._keys[encoder.name] = [encoder.key(obs) for obs in seen]
+        return self._keys[encoder.name]
+
+    def tabular_model(self) -> TabularModel:
+        return self._model
+
+
+def minigrid_task(env: str | gym.Env[Any, Any], seed: int = 0, **kwargs: Any) -> MiniGridTask:
+    """The task of one layout: of a MiniGrid id (made with ``kwargs``) or an env, at ``seed``."""
+    return MiniGridTask(gym.make(env, **kwargs) if isinstance(env, str) else env, seed)
+
+
+def minigrid_tasks(env_id: str, seeds: Iterable[int], **kwargs: Any) -> list[MiniGridTask]:
+    """One task per seed of a MiniGrid id: e.g. held-out layouts for a transfer run."""
+    return [minigrid_task(env_id, seed, **kwargs) for seed in seeds]
