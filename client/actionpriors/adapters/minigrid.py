@@ -96,7 +96,8 @@ class LayoutEnv(gym.Wrapper[dict[str, Any], int, dict[str, Any], int]):
         return self._with_cell(obs, terminated), goal_reward(float(reward)), terminated, truncated, info
 
     def _with_cell(self, obs: dict[str, Any], terminated: bool) -> dict[str, Any]:
-        assert self._objects is not None
+        if self._objects is None:
+            raise gym.error.ResetNeeded("reset the env before stepping it")
         state = (*self._objects.read(), int(terminated))
         if state not in self._index:
             raise RuntimeError(f"state {state} is not in the layout's model: the layout changed")
