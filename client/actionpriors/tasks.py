@@ -60,7 +60,7 @@ class Task(Protocol):
 
 def as_task(env_or_task: Any) -> Task:
     """The task itself, the task under an env's wrappers (e.g. a ``gym.make`` GridWorld), or
-    the task whose env this is (``TaskEnv``)."""
+    the task whose env this is (``TaskEnv``, a MiniGrid layout's env)."""
     owner = None
     if isinstance(env_or_task, gym.Env):
         try:
@@ -110,11 +110,15 @@ def reachable(model: TabularModel, starts: Sequence[int]) -> list[int]:
     return np.flatnonzero(seen & ~model.terminal).tolist()
 
 
+#: Where envs keep their own step limit: the grid worlds, MiniGrid.
+_OWN_LIMITS = ("max_episode_steps", "max_steps")
+
+
 def episode_limit(env: gym.Env[Any, Any]) -> int | None:
     """The step at which ``env`` truncates: its own limit or a TimeLimit from make, the tighter."""
-    own = getattr(env.unwrapped, "max_episode_steps", None)
+    own = [getattr(env.unwrapped, name, None) for name in _OWN_LIMITS]
     spec = env.spec.max_episode_steps if env.spec is not None else None
-    limits = [x for x in (own, spec) if x]
+    limits = [int(x) for x in (*own, spec) if isinstance(x, int | np.integer) and x > 0]
     return min(limits) if limits else None
 
 
