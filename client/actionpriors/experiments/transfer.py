@@ -55,6 +55,8 @@ class World:
     stochastic: bool = False
     #: A world with few tasks: its seeds are ``range(pool)``, training and held-out apart.
     pool: int | None = None
+    #: The world's name under its bars.
+    label: str = ""
 
 
 def _lake8(seed: int) -> Task:
@@ -106,13 +108,13 @@ def worlds(quick: bool) -> list[World]:
     crossing = partial(_minigrid_task, "MiniGrid-SimpleCrossingS9N2-v0")
     doorkey = partial(_minigrid_task, "MiniGrid-DoorKey-6x6-v0")
     full = [
-        World("FrozenLake 8x8", _lake8, _lake4, train=30, tasks=10, episodes=1000),
-        World("FrozenLake 4x4 slippery", _lake4_slippery, _lake4, 30, 10, 600, stochastic=True),
-        World("MiniGrid Crossing S9N2", crossing, _ego_view, train=30, tasks=20, episodes=300),
-        World("MiniGrid DoorKey 6x6", doorkey, _ego_view, train=30, tasks=10, episodes=400),
-        World("Taxi, new pairs", _taxi, _taxi_target, train=8, tasks=4, episodes=300, pool=len(taxi_pairs())),
-        World("open noise, 32 actions", _open_noise_32, _occ8, train=10, tasks=10, episodes=300),
-        World("lattice", _lattice, _occ8, train=10, tasks=10, episodes=200),
+        World("FrozenLake 8x8", _lake8, _lake4, 30, 10, 1000, label="lake 8x8"),
+        World("FrozenLake 4x4 slippery", _lake4_slippery, _lake4, 30, 10, 600, True, label="lake slippery"),
+        World("MiniGrid Crossing S9N2", crossing, _ego_view, 30, 20, 300, label="Crossing"),
+        World("MiniGrid DoorKey 6x6", doorkey, _ego_view, 30, 10, 400, label="DoorKey"),
+        World("Taxi, new pairs", _taxi, _taxi_target, 8, 4, 300, pool=len(taxi_pairs()), label="Taxi"),
+        World("open noise, 32 actions", _open_noise_32, _occ8, 10, 10, 300, label="noise, 32 A"),
+        World("lattice", _lattice, _occ8, 10, 10, 200, label="lattice"),
     ]
     if not quick:
         return full
@@ -253,6 +255,7 @@ def _rows(ctx: Context, jobs: list[Job], results: list[np.ndarray], early: int) 
         rows.append(
             {
                 "world": job.world.name,
+                "label": job.world.label,
                 "method": "Q-learning" if job.use is None else job.use,
                 "early_success": float(m["early"].mean()),
                 "early_success_sd": float(m["early"].std()),
@@ -274,7 +277,7 @@ def _rows(ctx: Context, jobs: list[Job], results: list[np.ndarray], early: int) 
 
 def _plots(ctx: Context, rows: list[dict[str, Any]]) -> list[Any]:
     methods = [str(r["method"]) for r in rows]
-    groups = [str(r["world"]) for r in rows]
+    groups = [str(r["label"]) for r in rows]
     quick = " (quick run)" if ctx.quick else ""
     return [
         plots.bars(
