@@ -16,7 +16,6 @@ optimal action it excluded (prune) or started pessimistic (optimism).
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -40,10 +39,10 @@ from actionpriors.experiments.protocol import (
     RunSizes,
     episodes_to_threshold,
     optimal_return,
-    progress,
 )
 from actionpriors.experiments.results import table, write_rows
 from actionpriors.experiments.stats import paired_difference, ratio_interval
+from actionpriors.experiments.workers import run_all
 from actionpriors.learner import PRIOR_USES, SHAPING_USES, PriorUse, QLearner
 from actionpriors.priors import ActionPrior, TablePrior, UniformPrior, alpha0_from_total
 from actionpriors.reachability import reachability
@@ -216,24 +215,8 @@ def run(ctx: Context) -> Report:
                 )
                 job = Job(learner, prior, test_tasks, seeds, sizes.episodes)
                 jobs.append(((claim, world, 4 + extra, replication), learner, job, optimal, costs))
-    results = _run_all([j[2] for j in jobs], sizes.workers)
+    results = run_all(_run_job, [j[2] for j in jobs], sizes.workers, "claims")
     return _report(ctx, sizes, jobs, results)
-
-
-def _run_all(jobs: list[Job], workers: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    with progress(len(jobs), "claims") as bar:
-        if workers <= 1:
-            out = []
-            for job in jobs:
-                out.append(_run_job(job))
-                bar.update()
-            return out
-        with multiprocessing.get_context("fork").Pool(workers) as pool:
-            out = []
-            for result in pool.imap(_run_job, jobs):
-                out.append(result)
-                bar.update()
-            return out
 
 
 def _to_90(returns: np.ndarray, optimal: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:

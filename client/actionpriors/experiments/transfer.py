@@ -13,7 +13,6 @@ with its standard error and the ratio of episodes to 90% with a paired bootstrap
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from functools import partial
@@ -31,6 +30,7 @@ from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import LEARNER, Context, Method, RunSizes, progress
 from actionpriors.experiments.results import table
 from actionpriors.experiments.stats import paired_difference, ratio_interval
+from actionpriors.experiments.workers import run_all
 from actionpriors.learner import PRIOR_USES, PriorUse, QLearner
 from actionpriors.priors import TablePrior, UniformPrior
 from actionpriors.task_contributions import contribute
@@ -161,22 +161,6 @@ def _run_job(job: Job) -> np.ndarray:
     return out
 
 
-def _run_all(jobs: list[Job], workers: int) -> list[np.ndarray]:
-    with progress(len(jobs), "learners") as bar:
-        if workers <= 1:
-            results = []
-            for job in jobs:
-                results.append(_run_job(job))
-                bar.update()
-            return results
-        with multiprocessing.get_context("fork").Pool(workers) as pool:
-            results = []
-            for result in pool.imap(_run_job, jobs):
-                results.append(result)
-                bar.update()
-            return results
-
-
 def _train(ctx: Context, world: World, seeds: Sequence[int]) -> TablePrior:
     """The world's domain, trained on the optimal Q-functions of the tasks of ``seeds``."""
     domain = ctx.domain(NAME, world.name.lower().replace(" ", "-").replace(",", ""))
@@ -234,7 +218,7 @@ def run(ctx: Context) -> Report:
         prior = _train(ctx, world, train_seeds)
         jobs.append(Job(world, None, None, task_seeds, run_seeds))
         jobs += [Job(world, use, prior, task_seeds, run_seeds) for use in PRIOR_USES]
-    results = _run_all(jobs, sizes.workers)
+    results = run_all(_run_job, jobs, sizes.workers, "learners")
     rows = _rows(ctx, jobs, results, sizes.early)
     files = ctx.write_results(NAME, rows, early=sizes.early)
     files += _plots(ctx, rows)
@@ -279,26 +263,26 @@ def _plots(ctx: Context, rows: list[dict[str, Any]]) -> list[Any]:
     methods = [str(r["method"]) for r in rows]
     groups = [str(r["label"]) for r in rows]
     quick = " (quick run)" if ctx.quick else ""
+    charts = (
+        (
+            "early_success",
+            f"early success on held-out tasks, by prior use{quick}",
+            "mean success, first episodes",
+        ),
+        ("to_90", f"episodes to 90% success (trailing 20), by prior use{quick}", "episodes"),
+    )
     return [
         plots.bars(
-            ctx.out / "early_success.png",
+            ctx.out / ("episodes_to_90.png" if column == "to_90" else f"{column}.png"),
             methods,
-            [r["early_success"] for r in rows],
-            [r["early_success_sd"] for r in rows],
+            [r[column] for r in rows],
+            [r[f"{column}_sd"] for r in rows],
             groups=groups,
-            title=f"early success on held-out tasks, by prior use{quick}",
-            ylabel="mean success, first episodes (sd across tasks)",
-        ),
-        plots.bars(
-            ctx.out / "episodes_to_90.png",
-            methods,
-            [r["to_90"] for r in rows],
-            [r["to_90_sd"] for r in rows],
-            groups=groups,
-            reached=[r["reached"] for r in rows],
-            title=f"episodes to 90% success (trailing 20), by prior use{quick}",
-            ylabel="episodes (sd across tasks)",
-        ),
+            reached=[r["reached"] for r in rows] if column == "to_90" else None,
+            title=title,
+            ylabel=f"{ylabel} (sd across tasks)",
+        )
+        for column, title, ylabel in charts
     ]
 
 
