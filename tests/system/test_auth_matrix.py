@@ -73,7 +73,10 @@ def _contribution(admin: httpx.Client) -> int:
 
 def _domain(admin: httpx.Client) -> str:
     name = fresh_name()
-    assert admin.post("/v1/domains", json={"name": name, "actions": ACTIONS}).status_code == 201
+    assert (
+        admin.post("/v1/domains", json={"name": name, "actions": ACTIONS, "pseudocount": 1.0}).status_code
+        == 201
+    )
     return name
 
 
@@ -240,9 +243,17 @@ class Store:
         ]:
             key, _ = keys.create(engine, role, domain, name)
             self.callers[name] = Caller(name, f"Bearer {key}", role, domain)
-        assert self.admin.post("/v1/domains", json={"name": DOMAIN, "actions": ACTIONS}).status_code == 201
         assert (
-            self.admin.post("/v1/domains", json={"name": "elsewhere", "actions": ACTIONS}).status_code == 201
+            self.admin.post(
+                "/v1/domains", json={"name": DOMAIN, "actions": ACTIONS, "pseudocount": 1.0}
+            ).status_code
+            == 201
+        )
+        assert (
+            self.admin.post(
+                "/v1/domains", json={"name": "elsewhere", "actions": ACTIONS, "pseudocount": 1.0}
+            ).status_code
+            == 201
         )
         _contribution(self.admin)
 
@@ -308,7 +319,10 @@ def settings(database_url: str) -> Settings:
 
 
 def test_auth_is_off_until_a_key_exists_then_on(client: TestClient, engine) -> None:  # type: ignore[no-untyped-def]
-    assert client.post("/v1/domains", json={"name": DOMAIN, "actions": ACTIONS}).status_code == 201
+    assert (
+        client.post("/v1/domains", json={"name": DOMAIN, "actions": ACTIONS, "pseudocount": 1.0}).status_code
+        == 201
+    )
     assert client.get("/v1/domains").status_code == 200
     key, _ = keys.create(engine, "reader")
     assert_error(client.get("/v1/domains"), 401, "unauthorized")
@@ -329,7 +343,9 @@ def test_require_auth_refuses_everyone_before_any_key_exists(database_url: str) 
     with TestClient(app) as client:
         assert_error(client.get("/v1/domains"), 401, "unauthorized")
         assert_error(
-            client.post("/v1/domains", json={"name": DOMAIN, "actions": ACTIONS}), 401, "unauthorized"
+            client.post("/v1/domains", json={"name": DOMAIN, "actions": ACTIONS, "pseudocount": 1.0}),
+            401,
+            "unauthorized",
         )
         assert client.get("/healthz").status_code == 200
         assert client.get("/readyz").status_code == 200

@@ -43,7 +43,7 @@ def test_info_and_metrics(client: PriorClient, server: str, tmp_path: Path) -> N
     assert info.database == str(tmp_path / "store.sqlite")
     assert info.schema_revision == info.schema_head and info.schema_revision is not None
     assert (info.auth, info.workers) == (False, 1)
-    client.ensure_domain("maze", ACTIONS)
+    client.ensure_domain("maze", ACTIONS, pseudocount=1.0)
     client.submit_q_function("maze", Q, ["a", "b"])
     text = client.metrics()
     assert 'priorstore_contributions_applied_total{kind="q_function"} 1.0' in text
@@ -51,11 +51,13 @@ def test_info_and_metrics(client: PriorClient, server: str, tmp_path: Path) -> N
 
 
 def test_ensure_domain_runs_twice_and_refuses_other_actions(client: PriorClient) -> None:
-    first = client.ensure_domain("maze", ACTIONS, description="shared")
-    again = ensure_domain(client, "maze", ACTIONS)  # the top-level form, as lifelong_loop.py calls it
+    first = client.ensure_domain("maze", ACTIONS, description="shared", pseudocount=1.0)
+    again = ensure_domain(
+        client, "maze", ACTIONS, pseudocount=1.0
+    )  # the top-level form, as lifelong_loop.py calls it
     assert again.created_at == first.created_at and len(client.list_domains()) == 1
     with pytest.raises(DomainMismatchError) as caught:
-        client.ensure_domain("maze", ["N", "S"])
+        client.ensure_domain("maze", ["N", "S"], pseudocount=1.0)
     assert caught.value.status == 409 and caught.value.details["existing"] == ACTIONS
     assert isinstance(caught.value, ValueError)  # what lifelong.ensure_domain raised before
     from actionpriors.lifelong_loop import ensure_domain as lifelong_ensure_domain
@@ -64,7 +66,7 @@ def test_ensure_domain_runs_twice_and_refuses_other_actions(client: PriorClient)
 
 
 def test_export_then_import_into_another_store(client: PriorClient, tmp_path: Path) -> None:
-    client.ensure_domain("maze", ACTIONS)
+    client.ensure_domain("maze", ACTIONS, pseudocount=1.0)
     client.submit_q_function("maze", Q, ["a", "b"], label="task-0")
     document = client.export_domain("maze")
     assert document["domain"]["name"] == "maze" and len(document["contributions"]) == 1
@@ -102,8 +104,8 @@ def test_keys_create_list_revoke(client: PriorClient, server: str) -> None:
 
 async def test_the_async_twin_has_the_same_methods(server: str) -> None:
     async with AsyncPriorClient(base_url=server, api_key="") as client:
-        first = await client.ensure_domain("maze", ACTIONS)
-        assert (await client.ensure_domain("maze", ACTIONS)).created_at == first.created_at
+        first = await client.ensure_domain("maze", ACTIONS, pseudocount=1.0)
+        assert (await client.ensure_domain("maze", ACTIONS, pseudocount=1.0)).created_at == first.created_at
         await client.submit_q_function("maze", Q, ["a", "b"])
         assert (await client.info()).auth is False
         assert "priorstore_rows_ingested_total" in await client.metrics()
@@ -116,7 +118,7 @@ async def test_the_async_twin_has_the_same_methods(server: str) -> None:
 
 
 def test_str_of_an_error_has_status_type_message_and_details(client: PriorClient) -> None:
-    client.ensure_domain("maze", ACTIONS)
+    client.ensure_domain("maze", ACTIONS, pseudocount=1.0)
     with pytest.raises(UnprocessableEntityError) as caught:
         client.submit_q_function("maze", np.ones((2, 3)), ["a", "b"], format="json")
     text = str(caught.value)
@@ -130,7 +132,7 @@ def test_str_of_an_error_has_status_type_message_and_details(client: PriorClient
     ids=["ints", "a float", "an int array", "None", "a list"],
 )
 def test_keys_that_are_not_strings_are_refused_before_sending(client: PriorClient, observations) -> None:
-    client.ensure_domain("maze", ACTIONS)
+    client.ensure_domain("maze", ACTIONS, pseudocount=1.0)
     with pytest.raises(TypeError, match="observation keys must be strings"):
         client.submit_q_function("maze", Q, observations)
     with pytest.raises(TypeError, match="observation keys must be strings"):

@@ -26,7 +26,7 @@ def _race(base_url: str, rounds: int) -> list[int]:
     statuses: list[int] = []
     with httpx.Client(base_url=base_url, timeout=30) as http:
         for _ in range(rounds):
-            http.post("/v1/domains", json={"name": "doomed", "actions": ["a", "b"]})
+            http.post("/v1/domains", json={"name": "doomed", "actions": ["a", "b"], "pseudocount": 1.0})
             stop = threading.Event()
             start = len(statuses)
             writers = [threading.Thread(target=_write_until, args=(base_url, stop, statuses)) for _ in "abc"]
