@@ -13,8 +13,10 @@ weights and tie splits).
 """
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Hashable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
+from threading import Lock
 
 import numpy as np
 from sqlalchemy import Connection, Engine
@@ -105,15 +107,15 @@ def replay(
     return table.changed(ledger.deltas(conn, added), ledger.deltas(conn, removed))
 
 
-def _replayed(
-    conn: Connection, record: domains.DomainRecord, entries: Sequence[ledger.Entry], version: int
-) -> CountsTable:
-    """The newest checkpoint at or before `version`, replayed up to it."""
+def _replayed(conn: Connection, record: domains.DomainRecord, version: int) -> CountsTable:
+    """The newest checkpoint at or before `version`, replayed up to it: the ledger is read
+    only for the versions after that checkpoint."""
     start = checkpoints.latest(conn, record.id, version)
-    if start is None:
-        return replay(conn, CountsTable.empty(record.n_actions), entries, 0, version)
-    since, counts = start
-    return replay(conn, CountsTable.from_delta(counts, record.n_actions), entries, since, version)
+    since, table = (0, CountsTable.empty(record.n_actions)) if start is None else (
+        start[0],
+        CountsTable.from_delta(start[1], record.n_actions),
+    )
+    return replay(conn, table, ledger.changes(conn, record.id, since, version), since, version)
 
 
 def target_version(record: domains.DomainRecord, flt: LedgerFilter) -> int:
@@ -134,21 +136,21 @@ def read(engine: Engine, domain_name: str, flt: LedgerFilter, every: int) -> Pas
     with read_transaction(engine, snapshot=True) as conn:
         record = domains.find(conn, domain_name)  # newer, or even re-created: check again
         version = target_version(record, flt)
-        entries = ledger.history(conn, record.id)
-        unknown = sorted(flt.exclude - {e.id for e in entries})
+        unknown = sorted(flt.exclude - ledger.present_ids(conn, record.id, list(flt.exclude)))
         if unknown:
             raise InvalidInput(
                 "exclude names contributions this domain does not have", details={"unknown": unknown[:100]}
             )
-        live = [e for e in entries if e.live_at(version)]
-        kept = [e.id for e in live if flt.keeps(e.id, e.tags)]
-        excluded = [e.id for e in live if not flt.keeps(e.id, e.tags)]
+        if not flt.excludes:
+            return Past(dataclasses.replace(record, version=version), _replayed(conn, record, version), None)
+        live = ledger.live_tags(conn, record.id, version)
+        kept = [i for i, tags in live if flt.keeps(i, tags)]
+        excluded = [i for i, tags in live if not flt.keeps(i, tags)]
         if len(kept) < len(excluded):
             table = CountsTable.empty(record.n_actions).changed(ledger.deltas(conn, kept), [])
         else:
-            table = _replayed(conn, record, entries, version).changed([], ledger.deltas(conn, excluded))
-    past_record = dataclasses.replace(record, version=version)
-    return Past(past_record, table, excluded if flt.excludes else None)
+            table = _replayed(conn, record, version).changed([], ledger.deltas(conn, excluded))
+    return Past(dataclasses.replace(record, version=version), table, excluded)
 
 
 def ensure_checkpoints(engine: Engine, domain_name: str, version: int, every: int) -> None:
@@ -157,19 +159,47 @@ def ensure_checkpoints(engine: Engine, domain_name: str, version: int, every: in
     target = version // every * every
     if target == 0:
         return
-    with read_transaction(engine, snapshot=True) as conn:
-        record = domains.find(conn, domain_name)
-        since = checkpoints.latest_version(conn, record.id, target)
-        if since == target:
-            return
-        entries = ledger.history(conn, record.id)
-        table = _replayed(conn, record, entries, since)
-        built = []
-        for at in range(since + every, target + 1, every):
-            table = replay(conn, table, entries, since, at)
-            built.append((at, table.to_delta().to_bytes()))
-            since = at
-    _store_checkpoints(engine, record, built)
+    with _BUILDING.held((id(engine), domain_name)):  # concurrent first reads build once
+        with read_transaction(engine, snapshot=True) as conn:
+            record = domains.find(conn, domain_name)
+            since = checkpoints.latest_version(conn, record.id, target)
+            if since == target:
+                return
+            table = _replayed(conn, record, since)
+            entries = ledger.changes(conn, record.id, since, target)
+            built = []
+            for at in range(since + every, target + 1, every):
+                table = replay(conn, table, entries, since, at)
+                built.append((at, table.to_delta().to_bytes()))
+                since = at
+        _store_checkpoints(engine, record, built)
+
+
+class _KeyedLocks:
+    """One lock per key, forgotten when no thread holds or waits for it."""
+
+    def __init__(self) -> None:
+        self._guard = Lock()
+        self._locks: dict[Hashable, tuple[Lock, int]] = {}
+
+    @contextmanager
+    def held(self, key: Hashable) -> Iterator[None]:
+        with self._guard:
+            lock, users = self._locks.get(key, (Lock(), 0))
+            self._locks[key] = (lock, users + 1)
+        try:
+            with lock:
+                yield
+        finally:
+            with self._guard:
+                lock, users = self._locks[key]
+                if users == 1:
+                    del self._locks[key]
+                else:
+                    self._locks[key] = (lock, users - 1)
+
+
+_BUILDING = _KeyedLocks()
 
 
 def _store_checkpoints(

@@ -8,7 +8,8 @@ from dataclasses import dataclass, fields
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import Connection, delete, func, insert, select, update
+import orjson
+from sqlalchemy import Connection, Text, cast, delete, func, insert, select, update
 
 from .deltas import Delta
 from .models import contributions_table, utcnow
@@ -230,6 +231,52 @@ def history(conn: Connection, domain_id: int) -> list[Entry]:
         .order_by(contributions_table.c.id)
     ).all()
     return [Entry(row.id, row.version, row.retracted_version, row.tags or {}) for row in rows]
+
+
+def changes(conn: Connection, domain_id: int, since: int, until: int) -> list[Entry]:
+    """The contributions applied or retracted after `since` and at or before `until` (tags
+    left out): what replaying from one version to another needs, not the whole ledger."""
+    c = contributions_table.c
+    rows = conn.execute(
+        select(c.id, c.version, c.retracted_version)
+        .where(
+            c.domain_id == domain_id,
+            ((c.version > since) & (c.version <= until))
+            | ((c.retracted_version > since) & (c.retracted_version <= until)),
+        )
+        .order_by(c.id)
+    ).all()
+    return [Entry(row.id, row.version, row.retracted_version, {}) for row in rows]
+
+
+def live_tags(conn: Connection, domain_id: int, version: int) -> list[tuple[int, dict[str, str]]]:
+    """Each contribution live right after `version`, with its tags, in id order. The tags
+    come as text and are parsed by orjson: the JSON type's own parsing was most of the time."""
+    c = contributions_table.c
+    rows = conn.execute(
+        select(c.id, cast(c.tags, Text))
+        .where(
+            c.domain_id == domain_id,
+            c.version <= version,
+            c.retracted_version.is_(None) | (c.retracted_version > version),
+        )
+        .order_by(c.id)
+    ).all()
+    return [(row[0], orjson.loads(row[1]) if row[1] and row[1] != "{}" else {}) for row in rows]
+
+
+def present_ids(conn: Connection, domain_id: int, contribution_ids: Sequence[int]) -> set[int]:
+    """Which of these contribution ids the domain's ledger holds."""
+    c = contributions_table.c
+    found: set[int] = set()
+    ids = sorted(contribution_ids)
+    for start in range(0, len(ids), 10_000):
+        found.update(
+            conn.execute(
+                select(c.id).where(c.domain_id == domain_id, c.id.in_(ids[start : start + 10_000]))
+            ).scalars()
+        )
+    return found
 
 
 def deltas(conn: Connection, contribution_ids: Sequence[int]) -> list[Delta]:

@@ -1,5 +1,6 @@
 """Contribution tags, and the ledger filters built on them: `key:value` terms, checked once."""
 
+import functools
 import hashlib
 import re
 from collections.abc import Mapping, Sequence
@@ -50,11 +51,23 @@ class LedgerFilter:
         return bool(self.exclude or self.exclude_tags or self.only_tags)
 
     def keeps(self, contribution_id: int, tags: Mapping[str, str]) -> bool:
+        """By set membership: the cost follows a contribution's few tags, not the terms."""
         if contribution_id in self.exclude:
             return False
-        if any(tags.get(key) == value for key, value in self.exclude_tags):
+        if self.exclude_tags and not self._excluded_tags.isdisjoint(tags.items()):
             return False
-        return all(tags.get(key) == value for key, value in self.only_tags)
+        required = self._required_tags
+        return required is not None and all(tags.get(key) == value for key, value in required.items())
+
+    @functools.cached_property
+    def _excluded_tags(self) -> frozenset[Tag]:
+        return frozenset(self.exclude_tags)
+
+    @functools.cached_property
+    def _required_tags(self) -> dict[str, str] | None:
+        """`only_tags` by key; None when they ask one key for two values (nothing matches)."""
+        required = dict(self.only_tags)
+        return required if len(required) == len(set(self.only_tags)) else None
 
     def digest(self) -> str:
         """Names the exclusions in an ETag: equal filters, however spelled, give one tag."""
