@@ -30,6 +30,7 @@ from .limits_asgi import RequestLimits
 from .migrate import head_revision, upgrade_to_head
 from .observe import RequestObserver, configure_access_log
 from .payloads import Limits
+from .read_lane import ReadLane
 from .schemas import ExportDocument, PriorQueryIn, QFunctionIn, TrajectoriesIn
 from .settings import Settings
 from .snapshot_cache import SnapshotCache
@@ -53,7 +54,10 @@ def _install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(PriorStoreError)
     async def _store_error(_: Request, exc: PriorStoreError) -> JSONResponse:
-        return JSONResponse(exc.to_body(), status_code=exc.status_code)
+        response = JSONResponse(exc.to_body(), status_code=exc.status_code)
+        if exc.status_code == 503:  # unavailable for a moment: say when to come back
+            response.headers["Retry-After"] = "1"
+        return response
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:
@@ -111,6 +115,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         app.state.schema_head = head_revision(settings.database_url)
         app.state.key_cache = KeyCache(app.state.engine, settings.auth_cache_seconds)
         app.state.snapshot_cache = SnapshotCache(settings.snapshot_cache_bytes)
+        app.state.read_lane = ReadLane(settings.history_reads, settings.history_reads_per_domain)
         try:
             yield
         finally:

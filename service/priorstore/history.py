@@ -111,10 +111,10 @@ def _replayed(conn: Connection, record: domains.DomainRecord, version: int) -> C
     """The newest checkpoint at or before `version`, replayed up to it: the ledger is read
     only for the versions after that checkpoint."""
     start = checkpoints.latest(conn, record.id, version)
-    since, table = (0, CountsTable.empty(record.n_actions)) if start is None else (
-        start[0],
-        CountsTable.from_delta(start[1], record.n_actions),
-    )
+    if start is None:
+        since, table = 0, CountsTable.empty(record.n_actions)
+    else:
+        since, table = start[0], CountsTable.from_delta(start[1], record.n_actions)
     return replay(conn, table, ledger.changes(conn, record.id, since, version), since, version)
 
 

@@ -80,17 +80,9 @@ def etag(record: domains.DomainRecord, version: int, flt: LedgerFilter | None = 
     return f'"{record.id}.{record.created_at:%Y%m%d%H%M%S%f}.{version}{exclusions}"'
 
 
-def query_past(
-    engine: Engine,
-    domain_name: str,
-    observations: list[str],
-    mode: str,
-    seed: int | None,
-    flt: LedgerFilter,
-    checkpoint_every: int,
-) -> Priors:
-    """`query` over part of the ledger: as of a version, without some contributions."""
-    past = history.read(engine, domain_name, flt, checkpoint_every)
+def past_priors(past: history.Past, observations: list[str], mode: str, seed: int | None) -> Priors:
+    """`query` over part of the ledger (as of a version, without some contributions), from
+    the counts `history.read` gave, which concurrent reads of the same past share."""
     counts, known = past.table.lookup(observations)
     priors = transform(counts + past.record.alpha0, mode, seed)
     return Priors(past.record, observations, priors, known, past.excluded)
@@ -104,12 +96,9 @@ def past_tag(engine: Engine, domain_name: str, flt: LedgerFilter, reader: Reader
 
 
 def snapshot_past(
-    engine: Engine, domain_name: str, cached_tags: list[str], flt: LedgerFilter, checkpoint_every: int
-) -> tuple[str, Snapshot | None]:
+    engine: Engine, domain_name: str, flt: LedgerFilter, checkpoint_every: int
+) -> tuple[str, Snapshot]:
     """`snapshot` over part of the ledger; its tag names a past that never changes."""
-    tag = past_tag(engine, domain_name, flt)
-    if tag in cached_tags:
-        return tag, None
     past = history.read(engine, domain_name, flt, checkpoint_every)
     tag = etag(past.record, past.record.version, flt)  # the domain may have been re-created since
     alpha = past.table.counts + past.record.alpha0

@@ -36,6 +36,10 @@ class Settings(BaseSettings):
     # A counts checkpoint every this many versions: a past prior replays at most this many.
     checkpoint_every: int = Field(1000, gt=0)
     sqlite_busy_timeout_ms: int = Field(60_000, gt=0)
+    # Past and filtered reads (as_of, exclude, exclude_tag, only_tag) running at once in a
+    # process, and per domain; one more is answered 503 with Retry-After (`read_lane`).
+    history_reads: int = Field(4, gt=0)
+    history_reads_per_domain: int = Field(2, gt=0)
     require_auth: bool = False
     auth_cache_seconds: float = Field(1.0, ge=0)
     # Encoded snapshots kept per process, by ETag (a body larger than this is not kept).

@@ -9,10 +9,12 @@ declared by hand, as the endpoints read them); the app mounts the Starlette rout
 `ROUTES`, ahead of every other route.
 """
 
+import functools
 import re
 from typing import Any, get_args
 
 from fastapi import APIRouter, Request, Response
+from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import QueryParams
 from starlette.routing import Match, Route
@@ -21,6 +23,7 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 from .. import priors
 from ..errors import InvalidInput
 from ..payloads import NPZ_MEDIA_TYPE
+from ..read_lane import ReadLane
 from ..schemas import (
     MAX_FILTER_TERMS,
     MAX_ID,
@@ -180,9 +183,7 @@ async def get_priors(request: Request) -> Response:
     if not observations:
         raise _invalid("query", "obs", "Field required", "missing")
     mode, seed, flt = _choice(params, "mode", MODES), _seed(params), _history(params)
-    state = request.app.state
-    every = state.settings.checkpoint_every
-    return await answer_query(state.engine, state.limits, every, name, observations, mode, seed, flt)
+    return await answer_query(request.app.state, name, observations, mode, seed, flt)
 
 
 ENCODERS = {"json": json_snapshot, "npz": npz_snapshot}
@@ -226,16 +227,27 @@ async def get_snapshot(request: Request) -> Response:
     if body is None:
         if plain(flt):
             tag, snapshot = await run_in_threadpool(priors.snapshot, engine, name, held)
+            headers = past_headers(flt, tag)  # a write may have landed since the first read
+            if snapshot is None:
+                return Response(status_code=304, headers=headers)
+            # Encoding a million observations takes a while: in the pool, so small reads go on.
+            body = await run_in_threadpool(ENCODERS[format], snapshot)
         else:
             every = state.settings.checkpoint_every
-            tag, snapshot = await run_in_threadpool(priors.snapshot_past, engine, name, held, flt, every)
-        headers = past_headers(flt, tag)  # a write may have landed since the first read
-        if snapshot is None:
-            return Response(status_code=304, headers=headers)
-        # Encoding a million observations takes a while: in the pool, so small reads go on.
-        body = await run_in_threadpool(ENCODERS[format], snapshot)
+            lane: ReadLane = state.read_lane
+            work = functools.partial(_encoded_past, engine, name, flt, every, format)
+            tag, body = await lane.run(name, ("snapshot", tag, variant), work)
+            headers = past_headers(flt, tag)
+            if tag in held:  # the domain was re-created since the first read, as the caller's copy
+                return Response(status_code=304, headers=headers)
         state.snapshot_cache.put(tag, variant, body)
     return Response(body, media_type=media_type, headers=headers)
+
+
+def _encoded_past(engine: Engine, name: str, flt: LedgerFilter, every: int, format: str) -> tuple[str, bytes]:
+    """A past or filtered snapshot, encoded: the work concurrent requests for it share."""
+    tag, snapshot = priors.snapshot_past(engine, name, flt, every)
+    return tag, ENCODERS[format](snapshot)
 
 
 def _held_tags(header: str | None) -> list[str]:

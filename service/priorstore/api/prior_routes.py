@@ -3,18 +3,20 @@
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-from fastapi import APIRouter, Response
+from fastapi import APIRouter, Request, Response
 from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import State
 
-from .. import priors
+from .. import history, priors
 from ..db import is_sqlite
 from ..inline_reads import inline_read
-from ..payloads import JSON_MEDIA_TYPE, Limits, check_query_keys, parse_json
+from ..payloads import JSON_MEDIA_TYPE, check_query_keys, parse_json
+from ..read_lane import ReadLane
 from ..schemas import DomainName, PriorQueryIn, PriorsOut
 from ..tags import LedgerFilter, ledger_filter
 from .auth import ReaderDep
-from .deps import BodyDep, EngineDep, LimitsDep, SettingsDep
+from .deps import BodyDep
 from .media import JSON_ONLY
 from .responses import errors, json_response, priors_body
 
@@ -48,22 +50,23 @@ def past_headers(flt: LedgerFilter, tag: str | None = None) -> dict[str, str]:
 
 
 async def answer_query(
-    engine: Engine,
-    limits: Limits,
-    checkpoint_every: int,
-    name: str,
-    observations: list[str],
-    mode: str,
-    seed: int | None,
-    flt: LedgerFilter,
+    state: State, name: str, observations: list[str], mode: str, seed: int | None, flt: LedgerFilter
 ) -> Response:
-    check_query_keys(observations, limits)
+    """A look-up of a few keys; a past or filtered one replays in the read lane, where
+    concurrent reads of the same past (one ETag) share the replay."""
+    engine: Engine = state.engine
+    check_query_keys(observations, state.limits)
     if plain(flt):
         result = await small_read(engine, len(observations), priors.query, name, observations, mode, seed)
         return json_response(priors_body(result, mode))
-    result = await run_in_threadpool(
-        priors.query_past, engine, name, observations, mode, seed, flt, checkpoint_every
-    )
+    tag = await small_read(engine, 1, priors.past_tag, name, flt)
+    every = state.settings.checkpoint_every
+    lane: ReadLane = state.read_lane
+    past = await lane.run(name, ("past", tag), lambda: history.read(engine, name, flt, every))
+    if len(observations) <= INLINE_KEYS:
+        result = priors.past_priors(past, observations, mode, seed)
+    else:
+        result = await run_in_threadpool(priors.past_priors, past, observations, mode, seed)
     return json_response(priors_body(result, mode), 200, **past_headers(flt))
 
 
@@ -79,18 +82,10 @@ async def answer_query(
         }
     },
 )
-async def query_priors(
-    name: DomainName,
-    raw: BodyDep,
-    engine: EngineDep,
-    limits: LimitsDep,
-    settings: SettingsDep,
-    _: ReaderDep,
-) -> Response:
+async def query_priors(name: DomainName, raw: BodyDep, request: Request, _: ReaderDep) -> Response:
     if len(raw) <= INLINE_BODY_BYTES:
         body = parse_json(PriorQueryIn, raw)
     else:  # a big body is parsed in the pool: on the event loop it stalls every other request
         body = await run_in_threadpool(parse_json, PriorQueryIn, raw)
     flt = ledger_filter(body.as_of, body.exclude, body.exclude_tag, body.only_tag)
-    every = settings.checkpoint_every
-    return await answer_query(engine, limits, every, name, body.observations, body.mode, body.seed, flt)
+    return await answer_query(request.app.state, name, body.observations, body.mode, body.seed, flt)
