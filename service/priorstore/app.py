@@ -113,7 +113,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             upgrade_to_head(settings.database_url)
         app.state.engine = make_engine(settings.database_url, settings.sqlite_busy_timeout_ms)
         app.state.schema_head = head_revision(settings.database_url)
-        app.state.key_cache = KeyCache(app.state.engine, settings.auth_cache_seconds)
+        key_engine = make_engine(settings.database_url, settings.sqlite_busy_timeout_ms, pool_size=1)
+        app.state.key_cache = KeyCache(key_engine, settings.auth_cache_seconds)
         app.state.snapshot_cache = SnapshotCache(settings.snapshot_cache_bytes)
         app.state.read_lane = ReadLane(settings.history_reads, settings.history_reads_per_domain)
         try:
@@ -121,6 +122,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         finally:
             inline_reads.release(app.state.engine)
             app.state.engine.dispose()
+            app.state.key_cache.close()
 
     # Swagger UI and ReDoc from assets in an installed package, so /docs works offline.
     app = FastAPIOffline(

@@ -16,11 +16,13 @@ def is_sqlite(engine: Engine) -> bool:
     return engine.dialect.name == "sqlite"
 
 
-def make_engine(database_url: str, busy_timeout_ms: int = 60_000) -> Engine:
-    """Build the engine; for SQLite, writers take the lock up front with BEGIN IMMEDIATE."""
+def make_engine(database_url: str, busy_timeout_ms: int = 60_000, pool_size: int | None = None) -> Engine:
+    """Build the engine; for SQLite, writers take the lock up front with BEGIN IMMEDIATE.
+    `pool_size` gives a small engine a fixed pool of its own (the key look-ups')."""
+    pool = {} if pool_size is None else {"pool_size": pool_size, "max_overflow": 0}
     if database_url.startswith("sqlite"):
-        return _sqlite_engine(database_url, busy_timeout_ms)
-    return create_engine(database_url, pool_size=10, max_overflow=20, pool_pre_ping=True)
+        return _sqlite_engine(database_url, busy_timeout_ms, **pool)
+    return create_engine(database_url, pool_pre_ping=True, **({"pool_size": 10, "max_overflow": 20} | pool))
 
 
 def ensure_sqlite_directory(database_url: str) -> None:
@@ -30,13 +32,15 @@ def ensure_sqlite_directory(database_url: str) -> None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
 
 
-def _sqlite_engine(database_url: str, busy_timeout_ms: int) -> Engine:
+def _sqlite_engine(
+    database_url: str, busy_timeout_ms: int, pool_size: int = 8, max_overflow: int = 16
+) -> Engine:
     ensure_sqlite_directory(database_url)
     engine = create_engine(
         database_url,
         connect_args={"timeout": busy_timeout_ms / 1000, "check_same_thread": False},
-        pool_size=8,
-        max_overflow=16,
+        pool_size=pool_size,
+        max_overflow=max_overflow,
     )
 
     @event.listens_for(engine, "connect")

@@ -4,11 +4,13 @@ FastAPI reads and parses a body before it resolves any dependency, so a check in
 dependency comes after the cost. This layer answers from the request line and headers alone:
 an over-long URL (414), oversized headers (431), a missing or unknown API key (401), then a
 declared `Content-Length` past the body limit (413). A body sent without a length is counted
-as it streams and cut off at the limit, and a client that stops sending mid-body gets 408.
+as it streams and cut off at the limit, and a client that stops sending mid-body, or trickles
+it in for longer than `body_total_timeout_seconds` in all, gets 408.
 Roles and domain scopes stay with the routes' dependencies: they need the route's path.
 """
 
 import asyncio
+import time
 from typing import Any
 
 import orjson
@@ -18,7 +20,7 @@ from starlette.requests import Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from . import metrics
-from .api.auth import authenticate
+from .api.auth import authenticate_async
 from .errors import PayloadTooLarge, PriorStoreError, ServiceUnavailable
 from .settings import Settings
 
@@ -29,7 +31,8 @@ class BodyRefused(HTTPException):
     """Raised from `receive` mid-body; FastAPI re-raises HTTPExceptions from the body read."""
 
     def __init__(self, status_code: int, message: str, details: Any = None) -> None:
-        super().__init__(status_code, message)
+        # The rest of the body is never read: the connection cannot carry another request.
+        super().__init__(status_code, message, headers={"Connection": "close"})
         self.details = details
 
 
@@ -65,7 +68,7 @@ class RequestLimits:
         limit = self.settings.max_body_bytes
         return PayloadTooLarge(f"the body is larger than {limit} bytes", details={"max_body_bytes": limit})
 
-    def _refusal(self, scope: Scope) -> PriorStoreError | None:
+    async def _refusal(self, scope: Scope) -> PriorStoreError | None:
         settings = self.settings
         url_bytes = len(scope.get("raw_path") or scope["path"].encode()) + len(scope.get("query_string", b""))
         if url_bytes > settings.max_url_bytes:
@@ -81,7 +84,7 @@ class RequestLimits:
             )
         if scope["path"].startswith(PROTECTED_PREFIX):
             try:
-                scope.setdefault("state", {})["api_key"] = authenticate(Request(scope))
+                scope.setdefault("state", {})["api_key"] = await authenticate_async(Request(scope))
             except PriorStoreError as exc:
                 return exc
             except (OperationalError, InterfaceError):  # the key look-up could not reach the database
@@ -94,16 +97,29 @@ class RequestLimits:
 
     def _counted(self, receive: Receive) -> Receive:
         limit, timeout = self.settings.max_body_bytes, self.settings.body_read_timeout_seconds
+        total = self.settings.body_total_timeout_seconds
         received = 0
         complete = False
+        deadline: float | None = None
 
         async def counted_receive() -> Message:
-            nonlocal received, complete
+            nonlocal received, complete, deadline
             if complete:  # after the body: a disconnect may take as long as it takes
                 return await receive()
+            now = time.monotonic()
+            deadline = now + total if deadline is None else deadline
+            wait = min(timeout, deadline - now)
             try:
-                message = await asyncio.wait_for(receive(), timeout)
+                if wait <= 0:
+                    raise TimeoutError
+                message = await asyncio.wait_for(receive(), wait)
             except TimeoutError:
+                if time.monotonic() >= deadline:
+                    raise BodyRefused(
+                        408,
+                        f"the body did not arrive within {total:g} s",
+                        {"body_total_timeout_seconds": total},
+                    ) from None
                 raise BodyRefused(408, f"no part of the body arrived for {timeout} s") from None
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
@@ -119,7 +135,7 @@ class RequestLimits:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        refusal = self._refusal(scope)
+        refusal = await self._refusal(scope)
         if refusal is not None:
             await _send_error(send, refusal)
             return

@@ -28,6 +28,8 @@ class Settings(BaseSettings):
     max_url_bytes: int = Field(8192, ge=256)
     max_header_bytes: int = Field(16384, ge=1024)
     body_read_timeout_seconds: float = Field(30.0, gt=0)
+    # The whole body, however it trickles in (the gap between its parts is bounded above).
+    body_total_timeout_seconds: float = Field(120.0, gt=0)
     header_read_timeout_seconds: float = Field(10.0, gt=0)
     max_rows_per_submission: int = Field(5_000_000, gt=0)
     max_key_length: int = Field(512, gt=0, le=512)  # the column is VARCHAR(512)

@@ -47,6 +47,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Server, s
     key = created.stdout.strip()
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("BODY_READ_TIMEOUT_SECONDS", "1")
+        patch.setenv("BODY_TOTAL_TIMEOUT_SECONDS", "2")
         patch.setenv("HEADER_READ_TIMEOUT_SECONDS", "1")
         running = Server(url, folder / "server.log")
     try:
@@ -195,6 +196,33 @@ def test_a_client_that_stops_sending_its_body_gets_408(server: tuple[Server, str
     sock.close()
     status, error = _status_and_error(answer)
     assert (status, error["type"]) == (408, "request_timeout")
+
+
+def test_a_body_trickled_in_a_byte_at_a_time_is_cut_off_at_the_total_bound(
+    server: tuple[Server, str],
+) -> None:
+    """Each byte comes well within the gap bound (1 s), yet the whole body is bounded (2 s)."""
+    running, key = server
+    head = _head("/v1/domains/maze/priors/query", "Content-Length: 1000", f"Authorization: Bearer {key}")
+    sock = socket.create_connection(("127.0.0.1", running.port), timeout=0.4)
+    sock.sendall(head.encode())
+    answer, started = b"", time.monotonic()
+    with sock:
+        while time.monotonic() - started < 8 and b"\r\n\r\n" not in answer:
+            try:
+                sock.sendall(b" ")
+                answer += sock.recv(65536)
+            except TimeoutError:
+                continue
+            except OSError:
+                break
+        while len(answer) < answer.find(b"\r\n\r\n") + 4 + _length(answer):
+            answer += sock.recv(65536)
+    assert answer, "the trickled body was never cut off"
+    status, error = _status_and_error(answer)
+    assert (status, error["type"]) == (408, "request_timeout")
+    assert error["details"] == {"body_total_timeout_seconds": 2.0}
+    assert b"connection: close" in answer.lower()
 
 
 def test_the_domain_list_comes_in_pages_and_the_sdk_walks_them(tmp_path: Path) -> None:

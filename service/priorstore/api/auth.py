@@ -36,6 +36,21 @@ def authenticate(request: Request) -> KeyInfo | None:
     return info
 
 
+async def authenticate_async(request: Request) -> KeyInfo | None:
+    """`authenticate` for the event loop (the request-limits layer): the cache's misses are
+    looked up on its own thread and connection, never on the loop nor behind the pool."""
+    cache: KeyCache = request.app.state.key_cache
+    if not (request.app.state.settings.require_auth or await cache.auth_enabled_async()):
+        return None
+    key = _bearer(request)
+    if key is None:
+        raise Unauthorized("this store requires an API key: send `Authorization: Bearer <key>`")
+    info = await cache.lookup_async(key)
+    if info is None:
+        raise Unauthorized("the API key is not valid or has been revoked")
+    return info
+
+
 def check_role(request: Request, role: str) -> KeyInfo | None:
     state = request.scope.get("state", {})
     info = state["api_key"] if "api_key" in state else authenticate(request)
