@@ -2,6 +2,7 @@
 checkpoints that keep replay short, checked against counts computed by hand."""
 
 import io
+import threading
 import uuid
 from concurrent.futures import ThreadPoolExecutor
 from urllib.parse import urlencode
@@ -11,7 +12,7 @@ import pytest
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from sqlalchemy import text
+from sqlalchemy import event, text
 from typer.testing import CliRunner
 
 from priorstore import history
@@ -330,6 +331,34 @@ def test_concurrent_first_reads_build_each_checkpoint_once(store, engine):
     with engine.connect() as conn:
         versions = conn.execute(text("SELECT version FROM checkpoints ORDER BY version")).scalars().all()
     assert versions == [2, 4, 6, 8]
+    assert check_domain(engine, "grid").ok
+
+
+def test_eight_concurrent_first_reads_build_and_store_each_checkpoint_once(store, engine):
+    """The first readers of a long unread ledger share the build (was: each built them all)."""
+    assert store.post("/v1/domains", json={"name": "grid", "actions": ACTIONS}).status_code == 201
+    for i in range(40):
+        q_function(store, [f"k{i % 7}", f"j{i}"], [[0, 0, 0, 1], [1, 0, 0, 0]])
+    inserts = []
+
+    def count_inserts(conn, cursor, statement, *_):
+        if statement.lstrip().upper().startswith("INSERT INTO CHECKPOINTS"):
+            inserts.append(statement)
+
+    event.listen(engine, "before_cursor_execute", count_inserts)
+    start = threading.Barrier(8)
+
+    def first_read(_):
+        start.wait()
+        return history.read(engine, "grid", LedgerFilter(as_of=40), EVERY)
+
+    try:
+        with ThreadPoolExecutor(8) as pool:
+            pasts = list(pool.map(first_read, range(8)))
+    finally:
+        event.remove(engine, "before_cursor_execute", count_inserts)
+    assert len(inserts) == 40 // EVERY
+    assert len({past.table.counts.tobytes() for past in pasts}) == 1
     assert check_domain(engine, "grid").ok
 
 
