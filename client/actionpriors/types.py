@@ -113,7 +113,7 @@ class StoreInfo:
     url: str
     docs: str
     version: str
-    database: str
+    database: str | None  # None when the key is limited to one domain
     schema_revision: str | None
     schema_head: str | None
     auth: bool

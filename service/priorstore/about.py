@@ -19,7 +19,8 @@ from .settings import Settings
 @dataclass(frozen=True)
 class StoreFacts:
     version: str
-    database: str  # an absolute SQLite path, or postgresql://user@host:port/db (never a password)
+    database: str | None  # an absolute SQLite path, or postgresql://user@host:port/db (never a
+    # password); None to a key limited to one domain
     schema_revision: str | None
     schema_head: str | None
     auth: bool

@@ -85,7 +85,11 @@ def _install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(Exception)
     async def _unexpected(_: Request, exc: Exception) -> JSONResponse:
-        return _error(500, "internal_error", "the server failed; the request changed nothing")
+        response = _error(500, "internal_error", "the server failed; the request changed nothing")
+        # uvicorn closes the connection after an unhandled error: say so, so that a client
+        # on keep-alive opens a new one rather than sending its next request into a reset.
+        response.headers["Connection"] = "close"
+        return response
 
 
 def _openapi_with_raw_bodies(app: FastAPI) -> dict[str, Any]:

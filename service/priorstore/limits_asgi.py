@@ -10,6 +10,7 @@ Roles and domain scopes stay with the routes' dependencies: they need the route'
 """
 
 import asyncio
+import hmac
 import time
 from typing import Any
 
@@ -24,7 +25,8 @@ from .api.auth import authenticate_async
 from .errors import PayloadTooLarge, PriorStoreError, ServiceUnavailable
 from .settings import Settings
 
-PROTECTED_PREFIX = "/v1/"  # health, metrics and the API docs answer without a key
+PROTECTED_PREFIX = "/v1/"  # health and the API docs answer without a key
+METRICS_PATH = "/metrics"  # every domain's name and version: a key, or the metrics token
 
 
 class BodyRefused(HTTPException):
@@ -82,7 +84,10 @@ class RequestLimits:
                 f"the headers are larger than {settings.max_header_bytes} bytes",
                 details={"max_header_bytes": settings.max_header_bytes},
             )
-        if scope["path"].startswith(PROTECTED_PREFIX):
+        path = scope["path"]
+        if path == METRICS_PATH and self._metrics_token_sent(headers):
+            scope.setdefault("state", {})["metrics_token"] = True
+        elif path.startswith(PROTECTED_PREFIX) or path == METRICS_PATH:
             try:
                 scope.setdefault("state", {})["api_key"] = await authenticate_async(Request(scope))
             except PriorStoreError as exc:
@@ -94,6 +99,16 @@ class RequestLimits:
             if name == b"content-length" and value.isdigit() and int(value) > settings.max_body_bytes:
                 return self._too_large()
         return None
+
+    def _metrics_token_sent(self, headers: list[tuple[bytes, bytes]]) -> bool:
+        """Whether the request carries `Authorization: Bearer <METRICS_TOKEN>` (a scraper's)."""
+        token = self.settings.metrics_token
+        if not token:
+            return False
+        expected = f"Bearer {token}".encode()
+        return any(
+            name == b"authorization" and hmac.compare_digest(value, expected) for name, value in headers
+        )
 
     def _counted(self, receive: Receive) -> Receive:
         limit, timeout = self.settings.max_body_bytes, self.settings.body_read_timeout_seconds

@@ -245,7 +245,10 @@ class InfoOut(BaseModel):
     url: str = Field(description="The base URL this request reached the store at.")
     docs: str = Field(description="The interactive API docs (Swagger UI).")
     version: str = Field(description="The action-priors package version the server runs.")
-    database: str = Field(description="An absolute SQLite path, or postgresql://user@host:port/db.")
+    database: str | None = Field(
+        description="An absolute SQLite path, or postgresql://user@host:port/db; null to a key limited "
+        "to one domain."
+    )
     schema_revision: str | None = Field(description="The Alembic revision the database is at.")
     schema_head: str | None = Field(description="The newest revision this server knows.")
     auth: bool = Field(description="Whether callers must send an API key.")

@@ -43,6 +43,8 @@ class Settings(BaseSettings):
     history_reads: int = Field(4, gt=0)
     history_reads_per_domain: int = Field(2, gt=0)
     require_auth: bool = False
+    # With auth on, /metrics takes an unscoped key or `Authorization: Bearer <metrics_token>`.
+    metrics_token: str | None = Field(None, min_length=16)
     auth_cache_seconds: float = Field(1.0, ge=0)
     # Encoded snapshots kept per process, by ETag (a body larger than this is not kept).
     snapshot_cache_bytes: int = Field(64 * 1024 * 1024, ge=0)

@@ -29,7 +29,7 @@ DOMAIN = "maze"
 ACTIONS = ["N", "S", "E", "W"]
 Q_BODY = {"observations": ["a", "b"], "q": [[1, 0, 0, 0], [0, 0, 2, 0]]}
 ROLE_RANK = {"reader": 0, "writer": 1, "admin": 2}
-OPEN_PATHS = {"/healthz", "/readyz", "/metrics"}
+OPEN_PATHS = {"/healthz", "/readyz"}
 _names = count()
 
 
@@ -96,6 +96,8 @@ ENDPOINTS = [
     Endpoint("POST", "/v1/domains", "admin", 201, lambda a: _new(fresh_name())),
     Endpoint("GET", "/v1/domains", "reader", 200, lambda a: Request("GET", "/v1/domains")),
     Endpoint("GET", "/v1/info", "reader", 200, lambda a: Request("GET", "/v1/info")),
+    # Every domain's name and version: not for a key limited to one.
+    Endpoint("GET", "/metrics", "reader", 200, lambda a: Request("GET", "/metrics"), unscoped_only=True),
     Endpoint("GET", "/v1/domains/{name}", "reader", 200, lambda a: Request("GET", D, target=DOMAIN)),
     Endpoint(
         "DELETE",
@@ -289,6 +291,30 @@ def test_health_and_readiness_stay_open(store: Store, caller_name: str) -> None:
     headers = {"Authorization": caller.authorization} if caller.authorization else {}
     for path in ("/healthz", "/readyz"):
         assert store.http.get(path, headers=headers).status_code == 200
+
+
+def test_info_shows_where_the_database_is_only_to_keys_for_every_domain(store: Store) -> None:
+    for name in ("reader", "admin"):
+        info = store.http.get("/v1/info", headers={"Authorization": store.callers[name].authorization or ""})
+        assert info.json()["database"].endswith("store.sqlite")
+    for name in ("writer of this domain", "admin of another domain"):
+        info = store.http.get("/v1/info", headers={"Authorization": store.callers[name].authorization or ""})
+        assert info.status_code == 200 and info.json()["database"] is None
+
+
+def test_a_scraper_reads_metrics_with_the_metrics_token_and_nothing_else(tmp_path) -> None:
+    token = "scrape-" + "t" * 24
+    settings = Settings(database_url=f"sqlite:///{tmp_path / 'm.sqlite'}", metrics_token=token)
+    with TestClient(create_app(settings)) as http:
+        keys.create(http.app.state.engine, "admin", None, "admin")  # type: ignore[attr-defined]
+        page = http.get("/metrics", headers={"Authorization": f"Bearer {token}"})
+        assert page.status_code == 200 and "priorstore_http_requests" in page.text
+        assert_error(http.get("/metrics"), 401, "unauthorized")
+        assert_error(
+            http.get("/metrics", headers={"Authorization": "Bearer scrape-wrong"}), 401, "unauthorized"
+        )
+        domains = http.get("/v1/domains", headers={"Authorization": f"Bearer {token}"})
+        assert_error(domains, 401, "unauthorized")  # the token opens /metrics only
 
 
 def test_a_scoped_key_lists_only_its_domain(store: Store) -> None:

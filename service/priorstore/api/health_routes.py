@@ -5,7 +5,7 @@ from sqlalchemy import text
 from starlette.concurrency import run_in_threadpool
 
 from .. import metrics
-from ..errors import ServiceUnavailable
+from ..errors import Forbidden, ServiceUnavailable
 from ..migrate import current_revision
 from ..schemas import Health
 from .responses import errors, json_response
@@ -40,8 +40,20 @@ async def readyz(request: Request) -> Response:
     return json_response(Health(status="ready"))
 
 
-@router.get("/metrics", response_class=Response, responses={200: {"content": {"text/plain": {}}}})
+@router.get(
+    "/metrics",
+    response_class=Response,
+    responses={200: {"content": {"text/plain": {}}}, **errors(401, 403)},
+)
 async def metrics_page(request: Request) -> Response:
-    """Prometheus text format."""
+    """Prometheus text format. It names every domain, so with auth on it takes a key for
+    every domain (any role) or the metrics token (`METRICS_TOKEN`), checked by the limits layer."""
+    state = request.scope.get("state", {})
+    key = state.get("api_key")
+    if not state.get("metrics_token") and key is not None and key.domain is not None:
+        raise Forbidden(
+            "/metrics names every domain: it takes a key for every domain or the metrics token",
+            details={"domain": key.domain},
+        )
     body = await run_in_threadpool(metrics.exposition, request.app.state.engine)
     return Response(body, media_type="text/plain; version=0.0.4; charset=utf-8")
