@@ -8,6 +8,7 @@ import numpy as np
 from sqlalchemy import Connection
 
 from .deltas import Delta
+from .key_arrays import padded
 
 ZERO_TOLERANCE = 1e-9  # a count this close to zero after a retraction is gone
 SQLITE_BATCH = 50_000
@@ -127,12 +128,18 @@ def all_counts_arrays(conn: Connection, domain_id: int, n_actions: int) -> tuple
     cursor = conn.connection.cursor()
     try:
         cursor.execute(
-            _param(f"SELECT max({length}(obs_key)) FROM counts WHERE domain_id = {{}}", conn), (domain_id,)
+            _param(
+                f"SELECT max({length}(obs_key)), sum({length}(obs_key)), count(*) FROM counts"
+                " WHERE domain_id = {}",
+                conn,
+            ),
+            (domain_id,),
         )
-        (width,) = cursor.fetchone()  # type: ignore[misc]  # an aggregate always has a row
+        width, total, n_rows = cursor.fetchone()  # type: ignore[misc]  # an aggregate always has a row
         if width is None:
             return np.array([], dtype=str), np.zeros((0, n_actions))
-        row_type = np.dtype([("key", f"U{width}"), ("action", np.int64), ("count", np.float64)])
+        key_type = object if padded(int(width), int(n_rows), int(total)) else f"U{width}"  # one long key
+        row_type = np.dtype([("key", key_type), ("action", np.int64), ("count", np.float64)])
         cursor.execute(
             _param("SELECT obs_key, action, count FROM counts WHERE domain_id = {} ORDER BY obs_key", conn),
             (domain_id,),

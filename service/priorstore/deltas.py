@@ -8,6 +8,7 @@ from typing import Literal
 import numpy as np
 
 from . import npz_fast
+from .key_arrays import loaded_keys, stored_keys
 
 #: How tied maxima of a Q row share its weight: split it, each gets it all, or the first only.
 TiePolicy = Literal["split", "all", "first"]
@@ -45,7 +46,7 @@ class Delta:
         250k keys) to save 12% of the size."""
         buffer = io.BytesIO()
         arrays = {
-            "keys": self.keys.astype(str),
+            **stored_keys(self.keys),
             STORED_INDEX: self.obs_index,
             "action": self.action,
             "count": self.count,
@@ -59,7 +60,7 @@ class Delta:
     @classmethod
     def from_bytes(cls, blob: bytes) -> "Delta":
         data = npz_fast.load_1d(blob)
-        return cls(data["keys"], data[STORED_INDEX], data["action"], data["count"])
+        return cls(loaded_keys(data), data[STORED_INDEX], data["action"], data["count"])
 
 
 def _aggregate(

@@ -27,6 +27,7 @@ from .counts_sql import ZERO_TOLERANCE
 from .db import read_transaction, write_transaction
 from .deltas import Delta, sum_deltas
 from .errors import InvalidInput
+from .key_arrays import key_array
 from .tags import LedgerFilter
 
 
@@ -76,7 +77,7 @@ class CountsTable:
 
     def lookup(self, observations: list[str]) -> tuple[np.ndarray, np.ndarray]:
         """Counts (len(observations) x A) and which observations have any, as `counts_for_observations`."""
-        wanted = np.asarray(observations, dtype=str)
+        wanted = key_array(observations)
         position = np.searchsorted(self.keys, wanted)
         known = position < self.keys.shape[0]
         known[known] = self.keys[position[known]] == wanted[known]

@@ -12,6 +12,7 @@ import orjson
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from .errors import InvalidInput, UnsupportedMediaType
+from .key_arrays import key_array, key_lengths
 from .schemas import QFunctionIn, Step, TrajectoriesIn
 from .settings import Settings
 
@@ -110,7 +111,7 @@ def _length_problem(shortest: int, longest: int, max_key_length: int) -> str | N
 def _key_length_problem(keys: np.ndarray, max_key_length: int) -> str | None:
     if not keys.size:
         return None
-    lengths = np.char.str_len(keys)
+    lengths = key_lengths(keys)
     return _length_problem(int(lengths.min()), int(lengths.max()), max_key_length)
 
 
@@ -192,10 +193,10 @@ def q_function_from_json(body: bytes, n_actions: int, limits: Limits) -> QFuncti
     q = _ragged_q(payload.q)
     reject_unstorable(payload.observations or payload.keys or [])
     if payload.observations is not None and payload.keys is None and payload.obs_index is None:
-        keys = np.asarray(payload.observations, dtype=str)
+        keys = key_array(payload.observations)
         obs_index = np.arange(keys.shape[0])
     elif payload.observations is None and payload.keys is not None and payload.obs_index is not None:
-        keys = np.asarray(payload.keys, dtype=str)
+        keys = key_array(payload.keys)
         obs_index = np.asarray(payload.obs_index, dtype=np.int64)
     else:
         raise InvalidInput("give either `observations`, or `keys` with `obs_index`")
@@ -300,6 +301,8 @@ def _invalid_code_points(code_points: np.ndarray) -> bool:
 
 def _text_problem(values: np.ndarray) -> str | None:
     """Why a 1-D str array holds text the databases cannot store, or None."""
+    if values.dtype.kind == "O":  # keys stored back to back: decoded strictly from UTF-8
+        return NUL_MESSAGE if "\x00" in "".join(values.tolist()) else None
     code_points = values.view(np.uint32).reshape(values.shape[0], -1)
     if code_points.max(initial=0) >= SURROGATES[0] and _invalid_code_points(code_points):
         return UNICODE_MESSAGE
@@ -432,7 +435,7 @@ def trajectories_from_json(body: bytes, action_names: list[str], limits: Limits)
             observations.append(step.obs)
             trajectory_id.append(t)
     reject_unstorable(observations)
-    keys = np.asarray(observations, dtype=str)
+    keys = key_array(observations)
     _check_keys(keys, limits)
     distinct, obs_index = np.unique(keys, return_inverse=True)
     return TrajectorySteps(

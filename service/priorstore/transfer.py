@@ -101,7 +101,7 @@ def _require(sound: bool, field: str) -> None:
 def _check_shapes(delta: Delta) -> None:
     """The arrays' kinds and shapes: str keys, integer cells, float counts, all 1-D."""
     keys, obs_index, action, count = delta.keys, delta.obs_index, delta.action, delta.count
-    _require(keys.dtype.kind == "U" and keys.ndim == 1, "delta.keys")
+    _require(keys.dtype.kind in "UO" and keys.ndim == 1, "delta.keys")  # O: stored as UTF-8
     for field, column in ((INDEX_FIELD, obs_index), ("delta.action", action)):
         _require(column.dtype.kind in "iu" and column.shape == count.shape and column.ndim == 1, field)
     _require(count.dtype.kind == "f" and count.ndim == 1, "delta.count")
