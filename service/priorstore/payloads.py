@@ -2,6 +2,7 @@
 
 import dataclasses
 import io
+import re
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -11,7 +12,7 @@ import numpy as np
 import orjson
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
-from .errors import InvalidInput, UnsupportedMediaType
+from .errors import InvalidInput, PayloadTooLarge, UnsupportedMediaType
 from .key_arrays import key_array, key_lengths
 from .schemas import QFunctionIn, Step, TrajectoriesIn
 from .settings import Settings
@@ -80,6 +81,22 @@ def parse_json(model: type[Model], body: bytes) -> Model:
             "the request body does not match the schema",
             details=exc.errors(include_url=False, include_context=False, include_input=False),
         ) from None
+
+
+_JSON_STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"')
+
+
+def check_json_values(body: bytes, limit: int) -> None:
+    """Refuse, before it is parsed, a JSON body of more than about `limit` values: parsing
+    makes an object of each, so 12 million one-digit ids cost half a GiB before a model
+    could count them. Commas bound the values; only when they could be too many are the
+    strings (and the commas inside them) left out to count again."""
+    if body.count(b",") < limit or _JSON_STRING.sub(b'""', body).count(b",") < limit:
+        return
+    raise PayloadTooLarge(
+        f"the body holds more than {limit} values, more than any valid request",
+        details={"max_values": limit},
+    )
 
 
 NUL_MESSAGE = "observation keys must not contain NUL characters"

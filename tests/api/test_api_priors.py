@@ -1,12 +1,14 @@
 """Serving priors: mean, alpha and samples, batched queries, and the cached snapshot."""
 
 import io
+import tracemalloc
 
 import numpy as np
 import pytest
 
 ACTIONS = ["N", "S", "E", "W"]
 PSEUDOCOUNT = [0.5, 1.0, 1.5, 2.0]
+JSON = {"Content-Type": "application/json"}
 
 
 @pytest.fixture
@@ -218,3 +220,25 @@ class TestSnapshot:
 
     def test_unknown_domain_is_not_found(self, client):
         assert_error(client.get("/v1/domains/nope/snapshot"), 404, "not_found")
+
+
+def test_a_query_with_millions_of_ids_is_refused_by_its_size_before_it_is_parsed(grid):
+    """Parsing 4 million ids would make as many objects (~150 MB) only to refuse them after."""
+    body = b'{"observations": ["a"], "exclude": [' + b",".join([b"4321"] * 4_000_000) + b"]}"
+    tracemalloc.start()
+    try:
+        response = grid.post("/v1/domains/grid/priors/query", content=body, headers=JSON)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert response.status_code == 413, response.text
+    error = response.json()["error"]
+    assert error["type"] == "payload_too_large" and error["details"]["max_values"] > 100_000
+    assert peak < 4 * len(body)  # a few copies of the body, no parsed values
+
+
+def test_commas_inside_observation_keys_do_not_count_as_values(grid):
+    keys = [",".join(["a"] * 200) + f",{i}" for i in range(1000)]  # 200,000 commas in strings
+    response = grid.post("/v1/domains/grid/priors/query", json={"observations": keys, "mode": "alpha"})
+    assert response.status_code == 200, response.text
+    assert response.json()["known"] == [False] * 1000

@@ -11,9 +11,9 @@ from starlette.datastructures import State
 from .. import history, priors
 from ..db import is_sqlite
 from ..inline_reads import inline_read
-from ..payloads import JSON_MEDIA_TYPE, check_query_keys, parse_json
+from ..payloads import JSON_MEDIA_TYPE, check_json_values, check_query_keys, parse_json
 from ..read_lane import ReadLane
-from ..schemas import DomainName, PriorQueryIn, PriorsOut
+from ..schemas import MAX_FILTER_TERMS, DomainName, PriorQueryIn, PriorsOut
 from ..tags import LedgerFilter, ledger_filter
 from .auth import ReaderDep
 from .deps import BodyDep
@@ -25,6 +25,7 @@ router = APIRouter(prefix="/v1/domains/{name}", tags=["priors"], responses=error
 T = TypeVar("T")
 INLINE_KEYS = 64  # SQLite look-ups of at most this many keys run on the event loop
 INLINE_BODY_BYTES = 64 * 1024  # query bodies up to this size are parsed on the event loop
+QUERY_FIELDS = len(PriorQueryIn.model_fields)
 
 #: A prior as of a version never changes: caches may keep it as long as they like.
 IMMUTABLE = "max-age=31536000, immutable"
@@ -83,6 +84,8 @@ async def answer_query(
     },
 )
 async def query_priors(name: DomainName, raw: BodyDep, request: Request, _: ReaderDep) -> Response:
+    # Observations, ids and tag terms, and a few fields: anything past that is refused unparsed.
+    check_json_values(raw, request.app.state.limits.max_query_keys + MAX_FILTER_TERMS + QUERY_FIELDS)
     if len(raw) <= INLINE_BODY_BYTES:
         body = parse_json(PriorQueryIn, raw)
     else:  # a big body is parsed in the pool: on the event loop it stalls every other request
