@@ -18,9 +18,15 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import as_of
 import figures
 import heavy
+import history_lanes
 import load
 
-FIGURES = {**figures.FIGURES, **heavy.FIGURES, "as-of": as_of.as_of}
+FIGURES = {
+    **figures.FIGURES,
+    **heavy.FIGURES,
+    "as-of": as_of.as_of,
+    "history-lanes": history_lanes.history_lanes,
+}
 QUICK = figures.Config(repeats=1, seconds=2.0, rows=200_000, learner_episodes=60, quick=True)
 FULL = figures.Config(repeats=3, seconds=5.0, rows=1_000_000, learner_episodes=300, quick=False)
 
