@@ -129,25 +129,33 @@ def _burst(url: str, history_key: str, other_key: str, versions: list[int], pid:
 
 
 def _long_key_growth(n_keys: int, long_key: bool) -> tuple[float, float]:
-    """Peak RSS growth (MiB) of a fresh server on one JSON submission, then on a past read."""
+    """Peak RSS growth (MiB) of a fresh server on one JSON submission, and of another fresh
+    server on the same store on a past read of it (a snapshot as of that version)."""
     keys = [f"s{i:07d}" for i in range(n_keys)] + ([LONG_KEY] if long_key else [])
     q = np.zeros((len(keys), 4))
     q[:, 0] = 1.0
     body = {"observations": keys, "q": q.tolist()}
-    with (
-        harness.sqlite_store() as db,
-        harness.priorstore(db, **SERVER_ENV) as (url, pid),
-        httpx.Client(base_url=url, timeout=600) as http,
-    ):
-        http.post("/v1/domains", json={"name": "keys", "actions": list("NSEW")}).raise_for_status()
-        http.post("/v1/domains/keys/q-functions", json={"observations": ["warm"], "q": [[1, 0, 0, 0]]})
-        http.get("/v1/domains/keys/snapshot", params={"as_of": 1}).raise_for_status()
-        before = _peak_kib(pid)
-        http.post("/v1/domains/keys/q-functions", json=body).raise_for_status()
-        submitted = _peak_kib(pid)
-        http.get("/v1/domains/keys/snapshot", params={"as_of": 2}).raise_for_status()
-        read = _peak_kib(pid)
-    return (submitted - before) / 1024, (read - submitted) / 1024
+    with harness.sqlite_store() as db:
+        with (
+            harness.priorstore(db, **SERVER_ENV) as (url, pid),
+            httpx.Client(base_url=url, timeout=600) as http,
+        ):
+            http.post("/v1/domains", json={"name": "keys", "actions": list("NSEW")}).raise_for_status()
+            http.post("/v1/domains/keys/q-functions", json={"observations": ["warm"], "q": [[1, 0, 0, 0]]})
+            http.get("/v1/domains/keys/snapshot", params={"as_of": 1}).raise_for_status()
+            before = _peak_kib(pid)
+            http.post("/v1/domains/keys/q-functions", json=body).raise_for_status()
+            submitted = (_peak_kib(pid) - before) / 1024
+            http.post("/v1/domains/keys/q-functions", json={"observations": ["later"], "q": [[1, 0, 0, 0]]})
+        with (
+            harness.priorstore(db, **SERVER_ENV) as (url, pid),
+            httpx.Client(base_url=url, timeout=600) as http,
+        ):
+            http.get("/v1/domains/keys/snapshot", params={"as_of": 1}).raise_for_status()
+            before = _peak_kib(pid)
+            http.get("/v1/domains/keys/snapshot", params={"as_of": 2}).raise_for_status()
+            read = (_peak_kib(pid) - before) / 1024
+    return submitted, read
 
 
 def _cache_growth(cache_bytes: int, n_contributions: int) -> float:

@@ -144,6 +144,15 @@ def test_a_past_snapshot_revalidates_with_a_304_and_never_changes(ledger):
         ({"as_of": 2, "exclude": "c1"}, {"x": [0, 1, 0, 0], "y": [1, 0, 0, 0]}, ["c1"]),
         ({"as_of": 1, "only_tag": "task:2"}, {}, ["c1"]),
         ({"exclude_tag": "task:9"}, COUNTS_AS_OF[5], []),
+        # Many terms are one set: 299 that match nothing and one that does.
+        (
+            {"as_of": 4, "exclude_tag": [f"task:{i}" for i in range(4, 303)] + ["task:2"]},
+            {"y": [0, 0, 1, 0]},
+            ["c2"],
+        ),
+        # Every only_tag must match: one key asked for two values keeps nothing.
+        ({"as_of": 4, "only_tag": ["task:3", "task:2"]}, {}, ["c2", "c3"]),
+        ({"as_of": 4, "only_tag": ["task:3", "task:3"]}, {"y": [0, 0, 1, 0]}, ["c2"]),
     ],
 )
 def test_excluded_contributions_match_the_hand_counts(ledger, params, expected, excluded):
