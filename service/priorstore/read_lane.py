@@ -14,7 +14,7 @@ from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
-from starlette.concurrency import run_in_threadpool
+import anyio.to_thread
 
 from .errors import ServiceUnavailable
 
@@ -80,7 +80,7 @@ class ReadLane:
         self._enter(domain)
         shared = self._shared[key] = _Shared()
         try:
-            shared.result = await run_in_threadpool(work)
+            shared.result = await anyio.to_thread.run_sync(work)
             return shared.result
         except BaseException as exc:
             shared.error = exc
