@@ -30,6 +30,7 @@ from .limits_asgi import RequestLimits
 from .migrate import head_revision, upgrade_to_head
 from .observe import RequestObserver, configure_access_log
 from .payloads import Limits
+from .read_lane import ReadLane
 from .schemas import ExportDocument, PriorQueryIn, QFunctionIn, TrajectoriesIn
 from .settings import Settings
 from .snapshot_cache import SnapshotCache
@@ -53,7 +54,10 @@ def _install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(PriorStoreError)
     async def _store_error(_: Request, exc: PriorStoreError) -> JSONResponse:
-        return JSONResponse(exc.to_body(), status_code=exc.status_code)
+        response = JSONResponse(exc.to_body(), status_code=exc.status_code)
+        if exc.status_code == 503:  # unavailable for a moment: say when to come back
+            response.headers["Retry-After"] = "1"
+        return response
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:
@@ -81,7 +85,11 @@ def _install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(Exception)
     async def _unexpected(_: Request, exc: Exception) -> JSONResponse:
-        return _error(500, "internal_error", "the server failed; the request changed nothing")
+        response = _error(500, "internal_error", "the server failed; the request changed nothing")
+        # uvicorn closes the connection after an unhandled error: say so, so that a client
+        # on keep-alive opens a new one rather than sending its next request into a reset.
+        response.headers["Connection"] = "close"
+        return response
 
 
 def _openapi_with_raw_bodies(app: FastAPI) -> dict[str, Any]:
@@ -109,13 +117,16 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             upgrade_to_head(settings.database_url)
         app.state.engine = make_engine(settings.database_url, settings.sqlite_busy_timeout_ms)
         app.state.schema_head = head_revision(settings.database_url)
-        app.state.key_cache = KeyCache(app.state.engine, settings.auth_cache_seconds)
+        key_engine = make_engine(settings.database_url, settings.sqlite_busy_timeout_ms, pool_size=1)
+        app.state.key_cache = KeyCache(key_engine, settings.auth_cache_seconds)
         app.state.snapshot_cache = SnapshotCache(settings.snapshot_cache_bytes)
+        app.state.read_lane = ReadLane(settings.history_reads, settings.history_reads_per_domain)
         try:
             yield
         finally:
             inline_reads.release(app.state.engine)
             app.state.engine.dispose()
+            app.state.key_cache.close()
 
     # Swagger UI and ReDoc from assets in an installed package, so /docs works offline.
     app = FastAPIOffline(

@@ -13,8 +13,10 @@ weights and tie splits).
 """
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Hashable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
+from threading import Lock
 
 import numpy as np
 from sqlalchemy import Connection, Engine
@@ -25,6 +27,7 @@ from .counts_sql import ZERO_TOLERANCE
 from .db import read_transaction, write_transaction
 from .deltas import Delta, sum_deltas
 from .errors import InvalidInput
+from .key_arrays import key_array
 from .tags import LedgerFilter
 
 
@@ -74,7 +77,7 @@ class CountsTable:
 
     def lookup(self, observations: list[str]) -> tuple[np.ndarray, np.ndarray]:
         """Counts (len(observations) x A) and which observations have any, as `counts_for_observations`."""
-        wanted = np.asarray(observations, dtype=str)
+        wanted = key_array(observations)
         position = np.searchsorted(self.keys, wanted)
         known = position < self.keys.shape[0]
         known[known] = self.keys[position[known]] == wanted[known]
@@ -105,15 +108,15 @@ def replay(
     return table.changed(ledger.deltas(conn, added), ledger.deltas(conn, removed))
 
 
-def _replayed(
-    conn: Connection, record: domains.DomainRecord, entries: Sequence[ledger.Entry], version: int
-) -> CountsTable:
-    """The newest checkpoint at or before `version`, replayed up to it."""
+def _replayed(conn: Connection, record: domains.DomainRecord, version: int) -> CountsTable:
+    """The newest checkpoint at or before `version`, replayed up to it: the ledger is read
+    only for the versions after that checkpoint."""
     start = checkpoints.latest(conn, record.id, version)
     if start is None:
-        return replay(conn, CountsTable.empty(record.n_actions), entries, 0, version)
-    since, counts = start
-    return replay(conn, CountsTable.from_delta(counts, record.n_actions), entries, since, version)
+        since, table = 0, CountsTable.empty(record.n_actions)
+    else:
+        since, table = start[0], CountsTable.from_delta(start[1], record.n_actions)
+    return replay(conn, table, ledger.changes(conn, record.id, since, version), since, version)
 
 
 def target_version(record: domains.DomainRecord, flt: LedgerFilter) -> int:
@@ -143,17 +146,17 @@ def read(engine: Engine, domain_name: str, flt: LedgerFilter, every: int) -> Pas
         record = domains.find(conn, domain_name)  # newer, or even re-created: check again
         record.check_readable()
         version = target_version(record, flt)
-        entries = ledger.history(conn, record.id)
-        check_known(sorted(flt.exclude - {e.id for e in entries}))
-        live = [e for e in entries if e.live_at(version)]
-        kept = [e.id for e in live if flt.keeps(e.id, e.tags)]
-        excluded = [e.id for e in live if not flt.keeps(e.id, e.tags)]
+        check_known(sorted(flt.exclude - ledger.present_ids(conn, record.id, list(flt.exclude))))
+        if not flt.excludes:
+            return Past(dataclasses.replace(record, version=version), _replayed(conn, record, version), None)
+        live = ledger.live_tags(conn, record.id, version)
+        kept = [i for i, tags in live if flt.keeps(i, tags)]
+        excluded = [i for i, tags in live if not flt.keeps(i, tags)]
         if len(kept) < len(excluded):
             table = CountsTable.empty(record.n_actions).changed(ledger.deltas(conn, kept), [])
         else:
-            table = _replayed(conn, record, entries, version).changed([], ledger.deltas(conn, excluded))
-    past_record = dataclasses.replace(record, version=version)
-    return Past(past_record, table, excluded if flt.excludes else None)
+            table = _replayed(conn, record, version).changed([], ledger.deltas(conn, excluded))
+    return Past(dataclasses.replace(record, version=version), table, excluded)
 
 
 #: Checkpoints one read builds at most: the rest of the way is replayed, and later reads
@@ -168,20 +171,22 @@ def ensure_checkpoints(engine: Engine, domain_name: str, version: int, every: in
     target = version // every * every
     if target == 0:
         return 0
-    with read_transaction(engine, snapshot=True) as conn:
-        record = domains.find(conn, domain_name)
-        record.check_readable()  # a checkpoint only ever covers a complete ledger
-        since = checkpoints.latest_version(conn, record.id, target)
-        if since == target:
-            return 0
-        entries = ledger.history(conn, record.id)
-        table = _replayed(conn, record, entries, since)
-        built = []
-        for at in range(since + every, target + 1, every)[:BUILT_PER_READ]:
-            table = replay(conn, table, entries, since, at)
-            built.append((at, table.to_delta().to_bytes()))
-            since = at
-    return _store_checkpoints(engine, record, built)
+    with _BUILDING.held((id(engine), domain_name)):  # concurrent first reads build once
+        with read_transaction(engine, snapshot=True) as conn:
+            record = domains.find(conn, domain_name)
+            record.check_readable()  # a checkpoint only ever covers a complete ledger
+            since = checkpoints.latest_version(conn, record.id, target)
+            if since == target:
+                return 0
+            table = _replayed(conn, record, since)
+            until = min(target, since + every * BUILT_PER_READ)
+            entries = ledger.changes(conn, record.id, since, until)
+            built = []
+            for at in range(since + every, until + 1, every):
+                table = replay(conn, table, entries, since, at)
+                built.append((at, table.to_delta().to_bytes()))
+                since = at
+        return _store_checkpoints(engine, record, built)
 
 
 def build_all_checkpoints(engine: Engine, domain_name: str, every: int) -> None:
@@ -189,6 +194,33 @@ def build_all_checkpoints(engine: Engine, domain_name: str, every: int) -> None:
     batch at a time."""
     while ensure_checkpoints(engine, domain_name, domains.load(engine, domain_name).version, every):
         pass
+
+
+class _KeyedLocks:
+    """One lock per key, forgotten when no thread holds or waits for it."""
+
+    def __init__(self) -> None:
+        self._guard = Lock()
+        self._locks: dict[Hashable, tuple[Lock, int]] = {}
+
+    @contextmanager
+    def held(self, key: Hashable) -> Iterator[None]:
+        with self._guard:
+            lock, users = self._locks.get(key, (Lock(), 0))
+            self._locks[key] = (lock, users + 1)
+        try:
+            with lock:
+                yield
+        finally:
+            with self._guard:
+                lock, users = self._locks[key]
+                if users == 1:
+                    del self._locks[key]
+                else:
+                    self._locks[key] = (lock, users - 1)
+
+
+_BUILDING = _KeyedLocks()
 
 
 def _store_checkpoints(

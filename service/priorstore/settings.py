@@ -28,6 +28,8 @@ class Settings(BaseSettings):
     max_url_bytes: int = Field(8192, ge=256)
     max_header_bytes: int = Field(16384, ge=1024)
     body_read_timeout_seconds: float = Field(30.0, gt=0)
+    # The whole body, however it trickles in (the gap between its parts is bounded above).
+    body_total_timeout_seconds: float = Field(120.0, gt=0)
     header_read_timeout_seconds: float = Field(10.0, gt=0)
     max_rows_per_submission: int = Field(5_000_000, gt=0)
     max_key_length: int = Field(512, gt=0, le=512)  # the column is VARCHAR(512)
@@ -36,7 +38,13 @@ class Settings(BaseSettings):
     # A counts checkpoint every this many versions: a past prior replays at most this many.
     checkpoint_every: int = Field(1000, gt=0)
     sqlite_busy_timeout_ms: int = Field(60_000, gt=0)
+    # Past and filtered reads (as_of, exclude, exclude_tag, only_tag) running at once in a
+    # process, and per domain; one more is answered 503 with Retry-After (`read_lane`).
+    history_reads: int = Field(4, gt=0)
+    history_reads_per_domain: int = Field(2, gt=0)
     require_auth: bool = False
+    # With auth on, /metrics takes an unscoped key or `Authorization: Bearer <metrics_token>`.
+    metrics_token: str | None = Field(None, min_length=16)
     auth_cache_seconds: float = Field(1.0, ge=0)
     # Encoded snapshots kept per process, by ETag (a body larger than this is not kept).
     snapshot_cache_bytes: int = Field(64 * 1024 * 1024, ge=0)
