@@ -20,8 +20,9 @@ import sqlite3
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from .cli_errors import NoSuchFile, Refused, TargetRefused
 from .settings import Settings
-from .store_files import store_files
+from .store_files import check_target, store_files
 
 STORE_TABLES = ("domains", "contributions", "api_keys")
 POSTGRES_HINT = (
@@ -30,7 +31,7 @@ POSTGRES_HINT = (
 )
 
 
-class BackupError(Exception):
+class BackupError(Refused):
     """A backup or restore that was refused or failed; the message says why."""
 
 
@@ -98,12 +99,9 @@ def backup(database_url: str, destination: Path, *, force: bool = False) -> Stor
     """Copy the live store behind `database_url` to `destination`, consistently, in one step."""
     source_path = _sqlite_file(database_url)
     if not source_path.exists():
-        raise BackupError(f"there is no store at {source_path}")
+        raise NoSuchFile(f"there is no store at {source_path}")
     destination = Path(destination)
-    if destination.resolve() in store_files(database_url):  # -wal holds acknowledged writes
-        raise BackupError("the backup must go to another file than the store and its -wal/-shm files")
-    if destination.exists() and not force:
-        raise BackupError(f"{destination} exists; pass --force to replace it")
+    check_target(destination, database_url, force=force)  # never the store's -wal: it holds writes
     destination.parent.mkdir(parents=True, exist_ok=True)
     partial = destination.with_name(f".{destination.name}.partial-{os.getpid()}")
     partial.unlink(missing_ok=True)
@@ -167,9 +165,9 @@ def restore(source: Path, database_url: str, *, force: bool = False) -> StoreSum
     target_path = _sqlite_file(database_url)
     source = Path(source)
     if not source.is_file():
-        raise BackupError(f"there is no backup at {source}")
+        raise NoSuchFile(f"there is no backup at {source}")
     if source.resolve() in store_files(database_url):
-        raise BackupError("the backup and the store are the same file")
+        raise TargetRefused("the backup and the store are the same file")
     target_path.parent.mkdir(parents=True, exist_ok=True)
     staged = target_path.with_name(f".{target_path.name}.restore-{os.getpid()}")
     backup_conn = _connect(source, read_only=True)
@@ -179,7 +177,7 @@ def restore(source: Path, database_url: str, *, force: bool = False) -> StoreSum
         try:
             existing = _summary(target, target_path)
             if not existing.empty and not force:
-                raise BackupError(
+                raise TargetRefused(
                     f"the store at {target_path} is not empty ({existing.domains} domains, "
                     f"{existing.contributions} contributions, {existing.api_keys} API keys); "
                     "pass --force to replace it with the backup"

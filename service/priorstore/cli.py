@@ -1,26 +1,31 @@
-"""`priorstore`: serve the store, migrate its schema, verify its counts, and manage keys."""
+"""`priorstore`: serve the store, migrate its schema, verify its counts, and manage keys.
 
-import ipaddress
+Each command imports what it needs when it runs: `--help` and `keys list` must not pay for
+uvicorn, Alembic's commands, numpy and the app (about 1 s of imports together).
+"""
+
 import os
-import tempfile
 from pathlib import Path
-from typing import Annotated, NoReturn
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-import uvicorn
-from sqlalchemy import Engine
-from sqlalchemy.exc import DBAPIError
 
-from . import about, cli_errors, keys, store_files, transfer
-from .cli_errors import one_line_errors
-from .db import make_engine, write_transaction
-from .domains import renew_all_epochs
-from .errors import PriorStoreError
-from .migrate import current_revision, head_revision, upgrade_to_head
-from .payloads import Limits
-from .settings import Settings
-from .slow_clients import BoundedHttpToolsProtocol
-from .verify import check_all, check_domain, repair_checkpoints
+from .cli_errors import (
+    EXIT_USAGE,
+    DatabaseUnavailable,
+    NoSuchFile,
+    NotMigrated,
+    Refused,
+    UsageError,
+    one_line_errors,
+)
+
+if TYPE_CHECKING:
+    from sqlalchemy import Engine
+
+    from .settings import Settings
+
+__all__ = ["EXIT_USAGE", "app", "main"]
 
 app = typer.Typer(help="The action-prior store.", no_args_is_help=True, add_completion=False)
 keys_app = typer.Typer(help="Create, list and revoke API keys.", no_args_is_help=True)
@@ -36,73 +41,88 @@ DatabaseUrl = Annotated[
 ]
 
 
-def _settings(database_url: str | None, **overrides: object) -> Settings:
+def _settings(database_url: str | None, **overrides: object) -> "Settings":
+    """The settings, or (through `one_line_errors`) one line naming the bad one, exit 2."""
+    from .settings import Settings
+
     values = {"database_url": database_url} if database_url else {}
     return Settings(**values, **overrides)  # type: ignore[arg-type]
 
 
-def _no_sqlite_file(database_url: str) -> bool:
+def _no_sqlite_file(settings: "Settings") -> bool:
     """A SQLite URL whose file is missing: connecting would create it, empty."""
-    path = Settings(database_url=database_url).sqlite_path()
+    path = settings.sqlite_path()
     return path is not None and not path.is_file()
 
 
-def _existing_store(database_url: str) -> Engine:
-    """An engine on a store that already exists; read-only commands never create one.
+def _open_store(settings: "Settings") -> tuple["Engine", str | None]:
+    """An engine on an existing database and its schema revision; never creates a SQLite file.
 
-    Anything else ends the command with one line naming where it looked.
+    A missing file or an unreachable database ends the command with one line naming where it looked.
     """
-    where = about.database_label(database_url)
-    if _no_sqlite_file(database_url):
-        _fail(
+    from sqlalchemy.exc import DBAPIError
+
+    from .about import database_label
+    from .db import make_engine
+    from .migrate import current_revision
+
+    where = database_label(settings.database_url)
+    if _no_sqlite_file(settings):
+        raise NoSuchFile(
             f"no store at {where} (nothing was created): pass --database-url, set PRIORSTORE_HOME, "
-            "or run where `priorstore serve` ran",
-            cli_errors.EXIT_NO_SUCH_FILE,
+            "or run where `priorstore serve` ran"
         )
-    engine = make_engine(database_url)
+    engine = make_engine(settings.database_url)
     try:
-        revision = current_revision(engine)
+        return engine, current_revision(engine)
     except DBAPIError as exc:  # unreachable, refused, or not a database at all
         engine.dispose()
-        _fail(
-            f"cannot open the store at {where}: {str(exc.orig).strip().splitlines()[0]}",
-            cli_errors.EXIT_DATABASE_UNAVAILABLE,
-        )
+        reason = str(exc.orig).strip().splitlines()[0]
+        raise DatabaseUnavailable(f"cannot open the store at {where}: {reason}") from None
+
+
+def _existing_store(settings: "Settings") -> "Engine":
+    """An engine on a migrated store that already exists; read-only commands never create one."""
+    from .about import database_label
+
+    engine, revision = _open_store(settings)
     if revision is None:
         engine.dispose()
-        _fail(
-            f"no store at {where}: the database has no priorstore schema (run `priorstore migrate`)",
-            cli_errors.EXIT_NOT_MIGRATED,
+        raise NotMigrated(
+            f"no store at {database_label(settings.database_url)}: the database has no priorstore "
+            "schema (run `priorstore migrate`)"
         )
     return engine
 
 
-def _admin_exists(database_url: str) -> bool:
-    """Whether the store has a live unscoped admin key; a missing store is only looked at."""
-    if _no_sqlite_file(database_url):
+def _keys_exist(settings: "Settings", *, admin: bool) -> bool:
+    """Whether the store has a key (a live unscoped admin key, with `admin`); only looks."""
+    from . import keys
+
+    if _no_sqlite_file(settings):
         return False
-    engine = make_engine(database_url)
+    engine, revision = _open_store(settings)
     try:
-        return current_revision(engine) is not None and keys.admin_exists(engine)
+        if revision is None:
+            return False
+        return keys.admin_exists(engine) if admin else keys.any_key_created(engine)
     finally:
         engine.dispose()
 
 
-EXIT_USAGE = 2  # as Click exits on a usage error
-
-
-def _fail(message: str, code: int) -> NoReturn:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code)
-
-
 def _is_loopback(host: str) -> bool:
+    import ipaddress
+
     if host == "localhost":
         return True
     try:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+def _plural(count: int, noun: str) -> str:
+    return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
 
 
 @app.command()
@@ -122,34 +142,52 @@ def serve(
         float, typer.Option(min=0, help="Seconds in-flight requests get to finish after SIGTERM.")
     ] = 30.0,
 ) -> None:
-    """Migrate the database to head, then serve the v1 API (docs at /docs)."""
-    settings = _settings(database_url, require_auth=require_auth)
+    """Migrate the database to head, then serve the v1 API (docs at /docs).
+
+    Every refusal (a bad setting, a public address without keys, a taken port) comes before
+    anything is created, migrated or printed.
+    """
+    from .ports import check_free
+
+    settings = _settings(database_url, require_auth=require_auth, workers=workers)
+    auth_on = settings.require_auth or _keys_exist(settings, admin=False)
+    if not (auth_on or insecure or _is_loopback(host)):
+        raise UsageError(
+            f"refusing to serve {host} without API keys: create one with `priorstore keys create "
+            "--role admin`, pass --require-auth, or pass --insecure"
+        )
+    check_free(host, port)
+    _serve(settings, host, port, graceful_timeout)
+
+
+def _serve(settings: "Settings", host: str, port: int, graceful_timeout: float) -> None:
+    import tempfile
+
+    import uvicorn
+
+    from . import about
+    from .db import make_engine
+    from .migrate import head_revision, upgrade_to_head
+    from .slow_clients import BoundedHttpToolsProtocol
+
     upgrade_to_head(settings.database_url)
-    settings = settings.model_copy(update={"workers": workers})
     engine = make_engine(settings.database_url)
     facts = about.describe(engine, settings, head_revision(settings.database_url))
     engine.dispose()
-    if not (facts.auth or insecure or _is_loopback(host)):
-        typer.echo(
-            f"refusing to serve {host} without API keys: create one with `priorstore keys create "
-            "--role admin`, pass --require-auth, or pass --insecure",
-            err=True,
-        )
-        raise typer.Exit(2)
     os.environ["DATABASE_URL"] = settings.database_url
     os.environ["REQUIRE_AUTH"] = "true" if settings.require_auth else "false"
-    os.environ["WORKERS"] = str(workers)
+    os.environ["WORKERS"] = str(settings.workers)
     typer.echo(about.startup_block(facts, f"http://{host}:{port}"), err=True)
-    if workers > 1 and "PROMETHEUS_MULTIPROC_DIR" not in os.environ:
+    if settings.workers > 1 and "PROMETHEUS_MULTIPROC_DIR" not in os.environ:
         os.environ["PROMETHEUS_MULTIPROC_DIR"] = tempfile.mkdtemp(prefix="priorstore-metrics-")
     uvicorn.run(
         "priorstore.app:create_served_app",
         factory=True,
         host=host,
         port=port,
-        workers=workers,
+        workers=settings.workers,
         timeout_graceful_shutdown=int(graceful_timeout),
-        log_level="info",
+        log_level=settings.log_level,
         access_log=False,
         proxy_headers=False,
         http=BoundedHttpToolsProtocol,  # bounds the request head: its pace and size
@@ -159,6 +197,8 @@ def serve(
 @app.command()
 def migrate(database_url: DatabaseUrl = None) -> None:
     """Bring the database schema to the newest Alembic revision."""
+    from .migrate import upgrade_to_head
+
     upgrade_to_head(_settings(database_url).database_url)
     typer.echo("schema at head")
 
@@ -172,21 +212,25 @@ def verify(
 ) -> None:
     """Recompute every domain's counts and checkpoints from its ledger; exit 1 on any
     mismatch left (with --repair, bad checkpoints are rebuilt and checked again)."""
+    from .verify import check_all, check_domain, repair_checkpoints
+
     settings = _settings(database_url)
-    engine = _existing_store(settings.database_url)
-    failed = False
+    engine = _existing_store(settings)
+    failed = []
     for check in check_all(engine):
         if repair and not check.checkpoints_ok:
             repair_checkpoints(engine, check.domain, settings.checkpoint_every)
             typer.echo(f"{check.domain}: checkpoints rebuilt from the ledger")
             check = check_domain(engine, check.domain)
         status = "ok" if check.ok else "MISMATCH"
-        typer.echo(f"{check.domain}: {status} ({check.n_observations} observations)")
+        typer.echo(f"{check.domain}: {status} ({_plural(check.n_observations, 'observation')})")
         for problem in check.mismatches:
             typer.echo(f"  {problem}")
-        failed = failed or not check.ok
+        if not check.ok:
+            failed.append(check.domain)
     engine.dispose()
-    raise typer.Exit(1 if failed else 0)
+    if failed:
+        raise Refused(f"counts differ from the ledger in {', '.join(failed)}")
 
 
 @app.command("export")
@@ -197,9 +241,11 @@ def export_command(
     database_url: DatabaseUrl = None,
 ) -> None:
     """Write a domain's ledger (every contribution with its exact delta) to a file."""
+    from . import store_files, transfer
+
     settings = _settings(database_url)
     store_files.check_target(path, settings.database_url, force=force)
-    engine = _existing_store(settings.database_url)
+    engine = _existing_store(settings)
     try:
         document = transfer.export_domain(engine, domain)
     finally:
@@ -214,14 +260,18 @@ def import_command(
     database_url: DatabaseUrl = None,
 ) -> None:
     """Merge an export into this store; contributions it already has are not counted again."""
+    from . import transfer
+    from .db import make_engine
+    from .migrate import upgrade_to_head
+    from .payloads import Limits
+
     settings = _settings(database_url)
+    if not path.is_file():
+        raise NoSuchFile(f"no such file: {path}")
     upgrade_to_head(settings.database_url)
     engine = make_engine(settings.database_url)
     try:
         result = transfer.import_file(engine, path, Limits.of(settings))
-    except PriorStoreError as exc:
-        typer.echo(f"import failed: {exc.message}", err=True)
-        raise typer.Exit(1) from None
     finally:
         engine.dispose()
     typer.echo(
@@ -245,12 +295,15 @@ def keys_create(
     The first key turns auth on for every caller, so a store with no unscoped admin key only
     takes one (unless --force): a store whose only key is a reader cannot be administered.
     """
+    from . import keys
+    from .db import make_engine
+    from .migrate import upgrade_to_head
+
     settings = _settings(database_url)
-    if not (force or (role == "admin" and domain is None) or _admin_exists(settings.database_url)):
-        _fail(
+    if not (force or (role == "admin" and domain is None) or _keys_exist(settings, admin=True)):
+        raise UsageError(
             f"refusing to create a {role} key on a store with no admin key: nobody could manage keys "
-            "over HTTP. Create one first with `priorstore keys create --role admin`, or pass --force",
-            EXIT_USAGE,
+            "over HTTP. Create one first with `priorstore keys create --role admin`, or pass --force"
         )
     upgrade_to_head(settings.database_url)
     engine = make_engine(settings.database_url)
@@ -271,19 +324,32 @@ def keys_create(
 @keys_app.command("list")
 def keys_list(database_url: DatabaseUrl = None) -> None:
     """List keys by prefix; the keys themselves cannot be shown."""
-    engine = _existing_store(_settings(database_url).database_url)
-    for info in keys.list_all(engine):
+    from . import keys
+
+    engine = _existing_store(_settings(database_url))
+    try:
+        found = keys.list_all(engine)
+    finally:
+        engine.dispose()
+    if not found:
+        typer.echo("no keys: auth is off unless --require-auth (`priorstore keys create --role admin`)")
+        return
+    typer.echo("prefix\trole\tdomain\tstate\tlabel")
+    for info in found:
         state = f"revoked {info.revoked_at:%Y-%m-%d}" if info.revoked_at else "live"
         typer.echo(f"{info.prefix}\t{info.role}\t{info.domain or '*'}\t{state}\t{info.label}")
-    engine.dispose()
 
 
 @keys_app.command("revoke")
 def keys_revoke(prefix: str, database_url: DatabaseUrl = None) -> None:
     """Revoke a key by its prefix; it stops working within a second."""
-    engine = _existing_store(_settings(database_url).database_url)
-    info = keys.revoke(engine, prefix)
-    engine.dispose()
+    from . import keys
+
+    engine = _existing_store(_settings(database_url))
+    try:
+        info = keys.revoke(engine, prefix)
+    finally:
+        engine.dispose()
     typer.echo(f"revoked {info.prefix}")
 
 
@@ -291,7 +357,10 @@ def keys_revoke(prefix: str, database_url: DatabaseUrl = None) -> None:
 def renew_epochs_command(database_url: DatabaseUrl = None) -> None:
     """Give every domain a new epoch, so no ETag served before matches again: run it after
     bringing back a PostgreSQL dump (pg_restore) into a store a server uses."""
-    engine = _existing_store(_settings(database_url).database_url)
+    from .db import write_transaction
+    from .domains import renew_all_epochs
+
+    engine = _existing_store(_settings(database_url))
     try:
         with write_transaction(engine) as conn:
             renew_all_epochs(conn)
@@ -309,11 +378,7 @@ def backup_command(
     """Copy a live SQLite store to PATH, consistently, while it keeps serving (PostgreSQL: pg_dump)."""
     from . import backup as backups
 
-    try:
-        summary = backups.backup(_settings(database_url).database_url, path, force=force)
-    except backups.BackupError as exc:
-        typer.echo(f"backup failed: {exc}", err=True)
-        raise typer.Exit(1) from None
+    summary = backups.backup(_settings(database_url).database_url, path, force=force)
     typer.echo(
         f"backed up {summary.domains} domains, {summary.contributions} contributions and "
         f"{summary.api_keys} API keys to {summary.path} ({summary.size_bytes} bytes)"
@@ -328,13 +393,11 @@ def restore_command(
 ) -> None:
     """Bring a backup back into the configured SQLite store (PostgreSQL: pg_restore), then verify it."""
     from . import backup as backups
+    from .db import make_engine
+    from .verify import check_all
 
     settings = _settings(database_url)
-    try:
-        summary = backups.restore(path, settings.database_url, force=force)
-    except backups.BackupError as exc:
-        typer.echo(f"restore failed: {exc}", err=True)
-        raise typer.Exit(1) from None
+    summary = backups.restore(path, settings.database_url, force=force)
     engine = make_engine(settings.database_url)
     failed = [check.domain for check in check_all(engine) if not check.ok]
     engine.dispose()
@@ -343,10 +406,29 @@ def restore_command(
         f"restored {summary.domains} domains, {summary.contributions} contributions and "
         f"{summary.api_keys} API keys into {summary.path}; verify: {verdict}"
     )
-    raise typer.Exit(1 if failed else 0)
+    if failed:
+        raise Refused(f"the restored store does not verify: counts differ in {', '.join(failed)}")
 
 
 for _typer in (app, keys_app):  # every command: one line and a distinct exit code on failure
     for _command in _typer.registered_commands:
         if _command.callback is not None:
             _command.callback = one_line_errors(_command.callback)
+
+
+def main() -> None:
+    """The `priorstore` script: Click's usage errors are one `error:` line too, not a box."""
+    try:
+        code = app(standalone_mode=False)
+    except typer.TyperException as exc:  # Click's exceptions, as Typer ships them
+        if type(exc).__name__ == "NoArgsIsHelpError":  # `priorstore` alone: the help
+            typer.echo(exc.format_message(), err=True)
+            raise SystemExit(EXIT_USAGE) from None
+        context = getattr(exc, "ctx", None)
+        hint = f" (see `{context.command_path} --help`)" if context is not None else ""
+        typer.echo(f"error: {' '.join(exc.format_message().split())}{hint}", err=True)
+        raise SystemExit(exc.exit_code) from None
+    except typer.Abort:
+        typer.echo("error: aborted", err=True)
+        raise SystemExit(1) from None
+    raise SystemExit(code or 0)

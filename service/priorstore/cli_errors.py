@@ -1,26 +1,71 @@
-"""One line and a distinct exit code for each way a command can fail, never a traceback.
+"""One line and one exit code for each way a command can fail, never a traceback.
 
-Scripts tell the failures apart by the code; 1 stays what it was (a `verify` mismatch, a
-refused backup, restore or import) and 2 is a usage error, as Click makes it.
+Each exit code has one error type; every command raises these (or a library error that
+`exit_for` maps onto one), and `one_line_errors` prints `error: ...` and exits with its code.
+Scripts tell the failures apart by the code. This module imports nothing heavy: it is loaded
+by `priorstore --help`.
 """
 
 import functools
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import typer
-from sqlalchemy.exc import OperationalError, ProgrammingError
 
-from .errors import NotFound
-from .store_files import TargetRefused
-
+EXIT_REFUSED = 1
+EXIT_USAGE = 2  # as Click exits on a usage error
 EXIT_NO_SUCH_FILE = 3
 EXIT_TARGET_REFUSED = 4  # a directory, an existing file without --force, or the store's own
 EXIT_NOT_FOUND = 5  # an unknown domain or key
 EXIT_NOT_MIGRATED = 6
 EXIT_DATABASE_UNAVAILABLE = 7
+EXIT_PORT_UNAVAILABLE = 8  # `serve`: the address is taken (or may not be bound)
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+
+class CommandFailed(Exception):
+    """A failure a command reports in one line; the class names the exit code."""
+
+    exit_code: ClassVar[int] = EXIT_REFUSED
+
+
+class Refused(CommandFailed):
+    """A `verify` mismatch, or a backup, restore or import that was refused."""
+
+    exit_code = EXIT_REFUSED
+
+
+class UsageError(CommandFailed):
+    """A bad setting or option, or a request the command refuses as asked."""
+
+    exit_code = EXIT_USAGE
+
+
+class NoSuchFile(CommandFailed):
+    exit_code = EXIT_NO_SUCH_FILE
+
+
+class TargetRefused(CommandFailed):
+    """A file the command will not write; the message says why."""
+
+    exit_code = EXIT_TARGET_REFUSED
+
+
+class NotFound(CommandFailed):
+    exit_code = EXIT_NOT_FOUND
+
+
+class NotMigrated(CommandFailed):
+    exit_code = EXIT_NOT_MIGRATED
+
+
+class DatabaseUnavailable(CommandFailed):
+    exit_code = EXIT_DATABASE_UNAVAILABLE
+
+
+class PortUnavailable(CommandFailed):
+    exit_code = EXIT_PORT_UNAVAILABLE
 
 
 def _missing_schema(exc: Exception) -> bool:
@@ -28,18 +73,40 @@ def _missing_schema(exc: Exception) -> bool:
     return "no such table" in text or ("relation" in text and "does not exist" in text)
 
 
-def _failure(exc: Exception) -> tuple[int, str] | None:
+def _settings_message(exc: Any) -> str:
+    """A pydantic ValidationError as `NAME=value: what is wrong`, never a database URL's value
+    (it may carry a password)."""
+    parts = []
+    for error in exc.errors():
+        name = "_".join(str(part) for part in error.get("loc", ())).upper() or "a setting"
+        shown = "" if name == "DATABASE_URL" else f"={error.get('input')!r}"
+        parts.append(f"{name}{shown}: {error.get('msg', '').removeprefix('Value error, ')}")
+    return "bad setting " + "; ".join(parts)
+
+
+def exit_for(exc: Exception) -> tuple[int, str] | None:
+    """The exit code and message of a failure, or None for a bug (which keeps its traceback).
+
+    The library's own errors are mapped here by name of their module, so that loading this
+    module loads neither SQLAlchemy nor pydantic.
+    """
+    if isinstance(exc, CommandFailed):
+        return exc.exit_code, str(exc)
     if isinstance(exc, FileNotFoundError):
         return EXIT_NO_SUCH_FILE, f"no such file: {exc.filename or exc}"
-    if isinstance(exc, IsADirectoryError | FileExistsError | TargetRefused):
+    if isinstance(exc, IsADirectoryError | FileExistsError):
         return EXIT_TARGET_REFUSED, str(exc)
-    if isinstance(exc, NotFound):
-        return EXIT_NOT_FOUND, exc.message
-    if isinstance(exc, OperationalError | ProgrammingError):
+    kind = type(exc)
+    if kind.__name__ == "ValidationError" and kind.__module__.startswith("pydantic"):
+        return EXIT_USAGE, _settings_message(exc)
+    if kind.__module__ == "priorstore.errors":  # the service's errors: one per HTTP status
+        code = EXIT_NOT_FOUND if kind.__name__ == "NotFound" else EXIT_REFUSED
+        return code, str(getattr(exc, "message", exc))
+    if kind.__module__ == "sqlalchemy.exc" and kind.__name__ in ("OperationalError", "ProgrammingError"):
         if _missing_schema(exc):
             return EXIT_NOT_MIGRATED, "the store has no schema yet: run `priorstore migrate` first"
-        if isinstance(exc, OperationalError):
-            return EXIT_DATABASE_UNAVAILABLE, f"the database is unavailable: {exc.orig}"
+        if kind.__name__ == "OperationalError":
+            return EXIT_DATABASE_UNAVAILABLE, f"the database is unavailable: {getattr(exc, 'orig', exc)}"
     return None
 
 
@@ -51,7 +118,7 @@ def one_line_errors(command: F) -> F:
         try:
             return command(*args, **kwargs)
         except Exception as exc:
-            failure = _failure(exc)
+            failure = exit_for(exc)
             if failure is None:
                 raise
             code, message = failure

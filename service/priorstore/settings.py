@@ -2,11 +2,16 @@
 
 import os
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 DEFAULT_DATABASE_URL = "sqlite:///./data/priorstore.sqlite"
+# Every spelling of PostgreSQL; the one driver installed is psycopg 3.
+POSTGRES_SCHEMES = ("postgres", "postgresql", "postgresql+psycopg")
+SQLITE_URLS = "sqlite:///relative/path.sqlite or sqlite:////absolute/path.sqlite"
+POSTGRES_URLS = "postgresql://USER@HOST:PORT/DB (postgres:// and postgresql+psycopg:// too)"
 
 
 def default_database_url() -> str:
@@ -16,6 +21,24 @@ def default_database_url() -> str:
     if home:
         return f"sqlite:///{Path(home).expanduser().resolve() / 'priorstore.sqlite'}"
     return DEFAULT_DATABASE_URL
+
+
+def normalised_database_url(url: str) -> str:
+    """The URL with PostgreSQL's spellings mapped onto the installed driver (psycopg 3), or a
+    ValueError that says what is accepted; the URL itself is never repeated (it may hold a
+    password)."""
+    scheme, separator, rest = url.partition("://")
+    if not separator and url.startswith("sqlite:"):
+        raise ValueError(f"a SQLite URL has three slashes and a path: {SQLITE_URLS}")
+    if not separator or not scheme:
+        raise ValueError(f"not a database URL: use {SQLITE_URLS}, or {POSTGRES_URLS}")
+    if scheme in POSTGRES_SCHEMES:
+        return f"postgresql+psycopg://{rest}"
+    if scheme == "sqlite":
+        if rest and not rest.startswith("/"):
+            raise ValueError(f"a SQLite URL has three slashes and a path: {SQLITE_URLS}")
+        return url
+    raise ValueError(f"{scheme}:// is not supported: use {SQLITE_URLS}, or {POSTGRES_URLS}")
 
 
 class Settings(BaseSettings):
@@ -41,14 +64,21 @@ class Settings(BaseSettings):
     # Encoded snapshots kept per process, by ETag (a body larger than this is not kept).
     snapshot_cache_bytes: int = Field(64 * 1024 * 1024, ge=0)
     access_log: bool = True
+    # Access lines: short text on a terminal (errors only, unless LOG_LEVEL=debug), JSON
+    # otherwise; `json` or `text` chooses one everywhere.
+    log_format: Literal["auto", "json", "text"] = "auto"
+    log_level: Literal["debug", "info", "warning", "error"] = "info"  # uvicorn's lines too
     workers: int = Field(1, ge=1)  # set by `serve --workers`, reported by /v1/info
 
     @field_validator("database_url")
     @classmethod
     def _known_backend(cls, url: str) -> str:
-        if not url.startswith(("sqlite", "postgresql")):
-            raise ValueError("DATABASE_URL must be a sqlite:// or postgresql+psycopg:// URL")
-        return url
+        return normalised_database_url(url)
+
+    @field_validator("log_format", "log_level", mode="before")
+    @classmethod
+    def _lower_case(cls, value: object) -> object:
+        return value.lower() if isinstance(value, str) else value
 
     def sqlite_path(self) -> Path | None:
         """The file behind a SQLite URL (None for PostgreSQL or in-memory)."""

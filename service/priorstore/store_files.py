@@ -8,13 +8,10 @@ a symlink) destroys data, so targets are compared after resolving links.
 import os
 from pathlib import Path
 
+from .cli_errors import TargetRefused
 from .settings import Settings
 
 SQLITE_COMPANIONS = ("", "-wal", "-shm", "-journal")
-
-
-class TargetRefused(Exception):
-    """A file the command will not write; the message says why."""
 
 
 def store_files(database_url: str) -> set[Path]:
@@ -34,9 +31,9 @@ def check_target(target: Path, database_url: str, *, force: bool) -> None:
     """Refuse the store's files, a directory, and (unless forced) any existing file."""
     refuse_store_file(target, database_url)
     if target.is_dir():
-        raise IsADirectoryError(f"{target} is a directory; give a file name")
+        raise TargetRefused(f"{target} is a directory; give a file name")
     if (target.exists() or target.is_symlink()) and not force:
-        raise FileExistsError(f"{target} exists; pass --force to replace it")
+        raise TargetRefused(f"{target} exists; pass --force to replace it")
 
 
 def write_atomically(target: Path, data: bytes) -> None:

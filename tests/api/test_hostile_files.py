@@ -75,7 +75,7 @@ def test_export_and_backup_refuse_the_stores_own_files(
     code, stderr = _run("export", "maze", str(link), "--force", "--database-url", url)
     _one_line_error(code, stderr, cli_errors.EXIT_TARGET_REFUSED, "store itself")
     code, stderr = _run("backup", str(own), "--force", "--database-url", url)
-    assert code == 1 and "-wal" in stderr
+    _one_line_error(code, stderr, cli_errors.EXIT_TARGET_REFUSED, "store itself")
     assert own.read_bytes() == before
     assert _contributions(path) == 2
     assert _run("verify", "--database-url", url)[0] == 0

@@ -18,6 +18,7 @@ import pytest
 
 from actionpriors.client import PriorClient
 from actionpriors.remote import RemotePrior
+from priorstore import cli_errors
 
 from ..support import PRIORSTORE, Server, all_contributions, verify_cli
 
@@ -131,7 +132,7 @@ def test_backup_during_writes_is_consistent_and_restores_every_count(live, tmp_p
     final = tmp_path / "final.sqlite"
     assert priorstore("backup", str(final), "--database-url", live_url).returncode == 0
     refused = priorstore("restore", str(final), "--database-url", restored_url)
-    assert refused.returncode == 1 and "--force" in refused.stderr
+    assert refused.returncode == cli_errors.EXIT_TARGET_REFUSED and "--force" in refused.stderr
     assert rows(restored) == mid  # the refused restore left the target alone
     forced = priorstore("restore", str(final), "--force", "--database-url", restored_url)
     assert forced.returncode == 0, forced.stderr
@@ -153,7 +154,7 @@ def test_backup_and_restore_refuse_what_they_cannot_do_safely(live, tmp_path: Pa
     copy = tmp_path / "copy.sqlite"
     assert priorstore("backup", str(copy), "--database-url", url).returncode == 0
     again = priorstore("backup", str(copy), "--database-url", url)
-    assert again.returncode == 1 and "--force" in again.stderr
+    assert again.returncode == cli_errors.EXIT_TARGET_REFUSED and "--force" in again.stderr
     assert priorstore("backup", str(copy), "--force", "--database-url", url).returncode == 0
 
     postgres = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
@@ -164,7 +165,7 @@ def test_backup_and_restore_refuse_what_they_cannot_do_safely(live, tmp_path: Pa
 
     target = f"sqlite:///{tmp_path / 'target.sqlite'}"
     missing = priorstore("restore", str(tmp_path / "nothing.sqlite"), "--database-url", target)
-    assert missing.returncode == 1 and "no backup" in missing.stderr
+    assert missing.returncode == cli_errors.EXIT_NO_SUCH_FILE and "no backup" in missing.stderr
     not_a_store = tmp_path / "junk.sqlite"
     not_a_store.write_bytes(b"not a database at all" * 100)
     junk = priorstore("restore", str(not_a_store), "--database-url", target)
