@@ -11,11 +11,14 @@ from typing import Annotated, cast
 import typer
 
 from actionpriors.client import PriorClient
-from actionpriors.embedded import embedded_store
 from actionpriors.errors import NotFoundError, PriorStoreError
-from actionpriors.experiments import EXPERIMENTS
-from actionpriors.experiments.protocol import PRIOR_USE, PSEUDOCOUNT_TOTAL, Context, ReplayError, SizesError
-from actionpriors.learner import PRIOR_USES, PriorUse
+
+# The experiments, the learner and Gymnasium are imported by the command that runs them, so
+# `actionpriors --help` does not wait for them; tests/unit/test_cli_help.py keeps these in step
+# with actionpriors.learner.PRIOR_USES and actionpriors.experiments.protocol.
+PRIOR_USES = ("guided", "explore", "tie_break", "optimism", "prune")
+PRIOR_USE = "guided"
+PSEUDOCOUNT_TOTAL = 1.0
 
 app = typer.Typer(help="Action priors: learners and experiments.", no_args_is_help=True, add_completion=False)
 
@@ -68,6 +71,11 @@ def experiment(
     repeats: Annotated[int | None, typer.Option(min=1, help="Runs per held-out task.")] = None,
 ) -> None:
     """Run one experiment: results as CSV, JSON and PNG, and a table on stdout."""
+    from actionpriors.embedded import embedded_store
+    from actionpriors.experiments import EXPERIMENTS
+    from actionpriors.experiments.protocol import Context, ReplayError, SizesError
+    from actionpriors.learner import PriorUse
+
     if name == "list":
         for known in EXPERIMENTS.values():
             typer.echo(f"{known.name:<11} {known.summary}")

@@ -28,7 +28,7 @@ from .errors import PriorStoreError
 from .keys import KeyCache
 from .limits_asgi import RequestLimits
 from .migrate import head_revision, upgrade_to_head
-from .observe import RequestObserver, configure_access_log
+from .observe import RequestObserver, configure_access_log, log_as_text
 from .payloads import Limits
 from .schemas import ExportDocument, PriorQueryIn, QFunctionIn, TrajectoriesIn
 from .settings import Settings
@@ -132,7 +132,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.add_middleware(prior_read_routes.HotReads)  # innermost: after the limits, before FastAPI's layers
     app.add_middleware(RequestLimits, settings=settings)
     if settings.access_log:  # outermost, so it logs the limits' refusals too
-        app.add_middleware(RequestObserver, logger=configure_access_log())
+        logger, text = configure_access_log(settings), log_as_text(settings)
+        app.add_middleware(RequestObserver, logger=logger, quiet_successes=text)
     # The hottest routes first: a request is matched against the routes in this order.
     app.router.routes[:0] = prior_read_routes.ROUTES
     for module in (

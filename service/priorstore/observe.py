@@ -1,9 +1,13 @@
-"""One JSON log line and one metrics sample per request, with a request id for tracing.
+"""One log line and one metrics sample per request, with a request id for tracing.
 
-A plain ASGI middleware: cheaper than Starlette's BaseHTTPMiddleware on every request.
+The line is JSON for machines (a file, a pipe, a log collector) and short text for a person
+at a terminal, where a success is only shown at LOG_LEVEL=debug: an hour of use is then the
+few requests that failed, not hundreds of JSON lines. A plain ASGI middleware: cheaper than
+Starlette's BaseHTTPMiddleware on every request.
 """
 
 import logging
+import sys
 import time
 import uuid
 from typing import Any
@@ -12,6 +16,7 @@ import orjson
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from . import metrics
+from .settings import Settings
 
 ACCESS_LOGGER = "priorstore.access"
 REQUEST_ID_HEADER = b"x-request-id"
@@ -40,15 +45,32 @@ class JsonFormatter(logging.Formatter):
         return orjson.dumps(line, default=str).decode()
 
 
-def configure_access_log() -> logging.Logger:
-    """Access lines go to stderr as JSON; configured once per process."""
+class TextFormatter(logging.Formatter):
+    """`12:03:04 404 GET /v1/domains/maze 1.2 ms`: what a person reads at a terminal."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        fields = getattr(record, "fields", {})
+        if "status" not in fields:
+            return super().format(record)
+        stamp = time.strftime("%H:%M:%S", time.localtime(record.created))
+        request = f"{fields['method']} {fields['path']}"
+        return f"{stamp} {fields['status']} {request} {fields['duration_ms']:.1f} ms"
+
+
+def log_as_text(settings: Settings) -> bool:
+    """LOG_FORMAT=text, or `auto` (the default) with stderr on a terminal."""
+    return settings.log_format == "text" or (settings.log_format == "auto" and sys.stderr.isatty())
+
+
+def configure_access_log(settings: Settings | None = None) -> logging.Logger:
+    """Access lines go to stderr, as text or JSON (see `log_as_text`), at LOG_LEVEL."""
+    settings = settings or Settings()
     logger = logging.getLogger(ACCESS_LOGGER)
     if not logger.handlers:
-        handler = logging.StreamHandler()
-        handler.setFormatter(JsonFormatter())
-        logger.addHandler(handler)
-        logger.setLevel(logging.INFO)
+        logger.addHandler(logging.StreamHandler())
         logger.propagate = False
+    logger.handlers[0].setFormatter(TextFormatter() if log_as_text(settings) else JsonFormatter())
+    logger.setLevel(settings.log_level.upper())
     return logger
 
 
@@ -63,9 +85,11 @@ def _request_id(scope: Scope) -> str:
 
 
 class RequestObserver:
-    def __init__(self, app: ASGIApp, logger: logging.Logger) -> None:
+    def __init__(self, app: ASGIApp, logger: logging.Logger, quiet_successes: bool = False) -> None:
         self.app = app
         self.logger = logger
+        # Statuses below 400 are logged at DEBUG, so only LOG_LEVEL=debug shows them.
+        self.success_level = logging.DEBUG if quiet_successes else logging.INFO
         self._series: dict[tuple[str, str, int], tuple[Any, Any]] = {}
 
     def _record(self, method: str, template: str, status: int, duration: float) -> None:
@@ -80,11 +104,12 @@ class RequestObserver:
         series[1].observe(duration)
 
     def _log(self, fields: dict[str, Any]) -> None:
-        """`Logger.info` without its caller lookup (a stack walk per line); handlers still
+        """`Logger.log` without its caller lookup (a stack walk per line); handlers still
         get an ordinary record, with the fields in `record.fields`."""
-        if self.logger.isEnabledFor(logging.INFO):
+        level = self.success_level if fields["status"] < 400 else logging.INFO
+        if self.logger.isEnabledFor(level):
             record = self.logger.makeRecord(
-                self.logger.name, logging.INFO, __file__, 0, "request", (), None, extra={"fields": fields}
+                self.logger.name, level, __file__, 0, "request", (), None, extra={"fields": fields}
             )
             self.logger.handle(record)
 
