@@ -15,6 +15,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from . import inline_reads, metrics
 from .api import (
     contribution_routes,
+    docs_assets,
     domain_routes,
     health_routes,
     info_routes,
@@ -125,6 +126,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         lifespan=lifespan,
         # The service has its own metrics and logs; FastAPI's OpenTelemetry hooks cost ~5%.
         telemetry={"tracing": False, "metrics": False, "logs": False, "operation_spans": False},
+        swagger_ui_parameters={"validatorUrl": None},  # no badge fetched from validator.swagger.io
     )
     app.state.settings = settings
     app.state.limits = Limits.of(settings)
@@ -136,6 +138,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         app.add_middleware(RequestObserver, logger=logger, quiet_successes=text)
     # The hottest routes first: a request is matched against the routes in this order.
     app.router.routes[:0] = prior_read_routes.ROUTES
+    app.router.routes.insert(len(prior_read_routes.ROUTES), docs_assets.redoc_bundle_route())
     for module in (
         prior_routes,
         contribution_routes,
