@@ -8,6 +8,12 @@ EVERYTHING := $(VENV)/.all-installed
 # Every optional extra, read from pyproject.toml, so a new extra needs no edit here.
 EXTRAS = $(shell $(PYTHON) -c "import tomllib; print(','.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['optional-dependencies']))")
 
+# `make run PORT=8001 HOST=0.0.0.0`: set on the command line (a HOST in the environment is ignored).
+HOST = 127.0.0.1
+PORT = 8000
+# `make test` runs on every core, then the tests that time a server against the clock alone.
+PYTEST_WORKERS = auto
+
 .DEFAULT_GOAL := help
 .PHONY: help setup run test lint bench clean
 
@@ -29,12 +35,13 @@ $(EVERYTHING): pyproject.toml | $(BIN)/python
 setup: $(EVERYTHING) ## install everything: runtime, dev tools and every extra
 	@true
 
-run: $(RUNTIME) ## serve the store on http://127.0.0.1:8000 (runtime dependencies only)
-	$(BIN)/priorstore serve
+run: $(RUNTIME) ## serve the store on http://127.0.0.1:8000 (PORT=, HOST= to change; runtime only)
+	$(BIN)/priorstore serve --host $(HOST) --port $(PORT)
 
 test: $(EVERYTHING) ## run the test suite (SQLite and PostgreSQL; PRIORSTORE_TEST_PG=skip for SQLite only)
 	@$(BIN)/python tests/pg_ready.py
-	$(BIN)/pytest
+	$(BIN)/pytest -n $(PYTEST_WORKERS) -m "not serial"
+	$(BIN)/pytest -m serial
 
 lint: $(EVERYTHING) ## ruff and mypy, as CI runs them
 	$(BIN)/ruff check .

@@ -14,12 +14,22 @@ from .pg_ready import PG_SKIPPED, unreachable
 from .support import new_postgres_database
 
 TABLES = "api_keys, counts, contributions, domains"
+#: Tests that time a server against the wall clock (a request's latency under a slow body, how
+#: long a shutdown takes): `make test` runs them alone, after the parallel run, not beside it.
+SERIAL = ("tests/system/test_shutdown.py", "tests/system/test_hostile_limits.py")
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "serial: run alone, not beside other pytest-xdist workers")
     message = unreachable()
     if message:
         raise pytest.UsageError(message)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.nodeid.startswith(SERIAL):
+            item.add_marker(pytest.mark.serial)
 
 
 @pytest.fixture(scope="session")

@@ -246,7 +246,8 @@ def test_serve_refuses_before_it_creates_migrates_or_prints_anything(files, tmp_
         taken.bind(("127.0.0.1", port))
         taken.listen()
         line = fails(files, tmp_path, ["serve", "--port", str(port)], cli_errors.EXIT_PORT_UNAVAILABLE)
-    assert f"127.0.0.1:{port} is already in use by python" in line and f"(pid {os.getpid()})" in line
+    name = Path(f"/proc/{os.getpid()}/comm").read_text().strip()
+    assert f"127.0.0.1:{port} is already in use by {name} (pid {os.getpid()})" in line
     assert "PORT=" in line
 
 

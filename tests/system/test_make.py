@@ -3,9 +3,11 @@ runtime only, everything that tests or lints installs every extra (dry runs, no 
 the test command says in one line what it needs when PostgreSQL is missing."""
 
 import os
+import socket
 import subprocess
 import sys
 import tomllib
+from pathlib import Path
 
 from ..support import ROOT, free_port
 
@@ -30,6 +32,40 @@ def test_run_installs_the_runtime_only_and_test_installs_every_extra() -> None:
     for target in ("test", "lint", "setup"):
         assert f"pip install --quiet -e '.[{','.join(extras)}]'" in make("-n", "-B", target)
     assert "tests/pg_ready.py" in make("-n", "-B", "test")
+
+
+def own_name() -> str:
+    """This process's name as /proc gives it (`pytest`, or `python` in an xdist worker)."""
+    return Path(f"/proc/{os.getpid()}/comm").read_text().strip()
+
+
+def test_make_run_takes_a_port_and_host_and_says_when_the_port_is_taken() -> None:
+    assert make("-n", "run", "PORT=8001", "HOST=0.0.0.0").endswith("serve --host 0.0.0.0 --port 8001\n")
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        env = {**os.environ, "HOST": "ignored.example"}  # only the command line sets it
+        result = subprocess.run(
+            ["make", "--no-print-directory", "run", f"PORT={port}"],
+            cwd=ROOT,
+            env={k: v for k, v in env.items() if k not in ("DATABASE_URL", "PRIORSTORE_HOME")},
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    assert result.returncode != 0
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
+    assert errors == [
+        f"error: 127.0.0.1:{port} is already in use by {own_name()} (pid {os.getpid()}): "
+        "stop it, or choose another port (--port N; make run PORT=N)"
+    ]
+    assert "priorstore " not in result.stderr.split("error: ")[0]  # no start-up block before it
+
+
+def test_make_test_runs_in_parallel_then_the_clock_bound_tests_alone() -> None:
+    recipe = make("-n", "-B", "test").splitlines()[-2:]
+    assert recipe == ['.venv/bin/pytest -n auto -m "not serial"', ".venv/bin/pytest -m serial"]
 
 
 def pg_ready(**env: str) -> subprocess.CompletedProcess[str]:
