@@ -15,6 +15,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from . import inline_reads, metrics
 from .api import (
     contribution_routes,
+    docs_assets,
     domain_routes,
     health_routes,
     info_routes,
@@ -28,7 +29,7 @@ from .errors import PriorStoreError
 from .keys import KeyCache
 from .limits_asgi import RequestLimits
 from .migrate import head_revision, upgrade_to_head
-from .observe import RequestObserver, configure_access_log
+from .observe import RequestObserver, configure_access_log, log_as_text
 from .payloads import Limits
 from .read_lane import ReadLane
 from .schemas import ExportDocument, PriorQueryIn, QFunctionIn, TrajectoriesIn
@@ -136,6 +137,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         lifespan=lifespan,
         # The service has its own metrics and logs; FastAPI's OpenTelemetry hooks cost ~5%.
         telemetry={"tracing": False, "metrics": False, "logs": False, "operation_spans": False},
+        swagger_ui_parameters={"validatorUrl": None},  # no badge fetched from validator.swagger.io
     )
     app.state.settings = settings
     app.state.limits = Limits.of(settings)
@@ -143,9 +145,11 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.add_middleware(prior_read_routes.HotReads)  # innermost: after the limits, before FastAPI's layers
     app.add_middleware(RequestLimits, settings=settings)
     if settings.access_log:  # outermost, so it logs the limits' refusals too
-        app.add_middleware(RequestObserver, logger=configure_access_log())
+        logger, text = configure_access_log(settings), log_as_text(settings)
+        app.add_middleware(RequestObserver, logger=logger, quiet_successes=text)
     # The hottest routes first: a request is matched against the routes in this order.
     app.router.routes[:0] = prior_read_routes.ROUTES
+    app.router.routes.insert(len(prior_read_routes.ROUTES), docs_assets.redoc_bundle_route())
     for module in (
         prior_routes,
         contribution_routes,
