@@ -15,8 +15,14 @@ from .support import new_postgres_database
 
 TABLES = "api_keys, counts, contributions, domains"
 #: Tests that time a server against the wall clock (a request's latency under a slow body, how
-#: long a shutdown takes): `make test` runs them alone, after the parallel run, not beside it.
-SERIAL = ("tests/system/test_shutdown.py", "tests/system/test_hostile_limits.py")
+#: long a shutdown takes, probes' p99 under a burst) or measure its memory: `make test` runs
+#: them alone, after the parallel run, not beside it.
+SERIAL = (
+    "tests/system/test_shutdown.py",
+    "tests/system/test_hostile_limits.py",
+    "tests/system/test_history_lane.py",
+    "tests/system/test_key_memory.py",
+)
 
 
 def pytest_configure(config: pytest.Config) -> None:

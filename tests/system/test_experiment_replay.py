@@ -10,6 +10,7 @@ import pytest
 from actionpriors.cli import app
 from actionpriors.client import PriorClient
 from actionpriors.experiments.protocol import public_url
+from actionpriors.learner import QLearnerConfig
 
 from . import test_experiments
 
@@ -87,7 +88,10 @@ def test_the_paper_prior_is_created_recorded_and_replayed(store_url: str, tmp_pa
     recorded = results(paper)
     assert (recorded["prior_use"], recorded["pseudocount_per_action"]) == ("explore", 1.0)
     assert set(map(tuple, domain_pseudocounts(store_url, recorded).values())) == {(1.0,) * 4}
-    assert (results(default)["prior_use"], results(default)["pseudocount_per_action"]) == ("optimism", None)
+    assert (results(default)["prior_use"], results(default)["pseudocount_per_action"]) == (
+        QLearnerConfig().prior_use,
+        None,
+    )
     assert set(map(tuple, domain_pseudocounts(store_url, results(default)).values())) == {(0.25,) * 4}
 
     run("lattice", "--replay", str(paper / "results.json"))
