@@ -1,54 +1,116 @@
 """Action priors: a client for the prior store, and learners that explore with its priors.
 
-Only numpy-light names are exported here. Import Gymnasium-based parts explicitly:
-``actionpriors.envs`` (registers the env ids) and ``actionpriors.learner``.
+Only numpy-light names are exported here, and each is imported when first used, so a
+command line that imports the package starts at once. Import Gymnasium-based parts
+explicitly: ``actionpriors.envs`` (registers the env ids) and ``actionpriors.learner``.
 """
 
-from actionpriors.client import (
-    ApiKey,
-    AsyncPriorClient,
-    Contribution,
-    ContributionPage,
-    Domain,
-    DomainPage,
-    ImportResult,
-    LedgerFilter,
-    PriorClient,
-    Priors,
-    Snapshot,
-    StoreInfo,
-    ensure_domain,
-)
-from actionpriors.encoders import (
-    Encoder,
-    FunctionEncoder,
-    Occupancy8Encoder,
-    StateEncoder,
-    get_encoder,
-    observation_rows,
-    register_encoder,
-)
-from actionpriors.errors import (
-    APIConnectionError,
-    APIStatusError,
-    APITimeoutError,
-    AuthenticationError,
-    BadRequestError,
-    ConflictError,
-    DomainMismatchError,
-    InternalServerError,
-    NotFoundError,
-    PartialSubmissionError,
-    PayloadTooLargeError,
-    PermissionDeniedError,
-    PriorStoreError,
-    RateLimitError,
-    ServiceUnavailableError,
-    UnprocessableEntityError,
-)
-from actionpriors.priors import ActionPrior, Coverage, TablePrior, UniformPrior
-from actionpriors.remote import RemotePrior
-from actionpriors.solver import value_iteration
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from actionpriors.client import (
+        ApiKey,
+        AsyncPriorClient,
+        Contribution,
+        ContributionPage,
+        Domain,
+        DomainPage,
+        ImportResult,
+        LedgerFilter,
+        PriorClient,
+        Priors,
+        Snapshot,
+        StoreInfo,
+        ensure_domain,
+    )
+    from actionpriors.encoders import (
+        Encoder,
+        FunctionEncoder,
+        Occupancy8Encoder,
+        StateEncoder,
+        get_encoder,
+        observation_rows,
+        register_encoder,
+    )
+    from actionpriors.errors import (
+        APIConnectionError,
+        APIStatusError,
+        APITimeoutError,
+        AuthenticationError,
+        BadRequestError,
+        ConflictError,
+        DomainMismatchError,
+        InternalServerError,
+        NotFoundError,
+        PartialSubmissionError,
+        PayloadTooLargeError,
+        PermissionDeniedError,
+        PriorStoreError,
+        RateLimitError,
+        ServiceUnavailableError,
+        UnprocessableEntityError,
+    )
+    from actionpriors.priors import ActionPrior, Coverage, TablePrior, UniformPrior
+    from actionpriors.remote import RemotePrior
+    from actionpriors.solver import value_iteration
+
+#: Each public name and the module it lives in.
+_HOMES = {
+    "APIConnectionError": "actionpriors.errors",
+    "APIStatusError": "actionpriors.errors",
+    "APITimeoutError": "actionpriors.errors",
+    "ActionPrior": "actionpriors.priors",
+    "ApiKey": "actionpriors.client",
+    "AsyncPriorClient": "actionpriors.client",
+    "AuthenticationError": "actionpriors.errors",
+    "BadRequestError": "actionpriors.errors",
+    "ConflictError": "actionpriors.errors",
+    "Contribution": "actionpriors.client",
+    "ContributionPage": "actionpriors.client",
+    "Coverage": "actionpriors.priors",
+    "Domain": "actionpriors.client",
+    "DomainMismatchError": "actionpriors.errors",
+    "DomainPage": "actionpriors.client",
+    "Encoder": "actionpriors.encoders",
+    "FunctionEncoder": "actionpriors.encoders",
+    "ImportResult": "actionpriors.client",
+    "InternalServerError": "actionpriors.errors",
+    "LedgerFilter": "actionpriors.client",
+    "NotFoundError": "actionpriors.errors",
+    "Occupancy8Encoder": "actionpriors.encoders",
+    "PartialSubmissionError": "actionpriors.errors",
+    "PayloadTooLargeError": "actionpriors.errors",
+    "PermissionDeniedError": "actionpriors.errors",
+    "PriorClient": "actionpriors.client",
+    "PriorStoreError": "actionpriors.errors",
+    "Priors": "actionpriors.client",
+    "RateLimitError": "actionpriors.errors",
+    "RemotePrior": "actionpriors.remote",
+    "ServiceUnavailableError": "actionpriors.errors",
+    "Snapshot": "actionpriors.client",
+    "StateEncoder": "actionpriors.encoders",
+    "StoreInfo": "actionpriors.client",
+    "TablePrior": "actionpriors.priors",
+    "UniformPrior": "actionpriors.priors",
+    "UnprocessableEntityError": "actionpriors.errors",
+    "ensure_domain": "actionpriors.client",
+    "get_encoder": "actionpriors.encoders",
+    "observation_rows": "actionpriors.encoders",
+    "register_encoder": "actionpriors.encoders",
+    "value_iteration": "actionpriors.solver",
+}
+
+
+def __getattr__(name: str) -> Any:
+    """Import a public name's module at its first use (PEP 562)."""
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'actionpriors' has no attribute {name!r}")
+    value = getattr(import_module(home), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "APIConnectionError",

@@ -6,14 +6,16 @@ import json
 import time
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Annotated, cast
+from typing import TYPE_CHECKING, Annotated, cast
 
 import typer
 
-from actionpriors.client import PriorClient
 from actionpriors.errors import NotFoundError, PriorStoreError
 
-# The experiments, the learner and Gymnasium are imported by the command that runs them, so
+if TYPE_CHECKING:
+    from actionpriors.client import PriorClient
+
+# The client, experiments, learner and Gymnasium are imported by the command that runs them, so
 # `actionpriors --help` does not wait for them; tests/unit/test_cli_help.py keeps these in step
 # with actionpriors.learner.PRIOR_USES and actionpriors.experiments.protocol.
 PRIOR_USES = ("guided", "explore", "tie_break", "optimism", "prune")
@@ -71,6 +73,7 @@ def experiment(
     repeats: Annotated[int | None, typer.Option(min=1, help="Runs per held-out task.")] = None,
 ) -> None:
     """Run one experiment: results as CSV, JSON and PNG, and a table on stdout."""
+    from actionpriors.client import PriorClient
     from actionpriors.embedded import embedded_store
     from actionpriors.experiments import EXPERIMENTS
     from actionpriors.experiments.protocol import Context, ReplayError, SizesError
