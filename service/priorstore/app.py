@@ -4,15 +4,15 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import JSONResponse
 from fastapi_offline import FastAPIOffline
 from sqlalchemy.exc import InterfaceError, OperationalError, SQLAlchemyError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from . import inline_reads, metrics
+from .answers import json_bytes
 from .api import (
     contribution_routes,
     domain_routes,
@@ -42,21 +42,20 @@ HTTP_ERROR_TYPES = {
 }
 
 
-def _error(status: int, error_type: str, message: str, details: Any = None) -> JSONResponse:
-    return JSONResponse(
-        {"error": {"type": error_type, "message": message, "details": details}}, status_code=status
-    )
+def _error(status: int, error_type: str, message: str, details: Any = None) -> Response:
+    body = {"error": {"type": error_type, "message": message, "details": details}}
+    return Response(json_bytes(body), status_code=status, media_type="application/json")
 
 
 def _install_error_handlers(app: FastAPI) -> None:
     """Every error, ours or the framework's, leaves in the one shape of DESIGN.md."""
 
     @app.exception_handler(PriorStoreError)
-    async def _store_error(_: Request, exc: PriorStoreError) -> JSONResponse:
-        return JSONResponse(exc.to_body(), status_code=exc.status_code)
+    async def _store_error(_: Request, exc: PriorStoreError) -> Response:
+        return Response(json_bytes(exc.to_body()), status_code=exc.status_code, media_type="application/json")
 
     @app.exception_handler(RequestValidationError)
-    async def _validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:
+    async def _validation_error(_: Request, exc: RequestValidationError) -> Response:
         details = [
             {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")}
             for e in exc.errors()
@@ -64,14 +63,14 @@ def _install_error_handlers(app: FastAPI) -> None:
         return _error(422, "invalid_input", "the request does not match the schema", details)
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+    async def _http_error(_: Request, exc: StarletteHTTPException) -> Response:
         error_type = HTTP_ERROR_TYPES.get(exc.status_code, "http_error")
         response = _error(exc.status_code, error_type, str(exc.detail), getattr(exc, "details", None))
         response.headers.update(exc.headers or {})  # e.g. the Allow header of a 405
         return response
 
     @app.exception_handler(SQLAlchemyError)
-    async def _database_error(_: Request, exc: SQLAlchemyError) -> JSONResponse:
+    async def _database_error(_: Request, exc: SQLAlchemyError) -> Response:
         metrics.DATABASE_ERRORS.inc()
         if isinstance(exc, OperationalError | InterfaceError):  # unreachable, not a bad request
             response = _error(503, "unavailable", "the database is unavailable; retry later")
@@ -80,7 +79,7 @@ def _install_error_handlers(app: FastAPI) -> None:
         return _error(500, "internal_error", "the database failed; the request changed nothing")
 
     @app.exception_handler(Exception)
-    async def _unexpected(_: Request, exc: Exception) -> JSONResponse:
+    async def _unexpected(_: Request, exc: Exception) -> Response:
         return _error(500, "internal_error", "the server failed; the request changed nothing")
 
 

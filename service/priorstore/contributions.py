@@ -5,16 +5,16 @@ from collections.abc import Sequence
 from sqlalchemy import Engine
 
 from . import counts_sql, domains, ledger, metrics
+from .answers import Written, contribution_answer
 from .db import read_transaction, write_transaction
 from .deltas import Delta
 from .errors import Conflict, NotFound
 from .schemas import utc_text
 
 
-def retract(
-    engine: Engine, domain_name: str, contribution_id: int, idempotency_key: str | None
-) -> tuple[ledger.ContributionRecord, bool]:
-    """Subtract exactly what a contribution added; a second retraction is a conflict."""
+def retract(engine: Engine, domain_name: str, contribution_id: int, idempotency_key: str | None) -> Written:
+    """Subtract exactly what a contribution added; a second retraction is a conflict, and a
+    retry with the first one's Idempotency-Key returns its first answer."""
     with write_transaction(engine) as conn:
         record = domains.find(conn, domain_name)
         domains.hold(conn, record.id)
@@ -26,7 +26,8 @@ def retract(
             )
         if row.retracted_at is not None:
             if idempotency_key is not None and idempotency_key == row.retraction_key:
-                return ledger.contribution(row, record.name), True
+                first = row.retraction_answer  # None for a retraction made before answers were kept
+                return Written(first or contribution_answer(ledger.contribution(row, record.name)), True)
             raise Conflict(
                 f"contribution {contribution_id} was already retracted",
                 details={
@@ -37,8 +38,11 @@ def retract(
         counts_sql.remove_delta(conn, record.id, Delta.from_bytes(row.delta))
         version = domains.bump_version(conn, record.id)
         updated = ledger.mark_retracted(conn, contribution_id, idempotency_key, version)
+        answer = contribution_answer(ledger.contribution(updated, record.name))
+        if idempotency_key is not None:
+            ledger.keep_retraction_answer(conn, contribution_id, answer)
     metrics.CONTRIBUTIONS_RETRACTED.inc()
-    return ledger.contribution(updated, record.name), False
+    return Written(answer, replayed=False)
 
 
 def list_page(

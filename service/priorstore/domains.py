@@ -13,7 +13,8 @@ import numpy as np
 from sqlalchemy import Connection, Engine, delete, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
-from . import checkpoints, counts_sql, ledger
+from . import answers, checkpoints, counts_sql, ledger
+from .answers import Written
 from .db import is_sqlite, read_transaction, write_transaction
 from .digest import request_digest
 from .errors import Conflict, IdempotencyKeyReused, InvalidInput, NotFound
@@ -295,10 +296,8 @@ def insert_new(
     return find(conn, spec.name)
 
 
-def create(
-    engine: Engine, spec: DomainIn, max_actions: int, idempotency_key: str | None
-) -> tuple[DomainSummary, bool]:
-    """Create a domain; returns it and whether this was a replay of an earlier identical call."""
+def create(engine: Engine, spec: DomainIn, max_actions: int, idempotency_key: str | None) -> Written:
+    """Create a domain; a replay of an earlier identical call returns its first answer."""
     check_actions(spec, max_actions)
     digest = request_digest(spec.model_dump_json())
     try:
@@ -306,27 +305,35 @@ def create(
             if idempotency_key is not None:
                 replay = _replay(conn, idempotency_key, digest)
                 if replay is not None:
-                    return describe(conn, replay), True
+                    return Written(replay, replayed=True)
             if conn.execute(select(domains_table.c.id).where(domains_table.c.name == spec.name)).first():
                 raise Conflict(f"a domain named {spec.name!r} exists", details={"domain": spec.name})
-            return describe(conn, insert_new(conn, spec, idempotency_key, digest)), False
+            record = insert_new(conn, spec, idempotency_key, digest)
+            answer = answers.domain_answer(describe(conn, record))
+            if idempotency_key is not None:  # kept for its replays
+                conn.execute(
+                    update(domains_table).where(domains_table.c.id == record.id).values(answer=answer)
+                )
+            return Written(answer, replayed=False)
     except (IntegrityError, Conflict):
         # A concurrent create won the race on the name or the key. On PostgreSQL it may have
         # committed between the key's look-up and the name's: a twin of it is a replay.
         with read_transaction(engine) as conn:
             replay = _replay(conn, idempotency_key, digest) if idempotency_key else None
             if replay is not None:
-                return describe(conn, replay), True
+                return Written(replay, replayed=True)
         raise Conflict(f"a domain named {spec.name!r} exists", details={"domain": spec.name}) from None
 
 
-def _replay(conn: Connection, key: str, digest: str) -> DomainRecord | None:
+def _replay(conn: Connection, key: str, digest: str) -> bytes | None:
+    """The first answer of the create that took this key (the domain as it reads now, for one
+    made before answers were kept), or None."""
     row = conn.execute(select(domains_table).where(domains_table.c.idempotency_key == key)).first()
     if row is None:
         return None
     if row.request_digest != digest:
         raise IdempotencyKeyReused("this Idempotency-Key was used for a different request")
-    return _record(row)
+    return row.answer if row.answer is not None else answers.domain_answer(describe(conn, _record(row)))
 
 
 def list_page(engine: Engine, after: str | None, limit: int, only: str | None = None) -> DomainPage:

@@ -99,7 +99,7 @@ def contribution(row: Any, domain_name: str) -> ContributionRecord:
     )
 
 
-_SUMMARY = [c for c in contributions_table.c if c.name != "delta"]
+_SUMMARY = [c for c in contributions_table.c if c.name not in ("delta", "answer", "retraction_answer")]
 
 
 def by_uid(conn: Connection, domain_id: int, uid: str) -> Any:
@@ -112,9 +112,9 @@ def by_uid(conn: Connection, domain_id: int, uid: str) -> Any:
 
 
 def by_idempotency_key(conn: Connection, domain_id: int, key: str) -> Any:
-    """The contribution an Idempotency-Key made, with its request digest, or None."""
+    """The contribution an Idempotency-Key made, with its request digest and first answer, or None."""
     return conn.execute(
-        select(*_SUMMARY, contributions_table.c.request_digest).where(
+        select(*_SUMMARY, contributions_table.c.answer).where(
             contributions_table.c.domain_id == domain_id, contributions_table.c.idempotency_key == key
         )
     ).first()
@@ -138,6 +138,22 @@ def mark_retracted(conn: Connection, contribution_id: int, retraction_key: str |
         .values(retracted_at=utcnow(), retraction_key=retraction_key, retracted_version=version)
     )
     return conn.execute(select(*_SUMMARY).where(contributions_table.c.id == contribution_id)).one()
+
+
+def keep_answer(conn: Connection, contribution_id: int, answer: bytes) -> None:
+    """Keep the body a submission with an Idempotency-Key answered, for its replays."""
+    conn.execute(
+        update(contributions_table).where(contributions_table.c.id == contribution_id).values(answer=answer)
+    )
+
+
+def keep_retraction_answer(conn: Connection, contribution_id: int, answer: bytes) -> None:
+    """Keep the body a retraction with an Idempotency-Key answered, for its replays."""
+    conn.execute(
+        update(contributions_table)
+        .where(contributions_table.c.id == contribution_id)
+        .values(retraction_answer=answer)
+    )
 
 
 def page(

@@ -11,13 +11,13 @@ Roles and domain scopes stay with the routes' dependencies: they need the route'
 import asyncio
 from typing import Any
 
-import orjson
 from sqlalchemy.exc import InterfaceError, OperationalError
 from starlette.exceptions import HTTPException
 from starlette.requests import Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from . import metrics
+from .answers import json_bytes
 from .api.auth import authenticate
 from .errors import PayloadTooLarge, PriorStoreError, ServiceUnavailable
 from .settings import Settings
@@ -44,7 +44,7 @@ class HeadersTooLarge(PriorStoreError):
 
 
 async def _send_error(send: Send, error: PriorStoreError) -> None:
-    body = orjson.dumps(error.to_body())
+    body = json_bytes(error.to_body())
     headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
     if error.status_code in (401, 413, 414, 431):
         headers.append((b"connection", b"close"))  # the unread body must not be taken as a request

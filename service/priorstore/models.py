@@ -53,6 +53,9 @@ class Domain(Base):
     version: Mapped[int] = mapped_column(BigInteger, default=0)  # revision 0007: BIGINT
     idempotency_key: Mapped[str | None] = mapped_column(String(256), unique=True)
     request_digest: Mapped[str | None] = mapped_column(String(64))
+    # Revision 0008: the body a create with an Idempotency-Key answered, which its replays
+    # return (`answers`); NULL without a key, and for domains made before 0008.
+    answer: Mapped[bytes | None] = mapped_column(LargeBinary)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     # Revision 0007: the identity of the domain's history, in every ETag and cache key. New
     # with the domain, and whenever its history is rewritten (a restore, an import that keeps
@@ -104,6 +107,10 @@ class Contribution(Base):
     retracted_at: Mapped[datetime | None] = mapped_column(default=None)
     retraction_key: Mapped[str | None] = mapped_column(String(256))
     retracted_version: Mapped[int | None] = mapped_column(BigInteger)
+    # Revision 0008: the bodies the submission and the retraction answered when they carried
+    # an Idempotency-Key, which their replays return (`answers`); NULL otherwise.
+    answer: Mapped[bytes | None] = mapped_column(LargeBinary)
+    retraction_answer: Mapped[bytes | None] = mapped_column(LargeBinary)
     # Revision 0005: a small string-to-string map (task id, encoder, run id...) to filter on.
     tags: Mapped[dict[str, str]] = mapped_column(JSON, default=dict, server_default="{}")
 

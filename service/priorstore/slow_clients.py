@@ -11,9 +11,9 @@ import asyncio
 import functools
 from typing import Any
 
-import orjson
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
+from .answers import json_bytes
 from .settings import Settings
 
 REASONS = {408: b"Request Timeout", 431: b"Request Header Fields Too Large"}
@@ -26,7 +26,7 @@ def _settings() -> Settings:
 
 
 def _raw_error(status: int, error_type: str, message: str, details: Any) -> bytes:
-    body = orjson.dumps({"error": {"type": error_type, "message": message, "details": details}})
+    body = json_bytes({"error": {"type": error_type, "message": message, "details": details}})
     head = (
         f"HTTP/1.1 {status} ".encode()
         + REASONS[status]

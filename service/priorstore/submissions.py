@@ -1,12 +1,12 @@
 """From a request body to an applied contribution: parse, count in numpy, apply once."""
 
 from dataclasses import dataclass, field
-from typing import Any
 
 from sqlalchemy import Connection, Engine
 from sqlalchemy.exc import IntegrityError
 
 from . import counts_sql, domains, ledger, metrics, payloads
+from .answers import Written, contribution_answer
 from .db import read_transaction, write_transaction
 from .deltas import Delta, q_function_delta, trajectory_delta
 from .digest import request_digest
@@ -38,7 +38,7 @@ def submit_q_function(
     limits: Limits,
     idempotency_key: str | None,
     tags: dict[str, str] | None = None,
-) -> tuple[ledger.ContributionRecord, bool]:
+) -> Written:
     """Count the argmax action of each row; JSON carries weight, label and tags, npz the query
     string (`tags` here)."""
     record = domains.load(engine, domain_name)
@@ -65,7 +65,7 @@ def submit_q_function(
 
 def submit_trajectories(
     engine: Engine, domain_name: str, body: bytes, limits: Limits, idempotency_key: str | None
-) -> tuple[ledger.ContributionRecord, bool]:
+) -> Written:
     """Count (observation, action) pairs by presence per trajectory, or by visits."""
     record = domains.load(engine, domain_name)
     steps = payloads.trajectories_from_json(body, record.actions, limits)
@@ -91,30 +91,33 @@ def submit_trajectories(
     return apply(engine, record, submission)
 
 
-def _replay(conn: Connection, record: domains.DomainRecord, submission: Submission) -> Any:
+def _replay(conn: Connection, record: domains.DomainRecord, submission: Submission) -> bytes | None:
+    """The first answer of the submission that took this key (the contribution as it reads
+    now, for one made before answers were kept), or None."""
     if submission.idempotency_key is None:
         return None
     row = ledger.by_idempotency_key(conn, record.id, submission.idempotency_key)
-    if row is not None and row.request_digest != submission.digest:
+    if row is None:
+        return None
+    if row.request_digest != submission.digest:
         raise IdempotencyKeyReused(
             "this Idempotency-Key was used for a different request",
             details={"idempotency_key": submission.idempotency_key},
         )
-    return row
+    return (
+        row.answer if row.answer is not None else contribution_answer(ledger.contribution(row, record.name))
+    )
 
 
-def apply(
-    engine: Engine, record: domains.DomainRecord, submission: Submission
-) -> tuple[ledger.ContributionRecord, bool]:
-    """Add the delta, bump the version and write the ledger row in one transaction.
-
-    Returns the contribution and whether it is a replay of an earlier identical write.
-    """
+def apply(engine: Engine, record: domains.DomainRecord, submission: Submission) -> Written:
+    """Add the delta, bump the version and write the ledger row (with its answer, when the
+    write carries an Idempotency-Key) in one transaction; a replay of an earlier identical
+    write returns that write's first answer."""
     try:
         with write_transaction(engine) as conn:
             replay = _replay(conn, record, submission)
             if replay is not None:
-                return ledger.contribution(replay, record.name), True
+                return Written(replay, replayed=True)
             domains.hold(conn, record.id)
             counts_sql.add_delta(conn, record.id, submission.delta)
             version = domains.bump_version(conn, record.id)
@@ -134,13 +137,16 @@ def apply(
             )
             ledger.record(conn, record.id, [entry])
             row = ledger.by_uid(conn, record.id, uid)
+            answer = contribution_answer(ledger.contribution(row, record.name))
+            if submission.idempotency_key is not None:
+                ledger.keep_answer(conn, row.id, answer)
         metrics.CONTRIBUTIONS_APPLIED.labels(submission.kind).inc()
         metrics.ROWS_INGESTED.inc(submission.n_rows)
-        return ledger.contribution(row, record.name), False
+        return Written(answer, replayed=False)
     except IntegrityError:
-        # A concurrent write with the same key committed first: answer with its result.
+        # A concurrent write with the same key committed first: answer with its first answer.
         with read_transaction(engine) as conn:
             replay = _replay(conn, record, submission)
         if replay is None:
             raise
-        return ledger.contribution(replay, record.name), True
+        return Written(replay, replayed=True)

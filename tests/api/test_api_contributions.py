@@ -5,6 +5,7 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
+from sqlalchemy import text
 
 ACTIONS = ["N", "S", "E", "W"]
 NPZ = {"Content-Type": "application/x-npz"}
@@ -409,12 +410,51 @@ class TestIdempotency:
         assert elsewhere.headers["Idempotent-Replayed"] == "false"
         assert version(client, "other") == 1
 
-    def test_a_replay_after_retraction_does_not_count_again(self, client):
+    @pytest.mark.parametrize(
+        ("send", "first"),
+        [
+            pytest.param(_q_json, FIRST_Q, id="q-json"),
+            pytest.param(_q_npz, FIRST_NPZ, id="q-npz"),
+            pytest.param(_trajectories, FIRST_T, id="trajectories"),
+        ],
+    )
+    def test_a_replay_after_retraction_returns_the_first_answer_and_counts_nothing(self, client, send, first):
+        create(client)
+        original = send(client, "k", first)
+        client.delete(f"/v1/domains/grid/contributions/{original.json()['id']}")
+        submit_q(client, ["c"], [[0, 1, 0, 0]])
+        replay = send(client, "k", first)
+        assert replay.status_code == original.status_code == 201
+        assert replay.headers["Idempotent-Replayed"] == "true"
+        assert replay.content == original.content  # byte for byte: not retracted, as first answered
+        assert replay.json()["retracted_at"] is None
+        assert set(snapshot(client)) == {"c"}
+        assert version(client) == 3
+
+    def test_a_retraction_replayed_after_later_writes_returns_its_first_answer(self, client):
+        create(client)
+        made = submit_q(client, ["a"], [[1, 0, 0, 0]])
+        path = f"/v1/domains/grid/contributions/{made['id']}"
+        first = client.delete(path, headers={"Idempotency-Key": "undo"})
+        submit_q(client, ["b"], [[1, 0, 0, 0]])
+        again = client.delete(path, headers={"Idempotency-Key": "undo"})
+        assert again.status_code == first.status_code == 200
+        assert again.headers["Idempotent-Replayed"] == "true"
+        assert again.content == first.content
+        assert version(client) == 3
+
+    def test_a_write_kept_without_its_answer_replays_as_it_reads_now(self, client, engine):
+        """Rows written before the answers were kept (revision 0008) have none to return."""
         create(client)
         original = _q_json(client, "k", FIRST_Q).json()
+        with engine.begin() as conn:
+            conn.execute(text("UPDATE contributions SET answer = NULL"))
         client.delete(f"/v1/domains/grid/contributions/{original['id']}")
         replay = _q_json(client, "k", FIRST_Q)
         assert replay.headers["Idempotent-Replayed"] == "true"
-        assert replay.json()["retracted_version"] == 2
-        assert snapshot(client) == {}
+        assert replay.json() == {
+            **original,
+            "retracted_at": replay.json()["retracted_at"],
+            "retracted_version": 2,
+        }
         assert version(client) == 2

@@ -13,6 +13,14 @@ def assert_error(response, status: int, error_type: str) -> dict:
     return body["error"]
 
 
+def unreplayed(headers) -> dict[str, str]:
+    """The headers of an answer but those that must differ between a write and its replay: the
+    replay flag, and the id of each request."""
+    return {
+        name: value for name, value in headers.items() if name not in ("idempotent-replayed", "x-request-id")
+    }
+
+
 def names(client) -> list[str]:
     return [d["name"] for d in client.get("/v1/domains").json()["domains"]]
 
@@ -106,6 +114,23 @@ class TestIdempotentCreate:
         assert again.headers["Idempotent-Replayed"] == "true"
         assert again.json() == first.json()
         assert names(client) == ["grid"]
+
+    def test_a_replay_after_the_domain_changed_returns_the_first_answer_byte_for_byte(self, client):
+        headers = {"Idempotency-Key": "create-grid"}
+        first = client.post("/v1/domains", json=self.SPEC, headers=headers)
+        q = {"observations": ["a"], "q": [[1, 0, 0, 0]]}
+        for _ in range(2):
+            made = client.post("/v1/domains/grid/q-functions", json=q).json()
+        client.delete(f"/v1/domains/grid/contributions/{made['id']}")
+        now = client.get("/v1/domains/grid").json()
+        assert (now["version"], now["n_observations"], now["n_contributions"]) == (3, 1, 1)
+
+        again = client.post("/v1/domains", json=self.SPEC, headers=headers)
+        assert again.status_code == first.status_code == 201
+        assert again.content == first.content
+        assert (again.json()["version"], again.json()["n_contributions"]) == (0, 0)
+        assert again.headers["Idempotent-Replayed"] == "true"
+        assert unreplayed(again.headers) == unreplayed(first.headers)
 
     def test_the_same_key_with_another_body_is_refused(self, client):
         headers = {"Idempotency-Key": "create-grid"}

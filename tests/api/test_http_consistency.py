@@ -2,10 +2,12 @@
 by itself: a JSON body sent as another media type is a clear 415, and every timestamp in
 every body and error ends in "Z". The docs page loads with no network."""
 
+import io
 import re
 from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
 import orjson
 import pytest
 from fastapi.testclient import TestClient
@@ -123,6 +125,36 @@ def test_every_timestamp_on_every_route_ends_in_z(http: TestClient, method: str,
                 seen += 1
     if path.startswith("/v1/domains/{name}/contributions") or path == "/v1/keys":
         assert seen, "this route answers with timestamps; none were checked"
+
+
+def ends_in_one_newline(body: bytes) -> bool:
+    return body.endswith((b"}\n", b"]\n")) and not body[:-1].endswith(b"\n")
+
+
+def test_every_json_answer_ends_in_one_newline(http: TestClient, database_url: str) -> None:
+    """So that answers printed one after another (the README's curl block) come one a line."""
+    seen = 0
+    deleting_the_domain_last = sorted(OPERATIONS, key=lambda op: op == ("DELETE", "/v1/domains/{name}"))
+    for method, path in deleting_the_domain_last:
+        for verb, url, body in requests_for(http, method, path):
+            response = http.request(verb, url, json=body)
+            if response.headers.get("content-type", "").startswith("application/json"):
+                assert ends_in_one_newline(response.content), (verb, url, response.content[-40:])
+                seen += 1
+    assert seen >= 2 * len(OPERATIONS) - 4  # answers and errors alike (a 204 and a 304 have no body)
+    # the refusals of the layer in front of the routes
+    wrong_key = http.get("/v1/domains", headers={"Authorization": "Bearer nope"})
+    assert wrong_key.status_code == 401 and ends_in_one_newline(wrong_key.content)
+    small = Settings(database_url=database_url, access_log=False, max_body_bytes=64)
+    with TestClient(create_app(small)) as tight:
+        too_large = tight.post(
+            "/v1/domains", json={"name": "x" * 64, "actions": ACTIONS}, headers=http.headers
+        )
+    assert too_large.status_code == 413 and ends_in_one_newline(too_large.content)
+    # a binary snapshot stays as it is
+    assert http.post("/v1/domains", json={"name": DOMAIN, "actions": ACTIONS}).status_code == 201
+    npz = http.get(f"/v1/domains/{DOMAIN}/snapshot", params={"format": "npz"})
+    assert npz.content.startswith(b"PK") and set(np.load(io.BytesIO(npz.content))) >= {"alpha", "actions"}
 
 
 def test_a_second_retraction_names_its_time_in_z(http: TestClient) -> None:

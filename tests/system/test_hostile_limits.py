@@ -224,6 +224,7 @@ def test_a_request_head_that_does_not_arrive_in_time_gets_408(server: tuple[Serv
     status, error = _status_and_error(answer)
     assert (status, error["type"]) == (408, "request_timeout")
     assert time.perf_counter() - started < 5
+    assert answer.endswith(b"}\n")  # one JSON line, as every answer
 
 
 def test_a_head_without_end_is_cut_off_with_431(server: tuple[Server, str]) -> None:

@@ -21,7 +21,7 @@ from ..schemas import (
 from .auth import ReaderDep, WriterDep
 from .deps import BodyDep, EngineDep, IdempotencyKeyDep, LimitsDep
 from .media import JSON_ONLY
-from .responses import contribution_list, contribution_out, errors, json_response, written
+from .responses import contribution_list, errors, json_response, written
 
 router = APIRouter(prefix="/v1/domains/{name}", tags=["contributions"], responses=errors(401, 403))
 
@@ -62,7 +62,7 @@ async def submit_q_function(
     tag: Annotated[list[str], Query(description="npz bodies only: `key:value`, repeatable")] = [],  # noqa: B006
 ) -> Response:
     media = require_media_type(request.headers.get("content-type"), (JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE))
-    contribution, replayed = await run_in_threadpool(
+    result = await run_in_threadpool(
         submissions.submit_q_function,
         engine,
         name,
@@ -74,7 +74,7 @@ async def submit_q_function(
         idempotency_key,
         tags.tags_from_terms(tag),
     )
-    return written(contribution_out(contribution), replayed)
+    return written(result)
 
 
 @router.post(
@@ -93,10 +93,10 @@ async def submit_trajectories(
     idempotency_key: IdempotencyKeyDep,
     _: WriterDep,
 ) -> Response:
-    contribution, replayed = await run_in_threadpool(
+    result = await run_in_threadpool(
         submissions.submit_trajectories, engine, name, body, limits, idempotency_key
     )
-    return written(contribution_out(contribution), replayed)
+    return written(result)
 
 
 @router.get("/contributions", response_model=ContributionList, responses=errors(404))
@@ -127,7 +127,5 @@ async def retract_contribution(
     idempotency_key: IdempotencyKeyDep,
     _: WriterDep,
 ) -> Response:
-    contribution, replayed = await run_in_threadpool(
-        contributions.retract, engine, name, contribution_id, idempotency_key
-    )
-    return written(contribution_out(contribution), replayed, status_code=200)
+    result = await run_in_threadpool(contributions.retract, engine, name, contribution_id, idempotency_key)
+    return written(result, status_code=200)

@@ -30,10 +30,7 @@ async def create_domain(
     key: AdminDep,
 ) -> Response:
     require_domain_scope(key, body.name)
-    created, replayed = await run_in_threadpool(
-        domains.create, engine, body, limits.max_actions, idempotency_key
-    )
-    return written(domain_out(created), replayed)
+    return written(await run_in_threadpool(domains.create, engine, body, limits.max_actions, idempotency_key))
 
 
 @router.get("", response_model=DomainList, responses=errors(422))

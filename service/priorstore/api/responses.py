@@ -6,58 +6,40 @@ import io
 from typing import Any
 
 import numpy as np
-import orjson
 from fastapi import Response
 from pydantic import BaseModel
 
 from .. import domains, ledger, priors, transfer
-from ..schemas import ContributionList, ContributionOut, DomainList, DomainOut, ErrorOut, ImportResult
+from ..answers import Written, contribution_out, domain_out, json_bytes
+from ..schemas import ContributionList, DomainList, ErrorOut, ImportResult
 
 REPLAY_HEADER = "Idempotent-Replayed"
 
 
 def json_response(payload: BaseModel | dict[str, Any], status_code: int = 200, **headers: str) -> Response:
     """Serialise with orjson (numpy arrays included) instead of FastAPI's generic encoder."""
-    data = payload.model_dump(mode="json") if isinstance(payload, BaseModel) else payload
     return Response(
-        orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY),
-        status_code=status_code,
-        media_type="application/json",
-        headers=headers,
+        json_bytes(payload), status_code=status_code, media_type="application/json", headers=headers
     )
 
 
-def written(payload: BaseModel, replayed: bool, status_code: int = 201) -> Response:
-    """A write's answer; a replay says so in a header and keeps the first answer's status."""
-    return json_response(payload, status_code, **{REPLAY_HEADER: "true" if replayed else "false"})
+def written(result: Written, status_code: int = 201) -> Response:
+    """A write's answer, first or replayed (then the first one's body, under the route's one
+    success status); a header says which."""
+    return Response(
+        result.body,
+        status_code=status_code,
+        media_type="application/json",
+        headers={REPLAY_HEADER: "true" if result.replayed else "false"},
+    )
 
 
 def errors(*statuses: int) -> dict[int | str, dict[str, Any]]:
     return {status: {"model": ErrorOut} for status in statuses}
 
 
-def domain_out(summary: domains.DomainSummary) -> DomainOut:
-    record = summary.record
-    return DomainOut(
-        name=record.name,
-        actions=record.actions,
-        pseudocount=record.alpha0.tolist(),
-        tie_policy=record.tie_policy,
-        description=record.description,
-        encoder=record.encoder,
-        version=record.version,
-        n_observations=summary.n_observations,
-        n_contributions=summary.n_contributions,
-        created_at=record.created_at,
-    )
-
-
 def domain_list(page: domains.DomainPage) -> DomainList:
     return DomainList(domains=[domain_out(summary) for summary in page.domains], next_after=page.next_after)
-
-
-def contribution_out(record: ledger.ContributionRecord) -> ContributionOut:
-    return ContributionOut(**dataclasses.asdict(record))
 
 
 def contribution_list(page: ledger.ContributionPage) -> ContributionList:
@@ -103,7 +85,7 @@ def npz_snapshot(snapshot: priors.Snapshot) -> bytes:
 
 def json_snapshot(snapshot: priors.Snapshot) -> bytes:
     """A snapshot as JSON bytes, numpy arrays serialised by orjson directly."""
-    return orjson.dumps(
+    return json_bytes(
         {
             "domain": snapshot.record.name,
             "version": snapshot.record.version,
@@ -113,6 +95,5 @@ def json_snapshot(snapshot: priors.Snapshot) -> bytes:
             "observations": snapshot.observations.tolist(),
             "alpha": snapshot.alpha,
             **({} if snapshot.excluded is None else {"excluded": snapshot.excluded}),
-        },
-        option=orjson.OPT_SERIALIZE_NUMPY,
+        }
     )
