@@ -4,6 +4,7 @@ examples a newcomer reruns run twice."""
 import re
 import runpy
 import subprocess
+from collections.abc import Callable
 
 import httpx
 
@@ -12,13 +13,23 @@ from ..support import ROOT, running_server
 README = ROOT / "README.md"
 
 
-def run_example(tmp_path, heading: str, times: int) -> None:
-    """Run the first Python block after ``heading`` (``""``: the README's first) ``times``
-    times on one store, as a user pastes it."""
+def block_after(heading: str, language: str) -> str:
+    """The first ``language`` block after ``heading`` (``""``: the README's first)."""
+    section = README.read_text().split(heading, 1)[1] if heading else README.read_text()
+    block = re.search(rf"```{language}\n(.*?)```", section, re.S)
+    assert block is not None, (heading, language)
+    return block.group(1)
+
+
+def run_example(tmp_path, heading: str, times: int, prepare: Callable[[str], None] | None = None) -> None:
+    """Run the first Python block after ``heading`` ``times`` times on one store, as a user
+    pastes it (after ``prepare(base_url)``, which may fill the store first)."""
     section = README.read_text().split(heading, 1)[1] if heading else README.read_text()
     example = re.search(r"```python\n(.*?)```", section, re.S)
     assert example is not None
     with running_server(f"sqlite:///{tmp_path / 'store.sqlite'}") as base_url:
+        if prepare is not None:
+            prepare(base_url)
         script = tmp_path / "example.py"
         script.write_text(example.group(1).replace("http://127.0.0.1:8000", base_url))
         for _ in range(times):
@@ -31,13 +42,22 @@ def test_the_readme_python_example_runs_twice(tmp_path, capsys):
     assert capsys.readouterr().out.count("mean return over the first 30 episodes:") == 2
 
 
-def test_the_readme_curl_block_reruns_without_counting_twice(tmp_path):
-    """Every write in the block carries an Idempotency-Key: a second run replays them all."""
-    section = README.read_text().split("## Use the API from curl", 1)[1]
-    block = re.search(r"```sh\n(.*?)```", section, re.S)
-    assert block is not None
+def normalised(output: str) -> list[str]:
+    """The lines of the curl block's output without what differs between stores and runs:
+    times, the database's path, the schema revision and the package's version."""
+    output = re.sub(r'"\d{4}-\d\d-\d\dT[\d:.]+Z"', '"<time>"', output)
+    output = re.sub(r'"(database|schema_revision|schema_head|version)":"[^"]*"', r'"\1":"<\1>"', output)
+    return output.splitlines()
+
+
+def test_the_readme_curl_block_prints_what_it_shows_and_reruns_without_counting_twice(tmp_path):
+    """Every write in the block carries an Idempotency-Key: a second run replays them all,
+    with the first run's answers byte for byte."""
+    block = block_after("## Use the API from curl", "sh")
+    shown = block_after("## Use the API from curl", "text")
     with running_server(f"sqlite:///{tmp_path / 'store.sqlite'}") as base_url:
-        script = block.group(1).replace("localhost:8000", base_url.removeprefix("http://"))
+        host = base_url.removeprefix("http://")
+        script = block.replace("localhost:8000", host)
         runs = [
             subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=60) for _ in "ab"
         ]
@@ -46,7 +66,11 @@ def test_the_readme_curl_block_reruns_without_counting_twice(tmp_path):
     for run in runs:
         assert run.returncode == 0, run.stderr
         assert '"error"' not in run.stdout, run.stdout
-        assert "304" in run.stdout
+    first, again = (run.stdout.replace(host, "localhost:8000").splitlines() for run in runs)
+    assert normalised(runs[0].stdout.replace(host, "localhost:8000")) == normalised(shown)
+    writes = [0, 1, 2, 7]  # the domain, the two submissions and the retraction
+    assert [again[i] for i in writes] == [first[i] for i in writes]
+    assert again[3] != first[3]  # a read shows the store as it is: the Q-function retracted
     # two submissions and one retraction, once each: the rerun counted nothing
     assert (state["version"], state["n_contributions"]) == (3, 1)
     assert [c["retracted_at"] is not None for c in ledger] == [True, False]
@@ -62,7 +86,16 @@ def test_the_readme_own_environment_example_runs(tmp_path, capsys):
     assert shown is not None and shown.group(1) in out, out
 
 
-def test_the_reproducible_priors_example_runs(tmp_path, capsys):
-    run_example(tmp_path, "### Reproducible priors", times=1)
+def other_domain_with_contributions(base_url: str) -> None:
+    """A store that is not new: contribution ids no longer start at 1."""
+    httpx.post(f"{base_url}/v1/domains", json={"name": "elsewhere", "actions": ["a", "b"]}).raise_for_status()
+    for _ in range(2):
+        q = {"observations": ["x"], "q": [[1, 0]]}
+        httpx.post(f"{base_url}/v1/domains/elsewhere/q-functions", json=q).raise_for_status()
+
+
+def test_the_reproducible_priors_example_prints_what_it_shows_twice_on_any_store(tmp_path, capsys):
+    run_example(tmp_path, "### Reproducible priors", times=2, prepare=other_domain_with_contributions)
     printed = capsys.readouterr().out
-    assert "left out [1] - probs at a: [0.16666667 0.33333333 0.33333333 0.16666667]" in printed, printed
+    shown = block_after("### Reproducible priors", "text").strip()
+    assert printed.splitlines() == [shown, shown], printed
