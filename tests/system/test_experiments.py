@@ -4,16 +4,24 @@ import csv
 import json
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from matplotlib.figure import Figure
 from typer.testing import CliRunner
 
 from actionpriors.cli import app
 from actionpriors.embedded import embedded_store
 from actionpriors.envs import GridWorld
-from actionpriors.experiments import EXPERIMENTS
-from actionpriors.experiments.protocol import THRESHOLD, WINDOW, episodes_to_threshold, optimal_return
+from actionpriors.experiments import EXPERIMENTS, plots
+from actionpriors.experiments.protocol import (
+    PRIOR_USE,
+    THRESHOLD,
+    WINDOW,
+    episodes_to_threshold,
+    optimal_return,
+)
 
 runner = CliRunner()
 
@@ -30,9 +38,59 @@ def run(*args: str) -> str:
     return result.stdout
 
 
+@pytest.fixture
+def figures(monkeypatch: pytest.MonkeyPatch) -> dict[str, Figure]:
+    """Every figure a run saves, by file name, as matplotlib objects (saved as well)."""
+    drawn: dict[str, Figure] = {}
+    save = plots._save
+
+    def keep(fig: Figure, path: Path) -> Path:
+        drawn[path.name] = fig
+        fig.canvas.draw()  # lay the text out, so its extents are what the PNG shows
+        return save(fig, path)
+
+    monkeypatch.setattr(plots, "_save", keep)
+    return drawn
+
+
+def overlapping(texts: list[Any]) -> list[tuple[str, str]]:
+    boxes = [(t.get_text(), t.get_window_extent()) for t in texts if t.get_visible() and t.get_text()]
+    return [(a, b) for i, (a, box) in enumerate(boxes) for b, other in boxes[i + 1 :] if box.overlaps(other)]
+
+
+def assert_readable(name: str, fig: Figure, prior_use: str | None, sizes: dict[str, Any]) -> None:
+    """What a reader of the PNG needs: a title with the run's prior use, sizes and "quick run",
+    labelled axes, error bars that say what they are, a legend with one entry per distinct
+    curve, tick labels apart, and a y axis that says where it cuts a curve off."""
+    ax = fig.axes[0]
+    note = ax.get_title()
+    assert fig.get_suptitle() and "quick run" in note, (name, note)
+    assert all(size.replace("_", " ") in note for size in sizes), (name, note, sizes)
+    assert prior_use is None or f"prior use: {prior_use}" in note, (name, note)
+    for texts in (ax.get_xticklabels(), ax.texts):
+        assert not overlapping(texts), (name, overlapping(texts))
+    if name == "priors_map.png":
+        assert any("prior mean" in t.get_text() for t in ax.get_legend().get_texts())
+        return
+    assert "sd" in ax.get_ylabel() or "interval" in ax.get_ylabel(), (name, ax.get_ylabel())
+    labels = [t.get_text() for t in ax.get_legend().get_texts()] if ax.get_legend() else []
+    assert len(labels) == len(set(labels)), (name, labels)
+    curves = [line.get_ydata() for line in ax.get_lines() if not line.get_label().startswith("_")]
+    assert not curves or ax.get_xlabel(), name  # bars name their x by their tick labels
+    assert not any(np.array_equal(a, b) for i, a in enumerate(curves) for b in curves[i + 1 :]), name
+    if curves and min(float(np.min(c)) for c in curves) < ax.get_ylim()[0]:
+        assert "y axis cut at" in ax.get_xlabel(), (name, ax.get_xlabel())
+
+
 @pytest.mark.parametrize("name", ["lattice", "noise", "lifelong", "actions", "claims"])
-def test_quick_run_writes_csv_json_png_and_prints_a_table(name: str, store_url: str, tmp_path: Path) -> None:
+def test_quick_run_writes_csv_json_png_and_prints_a_table(
+    name: str, store_url: str, tmp_path: Path, figures: dict[str, Figure]
+) -> None:
     output = run(name, "--quick", "--store-url", store_url, "--out", str(tmp_path), "--seed", "3")
+    assert {p.name for p in tmp_path.glob("*.png")} == set(figures)
+    sizes = json.loads((tmp_path / "results.json").read_text())["sizes"]
+    for file, fig in figures.items():
+        assert_readable(file, fig, None if name == "claims" else PRIOR_USE, sizes)  # claims runs every use
 
     rows = list(csv.DictReader((tmp_path / "summary.csv").read_text().splitlines()))
     results = json.loads((tmp_path / "results.json").read_text())
@@ -44,8 +102,10 @@ def test_quick_run_writes_csv_json_png_and_prints_a_table(name: str, store_url: 
     assert len((tmp_path / "curves.csv").read_text().splitlines()) > 1
 
 
-def test_priors_map_runs_on_an_embedded_store_by_default(tmp_path: Path) -> None:
+def test_priors_map_runs_on_an_embedded_store_by_default(tmp_path: Path, figures: dict[str, Figure]) -> None:
     output = run("priors-map", "--quick", "--out", str(tmp_path))
+    sizes = json.loads((tmp_path / "results.json").read_text())["sizes"]
+    assert_readable("priors_map.png", figures["priors_map.png"], None, sizes)  # no learner: no prior use
 
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["domain_version"] == 8  # one contribution per training maze

@@ -99,8 +99,11 @@ def run(ctx: Context) -> Report:
             },
             title="noise mazes, new layouts: fewest and most actions",
             ylim_bottom=-1200,
+            note=plots.run_note(ctx),
         ),
-        *plots.summary_bars(out, rows, groups=[f"{r['actions']} actions" for r in rows]),
+        *plots.summary_bars(
+            out, rows, groups=[f"{r['actions']} actions" for r in rows], note=plots.run_note(ctx)
+        ),
     ]
     gain_columns = ("actions", "early_return_gain", "episodes_to_90_saved", "episodes_to_90_ratio")
     return Report(table(rows, COLUMNS) + "\n\n" + table(gains, gain_columns), files)

@@ -329,9 +329,10 @@ def _report(
                 picked,
                 title=f"{claim}, {world}: Q-learning and eps-QPAP by prior use",
                 ylim_bottom=-1200,
+                note=plots.run_note(ctx),
             )
         )
-    files.append(_ratio_plot(out, rows))
+    files.append(_ratio_plot(out, rows, plots.run_note(ctx)))
     columns = (
         "world",
         "actions",
@@ -357,7 +358,7 @@ def _series_by_cell(curves: dict[Any, list[np.ndarray]]) -> dict[Any, tuple[np.n
     return {k: (np.concatenate(v).mean(axis=0), np.concatenate(v).std(axis=0)) for k, v in curves.items()}
 
 
-def _ratio_plot(out: Path, rows: list[dict[str, Any]]) -> Path:
+def _ratio_plot(out: Path, rows: list[dict[str, Any]], note: str) -> Path:
     """Episodes-to-90% ratio (eps-QPAP / Q-learning) against |A|: one line per mode and world,
     with error bars of half the 95% paired bootstrap interval."""
     picked = [r for r in rows if r["world"] != "lattice" and r["method"].startswith("eps-QPAP")]
@@ -375,6 +376,8 @@ def _ratio_plot(out: Path, rows: list[dict[str, Any]]) -> Path:
         title="episodes to 90%: eps-QPAP / Q-learning (95% paired bootstrap)",
         xlabel="actions",
         ylabel="ratio (below 1: the prior helps)",
+        error="half the 95% paired bootstrap interval",
+        note=note,
     )
 
 

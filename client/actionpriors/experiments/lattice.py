@@ -48,8 +48,9 @@ def run(ctx: Context) -> Report:
             title=f"23x23 lattice: {sizes.tasks} new tasks, priors from {sizes.train} training tasks",
             optimal=rows[0]["optimal_return_mean"],
             ylim_bottom=-1000,
+            note=plots.run_note(ctx),
         ),
-        *plots.summary_bars(ctx.out, rows),
+        *plots.summary_bars(ctx.out, rows, note=plots.run_note(ctx)),
     ]
     return Report(table(rows, COLUMNS), files)
 

@@ -152,16 +152,31 @@ def _plots(ctx: Context, sizes: Sizes, done: Evaluation) -> list[Path]:
             xlabel="tasks in the store",
             ylabel=ylabel,
             logx=True,
+            note=plots.run_note(ctx),
         )
         for measure, title, ylabel in MEASURES
     ]
     curves = plots.curves(
         ctx.out / "curves.png",
-        done.series,
+        _one_curve_per_store(done.series, sizes.checkpoints[0]),
         title="eps-QPAP on held-out mazes, empty vs full store",
         ylim_bottom=-1000,
+        note=plots.run_note(ctx),
     )
     return [*files, curves]
+
+
+def _one_curve_per_store(
+    series: dict[str, tuple[np.ndarray, np.ndarray]], first: int
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The curves to draw: the rules' curves at the first checkpoint are one curve when they
+    are the same (an empty store is the same prior under every rule), drawn and listed once."""
+    at_first = {name: curve for name, curve in series.items() if name.endswith(f", {first} tasks")}
+    curves = list(at_first.values())
+    same = all(np.array_equal(c[0], curves[0][0]) and np.array_equal(c[1], curves[0][1]) for c in curves)
+    if len(curves) < 2 or not same:
+        return series
+    return {f"every rule, {first} tasks": curves[0]} | {n: c for n, c in series.items() if n not in at_first}
 
 
 def run(ctx: Context) -> Report:

@@ -102,9 +102,10 @@ def run(ctx: Context) -> Report:
                 picked,
                 title=f"noise mazes, {setting}: {sizes.tasks} new tasks, priors from {sizes.train}",
                 ylim_bottom=-1000,
+                note=plots.run_note(ctx),
             )
         )
-    files.extend(plots.summary_bars(out, rows, groups=[r["setting"] for r in rows]))
+    files.extend(plots.summary_bars(out, rows, groups=[r["setting"] for r in rows], note=plots.run_note(ctx)))
     return Report(table(rows, COLUMNS), files)
 
 
@@ -163,8 +164,9 @@ def run_leave_one_out(ctx: Context) -> Report:
             series,
             title=f"noise mazes, new layouts: each of {sizes.tasks} tasks with the prior of the others",
             ylim_bottom=-1000,
+            note=plots.run_note(ctx),
         ),
-        *plots.summary_bars(ctx.out, rows),
+        *plots.summary_bars(ctx.out, rows, note=plots.run_note(ctx)),
     ]
     return Report(table(rows, LOO_COLUMNS), files)
 

@@ -104,6 +104,7 @@ def run(ctx: Context) -> Report:
             shown.blocked,
             means,
             title=f"occ8 prior mean from {n_train} optimal policies on 7x7 mazes (held-out maze)",
+            note=plots.run_note(ctx),
         ),
     ]
     return Report(table(rows, COLUMNS), files)
