@@ -40,7 +40,7 @@ class LoseFirstSubmission(httpx.HTTPTransport):
 def test_end_to_end(server: str) -> None:
     with PriorClient(base_url=server, chunk_rows=40_000) as client:
         assert client.ready()["status"] == "ready"
-        client.create_domain("maze", ACTIONS)
+        client.create_domain("maze", ACTIONS, pseudocount=1.0)
         rng = np.random.default_rng(0)
         q = rng.normal(size=(100_000, 4))
         observations = [f"o{k}" for k in rng.integers(0, 5_000, size=100_000)]
@@ -66,7 +66,7 @@ def test_end_to_end(server: str) -> None:
 def test_a_lost_answer_is_retried_over_a_real_socket(server: str) -> None:
     http = httpx.Client(transport=LoseFirstSubmission())
     with http, PriorClient(base_url=server, http_client=http, sleep=lambda s: None) as client:
-        client.create_domain("maze", ACTIONS)
+        client.create_domain("maze", ACTIONS, pseudocount=1.0)
         [submitted] = client.submit_q_function("maze", np.array([[0, 0, 1.0, 0]]), ["a"])
         assert submitted.replayed and client.get_domain("maze").version == 1
         assert client.priors("maze", ["a"], mode="alpha").priors.tolist() == [[1, 1, 2, 1]]

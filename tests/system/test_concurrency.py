@@ -93,7 +93,9 @@ def run_writers(base_url: str) -> list[dict]:
 def test_writer_processes_through_two_workers_lose_no_increment(database_url: str, tmp_path: Path) -> None:
     with serving(database_url, tmp_path / "server.log", "--workers", "2") as server:
         with httpx.Client(base_url=server.base_url, timeout=60) as http:
-            created = http.post("/v1/domains", json={"name": DOMAIN, "actions": list("NSEW")})
+            created = http.post(
+                "/v1/domains", json={"name": DOMAIN, "actions": list("NSEW"), "pseudocount": 1.0}
+            )
             assert created.status_code == 201
 
         started = time.monotonic()
@@ -123,7 +125,12 @@ def test_concurrent_duplicates_of_one_idempotency_key_apply_once(database_url: s
     body = {"observations": ["a", "b"], "q": [[1, 0, 0, 0], [0, 1, 0, 0]], "label": "dup"}
     with serving(database_url, tmp_path / "server.log", "--workers", "2") as server:
         with httpx.Client(base_url=server.base_url) as http:
-            assert http.post("/v1/domains", json={"name": DOMAIN, "actions": list("NSEW")}).status_code == 201
+            assert (
+                http.post(
+                    "/v1/domains", json={"name": DOMAIN, "actions": list("NSEW"), "pseudocount": 1.0}
+                ).status_code
+                == 201
+            )
         barrier = threading.Barrier(8)
         answers: list[httpx.Response] = []
         lock = threading.Lock()

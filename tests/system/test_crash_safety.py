@@ -85,7 +85,12 @@ def test_kill_minus_9_mid_stream_loses_nothing_acknowledged_and_counts_nothing_t
     log = tmp_path / "server.log"
     server = Server(database_url, log)
     with httpx.Client(base_url=server.base_url) as http:
-        assert http.post("/v1/domains", json={"name": DOMAIN, "actions": list("NSEW")}).status_code == 201
+        assert (
+            http.post(
+                "/v1/domains", json={"name": DOMAIN, "actions": list("NSEW"), "pseudocount": 1.0}
+            ).status_code
+            == 201
+        )
     attempted: list[str] = []
     for round_no in range(rounds):
         writer = Writer(server.base_url, round_no)

@@ -10,7 +10,9 @@ def test_counts_survive_a_restart(tmp_path):
     port = free_port()
     with running_server(database_url, port=port) as base_url, httpx.Client(base_url=base_url) as http:
         assert (
-            http.post("/v1/domains", json={"name": "maze", "actions": ["N", "S", "E", "W"]}).status_code
+            http.post(
+                "/v1/domains", json={"name": "maze", "actions": ["N", "S", "E", "W"], "pseudocount": 1.0}
+            ).status_code
             == 201
         )
         submitted = http.post(

@@ -24,7 +24,12 @@ JSON = {"Content-Type": "application/json"}
 
 @pytest.fixture
 def http(client: TestClient) -> TestClient:
-    assert client.post("/v1/domains", json={"name": "maze", "actions": list("NSEW")}).status_code == 201
+    assert (
+        client.post(
+            "/v1/domains", json={"name": "maze", "actions": list("NSEW"), "pseudocount": 1.0}
+        ).status_code
+        == 201
+    )
     return client
 
 
@@ -168,7 +173,12 @@ def test_an_npz_bomb_is_refused_before_it_is_unpacked(server: Server) -> None:
     bomb = _bomb(64 << 20)
     assert len(bomb) < 1 << 20
     with httpx.Client(base_url=server.base_url, timeout=60) as http:
-        assert http.post("/v1/domains", json={"name": "maze", "actions": list("NSEW")}).status_code == 201
+        assert (
+            http.post(
+                "/v1/domains", json={"name": "maze", "actions": list("NSEW"), "pseudocount": 1.0}
+            ).status_code
+            == 201
+        )
         http.post(Q, json={"observations": ["warm"], "q": [[1, 0, 0, 0]]})
         before = rss_kib(server.process.pid)
         response = http.post(Q, content=bomb, headers=NPZ)

@@ -30,7 +30,7 @@ def test_two_replicas_take_concurrent_writes_and_agree():
         running_server(url) as second,
     ):
         httpx.post(
-            f"{first}/v1/domains", json={"name": "maze", "actions": ["a", "b", "c"]}
+            f"{first}/v1/domains", json={"name": "maze", "actions": ["a", "b", "c"], "pseudocount": 1.0}
         ).raise_for_status()
         replicas = [first, second]
         with ThreadPoolExecutor(WRITERS) as pool:
