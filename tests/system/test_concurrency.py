@@ -156,6 +156,7 @@ def test_concurrent_duplicates_of_one_idempotency_key_apply_once(database_url: s
     assert set(statuses) <= {201, 409} and statuses[201] >= 1, statuses
     first = [a for a in answers if a.status_code == 201 and a.headers["Idempotent-Replayed"] == "false"]
     assert len(first) == 1  # exactly one request applied it; the others were told it was a replay
-    assert {a.json()["id"] for a in answers if a.status_code == 201} == {first[0].json()["id"]}
+    # and every replay, the one that lost the race on the key's constraint too, is its answer byte for byte
+    assert {a.content for a in answers if a.status_code == 201} == {first[0].content}
     assert domain["version"] == 1 and domain["n_contributions"] == 1
     assert snapshot["alpha"] == [[2, 1, 1, 1], [1, 2, 1, 1]]
