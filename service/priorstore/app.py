@@ -22,6 +22,7 @@ from .api import (
     prior_read_routes,
     prior_routes,
     transfer_routes,
+    ui_routes,
 )
 from .db import make_engine
 from .errors import PriorStoreError
@@ -145,6 +146,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         health_routes,
     ):
         app.include_router(module.router)
+    ui_routes.mount(app)  # the read-only dashboard at /ui, outside the API's description
     app.openapi = lambda: _openapi_with_raw_bodies(app)  # type: ignore[method-assign]
     return app
 

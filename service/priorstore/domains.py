@@ -342,6 +342,25 @@ def list_page(engine: Engine, after: str | None, limit: int, only: str | None = 
     return DomainPage(domains=page, next_after=page[-1].record.name if len(rows) > limit else None)
 
 
+def search_page(
+    engine: Engine, contains: str, after: str | None, limit: int, only: str | None = None
+) -> tuple[list[DomainRecord], str | None]:
+    """`list_page` for the dashboard: names containing `contains`, without the per-domain
+    counts (the caller asks for those of the page it shows)."""
+    query = select(domains_table)
+    if contains:
+        escaped = contains.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
+        query = query.where(domains_table.c.name.ilike(f"%{escaped}%", escape="\\"))
+    if after is not None:
+        query = query.where(domains_table.c.name > after)
+    if only is not None:
+        query = query.where(domains_table.c.name == only)
+    with read_transaction(engine) as conn:
+        rows = conn.execute(query.order_by(domains_table.c.name).limit(limit + 1)).all()
+    page = [_record(row) for row in rows[:limit]]
+    return page, page[-1].name if len(rows) > limit else None
+
+
 def get(engine: Engine, name: str) -> DomainSummary:
     with read_transaction(engine) as conn:
         return describe(conn, find(conn, name))

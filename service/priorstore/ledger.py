@@ -164,6 +164,32 @@ def n_live(conn: Connection, domain_id: int) -> int:
     )
 
 
+def activity(conn: Connection, domain_id: int, bucket: int) -> tuple[dict[int, int], dict[int, int]]:
+    """How many contributions were applied, and how many retracted, per `bucket` versions
+    (by the bucket's first version): a plot of a domain's history from two aggregates."""
+    version, retracted = contributions_table.c.version, contributions_table.c.retracted_version
+    applied_at = (version - 1) // bucket * bucket + 1 if bucket > 1 else version
+    retracted_at = (retracted - 1) // bucket * bucket + 1 if bucket > 1 else retracted
+    mine = contributions_table.c.domain_id == domain_id
+    applied = conn.execute(select(applied_at, func.count()).where(mine).group_by(applied_at))
+    withdrawn = conn.execute(
+        select(retracted_at, func.count()).where(mine, retracted.is_not(None)).group_by(retracted_at)
+    )
+    return {int(v): int(n) for v, n in applied}, {int(v): int(n) for v, n in withdrawn}
+
+
+def last_write(conn: Connection, domain_id: int) -> datetime | None:
+    """When the domain's ledger last changed: its newest contribution or retraction."""
+    mine = contributions_table.c.domain_id == domain_id
+    created, retracted = conn.execute(
+        select(
+            func.max(contributions_table.c.created_at), func.max(contributions_table.c.retracted_at)
+        ).where(mine)
+    ).one()
+    times = [t for t in (created, retracted) if t is not None]
+    return max(times) if times else None
+
+
 def present_uids(conn: Connection, domain_id: int, uids: Sequence[str]) -> set[str]:
     """Which of these uids the domain's ledger holds already (what an import skips)."""
     return set(

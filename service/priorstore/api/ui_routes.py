@@ -1,0 +1,484 @@
+"""The dashboard: read-only pages at /ui, served by the store itself.
+
+Each page's URL carries its whole state (domain, version, filters, observation), so a view
+can be bookmarked and shared. Pages read through the core functions the API routes call
+(domains, contributions, priors, history), never over HTTP, and never write. Access is the
+API's: with keys, a page needs one (kept in an HttpOnly, SameSite=Strict cookie by the
+sign-in form), and a domain-scoped key sees only its domain; a bad URL gets an error page
+with the status the API would give.
+"""
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+from urllib.parse import parse_qs, urlencode
+
+from fastapi import APIRouter, FastAPI, Request, Response
+from fastapi.responses import RedirectResponse
+from fastapi.staticfiles import StaticFiles
+from fastapi.templating import Jinja2Templates
+from starlette.concurrency import run_in_threadpool
+
+from .. import about, contributions, domains, ledger, priors
+from ..db import read_transaction
+from ..deltas import transform
+from ..errors import Forbidden, InvalidInput, NotFound, PriorStoreError, Unauthorized
+from ..keys import KeyInfo
+from ..schemas import MAX_FILTER_TERMS, MAX_NAME, MAX_SEED, MAX_VERSION, NAME_PATTERN
+from ..tags import LedgerFilter, ledger_filter, parse_term
+from ..ui import charts, summaries, worlds
+from ..ui.tables import TableCache, is_plain
+
+UI = Path(__file__).resolve().parent.parent / "ui"
+COOKIE = "priorstore_key"
+PAGE_SIZE = 50
+DIFF_TOP = 12
+ACTIVITY_BARS = 60
+MAX_SIGN_IN_BYTES = 4096
+# Only the store's own origin, for everything; no inline script or style anywhere.
+CSP = (
+    "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self'; font-src 'self'; "
+    "connect-src 'self'; form-action 'self'; frame-ancestors 'none'; base-uri 'none'; object-src 'none'"
+)
+HEADERS = {
+    "Content-Security-Policy": CSP,
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "no-referrer",
+}
+
+templates = Jinja2Templates(directory=UI / "templates")
+templates.env.filters["num"] = lambda x: f"{float(x):.4g}"
+templates.env.filters["exact"] = lambda x: repr(float(x))
+templates.env.filters["when"] = lambda t: "" if t is None else t.strftime("%Y-%m-%d %H:%M:%S")
+router = APIRouter(include_in_schema=False)
+
+
+def mount(app: FastAPI) -> None:
+    """The pages, their static files, and `/` sending a visitor to them."""
+    app.state.ui_tables = TableCache()
+    app.mount("/ui/static", StaticFiles(directory=UI / "static"), name="ui-static")
+    app.include_router(router)
+
+
+# -- access -----------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Viewer:
+    """Who is looking: `key` is None while the store needs no key."""
+
+    key: KeyInfo | None
+    auth: bool
+
+    def check(self, domain: str) -> None:
+        if self.key is not None and not self.key.allows("reader", domain):
+            raise Forbidden(f"this key is limited to domain {self.key.domain!r}", details={"domain": domain})
+
+    @property
+    def only(self) -> str | None:
+        return self.key.domain if self.key is not None else None
+
+
+def _viewer(request: Request) -> Viewer:
+    """The API's rule (`auth.authenticate`), with the key from the sign-in cookie."""
+    cache = request.app.state.key_cache
+    if not (request.app.state.settings.require_auth or cache.auth_enabled()):
+        return Viewer(None, auth=False)
+    key = request.cookies.get(COOKIE)
+    if not key:
+        raise Unauthorized("this store requires an API key: sign in with one")
+    info = cache.lookup(key)
+    if info is None:
+        raise Unauthorized("the API key is not valid or has been revoked: sign in again")
+    return Viewer(info, auth=True)
+
+
+# -- reading the URL --------------------------------------------------------------------------
+
+
+def _int(request: Request, name: str, maximum: int) -> int | None:
+    values = request.query_params.getlist(name)
+    if not values or values == [""]:
+        return None
+    value = values[-1]
+    if len(values) > 1 or not (value.isascii() and value.isdigit()) or len(value) > len(str(maximum)):
+        raise InvalidInput(f"{name} must be one integer in 0..{maximum}", details={name: value[:40]})
+    if int(value) > maximum:
+        raise InvalidInput(f"{name} must be one integer in 0..{maximum}", details={name: value[:40]})
+    return int(value)
+
+
+def _terms(request: Request, name: str) -> list[str]:
+    return [t for t in request.query_params.getlist(name)[: MAX_FILTER_TERMS + 1] if t != ""]
+
+
+def _filter(request: Request) -> LedgerFilter:
+    """`as_of`, `exclude_tag` and `only_tag`, checked as the API checks them."""
+    return ledger_filter(
+        _int(request, "as_of", MAX_VERSION), [], _terms(request, "exclude_tag"), _terms(request, "only_tag")
+    )
+
+
+def _name(request: Request) -> str:
+    import re
+
+    name: str = request.path_params["name"]
+    if len(name) > MAX_NAME or re.fullmatch(NAME_PATTERN, name) is None:
+        raise InvalidInput(f"a domain name is 1..{MAX_NAME} of [A-Za-z0-9_.-]", details={"domain": name[:80]})
+    return name
+
+
+def _query(request: Request, **changes: Any) -> str:
+    """This page's query string with some parameters changed (None drops one)."""
+    params: dict[str, list[str]] = {}
+    for key, value in request.query_params.multi_items():
+        if value != "":
+            params.setdefault(key, []).append(value)
+    for key, value in changes.items():
+        params.pop(key, None)
+        if value is not None:
+            params[key] = [str(v) for v in value] if isinstance(value, list) else [str(value)]
+    text = urlencode([(k, v) for k, vs in params.items() for v in vs])
+    return f"?{text}" if text else ""
+
+
+def _filter_query(flt: LedgerFilter, **extra: Any) -> str:
+    """The query string of a filter (for links to other pages that keep it)."""
+    pairs: list[tuple[str, Any]] = []
+    if flt.as_of is not None:
+        pairs.append(("as_of", flt.as_of))
+    pairs += [("exclude_tag", f"{k}:{v}") for k, v in flt.exclude_tags]
+    pairs += [("only_tag", f"{k}:{v}") for k, v in flt.only_tags]
+    pairs += [(k, v) for k, v in extra.items() if v is not None]
+    return "?" + urlencode(pairs) if pairs else ""
+
+
+# -- rendering --------------------------------------------------------------------------------
+
+
+def _render(request: Request, template: str, context: dict[str, Any], status: int = 200) -> Response:
+    base = {"viewer": context.pop("viewer", None), "path": request.url.path}
+    return templates.TemplateResponse(
+        request, template, {**base, **context}, status_code=status, headers=HEADERS
+    )
+
+
+def _error(request: Request, exc: PriorStoreError) -> Response:
+    details = json.dumps(exc.details, indent=1, default=str) if exc.details is not None else ""
+    context = {
+        "status": exc.status_code,
+        "error_type": exc.error_type,
+        "message": exc.message,
+        "details": details,
+        "sign_in": exc.status_code == 401,
+        "next": request.url.path + (f"?{request.url.query}" if request.url.query else ""),
+    }
+    return _render(request, "error.html", context, status=exc.status_code)
+
+
+async def _page(request: Request, build: Any, *args: Any) -> Response:
+    """Run a page's reads in the pool; a store error becomes the error page, with its status."""
+    try:
+        viewer = await run_in_threadpool(_viewer, request)
+        template, context = await run_in_threadpool(build, request, viewer, *args)
+    except PriorStoreError as exc:
+        return _error(request, exc)
+    return _render(request, template, {"viewer": viewer, **context})
+
+
+# -- pages ------------------------------------------------------------------------------------
+
+
+@router.get("/")
+async def root() -> Response:
+    return RedirectResponse("/ui", status_code=307)
+
+
+@router.get("/ui")
+async def store_page(request: Request) -> Response:
+    return await _page(request, _store)
+
+
+def _store(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
+    state = request.app.state
+    search = request.query_params.get("q", "")[:MAX_NAME]
+    after = request.query_params.get("after") or None
+    if after is not None and (len(after) > MAX_NAME or not after.isprintable()):
+        raise InvalidInput("after must be a domain name", details={"after": after[:80]})
+    records, next_after = domains.search_page(state.engine, search, after, PAGE_SIZE, viewer.only)
+    rows = []
+    with read_transaction(state.engine) as conn:
+        for record in records:
+            summary = state.ui_tables.result(
+                ("facts", priors.etag(record, record.version)),
+                lambda record=record: (domains.describe(conn, record), ledger.last_write(conn, record.id)),
+            )
+            rows.append({"summary": summary[0], "last_write": summary[1]})
+    facts = about.describe(state.engine, state.settings, state.schema_head)
+    return "store.html", {
+        "rows": rows,
+        "search": search,
+        "next": _query(request, after=next_after) if next_after else None,
+        "facts": facts,
+        "url": str(request.base_url).rstrip("/"),
+    }
+
+
+@router.get("/ui/domains/{name}")
+async def domain_page(request: Request) -> Response:
+    return await _page(request, _domain)
+
+
+def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
+    name = _name(request)
+    viewer.check(name)
+    flt = _filter(request)
+    state = request.app.state
+    tables: TableCache = state.ui_tables
+    current = domains.get(state.engine, name)
+    read = tables.read(state.engine, name, flt, state.settings.checkpoint_every)
+    info = tables.result(
+        ("informativeness", read.tag), lambda: summaries.informativeness(read.table, read.record.alpha0)
+    )
+    tag_terms = _terms(request, "tag")
+    wanted = [parse_term(t) for t in tag_terms]
+    after = _int(request, "after", MAX_VERSION)
+    page = contributions.list_page(state.engine, name, after, PAGE_SIZE, wanted)
+    starts, applied, retracted = tables.result(
+        ("activity", priors.etag(current.record, current.record.version)),
+        lambda: _activity(state.engine, current.record),
+    )
+    entropy_labels = [f"{lo:.1f}" for lo in info.entropy_edges[:-1]]
+    count_labels = ["<1"] + [f"{int(lo)}+" for lo in info.count_edges[1:-1]]
+    fq = _filter_query(flt)
+    return "domain.html", {
+        "domain": current,
+        "read": read,
+        "flt": flt,
+        "fq": fq,
+        "info": info,
+        "ledger": page,
+        "tag_terms": tag_terms,
+        "next": _query(request, after=page.next_after) if page.next_after else None,
+        "activity_svg": charts.activity(
+            starts, applied, retracted, read.record.version, "contributions per version"
+        ),
+        "entropy_svg": charts.histogram(
+            info.entropy_counts, entropy_labels, "normalised entropy of the means"
+        ),
+        "counts_svg": charts.histogram(info.count_counts, count_labels, "observations by their total count"),
+        "map_ready": current.record.encoder in worlds.MAP_ENCODERS,
+    }
+
+
+def _activity(engine: Any, record: domains.DomainRecord) -> tuple[list[int], list[int], list[int]]:
+    bucket = max(1, -(-record.version // ACTIVITY_BARS))
+    with read_transaction(engine) as conn:
+        applied, retracted = ledger.activity(conn, record.id, bucket)
+    starts = list(range(1, record.version + 1, bucket))
+    return starts, [applied.get(s, 0) for s in starts], [retracted.get(s, 0) for s in starts]
+
+
+def _prior_row(
+    request: Request, name: str, flt: LedgerFilter, key: str
+) -> tuple[domains.DomainRecord, Any, bool]:
+    """One observation's alpha as the API's prior read answers it, and whether it is known."""
+    state = request.app.state
+    if is_plain(flt):
+        found = priors.query(state.engine, name, [key], "alpha", None)
+        return found.record, found.priors[0], bool(found.known[0])
+    read = state.ui_tables.read(state.engine, name, flt, state.settings.checkpoint_every)
+    counts, known = read.table.lookup([key])
+    return read.record, counts[0] + read.record.alpha0, bool(known[0])
+
+
+@router.get("/ui/domains/{name}/observations")
+async def observation_page(request: Request) -> Response:
+    return await _page(request, _observation)
+
+
+def _observation(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
+    name = _name(request)
+    viewer.check(name)
+    flt = _filter(request)
+    key = request.query_params.get("key")
+    seed = _int(request, "seed", MAX_SEED)
+    seed = 0 if seed is None else seed
+    current = domains.get(request.app.state.engine, name)
+    context: dict[str, Any] = {
+        "domain": current,
+        "flt": flt,
+        "fq": _filter_query(flt),
+        "key": key,
+        "seed": seed,
+    }
+    if key is None or key == "":
+        return "observation.html", {**context, "row": None}
+    if len(key) > request.app.state.settings.max_key_length:
+        raise InvalidInput(
+            "the observation key is too long", details={"max": request.app.state.settings.max_key_length}
+        )
+    record, alpha, known = _prior_row(request, name, flt, key)
+    mean = transform(alpha[None, :], "mean", None)[0]
+    sample = transform(alpha[None, :], "sample", seed)[0]
+    actions = record.actions
+    row = {
+        "record": record,
+        "known": known,
+        "alpha0": record.alpha0.tolist(),
+        "counts": (alpha - record.alpha0).tolist(),
+        "alpha": alpha.tolist(),
+        "mean": mean.tolist(),
+        "sample": sample.tolist(),
+        "mean_svg": charts.bars(mean.tolist(), actions, "mean per action", top=1.0),
+        "sample_svg": charts.bars(sample.tolist(), actions, "a Dirichlet sample", top=1.0),
+    }
+    return "observation.html", {**context, "row": row}
+
+
+@router.get("/ui/domains/{name}/diff")
+async def diff_page(request: Request) -> Response:
+    return await _page(request, _diff)
+
+
+def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
+    name = _name(request)
+    viewer.check(name)
+    flt = _filter(request)
+    state = request.app.state
+    tables: TableCache = state.ui_tables
+    current = domains.get(state.engine, name)
+    since = _int(request, "from", MAX_VERSION)
+    after_version = flt.as_of if flt.as_of is not None else current.record.version
+    since = max(0, after_version - 1) if since is None else since
+    before_flt = LedgerFilter(as_of=since)
+    every = state.settings.checkpoint_every
+    before = tables.read(state.engine, name, before_flt, every)
+    after = tables.read(state.engine, name, flt, every)
+    moved, rows = tables.result(
+        ("diff", before.tag, after.tag),
+        lambda: summaries.diff(
+            before.table, before.record.alpha0, after.table, after.record.alpha0, DIFF_TOP
+        ),
+    )
+    actions = current.record.actions
+    shown = [
+        {
+            "moved": m,
+            "before_svg": charts.bars(m.before, actions, f"mean at version {since}", top=1.0),
+            "after_svg": charts.bars(m.after, actions, "mean after", top=1.0),
+        }
+        for m in rows
+    ]
+    return "diff.html", {
+        "domain": current,
+        "flt": flt,
+        "fq": _filter_query(flt),
+        "since": since,
+        "before": before,
+        "after": after,
+        "n_moved": moved,
+        "rows": shown,
+    }
+
+
+@router.get("/ui/domains/{name}/map")
+async def map_page(request: Request) -> Response:
+    return await _page(request, _map)
+
+
+def _map(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
+    name = _name(request)
+    viewer.check(name)
+    flt = _filter(request)
+    state = request.app.state
+    current = domains.get(state.engine, name)
+    record = current.record
+    ids = worlds.world_ids()
+    world_id = request.query_params.get("world") or ids[0]
+    seed = _int(request, "seed", 2**32 - 1) or 0
+    moves = [a for a in charts.ARROWS if a in record.actions]
+    if not moves:
+        raise InvalidInput(
+            "a map draws the moves N, S, E and W: this domain has none of them",
+            details={"actions": record.actions},
+        )
+    world = worlds.build(world_id, seed, record.encoder or "")
+    if is_plain(flt):
+        found = priors.query(state.engine, name, world.keys, "mean", None)
+        means, known, version = found.priors, found.known, found.record.version
+    else:
+        read = state.ui_tables.read(state.engine, name, flt, state.settings.checkpoint_every)
+        counts, known = read.table.lookup(world.keys)
+        means, version = transform(counts + read.record.alpha0, "mean", None), read.record.version
+    index = [record.actions.index(m) for m in moves]
+    by_cell = {
+        cell: {m: float(means[i, j]) for m, j in zip(moves, index, strict=True)}
+        for i, cell in enumerate(world.cells)
+    }
+    return "map.html", {
+        "domain": current,
+        "flt": flt,
+        "fq": _filter_query(flt),
+        "world_ids": ids,
+        "world": world,
+        "version": version,
+        "n_known": int(known.sum()),
+        "map_svg": charts.grid_map(world.blocked, by_cell, f"{world_id} seed {seed}"),
+    }
+
+
+# -- signing in -------------------------------------------------------------------------------
+
+
+def _safe_next(target: str | None) -> str:
+    """Only a page of this dashboard: never another site."""
+    if target and target.startswith("/ui") and not target.startswith("//"):
+        return target
+    return "/ui"
+
+
+@router.get("/ui/sign-in")
+async def sign_in_form(request: Request) -> Response:
+    return _render(
+        request, "sign_in.html", {"next": _safe_next(request.query_params.get("next")), "message": None}
+    )
+
+
+@router.post("/ui/sign-in")
+async def sign_in(request: Request) -> Response:
+    """Check the key, then keep it in a cookie scripts cannot read and other sites never send."""
+    origin = request.headers.get("origin")
+    if origin is not None and origin != str(request.base_url).rstrip("/"):
+        return _error(
+            request, Forbidden("sign in from this store's own pages", details={"origin": origin[:200]})
+        )
+    body = await request.body()
+    if len(body) > MAX_SIGN_IN_BYTES:
+        return _error(request, InvalidInput("the sign-in form is too large"))
+    form = parse_qs(body.decode("utf-8", errors="replace"))
+    key = (form.get("key") or [""])[0].strip()
+    target = _safe_next((form.get("next") or [""])[0])
+    info = await run_in_threadpool(request.app.state.key_cache.lookup, key) if key else None
+    if info is None:
+        context = {"next": target, "message": "the API key is not valid or has been revoked"}
+        return _render(request, "sign_in.html", context, status=401)
+    response = RedirectResponse(target, status_code=303, headers=HEADERS)
+    secure = request.url.scheme == "https"
+    response.set_cookie(COOKIE, key, httponly=True, samesite="strict", secure=secure, path="/ui")
+    return response
+
+
+@router.post("/ui/sign-out")
+async def sign_out(request: Request) -> Response:
+    response = RedirectResponse("/ui/sign-in", status_code=303, headers=HEADERS)
+    response.delete_cookie(COOKIE, path="/ui", httponly=True, samesite="strict")
+    return response
+
+
+@router.get("/ui/{rest:path}")
+async def unknown_page(request: Request) -> Response:
+    return _error(
+        request, NotFound("no such page of the dashboard", details={"path": request.url.path[:200]})
+    )

@@ -1,0 +1,100 @@
+"""What the dashboard's figures show, computed from a counts table with numpy, vectorised
+over every observation (a million rows take tens of milliseconds, once per read)."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..history import CountsTable
+
+ENTROPY_BINS = 10
+TOP = 10
+
+
+@dataclass(frozen=True)
+class Certainty:
+    """One observation's place in the informativeness figures."""
+
+    key: str
+    entropy: float  # of the mean, over log |A|: 0 = one action, 1 = uniform
+    total: float  # the sum of its counts (alpha0 not included)
+
+
+@dataclass(frozen=True)
+class Informativeness:
+    n_observations: int
+    entropy_edges: list[float]
+    entropy_counts: list[int]
+    count_edges: list[float]  # powers of two: [1, 2), [2, 4), ...; the first bin is (0, 1)
+    count_counts: list[int]
+    most_certain: list[Certainty]
+    least_certain: list[Certainty]
+
+
+def normalised_entropy(alpha: np.ndarray) -> np.ndarray:
+    """H(mean) / log |A| per row of alpha."""
+    mean = alpha / alpha.sum(axis=1, keepdims=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(mean > 0, mean * np.log(mean), 0.0)
+    return np.asarray(-terms.sum(axis=1) / np.log(alpha.shape[1]))
+
+
+def informativeness(table: CountsTable, alpha0: np.ndarray) -> Informativeness:
+    entropy = normalised_entropy(table.counts + alpha0)
+    totals = table.counts.sum(axis=1)
+    entropy_counts, edges = np.histogram(entropy, bins=ENTROPY_BINS, range=(0.0, 1.0))
+    top = max(1.0, float(totals.max())) if totals.size else 1.0
+    count_edges = np.concatenate([[0.0], 2.0 ** np.arange(0, int(np.ceil(np.log2(top))) + 2)])
+    count_counts, _ = np.histogram(totals, bins=count_edges)
+    # Most certain: lowest entropy, then the most counts; least certain the other way round.
+    order = np.lexsort((-totals, entropy))
+
+    def rows(index: np.ndarray) -> list[Certainty]:
+        return [Certainty(str(table.keys[i]), float(entropy[i]), float(totals[i])) for i in index]
+
+    return Informativeness(
+        n_observations=int(table.keys.shape[0]),
+        entropy_edges=edges.tolist(),
+        entropy_counts=entropy_counts.tolist(),
+        count_edges=count_edges.tolist(),
+        count_counts=count_counts.tolist(),
+        most_certain=rows(order[:TOP]),
+        least_certain=rows(order[::-1][:TOP]),
+    )
+
+
+@dataclass(frozen=True)
+class Moved:
+    key: str
+    distance: float  # total variation between the two means
+    before: list[float]
+    after: list[float]
+
+
+def diff(
+    before: CountsTable, alpha0_before: np.ndarray, after: CountsTable, alpha0_after: np.ndarray, top: int
+) -> tuple[int, list[Moved]]:
+    """The observations whose mean moved most between two reads (total variation distance),
+    and how many moved at all; a key one read lacks has alpha0 there."""
+    keys = np.union1d(before.keys, after.keys)
+    a = _aligned(before, keys) + alpha0_before
+    b = _aligned(after, keys) + alpha0_after
+    mean_a = a / a.sum(axis=1, keepdims=True)
+    mean_b = b / b.sum(axis=1, keepdims=True)
+    distance = 0.5 * np.abs(mean_a - mean_b).sum(axis=1)
+    moved = int(np.count_nonzero(distance > 1e-12))
+    order = np.argsort(-distance, kind="stable")[: min(top, moved)]
+    return moved, [
+        Moved(str(keys[i]), float(distance[i]), mean_a[i].tolist(), mean_b[i].tolist()) for i in order
+    ]
+
+
+def _aligned(table: CountsTable, keys: np.ndarray) -> np.ndarray:
+    """The table's counts for each of these keys (zeros where it has none): the lookup of
+    `CountsTable.lookup` on an array, without a million-item list in between."""
+    position = np.searchsorted(table.keys, keys)
+    known = position < table.keys.shape[0]
+    known[known] = table.keys[position[known]] == keys[known]
+    counts = np.zeros((keys.shape[0], table.counts.shape[1]))
+    counts[known] = table.counts[position[known]]
+    return counts

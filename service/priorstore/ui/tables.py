@@ -1,0 +1,122 @@
+"""Counts tables for the dashboard, kept by the ETag of the read they answer.
+
+A figure over a million observations needs the whole table once; loading it per page would
+cost seconds. A (domain, epoch, version, filter) read never changes, so its table and
+everything computed from it are kept by that read's ETag (`priors.etag`), bounded by bytes,
+and only one table is loaded at a time (the dashboard's expensive lane: it never holds more
+than one load's memory on top of the cache, and pages of small domains go on meanwhile).
+"""
+
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+from threading import Lock
+from typing import Any, TypeVar
+
+from sqlalchemy import Engine
+
+from .. import counts_sql, domains, history, priors
+from ..db import read_transaction
+from ..history import CountsTable
+from ..tags import LedgerFilter
+
+#: Tables kept in process; a table larger than this is used once and not kept.
+TABLE_CACHE_BYTES = 512 * 1024 * 1024
+#: Summaries (histograms, top lists, diffs) kept, by count: each is a few kilobytes.
+RESULT_CACHE_ENTRIES = 512
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class Read:
+    """A domain's counts over part of its ledger, named by the ETag the API gives that read."""
+
+    record: domains.DomainRecord  # as of the read, version included
+    table: CountsTable
+    tag: str
+
+
+def is_plain(flt: LedgerFilter) -> bool:
+    return flt.as_of is None and not flt.excludes
+
+
+class TableCache:
+    def __init__(self, max_bytes: int = TABLE_CACHE_BYTES, max_results: int = RESULT_CACHE_ENTRIES) -> None:
+        self.max_bytes = max_bytes
+        self.max_results = max_results
+        self._tables: OrderedDict[str, Read] = OrderedDict()
+        self._results: OrderedDict[tuple[str, ...], Any] = OrderedDict()
+        self._size = 0
+        self._lock = Lock()
+        self._loading = Lock()
+
+    def read(self, engine: Engine, name: str, flt: LedgerFilter, every: int) -> Read:
+        """The counts of `name` as `flt` reads them, from the cache when this read was made."""
+        tag = read_tag(engine, name, flt)
+        found = self._get(tag)
+        if found is not None:
+            return found
+        with self._loading:
+            found = self._get(tag)
+            if found is None:
+                found = load(engine, name, flt, every)
+                self._put(found)
+        return found
+
+    def result(self, key: tuple[str, ...], compute: Callable[[], T]) -> T:
+        """`compute()` once per key (a key names the reads it was computed from)."""
+        with self._lock:
+            if key in self._results:
+                self._results.move_to_end(key)
+                return self._results[key]
+        value = compute()
+        with self._lock:
+            self._results[key] = value
+            while len(self._results) > self.max_results:
+                self._results.popitem(last=False)
+        return value
+
+    def _get(self, tag: str) -> Read | None:
+        with self._lock:
+            found = self._tables.get(tag)
+            if found is not None:
+                self._tables.move_to_end(tag)
+            return found
+
+    def _put(self, read: Read) -> None:
+        size = _bytes(read)
+        if size > self.max_bytes:
+            return
+        with self._lock:
+            if read.tag in self._tables:
+                return
+            self._tables[read.tag] = read
+            self._size += size
+            while self._size > self.max_bytes:
+                _, evicted = self._tables.popitem(last=False)
+                self._size -= _bytes(evicted)
+
+
+def _bytes(read: Read) -> int:
+    return int(read.table.keys.nbytes + read.table.counts.nbytes)
+
+
+def read_tag(engine: Engine, name: str, flt: LedgerFilter) -> str:
+    """The ETag of this read, from the domain row alone (a 404, 409 or 422 comes from here)."""
+    if is_plain(flt):
+        return priors.current_tag(engine, name)
+    return priors.past_tag(engine, name, flt)
+
+
+def load(engine: Engine, name: str, flt: LedgerFilter, every: int) -> Read:
+    """The table the API's snapshot of this read holds: the live counts for a plain read,
+    the ledger replayed (`history.read`) for a past or filtered one."""
+    if is_plain(flt):
+        with read_transaction(engine) as conn:
+            record = domains.find(conn, name)
+            record.check_readable()
+            keys, counts = counts_sql.all_counts_arrays(conn, record.id, record.n_actions)
+        return Read(record, CountsTable(keys, counts), priors.etag(record, record.version))
+    past = history.read(engine, name, flt, every)
+    return Read(past.record, past.table, priors.etag(past.record, past.record.version, flt))
