@@ -44,7 +44,7 @@ CSP = (
 HEADERS = {
     "Content-Security-Policy": CSP,
     "X-Content-Type-Options": "nosniff",
-    "Referrer-Policy": "no-referrer",
+    "Referrer-Policy": "same-origin",
 }
 
 templates = Jinja2Templates(directory=UI / "templates")
@@ -211,7 +211,7 @@ def _store(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     with read_transaction(state.engine) as conn:
         for record in records:
             summary = state.ui_tables.result(
-                ("facts", priors.etag(record, record.version)),
+                ("store row", priors.etag(record, record.version)),
                 lambda record=record: (domains.describe(conn, record), ledger.last_write(conn, record.id)),
             )
             rows.append({"summary": summary[0], "last_write": summary[1]})
@@ -225,6 +225,14 @@ def _store(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     }
 
 
+def _current(state: Any, name: str) -> domains.DomainSummary:
+    """The domain now, with its counts of observations and contributions: counting a
+    million observations takes a while, so once per version (by the API's ETag)."""
+    record = domains.load(state.engine, name)
+    tag = priors.etag(record, record.version)
+    return state.ui_tables.result(("facts", tag), lambda: domains.get(state.engine, name))
+
+
 @router.get("/ui/domains/{name}")
 async def domain_page(request: Request) -> Response:
     return await _page(request, _domain)
@@ -236,7 +244,7 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     flt = _filter(request)
     state = request.app.state
     tables: TableCache = state.ui_tables
-    current = domains.get(state.engine, name)
+    current = _current(state, name)
     read = tables.read(state.engine, name, flt, state.settings.checkpoint_every)
     info = tables.result(
         ("informativeness", read.tag), lambda: summaries.informativeness(read.table, read.record.alpha0)
@@ -305,7 +313,7 @@ def _observation(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]
     key = request.query_params.get("key")
     seed = _int(request, "seed", MAX_SEED)
     seed = 0 if seed is None else seed
-    current = domains.get(request.app.state.engine, name)
+    current = _current(request.app.state, name)
     context: dict[str, Any] = {
         "domain": current,
         "flt": flt,
@@ -348,7 +356,7 @@ def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     flt = _filter(request)
     state = request.app.state
     tables: TableCache = state.ui_tables
-    current = domains.get(state.engine, name)
+    current = _current(state, name)
     since = _int(request, "from", MAX_VERSION)
     after_version = flt.as_of if flt.as_of is not None else current.record.version
     since = max(0, after_version - 1) if since is None else since
@@ -393,7 +401,7 @@ def _map(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     viewer.check(name)
     flt = _filter(request)
     state = request.app.state
-    current = domains.get(state.engine, name)
+    current = _current(state, name)
     record = current.record
     ids = worlds.world_ids()
     world_id = request.query_params.get("world") or ids[0]

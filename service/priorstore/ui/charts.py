@@ -79,7 +79,7 @@ def activity(
         )
     if marker is not None and starts:
         span = max(1, (starts[-1] - starts[0]) + (starts[1] - starts[0] if len(starts) > 1 else 1))
-        x = left + (marker - starts[0]) / span * (width - left - 10)
+        x = left + (marker - starts[0] + 1) / span * (width - left - 10)  # right after `marker`
         body.append(
             f'<line x1="{x:.1f}" y1="10" x2="{x:.1f}" y2="{height - 20}" '
             'stroke="#222" stroke-dasharray="4 3"/>'
