@@ -271,6 +271,18 @@ def history(conn: Connection, domain_id: int) -> list[Entry]:
     return [Entry(row.id, row.version, row.retracted_version, row.tags or {}) for row in rows]
 
 
+def changed_since(conn: Connection, domain_id: int, since: int) -> list[Entry]:
+    """`history`, but only the contributions applied or retracted after version `since`:
+    what moves a table of the counts at `since` forward (the dashboard's live figures)."""
+    version, retracted = contributions_table.c.version, contributions_table.c.retracted_version
+    rows = conn.execute(
+        select(contributions_table.c.id, version, retracted, contributions_table.c.tags)
+        .where(contributions_table.c.domain_id == domain_id, (version > since) | (retracted > since))
+        .order_by(contributions_table.c.id)
+    ).all()
+    return [Entry(row.id, row.version, row.retracted_version, row.tags or {}) for row in rows]
+
+
 def deltas(conn: Connection, contribution_ids: Sequence[int]) -> list[Delta]:
     """The deltas of these contributions in id order: sums over them are then reproducible to
     the last bit."""

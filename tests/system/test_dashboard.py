@@ -18,6 +18,10 @@ import numpy as np
 import pytest
 from playwright.sync_api import Browser, Page
 
+from actionpriors.encoders import Occupancy8Encoder
+from actionpriors.envs import NoiseMaze
+from actionpriors.solver import value_iteration
+
 from ..support import running_server
 
 CHROMIUM = "/usr/bin/chromium"
@@ -38,17 +42,24 @@ def base_url() -> None:
 
 
 def _seed_store(base: str) -> None:
-    """Two domains; `maze` has five tagged tasks over grid-world keys, one of them retracted."""
-    rng = np.random.default_rng(7)
+    """Two domains; `maze` holds the optimal Q of five tasks (goals) in one noise maze,
+    keyed by the paper's occupancy encoder and tagged by task, and one of them is retracted."""
+    encoder = Occupancy8Encoder()
     with httpx.Client(base_url=base, timeout=30) as http:
         for name in ("maze", "other"):
-            http.post(
-                "/v1/domains", json={"name": name, "actions": ACTIONS, "encoder": "occ8.v1"}
-            ).raise_for_status()
-        keys = [f"occ8.v1:{code:08b}" for code in rng.choice(256, size=40, replace=False)]
+            body = {"name": name, "actions": ACTIONS, "encoder": encoder.name}
+            http.post("/v1/domains", json=body).raise_for_status()
         for task in range(5):
-            q = rng.normal(size=(len(keys), len(ACTIONS))).tolist()
-            body = {"observations": keys, "q": q, "tags": {"task": str(task)}, "label": f"task {task}"}
+            world = NoiseMaze(maze_seed=3, task_seed=task)
+            model = world.tabular_model()
+            q = value_iteration(model.next_state, model.reward, model.terminal)[world.start_cells]
+            keys = [encoder.keys(world.all_observations())[c] for c in world.start_cells]
+            body = {
+                "observations": keys,
+                "q": q.tolist(),
+                "tags": {"task": str(task)},
+                "label": f"goal {task}",
+            }
             http.post("/v1/domains/maze/q-functions", json=body).raise_for_status()
         http.delete("/v1/domains/maze/contributions/2").raise_for_status()
         body = {"observations": keys[:5], "q": [[1, 0, 0, 0]] * 5}
@@ -77,7 +88,9 @@ def _shot(page: Page, name: str) -> None:
     folder = os.environ.get("DASHBOARD_SCREENSHOTS")
     if folder:
         Path(folder).mkdir(parents=True, exist_ok=True)
-        page.screenshot(path=str(Path(folder) / f"{name}.png"), full_page=False)
+        # Where this machine keeps the test's files is nobody's business in a README.
+        private = page.locator('[data-field="database"], [data-field="url"]')
+        page.screenshot(path=str(Path(folder) / f"{name}.png"), mask=[private])
 
 
 def _api(store: str, path: str, **params: object) -> dict:

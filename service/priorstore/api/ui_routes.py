@@ -225,12 +225,19 @@ def _store(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     }
 
 
-def _current(state: Any, name: str) -> domains.DomainSummary:
-    """The domain now, with its counts of observations and contributions: counting a
-    million observations takes a while, so once per version (by the API's ETag)."""
-    record = domains.load(state.engine, name)
-    tag = priors.etag(record, record.version)
-    return state.ui_tables.result(("facts", tag), lambda: domains.get(state.engine, name))
+@dataclasses.dataclass(frozen=True)
+class Current:
+    """A domain as it is now: what every domain page's header shows. (Its observations are
+    counted by the page's read: counting a million again per version costs a third of a second.)"""
+
+    record: domains.DomainRecord
+    n_contributions: int
+
+
+def _current(state: Any, name: str) -> Current:
+    with read_transaction(state.engine) as conn:
+        record = domains.find(conn, name)
+        return Current(record, ledger.n_live(conn, record.id))
 
 
 @router.get("/ui/domains/{name}")

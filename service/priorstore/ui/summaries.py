@@ -46,8 +46,6 @@ def informativeness(table: CountsTable, alpha0: np.ndarray) -> Informativeness:
     top = max(1.0, float(totals.max())) if totals.size else 1.0
     count_edges = np.concatenate([[0.0], 2.0 ** np.arange(0, int(np.ceil(np.log2(top))) + 2)])
     count_counts, _ = np.histogram(totals, bins=count_edges)
-    # Most certain: lowest entropy, then the most counts; least certain the other way round.
-    order = np.lexsort((-totals, entropy))
 
     def rows(index: np.ndarray) -> list[Certainty]:
         return [Certainty(str(table.keys[i]), float(entropy[i]), float(totals[i])) for i in index]
@@ -58,9 +56,25 @@ def informativeness(table: CountsTable, alpha0: np.ndarray) -> Informativeness:
         entropy_counts=entropy_counts.tolist(),
         count_edges=count_edges.tolist(),
         count_counts=count_counts.tolist(),
-        most_certain=rows(order[:TOP]),
-        least_certain=rows(order[::-1][:TOP]),
+        # Most certain: lowest entropy, then the most counts; least certain the other way round.
+        most_certain=rows(smallest(entropy, -totals, TOP)),
+        least_certain=rows(smallest(-entropy, totals, TOP)),
     )
+
+
+def smallest(primary: np.ndarray, secondary: np.ndarray, k: int) -> np.ndarray:
+    """The indices of the k smallest rows by (primary, secondary), in that order, in linear
+    time: a full sort of a million rows cost most of a domain page's first view."""
+    if primary.shape[0] <= k:
+        return np.lexsort((secondary, primary))
+    kth = np.partition(primary, k - 1)[k - 1]
+    below = np.flatnonzero(primary < kth)
+    tied = np.flatnonzero(primary == kth)
+    need = k - below.shape[0]
+    if tied.shape[0] > need:
+        tied = tied[np.argpartition(secondary[tied], need - 1)[:need]]
+    chosen = np.concatenate([below, tied])
+    return chosen[np.lexsort((secondary[chosen], primary[chosen]))]
 
 
 @dataclass(frozen=True)

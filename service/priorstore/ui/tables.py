@@ -5,6 +5,11 @@ cost seconds. A (domain, epoch, version, filter) read never changes, so its tabl
 everything computed from it are kept by that read's ETag (`priors.etag`), bounded by bytes,
 and only one table is loaded at a time (the dashboard's expensive lane: it never holds more
 than one load's memory on top of the cache, and pages of small domains go on meanwhile).
+
+The live view moves on with every write. Its table at a new version is the newest live table
+kept for the domain's history (same id and epoch) plus the ledger's changes since, as
+`history.replay` applies them: a few keys merged into the table instead of a million read
+again. It then equals the counts table to rounding (see `history`), which no figure shows.
 """
 
 from collections import OrderedDict
@@ -15,7 +20,7 @@ from typing import Any, TypeVar
 
 from sqlalchemy import Engine
 
-from .. import counts_sql, domains, history, priors
+from .. import counts_sql, domains, history, ledger, priors
 from ..db import read_transaction
 from ..history import CountsTable
 from ..tags import LedgerFilter
@@ -24,6 +29,8 @@ from ..tags import LedgerFilter
 TABLE_CACHE_BYTES = 512 * 1024 * 1024
 #: Summaries (histograms, top lists, diffs) kept, by count: each is a few kilobytes.
 RESULT_CACHE_ENTRIES = 512
+#: The most versions a kept live table is moved forward by; further behind, it is read again.
+MAX_CATCH_UP = 1000
 
 T = TypeVar("T")
 
@@ -50,6 +57,7 @@ class TableCache:
         self._size = 0
         self._lock = Lock()
         self._loading = Lock()
+        self._live: dict[tuple[int, str], str] = {}  # (domain id, epoch) -> its newest live read's tag
 
     def read(self, engine: Engine, name: str, flt: LedgerFilter, every: int) -> Read:
         """The counts of `name` as `flt` reads them, from the cache when this read was made."""
@@ -60,9 +68,27 @@ class TableCache:
         with self._loading:
             found = self._get(tag)
             if found is None:
-                found = load(engine, name, flt, every)
+                found = self._caught_up(engine, name) if is_plain(flt) else None
+                found = found or load(engine, name, flt, every)
                 self._put(found)
         return found
+
+    def _caught_up(self, engine: Engine, name: str) -> Read | None:
+        """The live read now, from the newest live table kept for this domain's history."""
+        record = domains.load(engine, name)
+        with self._lock:
+            base = self._tables.get(self._live.get((record.id, record.epoch), ""))
+        if base is None or not 0 < record.version - base.record.version <= MAX_CATCH_UP:
+            return None
+        with read_transaction(engine, snapshot=True) as conn:
+            record = domains.find(conn, name)
+            record.check_readable()
+            if (record.id, record.epoch) != (base.record.id, base.record.epoch):
+                return None
+            since = base.record.version
+            entries = ledger.changed_since(conn, record.id, since)
+            table = history.replay(conn, base.table, entries, since, record.version)
+        return Read(record, table, priors.etag(record, record.version))
 
     def result(self, key: tuple[str, ...], compute: Callable[[], T]) -> T:
         """`compute()` once per key (a key names the reads it was computed from)."""
@@ -92,6 +118,8 @@ class TableCache:
             if read.tag in self._tables:
                 return
             self._tables[read.tag] = read
+            if read.tag == priors.etag(read.record, read.record.version):  # a live read
+                self._live[(read.record.id, read.record.epoch)] = read.tag
             self._size += size
             while self._size > self.max_bytes:
                 _, evicted = self._tables.popitem(last=False)

@@ -5,6 +5,7 @@ server, and a server may be installed without the client's worlds being importab
 map imports them when it is asked for, and says so plainly when they are not there.
 """
 
+import functools
 import importlib
 import inspect
 from dataclasses import dataclass
@@ -34,8 +35,10 @@ def world_ids() -> list[str]:
     return sorted(envs.ENV_IDS)
 
 
+@functools.lru_cache(maxsize=32)
 def build(env_id: str, seed: int, encoder_name: str) -> World:
-    """The world `env_id` with layout seed `seed`, and its free cells' keys under the encoder."""
+    """The world `env_id` with layout seed `seed`, and its free cells' keys under the encoder
+    (kept: a noise maze's layout takes tens of milliseconds to draw)."""
     envs = _client("actionpriors.envs")
     encoders = _client("actionpriors.encoders")
     if encoder_name not in MAP_ENCODERS:

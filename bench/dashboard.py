@@ -1,0 +1,156 @@
+"""Issue 23's figure: every dashboard page renders in at most 300 ms on a domain with 1e6
+observations and 1e5 contributions.
+
+The domain is loaded through `POST /v1/import` (1e5 requests one by one would measure
+ingest, not the pages): CONTRIBUTIONS contributions of KEYS_EACH distinct state keys each,
+tagged task = i % 100, then RETRACTIONS of them retracted through the API. Each page is
+timed cold (its first request: the read behind its figures is loaded and summarised) and
+warm (the median of REPEATS more: the summaries are kept by the read's ETag), and the live
+pages once after each of REPEATS new writes (the kept table moved forward by the ledger),
+against the API's own `GET /v1/domains/{name}` and current snapshot measured in the same run.
+
+    .venv/bin/python bench/dashboard.py                # 1e5 x 10 = 1e6 observations
+    .venv/bin/python bench/dashboard.py --contributions 10000 --keys-each 10   # a quick run
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import json
+import time
+from datetime import UTC, datetime
+
+import httpx
+import numpy as np
+
+import harness
+from priorstore.deltas import q_function_delta
+
+ACTIONS = ["N", "S", "E", "W"]
+DOMAIN = "big"
+IMPORT_CHUNK = 20_000
+RETRACTIONS = 100
+REPEATS = 5
+LIMIT_MS = 300.0
+
+
+def _export(first: int, last: int, keys_each: int, rng: np.random.Generator) -> bytes:
+    """Contributions first..last-1 of the domain: contribution i holds state keys
+    i * keys_each .. (i + 1) * keys_each - 1, so together they cover every key once."""
+    created = datetime.now(UTC).replace(tzinfo=None).isoformat() + "Z"
+    contributions = []
+    for i in range(first, last):
+        keys = np.array(sorted(f"state.v1:{i * keys_each + j}" for j in range(keys_each)))
+        q = rng.normal(size=(keys_each, len(ACTIONS)))
+        delta = q_function_delta(keys, np.arange(keys_each), q, 1.0, "split")
+        contributions.append(
+            {
+                "uid": f"{i:032x}",
+                "kind": "q_function",
+                "label": f"task {i}",
+                "weight": 1.0,
+                "n_rows": keys_each,
+                "created_at": created,
+                "retracted_at": None,
+                "delta": base64.b64encode(delta.to_bytes()).decode(),
+                "tags": {"task": str(i % 100)},
+            }
+        )
+    domain = {"name": DOMAIN, "actions": ACTIONS, "tie_policy": "split", "encoder": "state.v1"}
+    return json.dumps(
+        {"format": "priorstore-export/1", "domain": domain, "contributions": contributions}
+    ).encode()
+
+
+def _load(http: httpx.Client, n_contributions: int, keys_each: int) -> None:
+    rng = np.random.default_rng(0)
+    for first in range(0, n_contributions, IMPORT_CHUNK):
+        body = _export(first, min(first + IMPORT_CHUNK, n_contributions), keys_each, rng)
+        http.post("/v1/import", content=body, headers={"Content-Type": "application/json"}).raise_for_status()
+    for contribution_id in rng.choice(n_contributions, RETRACTIONS, replace=False):
+        http.delete(f"/v1/domains/{DOMAIN}/contributions/{int(contribution_id) + 1}").raise_for_status()
+
+
+def _ms(http: httpx.Client, path: str) -> float:
+    started = time.perf_counter()
+    response = http.get(path)
+    elapsed = (time.perf_counter() - started) * 1000
+    if response.status_code != 200:
+        raise RuntimeError(f"{path}: {response.status_code} {response.text[:300]}")
+    return elapsed
+
+
+def _warm(http: httpx.Client, path: str) -> float:
+    return float(np.median([_ms(http, path) for _ in range(REPEATS)]))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--contributions", type=int, default=100_000)
+    parser.add_argument("--keys-each", type=int, default=10)
+    args = parser.parse_args()
+    n, keys_each = args.contributions, args.keys_each
+    with (
+        harness.sqlite_store() as db,
+        harness.priorstore(db, ACCESS_LOG="false", MAX_BODY_BYTES=str(1 << 30)) as (url, _),
+        httpx.Client(base_url=url, timeout=3600) as http,
+    ):
+        started = time.perf_counter()
+        _load(http, n, keys_each)
+        print(
+            f"loaded {n:,} contributions, {n * keys_each:,} observations "
+            f"in {time.perf_counter() - started:.0f} s"
+        )
+        version = http.get(f"/v1/domains/{DOMAIN}").json()["version"]
+        middle = version // 2
+        api_domain = _warm(http, f"/v1/domains/{DOMAIN}")
+        api_snapshot = _warm(http, f"/v1/domains/{DOMAIN}/snapshot?format=npz")
+        obs = f"/ui/domains/{DOMAIN}/observations?key=state.v1:123"
+        pages = {
+            "store": "/ui",
+            "domain": f"/ui/domains/{DOMAIN}",
+            "domain, ledger by tag": f"/ui/domains/{DOMAIN}?tag=task:7",
+            "domain, a task left out": f"/ui/domains/{DOMAIN}?exclude_tag=task:7",
+            "domain, a past version": f"/ui/domains/{DOMAIN}?as_of={middle}",
+            "observation": f"{obs}&seed=1",
+            "observation, a past version": f"{obs}&as_of={middle}",
+            "diff, a task left out": f"/ui/domains/{DOMAIN}/diff?from={version}&exclude_tag=task:7",
+            "diff, two versions": f"/ui/domains/{DOMAIN}/diff?from={middle}",
+            "map": f"/ui/domains/{DOMAIN}/map?world=actionpriors/NoiseMaze-v1&seed=1",
+        }
+        print(
+            f"\nbaseline: GET /v1/domains/{DOMAIN} {api_domain:.0f} ms, "
+            f"current npz snapshot {api_snapshot:.0f} ms"
+        )
+        print(
+            f"{'page':32} {'cold ms':>9} {'warm ms':>9} {'warm / API domain read':>24}  "
+            f"<= {LIMIT_MS:.0f} ms warm"
+        )
+        for name, path in pages.items():
+            cold = _ms(http, path)
+            warm = _warm(http, path)
+            verdict = "yes" if warm <= LIMIT_MS else "NO"
+            print(f"{name:32} {cold:9.0f} {warm:9.0f} {warm / api_domain:23.2f}x  {verdict}")
+        # The live view of a domain being written: each view follows one new contribution.
+        for name, path in {
+            "domain, after each write": pages["domain"],
+            "store, after each write": "/ui",
+        }.items():
+            times = []
+            for i in range(REPEATS):
+                body = {
+                    "observations": [f"new-{name[:5]}-{i}-{j}" for j in range(10)],
+                    "q": [[1, 0, 0, 0]] * 10,
+                }
+                http.post(f"/v1/domains/{DOMAIN}/q-functions", json=body).raise_for_status()
+                times.append(_ms(http, path))
+            after = float(np.median(times))
+            verdict = "yes" if after <= LIMIT_MS else "NO"
+            print(f"{name:32} {'-':>9} {after:9.0f} {after / api_domain:23.2f}x  {verdict}")
+
+
+if __name__ == "__main__":
+    main()

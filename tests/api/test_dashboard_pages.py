@@ -1,0 +1,112 @@
+"""The dashboard's pages on the real app, on SQLite and PostgreSQL: each answers with the
+store's own-origin policy and local assets, reads the history the API reads, and changes
+nothing. (The browser tests, tests/system/test_dashboard.py, follow the pages as a user.)"""
+
+import re
+
+import numpy as np
+from fastapi.routing import APIRoute
+from fastapi.testclient import TestClient
+
+from priorstore.api import ui_routes
+from priorstore.tags import LedgerFilter
+from priorstore.ui import summaries, tables
+
+ACTIONS = ["N", "S", "E", "W"]
+KEYS = ["occ8.v1:00000000", "occ8.v1:01100010", "occ8.v1:11111110"]
+
+
+def _fill(http: TestClient) -> None:
+    for name in ("maze", "a_b", "axb"):
+        body = {"name": name, "actions": ACTIONS, "encoder": "occ8.v1"}
+        assert http.post("/v1/domains", json=body).status_code == 201
+    for task in range(3):
+        q = [[1, 0, 0, 0], [0, task, 1, 0], [0, 0, 0, 1]]
+        body = {"observations": KEYS, "q": q, "tags": {"task": str(task)}}
+        assert http.post("/v1/domains/maze/q-functions", json=body).status_code == 201
+    assert http.delete("/v1/domains/maze/contributions/1").status_code == 200
+
+
+PAGES = [
+    "/ui",
+    "/ui?q=maze",
+    "/ui/domains/maze",
+    "/ui/domains/maze?as_of=2&tag=task:1",
+    "/ui/domains/maze?exclude_tag=task:1",
+    f"/ui/domains/maze/observations?key={KEYS[1]}&only_tag=task:2",
+    "/ui/domains/maze/diff?from=1&as_of=3",
+    "/ui/domains/maze/map?world=actionpriors/RandomMaze-v0&seed=4&as_of=2",
+]
+
+
+def test_every_page_is_same_origin_only_and_changes_nothing(client: TestClient) -> None:
+    _fill(client)
+    before = client.get("/v1/domains").json()
+    for page in PAGES:
+        response = client.get(page)
+        assert response.status_code == 200, (page, response.text[:500])
+        policy = response.headers["content-security-policy"]
+        assert "default-src 'self'" in policy and "unsafe-inline" not in policy
+        for asset in re.findall(r'(?:src|href)="([^"]+)"', response.text):
+            assert asset.startswith("/") and not asset.startswith("//"), (page, asset)
+        assert "<script" not in response.text  # nothing to run: the figures are drawn on the server
+    assert client.get("/ui/static/style.css").status_code == 200
+    assert client.get("/v1/domains").json() == before
+
+
+def test_the_dashboard_takes_no_write_but_signing_in_and_out(client: TestClient) -> None:
+    writes = {
+        (route.path, method)
+        for route in ui_routes.router.routes
+        if isinstance(route, APIRoute)
+        for method in route.methods - {"GET", "HEAD"}
+    }
+    assert writes == {("/ui/sign-in", "POST"), ("/ui/sign-out", "POST")}
+    assert client.post("/ui/domains/maze").status_code == 405
+
+
+def test_the_version_plot_counts_the_ledger_and_search_matches_names_literally(client: TestClient) -> None:
+    _fill(client)
+    page = client.get("/ui/domains/maze").text
+    for version in (1, 2, 3):
+        assert f"from version {version}: 1 applied" in page
+    assert "from version 4: 1 retracted" in page
+    found = client.get("/ui?q=a_b").text  # `_` is a character here, not a wildcard
+    assert 'data-domain="a_b"' in found and 'data-domain="axb"' not in found
+    assert 'data-domain="maze"' in client.get("/ui?q=MAZ").text  # search ignores case
+
+
+def test_the_live_figures_follow_writes_and_equal_a_fresh_read(client: TestClient, monkeypatch) -> None:
+    """After a write the live table is the kept one moved forward by the ledger's changes,
+    not a million counts read again: it must hold what reading the counts afresh holds."""
+    _fill(client)
+    state = client.app.state  # type: ignore[attr-defined]
+    assert client.get("/ui/domains/maze").status_code == 200  # keeps the live table
+    loads = []
+    load = tables.load
+    monkeypatch.setattr(tables, "load", lambda *args: loads.append(args) or load(*args))
+    body = {"observations": [KEYS[0], "occ8.v1:00011000"], "q": [[0, 0, 3, 0], [0, 1, 0, 0]]}
+    assert client.post("/v1/domains/maze/q-functions", json=body).status_code == 201
+    assert client.delete("/v1/domains/maze/contributions/3").status_code == 200
+    page = client.get("/ui/domains/maze").text
+    domain = client.get("/v1/domains/maze").json()
+    assert f'data-observations="{domain["n_observations"]}"' in page
+    assert loads == []  # moved forward, not read again
+    kept = state.ui_tables.read(state.engine, "maze", LedgerFilter(), state.settings.checkpoint_every)
+    fresh = tables.load(state.engine, "maze", LedgerFilter(), state.settings.checkpoint_every)
+    assert kept.tag == fresh.tag and kept.record.version == domain["version"]
+    assert kept.table.keys.tolist() == fresh.table.keys.tolist()
+    assert np.allclose(kept.table.counts, fresh.table.counts, rtol=0, atol=1e-12)
+
+
+def test_the_top_lists_are_the_first_rows_of_a_full_sort() -> None:
+    rng = np.random.default_rng(3)
+    for n, k in [(5, 10), (1000, 10), (1000, 1)]:
+        primary = rng.integers(0, 4, n).astype(float)  # many ties, as equal counts give
+        secondary = rng.integers(0, 3, n).astype(float)
+        chosen = summaries.smallest(primary, secondary, k)
+        expected = np.lexsort((secondary, primary))[:k]
+        assert len(chosen) == min(n, k)
+        assert (primary[chosen] == primary[expected]).all() and (
+            secondary[chosen] == secondary[expected]
+        ).all()
