@@ -8,6 +8,7 @@ from dataclasses import dataclass, fields
 from datetime import datetime
 from typing import Any
 
+import numpy as np
 from sqlalchemy import Connection, delete, func, insert, select, update
 
 from .deltas import Delta
@@ -164,20 +165,6 @@ def n_live(conn: Connection, domain_id: int) -> int:
     )
 
 
-def activity(conn: Connection, domain_id: int, bucket: int) -> tuple[dict[int, int], dict[int, int]]:
-    """How many contributions were applied, and how many retracted, per `bucket` versions
-    (by the bucket's first version): a plot of a domain's history from two aggregates."""
-    version, retracted = contributions_table.c.version, contributions_table.c.retracted_version
-    applied_at = (version - 1) // bucket * bucket + 1 if bucket > 1 else version
-    retracted_at = (retracted - 1) // bucket * bucket + 1 if bucket > 1 else retracted
-    mine = contributions_table.c.domain_id == domain_id
-    applied = conn.execute(select(applied_at, func.count()).where(mine).group_by(applied_at))
-    withdrawn = conn.execute(
-        select(retracted_at, func.count()).where(mine, retracted.is_not(None)).group_by(retracted_at)
-    )
-    return {int(v): int(n) for v, n in applied}, {int(v): int(n) for v, n in withdrawn}
-
-
 def last_write(conn: Connection, domain_id: int) -> datetime | None:
     """When the domain's ledger last changed: its newest contribution or retraction."""
     mine = contributions_table.c.domain_id == domain_id
@@ -271,16 +258,22 @@ def history(conn: Connection, domain_id: int) -> list[Entry]:
     return [Entry(row.id, row.version, row.retracted_version, row.tags or {}) for row in rows]
 
 
-def changed_since(conn: Connection, domain_id: int, since: int) -> list[Entry]:
-    """`history`, but only the contributions applied or retracted after version `since`:
-    what moves a table of the counts at `since` forward (the dashboard's live figures)."""
-    version, retracted = contributions_table.c.version, contributions_table.c.retracted_version
+def timeline(conn: Connection, domain_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every contribution's id, version and retraction version (0: not retracted), in the
+    order they were applied: a domain's history in three arrays from one scan, without the
+    tags `history` decodes (the dashboard's plots, counts and catch-up read it per version)."""
     rows = conn.execute(
-        select(contributions_table.c.id, version, retracted, contributions_table.c.tags)
-        .where(contributions_table.c.domain_id == domain_id, (version > since) | (retracted > since))
+        select(
+            contributions_table.c.id,
+            contributions_table.c.version,
+            func.coalesce(contributions_table.c.retracted_version, 0),
+        )
+        .where(contributions_table.c.domain_id == domain_id)
         .order_by(contributions_table.c.id)
-    ).all()
-    return [Entry(row.id, row.version, row.retracted_version, row.tags or {}) for row in rows]
+    )
+    # Plain tuples: numpy probes a Row for array attributes, at 5 us a row.
+    table = np.array([tuple(row) for row in rows], dtype=np.int64).reshape(-1, 3)
+    return table[:, 0], table[:, 1], table[:, 2]
 
 
 def deltas(conn: Connection, contribution_ids: Sequence[int]) -> list[Delta]:

@@ -74,6 +74,9 @@ def test_the_version_plot_counts_the_ledger_and_search_matches_names_literally(c
     found = client.get("/ui?q=a_b").text  # `_` is a character here, not a wildcard
     assert 'data-domain="a_b"' in found and 'data-domain="axb"' not in found
     assert 'data-domain="maze"' in client.get("/ui?q=MAZ").text  # search ignores case
+    # The one form of a page carries every filter term of its URL, so resubmitting keeps them.
+    form = client.get("/ui/domains/maze/diff?from=2&exclude_tag=task:1&exclude_tag=task:2").text
+    assert 'name="exclude_tag" value="task:1"' in form and 'name="exclude_tag" value="task:2"' in form
 
 
 def test_the_live_figures_follow_writes_and_equal_a_fresh_read(client: TestClient, monkeypatch) -> None:
@@ -110,3 +113,25 @@ def test_the_top_lists_are_the_first_rows_of_a_full_sort() -> None:
         assert (primary[chosen] == primary[expected]).all() and (
             secondary[chosen] == secondary[expected]
         ).all()
+
+
+def test_a_bad_url_gets_the_error_page_with_the_apis_status(client: TestClient) -> None:
+    _fill(client)
+    long_key = "k" * 600
+    pairs = [
+        ("/ui/domains/maze/observations?key=a%00b", "/v1/domains/maze/priors?obs=a%00b"),
+        (f"/ui/domains/maze/observations?key={long_key}", f"/v1/domains/maze/priors?obs={long_key}"),
+        (
+            "/ui/domains/maze?as_of=99999999999999999999",
+            "/v1/domains/maze/snapshot?as_of=99999999999999999999",
+        ),
+        ("/ui/domains/maze/diff?only_tag=x", "/v1/domains/maze/snapshot?only_tag=x"),
+        ("/ui/domains/nope/map", "/v1/domains/nope"),
+    ]
+    for page, api in pairs:
+        expected = client.get(api).status_code
+        response = client.get(page)
+        assert 400 <= expected < 500 and response.status_code == expected, (page, response.text[:300])
+        assert f'data-status="{expected}"' in response.text
+    assert client.get("/ui/domains/maze/map?world=nowhere").status_code == 422
+    assert client.get("/ui/no-such-page").status_code == 404

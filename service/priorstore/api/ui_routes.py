@@ -10,10 +10,12 @@ with the status the API would give.
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlencode
 
+import numpy as np
 from fastapi import APIRouter, FastAPI, Request, Response
 from fastapi.responses import RedirectResponse
 from fastapi.staticfiles import StaticFiles
@@ -25,6 +27,7 @@ from ..db import read_transaction
 from ..deltas import transform
 from ..errors import Forbidden, InvalidInput, NotFound, PriorStoreError, Unauthorized
 from ..keys import KeyInfo
+from ..payloads import check_query_keys
 from ..schemas import MAX_FILTER_TERMS, MAX_NAME, MAX_SEED, MAX_VERSION, NAME_PATTERN
 from ..tags import LedgerFilter, ledger_filter, parse_term
 from ..ui import charts, summaries, worlds
@@ -69,7 +72,6 @@ class Viewer:
     """Who is looking: `key` is None while the store needs no key."""
 
     key: KeyInfo | None
-    auth: bool
 
     def check(self, domain: str) -> None:
         if self.key is not None and not self.key.allows("reader", domain):
@@ -84,27 +86,28 @@ def _viewer(request: Request) -> Viewer:
     """The API's rule (`auth.authenticate`), with the key from the sign-in cookie."""
     cache = request.app.state.key_cache
     if not (request.app.state.settings.require_auth or cache.auth_enabled()):
-        return Viewer(None, auth=False)
+        return Viewer(None)
     key = request.cookies.get(COOKIE)
     if not key:
         raise Unauthorized("this store requires an API key: sign in with one")
     info = cache.lookup(key)
     if info is None:
         raise Unauthorized("the API key is not valid or has been revoked: sign in again")
-    return Viewer(info, auth=True)
+    return Viewer(info)
 
 
 # -- reading the URL --------------------------------------------------------------------------
 
 
 def _int(request: Request, name: str, maximum: int) -> int | None:
+    """One integer in 0..maximum, or None when absent or empty (an empty form field); its
+    length is checked before `int` (Python refuses 4,301 digits or more)."""
     values = request.query_params.getlist(name)
     if not values or values == [""]:
         return None
     value = values[-1]
-    if len(values) > 1 or not (value.isascii() and value.isdigit()) or len(value) > len(str(maximum)):
-        raise InvalidInput(f"{name} must be one integer in 0..{maximum}", details={name: value[:40]})
-    if int(value) > maximum:
+    digits = value.isascii() and value.isdigit() and len(value) <= len(str(maximum))
+    if len(values) > 1 or not digits or int(value) > maximum:
         raise InvalidInput(f"{name} must be one integer in 0..{maximum}", details={name: value[:40]})
     return int(value)
 
@@ -121,8 +124,6 @@ def _filter(request: Request) -> LedgerFilter:
 
 
 def _name(request: Request) -> str:
-    import re
-
     name: str = request.path_params["name"]
     if len(name) > MAX_NAME or re.fullmatch(NAME_PATTERN, name) is None:
         raise InvalidInput(f"a domain name is 1..{MAX_NAME} of [A-Za-z0-9_.-]", details={"domain": name[:80]})
@@ -143,14 +144,11 @@ def _query(request: Request, **changes: Any) -> str:
     return f"?{text}" if text else ""
 
 
-def _filter_query(flt: LedgerFilter, **extra: Any) -> str:
-    """The query string of a filter (for links to other pages that keep it)."""
-    pairs: list[tuple[str, Any]] = []
-    if flt.as_of is not None:
-        pairs.append(("as_of", flt.as_of))
+def _filter_query(flt: LedgerFilter) -> str:
+    """The query string of a filter, for links to the domain's other pages that keep it."""
+    pairs: list[tuple[str, Any]] = [] if flt.as_of is None else [("as_of", flt.as_of)]
     pairs += [("exclude_tag", f"{k}:{v}") for k, v in flt.exclude_tags]
     pairs += [("only_tag", f"{k}:{v}") for k, v in flt.only_tags]
-    pairs += [(k, v) for k, v in extra.items() if v is not None]
     return "?" + urlencode(pairs) if pairs else ""
 
 
@@ -235,9 +233,9 @@ class Current:
 
 
 def _current(state: Any, name: str) -> Current:
-    with read_transaction(state.engine) as conn:
-        record = domains.find(conn, name)
-        return Current(record, ledger.n_live(conn, record.id))
+    record = domains.load(state.engine, name)
+    _, _, retracted = state.ui_tables.timeline(state.engine, record)
+    return Current(record, int(np.count_nonzero(retracted == 0)))
 
 
 @router.get("/ui/domains/{name}")
@@ -260,10 +258,7 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     wanted = [parse_term(t) for t in tag_terms]
     after = _int(request, "after", MAX_VERSION)
     page = contributions.list_page(state.engine, name, after, PAGE_SIZE, wanted)
-    starts, applied, retracted = tables.result(
-        ("activity", priors.etag(current.record, current.record.version)),
-        lambda: _activity(state.engine, current.record),
-    )
+    starts, applied, retracted = _activity(tables, state.engine, current.record)
     entropy_labels = [f"{lo:.1f}" for lo in info.entropy_edges[:-1]]
     count_labels = ["<1"] + [f"{int(lo)}+" for lo in info.count_edges[1:-1]]
     fq = _filter_query(flt)
@@ -287,12 +282,15 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     }
 
 
-def _activity(engine: Any, record: domains.DomainRecord) -> tuple[list[int], list[int], list[int]]:
+def _activity(tables: TableCache, engine: Any, record: domains.DomainRecord) -> tuple[list[int], ...]:
+    """Contributions applied and retracted per bucket of versions, from the domain's timeline."""
     bucket = max(1, -(-record.version // ACTIVITY_BARS))
-    with read_transaction(engine) as conn:
-        applied, retracted = ledger.activity(conn, record.id, bucket)
+    _, versions, retracted = tables.timeline(engine, record)
+    n_bars = -(-record.version // bucket)
+    applied = np.bincount((versions - 1) // bucket, minlength=n_bars)
+    withdrawn = np.bincount((retracted[retracted > 0] - 1) // bucket, minlength=n_bars)
     starts = list(range(1, record.version + 1, bucket))
-    return starts, [applied.get(s, 0) for s in starts], [retracted.get(s, 0) for s in starts]
+    return starts, applied[:n_bars].tolist(), withdrawn[:n_bars].tolist()
 
 
 def _prior_row(
@@ -330,10 +328,7 @@ def _observation(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]
     }
     if key is None or key == "":
         return "observation.html", {**context, "row": None}
-    if len(key) > request.app.state.settings.max_key_length:
-        raise InvalidInput(
-            "the observation key is too long", details={"max": request.app.state.settings.max_key_length}
-        )
+    check_query_keys([key], request.app.state.limits)  # as the API's prior read checks it
     record, alpha, known = _prior_row(request, name, flt, key)
     mean = transform(alpha[None, :], "mean", None)[0]
     sample = transform(alpha[None, :], "sample", seed)[0]

@@ -22,6 +22,11 @@ def _svg(width: int, height: int, body: list[str], label: str) -> Markup:
     )
 
 
+def _short(value: float) -> str:
+    """A bar's label: a count as a whole number, a probability to two places."""
+    return str(int(value)) if float(value).is_integer() else f"{value:.2f}"
+
+
 def bars(values: Sequence[float], labels: Sequence[str], label: str, top: float | None = None) -> Markup:
     """Vertical bars, one per value, each with its label below and its value above."""
     width, height, base, left = max(160, 44 * len(values) + 20), 170, 140, 10
@@ -35,7 +40,7 @@ def bars(values: Sequence[float], labels: Sequence[str], label: str, top: float 
             f'<rect x="{x:.1f}" y="{base - h:.1f}" width="{step * 0.7:.1f}" height="{h:.1f}" fill="{BAR}">'
             f"<title>{escape(name)}: {value:.6g}</title></rect>"
             f'<text x="{x + step * 0.35:.1f}" y="{base - h - 4:.1f}" text-anchor="middle" {FONT}>'
-            f"{value:.3g}</text>"
+            f"{_short(value)}</text>"
             f'<text x="{x + step * 0.35:.1f}" y="{base + 14}" text-anchor="middle" {FONT}>'
             f"{escape(name[:8])}</text>"
         )

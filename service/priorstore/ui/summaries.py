@@ -32,11 +32,12 @@ class Informativeness:
 
 
 def normalised_entropy(alpha: np.ndarray) -> np.ndarray:
-    """H(mean) / log |A| per row of alpha."""
+    """H(mean) / log |A| per row of alpha. Every alpha is positive (alpha0 > 0, counts >= 0),
+    so every mean is too and needs no guard against log 0."""
     mean = alpha / alpha.sum(axis=1, keepdims=True)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        terms = np.where(mean > 0, mean * np.log(mean), 0.0)
-    return np.asarray(-terms.sum(axis=1) / np.log(alpha.shape[1]))
+    terms = np.log(mean)
+    terms *= mean
+    return np.asarray(terms.sum(axis=1) / -np.log(alpha.shape[1]))
 
 
 def informativeness(table: CountsTable, alpha0: np.ndarray) -> Informativeness:

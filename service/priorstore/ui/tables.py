@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from threading import Lock
 from typing import Any, TypeVar
 
+import numpy as np
 from sqlalchemy import Engine
 
 from .. import counts_sql, domains, history, ledger, priors
@@ -85,10 +86,26 @@ class TableCache:
             record.check_readable()
             if (record.id, record.epoch) != (base.record.id, base.record.epoch):
                 return None
+            tag = priors.etag(record, record.version)
+            ids, versions, retracted = self.result(
+                ("timeline", tag), lambda: ledger.timeline(conn, record.id)
+            )
             since = base.record.version
-            entries = ledger.changed_since(conn, record.id, since)
+            changed = np.flatnonzero((versions > since) | (retracted > since))
+            entries = [
+                ledger.Entry(int(ids[i]), int(versions[i]), int(retracted[i]) or None, {}) for i in changed
+            ]
             table = history.replay(conn, base.table, entries, since, record.version)
-        return Read(record, table, priors.etag(record, record.version))
+        return Read(record, table, tag)
+
+    def timeline(self, engine: Engine, record: domains.DomainRecord) -> tuple[np.ndarray, ...]:
+        """`ledger.timeline` of the domain at `record.version`, once per version."""
+
+        def scan() -> tuple[np.ndarray, ...]:
+            with read_transaction(engine) as conn:
+                return ledger.timeline(conn, record.id)
+
+        return self.result(("timeline", priors.etag(record, record.version)), scan)
 
     def result(self, key: tuple[str, ...], compute: Callable[[], T]) -> T:
         """`compute()` once per key (a key names the reads it was computed from)."""
@@ -122,8 +139,13 @@ class TableCache:
                 self._live[(read.record.id, read.record.epoch)] = read.tag
             self._size += size
             while self._size > self.max_bytes:
-                _, evicted = self._tables.popitem(last=False)
-                self._size -= _bytes(evicted)
+                self._size -= _bytes(self._tables.pop(self._victim()))
+
+    def _victim(self) -> str:
+        """The least recently used table, sparing each domain's newest live one (what its
+        live view moves forward from) while any other is left."""
+        newest_live = set(self._live.values())
+        return next((tag for tag in self._tables if tag not in newest_live), next(iter(self._tables)))
 
 
 def _bytes(read: Read) -> int:
