@@ -435,6 +435,7 @@ def _map(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
         "world": world,
         "version": version,
         "n_known": int(known.sum()),
+        "min_arrow": charts.MIN_ARROW,
         "map_svg": charts.grid_map(world.blocked, by_cell, f"{world_id} seed {seed}"),
     }
 

@@ -92,6 +92,8 @@ def activity(
     return _svg(width, height, body, label)
 
 
+#: A move whose mean is below this gets no arrow: its head alone would blot the cell.
+MIN_ARROW = 0.2
 #: Arrow directions (dx, dy) of the moves the map draws, by action name.
 ARROWS = {"N": (0, -1), "S": (0, 1), "E": (1, 0), "W": (-1, 0)}
 
@@ -100,9 +102,12 @@ def grid_map(
     blocked: Sequence[Sequence[bool]], means: dict[int, dict[str, float]], label: str, cell: int = 24
 ) -> Markup:
     """A grid world with the prior's mean as arrows in each free cell (the paper's Figure 1):
-    an arrow's length is the mean of its move; blocked cells are dark."""
+    an arrow's length is the mean of its move (below `MIN_ARROW`, none); blocked cells are dark."""
     rows, cols = len(blocked), len(blocked[0])
-    body = []
+    body = [
+        '<defs><marker id="head" viewBox="0 0 6 6" refX="3" refY="3" markerWidth="3" markerHeight="3" '
+        f'orient="auto"><path d="M0,0 L6,3 L0,6 z" fill="{BAR}"/></marker></defs>'
+    ]
     for r in range(rows):
         for c in range(cols):
             x, y = c * cell, r * cell
@@ -113,12 +118,13 @@ def grid_map(
             cx, cy = x + cell / 2, y + cell / 2
             for move, p in means.get(r * cols + c, {}).items():
                 dx, dy = ARROWS[move]
-                length = (cell / 2 - 1) * p
-                if length < 0.5:
+                if p < MIN_ARROW:
                     continue
+                length = (cell / 2 - 1) * p
                 body.append(
                     f'<line x1="{cx:.1f}" y1="{cy:.1f}" '
                     f'x2="{cx + dx * length:.1f}" y2="{cy + dy * length:.1f}" '
-                    f'stroke="{BAR}" stroke-width="2"><title>{move}: {p:.3f}</title></line>'
+                    f'stroke="{BAR}" stroke-width="2" marker-end="url(#head)">'
+                    f"<title>{move}: {p:.3f}</title></line>"
                 )
     return _svg(cols * cell, rows * cell, body, label)
