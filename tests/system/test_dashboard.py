@@ -16,7 +16,7 @@ from urllib.parse import quote
 import httpx
 import numpy as np
 import pytest
-from playwright.sync_api import Browser, Page
+from playwright.sync_api import Browser, Page, sync_playwright
 
 from actionpriors.encoders import Occupancy8Encoder
 from actionpriors.envs import NoiseMaze
@@ -28,17 +28,18 @@ CHROMIUM = "/usr/bin/chromium"
 ACTIONS = ["N", "S", "E", "W"]
 
 
-@pytest.fixture(scope="session")
-def browser_type_launch_args(browser_type_launch_args: dict) -> dict:
-    """The system's chromium: browser builds cannot be downloaded here."""
-    return {**browser_type_launch_args, "executable_path": CHROMIUM}
+@pytest.fixture(scope="module")
+def chromium() -> Iterator[Browser]:
+    """Debian's chromium (browser builds cannot be downloaded here), for this module only.
 
-
-@pytest.fixture(scope="session")
-def base_url() -> None:
-    """pytest-base-url's fixture (pytest-playwright asks for it) is an instance method that
-    this pytest warns about; the pages here are given whole URLs."""
-    return None
+    Not pytest-playwright's `browser` and `page`: their Playwright lives for the whole
+    session, and the sync API keeps an event loop running in the main thread while it does,
+    so every asyncio test after it fails ("cannot be called from a running event loop").
+    """
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=CHROMIUM)
+        yield browser
+        browser.close()
 
 
 def _seed_store(base: str) -> None:
@@ -75,11 +76,14 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
 
 
 @pytest.fixture
-def watched(page: Page, store: str) -> Iterator[Page]:
-    """The page, failing the test if it asked any other origin for anything."""
+def watched(chromium: Browser, store: str) -> Iterator[Page]:
+    """A page of its own, failing the test if it asked any other origin for anything."""
+    context = chromium.new_context(viewport={"width": 1280, "height": 720})
+    page = context.new_page()
     asked: list[str] = []
     page.on("request", lambda request: asked.append(request.url))
     yield page
+    context.close()
     foreign = [url for url in asked if not url.startswith(f"{store}/")]
     assert asked and not foreign
 
@@ -214,7 +218,7 @@ def test_a_malformed_url_gets_the_error_page_with_the_apis_status(
 
 
 def test_with_keys_a_page_needs_one_and_a_scoped_key_sees_only_its_domain(
-    browser: Browser, tmp_path: Path
+    chromium: Browser, tmp_path: Path
 ) -> None:
     with running_server(f"sqlite:///{tmp_path / 'keyed.sqlite'}", "--require-auth") as base:
         with httpx.Client(base_url=base, timeout=30) as http:
@@ -223,7 +227,7 @@ def test_with_keys_a_page_needs_one_and_a_scoped_key_sees_only_its_domain(
             for name in ("maze", "secret"):
                 http.post("/v1/domains", json={"name": name, "actions": ACTIONS}).raise_for_status()
             scoped = http.post("/v1/keys", json={"role": "reader", "domain": "maze"}).json()["key"]
-        context = browser.new_context()
+        context = chromium.new_context(viewport={"width": 1280, "height": 720})
         page = context.new_page()
         asked: list[str] = []
         page.on("request", lambda request: asked.append(request.url))
@@ -253,6 +257,8 @@ def test_with_keys_a_page_needs_one_and_a_scoped_key_sees_only_its_domain(
         assert cookie["httpOnly"] and cookie["sameSite"] == "Strict" and cookie["value"] == scoped
         assert not any(scoped in url for url in asked)  # the key never travels in a URL
         assert page.evaluate("document.cookie") == ""  # nor can a script read it
+        page.get_by_role("button", name="sign out").click()
+        assert page.goto(f"{base}/ui").status == 401 and context.cookies() == []  # type: ignore[union-attr]
         context.close()
 
 

@@ -28,7 +28,7 @@ from ..deltas import transform
 from ..errors import Forbidden, InvalidInput, NotFound, PriorStoreError, Unauthorized
 from ..keys import KeyInfo
 from ..payloads import check_query_keys
-from ..schemas import MAX_FILTER_TERMS, MAX_NAME, MAX_SEED, MAX_VERSION, NAME_PATTERN
+from ..schemas import MAX_FILTER_TERMS, MAX_ID, MAX_NAME, MAX_SEED, MAX_VERSION, NAME_PATTERN
 from ..tags import LedgerFilter, ledger_filter, parse_term
 from ..ui import charts, summaries, worlds
 from ..ui.tables import TableCache, is_plain
@@ -162,9 +162,10 @@ def _render(request: Request, template: str, context: dict[str, Any], status: in
     )
 
 
-def _error(request: Request, exc: PriorStoreError) -> Response:
+def _error(request: Request, exc: PriorStoreError, viewer: Viewer | None = None) -> Response:
     details = json.dumps(exc.details, indent=1, default=str) if exc.details is not None else ""
     context = {
+        "viewer": viewer,
         "status": exc.status_code,
         "error_type": exc.error_type,
         "message": exc.message,
@@ -177,11 +178,12 @@ def _error(request: Request, exc: PriorStoreError) -> Response:
 
 async def _page(request: Request, build: Any, *args: Any) -> Response:
     """Run a page's reads in the pool; a store error becomes the error page, with its status."""
+    viewer = None
     try:
         viewer = await run_in_threadpool(_viewer, request)
         template, context = await run_in_threadpool(build, request, viewer, *args)
     except PriorStoreError as exc:
-        return _error(request, exc)
+        return _error(request, exc, viewer)
     return _render(request, template, {"viewer": viewer, **context})
 
 
@@ -256,7 +258,7 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     )
     tag_terms = _terms(request, "tag")
     wanted = [parse_term(t) for t in tag_terms]
-    after = _int(request, "after", MAX_VERSION)
+    after = _int(request, "after", MAX_ID)
     page = contributions.list_page(state.engine, name, after, PAGE_SIZE, wanted)
     starts, applied, retracted = _activity(tables, state.engine, current.record)
     entropy_labels = [f"{lo:.1f}" for lo in info.entropy_edges[:-1]]
@@ -278,7 +280,6 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
             info.entropy_counts, entropy_labels, "normalised entropy of the means"
         ),
         "counts_svg": charts.histogram(info.count_counts, count_labels, "observations by their total count"),
-        "map_ready": current.record.encoder in worlds.MAP_ENCODERS,
     }
 
 
