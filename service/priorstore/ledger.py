@@ -8,6 +8,7 @@ from dataclasses import dataclass, fields
 from datetime import datetime
 from typing import Any
 
+import numpy as np
 import orjson
 from sqlalchemy import Connection, Text, cast, delete, func, insert, select, update
 
@@ -181,6 +182,18 @@ def n_live(conn: Connection, domain_id: int) -> int:
     )
 
 
+def last_write(conn: Connection, domain_id: int) -> datetime | None:
+    """When the domain's ledger last changed: its newest contribution or retraction."""
+    mine = contributions_table.c.domain_id == domain_id
+    created, retracted = conn.execute(
+        select(
+            func.max(contributions_table.c.created_at), func.max(contributions_table.c.retracted_at)
+        ).where(mine)
+    ).one()
+    times = [t for t in (created, retracted) if t is not None]
+    return max(times) if times else None
+
+
 def present_uids(conn: Connection, domain_id: int, uids: Sequence[str]) -> set[str]:
     """Which of these uids the domain's ledger holds already (what an import skips)."""
     return set(
@@ -306,6 +319,24 @@ def present_ids(conn: Connection, domain_id: int, contribution_ids: Sequence[int
             ).scalars()
         )
     return found
+
+
+def timeline(conn: Connection, domain_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every contribution's id, version and retraction version (0: not retracted), in the
+    order they were applied: a domain's history in three arrays from one scan, without the
+    tags `history` decodes (the dashboard's plots, counts and catch-up read it per version)."""
+    rows = conn.execute(
+        select(
+            contributions_table.c.id,
+            contributions_table.c.version,
+            func.coalesce(contributions_table.c.retracted_version, 0),
+        )
+        .where(contributions_table.c.domain_id == domain_id)
+        .order_by(contributions_table.c.id)
+    )
+    # Plain tuples: numpy probes a Row for array attributes, at 5 us a row.
+    table = np.array([tuple(row) for row in rows], dtype=np.int64).reshape(-1, 3)
+    return table[:, 0], table[:, 1], table[:, 2]
 
 
 def deltas(conn: Connection, contribution_ids: Sequence[int]) -> list[Delta]:
