@@ -40,7 +40,7 @@ run: $(RUNTIME) ## serve the store on http://127.0.0.1:8000 (PORT=, HOST= to cha
 
 test: $(EVERYTHING) ## run the test suite (SQLite and PostgreSQL; PRIORSTORE_TEST_PG=skip for SQLite only)
 	@$(BIN)/python tests/pg_ready.py
-	@echo "make test: about 12 minutes on a busy 2-core machine, less on a quiet one (README, Quick start)"
+	@echo "make test: about 6 minutes on a quiet 2-core machine, 10 or more on a busy one (README, Quick start)"
 	$(BIN)/pytest -n $(PYTEST_WORKERS) -m "not serial"
 	$(BIN)/pytest -m serial
 
