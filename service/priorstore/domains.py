@@ -10,7 +10,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Connection, Engine, delete, insert, select, update
+from sqlalchemy import Connection, Engine, Select, delete, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
 from . import answers, checkpoints, counts_sql, ledger
@@ -338,22 +338,15 @@ def _replay(conn: Connection, key: str, digest: str) -> bytes | None:
 
 def list_page(engine: Engine, after: str | None, limit: int, only: str | None = None) -> DomainPage:
     """Domains by name, a page at a time (`only`: the one domain a scoped key may see)."""
-    query = select(domains_table)
-    if after is not None:
-        query = query.where(domains_table.c.name > after)
-    if only is not None:
-        query = query.where(domains_table.c.name == only)
     with read_transaction(engine) as conn:
-        rows = conn.execute(query.order_by(domains_table.c.name).limit(limit + 1)).all()
+        rows = conn.execute(_page_query("", after, only).limit(limit + 1)).all()
         page = [describe(conn, _record(row)) for row in rows[:limit]]
     return DomainPage(domains=page, next_after=page[-1].record.name if len(rows) > limit else None)
 
 
-def search_page(
-    engine: Engine, contains: str, after: str | None, limit: int, only: str | None = None
-) -> tuple[list[DomainRecord], str | None]:
-    """`list_page` for the dashboard: names containing `contains`, without the per-domain
-    counts (the caller asks for those of the page it shows)."""
+def _page_query(contains: str, after: str | None, only: str | None) -> Select[Any]:
+    """Domains by name after `after`: those whose name contains `contains` (taken literally),
+    or only the one named `only`."""
     query = select(domains_table)
     if contains:
         escaped = contains.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
@@ -362,8 +355,16 @@ def search_page(
         query = query.where(domains_table.c.name > after)
     if only is not None:
         query = query.where(domains_table.c.name == only)
+    return query.order_by(domains_table.c.name)
+
+
+def search_page(
+    engine: Engine, contains: str, after: str | None, limit: int, only: str | None = None
+) -> tuple[list[DomainRecord], str | None]:
+    """`list_page` for the dashboard: names containing `contains`, without the per-domain
+    counts (the caller asks for those of the page it shows)."""
     with read_transaction(engine) as conn:
-        rows = conn.execute(query.order_by(domains_table.c.name).limit(limit + 1)).all()
+        rows = conn.execute(_page_query(contains, after, only).limit(limit + 1)).all()
     page = [_record(row) for row in rows[:limit]]
     return page, page[-1].name if len(rows) > limit else None
 

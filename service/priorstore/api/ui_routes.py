@@ -234,6 +234,13 @@ class Current:
     n_contributions: int
 
 
+def _viewed(request: Request, viewer: Viewer) -> tuple[str, LedgerFilter, Current]:
+    """The domain a page shows (checked against the viewer's key), its filters, and its record."""
+    name = _name(request)
+    viewer.check(name)
+    return name, _filter(request), _current(request.app.state, name)
+
+
 def _current(state: Any, name: str) -> Current:
     record = domains.load(state.engine, name)
     _, _, retracted = state.ui_tables.timeline(state.engine, record)
@@ -246,12 +253,9 @@ async def domain_page(request: Request) -> Response:
 
 
 def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
-    name = _name(request)
-    viewer.check(name)
-    flt = _filter(request)
+    name, flt, current = _viewed(request, viewer)
     state = request.app.state
     tables: TableCache = state.ui_tables
-    current = _current(state, name)
     read = tables.read(state.engine, name, flt, state.settings.checkpoint_every)
     info = tables.result(
         ("informativeness", read.tag), lambda: summaries.informativeness(read.table, read.record.alpha0)
@@ -313,13 +317,10 @@ async def observation_page(request: Request) -> Response:
 
 
 def _observation(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
-    name = _name(request)
-    viewer.check(name)
-    flt = _filter(request)
+    name, flt, current = _viewed(request, viewer)
     key = request.query_params.get("key")
     seed = _int(request, "seed", MAX_SEED)
     seed = 0 if seed is None else seed
-    current = _current(request.app.state, name)
     context: dict[str, Any] = {
         "domain": current,
         "flt": flt,
@@ -354,12 +355,9 @@ async def diff_page(request: Request) -> Response:
 
 
 def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
-    name = _name(request)
-    viewer.check(name)
-    flt = _filter(request)
+    name, flt, current = _viewed(request, viewer)
     state = request.app.state
     tables: TableCache = state.ui_tables
-    current = _current(state, name)
     since = _int(request, "from", MAX_VERSION)
     after_version = flt.as_of if flt.as_of is not None else current.record.version
     since = max(0, after_version - 1) if since is None else since
@@ -400,11 +398,8 @@ async def map_page(request: Request) -> Response:
 
 
 def _map(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
-    name = _name(request)
-    viewer.check(name)
-    flt = _filter(request)
+    name, flt, current = _viewed(request, viewer)
     state = request.app.state
-    current = _current(state, name)
     record = current.record
     ids = worlds.world_ids()
     world_id = request.query_params.get("world") or ids[0]
