@@ -6,7 +6,7 @@ import json
 import time
 from contextlib import ExitStack
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, cast
+from typing import TYPE_CHECKING, Annotated, NoReturn, cast
 
 import typer
 
@@ -26,8 +26,30 @@ app = typer.Typer(help="Action priors: learners and experiments.", no_args_is_he
 
 
 @app.callback()
-def main() -> None:
+def callback() -> None:
     """Action priors: learners that explore with priors from a shared store."""
+
+
+def main() -> None:
+    """The `actionpriors` script: every failure is one `error:` line and exit code 2 (usage)."""
+    try:
+        code = app(standalone_mode=False)
+    except typer.TyperException as exc:  # Click's usage errors, as Typer ships them
+        if type(exc).__name__ == "NoArgsIsHelpError":  # `actionpriors` alone: the help
+            typer.echo(exc.format_message(), err=True)
+            raise SystemExit(2) from None
+        typer.echo(f"error: {' '.join(exc.format_message().split())} (see `actionpriors --help`)", err=True)
+        raise SystemExit(exc.exit_code) from None
+    except typer.Abort:
+        typer.echo("error: aborted", err=True)
+        raise SystemExit(1) from None
+    raise SystemExit(code or 0)
+
+
+def _fail(message: str) -> NoReturn:
+    """Refuse the command line: one `error:` line, exit code 2."""
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(2)
 
 
 @app.command()
@@ -85,14 +107,12 @@ def experiment(
         return
     chosen = EXPERIMENTS.get(name)
     if chosen is None:
-        typer.echo(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}", err=True)
-        raise typer.Exit(2)
+        _fail(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
     passed = {"--prior-use": prior_use, "--pseudocount-per-action": pseudocount_per_action}
     refused = [flag for flag, value in passed.items() if value is not None and flag not in chosen.options]
     if refused:
         reason = "it sets how its priors are used itself"
-        typer.echo(f"{name} does not take {' '.join(refused)}: {reason}", err=True)
-        raise typer.Exit(2)
+        _fail(f"{name} does not take {' '.join(refused)}: {reason}")
     recorded = None
     overrides = {
         size: value
@@ -101,8 +121,7 @@ def experiment(
     }
     if replay is not None:
         if overrides:
-            typer.echo("--replay takes its sizes from the results.json: drop the size options", err=True)
-            raise typer.Exit(2)
+            _fail("--replay takes its sizes from the results.json: drop the size options")
         recorded = _recorded_run(replay, name)
         seed, quick = recorded["seed"], recorded["quick"]
         prior_use = recorded.get("prior_use", prior_use)
@@ -111,11 +130,9 @@ def experiment(
         out = out or replay.parent / "replay"
     prior_use = (prior_use or PRIOR_USE) if "--prior-use" in chosen.options else None
     if prior_use is not None and prior_use not in PRIOR_USES:
-        typer.echo(f"unknown prior use {prior_use!r}; known: {', '.join(PRIOR_USES)}", err=True)
-        raise typer.Exit(2)
+        _fail(f"unknown prior use {prior_use!r}; known: {', '.join(PRIOR_USES)}")
     if pseudocount_per_action is not None and not pseudocount_per_action > 0:
-        typer.echo(f"--pseudocount-per-action must be positive, not {pseudocount_per_action:g}", err=True)
-        raise typer.Exit(2)
+        _fail(f"--pseudocount-per-action must be positive, not {pseudocount_per_action:g}")
     started = time.perf_counter()
     with ExitStack() as stack:
         url = store_url or stack.enter_context(embedded_store())
@@ -137,11 +154,9 @@ def experiment(
         try:
             report = chosen.run(context)
         except ReplayError as exc:
-            typer.echo(f"cannot replay {replay}: {exc}", err=True)
-            raise typer.Exit(2) from None
+            _fail(f"cannot replay {replay}: {exc}")
         except SizesError as exc:
-            typer.echo(f"{name}: {exc}", err=True)
-            raise typer.Exit(2) from None
+            _fail(f"{name}: {exc}")
     typer.echo(report.table)
     typer.echo(f"\n{name} took {time.perf_counter() - started:.1f} s; wrote:")
     for path in report.files:
@@ -153,12 +168,10 @@ def _recorded_run(path: Path, name: str) -> dict:
     try:
         recorded = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
-        typer.echo(f"cannot read {path}: {exc}", err=True)
-        raise typer.Exit(2) from None
+        _fail(f"cannot read {path}: {exc}")
     needed = {"run_id", "seed", "quick", "priors"}
     if not isinstance(recorded, dict) or recorded.get("experiment") != name or not needed <= set(recorded):
-        typer.echo(f"{path} is not the results.json of a recorded {name!r} run", err=True)
-        raise typer.Exit(2)
+        _fail(f"{path} is not the results.json of a recorded {name!r} run")
     return recorded
 
 
@@ -166,12 +179,10 @@ def _check_reachable(client: PriorClient) -> None:
     try:
         client.health()
     except PriorStoreError as exc:
-        typer.echo(
+        _fail(
             f"the store that served the recorded priors, {client.base_url}, does not answer ({exc}); "
-            "pass --store-url to replay against a copy of it",
-            err=True,
+            "pass --store-url to replay against a copy of it"
         )
-        raise typer.Exit(2) from None
 
 
 def _delete_domains(client: PriorClient, names: list[str]) -> None:
@@ -185,4 +196,4 @@ def _delete_domains(client: PriorClient, names: list[str]) -> None:
         except PriorStoreError as exc:  # e.g. a key without the admin role: say what remains
             left.append(f"{domain} ({exc.type})")
     if left:
-        typer.echo(f"could not delete the run's domains: {', '.join(left)}", err=True)
+        typer.echo(f"warning: could not delete the run's domains: {', '.join(left)}", err=True)

@@ -267,3 +267,29 @@ def test_every_spelling_of_postgresql_reaches_the_one_driver(tmp_path: Path) -> 
             result = run(["keys", "list", "--database-url", f"{scheme}://{rest}"], tmp_path)
             assert result.returncode == 0, result.stderr
             assert result.stdout.startswith("no keys")
+
+
+ACTIONPRIORS = PRIORSTORE.parent / "actionpriors"
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["experiment", "nope"],  # no such experiment
+        ["experiment", "lattice", "--bogus"],  # no such option
+        ["experiment", "claims", "--prior-use", "explore"],  # an option the experiment refuses
+        ["experiment", "lattice", "--prior-use", "sometimes"],  # no such prior use
+        ["experiment", "lattice", "--pseudocount-per-action", "0"],
+        ["experiment", "lattice", "--replay", "missing.json"],
+    ],
+)
+def test_every_actionpriors_failure_is_one_error_line_with_exit_code_2(
+    args: list[str], tmp_path: Path
+) -> None:
+    done = subprocess.run(
+        [str(ACTIONPRIORS), *args], capture_output=True, text=True, cwd=tmp_path, timeout=60
+    )
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), done.stderr
+    assert not list(tmp_path.iterdir())  # nothing written: no results, no store
