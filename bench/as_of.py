@@ -11,17 +11,13 @@ most a read can (CHECKPOINT_EVERY - 1 versions) and nothing is served from a cac
 
 from __future__ import annotations
 
-import base64
-import json
-from datetime import UTC, datetime
-
 import httpx
 import numpy as np
 
 import harness
 from actionpriors.client import PriorClient
 from figures import ACTIONS, Config, Row, median, timed
-from priorstore.deltas import q_function_delta
+from harness import export_document
 
 CHECKPOINT_EVERY = 1000  # the service's default; a quick run's smaller ledger uses a tenth
 RETRACTIONS = 100
@@ -30,28 +26,16 @@ RETRACTIONS = 100
 def _export(n_contributions: int, keys_each: int, seed: int = 0) -> bytes:
     """An export document: contribution i holds observations o{i}-{j}, tagged task=i."""
     rng = np.random.default_rng(seed)
-    created = datetime.now(UTC).replace(tzinfo=None).isoformat() + "Z"
-    contributions = []
-    for i in range(n_contributions):
-        keys = np.array(sorted(f"o{i:05d}-{j:03d}" for j in range(keys_each)))
-        q = rng.normal(size=(keys_each, len(ACTIONS)))
-        delta = q_function_delta(keys, np.arange(keys_each), q, 1.0, "split")
-        contributions.append(
-            {
-                "uid": f"{i:032x}",
-                "kind": "q_function",
-                "label": f"task {i}",
-                "weight": 1.0,
-                "n_rows": keys_each,
-                "created_at": created,
-                "retracted_at": None,
-                "delta": base64.b64encode(delta.to_bytes()).decode(),
-                "tags": {"task": str(i)},
-            }
-        )
     domain = {"name": "history", "actions": ACTIONS, "pseudocount": 1.0, "tie_policy": "split"}
-    document = {"format": "priorstore-export/1", "domain": domain, "contributions": contributions}
-    return json.dumps(document).encode()
+    q_functions = (
+        (
+            sorted(f"o{i:05d}-{j:03d}" for j in range(keys_each)),
+            rng.normal(size=(keys_each, len(ACTIONS))),
+            {"task": str(i)},
+        )
+        for i in range(n_contributions)
+    )
+    return export_document(domain, q_functions)
 
 
 def as_of(config: Config) -> list[Row]:

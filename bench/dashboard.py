@@ -16,16 +16,13 @@ against the API's own `GET /v1/domains/{name}` and current snapshot measured in 
 from __future__ import annotations
 
 import argparse
-import base64
-import json
 import time
-from datetime import UTC, datetime
 
 import httpx
 import numpy as np
 
 import harness
-from priorstore.deltas import q_function_delta
+from harness import export_document
 
 ACTIONS = ["N", "S", "E", "W"]
 DOMAIN = "big"
@@ -38,29 +35,16 @@ LIMIT_MS = 300.0
 def _export(first: int, last: int, keys_each: int, rng: np.random.Generator) -> bytes:
     """Contributions first..last-1 of the domain: contribution i holds state keys
     i * keys_each .. (i + 1) * keys_each - 1, so together they cover every key once."""
-    created = datetime.now(UTC).replace(tzinfo=None).isoformat() + "Z"
-    contributions = []
-    for i in range(first, last):
-        keys = np.array(sorted(f"state.v1:{i * keys_each + j}" for j in range(keys_each)))
-        q = rng.normal(size=(keys_each, len(ACTIONS)))
-        delta = q_function_delta(keys, np.arange(keys_each), q, 1.0, "split")
-        contributions.append(
-            {
-                "uid": f"{i:032x}",
-                "kind": "q_function",
-                "label": f"task {i}",
-                "weight": 1.0,
-                "n_rows": keys_each,
-                "created_at": created,
-                "retracted_at": None,
-                "delta": base64.b64encode(delta.to_bytes()).decode(),
-                "tags": {"task": str(i % 100)},
-            }
-        )
     domain = {"name": DOMAIN, "actions": ACTIONS, "tie_policy": "split", "encoder": "state.v1"}
-    return json.dumps(
-        {"format": "priorstore-export/1", "domain": domain, "contributions": contributions}
-    ).encode()
+    q_functions = (
+        (
+            sorted(f"state.v1:{i * keys_each + j}" for j in range(keys_each)),
+            rng.normal(size=(keys_each, len(ACTIONS))),
+            {"task": str(i % 100)},
+        )
+        for i in range(first, last)
+    )
+    return export_document(domain, q_functions, first)
 
 
 def _load(http: httpx.Client, n_contributions: int, keys_each: int) -> None:

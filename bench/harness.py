@@ -17,6 +17,7 @@ from actionpriors.embedded import free_port, server_process
 BIN = Path(sys.executable).parent
 BENCH = Path(__file__).resolve().parent
 sys.path.insert(0, str(BENCH.parent))  # the repository, for the tests' support module
+from tests.support import export_document as export_document  # noqa: E402 (re-exported for the benches)
 from tests.support import scratch_postgres_database  # noqa: E402
 
 PG_ADMIN_URL = os.environ.get(

@@ -7,20 +7,26 @@ uvicorn worker), and its output goes to a file rather than an unread pipe, which
 server would fill and then block on. The bench harness makes its databases here too.
 """
 
+import base64
+import json
 import os
 import signal
 import subprocess
 import sys
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager, suppress
+from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import httpx
+import numpy as np
 import pytest
 from sqlalchemy import create_engine, text
 
 from actionpriors.embedded import free_port, server_process, wait_until_ready
+from priorstore.deltas import q_function_delta
 from priorstore.migrate import upgrade_to_head
 
 from .pg_ready import PG_ADMIN_URL, PG_SKIPPED
@@ -34,8 +40,11 @@ __all__ = [
     "ROOT",
     "Server",
     "all_contributions",
+    "export_document",
     "free_port",
     "new_postgres_database",
+    "past_snapshots",
+    "priorstore_cli",
     "rss_kib",
     "running_process",
     "running_server",
@@ -44,6 +53,36 @@ __all__ = [
     "verify_cli",
     "wait_until_ready",
 ]
+
+
+def export_document(
+    domain: Mapping[str, Any],
+    q_functions: Iterable[tuple[Sequence[str], np.ndarray, dict[str, str]]],
+    first: int = 0,
+) -> bytes:
+    """An export file as `priorstore export` writes it, of Q-functions (keys, Q rows, tags)
+    with no retraction: contribution `first + i` has uid `first + i` in hex and label
+    `task {first + i}`. Loading a big domain through `POST /v1/import` this way takes one
+    request, where submitting it would take one per contribution."""
+    created = datetime.now(UTC).replace(tzinfo=None).isoformat() + "Z"
+    contributions = []
+    for i, (keys, q, tags) in enumerate(q_functions, start=first):
+        delta = q_function_delta(np.asarray(keys), np.arange(len(keys)), q, 1.0, "split")
+        contributions.append(
+            {
+                "uid": f"{i:032x}",
+                "kind": "q_function",
+                "label": f"task {i}",
+                "weight": 1.0,
+                "n_rows": len(keys),
+                "created_at": created,
+                "retracted_at": None,
+                "delta": base64.b64encode(delta.to_bytes()).decode(),
+                "tags": tags,
+            }
+        )
+    document = {"format": "priorstore-export/1", "domain": dict(domain), "contributions": contributions}
+    return json.dumps(document).encode()
 
 
 @contextmanager
@@ -155,6 +194,37 @@ def all_contributions(http: httpx.Client, domain: str) -> list[dict]:
         after = body["next_after"]
         if after is None:
             return found
+
+
+def priorstore_cli(
+    *args: str, cwd: Path, env: Mapping[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
+    """`priorstore ARGS` as a user runs it in `cwd`: no DATABASE_URL or PRIORSTORE_HOME of the
+    caller's, only what `env` sets."""
+    clean = {k: v for k, v in os.environ.items() if k not in ("DATABASE_URL", "PRIORSTORE_HOME")}
+    return subprocess.run(
+        [str(PRIORSTORE), *args],
+        cwd=cwd,
+        env={**clean, **(env or {})},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+def past_snapshots(http: Any, domain: str, versions: Iterable[int]) -> list[dict[str, Any]]:
+    """The domain's snapshot as of each version, plain and without `task:1`, minus the ids of
+    what was excluded (each store numbers its contributions its own way): what a copy made by
+    export and import must answer exactly as the original does."""
+    snapshots = []
+    for version in versions:
+        for params in ({"as_of": version}, {"as_of": version, "exclude_tag": "task:1"}):
+            response = http.get(f"/v1/domains/{domain}/snapshot", params=params)
+            assert response.status_code == 200, response.text
+            body = response.json()
+            body.pop("excluded", None)
+            snapshots.append(body)
+    return snapshots
 
 
 def verify_cli(database_url: str) -> subprocess.CompletedProcess[str]:

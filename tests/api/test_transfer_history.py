@@ -16,6 +16,8 @@ from priorstore.schemas import ExportedContribution
 from priorstore.settings import Settings
 from priorstore.verify import check_domain
 
+from ..support import past_snapshots
+
 Q = "/v1/domains/maze/q-functions"
 
 
@@ -105,19 +107,6 @@ def _long_ledger(client: TestClient) -> None:
             client.delete(f"/v1/domains/maze/contributions/{made['id']}")
 
 
-def _reads(client: TestClient, version: int) -> list[dict]:
-    """Every past snapshot, plain and filtered, of versions 0..version."""
-    snapshots = []
-    for n in range(version + 1):
-        for params in ({"as_of": n}, {"as_of": n, "exclude_tag": "task:1"}):
-            response = client.get("/v1/domains/maze/snapshot", params=params)
-            assert response.status_code == 200, response.text
-            body = response.json()
-            body.pop("excluded", None)  # contribution ids are the store's own
-            snapshots.append(body)
-    return snapshots
-
-
 READS_OF_THE_COPY = (
     ("/v1/domains/maze/snapshot", {}),
     ("/v1/domains/maze/snapshot", {"as_of": 3}),
@@ -149,7 +138,7 @@ def test_a_copy_read_mid_import_and_cut_off_then_resumed_has_every_past_prior(
     _long_ledger(client)
     export = client.get("/v1/domains/maze/export").json()
     version = client.get("/v1/domains/maze").json()["version"]
-    original = _reads(client, version)
+    original = past_snapshots(client, "maze", range(version + 1))
     assert client.delete("/v1/domains/maze").status_code == 204
     monkeypatch.setattr(transfer, "IMPORT_BATCH", 5)
     document = transfer.parse_document(json.dumps(export).encode())
@@ -173,7 +162,7 @@ def test_a_copy_read_mid_import_and_cut_off_then_resumed_has_every_past_prior(
     resumed = client.post("/v1/import", content=json.dumps(export))
     assert resumed.status_code == 200, resumed.text
     assert (resumed.json()["imported"], resumed.json()["version"]) == (20, version)
-    assert _reads(client, version) == original
+    assert past_snapshots(client, "maze", range(version + 1)) == original
     assert check_domain(state.engine, "maze").ok
 
 

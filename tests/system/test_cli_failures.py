@@ -18,6 +18,7 @@ from priorstore.app import create_app
 from priorstore.settings import Settings
 
 from ..support import PRIORSTORE, free_port, new_postgres_database
+from ..support import priorstore_cli as run
 
 DATABASE_COMMANDS = [
     ["serve"],
@@ -46,7 +47,7 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
         http.post("/v1/domains", json={"name": "maze", "actions": list("NSEW")})
         http.post("/v1/domains/maze/q-functions", json={"observations": ["a"], "q": [[1, 0, 0, 0]]})
     for args in (["backup", str(root / "backup.sqlite")], ["export", "maze", str(root / "maze.json")]):
-        assert run([*args, "--database-url", f"sqlite:///{store}"], root).returncode == 0
+        assert run(*args, "--database-url", f"sqlite:///{store}", cwd=root).returncode == 0
     tampered = root / "tampered.sqlite"
     tampered.write_bytes((root / "backup.sqlite").read_bytes())
     # Both in WAL mode, as every store is: opening one in another mode switches it (a header byte).
@@ -76,18 +77,6 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     }
 
 
-def run(args: list[str], cwd: Path, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    clean = {k: v for k, v in os.environ.items() if k not in ("DATABASE_URL", "PRIORSTORE_HOME")}
-    return subprocess.run(
-        [str(PRIORSTORE), *args],
-        cwd=cwd,
-        env={**clean, **(env or {})},
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-
-
 def fingerprint(root: Path) -> dict[str, str]:
     return {
         str(path.relative_to(root)): hashlib.sha256(path.read_bytes()).hexdigest()
@@ -108,7 +97,7 @@ def fails(
     root = Path(files["root"])
     before = fingerprint(root)
     filled = [arg.format(out=cwd / "out.json", **files) for arg in args]
-    result = run(filled, cwd, {k: v.format(**files) for k, v in (env or {}).items()})
+    result = run(*filled, cwd=cwd, env={k: v.format(**files) for k, v in (env or {}).items()})
     lines = result.stderr.strip().splitlines()
     assert result.returncode == code, (filled, result.stderr)
     assert len(lines) == 1 and lines[0].startswith("error: "), (filled, result.stderr)
@@ -231,7 +220,7 @@ def test_refusals_of_content_are_exit_1(files, tmp_path: Path) -> None:
 
 def test_a_verify_mismatch_reports_then_fails_in_one_line(files, tmp_path: Path) -> None:
     before = Path(files["tampered"]).read_bytes()
-    result = run(["verify", "--database-url", f"sqlite:///{files['tampered']}"], tmp_path)
+    result = run("verify", "--database-url", f"sqlite:///{files['tampered']}", cwd=tmp_path)
     assert result.returncode == cli_errors.EXIT_REFUSED
     assert "maze: MISMATCH (1 observation)" in result.stdout
     assert result.stderr.strip().splitlines() == ["error: counts differ from the ledger in maze"]
@@ -262,9 +251,9 @@ def test_the_exit_codes_are_distinct_and_documented() -> None:
 def test_every_spelling_of_postgresql_reaches_the_one_driver(tmp_path: Path) -> None:
     with new_postgres_database(migrated=False) as url:
         rest = url.split("://", 1)[1]
-        assert run(["migrate", "--database-url", f"postgres://{rest}"], tmp_path).returncode == 0
+        assert run("migrate", "--database-url", f"postgres://{rest}", cwd=tmp_path).returncode == 0
         for scheme in ("postgresql", "postgresql+psycopg"):
-            result = run(["keys", "list", "--database-url", f"{scheme}://{rest}"], tmp_path)
+            result = run("keys", "list", "--database-url", f"{scheme}://{rest}", cwd=tmp_path)
             assert result.returncode == 0, result.stderr
             assert result.stdout.startswith("no keys")
 

@@ -1,7 +1,6 @@
 """The CLI sets no silent traps: read-only commands never create a store, and the first key
 cannot lock the store's owner out."""
 
-import os
 import subprocess
 from pathlib import Path
 
@@ -12,21 +11,10 @@ from priorstore import cli_errors, keys
 from priorstore.cli import EXIT_USAGE
 from priorstore.db import make_engine
 
-from ..support import PRIORSTORE, free_port, new_postgres_database
+from ..support import free_port, new_postgres_database
+from ..support import priorstore_cli as priorstore
 
 READ_ONLY = [["verify"], ["keys", "list"], ["export", "maze", "maze.json"]]
-
-
-def priorstore(*args: str, cwd: Path, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    clean = {k: v for k, v in os.environ.items() if k not in ("DATABASE_URL", "PRIORSTORE_HOME")}
-    return subprocess.run(
-        [str(PRIORSTORE), *args],
-        cwd=cwd,
-        env={**clean, **(env or {})},
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
 
 
 def assert_one_line_refusal(result: subprocess.CompletedProcess[str], code: int, *needles: str) -> None:

@@ -8,23 +8,18 @@ refused with the documented 503 (`unavailable`, with `Retry-After`), and answers
 retried after it, as the SDK retries; nothing else fails.
 """
 
-import base64
-import json
 import statistics
 import subprocess
 import threading
 import time
 from collections.abc import Iterator
-from datetime import UTC, datetime
 from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
 
-from priorstore.deltas import q_function_delta
-
-from ..support import PRIORSTORE, Server, serving
+from ..support import PRIORSTORE, Server, export_document, serving
 
 ACTIONS = ["N", "S", "E", "W"]
 N_CONTRIBUTIONS = 3000
@@ -36,27 +31,15 @@ PROBE_BOUND_SECONDS = 0.1
 def _export(n_contributions: int, keys_each: int) -> bytes:
     """An export of domain `history`: contribution i holds keys o{i}-{j}, tagged task=i%10."""
     rng = np.random.default_rng(0)
-    created = datetime.now(UTC).replace(tzinfo=None).isoformat() + "Z"
-    contributions = []
-    for i in range(n_contributions):
-        keys = np.array([f"o{i:05d}-{j:03d}" for j in range(keys_each)])
-        delta = q_function_delta(keys, np.arange(keys_each), rng.normal(size=(keys_each, 4)), 1.0, "split")
-        contributions.append(
-            {
-                "uid": f"{i:032x}",
-                "kind": "q_function",
-                "label": f"task {i}",
-                "weight": 1.0,
-                "n_rows": keys_each,
-                "created_at": created,
-                "retracted_at": None,
-                "delta": base64.b64encode(delta.to_bytes()).decode(),
-                "tags": {"task": str(i % 10)},
-            }
+    q_functions = (
+        (
+            [f"o{i:05d}-{j:03d}" for j in range(keys_each)],
+            rng.normal(size=(keys_each, 4)),
+            {"task": str(i % 10)},
         )
-    domain = {"name": "history", "actions": ACTIONS}
-    document = {"format": "priorstore-export/1", "domain": domain, "contributions": contributions}
-    return json.dumps(document).encode()
+        for i in range(n_contributions)
+    )
+    return export_document({"name": "history", "actions": ACTIONS}, q_functions)
 
 
 def _key(database_url: str, *args: str) -> str:

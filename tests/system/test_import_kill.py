@@ -22,7 +22,7 @@ from sqlalchemy import create_engine, text
 from priorstore.app import create_app
 from priorstore.settings import Settings
 
-from ..support import PRIORSTORE, verify_cli
+from ..support import PRIORSTORE, past_snapshots, verify_cli
 
 N = 6000  # contributions: six batches of the import
 #: The versions whose plain and filtered snapshots are compared with the original's.
@@ -92,18 +92,6 @@ def _killed_mid_way(path: Path, tmp_path: Path) -> Path:
     pytest.fail("no kill landed between the import's first and last batch in 8 attempts")
 
 
-def _past(http: TestClient) -> list[dict]:
-    snapshots = []
-    for version in SAMPLED:
-        for params in ({"as_of": version}, {"as_of": version, "exclude_tag": "task:1"}):
-            response = http.get("/v1/domains/maze/snapshot", params=params)
-            assert response.status_code == 200, response.text
-            body = response.json()
-            body.pop("excluded", None)  # contribution ids are each store's own
-            snapshots.append(body)
-    return snapshots
-
-
 def test_a_killed_import_refuses_reads_then_resumes_to_the_originals_past(tmp_path: Path) -> None:
     path = _export(tmp_path)
     original_url = f"sqlite:///{tmp_path / 'original.sqlite'}"
@@ -128,5 +116,5 @@ def test_a_killed_import_refuses_reads_then_resumes_to_the_originals_past(tmp_pa
         TestClient(create_app(settings)) as copy,
     ):
         assert copy.get("/v1/domains/maze").json()["version"] == N
-        assert _past(copy) == _past(first)
+        assert past_snapshots(copy, "maze", SAMPLED) == past_snapshots(first, "maze", SAMPLED)
     assert verify_cli(copy_url).returncode == 0
