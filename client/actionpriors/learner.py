@@ -20,7 +20,7 @@ from gymnasium import spaces
 
 from actionpriors import fastloop
 from actionpriors.encoders import Encoder
-from actionpriors.priors import ActionPrior, Coverage, TablePrior, uncounted
+from actionpriors.priors import ActionPrior, Coverage, TablePrior, supported, uncounted
 from actionpriors.tabular import TabularModel
 from actionpriors.tasks import Task, as_task, episode_limit, model_of
 
@@ -228,11 +228,9 @@ class QLearner:
         if not self._shaped or key is None:
             return [cfg.q_init] * n
         with uncounted(self.prior):  # coverage counts what a learner explores with, not this
-            low = (self.prior.probs(key) < cfg.support / n).tolist()
-        if all(low):
-            return [cfg.q_init] * n
+            kept = supported(self.prior.probs(key), cfg.support).tolist()
         bad = -np.inf if cfg.prior_use == "prune" else cfg.unsupported_start(self.step_cost)
-        return [bad if x else cfg.q_init for x in low]
+        return [cfg.q_init if x else bad for x in kept]
 
     def greedy(self, state: Hashable, key: str | None = None) -> int:
         """The greedy action in ``state``, deterministic for evaluation: among ties, the

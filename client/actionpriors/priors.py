@@ -54,6 +54,13 @@ class Coverage(NamedTuple):
         return self.hits / total if total else 1.0
 
 
+def supported(mean: np.ndarray, support: float) -> np.ndarray:
+    """The actions a prior's mean supports, per row: mean >= support / |A|, or every action
+    of a row where it supports none (no learner is left without a move)."""
+    kept = np.asarray(mean) >= support / np.shape(mean)[-1]
+    return kept | ~kept.any(axis=-1, keepdims=True)
+
+
 @contextmanager
 def uncounted(prior: Any) -> Iterator[None]:
     """Look-ups inside leave a table's coverage counts (``hits``, ``misses``) as they were."""

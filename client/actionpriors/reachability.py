@@ -13,7 +13,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from actionpriors.encoders import Encoder
-from actionpriors.priors import ActionPrior, uncounted
+from actionpriors.priors import ActionPrior, supported, uncounted
 from actionpriors.tasks import as_task, model_of, optimal_q
 
 
@@ -24,16 +24,6 @@ class Reachability(NamedTuple):
 
     cut_off: list[int]
     optimal_unsupported: float
-
-
-def supported(prior: ActionPrior, keys: list[str], support: float = 0.2) -> np.ndarray:
-    """[S, A]: the actions each state's prior supports (all of them where it supports none,
-    as the learner does)."""
-    n = prior.n_actions
-    with uncounted(prior):
-        kept = np.array([prior.probs(k) >= support / n for k in keys], dtype=bool).reshape(len(keys), n)
-    kept[~kept.any(axis=1)] = True
-    return kept
 
 
 def goal_states(task: Any) -> np.ndarray:
@@ -53,7 +43,10 @@ def reachability(
     """What ``prior`` takes away from ``task`` (see `Reachability`); needs the task's model."""
     task = as_task(task)
     model = model_of(task)
-    kept = supported(prior, task.observation_keys(encoder), support)
+    keys = task.observation_keys(encoder)
+    with uncounted(prior):
+        means = np.array([prior.probs(k) for k in keys]).reshape(len(keys), prior.n_actions)
+    kept = supported(means, support)
     successors = model.next_state if model.prob is None else np.where(model.prob > 0, model.next_state, -1)
     successors = successors.reshape(len(model.terminal), prior.n_actions, -1)
     reaches = goal_states(task)

@@ -25,7 +25,7 @@ from actionpriors.adapters.minigrid_model import LayoutObjects, LayoutState, bui
 from actionpriors.adapters.minigrid_model import observations as layout_observations
 from actionpriors.encoders import Encoder
 from actionpriors.tabular import TabularModel
-from actionpriors.tasks import reachable
+from actionpriors.tasks import TaskEnv, reachable
 
 try:
     import minigrid  # noqa: F401  (registers the MiniGrid ids)
@@ -68,16 +68,14 @@ class EgoViewEncoder(Encoder):
         return f"{self.name}:" + ".".join(map(str, view.T.ravel().tolist()))
 
 
-class LayoutEnv(gym.Wrapper[dict[str, Any], int, dict[str, Any], int]):
+class LayoutEnv(TaskEnv):
     """One MiniGrid layout as an env: every reset draws the layout's seed (whatever seed is
     passed: a learner's seed then seeds only the learner), the reward is 1 at the goal and 0
     elsewhere, and the observation adds ``cell``, the state's index in the task's model
     (``task``)."""
 
     def __init__(self, env: gym.Env[Any, Any], task: MiniGridTask) -> None:
-        super().__init__(env)
-        self.task = task  # so learn_tabular(task.env) finds its model
-        self.action_names = task.action_names
+        super().__init__(env, task)  # so learn_tabular(task.env) finds its model
         self.layout_seed = task.seed
         self._index = {state: i for i, state in enumerate(task.states)}
         self._objects: LayoutObjects | None = None
