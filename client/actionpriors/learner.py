@@ -358,14 +358,10 @@ class QLearner:
         prior is one it knows; ``compiled=True`` insists on it, ``False`` runs Python.
         """
         task = as_task(env)
-        env = env if isinstance(env, gym.Env) else task.env
-        self._check_env(env, task.action_names)
         model = model_of(task)
         if not model.deterministic:
             raise TypeError("learn_tabular needs a deterministic model; use learn for stochastic tasks")
-        if self._model_step_cost is None:
-            self._model_step_cost = step_cost_of(model, task.live_states)
-        self.state_fn = self.state_fn or task.state_of  # what evaluate_greedy then keys by
+        env = self._adopt(env)  # the task's state keys, which evaluate_greedy then keys by too
         keys = task.observation_keys(self.encoder)
         limit = min(x for x in (episode_limit(env), self.config.max_steps, 2**62) if x)
         resets = _resets(episodes, seed, reset_seed, reset_options)
