@@ -123,13 +123,16 @@ class RequestLimits:
                 return await receive()
             now = time.monotonic()
             deadline = now + total if deadline is None else deadline
+            # Which bound this wait ends at: the event loop may wake a timer a moment early,
+            # so the clock after a time-out cannot say whether the total bound was reached.
+            until_total = deadline - now <= timeout
             wait = min(timeout, deadline - now)
             try:
                 if wait <= 0:
                     raise TimeoutError
                 message = await asyncio.wait_for(receive(), wait)
             except TimeoutError:
-                if time.monotonic() >= deadline:
+                if until_total:
                     raise BodyRefused(
                         408,
                         f"the body did not arrive within {total:g} s",

@@ -204,7 +204,8 @@ def test_a_body_trickled_in_a_byte_at_a_time_is_cut_off_at_the_total_bound(
     """Each byte comes well within the gap bound (1 s), yet the whole body is bounded (2 s)."""
     running, key = server
     head = _head("/v1/domains/maze/priors/query", "Content-Length: 1000", f"Authorization: Bearer {key}")
-    sock = socket.create_connection(("127.0.0.1", running.port), timeout=0.4)
+    # A byte every 0.1 s (the receive timeout): far inside the gap bound even on a busy machine.
+    sock = socket.create_connection(("127.0.0.1", running.port), timeout=0.1)
     sock.sendall(head.encode())
     answer, started = b"", time.monotonic()
     with sock:
@@ -216,6 +217,7 @@ def test_a_body_trickled_in_a_byte_at_a_time_is_cut_off_at_the_total_bound(
                 continue
             except OSError:
                 break
+        sock.settimeout(5)  # the rest of the answer, however slow the machine
         while len(answer) < answer.find(b"\r\n\r\n") + 4 + _length(answer):
             answer += sock.recv(65536)
     assert answer, "the trickled body was never cut off"
