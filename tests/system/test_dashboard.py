@@ -16,7 +16,7 @@ from urllib.parse import quote
 import httpx
 import numpy as np
 import pytest
-from playwright.sync_api import Browser, Page, sync_playwright
+from playwright.sync_api import Browser, Locator, Page, sync_playwright
 
 from actionpriors.encoders import Occupancy8Encoder
 from actionpriors.envs import NoiseMaze
@@ -107,6 +107,13 @@ def _prior(store: str, key: str, **params: object) -> dict:
     return _api(store, "/v1/domains/maze/priors", obs=key, **params)
 
 
+def _follow(page: Page, target: Locator) -> None:
+    """Click a link or a form button and wait for the page it loads: a read of the page right
+    after a bare click can still see the old one, or none."""
+    with page.expect_navigation():
+        target.click()
+
+
 def _numbers(page: Page, column: str) -> list[float]:
     return [
         float(v)
@@ -128,7 +135,7 @@ def test_a_user_follows_the_store_down_to_a_diff_and_every_number_is_the_apis(
     assert page.locator("#facts").inner_text().count(_api(store, "/v1/info")["database"]) == 1
     _shot(page, "store")
 
-    page.get_by_role("link", name="maze", exact=True).click()
+    _follow(page, page.get_by_role("link", name="maze", exact=True))
     maze = listed["maze"]
     assert page.locator('dd[data-field="version"]').inner_text() == str(maze["version"])
     assert page.locator("#read").get_attribute("data-observations") == str(maze["n_observations"])
@@ -138,18 +145,18 @@ def test_a_user_follows_the_store_down_to_a_diff_and_every_number_is_the_apis(
     assert "at version 6" in page.locator('#ledger tr[data-id="2"]').inner_text()
     _shot(page, "domain")
 
-    page.locator("table.certainty").first.locator("a").first.click()
+    _follow(page, page.locator("table.certainty").first.locator("a").first)
     key = page.locator('input[name="key"]').input_value()
     now = _prior(store, key)
     assert page.locator("#prior").get_attribute("data-known") == "true"
     assert _numbers(page, "mean") == now["priors"][0]
     page.locator('input[name="seed"]').fill("11")
-    page.get_by_role("button", name="apply").click()
+    _follow(page, page.get_by_role("button", name="apply"))
     assert _numbers(page, "sample") == _prior(store, key, mode="sample", seed=11)["priors"][0]
     _shot(page, "observation")
 
     page.locator('input[name="as_of"]').fill("2")  # a past version, through the filter form
-    page.get_by_role("button", name="apply").click()
+    _follow(page, page.get_by_role("button", name="apply"))
     assert "as_of=2" in page.url and f"key={quote(key, safe='')}" in page.url
     past = _prior(store, key, as_of=2)
     assert page.locator("#prior").get_attribute("data-version") == "2"
@@ -239,12 +246,12 @@ def test_with_keys_a_page_needs_one_and_a_scoped_key_sees_only_its_domain(
         _shot(page, "sign-in")
 
         page.locator('input[name="key"]').fill("ps_00000000_not-a-key")
-        page.get_by_role("button", name="sign in").click()
+        _follow(page, page.get_by_role("button", name="sign in"))
         assert "not valid" in page.locator("#message").inner_text()
 
         page.goto(f"{base}/ui/sign-in")
         page.locator('input[name="key"]').fill(scoped)
-        page.get_by_role("button", name="sign in").click()
+        _follow(page, page.get_by_role("button", name="sign in"))
         assert page.url == f"{base}/ui"
         assert page.locator("#domains tr[data-domain]").all_inner_texts()[0].startswith("maze")
         assert page.locator("#domains tr[data-domain]").count() == 1
@@ -257,7 +264,7 @@ def test_with_keys_a_page_needs_one_and_a_scoped_key_sees_only_its_domain(
         assert cookie["httpOnly"] and cookie["sameSite"] == "Strict" and cookie["value"] == scoped
         assert not any(scoped in url for url in asked)  # the key never travels in a URL
         assert page.evaluate("document.cookie") == ""  # nor can a script read it
-        page.get_by_role("button", name="sign out").click()
+        _follow(page, page.get_by_role("button", name="sign out"))
         assert page.goto(f"{base}/ui").status == 401 and context.cookies() == []  # type: ignore[union-attr]
         context.close()
 
