@@ -1,6 +1,6 @@
 """Every command through every documented failure, as real processes: each prints exactly one
-line, `error: ...`, exits with the README's code for that failure, and changes nothing (no
-file appears where it ran, no store is created, migrated or written)."""
+line, `error: ...`, exits with the code docs/operations.md gives that failure, and changes
+nothing (no file appears where it ran, no store is created, migrated or written)."""
 
 import hashlib
 import os
@@ -243,9 +243,10 @@ def test_serve_refuses_before_it_creates_migrates_or_prints_anything(files, tmp_
 def test_the_exit_codes_are_distinct_and_documented() -> None:
     codes = [getattr(cli_errors, name) for name in dir(cli_errors) if name.startswith("EXIT_")]
     assert sorted(codes) == list(range(1, 9))
-    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    operations = (Path(__file__).resolve().parents[2] / "docs" / "operations.md").read_text()
+    table = operations.split("## Exit codes", 1)[1].split("\n## ", 1)[0]
     for code in codes:
-        assert f"\n| {code} | " in readme
+        assert f"\n| {code} | " in table
 
 
 def test_every_spelling_of_postgresql_reaches_the_one_driver(tmp_path: Path) -> None:

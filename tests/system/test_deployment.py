@@ -29,6 +29,9 @@ def test_compose_runs_postgres_a_one_shot_migration_and_the_api():
     assert "/readyz" in " ".join(services["api"]["healthcheck"]["test"])
     readme = (ROOT / "README.md").read_text()
     assert "docker compose up" in readme and "localhost:8000" in readme
+    operations = (ROOT / "docs" / "operations.md").read_text()
+    assert "docker compose up" in operations and "localhost:8000" in operations
+    assert "docker compose run --rm api priorstore keys create --role admin" in operations
 
 
 def _in_env(service: dict, database_url: str) -> dict[str, str]:

@@ -1,37 +1,44 @@
-"""The README's Python examples and curl block run as written against a real store; the
-examples a newcomer reruns run twice."""
+"""The Python examples and curl block of the README and docs/ run as written against a real
+store; the examples a newcomer reruns run twice."""
 
 import re
 import runpy
 import subprocess
 from collections.abc import Callable
+from pathlib import Path
 
 import httpx
 
 from ..support import ROOT, running_server
 
 README = ROOT / "README.md"
+EXPERIMENTS = ROOT / "docs" / "experiments.md"
 
 
-def block_after(heading: str, language: str) -> str:
-    """The first ``language`` block after ``heading`` (``""``: the README's first)."""
-    section = README.read_text().split(heading, 1)[1] if heading else README.read_text()
+def block_after(heading: str, language: str, page: Path = README) -> str:
+    """The first ``language`` block after ``heading`` in ``page`` (``""``: the page's first)."""
+    text = page.read_text()
+    section = text.split(heading, 1)[1] if heading else text
     block = re.search(rf"```{language}\n(.*?)```", section, re.S)
-    assert block is not None, (heading, language)
+    assert block is not None, (page.name, heading, language)
     return block.group(1)
 
 
-def run_example(tmp_path, heading: str, times: int, prepare: Callable[[str], None] | None = None) -> None:
-    """Run the first Python block after ``heading`` ``times`` times on one store, as a user
-    pastes it (after ``prepare(base_url)``, which may fill the store first)."""
-    section = README.read_text().split(heading, 1)[1] if heading else README.read_text()
-    example = re.search(r"```python\n(.*?)```", section, re.S)
-    assert example is not None
+def run_example(
+    tmp_path,
+    heading: str,
+    times: int,
+    prepare: Callable[[str], None] | None = None,
+    page: Path = README,
+) -> None:
+    """Run the first Python block after ``heading`` in ``page`` ``times`` times on one store, as
+    a user pastes it (after ``prepare(base_url)``, which may fill the store first)."""
+    example = block_after(heading, "python", page)
     with running_server(f"sqlite:///{tmp_path / 'store.sqlite'}") as base_url:
         if prepare is not None:
             prepare(base_url)
         script = tmp_path / "example.py"
-        script.write_text(example.group(1).replace("http://127.0.0.1:8000", base_url))
+        script.write_text(example.replace("http://127.0.0.1:8000", base_url))
         for _ in range(times):
             runpy.run_path(str(script), run_name="__main__")
 
@@ -95,7 +102,8 @@ def other_domain_with_contributions(base_url: str) -> None:
 
 
 def test_the_reproducible_priors_example_prints_what_it_shows_twice_on_any_store(tmp_path, capsys):
-    run_example(tmp_path, "### Reproducible priors", times=2, prepare=other_domain_with_contributions)
+    heading = "## Reproducible priors"
+    run_example(tmp_path, heading, times=2, prepare=other_domain_with_contributions, page=EXPERIMENTS)
     printed = capsys.readouterr().out
-    shown = block_after("### Reproducible priors", "text").strip()
+    shown = block_after(heading, "text", EXPERIMENTS).strip()
     assert printed.splitlines() == [shown, shown], printed
