@@ -1,5 +1,6 @@
-"""What the tests share: the repository's root, a PostgreSQL database of one's own, and
-`priorstore serve` processes (through the library's one runner, `actionpriors.embedded`).
+"""What the tests share: the repository's root, a PostgreSQL database of one's own,
+`priorstore serve` processes (through the library's one runner, `actionpriors.embedded`),
+the CLI run in process, and requests sent from many threads at once.
 
 `running_server` is a store to talk to; `Server` is one the reliability tests can kill -9,
 SIGTERM and read the log of: it leads its own process group (so a kill reaches every
@@ -11,10 +12,12 @@ import base64
 import json
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
+import threading
 import uuid
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager, suppress
 from datetime import UTC, datetime
 from pathlib import Path
@@ -24,8 +27,10 @@ import httpx
 import numpy as np
 import pytest
 from sqlalchemy import create_engine, text
+from typer.testing import CliRunner
 
 from actionpriors.embedded import free_port, server_process, wait_until_ready
+from priorstore.cli import app as cli
 from priorstore.deltas import q_function_delta
 from priorstore.migrate import upgrade_to_head
 
@@ -40,9 +45,13 @@ __all__ = [
     "ROOT",
     "Server",
     "all_contributions",
+    "cli_in_process",
+    "contributions_in_file",
     "export_document",
     "free_port",
+    "herd",
     "new_postgres_database",
+    "one_line_error",
     "past_snapshots",
     "priorstore_cli",
     "rss_kib",
@@ -242,3 +251,39 @@ def rss_kib(pid: int) -> int:
         if line.startswith("VmRSS:"):
             return int(line.split()[1])
     raise AssertionError(f"no VmRSS for {pid}")
+
+
+def herd(n: int, request: Callable[[int], httpx.Response]) -> list[httpx.Response]:
+    """`request(i)` from n threads released together; the answers."""
+    start = threading.Barrier(n)
+    answers: list[httpx.Response] = []
+
+    def run(i: int) -> None:
+        start.wait()
+        answers.append(request(i))
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(n)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    return answers
+
+
+def cli_in_process(*args: str) -> tuple[int, str]:
+    """`priorstore ARGS` in this process: its exit code and what it wrote to stderr."""
+    result = CliRunner().invoke(cli, list(args))
+    assert "Traceback" not in result.output
+    return result.exit_code, result.stderr
+
+
+def one_line_error(code: int, stderr: str, expected_code: int, fragment: str) -> None:
+    """The CLI failed with `expected_code` and said why in one line, `error: ...`."""
+    assert code == expected_code, stderr
+    assert stderr.count("\n") == 1 and stderr.startswith("error: ") and fragment in stderr, stderr
+
+
+def contributions_in_file(path: Path) -> int:
+    """How many ledger rows a SQLite store file holds, read under the store's code."""
+    with sqlite3.connect(path) as conn:
+        return conn.execute("SELECT count(*) FROM contributions").fetchone()[0]

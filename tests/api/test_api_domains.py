@@ -1,8 +1,20 @@
-"""Domains: create, list, read, delete, and idempotent creation."""
+"""Domains: create, list (in pages), read, delete, and idempotent creation, also by twins at once."""
 
+from pathlib import Path
 from typing import ClassVar
 
+from fastapi.testclient import TestClient
+from httpx import Response
+
+from actionpriors import PriorClient
+from priorstore.app import create_app
+from priorstore.settings import Settings
+
+from ..support import herd
+
 ACTIONS = ["N", "S", "E", "W"]
+TWINS = 6
+ROUNDS = 30  # races that a round of twins hits only now and then
 
 
 def assert_error(response, status: int, error_type: str) -> dict:
@@ -182,3 +194,32 @@ class TestEncoderAndTotalPseudocount:
         spec = {"name": "t", "actions": ACTIONS, "pseudocount": 1.0, "pseudocount_total": 2.0}
         assert_error(client.post("/v1/domains", json=spec), 422, "invalid_input")
         assert names(client) == []
+
+
+def test_concurrent_twins_of_a_domain_creation_all_get_the_domain(client: TestClient) -> None:
+    """On PostgreSQL a twin could miss the first's Idempotency-Key, then see its name
+    committed a statement later: a 409 for a retry of the very request that made it."""
+    for round_ in range(ROUNDS):
+
+        def create(_: int, name: str = f"twin{round_}") -> Response:
+            body = {"name": name, "actions": ["a", "b"]}
+            return client.post("/v1/domains", json=body, headers={"Idempotency-Key": f"make-{name}"})
+
+        answers = herd(TWINS, create)
+        assert sorted(answer.status_code for answer in answers) == [201] * TWINS, round_
+    assert len(client.get("/v1/domains").json()["domains"]) == ROUNDS
+
+
+def test_the_domain_list_comes_in_pages_and_the_sdk_walks_them(tmp_path: Path) -> None:
+    settings = Settings(database_url=f"sqlite:///{tmp_path / 'store.sqlite'}", access_log=False)
+    with TestClient(create_app(settings)) as http:
+        names = [f"d{i:03d}" for i in range(25)]
+        for name in reversed(names):
+            assert http.post("/v1/domains", json={"name": name, "actions": ["a", "b"]}).status_code == 201
+        first = http.get("/v1/domains", params={"limit": 10}).json()
+        assert [d["name"] for d in first["domains"]] == names[:10] and first["next_after"] == "d009"
+        last = http.get("/v1/domains", params={"limit": 10, "after": "d019"}).json()
+        assert [d["name"] for d in last["domains"]] == names[20:] and last["next_after"] is None
+        assert http.get("/v1/domains", params={"limit": 1001}).status_code == 422
+        with PriorClient(base_url="http://testserver", http_client=http) as store:
+            assert [d.name for d in store.list_domains(page_size=7)] == names

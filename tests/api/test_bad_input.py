@@ -10,8 +10,9 @@ from typing import Any
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import create_engine, text
+from sqlalchemy import Engine, create_engine, text
 
+from priorstore import keys
 from priorstore.app import create_app
 from priorstore.settings import Settings
 
@@ -448,3 +449,15 @@ def test_a_body_under_the_limit_is_accepted(small: TestClient) -> None:
     assert small.post(QF, content=body, headers=NPZ).status_code == 201
     assert small.post(QF, content=Chunked(body), headers=NPZ).status_code == 201
     assert small.get("/v1/domains/grid").json()["version"] == 3
+
+
+def test_revoking_a_prefix_no_key_can_have_is_a_404_on_every_database(
+    client: TestClient, engine: Engine
+) -> None:
+    """A NUL in the prefix reached PostgreSQL, which refuses it in text: a 500."""
+    secret, _ = keys.create(engine, "admin")
+    admin = {"Authorization": f"Bearer {secret}"}
+    for prefix in ("%00", "ab%00cdef", "x" * 300):
+        answer = client.delete(f"/v1/keys/{prefix}", headers=admin)
+        assert answer.status_code == 404 and answer.json()["error"]["type"] == "not_found"
+    assert len(client.get("/v1/keys", headers=admin).json()["keys"]) == 1

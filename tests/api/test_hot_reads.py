@@ -148,3 +148,15 @@ def test_a_snapshot_as_of_a_version_is_the_ledger_replay_even_after_the_live_one
     with TestClient(create_app(Settings(database_url=url))) as fresh:  # nothing cached
         replayed = fresh.get(SNAPSHOT, params={"as_of": 4})
     assert pinned.json()["alpha"] == replayed.json()["alpha"]
+
+
+def test_the_hot_reads_refuse_a_domain_name_with_a_trailing_newline_as_every_route_does(
+    client: TestClient,
+) -> None:
+    """Python's `$` matches before a final newline, so the hot GETs took `d\\n` for a name
+    (a 404) where FastAPI's pattern refuses it (a 422)."""
+    assert client.post("/v1/domains", json={"name": "d", "actions": ["a", "b"]}).status_code == 201
+    for path in ("/v1/domains/d%0A", "/v1/domains/d%0A/priors?obs=x", "/v1/domains/d%0A/snapshot"):
+        answer = client.get(path)
+        assert answer.status_code == 422, path
+        assert answer.json()["error"]["details"][0]["loc"] == ["path", "name"]

@@ -10,7 +10,10 @@ from sqlalchemy import Engine
 
 from priorstore import keys
 
+from ..support import herd
+
 READER = {"role": "reader", "label": "ci"}
+TWINS = 6
 
 
 def _admin(client: TestClient, engine: Engine) -> dict[str, str]:
@@ -49,3 +52,18 @@ def test_creations_without_an_idempotency_key_stay_independent(client: TestClien
     admin = _admin(client, engine)
     made = [client.post("/v1/keys", json=READER, headers=admin).json()["key"] for _ in range(2)]
     assert all(_works(client, secret) for secret in made)
+
+
+def test_concurrent_twins_of_a_key_creation_leave_one_live_key_and_no_500(
+    client: TestClient, engine: Engine
+) -> None:
+    """On PostgreSQL, twins that lost the Idempotency-Key to a concurrent twin and then waited
+    on the same row lock lost again to each other: the second loss was a 500."""
+    secret, _ = keys.create(engine, "admin")
+    admin = {"Authorization": f"Bearer {secret}"}
+    headers = {**admin, "Idempotency-Key": "twin"}
+    answers = herd(TWINS, lambda _: client.post("/v1/keys", json={"role": "reader"}, headers=headers))
+    assert [answer.status_code for answer in answers] == [201] * TWINS
+    listed = client.get("/v1/keys", headers=admin).json()["keys"]
+    live = [k["prefix"] for k in listed if k["role"] == "reader" and k["revoked_at"] is None]
+    assert len(live) == 1 and live[0] in {answer.json()["prefix"] for answer in answers}
