@@ -284,6 +284,6 @@ def one_line_error(code: int, stderr: str, expected_code: int, fragment: str) ->
 
 
 def contributions_in_file(path: Path) -> int:
-    """How many ledger rows a SQLite store file holds, read under the store's code."""
+    """How many ledger rows (contributions) a SQLite store file holds."""
     with sqlite3.connect(path) as conn:
         return conn.execute("SELECT count(*) FROM contributions").fetchone()[0]

@@ -6,6 +6,7 @@ its number of contributions, and verify passes on it. A backup taken once the wr
 restored, must equal the live store in every count, every ledger row and every key.
 """
 
+import os
 import sqlite3
 import subprocess
 import threading
@@ -20,7 +21,7 @@ from actionpriors.client import PriorClient
 from actionpriors.remote import RemotePrior
 from priorstore import cli_errors
 
-from ..support import PRIORSTORE, Server, all_contributions, verify_cli
+from ..support import PRIORSTORE, Server, all_contributions, cli_in_process, contributions_in_file, verify_cli
 
 DOMAIN = "maze"
 TABLES = {
@@ -211,3 +212,22 @@ def test_a_restore_under_a_running_server_changes_every_tag_it_could_serve(live,
         looked_up = http.get(f"/v1/domains/{DOMAIN}/priors", params={"obs": "zz", "mode": "alpha"})
         assert looked_up.json()["priors"] == [[1, 1, 1, 2]]
     assert verify_cli(url).returncode == 0
+
+
+def test_restore_refuses_a_backup_that_does_not_verify_before_replacing_anything(
+    sqlite_store: tuple[Path, str], tmp_path: Path
+) -> None:
+    path, url = sqlite_store
+    backup = tmp_path / "backup.sqlite"
+    assert cli_in_process("backup", str(backup), "--database-url", url)[0] == 0
+    with sqlite3.connect(backup) as conn:
+        conn.execute("UPDATE counts SET count = count + 5")  # counts no longer match the ledger
+    target = tmp_path / "target.sqlite"
+    target_url = f"sqlite:///{target}"
+    assert cli_in_process("restore", str(path), "--database-url", target_url)[0] == 0  # a sound one first
+    before = contributions_in_file(target)
+    code, stderr = cli_in_process("restore", str(backup), "--force", "--database-url", target_url)
+    assert code == 1 and "does not verify" in stderr
+    assert contributions_in_file(target) == before
+    assert cli_in_process("verify", "--database-url", target_url)[0] == 0
+    assert [p for p in os.listdir(tmp_path) if ".restore-" in p] == []

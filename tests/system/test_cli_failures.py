@@ -17,7 +17,7 @@ from priorstore import cli_errors
 from priorstore.app import create_app
 from priorstore.settings import Settings
 
-from ..support import PRIORSTORE, free_port, new_postgres_database
+from ..support import PRIORSTORE, cli_in_process, free_port, new_postgres_database, one_line_error
 from ..support import priorstore_cli as run
 
 DATABASE_COMMANDS = [
@@ -282,3 +282,26 @@ def test_every_actionpriors_failure_is_one_error_line_with_exit_code_2(
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), done.stderr
     assert not list(tmp_path.iterdir())  # nothing written: no results, no store
+
+
+def test_the_cli_fails_in_one_line_with_a_code_per_failure(
+    sqlite_store: tuple[Path, str], tmp_path: Path
+) -> None:
+    _, url = sqlite_store
+    code, stderr = cli_in_process("import", str(tmp_path / "missing.json"), "--database-url", url)
+    one_line_error(code, stderr, cli_errors.EXIT_NO_SUCH_FILE, "missing.json")
+    code, stderr = cli_in_process("export", "maze", str(tmp_path), "--database-url", url)
+    one_line_error(code, stderr, cli_errors.EXIT_TARGET_REFUSED, "directory")
+    code, stderr = cli_in_process("export", "nowhere", str(tmp_path / "x.json"), "--database-url", url)
+    one_line_error(code, stderr, cli_errors.EXIT_NOT_FOUND, "nowhere")
+    bare = tmp_path / "bare.sqlite"
+    sqlite3.connect(bare).close()
+    code, stderr = cli_in_process("verify", "--database-url", f"sqlite:///{bare}")
+    one_line_error(code, stderr, cli_errors.EXIT_NOT_MIGRATED, "priorstore migrate")
+    codes = {
+        cli_errors.EXIT_NO_SUCH_FILE,
+        cli_errors.EXIT_TARGET_REFUSED,
+        cli_errors.EXIT_NOT_FOUND,
+        cli_errors.EXIT_NOT_MIGRATED,
+    }
+    assert len(codes) == 4 and codes.isdisjoint({0, 1, 2})

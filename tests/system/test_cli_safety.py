@@ -1,5 +1,5 @@
-"""The CLI sets no silent traps: read-only commands never create a store, and the first key
-cannot lock the store's owner out."""
+"""The CLI sets no silent traps: read-only commands never create a store, the first key
+cannot lock the store's owner out, and no command clobbers a file or writes onto the store itself."""
 
 import subprocess
 from pathlib import Path
@@ -11,7 +11,7 @@ from priorstore import cli_errors, keys
 from priorstore.cli import EXIT_USAGE
 from priorstore.db import make_engine
 
-from ..support import free_port, new_postgres_database
+from ..support import cli_in_process, contributions_in_file, free_port, new_postgres_database, one_line_error
 from ..support import priorstore_cli as priorstore
 
 READ_ONLY = [["verify"], ["keys", "list"], ["export", "maze", "maze.json"]]
@@ -122,3 +122,38 @@ def test_a_file_that_is_not_a_store_is_one_line_and_left_as_it_was(tmp_path: Pat
         result, cli_errors.EXIT_DATABASE_UNAVAILABLE, f"cannot open the store at {junk}", "not a database"
     )
     assert junk.read_bytes() == b"not a database at all" * 100
+
+
+def test_export_refuses_an_existing_file_unless_forced(
+    sqlite_store: tuple[Path, str], tmp_path: Path
+) -> None:
+    _, url = sqlite_store
+    target = tmp_path / "out.json"
+    target.write_text("keep me")
+    code, stderr = cli_in_process("export", "maze", str(target), "--database-url", url)
+    one_line_error(code, stderr, cli_errors.EXIT_TARGET_REFUSED, "--force")
+    assert target.read_text() == "keep me"
+    assert cli_in_process("export", "maze", str(target), "--force", "--database-url", url)[0] == 0
+    assert '"priorstore-export/1"' in target.read_text()
+    assert [p.name for p in tmp_path.iterdir() if ".partial" in p.name] == []
+
+
+@pytest.mark.parametrize("suffix", ["", "-wal", "-shm"])
+def test_export_and_backup_refuse_the_stores_own_files(
+    sqlite_store: tuple[Path, str], tmp_path: Path, suffix: str
+) -> None:
+    path, url = sqlite_store
+    own = Path(f"{path}{suffix}")
+    own.touch()
+    before = own.read_bytes()
+    code, stderr = cli_in_process("export", "maze", str(own), "--force", "--database-url", url)
+    one_line_error(code, stderr, cli_errors.EXIT_TARGET_REFUSED, "store itself")
+    link = tmp_path / f"innocent{suffix}.json"
+    link.symlink_to(own)
+    code, stderr = cli_in_process("export", "maze", str(link), "--force", "--database-url", url)
+    one_line_error(code, stderr, cli_errors.EXIT_TARGET_REFUSED, "store itself")
+    code, stderr = cli_in_process("backup", str(own), "--force", "--database-url", url)
+    one_line_error(code, stderr, cli_errors.EXIT_TARGET_REFUSED, "store itself")
+    assert own.read_bytes() == before
+    assert contributions_in_file(path) == 2
+    assert cli_in_process("verify", "--database-url", url)[0] == 0
