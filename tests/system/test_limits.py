@@ -1,7 +1,8 @@
 """Limits and strictness: each refusal is a clear 4xx in the one error shape, and changes nothing.
 
 One app runs with every limit set small (body bytes, rows per submission, key length, actions
-per domain); a request just inside each limit is accepted, one just past it is refused.
+per domain); a request just inside each limit is accepted, one just past it is refused. An npz
+is judged by its headers before it is unpacked: a real server refuses a zip bomb and barely grows.
 
 Refused before read: on a real `priorstore serve`, keys, sizes, URLs and slow bodies are checked
 before a body costs anything. Those tests talk over raw sockets where it matters what the server
@@ -14,6 +15,7 @@ import socket
 import subprocess
 import threading
 import time
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -270,6 +272,51 @@ def test_query_string_numbers_are_strict_too(client: TestClient) -> None:
         f"/v1/domains/{DOMAIN}/priors",
         params={"obs": "k", "seed": "yes"},
     )
+
+
+def _bomb(rows: int, columns: int = 4) -> bytes:
+    """A small npz whose `q` is a uint8 array of rows x columns zeros: it deflates ~1000x."""
+    buffer = io.BytesIO()
+    header = {"descr": "|u1", "fortran_order": False, "shape": (rows, columns)}
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
+        with archive.open("obs.npy", "w") as entry:
+            np.lib.format.write_array(entry, np.array(["k"]))
+        with archive.open("q.npy", "w", force_zip64=True) as entry:
+            np.lib.format.write_array_header_1_0(entry, header)
+            zeros = bytes(1 << 20)
+            for _ in range(rows * columns >> 20):
+                entry.write(zeros)
+    return buffer.getvalue()
+
+
+@pytest.fixture
+def keyless_server(tmp_path: Path) -> Iterator[Server]:
+    """A real `priorstore serve` on a fresh SQLite file, with no keys."""
+    running = Server(f"sqlite:///{tmp_path / 'store.sqlite'}", tmp_path / "server.log")
+    try:
+        yield running
+    finally:
+        running.stop()
+
+
+def test_an_npz_bomb_is_refused_before_it_is_unpacked(keyless_server: Server) -> None:
+    """A 256 MiB uint8 `q` in a body of ~260 KiB: refused on its header, RSS barely moves."""
+    bomb = _bomb(64 << 20)
+    assert len(bomb) < 1 << 20
+    with httpx.Client(base_url=keyless_server.base_url, timeout=60) as http:
+        assert (
+            http.post(
+                "/v1/domains", json={"name": "maze", "actions": list("NSEW"), "pseudocount": 1.0}
+            ).status_code
+            == 201
+        )
+        http.post(Q, json={"observations": ["warm"], "q": [[1, 0, 0, 0]]})
+        before = rss_kib(keyless_server.process.pid)
+        response = http.post(Q, content=bomb, headers=NPZ)
+        grown = rss_kib(keyless_server.process.pid) - before
+        assert response.status_code == 422 and response.json()["error"]["type"] == "invalid_input"
+        assert grown < 16 * 1024, f"the server grew by {grown} KiB"
+        assert http.get("/v1/domains/maze").json()["version"] == 1
 
 
 # Refused before read, on a real server.
