@@ -20,6 +20,7 @@ from actionpriors.errors import (
     APITimeoutError,
     AuthenticationError,
     ConflictError,
+    DomainMismatchError,
     InternalServerError,
     NotFoundError,
     PartialSubmissionError,
@@ -443,3 +444,25 @@ def test_large_queries_are_chunked(app: TestClient, monkeypatch) -> None:  # typ
     np.testing.assert_array_equal(
         client.priors("maze", keys, mode="sample", seed=5).priors, chunked_sample.priors
     )
+
+
+def test_a_json_snapshot_of_a_domain_with_no_counts_parses(store: PriorClient) -> None:
+    store.create_domain("maze", ACTIONS, pseudocount=[1.0, 2.0, 3.0, 4.0])
+    snapshot = store.snapshot("maze", format="json")
+    assert snapshot is not None and snapshot["observations"] == []
+    assert snapshot["alpha"].shape == (0, 4)
+    prior = TablePrior.from_snapshot(snapshot)
+    assert prior.probs("anything").tolist() == [0.1, 0.2, 0.3, 0.4]
+
+
+@pytest.mark.parametrize("role", ["writer", "reader"])
+def test_ensure_domain_with_a_key_that_may_not_create_reuses_the_domain(
+    secured: tuple[TestClient, dict[str, str]], role: str
+) -> None:
+    http, made = secured
+    client = PriorClient(http_client=http, api_key=made[role])
+    assert client.ensure_domain("maze", ACTIONS).name == "maze"
+    with pytest.raises(DomainMismatchError):
+        client.ensure_domain("maze", ["N", "S"])
+    with pytest.raises(PermissionDeniedError):  # a domain it would have to create: still refused
+        client.ensure_domain("other", ACTIONS)

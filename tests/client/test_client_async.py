@@ -6,9 +6,10 @@ import httpx
 import numpy as np
 import pytest
 from fastapi import FastAPI
+from fastapi.testclient import TestClient
 
 from actionpriors.client import AsyncPriorClient
-from actionpriors.errors import ConflictError, NotFoundError
+from actionpriors.errors import ConflictError, NotFoundError, PermissionDeniedError
 from priorstore.app import create_app
 from priorstore.settings import Settings
 
@@ -94,3 +95,15 @@ async def test_a_retried_write_counts_once(app: FastAPI) -> None:
         domain = await client.get_domain("maze")
         assert (domain.version, domain.n_contributions) == (1, 1)
         assert (await client.priors("maze", ["a"], mode="alpha")).priors.tolist() == [[1, 2, 1, 1]]
+
+
+async def test_the_async_ensure_domain_reuses_the_domain_for_a_writer(
+    secured: tuple[TestClient, dict[str, str]],
+) -> None:
+    http, made = secured
+    transport = httpx.ASGITransport(app=http.app)
+    async with httpx.AsyncClient(transport=transport, base_url="http://store") as inner:
+        client = AsyncPriorClient(http_client=inner, api_key=made["writer"])
+        assert (await client.ensure_domain("maze", ACTIONS)).name == "maze"
+        with pytest.raises(PermissionDeniedError):
+            await client.ensure_domain("other", ACTIONS)

@@ -9,7 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from actionpriors.client import PriorClient
-from actionpriors.errors import NotFoundError
+from actionpriors.errors import DomainMismatchError, NotFoundError
 from actionpriors.priors import ActionPrior, TablePrior
 from actionpriors.remote import RemotePrior
 from priorstore.app import create_app
@@ -134,3 +134,30 @@ def test_a_failed_automatic_refresh_keeps_the_table(http: TestClient) -> None:
     assert prior.requests == 2
     with pytest.raises(NotFoundError):
         prior.refresh()
+
+
+@pytest.mark.parametrize(
+    ("actions", "encoder"), [(["N", "S", "E"], "state.v1"), (ACTIONS, "occ8.v1")], ids=["actions", "encoder"]
+)
+def test_a_remote_prior_refuses_a_refresh_from_a_domain_made_again_differently(
+    store: PriorClient, actions: list[str], encoder: str
+) -> None:
+    store.create_domain("maze", ACTIONS, encoder="state.v1")
+    store.submit_q_function("maze", np.eye(4), ["a", "b", "c", "d"])
+    clock = Clock()
+    prior = RemotePrior(store, "maze", refresh_every=1.0, clock=clock)
+    before = prior.probs("a").copy()
+    store.delete_domain("maze")
+    store.create_domain("maze", actions, encoder=encoder)
+    store.submit_q_function("maze", np.eye(len(actions))[:3], ["a", "b", "c"])
+    with pytest.raises(DomainMismatchError):
+        prior.refresh()
+    clock.now = 5.0  # an automatic refresh keeps the table the learner was built with
+    np.testing.assert_array_equal(prior.probs("a"), before)
+    assert isinstance(prior.last_error, DomainMismatchError)
+    assert (prior.n_actions, prior.table.n_actions, prior.actions, prior.encoder) == (
+        4,
+        4,
+        ACTIONS,
+        "state.v1",
+    )
