@@ -8,14 +8,20 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from actionpriors.adapters.frozen_lake import frozen_lake, lake_encoder
 from actionpriors.client import PriorClient
+from actionpriors.encoders import FunctionEncoder, StateEncoder
 from actionpriors.errors import DomainMismatchError, NotFoundError
+from actionpriors.learner import QLearner, QLearnerConfig
 from actionpriors.priors import ActionPrior, TablePrior
 from actionpriors.remote import RemotePrior
+from actionpriors.task_contributions import contribute
+from actionpriors.tasks import optimal_q
 from priorstore.app import create_app
 from priorstore.settings import Settings
 
 ACTIONS = ["N", "S", "E", "W"]
+MAP = ["SFFF", "FHFH", "FFFH", "HFFG"]
 
 
 class Clock:
@@ -161,3 +167,23 @@ def test_a_remote_prior_refuses_a_refresh_from_a_domain_made_again_differently(
         ACTIONS,
         "state.v1",
     )
+
+
+def test_a_remote_prior_carries_the_domain_encoder_and_counts_its_coverage(store: PriorClient) -> None:
+    task = frozen_lake(MAP)
+    store.create_domain("lake", list(task.action_names), encoder="lake4.v1")
+    contribute(store, "lake", task, lake_encoder(task), optimal_q(task, 0.95))
+    prior = RemotePrior(store, "lake")
+    assert prior.encoder == "lake4.v1"
+    with pytest.raises(ValueError, match="encoder"):
+        QLearner(4, prior, StateEncoder(), QLearnerConfig(), np.random.default_rng(0))
+    learner = QLearner(4, prior, lake_encoder(task), QLearnerConfig(), np.random.default_rng(0))
+    learner.learn(task.env, 20, seed=0)
+    assert prior.coverage().hits > 0 and prior.coverage().share > 0.5
+    # The same learning with keys the store never saw: every look-up misses, and it shows.
+    wrong = FunctionEncoder("lake4.v1", lambda obs: f"nowhere{obs}")
+    before = prior.coverage()
+    QLearner(4, prior, wrong, QLearnerConfig(), np.random.default_rng(0)).learn(task.env, 5, seed=0)
+    assert prior.coverage().hits == before.hits and prior.coverage().misses > before.misses
+    prior.refresh()  # counts survive a refresh
+    assert prior.coverage().misses > before.misses

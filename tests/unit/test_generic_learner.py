@@ -5,14 +5,11 @@ import numpy as np
 import pytest
 
 from actionpriors.adapters.frozen_lake import frozen_lake, lake_encoder
-from actionpriors.client import PriorClient
 from actionpriors.encoders import FunctionEncoder, Occupancy8Encoder, StateEncoder
 from actionpriors.envs import GridWorld
 from actionpriors.learner import PRIOR_USES, QLearner, QLearnerConfig
 from actionpriors.priors import TablePrior, UniformPrior
 from actionpriors.recording import RecordKeys, evaluate_greedy
-from actionpriors.remote import RemotePrior
-from actionpriors.task_contributions import contribute
 from actionpriors.tasks import optimal_q
 
 MAP = ["SFFF", "FHFH", "FFFH", "HFFG"]
@@ -90,26 +87,6 @@ def test_a_prior_built_with_another_encoder_is_refused() -> None:
     QLearner(4, prior, Occupancy8Encoder(), QLearnerConfig(), np.random.default_rng(0))
     with pytest.raises(ValueError, match=r"encoder 'occ8\.v1'"):
         QLearner(4, prior, StateEncoder(), QLearnerConfig(), np.random.default_rng(0))
-
-
-def test_a_remote_prior_carries_the_domain_encoder_and_counts_its_coverage(store: PriorClient) -> None:
-    task = frozen_lake(MAP)
-    store.create_domain("lake", list(task.action_names), encoder="lake4.v1")
-    contribute(store, "lake", task, lake_encoder(task), optimal_q(task, 0.95))
-    prior = RemotePrior(store, "lake")
-    assert prior.encoder == "lake4.v1"
-    with pytest.raises(ValueError, match="encoder"):
-        QLearner(4, prior, StateEncoder(), QLearnerConfig(), np.random.default_rng(0))
-    learner = QLearner(4, prior, lake_encoder(task), QLearnerConfig(), np.random.default_rng(0))
-    learner.learn(task.env, 20, seed=0)
-    assert prior.coverage().hits > 0 and prior.coverage().share > 0.5
-    # The same learning with keys the store never saw: every look-up misses, and it shows.
-    wrong = FunctionEncoder("lake4.v1", lambda obs: f"nowhere{obs}")
-    before = prior.coverage()
-    QLearner(4, prior, wrong, QLearnerConfig(), np.random.default_rng(0)).learn(task.env, 5, seed=0)
-    assert prior.coverage().hits == before.hits and prior.coverage().misses > before.misses
-    prior.refresh()  # counts survive a refresh
-    assert prior.coverage().misses > before.misses
 
 
 def test_action_names_are_checked_against_the_env() -> None:

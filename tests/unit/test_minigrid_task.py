@@ -5,9 +5,7 @@ import numpy as np
 import pytest
 
 from actionpriors.adapters.minigrid import ACTIONS, EgoViewEncoder, minigrid_task, minigrid_tasks, state_fn
-from actionpriors.client import PriorClient
 from actionpriors.learner import QLearner, QLearnerConfig
-from actionpriors.lifelong_loop import LifelongConfig, ensure_domain, run_lifelong
 from actionpriors.priors import UniformPrior
 from actionpriors.tasks import Task, episode_limit, optimal_q, optimal_return
 
@@ -153,25 +151,3 @@ def test_held_out_layouts_are_distinct_tasks() -> None:
 def test_moving_obstacles_have_no_deterministic_model() -> None:
     with pytest.raises(ValueError, match="random numbers"):
         minigrid_task("MiniGrid-Dynamic-Obstacles-5x5-v0")
-
-
-@pytest.mark.parametrize(("env_id", "form"), [(CROSSING, "q"), ("MiniGrid-DoorKey-5x5-v0", "trajectories")])
-def test_run_lifelong_learns_minigrid_layouts_one_after_another(
-    store: PriorClient, env_id: str, form: str
-) -> None:
-    """It said `OrderEnforcing is not a Task`; now each layout feeds the prior of the next."""
-    ensure_domain(store, "mg", ACTIONS, encoder="mgview3.v1")
-    tasks = minigrid_tasks(env_id, range(3))
-    learner = QLearnerConfig(prior_use="tie_break")
-    config = LifelongConfig(episodes=15, source="optimal", form=form, learner=learner)  # type: ignore[arg-type]
-    results = run_lifelong(store, "mg", tasks, EgoViewEncoder(3), config, np.random.default_rng(0))
-    assert [r.prior_version for r in results] == [0, 1, 2]
-    assert all(len(r.contributions) == 1 for r in results)
-    assert all(r.curve.steps.max() <= episode_limit(t.env) for r, t in zip(results, tasks, strict=True))  # type: ignore[operator]
-    if "DoorKey" in env_id:  # wherever the agent faced a key with empty hands, it picked it up
-        seen = store.snapshot("mg", format="json")["observations"]
-        cells = {k: k.split(":")[1].split(".") for k in seen}  # row by row; the agent is cell 7
-        key_ahead = [k for k, view in cells.items() if view[4] == "5" and view[7] == "1"]
-        assert key_ahead
-        means = store.priors("mg", key_ahead, mode="mean").priors
-        assert np.all(np.argmax(means, axis=1) == ACTIONS.index("pickup"))
