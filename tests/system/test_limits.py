@@ -325,7 +325,7 @@ def test_an_npz_bomb_is_refused_before_it_is_unpacked(keyless_server: Server) ->
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Server, str]]:
     """A store that requires keys, with one admin key and a domain `maze`."""
-    folder = tmp_path_factory.mktemp("hostile-limits")
+    folder = tmp_path_factory.mktemp("refused-before-read")
     url = f"sqlite:///{folder / 'store.sqlite'}"
     created = subprocess.run(
         [str(PRIORSTORE), "keys", "create", "--role", "admin", "--database-url", url],
