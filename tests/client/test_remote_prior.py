@@ -8,14 +8,20 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from actionpriors.adapters.frozen_lake import frozen_lake, lake_encoder
 from actionpriors.client import PriorClient
-from actionpriors.errors import NotFoundError
+from actionpriors.encoders import FunctionEncoder, StateEncoder
+from actionpriors.errors import DomainMismatchError, NotFoundError
+from actionpriors.learner import QLearner, QLearnerConfig
 from actionpriors.priors import ActionPrior, TablePrior
 from actionpriors.remote import RemotePrior
+from actionpriors.task_contributions import contribute
+from actionpriors.tasks import optimal_q
 from priorstore.app import create_app
 from priorstore.settings import Settings
 
 ACTIONS = ["N", "S", "E", "W"]
+MAP = ["SFFF", "FHFH", "FFFH", "HFFG"]
 
 
 class Clock:
@@ -134,3 +140,50 @@ def test_a_failed_automatic_refresh_keeps_the_table(http: TestClient) -> None:
     assert prior.requests == 2
     with pytest.raises(NotFoundError):
         prior.refresh()
+
+
+@pytest.mark.parametrize(
+    ("actions", "encoder"), [(["N", "S", "E"], "state.v1"), (ACTIONS, "occ8.v1")], ids=["actions", "encoder"]
+)
+def test_a_remote_prior_refuses_a_refresh_from_a_domain_made_again_differently(
+    store: PriorClient, actions: list[str], encoder: str
+) -> None:
+    store.create_domain("maze", ACTIONS, encoder="state.v1")
+    store.submit_q_function("maze", np.eye(4), ["a", "b", "c", "d"])
+    clock = Clock()
+    prior = RemotePrior(store, "maze", refresh_every=1.0, clock=clock)
+    before = prior.probs("a").copy()
+    store.delete_domain("maze")
+    store.create_domain("maze", actions, encoder=encoder)
+    store.submit_q_function("maze", np.eye(len(actions))[:3], ["a", "b", "c"])
+    with pytest.raises(DomainMismatchError):
+        prior.refresh()
+    clock.now = 5.0  # an automatic refresh keeps the table the learner was built with
+    np.testing.assert_array_equal(prior.probs("a"), before)
+    assert isinstance(prior.last_error, DomainMismatchError)
+    assert (prior.n_actions, prior.table.n_actions, prior.actions, prior.encoder) == (
+        4,
+        4,
+        ACTIONS,
+        "state.v1",
+    )
+
+
+def test_a_remote_prior_carries_the_domain_encoder_and_counts_its_coverage(store: PriorClient) -> None:
+    task = frozen_lake(MAP)
+    store.create_domain("lake", list(task.action_names), encoder="lake4.v1")
+    contribute(store, "lake", task, lake_encoder(task), optimal_q(task, 0.95))
+    prior = RemotePrior(store, "lake")
+    assert prior.encoder == "lake4.v1"
+    with pytest.raises(ValueError, match="encoder"):
+        QLearner(4, prior, StateEncoder(), QLearnerConfig(), np.random.default_rng(0))
+    learner = QLearner(4, prior, lake_encoder(task), QLearnerConfig(), np.random.default_rng(0))
+    learner.learn(task.env, 20, seed=0)
+    assert prior.coverage().hits > 0 and prior.coverage().share > 0.5
+    # The same learning with keys the store never saw: every look-up misses, and it shows.
+    wrong = FunctionEncoder("lake4.v1", lambda obs: f"nowhere{obs}")
+    before = prior.coverage()
+    QLearner(4, prior, wrong, QLearnerConfig(), np.random.default_rng(0)).learn(task.env, 5, seed=0)
+    assert prior.coverage().hits == before.hits and prior.coverage().misses > before.misses
+    prior.refresh()  # counts survive a refresh
+    assert prior.coverage().misses > before.misses
