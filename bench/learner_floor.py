@@ -17,8 +17,9 @@ import numpy as np
 import actionpriors.envs  # noqa: F401  (registers the ids)
 from actionpriors import fastloop
 from actionpriors.encoders import Occupancy8Encoder
-from actionpriors.learner import QLearner, QLearnerConfig, epsilon
+from actionpriors.learner import QLearner, QLearnerConfig
 from actionpriors.priors import TablePrior, UniformPrior
+from actionpriors.schedules import epsilon
 
 EPISODES = 300
 REPEATS = 3  # best of: the machine may be shared

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
 
 # The client, experiments, learner and Gymnasium are imported by the command that runs them, so
 # `actionpriors --help` does not wait for them; tests/unit/test_cli_help.py keeps these in step
-# with actionpriors.learner.PRIOR_USES and actionpriors.experiments.protocol.
+# with actionpriors.prior_use.PRIOR_USES and actionpriors.experiments.protocol.
 PRIOR_USES = ("guided", "explore", "tie_break", "optimism", "prune")
 PRIOR_USE = "guided"
 PSEUDOCOUNT_TOTAL = 1.0
@@ -99,7 +99,7 @@ def experiment(
     from actionpriors.embedded import embedded_store
     from actionpriors.experiments import EXPERIMENTS
     from actionpriors.experiments.protocol import Context, ReplayError, SizesError
-    from actionpriors.learner import PriorUse
+    from actionpriors.prior_use import PriorUse
 
     if name == "list":
         for known in EXPERIMENTS.values():

@@ -11,19 +11,16 @@ falls back to the Python loop, as does everything when numba is not installed.
 
 from __future__ import annotations
 
+import random
 from collections.abc import Sequence
-from functools import lru_cache
 from importlib.metadata import version
-from typing import TYPE_CHECKING, Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from actionpriors.priors import ActionPrior, TablePrior, UniformPrior, uncounted
-from actionpriors.remote import RemotePrior
-
-if TYPE_CHECKING:
-    from actionpriors.learner import QLearner, QLearnerConfig
-    from actionpriors.tabular import TabularModel
+from actionpriors.prior_use import Kept, PriorUsage
+from actionpriors.priors import ActionPrior, TableBacked, TablePrior, UniformPrior, uncounted
+from actionpriors.tabular import TabularModel
 
 #: Whether the compiled loop can run here: numba (the ``fast`` extra) is installed.
 try:
@@ -34,16 +31,33 @@ except ImportError:
     AVAILABLE = False
 
 
+class Run(NamedTuple):
+    """Per episode: its return, steps, whether it terminated and its last reward; and the
+    steps taken in each state."""
+
+    returns: np.ndarray
+    steps: np.ndarray
+    terminated: np.ndarray
+    last_reward: np.ndarray
+    visits: np.ndarray
+
+
 def loop_name() -> str:
     """What ``learn_tabular`` runs on here, for a result to record: numba's version or python."""
     return f"numba {version('numba')}" if AVAILABLE else "python"
 
 
+def _fixed_table(prior: ActionPrior) -> TablePrior | None:
+    """The plain `TablePrior` that answers the prior's calls, if one does (a subclass may
+    change what ``sample`` does, so only the class itself is read as arrays)."""
+    view = prior.table_view() if isinstance(prior, TableBacked) else None
+    return view if type(view) is TablePrior else None
+
+
 def supports(prior: ActionPrior) -> bool:
-    """Whether the kernel knows ``prior.sample``: uniform, a table, a remote table not refreshing."""
-    if type(prior) is RemotePrior:
-        return prior.refresh_every is None
-    return type(prior) in (UniformPrior, TablePrior)
+    """Whether the kernel knows ``prior.sample``: uniform, or a fixed table (a remote prior
+    that does not refresh included)."""
+    return type(prior) is UniformPrior or _fixed_table(prior) is not None
 
 
 def chosen(prior: ActionPrior, compiled: bool | None) -> bool:
@@ -58,29 +72,31 @@ def chosen(prior: ActionPrior, compiled: bool | None) -> bool:
 
 
 def learn(
-    learner: QLearner,
+    usage: PriorUsage,
+    values: np.ndarray,
+    kept: Sequence[Kept | None],
     model: TabularModel,
     keys: Sequence[str],
     starts: list[int],
     limit: int,
-) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-    """Run ``len(starts)`` episodes of ``learner`` from these start states; per episode its
-    return, steps, whether it terminated and whether it succeeded, and the steps taken in
-    each state. The learner's Q-table
-    gets a row for each of the states 0..S-1 (``keys[s]`` is a state's observation key), and
-    its generator, episode count and the prior's coverage counts move on as the Python loop
-    would move them."""
-    from actionpriors.learner import TIE_BREAKING_USES, reached_goal
+    schedule: tuple[np.ndarray, np.ndarray],
+    gamma: float,
+    rng: random.Random,
+) -> Run:
+    """Run ``len(starts)`` episodes from these start states, as the learner's Python loop
+    runs them with ``usage.act``.
 
-    prior, config = learner.prior, learner.config
-    table = prior.table if type(prior) is RemotePrior else prior
-    eps, lr = _schedules(config, learner.episodes_done, len(starts))
-    tie_break = config.prior_use in TIE_BREAKING_USES
-    values, kept = _initial_rows(learner, keys)
-    with uncounted(table):  # the kernel's own look-ups are counted after it
-        explore = _explore_arrays(table, keys, kept)
-        means = np.array([table.probs(k) for k in keys] if tie_break else np.zeros((0, learner.n_actions)))
-    version_, words, gauss = learner._random.getstate()
+    ``values`` is Q[S, A] (``keys[s]`` is state s's observation key, ``kept[s]`` its pruned
+    row's actions) and is learned in place; ``schedule`` is epsilon and the learning rate per
+    episode. ``rng`` and the prior's coverage counts move on as the Python loop moves them."""
+    table = _fixed_table(usage.prior)
+    prior = table if table is not None else usage.prior
+    with uncounted(prior):  # the kernel's own look-ups are counted after it
+        explore = _explore_arrays(prior, keys, kept)
+        means = np.array(
+            [prior.probs(k) for k in keys] if usage.ties_by_prior else np.zeros((0, prior.n_actions))
+        )
+    version_, words, gauss = rng.getstate()
     state = np.array(words, dtype=np.int64)
     returns, steps, done, last, explored, asked, visits = _kernel(
         values,
@@ -88,65 +104,23 @@ def learn(
         model.reward.astype(np.float64),
         model.terminal.astype(np.bool_),
         np.array(starts, dtype=np.int64),
-        eps,
-        lr,
-        float(config.gamma),
+        *schedule,
+        float(gamma),
         int(limit),
         *explore,
-        tie_break,
+        usage.ties_by_prior,
         means,
         state,
     )
-    learner._random.setstate((version_, tuple(state.tolist()), gauss))
-    learner.q_table.update(enumerate(values.tolist()))
-    learner.episodes_done += len(starts)
-    if isinstance(table, TablePrior):
+    rng.setstate((version_, tuple(state.tolist()), gauss))
+    if table is not None:
         explored[[s for s, restricted in enumerate(kept) if restricted is not None]] = 0  # not sample()
         _count_lookups(table, keys, explored + asked)
-    success_fn = learner.success_fn
-    if success_fn is reached_goal:
-        success = done & (last > 0)
-    else:
-        success = np.array(
-            [success_fn(r, d, {}) for r, d in zip(last.tolist(), done.tolist(), strict=True)], dtype=bool
-        )
-    return (returns, steps, done, success), visits
-
-
-def _initial_rows(
-    learner: QLearner, keys: Sequence[str]
-) -> tuple[np.ndarray, list[tuple[list[float], list[int]] | None]]:
-    """Q[S, A] as the Python loop starts it, and the kept actions of each state (``prune``).
-
-    Without prior-shaped values a new row is ``q_init`` throughout: filled in one go, where
-    ``learner._row`` would build each of them in Python."""
-    n_states = len(keys)
-    if learner._shaped:
-        rows = [learner._row(s, None, keys[s]) for s in range(n_states)]
-        values = np.array(rows, dtype=np.float64).reshape(n_states, learner.n_actions)
-        return values, [learner._kept.get(s) for s in range(n_states)]
-    values = np.full((n_states, learner.n_actions), learner.config.q_init)
-    for s, row in learner.q_table.items():
-        if isinstance(s, int) and 0 <= s < n_states:
-            values[s] = row
-    return values, [None] * n_states
-
-
-@lru_cache(maxsize=64)
-def _schedules(config: QLearnerConfig, first: int, count: int) -> tuple[np.ndarray, np.ndarray]:
-    """Epsilon and the learning rate of episodes first..first+count-1 (runs share them)."""
-    from actionpriors.learner import epsilon, learning_rate
-
-    episodes = range(first, first + count)
-    eps = np.array([epsilon(config, e) for e in episodes], dtype=np.float64)
-    lr = np.array([learning_rate(config, e) for e in episodes], dtype=np.float64)
-    eps.setflags(write=False)
-    lr.setflags(write=False)
-    return eps, lr
+    return Run(returns, steps, done, last, visits)
 
 
 def _explore_arrays(
-    prior: ActionPrior, keys: Sequence[str], kept: list[tuple[list[float], list[int]] | None]
+    prior: ActionPrior, keys: Sequence[str], kept: Sequence[Kept | None]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per state: draw ``int(u * A)`` (a uniform prior) or bisect a CDF; the CDF, its length
     and the action of each of its entries (the kept actions under ``prune``)."""
@@ -237,7 +211,7 @@ def _kernel(
     means: np.ndarray,
     state: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``QLearner.learn_tabular``'s loop; see its Python twin for each line's meaning."""
+    """``QLearner.learn_tabular``'s loop with ``PriorUsage.act``; see them for each line's meaning."""
     n_episodes, n_actions = len(starts), q.shape[1]
     returns = np.zeros(n_episodes)
     steps_taken = np.zeros(n_episodes, dtype=np.int64)

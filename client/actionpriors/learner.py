@@ -3,16 +3,15 @@
 With a ``UniformPrior`` this is plain Q-learning; with a prior keyed by ``StateEncoder`` it
 is eps-QSAP, and with a perception encoder such as ``Occupancy8Encoder`` it is eps-QPAP.
 The Q-table is keyed by a ``state_fn(obs, info)``; the prior is looked up by the encoder's
-observation key. How the prior is used is ``QLearnerConfig.prior_use`` (see ``PriorUse``).
+observation key. How the prior is used is ``QLearnerConfig.prior_use`` (see `actionpriors.prior_use`).
 """
 
 from __future__ import annotations
 
 import random
-from bisect import bisect_right
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple, get_args
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -20,42 +19,12 @@ from gymnasium import spaces
 
 from actionpriors import fastloop
 from actionpriors.encoders import Encoder
-from actionpriors.priors import ActionPrior, Coverage, TablePrior, supported, uncounted
+from actionpriors.prior_use import PRIOR_USES, Kept, PriorUsage, PriorUse
+from actionpriors.priors import ActionPrior, Coverage, TablePrior
+from actionpriors.schedules import epsilon, learning_rate, per_episode
 from actionpriors.tabular import TabularModel
 from actionpriors.tasks import Task, as_task, episode_limit, model_of
 
-#: How the learner uses the prior; an unseen observation gets alpha0, so with one pseudocount for
-#: every action it behaves as under a uniform prior in all. ``c`` below is the task's cheapest
-#: step cost (``step_cost``): 1 where every step costs -1, 0 where rewards are sparse.
-#:
-#: - ``guided`` (the default): greedy ties are broken by the prior's mean, so the prior orders
-#:   which untried action goes first, and actions it does not support (mean below
-#:   ``support / |A|``) start ``gamma * c / (1 - gamma)`` below the rest: one cheapest step
-#:   above ``-c / (1 - gamma)``, the value a move that only loops falls towards, so a wrong
-#:   supported move sinks under them and they get tried. With sparse rewards (c = 0) that gap
-#:   is 0: nothing starts lower and no goal is cut off; with a step cost it uses the prior
-#:   as ``optimism`` does. Needs no knowledge of the reward scale: ``c`` comes from the
-#:   task's model, or from the rewards seen so far;
-#: - ``explore`` (Rosman & Ramamoorthy 2012, eps-QPAP): only the epsilon draws come from it.
-#:   Helps where every step costs (Q = 0 is optimistic, the greedy step tries everything
-#:   anyway) only on the draws, and barely where rewards are sparse (all Q tie at 0);
-#: - ``tie_break``: greedy ties are also broken by the prior's mean. Best where rewards are
-#:   sparse (Q ties until the goal is found, so the prior leads); with a step cost the
-#:   greedy step still tries every action once before it repeats one;
-#: - ``optimism``: unsupported actions start at ``q_unsupported`` (default as ``guided``'s,
-#:   from the step cost), the rest at ``q_init``; ties stay uniform. Best with many actions
-#:   and a step cost; with sparse rewards its gap is 0 and it is ``explore``. A prior that
-#:   points elsewhere costs the loop's fall to ``-c / (1 - gamma)`` per wrong move;
-#: - ``prune`` (Rosman & Ramamoorthy 2015's context pruning; Abel et al. 2015 prune below
-#:   0.2/|A|): unsupported actions are removed from the greedy argmax, from exploration and
-#:   from the bootstrap max (their Q is -inf); never every action. It can cut a start off
-#:   its goal when the prior points elsewhere: check with ``reachability.cut_off_starts``.
-PriorUse = Literal["guided", "explore", "tie_break", "optimism", "prune"]
-PRIOR_USES: tuple[PriorUse, ...] = get_args(PriorUse)
-#: The uses that shape a state's initial Q row by the prior.
-SHAPING_USES: frozenset[PriorUse] = frozenset({"guided", "optimism", "prune"})
-#: The uses that break greedy ties by the prior's mean.
-TIE_BREAKING_USES: frozenset[PriorUse] = frozenset({"guided", "tie_break"})
 #: ``success_fn(last_reward, terminated, info)``: did the episode reach its goal?
 SuccessFn = Callable[[float, bool, dict[str, Any]], bool]
 StateFn = Callable[[Any, dict[str, Any]], Hashable]
@@ -74,7 +43,7 @@ class QLearnerConfig:
     eps_decay: float = 0.95  # per-episode factor towards eps_end
     q_init: float = 0.0  # initial Q value (optimistic under step costs, neutral if sparse)
     max_steps: int | None = None  # per-episode cap on top of the env's own truncation
-    prior_use: PriorUse = "guided"  # how the prior shapes learning (see PriorUse)
+    prior_use: PriorUse = "guided"  # how the prior shapes learning (see actionpriors.prior_use)
     support: float = 0.2  # an action is unsupported when its prior mean < support / |A|
     #: The unsupported actions' start under guided and optimism; None: one cheapest step above
     #: the value of a loop, ``q_init - gamma * step_cost / (1 - gamma)``.
@@ -108,21 +77,6 @@ def step_cost_of(model: TabularModel, states: Sequence[int] | None = None) -> fl
         enters_live &= model.prob[rows] > 0
     rewards = reward[enters_live]
     return max(0.0, -float(rewards.max())) if rewards.size else 0.0
-
-
-def decayed(start: float, end: float, decay: float, episode: int) -> float:
-    """``end + (start - end) * decay**episode``: a geometric anneal from start to end."""
-    return end + (start - end) * decay**episode
-
-
-def epsilon(config: QLearnerConfig, episode: int) -> float:
-    """Exploration probability in ``episode`` (counted from 0)."""
-    return decayed(config.eps_start, config.eps_end, config.eps_decay, episode)
-
-
-def learning_rate(config: QLearnerConfig, episode: int) -> float:
-    """Learning rate in ``episode`` (counted from 0)."""
-    return decayed(config.lr_start, config.lr_end, config.lr_decay, episode)
 
 
 def reached_goal(reward: float, terminated: bool, info: dict[str, Any]) -> bool:
@@ -194,13 +148,12 @@ class QLearner:
         self.episodes_done = 0
         self._q: dict[Hashable, list[float]] = {}
         #: Per state with pruned actions: (cumulative prior mean over the kept, kept actions).
-        self._kept: dict[Hashable, tuple[list[float], list[int]]] = {}
+        self._kept: dict[Hashable, Kept] = {}
+        self._usage = PriorUsage(prior, config.prior_use, config.support, config.q_init)
         # Per-step draws (explore or not, which tie, the prior's sample) come from a stdlib
         # generator seeded once from ``rng``: one C call, 8x cheaper than numpy's scalar draw.
         self._random = random.Random(int(rng.integers(2**63)))
         self._uniform = self._random.random
-        self._shaped = config.prior_use in SHAPING_USES
-        self._ties_by_prior = config.prior_use in TIE_BREAKING_USES
         #: The cheapest step's cost: the config's, a task model's, else the rewards seen.
         self._model_step_cost: float | None = None
         self._best_step_reward = -np.inf
@@ -224,28 +177,15 @@ class QLearner:
 
     def initial_values(self, key: str | None) -> list[float]:
         """The Q row a state with observation ``key`` starts from."""
-        n, cfg = self.n_actions, self.config
-        if not self._shaped or key is None:
-            return [cfg.q_init] * n
-        with uncounted(self.prior):  # coverage counts what a learner explores with, not this
-            kept = supported(self.prior.probs(key), cfg.support).tolist()
-        bad = -np.inf if cfg.prior_use == "prune" else cfg.unsupported_start(self.step_cost)
-        return [cfg.q_init if x else bad for x in kept]
+        unsupported = self.config.unsupported_start(self.step_cost) if self._usage.shaped else 0.0
+        return self._usage.initial_row(key, unsupported)
 
     def greedy(self, state: Hashable, key: str | None = None) -> int:
         """The greedy action in ``state``, deterministic for evaluation: among ties, the
         prior's likeliest when this learner breaks ties by it and ``key`` is given, else
         the lowest index."""
         row = self._q.get(state)
-        if row is None:
-            row = self.initial_values(key)
-        m = max(row)
-        ties = [a for a, v in enumerate(row) if v == m]
-        if len(ties) > 1 and self._ties_by_prior and key is not None:
-            with uncounted(self.prior):
-                probs = self.prior.probs(key)
-            return max(ties, key=lambda a: float(probs[a]))
-        return ties[0]
+        return self._usage.greedy(row if row is not None else self.initial_values(key), key)
 
     def coverage(self) -> Coverage:
         """This learner's steps whose observation key the prior knows (hits) or not."""
@@ -316,14 +256,12 @@ class QLearner:
         s = state_fn(obs, info)
         qs = self._row(s, obs)
         visits, best_step = self._visits, self._best_step_reward
+        act, key, kept, rng = self._usage.act, self.encoder.key, self._kept, self._random
+        uniform = self._uniform
         total, steps = 0.0, 0
         while True:
             visits[s] = visits.get(s, 0) + 1
-            u = self._uniform()
-            if u < eps:
-                a = self._explore(s, self.encoder.key(obs))
-            else:
-                a = self._greedy(qs, obs, None, (u - eps) / (1.0 - eps))
+            a = act(qs, key(obs), kept.get(s), uniform(), eps, rng)
             obs, r, terminated, truncated, info = env.step(a)
             s2 = state_fn(obs, info)
             q2 = self._row(s2, obs)
@@ -365,19 +303,16 @@ class QLearner:
         keys = task.observation_keys(self.encoder)
         limit = min(x for x in (episode_limit(env), self.config.max_steps, 2**62) if x)
         resets = _resets(episodes, seed, reset_seed, reset_options)
+        n_states = len(model.terminal)
         if fastloop.chosen(self.prior, compiled):
             starts: list[int] = [task.state_of(*env.reset(seed=r, options=o)) for r, o in resets]  # type: ignore[misc]
-            curve, steps_in = fastloop.learn(self, model, keys, starts, limit)
-            self._count_visits(keys, steps_in)
-            return Curve(*curve)
-        n_states = len(model.terminal)
+            return self._learn_compiled(model, keys, starts, limit)
         q = [self._row(s, None, keys[s]) for s in range(n_states)]
         kept = [self._kept.get(s) for s in range(n_states)]
         visits = [0] * n_states
         next_state, reward = model.next_state.tolist(), model.reward.tolist()
         terminal = model.terminal.tolist()
-        sample, rng, gamma, success_fn = self.prior.sample, self._random, self.config.gamma, self.success_fn
-        tie_break = self._ties_by_prior
+        act, rng, gamma, success_fn = self._usage.act, self._random, self.config.gamma, self.success_fn
         uniform = self._uniform
         stats = []
         for i in range(episodes):
@@ -388,17 +323,8 @@ class QLearner:
             total = 0.0
             for steps in range(1, limit + 1):  # noqa: B007 (steps is read after the loop)
                 visits[s] += 1
-                u = uniform()
                 qs = q[s]
-                if u < eps:
-                    restricted = kept[s]
-                    a = sample(keys[s], rng) if restricted is None else _draw_kept(restricted, rng)
-                else:
-                    m = max(qs)
-                    a = qs.index(m)
-                    if qs.count(m) > 1:
-                        v = (u - eps) / (1.0 - eps)
-                        a = self._greedy(qs, None, keys[s], v) if tie_break else _random_tie(qs, v)
+                a = act(qs, keys[s], kept[s], uniform(), eps, rng)
                 s2 = next_state[s][a]
                 r = reward[s][a]
                 done = terminal[s2]
@@ -412,6 +338,44 @@ class QLearner:
             stats.append(Episode(total, steps, done, success_fn(r, done, {})))
         self._count_visits(keys, np.array(visits))
         return _curve(stats)
+
+    def _learn_compiled(
+        self, model: TabularModel, keys: Sequence[str], starts: list[int], limit: int
+    ) -> Curve:
+        """``learn_tabular``'s loop in ``fastloop``: the same episodes, Q-table and draws."""
+        values, kept = self._tabular_rows(keys)
+        schedule = per_episode(self.config, self.episodes_done, len(starts))
+        run = fastloop.learn(
+            self._usage, values, kept, model, keys, starts, limit, schedule, self.config.gamma, self._random
+        )
+        self._q.update(enumerate(values.tolist()))
+        self.episodes_done += len(starts)
+        self._count_visits(keys, run.visits)
+        done, last = run.terminated, run.last_reward
+        if self.success_fn is reached_goal:
+            success = done & (last > 0)
+        else:
+            success = np.array(
+                [self.success_fn(r, d, {}) for r, d in zip(last.tolist(), done.tolist(), strict=True)],
+                dtype=bool,
+            )
+        return Curve(run.returns, run.steps, done, success)
+
+    def _tabular_rows(self, keys: Sequence[str]) -> tuple[np.ndarray, list[Kept | None]]:
+        """Q[S, A] as the Python loop starts it, and the kept actions of each state (``prune``).
+
+        Without prior-shaped values a new row is ``q_init`` throughout: filled in one go, where
+        ``_row`` would build each of them in Python."""
+        n_states = len(keys)
+        if self._usage.shaped:
+            rows = [self._row(s, None, keys[s]) for s in range(n_states)]
+            values = np.array(rows, dtype=np.float64).reshape(n_states, self.n_actions)
+            return values, [self._kept.get(s) for s in range(n_states)]
+        values = np.full((n_states, self.n_actions), self.config.q_init)
+        for s, row in self._q.items():
+            if isinstance(s, int) and 0 <= s < n_states:
+                values[s] = row
+        return values, [None] * n_states
 
     def _count_visits(self, keys: Sequence[str], visits: np.ndarray) -> None:
         """Add a tabular run's steps per state index to the coverage counts."""
@@ -427,29 +391,10 @@ class QLearner:
         if key is None and obs is not None:
             key = self._key_of[state] = self.encoder.key(obs)
         row = self._q[state] = self.initial_values(key)
-        if key is not None and -np.inf in row:
-            kept = [a for a, v in enumerate(row) if v != -np.inf]
-            weights = np.asarray(self.prior.probs(key))[kept]
-            self._kept[state] = (np.cumsum(weights / weights.sum()).tolist(), kept)
+        kept = self._usage.kept(key, row) if key is not None else None
+        if kept is not None:
+            self._kept[state] = kept
         return row
-
-    def _explore(self, state: Hashable, key: str) -> int:
-        kept = self._kept.get(state)
-        return self.prior.sample(key, self._random) if kept is None else _draw_kept(kept, self._random)
-
-    def _greedy(self, row: list[float], obs: Any, key: str | None, u: float) -> int:
-        """A greedy action chosen by ``u`` in [0, 1): uniform among ties, or by the prior."""
-        m = max(row)
-        ties = [a for a, v in enumerate(row) if v == m]
-        if len(ties) == 1:
-            return ties[0]
-        if self._ties_by_prior:
-            probs = self.prior.probs(key if key is not None else self.encoder.key(obs))
-            weights = [float(probs[a]) for a in ties]
-            if max(weights) != min(weights):
-                cdf = np.cumsum(weights) / sum(weights)
-                return ties[min(bisect_right(cdf.tolist(), u), len(ties) - 1)]
-        return ties[int(u * len(ties))]
 
     def _check_env(self, env: gym.Env[Any, Any], names: Sequence[str] | None = None) -> None:
         """The env's action count, and its action names (its own or its task's) in order."""
@@ -471,23 +416,6 @@ def _task_or_none(env: Any) -> Task | None:
         return as_task(env)
     except TypeError:
         return None
-
-
-def _random_tie(row: list[float], u: float) -> int:
-    """A greedy action, uniform among ties, chosen by the uniform number ``u`` in [0, 1).
-
-    Callers pass ``(u - eps) / (1 - eps)``: given ``u >= eps`` it is uniform on [0, 1), so the
-    one draw per step that decided "not exploring" also breaks the tie.
-    """
-    m = max(row)
-    ties = [a for a, v in enumerate(row) if v == m]
-    return ties[int(u * len(ties))]
-
-
-def _draw_kept(kept: tuple[list[float], list[int]], rng: random.Random) -> int:
-    """An exploration action from the prior restricted to the actions ``prune`` kept."""
-    cdf, actions = kept
-    return actions[min(bisect_right(cdf, rng.random()), len(actions) - 1)]
 
 
 def default_state_fn(env: gym.Env[Any, Any]) -> StateFn:

@@ -16,7 +16,7 @@ import random
 from bisect import bisect_right
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from typing import Any, NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -84,6 +84,17 @@ class ActionPrior(Protocol):
 
     def sample(self, observation: str, rng: Uniforms) -> int:
         """An exploration action for this observation key, from one ``rng.random()`` draw."""
+        ...
+
+
+@runtime_checkable
+class TableBacked(Protocol):
+    """A prior whose calls a fixed `TablePrior` answers, so code that reads a prior in bulk
+    (the compiled learner loop) can read the table instead of calling it per step."""
+
+    def table_view(self) -> TablePrior | None:
+        """The table answering every ``probs``/``sample`` call unchanged, or None while the
+        answers may change (a prior that refreshes itself)."""
         ...
 
 
@@ -208,6 +219,10 @@ class TablePrior:
     def alpha(self, observation: str) -> np.ndarray:
         """The raw Dirichlet parameters (``alpha0`` for an unseen observation key)."""
         return self._alpha.get(observation, self.alpha0)
+
+    def table_view(self) -> TablePrior:
+        """The table itself (`TableBacked`)."""
+        return self
 
     def coverage(self) -> Coverage:
         """Hits and misses of ``probs`` and ``sample`` so far."""

@@ -73,6 +73,10 @@ class RemotePrior:
     def table(self) -> TablePrior:
         return self._table
 
+    def table_view(self) -> TablePrior | None:
+        """The table, when nothing refreshes it between calls (`TableBacked`)."""
+        return self._table if self.refresh_every is None else None
+
     @property
     def version(self) -> int:
         """The domain version of the counts in use (the table's, kept nowhere else)."""

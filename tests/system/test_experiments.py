@@ -22,7 +22,7 @@ from actionpriors.experiments.protocol import (
     episodes_to_threshold,
     optimal_return,
 )
-from actionpriors.learner import PRIOR_USES, SHAPING_USES
+from actionpriors.prior_use import PRIOR_USES, SHAPING_USES
 
 runner = CliRunner()
 

@@ -16,7 +16,8 @@ from actionpriors.cli import app
 from actionpriors.client import PriorClient
 from actionpriors.embedded import embedded_store
 from actionpriors.encoders import Occupancy8Encoder
-from actionpriors.learner import PRIOR_USES, QLearner, QLearnerConfig
+from actionpriors.learner import QLearner, QLearnerConfig
+from actionpriors.prior_use import PRIOR_USES
 from actionpriors.priors import TablePrior, UniformPrior
 from actionpriors.remote import RemotePrior
 

@@ -3,7 +3,7 @@ these are the learner's and the protocol's own values, and the package imports l
 
 from actionpriors import cli
 from actionpriors.experiments import protocol
-from actionpriors.learner import PRIOR_USES
+from actionpriors.prior_use import PRIOR_USES
 
 
 def test_the_help_names_the_learners_prior_uses_and_the_protocols_defaults() -> None:

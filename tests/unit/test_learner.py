@@ -7,8 +7,10 @@ from scipy import stats
 
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder, observation_rows
 from actionpriors.envs import GridWorld
-from actionpriors.learner import PRIOR_USES, PriorUse, QLearner, QLearnerConfig, epsilon, learning_rate
+from actionpriors.learner import QLearner, QLearnerConfig
+from actionpriors.prior_use import PRIOR_USES, PriorUse
 from actionpriors.priors import ActionPrior, TablePrior, UniformPrior
+from actionpriors.schedules import epsilon, learning_rate
 from actionpriors.solver import value_iteration
 
 N, S, E, W = range(4)

@@ -8,7 +8,8 @@ from actionpriors.adapters.toy_text import cliff_walking
 from actionpriors.encoders import StateEncoder
 from actionpriors.envs import GridWorld
 from actionpriors.envs.mazes import NoiseMaze
-from actionpriors.learner import PRIOR_USES, QLearner, QLearnerConfig, step_cost_of
+from actionpriors.learner import QLearner, QLearnerConfig, step_cost_of
+from actionpriors.prior_use import PRIOR_USES
 from actionpriors.priors import TablePrior, UniformPrior
 from actionpriors.solver import value_iteration
 from actionpriors.tasks import ToyTextTask

@@ -43,7 +43,8 @@ from actionpriors.experiments.protocol import (
 from actionpriors.experiments.results import table, write_rows
 from actionpriors.experiments.stats import paired_difference, ratio_interval
 from actionpriors.experiments.workers import run_all
-from actionpriors.learner import PRIOR_USES, SHAPING_USES, PriorUse, QLearner
+from actionpriors.learner import QLearner
+from actionpriors.prior_use import PRIOR_USES, SHAPING_USES, PriorUse
 from actionpriors.priors import ActionPrior, TablePrior, UniformPrior, alpha0_from_total
 from actionpriors.reachability import reachability
 from actionpriors.solver import policy_return

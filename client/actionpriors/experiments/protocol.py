@@ -22,7 +22,8 @@ from actionpriors import fastloop
 from actionpriors.client import PriorClient, ensure_domain
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
 from actionpriors.experiments.results import write_results
-from actionpriors.learner import PriorUse, QLearner, QLearnerConfig
+from actionpriors.learner import QLearner, QLearnerConfig
+from actionpriors.prior_use import PriorUse
 from actionpriors.priors import ActionPrior, UniformPrior, alpha0_from_total
 from actionpriors.remote import RemotePrior
 from actionpriors.task_contributions import contribute

@@ -31,7 +31,8 @@ from actionpriors.experiments.protocol import LEARNER, Context, Method, RunSizes
 from actionpriors.experiments.results import table
 from actionpriors.experiments.stats import paired_difference, ratio_interval
 from actionpriors.experiments.workers import run_all
-from actionpriors.learner import PRIOR_USES, PriorUse, QLearner
+from actionpriors.learner import QLearner
+from actionpriors.prior_use import PRIOR_USES, PriorUse
 from actionpriors.priors import TablePrior, UniformPrior
 from actionpriors.task_contributions import contribute
 from actionpriors.tasks import Task, optimal_q
