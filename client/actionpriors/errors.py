@@ -1,7 +1,8 @@
 """Typed errors of the prior-store client: one class per HTTP status a caller may handle.
 
 Every error carries the server's `{"error": {type, message, details}}` body, so callers can
-branch on the class and still log exactly what the server said.
+branch on the class and still log exactly what the server said. A chunked submission's
+partial failure is `actionpriors.client.contributions.PartialSubmissionError`, beside it.
 """
 
 from __future__ import annotations
@@ -11,8 +12,6 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import httpx
-
-    from .types import Contribution
 
 
 class PriorStoreError(Exception):
@@ -112,24 +111,6 @@ class APITimeoutError(APIConnectionError):
 
     def __init__(self, message: str) -> None:
         PriorStoreError.__init__(self, message, type="timeout")
-
-
-class PartialSubmissionError(PriorStoreError):
-    """A chunked submission failed after some chunks were applied.
-
-    `applied` lists the contributions already in the ledger, so the caller can retract them
-    or resubmit only the rest; the original error is the `__cause__`.
-    """
-
-    def __init__(self, cause: PriorStoreError, applied: list[Contribution], n_chunks: int) -> None:
-        super().__init__(
-            f"{len(applied)} of {n_chunks} chunks were applied before: {cause.type}: {cause.message}",
-            status=cause.status,
-            type="partial_submission",
-            details=cause.details,
-        )
-        self.applied = applied
-        self.n_chunks = n_chunks
 
 
 _BY_STATUS: dict[int, type[APIStatusError]] = {

@@ -16,8 +16,8 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 
-from actionpriors.client import Contribution, PriorClient
-from actionpriors.client import ensure_domain as ensure_domain  # re-exported: callers make the domain
+from actionpriors.client import PriorClient
+from actionpriors.client.types import Contribution
 from actionpriors.encoders import Encoder
 from actionpriors.learner import Curve, QLearner, QLearnerConfig
 from actionpriors.remote import RemotePrior

@@ -6,7 +6,7 @@ A prior holds a Dirichlet ``alpha_o`` per observation key ``o``. Exploring draws
 
 ``alpha0`` is the pseudocount: ``alpha_o = alpha0 + counts_o``, and an unseen key gets
 ``alpha0`` alone. It is given per action (a domain's ``pseudocount``), or as a total spread
-evenly over the actions, ``alpha0 = pseudocount_total / |A|`` each (`alpha0_from_total`).
+evenly over the actions, ``alpha0 = pseudocount_total / |A|`` each (`pseudocount_from_total`).
 The SDK states this here only; elsewhere "pseudocount" and "alpha0" refer to it.
 """
 
@@ -25,19 +25,19 @@ import numpy as np
 Uniforms = np.random.Generator | random.Random
 
 
-def alpha0_from_total(pseudocount_total: float, n_actions: int) -> float:
-    """Each action's alpha0 when ``pseudocount_total`` is spread evenly over ``n_actions``."""
+def pseudocount_from_total(pseudocount_total: float, n_actions: int) -> float:
+    """Each action's pseudocount when ``pseudocount_total`` is spread evenly over ``n_actions``."""
     return pseudocount_total / n_actions
 
 
-def alpha0_of(
-    alpha0: float | Sequence[float] | None, pseudocount_total: float | None, n_actions: int
+def pseudocount_of(
+    pseudocount: float | Sequence[float] | None, pseudocount_total: float | None, n_actions: int
 ) -> float | Sequence[float]:
-    """The per-action alpha0 from exactly one of ``alpha0`` and ``pseudocount_total``."""
-    if alpha0 is not None and pseudocount_total is None:
-        return alpha0
-    if alpha0 is None and pseudocount_total is not None:
-        return alpha0_from_total(pseudocount_total, n_actions)
+    """The per-action pseudocount (alpha0) from exactly one of ``pseudocount`` and ``pseudocount_total``."""
+    if pseudocount is not None and pseudocount_total is None:
+        return pseudocount
+    if pseudocount is None and pseudocount_total is not None:
+        return pseudocount_from_total(pseudocount_total, n_actions)
     raise ValueError("give alpha0 (per action) or pseudocount_total, one of them")
 
 
@@ -141,7 +141,7 @@ class TablePrior:
         if first is None and (alpha0 is None or np.ndim(alpha0) == 0):
             raise ValueError("an empty table needs a per-action alpha0 to know n_actions")
         self.n_actions = len(first) if first is not None else int(np.size(alpha0))  # type: ignore[arg-type]
-        alpha0 = alpha0_of(alpha0, pseudocount_total, self.n_actions)
+        alpha0 = pseudocount_of(alpha0, pseudocount_total, self.n_actions)
         #: The server's snapshot version and action names, when built from a snapshot.
         self.version: int | None = None
         self.actions: list[str] | None = None
@@ -166,7 +166,7 @@ class TablePrior:
         unique, inverse = np.unique(np.asarray(observations, dtype=str), return_inverse=True)
         summed = np.zeros((len(unique), counts.shape[1]))
         np.add.at(summed, inverse, counts)
-        alpha0 = alpha0_of(alpha0, pseudocount_total, counts.shape[1])
+        alpha0 = pseudocount_of(alpha0, pseudocount_total, counts.shape[1])
         a0 = np.broadcast_to(np.asarray(alpha0, dtype=np.float64), (counts.shape[1],))
         return cls(dict(zip(unique.tolist(), summed + a0, strict=True)), a0.tolist(), encoder=encoder)
 

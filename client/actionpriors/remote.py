@@ -14,9 +14,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .client import LedgerFilter, PriorClient, TagTerms
-from .errors import DomainMismatchError, PriorStoreError
-from .priors import Coverage, TablePrior, Uniforms
+from actionpriors.client import PriorClient
+from actionpriors.client.types import LedgerFilter, TagTerms
+from actionpriors.errors import DomainMismatchError, PriorStoreError
+from actionpriors.priors import Coverage, TablePrior, Uniforms
 
 logger = logging.getLogger(__name__)
 
@@ -95,15 +96,15 @@ class RemotePrior:
             self._due = math.inf
             return False
         self.requests += 1
-        history = self.ledger_filter
+        ledger_filter = self.ledger_filter
         try:
             snapshot = self._client.snapshot(
                 self.domain,
                 etag=self._etag,
-                as_of=history.as_of,
-                exclude=history.exclude,
-                exclude_tags=history.exclude_tags,
-                only_tags=history.only_tags,
+                as_of=ledger_filter.as_of,
+                exclude=ledger_filter.exclude,
+                exclude_tags=ledger_filter.exclude_tags,
+                only_tags=ledger_filter.only_tags,
             )
         finally:
             if self.refresh_every is not None:

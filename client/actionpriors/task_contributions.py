@@ -10,7 +10,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from actionpriors.client import Contribution, PriorClient
+from actionpriors.client import PriorClient
+from actionpriors.client.types import Contribution
 from actionpriors.encoders import Encoder
 from actionpriors.learner import SuccessFn, reached_goal
 from actionpriors.tasks import as_task, model_of

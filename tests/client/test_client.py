@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from actionpriors import _base
 from actionpriors.client import PriorClient
+from actionpriors.client import priors as prior_reads
+from actionpriors.client.contributions import PartialSubmissionError
 from actionpriors.errors import (
     APIConnectionError,
     APIStatusError,
@@ -22,7 +23,6 @@ from actionpriors.errors import (
     ConflictError,
     InternalServerError,
     NotFoundError,
-    PartialSubmissionError,
     PayloadTooLargeError,
     PermissionDeniedError,
     RateLimitError,
@@ -434,7 +434,7 @@ def test_large_queries_are_chunked(app: TestClient, monkeypatch) -> None:  # typ
     client.submit_q_function("maze", np.eye(4)[np.arange(25) % 4], keys)
     whole = client.priors("maze", [*keys, "new"], mode="alpha")
     seeded = client.priors("maze", keys, mode="sample", seed=5)
-    monkeypatch.setattr(_base, "QUERY_CHUNK_KEYS", 10)
+    monkeypatch.setattr(prior_reads, "QUERY_CHUNK_KEYS", 10)
     chunked = client.priors("maze", [*keys, "new"], mode="alpha")
     np.testing.assert_array_equal(chunked.priors, whole.priors)
     assert chunked.observations == whole.observations and chunked.known.tolist() == whole.known.tolist()

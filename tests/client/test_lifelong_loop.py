@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from actionpriors.client import PriorClient
+from actionpriors.client.domains import ensure_domain
 from actionpriors.encoders import Occupancy8Encoder, StateEncoder
 from actionpriors.envs import GridWorld, LatticeMaze
 from actionpriors.learner import QLearnerConfig
-from actionpriors.lifelong_loop import LifelongConfig, ensure_domain, run_lifelong
+from actionpriors.lifelong_loop import LifelongConfig, run_lifelong
 from actionpriors.task_contributions import contribute, greedy_trajectories
 from actionpriors.tasks import optimal_q
 

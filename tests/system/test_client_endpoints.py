@@ -54,15 +54,15 @@ def test_ensure_domain_runs_twice_and_refuses_other_actions(client: PriorClient)
     first = client.ensure_domain("maze", ACTIONS, description="shared", pseudocount=1.0)
     again = ensure_domain(
         client, "maze", ACTIONS, pseudocount=1.0
-    )  # the top-level form, as lifelong_loop.py calls it
+    )  # the top-level form, as the experiments call it
     assert again.created_at == first.created_at and len(client.list_domains()) == 1
     with pytest.raises(DomainMismatchError) as caught:
         client.ensure_domain("maze", ["N", "S"], pseudocount=1.0)
     assert caught.value.status == 409 and caught.value.details["existing"] == ACTIONS
     assert isinstance(caught.value, ValueError)  # what lifelong.ensure_domain raised before
-    from actionpriors.lifelong_loop import ensure_domain as lifelong_ensure_domain
+    from actionpriors.client.domains import ensure_domain as home_ensure_domain
 
-    assert lifelong_ensure_domain is actionpriors.ensure_domain
+    assert home_ensure_domain is actionpriors.ensure_domain
 
 
 def test_export_then_import_into_another_store(client: PriorClient, tmp_path: Path) -> None:

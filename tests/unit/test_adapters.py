@@ -11,7 +11,8 @@ from gymnasium.utils.env_checker import check_env
 
 from actionpriors.adapters.frozen_lake import LakeTilesEncoder, frozen_lake, lake_encoder
 from actionpriors.adapters.toy_text import cliff_success, cliff_walking, taxi
-from actionpriors.client import PriorClient, ensure_domain
+from actionpriors.client import PriorClient
+from actionpriors.client.domains import ensure_domain
 from actionpriors.encoders import StateEncoder
 from actionpriors.learner import QLearner, QLearnerConfig
 from actionpriors.priors import UniformPrior

@@ -6,8 +6,9 @@ import pytest
 
 from actionpriors.adapters.minigrid import ACTIONS, EgoViewEncoder, minigrid_task, minigrid_tasks, state_fn
 from actionpriors.client import PriorClient
+from actionpriors.client.domains import ensure_domain
 from actionpriors.learner import QLearner, QLearnerConfig
-from actionpriors.lifelong_loop import LifelongConfig, ensure_domain, run_lifelong
+from actionpriors.lifelong_loop import LifelongConfig, run_lifelong
 from actionpriors.priors import UniformPrior
 from actionpriors.tasks import Task, episode_limit, optimal_q, optimal_return
 

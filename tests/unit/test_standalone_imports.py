@@ -20,9 +20,7 @@ LEARNER_MODULES = [
 
 @pytest.mark.parametrize("module", LEARNER_MODULES)
 def test_a_learner_module_imports_without_httpx_or_the_client(module: str) -> None:
-    code = (
-        f"import json, sys, {module}; "
-        "print(json.dumps(sorted(m for m in sys.modules if m == 'httpx' or m.startswith('actionpriors.client'))))"
-    )
+    loaded = "sorted(m for m in sys.modules if m == 'httpx' or m.startswith('actionpriors.client'))"
+    code = f"import json, sys, {module}; print(json.dumps({loaded}))"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert json.loads(done.stdout) == [], f"{module} imports the HTTP client"

@@ -23,7 +23,7 @@ from typing import Any, Self
 
 import numpy as np
 
-from actionpriors.client import ensure_domain
+from actionpriors.client.domains import ensure_domain
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
 from actionpriors.envs.grid import GridWorld
 from actionpriors.envs.mazes import LatticeMaze, LatticeNoiseMaze, NoiseMaze
@@ -45,7 +45,7 @@ from actionpriors.experiments.stats import paired_difference, ratio_interval
 from actionpriors.experiments.workers import run_all
 from actionpriors.learner import QLearner
 from actionpriors.prior_use import PRIOR_USES, SHAPING_USES, PriorUse
-from actionpriors.priors import ActionPrior, TablePrior, UniformPrior, alpha0_from_total
+from actionpriors.priors import ActionPrior, TablePrior, UniformPrior, pseudocount_from_total
 from actionpriors.reachability import reachability
 from actionpriors.solver import policy_return
 from actionpriors.task_contributions import contribute
@@ -155,7 +155,7 @@ def _train(ctx: Context, cell: str, tasks: list[GridWorld], scaling: bool) -> di
     """The cell's domains, trained on ``tasks``' optimal Q-functions; returns their names.
     Their pseudocounts are the ones the claims compare. A replay trains nothing: the
     recorded run's domains are in the store."""
-    total = alpha0_from_total(PSEUDOCOUNT_TOTAL, len(tasks[0].action_names))
+    total = pseudocount_from_total(PSEUDOCOUNT_TOTAL, len(tasks[0].action_names))
     specs = [("occ8", total), ("occ8-per-action", PER_ACTION) if scaling else ("state", total)]
     names = {}
     for key, pseudocount in specs:

@@ -19,6 +19,7 @@ from typing import Any, Self
 
 import numpy as np
 
+from actionpriors.client.domains import ensure_domain
 from actionpriors.encoders import Occupancy8Encoder
 from actionpriors.envs.mazes import NoiseMaze
 from actionpriors.experiments import plots
@@ -36,7 +37,7 @@ from actionpriors.experiments.protocol import (
     summarise,
 )
 from actionpriors.experiments.results import table
-from actionpriors.lifelong_loop import LifelongConfig, Source, ensure_domain, run_lifelong
+from actionpriors.lifelong_loop import LifelongConfig, Source, run_lifelong
 from actionpriors.remote import RemotePrior
 from actionpriors.task_contributions import Form
 
@@ -59,7 +60,7 @@ def _learn_sequence(
     source, form = RULES[rule]
     actions = sequence[0].action_names
     ensure_domain(
-        ctx.client, domain, actions, pseudocount=ctx.alpha0(actions), description=f"lifelong, {rule}"
+        ctx.client, domain, actions, pseudocount=ctx.pseudocount(actions), description=f"lifelong, {rule}"
     )
     config = LifelongConfig(episodes=episodes, source=source, form=form, learner=ctx.learner)
     prior = RemotePrior(ctx.client, domain)

@@ -19,12 +19,13 @@ import numpy as np
 from tqdm import tqdm
 
 from actionpriors import fastloop
-from actionpriors.client import PriorClient, ensure_domain
+from actionpriors.client import PriorClient
+from actionpriors.client.domains import ensure_domain
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder
 from actionpriors.experiments.results import write_results
 from actionpriors.learner import QLearner, QLearnerConfig
 from actionpriors.prior_use import PriorUse
-from actionpriors.priors import ActionPrior, UniformPrior, alpha0_from_total
+from actionpriors.priors import ActionPrior, UniformPrior, pseudocount_from_total
 from actionpriors.remote import RemotePrior
 from actionpriors.task_contributions import contribute
 from actionpriors.tasks import Task, as_task, optimal_q
@@ -200,11 +201,11 @@ class Context:
         """The protocol's learner, using its prior as this run says."""
         return replace(LEARNER, prior_use=self.prior_use or PRIOR_USE)
 
-    def alpha0(self, actions: Sequence[str]) -> float:
+    def pseudocount(self, actions: Sequence[str]) -> float:
         """The per-action pseudocount of the run's domains with these actions."""
         if self.pseudocount_per_action is not None:
             return self.pseudocount_per_action
-        return alpha0_from_total(PSEUDOCOUNT_TOTAL, len(actions))
+        return pseudocount_from_total(PSEUDOCOUNT_TOTAL, len(actions))
 
     def prior(self, method: Method, n_actions: int) -> ActionPrior:
         return UniformPrior(n_actions) if method.domain is None else self.remote_prior(method)
@@ -259,7 +260,12 @@ def train(ctx: Context, domain: str, tasks: Sequence[Task], encoder: Encoder, *,
     if not ctx.replaying:
         actions = as_task(tasks[0]).action_names
         ensure_domain(
-            client, domain, actions, pseudocount=ctx.alpha0(actions), description=desc, encoder=encoder.name
+            client,
+            domain,
+            actions,
+            pseudocount=ctx.pseudocount(actions),
+            description=desc,
+            encoder=encoder.name,
         )
         with progress(len(tasks), f"train {desc}") as bar:
             for i, env in enumerate(tasks):

@@ -22,7 +22,7 @@ import numpy as np
 
 from actionpriors.adapters.frozen_lake import frozen_lake, lake_encoder
 from actionpriors.adapters.toy_text import TaxiTargetEncoder, taxi, taxi_pairs
-from actionpriors.client import ensure_domain
+from actionpriors.client.domains import ensure_domain
 from actionpriors.encoders import Encoder, Occupancy8Encoder
 from actionpriors.envs.mazes import LatticeMaze, NoiseMaze
 from actionpriors.experiments import plots

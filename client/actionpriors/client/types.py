@@ -1,7 +1,6 @@
 """The SDK's public types: what the clients return and the filters they take.
 
-They hold data only; the wire codecs that build them from responses are in `wire.py`, so
-`errors.py` can name `Contribution` without importing the client.
+They hold data only; the wire codecs that build them from responses are in `wire.py`.
 """
 
 from __future__ import annotations

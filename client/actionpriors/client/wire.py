@@ -1,6 +1,8 @@
 """Wire codecs: request bodies from arrays and trajectories, public types from responses.
 
-Pure functions of bytes and arrays; the request builders in `_base.py` call them.
+Pure functions of bytes and arrays; the resources' request builders call them. This is the
+edge where v1's names (``observations``, ``obs``, ``obs_index``) meet the code's (observation
+``keys``, ``key``, ``key_index``).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import httpx
 import numpy as np
 import orjson
 
-from .types import (
+from actionpriors.client.types import (
     ApiKey,
     Contribution,
     ContributionPage,
@@ -185,37 +187,34 @@ def snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]:
     return parse
 
 
-def require_string_observations(observations: Iterable[Any]) -> None:
+def require_string_keys(keys: Iterable[Any]) -> None:
     """Observation keys are strings; numpy would quietly turn 5 into "5" and 5.0 into "5.0"."""
-    for position, observation in enumerate(observations):
-        if not isinstance(observation, str):
+    for position, key in enumerate(keys):
+        if not isinstance(key, str):
             raise TypeError(
-                f"observation keys must be strings, got {type(observation).__name__} {observation!r} "
-                f"at position {position}"
+                f"observation keys must be strings, got {type(key).__name__} {key!r} at position {position}"
             )
 
 
-def dictionary_encode(observations: Sequence[str] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def dictionary_encode(keys: Sequence[str] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The distinct observation keys in first-seen order and each row's index into them:
     the wire's ``keys`` and ``obs_index``.
 
     A dict pass is ~4x faster than np.unique's sort on a million strings, and the server
     wants no particular order. Only the distinct keys are type-checked.
     """
-    if isinstance(observations, np.ndarray) and observations.dtype.kind != "U":
-        raise TypeError(f"observation keys must be strings, got an array of {observations.dtype}")
+    if isinstance(keys, np.ndarray) and keys.dtype.kind != "U":
+        raise TypeError(f"observation keys must be strings, got an array of {keys.dtype}")
     index: dict[Any, int] = {}
     try:
         rows = np.fromiter(
-            (index.setdefault(observation, len(index)) for observation in observations),
-            dtype=np.int64,
-            count=len(observations),
+            (index.setdefault(key, len(index)) for key in keys), dtype=np.int64, count=len(keys)
         )
     except TypeError:  # an unhashable key, such as a list
-        require_string_observations(observations)
+        require_string_keys(keys)
         raise
-    if not all(isinstance(observation, str) for observation in index):  # distinct keys only: cheap
-        require_string_observations(observations)  # raises, naming the first such row
+    if not all(isinstance(key, str) for key in index):  # distinct keys only: cheap
+        require_string_keys(keys)  # raises, naming the first such row
     return np.asarray(list(index), dtype=str), rows
 
 
@@ -227,26 +226,27 @@ def _utf8(keys: np.ndarray) -> np.ndarray:
         return np.char.encode(keys, "utf-8")
 
 
-def npz_body(keys: np.ndarray, obs_index: np.ndarray, q: np.ndarray) -> bytes:
+def npz_body(keys: np.ndarray, key_index: np.ndarray, q: np.ndarray) -> bytes:
     """Uncompressed: compression saved under 10% on Q-values and cost ~30x the time."""
     buffer = io.BytesIO()
     small = keys.shape[0] < 2**31
     np.savez(
         buffer,
         keys=_utf8(keys),  # UTF-8 bytes are a quarter of numpy's UTF-32
-        obs_index=obs_index.astype(np.int32 if small else np.int64),
+        obs_index=key_index.astype(np.int32 if small else np.int64),  # v1's name
         q=q,
     )
     return buffer.getvalue()
 
 
 def step_body(step: Step) -> dict[str, Any]:
+    """A step as v1 has it, ``{"obs": key, "action": action}``."""
     if isinstance(step, Mapping):
-        obs, action = step["obs"], step.get("action")
+        key, action = step["obs"], step.get("action")
     else:
-        obs, action = step
-    require_string_observations([obs])
-    return {"obs": obs, "action": action}
+        key, action = step
+    require_string_keys([key])
+    return {"obs": key, "action": action}
 
 
 def chunk_seed(seed: int, chunk: int) -> int:

@@ -1,0 +1,123 @@
+"""Priors: query observation keys in batches, or download a domain's whole snapshot.
+
+Both read the ledger through a `LedgerFilter` (``as_of`` and the exclusions), so an old or
+partial prior can be asked for again exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from actionpriors.client import wire
+from actionpriors.client.transport import JSON_CONTENT, AsyncAPI, Call, SyncAPI
+from actionpriors.client.types import Format, LedgerFilter, PriorMode, Priors, Snapshot, TagTerms
+
+#: Keys per POST /priors/query; the server refuses more than 100k by default.
+QUERY_CHUNK_KEYS = 50_000
+
+
+def priors_calls(
+    domain: str,
+    observations: Sequence[str],
+    mode: PriorMode,
+    seed: int | None,
+    ledger_filter: LedgerFilter | None = None,
+) -> list[Call[Priors]]:
+    wire.require_string_keys(observations)
+    keys = [str(key) for key in observations]  # plain str, numpy's str_ included
+    if not keys:
+        raise ValueError("ask for at least one observation")
+    calls = []
+    for i, start in enumerate(range(0, len(keys), QUERY_CHUNK_KEYS)):
+        body: dict[str, Any] = {
+            "observations": keys[start : start + QUERY_CHUNK_KEYS],
+            "mode": mode,
+            **(ledger_filter or LedgerFilter()).wire(),
+        }
+        if seed is not None:
+            body["seed"] = wire.chunk_seed(seed, i)
+        path = f"/v1/domains/{domain}/priors/query"
+        calls.append(Call("POST", path, wire.parse_priors, None, wire.json_bytes(body), JSON_CONTENT))
+    return calls
+
+
+def snapshot_call(
+    domain: str, etag: str | None, format: Format, ledger_filter: LedgerFilter | None = None
+) -> Call[Snapshot | None]:
+    headers = {"If-None-Match": etag} if etag else {}
+    path = f"/v1/domains/{domain}/snapshot"
+    params = {"format": format, **(ledger_filter or LedgerFilter()).wire()}
+    return Call("GET", path, wire.snapshot_parser(domain), params, headers=headers)
+
+
+class PriorReads(SyncAPI):
+    def priors(
+        self,
+        domain: str,
+        observations: Sequence[str],
+        mode: PriorMode = "mean",
+        seed: int | None = None,
+        *,
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
+    ) -> Priors:
+        """Priors for these observation keys; `as_of` and the exclusions pick part of the ledger (see
+        `LedgerFilter`), and `Priors.excluded` names what was left out."""
+        ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
+        calls = priors_calls(domain, observations, mode, seed, ledger_filter)
+        return wire.merge_priors([self._send(c) for c in calls])
+
+    def snapshot(
+        self,
+        domain: str,
+        etag: str | None = None,
+        *,
+        format: Format = "npz",
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
+    ) -> Snapshot | None:
+        """Every known observation key's alpha, or None when `etag` is still current (a 304);
+        `as_of` and the exclusions pick part of the ledger, as in `priors`."""
+        ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
+        return self._send(snapshot_call(domain, etag, format, ledger_filter))
+
+
+class AsyncPriorReads(AsyncAPI):
+    async def priors(
+        self,
+        domain: str,
+        observations: Sequence[str],
+        mode: PriorMode = "mean",
+        seed: int | None = None,
+        *,
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
+    ) -> Priors:
+        """Priors for these observation keys; `as_of` and the exclusions pick part of the ledger (see
+        `LedgerFilter`), and `Priors.excluded` names what was left out."""
+        ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
+        calls = priors_calls(domain, observations, mode, seed, ledger_filter)
+        return wire.merge_priors([await self._send(c) for c in calls])
+
+    async def snapshot(
+        self,
+        domain: str,
+        etag: str | None = None,
+        *,
+        format: Format = "npz",
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
+    ) -> Snapshot | None:
+        """Every known observation key's alpha, or None when `etag` is still current (a 304);
+        `as_of` and the exclusions pick part of the ledger, as in `priors`."""
+        ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
+        return await self._send(snapshot_call(domain, etag, format, ledger_filter))

@@ -1,0 +1,219 @@
+"""What every resource of the SDK shares: configuration, the sans-IO `Call`, the retry policy,
+and the two transports that send a `Call`, blocking (`SyncAPI`) and awaited (`AsyncAPI`).
+
+The resource modules build their `Call`s without I/O, so their sync and async twins differ
+only in which transport sends them. Every write carries one Idempotency-Key reused across its
+retries, so a retried write counts once."""
+
+from __future__ import annotations
+
+import os
+import random
+import uuid
+from collections.abc import Awaitable, Callable, Mapping
+from dataclasses import dataclass, field
+from datetime import datetime
+from email.utils import parsedate_to_datetime
+from typing import Any, Generic, TypeVar
+
+import httpx
+
+from actionpriors.client import wire
+from actionpriors.client.wire import JSON_MEDIA_TYPE
+from actionpriors.errors import APIConnectionError, APITimeoutError, PriorStoreError, error_for_status
+
+DEFAULT_BASE_URL = "http://127.0.0.1:8000"
+DEFAULT_CHUNK_ROWS = 250_000
+#: 409 is not here: the server's conflicts (domain exists, already retracted) are final, and
+#: SQLite lock waits are absorbed server-side by busy_timeout (a timeout there is a 500).
+RETRY_STATUSES = frozenset({408, 429, 500, 502, 503, 504})
+JSON_CONTENT = {"Content-Type": JSON_MEDIA_TYPE}  # for bodies that need no Idempotency-Key
+
+T = TypeVar("T")
+#: The transport a twin sends with: an `httpx.Client` or an `httpx.AsyncClient`.
+HttpT = TypeVar("HttpT", httpx.Client, httpx.AsyncClient)
+
+
+@dataclass(frozen=True)
+class Call(Generic[T]):
+    """One logical request: retries resend exactly these bytes and headers (and so the same
+    Idempotency-Key), which is what lets the server count a retried write once."""
+
+    method: str
+    path: str
+    parse: Callable[[httpx.Response], T]
+    params: Mapping[str, Any] | None = None
+    content: bytes | None = None
+    headers: Mapping[str, str] = field(default_factory=dict)
+    #: DELETE /domains has no idempotency key: a 404 on a retry means an earlier attempt won.
+    missing_ok_on_retry: bool = False
+
+
+@dataclass(frozen=True)
+class Backoff:
+    """The answer to an attempt that will be retried: wait this long first."""
+
+    seconds: float
+
+
+@dataclass(frozen=True)
+class RetryPolicy:
+    """Exponential backoff with full jitter; the server's Retry-After wins when it is sane."""
+
+    max_retries: int = 3
+    base_delay: float = 0.5
+    max_delay: float = 8.0
+    max_retry_after: float = 60.0
+
+    def delay(self, attempt: int, error: PriorStoreError, retry_after: str | None) -> float | None:
+        """Seconds to wait before retry `attempt + 1`, or None to give up and raise."""
+        retriable = isinstance(error, APIConnectionError) or error.status in RETRY_STATUSES
+        if not retriable or attempt >= self.max_retries:
+            return None
+        asked = _retry_after_seconds(retry_after)
+        if asked is not None:
+            # A server asking for a longer pause than we would wait is better answered now.
+            return asked if asked <= self.max_retry_after else None
+        return random.random() * min(self.max_delay, self.base_delay * 2**attempt)
+
+
+def _retry_after_seconds(value: str | None) -> float | None:
+    if not value:
+        return None
+    try:
+        return max(0.0, float(value))
+    except ValueError:
+        pass
+    try:
+        return max(0.0, (parsedate_to_datetime(value) - datetime.now().astimezone()).total_seconds())
+    except (TypeError, ValueError):
+        return None
+
+
+def write_headers(content_type: str | None = JSON_MEDIA_TYPE) -> dict[str, str]:
+    headers = {"Idempotency-Key": str(uuid.uuid4())}
+    if content_type:
+        headers["Content-Type"] = content_type
+    return headers
+
+
+class BaseClient(Generic[HttpT]):
+    """Configuration, the HTTP client, and how an attempt's answer becomes a result or a retry.
+
+    An injected ``http_client`` lends its base URL and is the caller's to close; without one
+    the twin's ``new_http()`` makes the client's own."""
+
+    def __init__(
+        self,
+        base_url: str | None,
+        api_key: str | None,
+        max_retries: int,
+        chunk_rows: int,
+        http_client: HttpT | None,
+        new_http: Callable[[], HttpT],
+    ) -> None:
+        if max_retries < 0:
+            raise ValueError("max_retries must be >= 0")
+        if chunk_rows < 1:
+            raise ValueError("chunk_rows must be >= 1")
+        injected_base_url = str(http_client.base_url) if http_client is not None else ""
+        self.base_url = (
+            base_url or os.environ.get("PRIORSTORE_URL") or injected_base_url or DEFAULT_BASE_URL
+        ).rstrip("/")
+        self._owns_http = http_client is None
+        self._http: HttpT = http_client if http_client is not None else new_http()
+        self.api_key = api_key if api_key is not None else os.environ.get("PRIORSTORE_API_KEY")
+        self.retry = RetryPolicy(max_retries=max_retries)
+        self.chunk_rows = chunk_rows
+        self._headers = {"Accept": "application/json", "User-Agent": "actionpriors-client"}
+        if self.api_key:
+            self._headers["Authorization"] = f"Bearer {self.api_key}"
+
+    def _request_args(self, call: Call[Any]) -> dict[str, Any]:
+        return {
+            "method": call.method,
+            "url": self.base_url + call.path,
+            "params": call.params,
+            "content": call.content,
+            "headers": {**self._headers, **call.headers},
+        }
+
+    @staticmethod
+    def _result(call: Call[T], response: httpx.Response, attempt: int) -> T:
+        """The parsed answer, or the typed error the status stands for."""
+        status = response.status_code
+        if status < 400 or (status == 404 and call.missing_ok_on_retry and attempt > 0):
+            return call.parse(response)
+        try:
+            error = wire.json_body(response)["error"]
+            kind, message, details = error["type"], error["message"], error.get("details")
+        except (ValueError, KeyError, TypeError):  # not our error shape, e.g. a proxy's page
+            kind, message, details = "http_error", response.text[:500], None
+        raise error_for_status(response, kind, message, details)
+
+    @staticmethod
+    def _transport_error(exc: httpx.TransportError) -> PriorStoreError:
+        error: PriorStoreError
+        if isinstance(exc, httpx.TimeoutException):
+            error = APITimeoutError(f"the request timed out: {exc!r}")
+        else:
+            error = APIConnectionError(f"the request got no answer: {exc!r}")
+        error.__cause__ = exc
+        return error
+
+    def _outcome(
+        self, call: Call[T], attempt: int, answer: httpx.Response | httpx.TransportError
+    ) -> T | Backoff:
+        """The parsed answer, or how long to wait before the next attempt; raises the typed
+        error once the retry policy gives up."""
+        if isinstance(answer, httpx.TransportError):
+            error, retry_after = self._transport_error(answer), None
+        else:
+            try:
+                return self._result(call, answer, attempt)
+            except PriorStoreError as exc:
+                error, retry_after = exc, answer.headers.get("Retry-After")
+        delay = self.retry.delay(attempt, error, retry_after)
+        if delay is None:
+            raise error
+        return Backoff(delay)
+
+
+class SyncAPI(BaseClient[httpx.Client]):
+    """Sends a `Call` and blocks, sleeping with ``_sleep`` between attempts."""
+
+    _sleep: Callable[[float], None]
+
+    def _send(self, call: Call[T]) -> T:
+        attempt = 0
+        while True:
+            answer: httpx.Response | httpx.TransportError
+            try:
+                answer = self._http.request(**self._request_args(call))
+            except httpx.TransportError as exc:
+                answer = exc
+            outcome = self._outcome(call, attempt, answer)
+            if not isinstance(outcome, Backoff):
+                return outcome
+            self._sleep(outcome.seconds)
+            attempt += 1
+
+
+class AsyncAPI(BaseClient[httpx.AsyncClient]):
+    """Sends a `Call` and awaits it, sleeping with ``_sleep`` between attempts."""
+
+    _sleep: Callable[[float], Awaitable[None]]
+
+    async def _send(self, call: Call[T]) -> T:
+        attempt = 0
+        while True:
+            answer: httpx.Response | httpx.TransportError
+            try:
+                answer = await self._http.request(**self._request_args(call))
+            except httpx.TransportError as exc:
+                answer = exc
+            outcome = self._outcome(call, attempt, answer)
+            if not isinstance(outcome, Backoff):
+                return outcome
+            await self._sleep(outcome.seconds)
+            attempt += 1
