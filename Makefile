@@ -1,5 +1,5 @@
-# `make` lists the targets. `make run` needs only the runtime dependencies; `make test`,
-# `make lint` and `make setup` install every extra in pyproject.toml (dev tools included).
+# `make` lists the targets. `make run` needs only the store's runtime (the `server` extra); `make
+# test`, `make lint` and `make setup` install every extra in pyproject.toml (dev tools included).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -25,7 +25,7 @@ $(BIN)/python:
 	$(BIN)/pip install --quiet --upgrade pip
 
 $(RUNTIME): pyproject.toml | $(BIN)/python
-	$(BIN)/pip install --quiet -e .
+	$(BIN)/pip install --quiet -e '.[server]'
 	touch $@
 
 $(EVERYTHING): pyproject.toml | $(BIN)/python
@@ -35,7 +35,7 @@ $(EVERYTHING): pyproject.toml | $(BIN)/python
 setup: $(EVERYTHING) ## install everything: runtime, dev tools and every extra
 	@true
 
-run: $(RUNTIME) ## serve the store on http://127.0.0.1:8000 (PORT=, HOST= to change; runtime only)
+run: $(RUNTIME) ## serve the store on http://127.0.0.1:8000 (PORT=, HOST= to change; the server extra only)
 	$(BIN)/priorstore serve --host $(HOST) --port $(PORT)
 
 test: $(EVERYTHING) ## run the test suite (SQLite and PostgreSQL; PRIORSTORE_TEST_PG=skip for SQLite only)
@@ -44,10 +44,11 @@ test: $(EVERYTHING) ## run the test suite (SQLite and PostgreSQL; PRIORSTORE_TES
 	$(BIN)/pytest -n $(PYTEST_WORKERS) -m "not serial"
 	$(BIN)/pytest -m serial
 
-lint: $(EVERYTHING) ## ruff and mypy, as CI runs them
+lint: $(EVERYTHING) ## ruff, mypy and the import contracts, as CI runs them
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
+	$(BIN)/lint-imports
 
 bench: $(EVERYTHING) ## the benchmark table (bench/run.py, about 15 minutes)
 	$(BIN)/python bench/run.py

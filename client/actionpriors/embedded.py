@@ -22,8 +22,10 @@ from typing import IO
 
 import httpx
 
-#: `python -c` rather than the `priorstore` script, so any interpreter with the package works.
-_SERVE = "from priorstore.cli import app; app()"
+from actionpriors.extras import require_server
+
+#: `python -m` rather than the `priorstore` script, so any interpreter with the package works.
+_SERVE = [sys.executable, "-m", "priorstore", "serve"]
 
 
 def free_port() -> int:
@@ -65,14 +67,16 @@ def embedded_store(
     """Serve a fresh store and yield its base URL; stop it (SIGTERM) on exit.
 
     The SQLite file lives in ``directory`` when given (it is kept), else in a temporary
-    directory removed afterwards. The server's log goes to ``server.log`` beside it.
+    directory removed afterwards. The server's log goes to ``server.log`` beside it. Needs
+    the server extra (`MissingServerExtraError` names it otherwise).
     """
+    require_server("the embedded store")
     with tempfile.TemporaryDirectory(prefix="priorstore-") as tmp:
         where = Path(directory) if directory is not None else Path(tmp)
         where.mkdir(parents=True, exist_ok=True)
         port = port or free_port()
         database_url = f"sqlite:///{where / 'store.sqlite'}"
-        command = [sys.executable, "-c", _SERVE, "serve", "--port", str(port), "--database-url", database_url]
+        command = [*_SERVE, "--port", str(port), "--database-url", database_url]
         base_url = f"http://127.0.0.1:{port}"
         with server_process(
             command,

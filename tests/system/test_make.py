@@ -1,5 +1,6 @@
 """The Makefile a newcomer meets first: `make` lists the targets, `make run` installs the
-runtime only, everything that tests or lints installs every extra (dry runs, no install), and
+store's runtime only (the server extra), everything that tests or lints installs every extra
+(dry runs, no install), and
 the test command says in one line what it needs when PostgreSQL is missing."""
 
 import os
@@ -25,9 +26,9 @@ def test_make_alone_lists_every_target_in_one_line_each() -> None:
     assert all(line.startswith("  make ") and len(line.split()) > 2 for line in lines)
 
 
-def test_run_installs_the_runtime_only_and_test_installs_every_extra() -> None:
+def test_run_installs_the_server_extra_only_and_test_installs_every_extra() -> None:
     run = make("-n", "-B", "run")
-    assert "pip install --quiet -e .\n" in run and "[" not in run.split("pip install --quiet -e .")[1]
+    assert "pip install --quiet -e '.[server]'\n" in run and run.count("pip install") == 2  # pip, then it
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
     for target in ("test", "lint", "setup"):
         assert f"pip install --quiet -e '.[{','.join(extras)}]'" in make("-n", "-B", target)

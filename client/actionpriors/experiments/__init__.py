@@ -1,7 +1,15 @@
-"""The paper's experiments (and two it predicts), each runnable as `actionpriors experiment NAME`."""
+"""The paper's experiments (and two it predicts), each runnable as `actionpriors experiment NAME`.
 
-from actionpriors.experiments import actions, claims, lattice, lifelong, noise, priors_map, transfer
-from actionpriors.experiments.base import Experiment, Report
+They run against a store (by default an embedded one) and draw with matplotlib: both come
+with the server extra, which importing this package requires.
+"""
+
+from actionpriors.extras import require_server
+
+require_server("actionpriors.experiments")
+
+from actionpriors.experiments import actions, claims, lattice, lifelong, noise, priors_map, transfer  # noqa: E402
+from actionpriors.experiments.base import Experiment, Report  # noqa: E402
 
 EXPERIMENTS: dict[str, Experiment] = {
     experiment.name: experiment
