@@ -34,7 +34,7 @@ class LifelongConfig:
 
     episodes: int = 200  # learning episodes per task
     source: Source = "learned"
-    form: Form = "q"
+    form: Form = "q_function"
     weight: float = 1.0  # the contribution's weight in the store
     learner: QLearnerConfig = field(default_factory=QLearnerConfig)
 

@@ -78,11 +78,11 @@ class ActionPrior(Protocol):
 
     n_actions: int
 
-    def probs(self, observation: str) -> np.ndarray:
+    def probs(self, key: str) -> np.ndarray:
         """The Dirichlet mean ``alpha / sum(alpha)`` for this observation key."""
         ...
 
-    def sample(self, observation: str, rng: Uniforms) -> int:
+    def sample(self, key: str, rng: Uniforms) -> int:
         """An exploration action for this observation key, from one ``rng.random()`` draw."""
         ...
 
@@ -108,10 +108,10 @@ class UniformPrior:
         self._probs = np.full(n_actions, 1.0 / n_actions)
         self._probs.setflags(write=False)
 
-    def probs(self, observation: str) -> np.ndarray:
+    def probs(self, key: str) -> np.ndarray:
         return self._probs
 
-    def sample(self, observation: str, rng: Uniforms) -> int:
+    def sample(self, key: str, rng: Uniforms) -> int:
         # One uniform float is cheaper than rng.integers; the floor of u * n is uniform.
         return min(int(rng.random() * self.n_actions), self.n_actions - 1)
 
@@ -152,7 +152,7 @@ class TablePrior:
     @classmethod
     def from_counts(
         cls,
-        observations: Sequence[str],
+        keys: Sequence[str],
         counts: np.ndarray,
         alpha0: float | Sequence[float] | None = None,
         *,
@@ -161,9 +161,9 @@ class TablePrior:
     ) -> TablePrior:
         """``alpha = alpha0 + counts`` per observation key; a repeated key has its counts summed."""
         counts = np.asarray(counts, dtype=np.float64)
-        if counts.ndim != 2 or counts.shape[0] != len(observations):
-            raise ValueError("counts must be a [len(observations), n_actions] matrix")
-        unique, inverse = np.unique(np.asarray(observations, dtype=str), return_inverse=True)
+        if counts.ndim != 2 or counts.shape[0] != len(keys):
+            raise ValueError("counts must be a [len(keys), n_actions] matrix")
+        unique, inverse = np.unique(np.asarray(keys, dtype=str), return_inverse=True)
         summed = np.zeros((len(unique), counts.shape[1]))
         np.add.at(summed, inverse, counts)
         alpha0 = pseudocount_of(alpha0, pseudocount_total, counts.shape[1])
@@ -182,16 +182,16 @@ class TablePrior:
 
     def update(
         self,
-        observations: Sequence[str],
+        keys: Sequence[str],
         alpha: Sequence[Sequence[float] | np.ndarray] | np.ndarray,
         alpha0: float | Sequence[float],
     ) -> None:
         """Replace the whole table in place, e.g. when a remote snapshot changed."""
-        a = np.asarray(alpha, dtype=np.float64).reshape(len(observations), self.n_actions)
+        a = np.asarray(alpha, dtype=np.float64).reshape(len(keys), self.n_actions)
         a0 = np.broadcast_to(np.asarray(alpha0, dtype=np.float64), (self.n_actions,))
         if np.any(a <= 0) or np.any(a0 <= 0):
             raise ValueError("alpha and alpha0 must be > 0")
-        if len(set(observations)) != len(observations):
+        if len(set(keys)) != len(keys):
             raise ValueError("observation keys must be unique")
         means = a / a.sum(axis=1, keepdims=True)
         a.setflags(write=False)
@@ -199,26 +199,26 @@ class TablePrior:
         cdfs = np.cumsum(means, axis=1).tolist()
         self.alpha0 = a0.copy()
         self.alpha0.setflags(write=False)
-        self._alpha = dict(zip(observations, a, strict=True))
-        self._mean = dict(zip(observations, means, strict=True))
-        self._cdf = dict(zip(observations, cdfs, strict=True))
+        self._alpha = dict(zip(keys, a, strict=True))
+        self._mean = dict(zip(keys, means, strict=True))
+        self._cdf = dict(zip(keys, cdfs, strict=True))
         self._mean0 = a0 / a0.sum()
         self._mean0.setflags(write=False)
         self._cdf0 = np.cumsum(self._mean0).tolist()
 
-    def __contains__(self, observation: object) -> bool:
-        return observation in self._alpha
+    def __contains__(self, key: object) -> bool:
+        return key in self._alpha
 
     def __len__(self) -> int:
         return len(self._alpha)
 
-    def observations(self) -> list[str]:
+    def known_keys(self) -> list[str]:
         """The observation keys the table knows."""
         return list(self._alpha)
 
-    def alpha(self, observation: str) -> np.ndarray:
+    def alpha(self, key: str) -> np.ndarray:
         """The raw Dirichlet parameters (``alpha0`` for an unseen observation key)."""
-        return self._alpha.get(observation, self.alpha0)
+        return self._alpha.get(key, self.alpha0)
 
     def table_view(self) -> TablePrior:
         """The table itself (`TableBacked`)."""
@@ -228,16 +228,16 @@ class TablePrior:
         """Hits and misses of ``probs`` and ``sample`` so far."""
         return Coverage(self.hits, self.misses)
 
-    def probs(self, observation: str) -> np.ndarray:
-        mean = self._mean.get(observation)
+    def probs(self, key: str) -> np.ndarray:
+        mean = self._mean.get(key)
         if mean is None:
             self.misses += 1
             return self._mean0
         self.hits += 1
         return mean
 
-    def sample(self, observation: str, rng: Uniforms) -> int:
-        cdf = self._cdf.get(observation)
+    def sample(self, key: str, rng: Uniforms) -> int:
+        cdf = self._cdf.get(key)
         if cdf is None:
             self.misses += 1
             cdf = self._cdf0

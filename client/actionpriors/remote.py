@@ -146,15 +146,15 @@ class RemotePrior:
             self.last_error = exc
             logger.warning("keeping version %s of %r: refresh failed: %s", self.version, self.domain, exc)
 
-    def probs(self, observation: str) -> np.ndarray:
+    def probs(self, key: str) -> np.ndarray:
         if self.refresh_every is not None and self._clock() >= self._due:
             self._refresh_quietly()
-        return self._table.probs(observation)
+        return self._table.probs(key)
 
-    def sample(self, observation: str, rng: Uniforms) -> int:
+    def sample(self, key: str, rng: Uniforms) -> int:
         if self.refresh_every is not None and self._clock() >= self._due:
             self._refresh_quietly()
-        return self._table.sample(observation, rng)
+        return self._table.sample(key, rng)
 
 
 def _check_same_domain(domain: str, served: TablePrior, new: TablePrior) -> None:

@@ -17,7 +17,7 @@ from actionpriors.learner import SuccessFn, reached_goal
 from actionpriors.tasks import as_task, model_of
 
 #: What is sent: Q rows (argmax counts) or greedy trajectories (presence counts).
-Form = Literal["q", "trajectories"]
+Form = Literal["q_function", "trajectories"]
 Trajectory = list[tuple[str, int | None]]
 
 
@@ -61,7 +61,7 @@ def contribute(
     encoder: Encoder,
     q: np.ndarray,
     *,
-    form: Form = "q",
+    form: Form = "q_function",
     weight: float = 1.0,
     label: str = "",
     rows: np.ndarray | None = None,

@@ -120,7 +120,7 @@ def test_minigrid_adapter_passes_the_checker_and_its_view_prior_transfers_to_new
         store.submit_trajectories("mg", recorder.trajectories(successful_only=True)[-20:])
     prior = RemotePrior(store, "mg")
     useless = [ACTIONS.index(a) for a in ("pickup", "drop", "toggle", "done")]
-    mass = np.mean([prior.probs(k)[useless].sum() for k in prior.table.observations()])
+    mass = np.mean([prior.probs(k)[useless].sum() for k in prior.table.known_keys()])
     assert mass < 0.4 < 4 / 7, mass  # the prior learned that these four do nothing here
     steps = {}
     for name, p in (("prior", prior), ("uniform", UniformPrior(7))):

@@ -156,7 +156,9 @@ def test_moving_obstacles_have_no_deterministic_model() -> None:
         minigrid_task("MiniGrid-Dynamic-Obstacles-5x5-v0")
 
 
-@pytest.mark.parametrize(("env_id", "form"), [(CROSSING, "q"), ("MiniGrid-DoorKey-5x5-v0", "trajectories")])
+@pytest.mark.parametrize(
+    ("env_id", "form"), [(CROSSING, "q_function"), ("MiniGrid-DoorKey-5x5-v0", "trajectories")]
+)
 def test_run_lifelong_learns_minigrid_layouts_one_after_another(
     store: PriorClient, env_id: str, form: str
 ) -> None:

@@ -43,8 +43,8 @@ from actionpriors.task_contributions import Form
 
 NAME = "lifelong"
 RULES: dict[str, tuple[Source, Form]] = {
-    "optimal Q": ("optimal", "q"),
-    "learned Q": ("learned", "q"),
+    "optimal Q": ("optimal", "q_function"),
+    "learned Q": ("learned", "q_function"),
     "learned trajectories": ("learned", "trajectories"),
 }
 COLUMNS = ("rule", "tasks_in_store", "version", *SUMMARY_COLUMNS)
