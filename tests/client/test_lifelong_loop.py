@@ -6,7 +6,8 @@ import pytest
 from actionpriors.client import PriorClient
 from actionpriors.client.domains import ensure_domain
 from actionpriors.encoders import Occupancy8Encoder, StateEncoder
-from actionpriors.envs import GridWorld, LatticeMaze
+from actionpriors.envs.grid import GridWorld
+from actionpriors.envs.mazes import LatticeMaze
 from actionpriors.learner import QLearnerConfig
 from actionpriors.lifelong_loop import LifelongConfig, run_lifelong
 from actionpriors.task_contributions import contribute, greedy_trajectories

@@ -19,7 +19,7 @@ import pytest
 from playwright.sync_api import Browser, Locator, Page, sync_playwright
 
 from actionpriors.encoders import Occupancy8Encoder
-from actionpriors.envs import NoiseMaze
+from actionpriors.envs.mazes import NoiseMaze
 from actionpriors.solver import value_iteration
 
 from ..support import running_server

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from actionpriors.cli import app
 from actionpriors.embedded import embedded_store
-from actionpriors.envs import GridWorld
+from actionpriors.envs.grid import GridWorld
 from actionpriors.experiments import EXPERIMENTS, plots
 from actionpriors.experiments.protocol import (
     PRIOR_USE,

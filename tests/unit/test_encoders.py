@@ -3,7 +3,7 @@
 import numpy as np
 
 from actionpriors.encoders import Occupancy8Encoder, StateEncoder, observation_rows
-from actionpriors.envs import GridWorld
+from actionpriors.envs.grid import GridWorld
 
 # . # .
 # . . #

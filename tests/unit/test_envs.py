@@ -6,8 +6,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from scipy import ndimage
 
-from actionpriors.envs import ENV_IDS, GridWorld, LatticeNoiseMaze, NoiseMaze, RandomMaze
-from actionpriors.envs.mazes import lattice_layout
+from actionpriors.envs import ENV_IDS
+from actionpriors.envs.grid import GridWorld
+from actionpriors.envs.mazes import LatticeNoiseMaze, NoiseMaze, RandomMaze, lattice_layout
 
 N, S, E, W = range(4)
 

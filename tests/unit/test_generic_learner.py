@@ -7,7 +7,7 @@ import pytest
 from actionpriors.adapters.frozen_lake import frozen_lake, lake_encoder
 from actionpriors.client import PriorClient
 from actionpriors.encoders import FunctionEncoder, Occupancy8Encoder, StateEncoder
-from actionpriors.envs import GridWorld
+from actionpriors.envs.grid import GridWorld
 from actionpriors.learner import QLearner, QLearnerConfig
 from actionpriors.prior_use import PRIOR_USES
 from actionpriors.priors import TablePrior, UniformPrior

@@ -6,7 +6,7 @@ import pytest
 from scipy import stats
 
 from actionpriors.encoders import Encoder, Occupancy8Encoder, StateEncoder, observation_rows
-from actionpriors.envs import GridWorld
+from actionpriors.envs.grid import GridWorld
 from actionpriors.learner import QLearner, QLearnerConfig
 from actionpriors.prior_use import PRIOR_USES, PriorUse
 from actionpriors.priors import ActionPrior, TablePrior, UniformPrior

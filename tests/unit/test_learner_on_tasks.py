@@ -7,7 +7,7 @@ import pytest
 
 from actionpriors.adapters.frozen_lake import frozen_lake, lake_encoder
 from actionpriors.encoders import StateEncoder
-from actionpriors.envs import GridWorld
+from actionpriors.envs.grid import GridWorld
 from actionpriors.learner import QLearner, QLearnerConfig
 from actionpriors.priors import TablePrior, UniformPrior
 from actionpriors.reachability import reachability

@@ -6,7 +6,7 @@ import pytest
 
 from actionpriors.adapters.toy_text import cliff_walking
 from actionpriors.encoders import StateEncoder
-from actionpriors.envs import GridWorld
+from actionpriors.envs.grid import GridWorld
 from actionpriors.envs.mazes import NoiseMaze
 from actionpriors.learner import QLearner, QLearnerConfig, step_cost_of
 from actionpriors.prior_use import PRIOR_USES

@@ -8,7 +8,7 @@ import pytest
 
 from actionpriors.client import PriorClient
 from actionpriors.encoders import Occupancy8Encoder
-from actionpriors.envs import MOVES, GridWorld
+from actionpriors.envs.grid import MOVES, GridWorld
 from actionpriors.learner import QLearner, QLearnerConfig
 from actionpriors.priors import UniformPrior
 from actionpriors.recording import RecordKeys

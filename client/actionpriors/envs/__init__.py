@@ -2,9 +2,6 @@
 
 from gymnasium.envs.registration import register, registry
 
-from actionpriors.envs.grid import MOVES, NEIGHBOURS, GridWorld, TabularModel
-from actionpriors.envs.mazes import LatticeMaze, LatticeNoiseMaze, NoiseMaze, RandomMaze
-
 ENV_IDS = {
     "actionpriors/LatticeMaze-v0": "actionpriors.envs.mazes:LatticeMaze",
     "actionpriors/NoiseMaze-v1": "actionpriors.envs.mazes:NoiseMaze",
@@ -16,14 +13,4 @@ for _env_id, _entry_point in ENV_IDS.items():
     if _env_id not in registry:
         register(id=_env_id, entry_point=_entry_point)
 
-__all__ = [
-    "ENV_IDS",
-    "MOVES",
-    "NEIGHBOURS",
-    "GridWorld",
-    "LatticeMaze",
-    "LatticeNoiseMaze",
-    "NoiseMaze",
-    "RandomMaze",
-    "TabularModel",
-]
+__all__ = ["ENV_IDS"]
