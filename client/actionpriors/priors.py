@@ -6,7 +6,7 @@ A prior holds a Dirichlet ``alpha_o`` per observation key ``o``. Exploring draws
 
 ``alpha0`` is the pseudocount: ``alpha_o = alpha0 + counts_o``, and an unseen key gets
 ``alpha0`` alone. It is given per action (a domain's ``pseudocount``), or as a total spread
-evenly over the actions, ``alpha0 = pseudocount_total / |A|`` each (`alpha0_from_total`).
+evenly over the actions, ``alpha0 = pseudocount_total / |A|`` each (`pseudocount_from_total`).
 The SDK states this here only; elsewhere "pseudocount" and "alpha0" refer to it.
 """
 
@@ -16,7 +16,7 @@ import random
 from bisect import bisect_right
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from typing import Any, NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -25,19 +25,19 @@ import numpy as np
 Uniforms = np.random.Generator | random.Random
 
 
-def alpha0_from_total(pseudocount_total: float, n_actions: int) -> float:
-    """Each action's alpha0 when ``pseudocount_total`` is spread evenly over ``n_actions``."""
+def pseudocount_from_total(pseudocount_total: float, n_actions: int) -> float:
+    """Each action's pseudocount when ``pseudocount_total`` is spread evenly over ``n_actions``."""
     return pseudocount_total / n_actions
 
 
-def alpha0_of(
-    alpha0: float | Sequence[float] | None, pseudocount_total: float | None, n_actions: int
+def pseudocount_of(
+    pseudocount: float | Sequence[float] | None, pseudocount_total: float | None, n_actions: int
 ) -> float | Sequence[float]:
-    """The per-action alpha0 from exactly one of ``alpha0`` and ``pseudocount_total``."""
-    if alpha0 is not None and pseudocount_total is None:
-        return alpha0
-    if alpha0 is None and pseudocount_total is not None:
-        return alpha0_from_total(pseudocount_total, n_actions)
+    """The per-action pseudocount (alpha0) from exactly one of ``pseudocount`` and ``pseudocount_total``."""
+    if pseudocount is not None and pseudocount_total is None:
+        return pseudocount
+    if pseudocount is None and pseudocount_total is not None:
+        return pseudocount_from_total(pseudocount_total, n_actions)
     raise ValueError("give alpha0 (per action) or pseudocount_total, one of them")
 
 
@@ -78,12 +78,23 @@ class ActionPrior(Protocol):
 
     n_actions: int
 
-    def probs(self, observation: str) -> np.ndarray:
+    def probs(self, key: str) -> np.ndarray:
         """The Dirichlet mean ``alpha / sum(alpha)`` for this observation key."""
         ...
 
-    def sample(self, observation: str, rng: Uniforms) -> int:
+    def sample(self, key: str, rng: Uniforms) -> int:
         """An exploration action for this observation key, from one ``rng.random()`` draw."""
+        ...
+
+
+@runtime_checkable
+class TableBacked(Protocol):
+    """A prior whose calls a fixed `TablePrior` answers, so code that reads a prior in bulk
+    (the compiled learner loop) can read the table instead of calling it per step."""
+
+    def table_view(self) -> TablePrior | None:
+        """The table answering every ``probs``/``sample`` call unchanged, or None while the
+        answers may change (a prior that refreshes itself)."""
         ...
 
 
@@ -97,10 +108,10 @@ class UniformPrior:
         self._probs = np.full(n_actions, 1.0 / n_actions)
         self._probs.setflags(write=False)
 
-    def probs(self, observation: str) -> np.ndarray:
+    def probs(self, key: str) -> np.ndarray:
         return self._probs
 
-    def sample(self, observation: str, rng: Uniforms) -> int:
+    def sample(self, key: str, rng: Uniforms) -> int:
         # One uniform float is cheaper than rng.integers; the floor of u * n is uniform.
         return min(int(rng.random() * self.n_actions), self.n_actions - 1)
 
@@ -130,7 +141,7 @@ class TablePrior:
         if first is None and (alpha0 is None or np.ndim(alpha0) == 0):
             raise ValueError("an empty table needs a per-action alpha0 to know n_actions")
         self.n_actions = len(first) if first is not None else int(np.size(alpha0))  # type: ignore[arg-type]
-        alpha0 = alpha0_of(alpha0, pseudocount_total, self.n_actions)
+        alpha0 = pseudocount_of(alpha0, pseudocount_total, self.n_actions)
         #: The server's snapshot version and action names, when built from a snapshot.
         self.version: int | None = None
         self.actions: list[str] | None = None
@@ -141,7 +152,7 @@ class TablePrior:
     @classmethod
     def from_counts(
         cls,
-        observations: Sequence[str],
+        keys: Sequence[str],
         counts: np.ndarray,
         alpha0: float | Sequence[float] | None = None,
         *,
@@ -150,12 +161,12 @@ class TablePrior:
     ) -> TablePrior:
         """``alpha = alpha0 + counts`` per observation key; a repeated key has its counts summed."""
         counts = np.asarray(counts, dtype=np.float64)
-        if counts.ndim != 2 or counts.shape[0] != len(observations):
-            raise ValueError("counts must be a [len(observations), n_actions] matrix")
-        unique, inverse = np.unique(np.asarray(observations, dtype=str), return_inverse=True)
+        if counts.ndim != 2 or counts.shape[0] != len(keys):
+            raise ValueError("counts must be a [len(keys), n_actions] matrix")
+        unique, inverse = np.unique(np.asarray(keys, dtype=str), return_inverse=True)
         summed = np.zeros((len(unique), counts.shape[1]))
         np.add.at(summed, inverse, counts)
-        alpha0 = alpha0_of(alpha0, pseudocount_total, counts.shape[1])
+        alpha0 = pseudocount_of(alpha0, pseudocount_total, counts.shape[1])
         a0 = np.broadcast_to(np.asarray(alpha0, dtype=np.float64), (counts.shape[1],))
         return cls(dict(zip(unique.tolist(), summed + a0, strict=True)), a0.tolist(), encoder=encoder)
 
@@ -171,16 +182,16 @@ class TablePrior:
 
     def update(
         self,
-        observations: Sequence[str],
+        keys: Sequence[str],
         alpha: Sequence[Sequence[float] | np.ndarray] | np.ndarray,
         alpha0: float | Sequence[float],
     ) -> None:
         """Replace the whole table in place, e.g. when a remote snapshot changed."""
-        a = np.asarray(alpha, dtype=np.float64).reshape(len(observations), self.n_actions)
+        a = np.asarray(alpha, dtype=np.float64).reshape(len(keys), self.n_actions)
         a0 = np.broadcast_to(np.asarray(alpha0, dtype=np.float64), (self.n_actions,))
         if np.any(a <= 0) or np.any(a0 <= 0):
             raise ValueError("alpha and alpha0 must be > 0")
-        if len(set(observations)) != len(observations):
+        if len(set(keys)) != len(keys):
             raise ValueError("observation keys must be unique")
         means = a / a.sum(axis=1, keepdims=True)
         a.setflags(write=False)
@@ -188,41 +199,45 @@ class TablePrior:
         cdfs = np.cumsum(means, axis=1).tolist()
         self.alpha0 = a0.copy()
         self.alpha0.setflags(write=False)
-        self._alpha = dict(zip(observations, a, strict=True))
-        self._mean = dict(zip(observations, means, strict=True))
-        self._cdf = dict(zip(observations, cdfs, strict=True))
+        self._alpha = dict(zip(keys, a, strict=True))
+        self._mean = dict(zip(keys, means, strict=True))
+        self._cdf = dict(zip(keys, cdfs, strict=True))
         self._mean0 = a0 / a0.sum()
         self._mean0.setflags(write=False)
         self._cdf0 = np.cumsum(self._mean0).tolist()
 
-    def __contains__(self, observation: object) -> bool:
-        return observation in self._alpha
+    def __contains__(self, key: object) -> bool:
+        return key in self._alpha
 
     def __len__(self) -> int:
         return len(self._alpha)
 
-    def observations(self) -> list[str]:
+    def known_keys(self) -> list[str]:
         """The observation keys the table knows."""
         return list(self._alpha)
 
-    def alpha(self, observation: str) -> np.ndarray:
+    def alpha(self, key: str) -> np.ndarray:
         """The raw Dirichlet parameters (``alpha0`` for an unseen observation key)."""
-        return self._alpha.get(observation, self.alpha0)
+        return self._alpha.get(key, self.alpha0)
+
+    def table_view(self) -> TablePrior:
+        """The table itself (`TableBacked`)."""
+        return self
 
     def coverage(self) -> Coverage:
         """Hits and misses of ``probs`` and ``sample`` so far."""
         return Coverage(self.hits, self.misses)
 
-    def probs(self, observation: str) -> np.ndarray:
-        mean = self._mean.get(observation)
+    def probs(self, key: str) -> np.ndarray:
+        mean = self._mean.get(key)
         if mean is None:
             self.misses += 1
             return self._mean0
         self.hits += 1
         return mean
 
-    def sample(self, observation: str, rng: Uniforms) -> int:
-        cdf = self._cdf.get(observation)
+    def sample(self, key: str, rng: Uniforms) -> int:
+        cdf = self._cdf.get(key)
         if cdf is None:
             self.misses += 1
             cdf = self._cdf0

@@ -14,9 +14,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .client import LedgerFilter, PriorClient, TagTerms
-from .errors import DomainMismatchError, PriorStoreError
-from .priors import Coverage, TablePrior, Uniforms
+from actionpriors.client import PriorClient
+from actionpriors.client.types import LedgerFilter, TagTerms
+from actionpriors.errors import DomainMismatchError, PriorStoreError
+from actionpriors.priors import Coverage, TablePrior, Uniforms
 
 logger = logging.getLogger(__name__)
 
@@ -73,6 +74,10 @@ class RemotePrior:
     def table(self) -> TablePrior:
         return self._table
 
+    def table_view(self) -> TablePrior | None:
+        """The table, when nothing refreshes it between calls (`TableBacked`)."""
+        return self._table if self.refresh_every is None else None
+
     @property
     def version(self) -> int:
         """The domain version of the counts in use (the table's, kept nowhere else)."""
@@ -91,15 +96,15 @@ class RemotePrior:
             self._due = math.inf
             return False
         self.requests += 1
-        history = self.ledger_filter
+        ledger_filter = self.ledger_filter
         try:
             snapshot = self._client.snapshot(
                 self.domain,
                 etag=self._etag,
-                as_of=history.as_of,
-                exclude=history.exclude,
-                exclude_tags=history.exclude_tags,
-                only_tags=history.only_tags,
+                as_of=ledger_filter.as_of,
+                exclude=ledger_filter.exclude,
+                exclude_tags=ledger_filter.exclude_tags,
+                only_tags=ledger_filter.only_tags,
             )
         finally:
             if self.refresh_every is not None:
@@ -141,15 +146,15 @@ class RemotePrior:
             self.last_error = exc
             logger.warning("keeping version %s of %r: refresh failed: %s", self.version, self.domain, exc)
 
-    def probs(self, observation: str) -> np.ndarray:
+    def probs(self, key: str) -> np.ndarray:
         if self.refresh_every is not None and self._clock() >= self._due:
             self._refresh_quietly()
-        return self._table.probs(observation)
+        return self._table.probs(key)
 
-    def sample(self, observation: str, rng: Uniforms) -> int:
+    def sample(self, key: str, rng: Uniforms) -> int:
         if self.refresh_every is not None and self._clock() >= self._due:
             self._refresh_quietly()
-        return self._table.sample(observation, rng)
+        return self._table.sample(key, rng)
 
 
 def _check_same_domain(domain: str, served: TablePrior, new: TablePrior) -> None:

@@ -11,9 +11,10 @@ from gymnasium.utils.env_checker import check_env
 
 from actionpriors.adapters.frozen_lake import frozen_lake, lake_encoder
 from actionpriors.adapters.toy_text import cliff_success, cliff_walking, taxi
-from actionpriors.client import PriorClient, ensure_domain
+from actionpriors.client import PriorClient
+from actionpriors.client.domains import ensure_domain
 from actionpriors.encoders import Occupancy8Encoder, StateEncoder
-from actionpriors.envs import MOVES, GridWorld
+from actionpriors.envs.grid import MOVES, GridWorld
 from actionpriors.learner import QLearner, QLearnerConfig
 from actionpriors.priors import UniformPrior
 from actionpriors.recording import RecordKeys
@@ -101,7 +102,7 @@ def test_minigrid_adapter_passes_the_checker_and_its_view_prior_transfers_to_new
         store.submit_trajectories("mg", recorder.trajectories(successful_only=True)[-20:])
     prior = RemotePrior(store, "mg")
     useless = [ACTIONS.index(a) for a in ("pickup", "drop", "toggle", "done")]
-    mass = np.mean([prior.probs(k)[useless].sum() for k in prior.table.observations()])
+    mass = np.mean([prior.probs(k)[useless].sum() for k in prior.table.known_keys()])
     assert mass < 0.4 < 4 / 7, mass  # the prior learned that these four do nothing here
     steps = {}
     for name, p in (("prior", prior), ("uniform", UniformPrior(7))):

@@ -5,10 +5,12 @@ import pytest
 
 from actionpriors.adapters.minigrid import ACTIONS, EgoViewEncoder, minigrid_tasks
 from actionpriors.client import PriorClient
+from actionpriors.client.domains import ensure_domain
 from actionpriors.encoders import Occupancy8Encoder, StateEncoder
-from actionpriors.envs import GridWorld, LatticeMaze
+from actionpriors.envs.grid import GridWorld
+from actionpriors.envs.mazes import LatticeMaze
 from actionpriors.learner import QLearnerConfig
-from actionpriors.lifelong_loop import LifelongConfig, ensure_domain, run_lifelong
+from actionpriors.lifelong_loop import LifelongConfig, run_lifelong
 from actionpriors.task_contributions import contribute, greedy_trajectories
 from actionpriors.tasks import episode_limit, optimal_q
 
@@ -122,7 +124,9 @@ def test_the_loop_runs_on_third_party_tasks_with_an_encoder_per_map(store: Prior
     assert len(run_lifelong(store, "lakes", slippery, lake_encoder, learned, np.random.default_rng(1))) == 2
 
 
-@pytest.mark.parametrize(("env_id", "form"), [(CROSSING, "q"), ("MiniGrid-DoorKey-5x5-v0", "trajectories")])
+@pytest.mark.parametrize(
+    ("env_id", "form"), [(CROSSING, "q_function"), ("MiniGrid-DoorKey-5x5-v0", "trajectories")]
+)
 def test_run_lifelong_learns_minigrid_layouts_one_after_another(
     store: PriorClient, env_id: str, form: str
 ) -> None:

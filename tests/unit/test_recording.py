@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from actionpriors.encoders import Occupancy8Encoder
-from actionpriors.envs import GridWorld
+from actionpriors.envs.grid import GridWorld
 from actionpriors.recording import RecordKeys
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from actionpriors.adapters.frozen_lake import frozen_lake, lake_encoder
 from actionpriors.adapters.toy_text import TaxiTargetEncoder, taxi, taxi_pairs
-from actionpriors.client import ensure_domain
+from actionpriors.client.domains import ensure_domain
 from actionpriors.encoders import Encoder, Occupancy8Encoder
 from actionpriors.envs.mazes import LatticeMaze, NoiseMaze
 from actionpriors.experiments import plots
@@ -31,7 +31,8 @@ from actionpriors.experiments.protocol import LEARNER, Context, Method, RunSizes
 from actionpriors.experiments.results import table
 from actionpriors.experiments.stats import paired_difference, ratio_interval
 from actionpriors.experiments.workers import run_all
-from actionpriors.learner import PRIOR_USES, PriorUse, QLearner
+from actionpriors.learner import QLearner
+from actionpriors.prior_use import PRIOR_USES, PriorUse
 from actionpriors.priors import TablePrior, UniformPrior
 from actionpriors.task_contributions import contribute
 from actionpriors.tasks import Task, optimal_q
