@@ -32,8 +32,9 @@ import numpy as np
 import harness
 from actionpriors.client import PriorClient
 from figures import ACTIONS, Config, Row, many_key_q, repeat
-from priorstore import transfer
-from priorstore.deltas import Delta, q_function_delta
+from priorstore.counting.deltas import q_function_delta
+from priorstore.ops import transfer
+from priorstore.store.delta import Delta
 
 SNAPSHOT_SECONDS, SNAPSHOT_MIB = 2.0, 300
 IMPORT_SECONDS = 60.0

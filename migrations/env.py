@@ -3,8 +3,8 @@
 from alembic import context
 from sqlalchemy import create_engine, pool
 
-from priorstore.models import Base
 from priorstore.settings import Settings
+from priorstore.store.models import Base
 
 config = context.config
 url = config.get_main_option("sqlalchemy.url") or Settings().database_url

@@ -26,8 +26,8 @@ import pytest
 from sqlalchemy import create_engine, text
 
 from actionpriors.embedded import free_port, server_process, wait_until_ready
-from priorstore.deltas import q_function_delta
-from priorstore.migrate import upgrade_to_head
+from priorstore.counting.deltas import q_function_delta
+from priorstore.store.migrate import upgrade_to_head
 
 from .pg_ready import PG_ADMIN_URL, PG_SKIPPED
 

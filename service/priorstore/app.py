@@ -11,8 +11,7 @@ from fastapi_offline import FastAPIOffline
 from sqlalchemy.exc import InterfaceError, OperationalError, SQLAlchemyError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from . import inline_reads, metrics
-from .answers import json_bytes
+from . import metrics
 from .api import (
     contribution_routes,
     docs_assets,
@@ -25,17 +24,19 @@ from .api import (
     transfer_routes,
     ui_routes,
 )
-from .db import make_engine
+from .api.answers import json_bytes
+from .api.key_cache import KeyCache
+from .api.limits import RequestLimits
+from .api.observe import RequestObserver, configure_access_log, log_as_text
+from .api.schemas import PriorQueryIn, QFunctionIn, TrajectoriesIn
 from .errors import PriorStoreError
-from .keys import KeyCache
-from .limits_asgi import RequestLimits
-from .migrate import head_revision, upgrade_to_head
-from .observe import RequestObserver, configure_access_log, log_as_text
-from .payloads import Limits
-from .read_lane import ReadLane
-from .schemas import ExportDocument, PriorQueryIn, QFunctionIn, TrajectoriesIn
-from .settings import Settings
-from .snapshot_cache import SnapshotCache
+from .ops.export_format import ExportDocument
+from .reads import inline_reads
+from .reads.read_lane import ReadLane
+from .reads.snapshot_cache import SnapshotCache
+from .settings import Limits, Settings
+from .store.db import make_engine
+from .store.migrate import head_revision, upgrade_to_head
 
 HTTP_ERROR_TYPES = {
     404: "not_found",

@@ -9,7 +9,7 @@ from prometheus_client.core import GaugeMetricFamily, Metric
 from prometheus_client.registry import REGISTRY, Collector
 from sqlalchemy import Engine
 
-from . import domains
+from .store import domains
 
 REQUESTS = Counter("priorstore_http_requests", "HTTP requests answered.", ["method", "route", "status"])
 LATENCY = Histogram(

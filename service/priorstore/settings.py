@@ -1,6 +1,7 @@
 """Service settings: one pydantic-settings class, validated at start-up."""
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -94,3 +95,25 @@ class Settings(BaseSettings):
             return None
         path = self.database_url.split("///", 1)[1] if "///" in self.database_url else ""
         return Path(path) if path and path != ":memory:" else None
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Every size the store refuses past: rows per submission, observation key length,
+    actions per domain, keys per query, and body bytes."""
+
+    max_rows: int
+    max_key_length: int
+    max_body_bytes: int
+    max_actions: int
+    max_query_keys: int
+
+    @classmethod
+    def of(cls, settings: "Settings") -> "Limits":
+        return cls(
+            max_rows=settings.max_rows_per_submission,
+            max_key_length=settings.max_key_length,
+            max_body_bytes=settings.max_body_bytes,
+            max_actions=settings.max_actions,
+            max_query_keys=settings.max_query_keys,
+        )

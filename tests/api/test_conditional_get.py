@@ -5,7 +5,7 @@ domain's epoch, which a rewrite of its history renews."""
 from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
-from priorstore.cli import app as cli
+from priorstore.ops.cli import app as cli
 
 SNAPSHOT = "/v1/domains/maze/snapshot"
 

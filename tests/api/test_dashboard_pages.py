@@ -9,7 +9,7 @@ from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 
 from priorstore.api import ui_routes
-from priorstore.tags import LedgerFilter
+from priorstore.reads.ledger_filters import LedgerFilter
 from priorstore.ui import summaries, tables
 
 ACTIONS = ["N", "S", "E", "W"]

@@ -34,7 +34,7 @@ def _unavailable(response: httpx.Response) -> bool:
 
 
 def test_an_inline_read_that_fails_answers_503_then_recovers(tmp_path: Path) -> None:
-    from priorstore import inline_reads
+    from priorstore.reads import inline_reads
 
     with _store(tmp_path) as http:
         assert http.post("/v1/domains", json={"name": "maze", "actions": list("NSEW")}).status_code == 201

@@ -27,15 +27,15 @@ from hypothesis import HealthCheck, settings
 from schemathesis.specs.openapi import checks
 from sqlalchemy import Engine
 
-from priorstore import domains, keys
+from priorstore.api import writes
+from priorstore.api.writes import submit_q_function
 from priorstore.app import create_app
-from priorstore.db import make_engine
-from priorstore.migrate import upgrade_to_head
-from priorstore.payloads import Limits
-from priorstore.schemas import DomainIn
-from priorstore.settings import Settings
-from priorstore.submissions import submit_q_function
-from priorstore.verify import check_all
+from priorstore.ops.export_format import DomainIn
+from priorstore.ops.verify import check_all
+from priorstore.settings import Limits, Settings
+from priorstore.store import api_keys, domains
+from priorstore.store.db import make_engine
+from priorstore.store.migrate import upgrade_to_head
 
 DOMAIN = "maze"
 MAX_EXAMPLES = 30
@@ -54,7 +54,7 @@ def _seed(engine: Engine) -> None:
     """The pinned domain, with counts, so priors and snapshots have something to answer."""
     if domains.list_page(engine, None, 1, only=DOMAIN).domains:
         return
-    domains.create(engine, DomainIn(name=DOMAIN, actions=["N", "S", "E", "W"]), 1024, None)
+    writes.create_domain(engine, DomainIn(name=DOMAIN, actions=["N", "S", "E", "W"]), 1024, None)
     body = b'{"observations": ["a", "b", "a"], "q": [[1, 0, 0, 0], [0, 2, 2, 0], [0, 0, 0, 3]]}'
     submit_q_function(engine, DOMAIN, body, "application/json", 1.0, "seed", LIMITS, None)
 
@@ -91,7 +91,7 @@ def engine() -> Iterator[Engine]:
 
 @pytest.fixture(scope="module")
 def admin_key(engine: Engine) -> str:
-    return keys.create(engine, "admin", None, "fuzzer")[0]
+    return api_keys.create(engine, "admin", None, "fuzzer")[0]
 
 
 @schema.parametrize()

@@ -15,12 +15,12 @@ from hypothesis import strategies as st
 from sqlalchemy import event, text
 from typer.testing import CliRunner
 
-from priorstore import history
 from priorstore.app import create_app
-from priorstore.cli import app as cli
+from priorstore.ops.cli import app as cli
+from priorstore.ops.verify import check_domain
+from priorstore.reads import history
+from priorstore.reads.ledger_filters import LedgerFilter
 from priorstore.settings import Settings
-from priorstore.tags import LedgerFilter
-from priorstore.verify import check_domain
 
 ACTIONS = ["N", "S", "E", "W"]
 BASE = "/v1/domains/grid"

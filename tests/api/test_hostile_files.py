@@ -10,9 +10,9 @@ import pytest
 from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
-from priorstore import cli_errors
 from priorstore.app import create_app
-from priorstore.cli import app as cli
+from priorstore.ops import cli_errors
+from priorstore.ops.cli import app as cli
 from priorstore.settings import Settings
 
 from .test_hostile_import import GOOD, _arrays, _contribution, _document

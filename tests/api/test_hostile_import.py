@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from priorstore import transfer
-from priorstore.verify import check_all
+from priorstore.ops import transfer
+from priorstore.ops.verify import check_all
 
 Document = dict[str, Any]
 

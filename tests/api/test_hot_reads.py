@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from priorstore import inline_reads
 from priorstore.app import create_app
+from priorstore.reads import inline_reads
+from priorstore.reads.snapshot_cache import SnapshotCache
 from priorstore.settings import Settings
-from priorstore.snapshot_cache import SnapshotCache
 
 ACTIONS = ["N", "S", "E", "W"]
 PRIORS = "/v1/domains/grid/priors"

@@ -12,9 +12,9 @@ import orjson
 import pytest
 from fastapi.testclient import TestClient
 
-from priorstore import keys
 from priorstore.app import create_app
 from priorstore.settings import Settings
+from priorstore.store import api_keys
 
 DOMAIN = "maze"
 ACTIONS = ["N", "S", "E", "W"]
@@ -34,7 +34,7 @@ WITH_BODY = [
 def http(database_url: str) -> Iterator[TestClient]:
     """An admin's client, so key routes answer too and a key made mid-test locks nothing out."""
     with TestClient(create_app(Settings(database_url=database_url, access_log=False))) as client:
-        admin, _ = keys.create(client.app.state.engine, "admin")  # type: ignore[attr-defined]
+        admin, _ = api_keys.create(client.app.state.engine, "admin")  # type: ignore[attr-defined]
         client.headers["Authorization"] = f"Bearer {admin}"
         assert client.post("/v1/domains", json={"name": DOMAIN, "actions": ACTIONS}).status_code == 201
         yield client

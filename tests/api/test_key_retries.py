@@ -8,13 +8,13 @@ a lost answer left a live key whose secret nobody saw.
 from fastapi.testclient import TestClient
 from sqlalchemy import Engine
 
-from priorstore import keys
+from priorstore.store import api_keys
 
 READER = {"role": "reader", "label": "ci"}
 
 
 def _admin(client: TestClient, engine: Engine) -> dict[str, str]:
-    secret, _ = keys.create(engine, "admin")
+    secret, _ = api_keys.create(engine, "admin")
     return {"Authorization": f"Bearer {secret}"}
 
 

@@ -10,7 +10,7 @@ from sqlalchemy import text
 from typer.testing import CliRunner
 
 from priorstore.app import create_app
-from priorstore.cli import app as cli
+from priorstore.ops.cli import app as cli
 from priorstore.settings import Settings
 
 ACTIONS = ["N", "S", "E", "W"]

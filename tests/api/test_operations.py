@@ -8,10 +8,10 @@ from alembic import command
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 
+from priorstore.api.observe import ACCESS_LOGGER
 from priorstore.app import create_app
-from priorstore.migrate import alembic_config
-from priorstore.observe import ACCESS_LOGGER
 from priorstore.settings import Settings
+from priorstore.store.migrate import alembic_config
 
 from ..support import PG_ADMIN_URL, free_port, new_postgres_database
 

@@ -7,7 +7,7 @@ from fastapi.testclient import TestClient
 from httpx import Response
 from sqlalchemy import Engine
 
-from priorstore import keys
+from priorstore.store import api_keys
 
 TWINS = 6
 ROUNDS = 30  # races that a round of twins hits only now and then
@@ -35,7 +35,7 @@ def test_concurrent_twins_of_a_key_creation_leave_one_live_key_and_no_500(
 ) -> None:
     """On PostgreSQL, twins that lost the Idempotency-Key to a concurrent twin and then waited
     on the same row lock lost again to each other: the second loss was a 500."""
-    secret, _ = keys.create(engine, "admin")
+    secret, _ = api_keys.create(engine, "admin")
     admin = {"Authorization": f"Bearer {secret}"}
     headers = {**admin, "Idempotency-Key": "twin"}
     answers = _herd(TWINS, lambda _: client.post("/v1/keys", json={"role": "reader"}, headers=headers))
@@ -49,7 +49,7 @@ def test_revoking_a_prefix_no_key_can_have_is_a_404_on_every_database(
     client: TestClient, engine: Engine
 ) -> None:
     """A NUL in the prefix reached PostgreSQL, which refuses it in text: a 500."""
-    secret, _ = keys.create(engine, "admin")
+    secret, _ = api_keys.create(engine, "admin")
     admin = {"Authorization": f"Bearer {secret}"}
     for prefix in ("%00", "ab%00cdef", "x" * 300):
         answer = client.delete(f"/v1/keys/{prefix}", headers=admin)

@@ -20,8 +20,8 @@ from hypothesis import strategies as st
 from hypothesis.stateful import Bundle, RuleBasedStateMachine, invariant, rule, run_state_machine_as_test
 
 from priorstore.app import create_app
+from priorstore.ops.verify import check_domain
 from priorstore.settings import Settings
-from priorstore.verify import check_domain
 
 OBSERVATIONS = ["a", "b", "c", "d"]
 TOLERANCE = 1e-9

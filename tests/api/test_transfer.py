@@ -7,7 +7,7 @@ from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
 from priorstore.app import create_app
-from priorstore.cli import app as cli
+from priorstore.ops.cli import app as cli
 from priorstore.settings import Settings
 
 from ..support import new_postgres_database

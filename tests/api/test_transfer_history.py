@@ -10,11 +10,11 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import Engine, text
 
-from priorstore import transfer
 from priorstore.app import create_app
-from priorstore.schemas import ExportedContribution
+from priorstore.ops import transfer
+from priorstore.ops.export_format import ExportedContribution
+from priorstore.ops.verify import check_domain
 from priorstore.settings import Settings
-from priorstore.verify import check_domain
 
 from ..support import past_snapshots
 

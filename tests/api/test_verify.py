@@ -4,8 +4,8 @@ import pytest
 from sqlalchemy import text
 from typer.testing import CliRunner
 
-from priorstore.cli import app as cli
-from priorstore.verify import check_all, check_domain
+from priorstore.ops.cli import app as cli
+from priorstore.ops.verify import check_all, check_domain
 
 ACTIONS = ["N", "S", "E", "W"]
 

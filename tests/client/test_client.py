@@ -30,9 +30,9 @@ from actionpriors.errors import (
     UnprocessableEntityError,
 )
 from actionpriors.priors import TablePrior
-from priorstore import keys
 from priorstore.app import create_app
 from priorstore.settings import Settings
+from priorstore.store import api_keys
 
 ACTIONS = ["N", "S", "E", "W"]
 Forward = Callable[[], httpx.Response]
@@ -292,8 +292,8 @@ def test_api_keys_and_roles(tmp_path) -> None:  # type: ignore[no-untyped-def]
     settings = Settings(database_url=f"sqlite:///{tmp_path / 's.sqlite'}", require_auth=True)
     with TestClient(create_app(settings)) as app:
         engine = app.app.state.engine  # type: ignore[attr-defined]
-        admin, _ = keys.create(engine, "admin")
-        reader, _ = keys.create(engine, "reader")
+        admin, _ = api_keys.create(engine, "admin")
+        reader, _ = api_keys.create(engine, "reader")
         with pytest.raises(AuthenticationError) as anonymous:
             PriorClient(http_client=app, api_key="").list_domains()
         assert anonymous.value.status == 401
@@ -344,7 +344,7 @@ def test_a_retried_write_counts_once(app: TestClient, lost: type[httpx.Transport
 
 
 def test_a_retried_key_creation_leaves_one_live_key(app: TestClient) -> None:
-    admin, _ = keys.create(app.app.state.engine, "admin")  # type: ignore[attr-defined]
+    admin, _ = api_keys.create(app.app.state.engine, "admin")  # type: ignore[attr-defined]
     client, transport, _ = faulty_client(app, drop_after_applying(httpx.ReadTimeout), api_key=admin)
     made = client.create_key("reader", label="ci")
     assert len([r for r in transport.seen if r.url.path == "/v1/keys"]) == 2  # the lost answer, the retry

@@ -11,9 +11,9 @@ from actionpriors.client import AsyncPriorClient, PriorClient
 from actionpriors.errors import DomainMismatchError, PermissionDeniedError
 from actionpriors.priors import TablePrior
 from actionpriors.remote import RemotePrior
-from priorstore import keys
 from priorstore.app import create_app
 from priorstore.settings import Settings
+from priorstore.store import api_keys
 
 ACTIONS = ["N", "S", "E", "W"]
 
@@ -33,7 +33,7 @@ def secured(tmp_path) -> Iterator[tuple[TestClient, dict[str, str]]]:
     settings = Settings(database_url=f"sqlite:///{tmp_path / 's.sqlite'}", require_auth=True)
     with TestClient(create_app(settings)) as http:
         engine = http.app.state.engine  # type: ignore[attr-defined]
-        made = {role: keys.create(engine, role)[0] for role in ("admin", "writer", "reader")}
+        made = {role: api_keys.create(engine, role)[0] for role in ("admin", "writer", "reader")}
         PriorClient(http_client=http, api_key=made["admin"]).create_domain("maze", ACTIONS)
         yield http, made
 

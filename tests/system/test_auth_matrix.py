@@ -18,10 +18,10 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, select
 
-from priorstore import keys
 from priorstore.app import create_app
-from priorstore.models import api_keys_table
 from priorstore.settings import Settings
+from priorstore.store import api_keys
+from priorstore.store.models import api_keys_table
 
 from ..support import PRIORSTORE, free_port, running_server
 
@@ -225,10 +225,10 @@ class Store:
     def __init__(self, client: TestClient) -> None:
         self.http = client
         engine = client.app.state.engine  # type: ignore[attr-defined]
-        admin_key, _ = keys.create(engine, "admin", None, "matrix admin")
+        admin_key, _ = api_keys.create(engine, "admin", None, "matrix admin")
         self.admin = TestClient(client.app, headers={"Authorization": f"Bearer {admin_key}"})
-        revoked, info = keys.create(engine, "admin", None, "revoked")
-        keys.revoke(engine, info.prefix)
+        revoked, info = api_keys.create(engine, "admin", None, "revoked")
+        api_keys.revoke(engine, info.prefix)
         self.callers: dict[str, Caller] = {
             "no key": Caller("no key", None),
             "bad key": Caller("bad key", "Bearer ps_00000000_" + "x" * 43),
@@ -243,7 +243,7 @@ class Store:
             ("writer", DOMAIN, "writer of this domain"),
             ("admin", DOMAIN, "admin of this domain"),
         ]:
-            key, _ = keys.create(engine, role, domain, name)
+            key, _ = api_keys.create(engine, role, domain, name)
             self.callers[name] = Caller(name, f"Bearer {key}", role, domain)
         assert (
             self.admin.post(
@@ -317,7 +317,7 @@ def test_a_scraper_reads_metrics_with_the_metrics_token_and_nothing_else(tmp_pat
     token = "scrape-" + "t" * 24
     settings = Settings(database_url=f"sqlite:///{tmp_path / 'm.sqlite'}", metrics_token=token)
     with TestClient(create_app(settings)) as http:
-        keys.create(http.app.state.engine, "admin", None, "admin")  # type: ignore[attr-defined]
+        api_keys.create(http.app.state.engine, "admin", None, "admin")  # type: ignore[attr-defined]
         page = http.get("/metrics", headers={"Authorization": f"Bearer {token}"})
         assert page.status_code == 200 and "priorstore_http_requests" in page.text
         assert_error(http.get("/metrics"), 401, "unauthorized")
@@ -350,7 +350,7 @@ def test_auth_is_off_until_a_key_exists_then_on(client: TestClient, engine) -> N
         == 201
     )
     assert client.get("/v1/domains").status_code == 200
-    key, _ = keys.create(engine, "reader")
+    key, _ = api_keys.create(engine, "reader")
     assert_error(client.get("/v1/domains"), 401, "unauthorized")
     assert client.get("/v1/domains", headers={"Authorization": f"Bearer {key}"}).status_code == 200
     assert_error(client.post(f"/v1/domains/{DOMAIN}/q-functions", json=Q_BODY), 401, "unauthorized")
@@ -358,8 +358,8 @@ def test_auth_is_off_until_a_key_exists_then_on(client: TestClient, engine) -> N
 
 
 def test_revoking_the_last_key_keeps_the_store_closed(client: TestClient, engine) -> None:  # type: ignore[no-untyped-def]
-    key, info = keys.create(engine, "admin")
-    keys.revoke(engine, info.prefix)
+    key, info = api_keys.create(engine, "admin")
+    api_keys.revoke(engine, info.prefix)
     assert_error(client.get("/v1/domains"), 401, "unauthorized")
     assert_error(client.get("/v1/domains", headers={"Authorization": f"Bearer {key}"}), 401, "unauthorized")
 
@@ -380,11 +380,11 @@ def test_require_auth_refuses_everyone_before_any_key_exists(database_url: str) 
 def test_a_revoked_key_stops_working_within_the_cache_time(tmp_path) -> None:  # type: ignore[no-untyped-def]
     app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 's.sqlite'}", auth_cache_seconds=0.2))
     with TestClient(app) as client:
-        keys.create(client.app.state.engine, "admin")  # type: ignore[attr-defined]  # keeps auth on
-        key, info = keys.create(client.app.state.engine, "reader")  # type: ignore[attr-defined]
+        api_keys.create(client.app.state.engine, "admin")  # type: ignore[attr-defined]  # keeps auth on
+        key, info = api_keys.create(client.app.state.engine, "reader")  # type: ignore[attr-defined]
         headers = {"Authorization": f"Bearer {key}"}
         assert client.get("/v1/domains", headers=headers).status_code == 200
-        keys.revoke(client.app.state.engine, info.prefix)  # type: ignore[attr-defined]
+        api_keys.revoke(client.app.state.engine, info.prefix)  # type: ignore[attr-defined]
         deadline = time.monotonic() + 2.0
         while client.get("/v1/domains", headers=headers).status_code == 200:
             assert time.monotonic() < deadline, "the revoked key still worked after 2 s"
@@ -420,7 +420,7 @@ def test_cli_keys_create_list_revoke(tmp_path) -> None:  # type: ignore[no-untyp
     assert key not in listed.stdout and key.split("_", 2)[2] not in listed.stdout
 
     engine = create_engine(url)
-    keys.create(engine, "admin")  # another live key, so auth stays on after the revocation below
+    api_keys.create(engine, "admin")  # another live key, so auth stays on after the revocation below
     with engine.connect() as conn:
         row = conn.execute(select(api_keys_table).where(api_keys_table.c.prefix == prefix)).one()
     engine.dispose()

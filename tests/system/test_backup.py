@@ -18,7 +18,7 @@ import pytest
 
 from actionpriors.client import PriorClient
 from actionpriors.remote import RemotePrior
-from priorstore import cli_errors
+from priorstore.ops import cli_errors
 
 from ..support import PRIORSTORE, Server, all_contributions, verify_cli
 

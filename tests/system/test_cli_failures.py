@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from priorstore import cli_errors
 from priorstore.app import create_app
+from priorstore.ops import cli_errors
 from priorstore.settings import Settings
 
 from ..support import PRIORSTORE, free_port, new_postgres_database

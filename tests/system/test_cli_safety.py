@@ -7,9 +7,10 @@ from pathlib import Path
 import pytest
 from sqlalchemy import create_engine, text
 
-from priorstore import cli_errors, keys
-from priorstore.cli import EXIT_USAGE
-from priorstore.db import make_engine
+from priorstore.ops import cli_errors
+from priorstore.ops.cli import EXIT_USAGE
+from priorstore.store import api_keys
+from priorstore.store.db import make_engine
 
 from ..support import free_port, new_postgres_database
 from ..support import priorstore_cli as priorstore
@@ -93,14 +94,14 @@ def test_the_first_key_must_be_an_admin_unless_forced(tmp_path: Path) -> None:
     refused = priorstore("keys", "create", "--role", "reader", "--database-url", url, cwd=tmp_path)
     assert_one_line_refusal(refused, EXIT_USAGE, "no admin key")
     engine = make_engine(url)
-    assert keys.list_all(engine) == []  # refused on an existing store too: auth still off
+    assert api_keys.list_all(engine) == []  # refused on an existing store too: auth still off
 
     admin = priorstore("keys", "create", "--role", "admin", "--database-url", url, cwd=tmp_path)
     assert admin.returncode == 0 and admin.stdout.startswith("ps_")
     assert "auth is now ON for every caller" in admin.stderr
     reader = priorstore("keys", "create", "--role", "reader", "--database-url", url, cwd=tmp_path)
     assert reader.returncode == 0 and "auth is now ON" not in reader.stderr
-    assert [k.role for k in keys.list_all(engine)] == ["admin", "reader"]
+    assert [k.role for k in api_keys.list_all(engine)] == ["admin", "reader"]
     engine.dispose()
 
 
@@ -110,7 +111,7 @@ def test_force_makes_a_reader_the_first_key(tmp_path: Path) -> None:
     assert forced.returncode == 0 and forced.stdout.startswith("ps_")
     assert "auth is now ON" in forced.stderr
     engine = make_engine(url)
-    assert [k.role for k in keys.list_all(engine)] == ["reader"]
+    assert [k.role for k in api_keys.list_all(engine)] == ["reader"]
     engine.dispose()
 
 

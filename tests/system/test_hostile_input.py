@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from priorstore.verify import check_all
+from priorstore.ops.verify import check_all
 
 from ..support import Server, rss_kib
 

@@ -15,10 +15,10 @@ from pathlib import Path
 import httpx
 import pytest
 
-from priorstore import domains
-from priorstore.db import make_engine
-from priorstore.migrate import upgrade_to_head
-from priorstore.schemas import DomainIn
+from priorstore.api import writes
+from priorstore.ops.export_format import DomainIn
+from priorstore.store.db import make_engine
+from priorstore.store.migrate import upgrade_to_head
 
 from ..support import Server, all_contributions, verify_cli
 
@@ -49,7 +49,7 @@ def store(tmp_path: Path) -> str:
     url = f"sqlite:///{tmp_path / 'store.sqlite'}"
     upgrade_to_head(url)
     engine = make_engine(url)
-    domains.create(engine, DomainIn(name=DOMAIN, actions=list("NSEW")), 1024, None)
+    writes.create_domain(engine, DomainIn(name=DOMAIN, actions=list("NSEW")), 1024, None)
     engine.dispose()
     return url
 

@@ -12,11 +12,11 @@ import pytest
 from fastapi.testclient import TestClient
 
 from actionpriors import PriorClient
-from priorstore import keys
 from priorstore.app import create_app
-from priorstore.db import make_engine
-from priorstore.migrate import head_revision, upgrade_to_head
 from priorstore.settings import Settings
+from priorstore.store import api_keys
+from priorstore.store.db import make_engine
+from priorstore.store.migrate import head_revision, upgrade_to_head
 
 from ..support import PRIORSTORE, free_port, new_postgres_database
 
@@ -75,7 +75,7 @@ def test_the_startup_block_says_why_auth_is_on(tmp_path: Path) -> None:
 
     upgrade_to_head(url)
     engine = make_engine(url)
-    keys.create(engine, "admin")
+    api_keys.create(engine, "admin")
     engine.dispose()
     stderr, info = serve_until_ready(["--database-url", url, "--workers", "2"], cwd=tmp_path)
     block = block_of(stderr)
@@ -102,7 +102,7 @@ def test_info_and_the_sdk_state_the_same_facts_as_the_block(tmp_path: Path) -> N
         assert info.database == str(tmp_path / "store.sqlite")
         assert info.schema_revision == info.schema_head == head_revision(url)
         assert (info.auth, info.workers) == (False, 1)
-        keys.create(http.app.state.engine, "admin")  # type: ignore[attr-defined]
+        api_keys.create(http.app.state.engine, "admin")  # type: ignore[attr-defined]
         time.sleep(1.1)  # the auth state is cached for AUTH_CACHE_SECONDS
         assert http.get("/v1/info").json()["error"]["type"] == "unauthorized"
 

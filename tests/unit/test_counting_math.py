@@ -5,15 +5,9 @@ from typing import ClassVar
 import numpy as np
 import pytest
 
-from priorstore.deltas import (
-    Delta,
-    dirichlet_rows,
-    q_function_delta,
-    sum_deltas,
-    tied_actions,
-    trajectory_delta,
-    transform,
-)
+from priorstore.counting.deltas import q_function_delta, sum_deltas, tied_actions, trajectory_delta
+from priorstore.counting.dirichlet import dirichlet_rows, transform
+from priorstore.store.delta import Delta
 
 
 def cells(delta: Delta) -> dict[tuple[str, int], float]:

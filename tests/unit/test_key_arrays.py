@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from priorstore.deltas import Delta
-from priorstore.key_arrays import key_array, loaded_keys, stored_keys
+from priorstore.store.delta import Delta
+from priorstore.store.key_arrays import key_array, loaded_keys, stored_keys
 
 SHORT = [f"k{i:06d}" for i in range(100_000)]
 LONG = "é" * 512

@@ -6,7 +6,7 @@ import threading
 
 import pytest
 
-from priorstore.read_lane import LaneFull, ReadLane
+from priorstore.reads.read_lane import LaneFull, ReadLane
 
 
 def test_concurrent_reads_of_one_key_share_one_computation_and_take_one_place() -> None:

@@ -5,7 +5,8 @@ from typing import Annotated
 from fastapi import Depends, Request
 
 from ..errors import Forbidden, Unauthorized
-from ..keys import KeyCache, KeyInfo
+from ..store.api_keys import KeyInfo
+from .key_cache import KeyCache
 
 
 def _bearer(request: Request) -> str | None:

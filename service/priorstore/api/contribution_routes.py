@@ -5,23 +5,18 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from .. import contributions, submissions, tags
+from ..counting.deltas import MAX_AMOUNT
 from ..errors import InvalidInput
-from ..payloads import JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE, require_media_type
-from ..schemas import (
-    MAX_AMOUNT,
-    MAX_ID,
-    ContributionList,
-    ContributionOut,
-    DomainName,
-    Label,
-    QFunctionIn,
-    TrajectoriesIn,
-)
+from ..ops.export_format import DomainName, Label
+from ..reads import contributions, ledger_filters
+from ..store.models import MAX_ID
+from . import writes
 from .auth import ReaderDep, WriterDep
 from .deps import BodyDep, EngineDep, IdempotencyKeyDep, LimitsDep
 from .media import JSON_ONLY
+from .payloads import JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE, require_media_type
 from .responses import contribution_list, errors, json_response, written
+from .schemas import ContributionList, ContributionOut, QFunctionIn, TrajectoriesIn
 
 router = APIRouter(prefix="/v1/domains/{name}", tags=["contributions"], responses=errors(401, 403))
 
@@ -63,7 +58,7 @@ async def submit_q_function(
 ) -> Response:
     media = require_media_type(request.headers.get("content-type"), (JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE))
     result = await run_in_threadpool(
-        submissions.submit_q_function,
+        writes.submit_q_function,
         engine,
         name,
         body,
@@ -72,7 +67,7 @@ async def submit_q_function(
         label,
         limits,
         idempotency_key,
-        tags.tags_from_terms(tag),
+        ledger_filters.tags_from_terms(tag),
     )
     return written(result)
 
@@ -93,9 +88,7 @@ async def submit_trajectories(
     idempotency_key: IdempotencyKeyDep,
     _: WriterDep,
 ) -> Response:
-    result = await run_in_threadpool(
-        submissions.submit_trajectories, engine, name, body, limits, idempotency_key
-    )
+    result = await run_in_threadpool(writes.submit_trajectories, engine, name, body, limits, idempotency_key)
     return written(result)
 
 
@@ -112,9 +105,11 @@ async def list_contributions(
         list[str], Query(description="Only contributions tagged `key:value`; repeat to require several.")
     ] = [],  # noqa: B006
 ) -> Response:
-    wanted = [tags.parse_term(term) for term in tag[: tags.MAX_FILTER_TERMS + 1]]
-    if len(wanted) > tags.MAX_FILTER_TERMS:
-        raise InvalidInput(f"at most {tags.MAX_FILTER_TERMS} tag filters", details={"got": len(tag)})
+    wanted = [ledger_filters.parse_term(term) for term in tag[: ledger_filters.MAX_FILTER_TERMS + 1]]
+    if len(wanted) > ledger_filters.MAX_FILTER_TERMS:
+        raise InvalidInput(
+            f"at most {ledger_filters.MAX_FILTER_TERMS} tag filters", details={"got": len(tag)}
+        )
     page = await run_in_threadpool(contributions.list_page, engine, name, after, limit, wanted)
     return json_response(contribution_list(page))
 
@@ -127,5 +122,5 @@ async def retract_contribution(
     idempotency_key: IdempotencyKeyDep,
     _: WriterDep,
 ) -> Response:
-    result = await run_in_threadpool(contributions.retract, engine, name, contribution_id, idempotency_key)
+    result = await run_in_threadpool(writes.retract, engine, name, contribution_id, idempotency_key)
     return written(result, status_code=200)

@@ -10,8 +10,7 @@ from fastapi import Depends, Header, Request
 from sqlalchemy import Engine
 
 from ..errors import InvalidInput
-from ..payloads import Limits
-from ..settings import Settings
+from ..settings import Limits, Settings
 
 
 async def get_settings(request: Request) -> Settings:

@@ -5,12 +5,14 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response
 from starlette.concurrency import run_in_threadpool
 
-from .. import domains
-from ..schemas import DomainIn, DomainList, DomainName, DomainOut
+from ..ops.export_format import DomainIn, DomainName
+from ..store import domains
+from . import writes
 from .auth import AdminDep, ReaderDep, require_domain_scope
 from .deps import EngineDep, IdempotencyKeyDep, LimitsDep
 from .media import JSON_ONLY
 from .responses import domain_list, domain_out, errors, json_response, written
+from .schemas import DomainList, DomainOut
 
 router = APIRouter(prefix="/v1/domains", tags=["domains"], responses=errors(401, 403))
 
@@ -30,7 +32,9 @@ async def create_domain(
     key: AdminDep,
 ) -> Response:
     require_domain_scope(key, body.name)
-    return written(await run_in_threadpool(domains.create, engine, body, limits.max_actions, idempotency_key))
+    return written(
+        await run_in_threadpool(writes.create_domain, engine, body, limits.max_actions, idempotency_key)
+    )
 
 
 @router.get("", response_model=DomainList, responses=errors(422))

@@ -6,9 +6,9 @@ from starlette.concurrency import run_in_threadpool
 
 from .. import metrics
 from ..errors import Forbidden, ServiceUnavailable
-from ..migrate import current_revision
-from ..schemas import Health
+from ..store.migrate import current_revision
 from .responses import errors, json_response
+from .schemas import Health
 
 router = APIRouter(tags=["health"])
 

@@ -5,10 +5,10 @@ from dataclasses import asdict, replace
 from fastapi import APIRouter, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from .. import about
-from ..schemas import InfoOut
+from ..ops import about
 from .auth import ReaderDep
 from .responses import errors, json_response
+from .schemas import InfoOut
 
 router = APIRouter(tags=["health"])
 

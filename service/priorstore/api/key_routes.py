@@ -5,12 +5,12 @@ from dataclasses import asdict
 from fastapi import APIRouter, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from .. import keys
-from ..schemas import KeyCreated, KeyIn, KeyList, KeyOut
+from ..store import api_keys
 from .auth import AdminDep, require_unscoped
 from .deps import EngineDep, IdempotencyKeyDep
 from .media import JSON_ONLY
 from .responses import errors, json_response
+from .schemas import KeyCreated, KeyIn, KeyList, KeyOut
 
 router = APIRouter(prefix="/v1/keys", tags=["keys"])
 
@@ -30,7 +30,7 @@ async def create_key(
     auth on for the very next request."""
     require_unscoped(key)
     secret, info = await run_in_threadpool(
-        keys.create, engine, body.role, body.domain, body.label, idempotency_key
+        api_keys.create, engine, body.role, body.domain, body.label, idempotency_key
     )
     request.app.state.key_cache.forget()
     return json_response(KeyCreated(key=secret, **asdict(info)), status_code=201)
@@ -39,13 +39,13 @@ async def create_key(
 @router.get("", response_model=KeyList, responses=errors(401, 403))
 async def list_keys(engine: EngineDep, key: AdminDep) -> Response:
     require_unscoped(key)
-    found = await run_in_threadpool(keys.list_all, engine)
+    found = await run_in_threadpool(api_keys.list_all, engine)
     return json_response(KeyList(keys=[KeyOut(**asdict(info)) for info in found]))
 
 
 @router.delete("/{prefix}", response_model=KeyOut, responses=errors(401, 403, 404))
 async def revoke_key(request: Request, prefix: str, engine: EngineDep, key: AdminDep) -> Response:
     require_unscoped(key)
-    revoked = await run_in_threadpool(keys.revoke, engine, prefix)
+    revoked = await run_in_threadpool(api_keys.revoke, engine, prefix)
     request.app.state.key_cache.forget()  # the revoked key stops working with this answer
     return json_response(KeyOut(**asdict(revoked)))

@@ -8,7 +8,7 @@ is read as JSON, as FastAPI does.
 from fastapi import Depends, Request
 from fastapi.params import Depends as DependsParam
 
-from ..payloads import JSON_MEDIA_TYPE, require_media_type
+from .payloads import JSON_MEDIA_TYPE, require_media_type
 
 
 def accepts(*media_types: str) -> DependsParam:

@@ -20,25 +20,18 @@ from starlette.datastructures import QueryParams
 from starlette.routing import Match, Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from .. import priors
 from ..errors import InvalidInput
-from ..payloads import NPZ_MEDIA_TYPE
-from ..read_lane import ReadLane
-from ..schemas import (
-    MAX_FILTER_TERMS,
-    MAX_ID,
-    MAX_NAME,
-    MAX_SEED,
-    MAX_VERSION,
-    NAME_PATTERN,
-    PriorMode,
-    PriorsOut,
-    SnapshotOut,
-)
-from ..tags import LedgerFilter, ledger_filter
+from ..reads import priors
+from ..reads.inline_reads import small_read
+from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, ledger_filter
+from ..reads.read_lane import ReadLane
+from ..store.domains import MAX_NAME, NAME_PATTERN
+from ..store.models import MAX_ID, MAX_VERSION
 from .auth import check_role
-from .prior_routes import answer_query, past_headers, plain, small_read
+from .payloads import NPZ_MEDIA_TYPE
+from .prior_answers import answer_query, past_headers, plain
 from .responses import errors, json_snapshot, npz_snapshot
+from .schemas import MAX_SEED, PriorMode, PriorsOut, SnapshotOut
 
 PREFIX = "/v1/domains/{name}"
 MODES: tuple[str, ...] = get_args(PriorMode)

@@ -1,74 +1,22 @@
-"""Prior routes: the batched query, and what it shares with the hot GET reads of `prior_read_routes`."""
-
-from collections.abc import Callable
-from typing import Any, TypeVar
+"""Prior routes: the batched query (the hot GET reads are `prior_read_routes`)."""
 
 from fastapi import APIRouter, Request, Response
-from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
-from starlette.datastructures import State
 
-from .. import history, priors
-from ..db import is_sqlite
-from ..inline_reads import inline_read
-from ..payloads import JSON_MEDIA_TYPE, check_json_values, check_query_keys, parse_json
-from ..read_lane import ReadLane
-from ..schemas import MAX_FILTER_TERMS, DomainName, PriorQueryIn, PriorsOut
-from ..tags import LedgerFilter, ledger_filter
+from ..ops.export_format import DomainName
+from ..reads.ledger_filters import MAX_FILTER_TERMS, ledger_filter
 from .auth import ReaderDep
 from .deps import BodyDep
 from .media import JSON_ONLY
-from .responses import errors, json_response, priors_body
+from .payloads import JSON_MEDIA_TYPE, check_json_values, parse_json
+from .prior_answers import answer_query
+from .responses import errors
+from .schemas import PriorQueryIn, PriorsOut
 
 router = APIRouter(prefix="/v1/domains/{name}", tags=["priors"], responses=errors(401, 403))
 
-T = TypeVar("T")
-INLINE_KEYS = 64  # SQLite look-ups of at most this many keys run on the event loop
 INLINE_BODY_BYTES = 64 * 1024  # query bodies up to this size are parsed on the event loop
 QUERY_FIELDS = len(PriorQueryIn.model_fields)
-
-#: A prior as of a version never changes: caches may keep it as long as they like.
-IMMUTABLE = "max-age=31536000, immutable"
-
-
-async def small_read(engine: Engine, n_keys: int, read: Callable[..., T], *args: Any) -> T:
-    """Small SQLite reads answer inline: their ~40 us of work is less than a thread hand-off,
-    and under load the pool's threads only fight the event loop for the GIL. PostgreSQL
-    waits on the network and large queries take long, so those use the pool."""
-    if n_keys <= INLINE_KEYS and is_sqlite(engine):
-        return read(engine, *args, reader=inline_read)
-    return await run_in_threadpool(read, engine, *args)
-
-
-def plain(flt: LedgerFilter) -> bool:
-    return flt.as_of is None and not flt.excludes
-
-
-def past_headers(flt: LedgerFilter, tag: str | None = None) -> dict[str, str]:
-    """As-of answers are immutable; a filtered one without as_of follows the domain."""
-    headers = {"ETag": tag} if tag else {}
-    return headers if flt.as_of is None else {**headers, "Cache-Control": IMMUTABLE}
-
-
-async def answer_query(
-    state: State, name: str, observations: list[str], mode: str, seed: int | None, flt: LedgerFilter
-) -> Response:
-    """A look-up of a few keys; a past or filtered one replays in the read lane, where
-    concurrent reads of the same past (one ETag) share the replay."""
-    engine: Engine = state.engine
-    check_query_keys(observations, state.limits)
-    if plain(flt):
-        result = await small_read(engine, len(observations), priors.query, name, observations, mode, seed)
-        return json_response(priors_body(result, mode))
-    tag = await small_read(engine, 1, priors.past_tag, name, flt)
-    every = state.settings.checkpoint_every
-    lane: ReadLane = state.read_lane
-    past = await lane.run(name, ("past", tag), lambda: history.read(engine, name, flt, every))
-    if len(observations) <= INLINE_KEYS:
-        result = priors.past_priors(past, observations, mode, seed)
-    else:
-        result = await run_in_threadpool(priors.past_priors, past, observations, mode, seed)
-    return json_response(priors_body(result, mode), 200, **past_headers(flt))
 
 
 @router.post(

@@ -9,9 +9,12 @@ import numpy as np
 from fastapi import Response
 from pydantic import BaseModel
 
-from .. import domains, ledger, priors, transfer
-from ..answers import Written, contribution_out, domain_out, json_bytes
-from ..schemas import ContributionList, DomainList, ErrorOut, ImportResult
+from ..ops import transfer
+from ..reads import priors
+from ..store import domains, ledger
+from ..store.idempotency import Written
+from .answers import contribution_out, domain_out, json_bytes
+from .schemas import ContributionList, DomainList, ErrorOut, ImportResult
 
 REPLAY_HEADER = "Idempotent-Replayed"
 

@@ -3,12 +3,13 @@
 from fastapi import APIRouter, Response
 from starlette.concurrency import run_in_threadpool
 
-from .. import transfer
-from ..schemas import DomainName, ExportDocument, ImportResult
+from ..ops import transfer
+from ..ops.export_format import DomainName, ExportDocument
 from .auth import AdminDep, ReaderDep, require_domain_scope
 from .deps import BodyDep, EngineDep, LimitsDep
 from .media import JSON_ONLY
 from .responses import errors, import_result, json_response
+from .schemas import ImportResult
 
 router = APIRouter(prefix="/v1", tags=["transfer"])
 

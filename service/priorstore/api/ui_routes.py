@@ -22,18 +22,22 @@ from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
 from starlette.concurrency import run_in_threadpool
 
-from .. import about, contributions, domains, ledger, priors
-from ..db import read_transaction
-from ..deltas import transform
+from ..counting.dirichlet import transform
 from ..errors import Forbidden, InvalidInput, NotFound, PriorStoreError, Unauthorized
-from ..keys import KeyInfo
-from ..payloads import check_query_keys
-from ..schemas import MAX_FILTER_TERMS, MAX_ID, MAX_NAME, MAX_SEED, MAX_VERSION, NAME_PATTERN
-from ..tags import LedgerFilter, ledger_filter, parse_term
+from ..ops import about
+from ..reads import contributions, priors
+from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, ledger_filter, parse_term
+from ..store import domains, ledger
+from ..store.api_keys import KeyInfo
+from ..store.db import read_transaction
+from ..store.domains import MAX_NAME, NAME_PATTERN
+from ..store.models import MAX_ID, MAX_VERSION
 from ..ui import charts, summaries, worlds
 from ..ui.tables import TableCache, is_plain
+from .payloads import check_query_keys
+from .schemas import MAX_SEED
 
-UI = Path(__file__).resolve().parent.parent / "ui"
+UI = Path(__file__).resolve().parents[1] / "ui"
 COOKIE = "priorstore_key"
 PAGE_SIZE = 50
 DIFF_TOP = 12

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..history import CountsTable
+from ..reads.history import CountsTable
 
 ENTROPY_BINS = 10
 TOP = 10

@@ -21,10 +21,11 @@ from typing import Any, TypeVar
 import numpy as np
 from sqlalchemy import Engine
 
-from .. import counts_sql, domains, history, ledger, priors
-from ..db import read_transaction
-from ..history import CountsTable
-from ..tags import LedgerFilter
+from ..reads import history, priors
+from ..reads.history import CountsTable
+from ..reads.ledger_filters import LedgerFilter
+from ..store import counts, domains, ledger
+from ..store.db import read_transaction
 
 #: Tables kept in process; a table larger than this is used once and not kept.
 TABLE_CACHE_BYTES = 512 * 1024 * 1024
@@ -166,7 +167,7 @@ def load(engine: Engine, name: str, flt: LedgerFilter, every: int) -> Read:
         with read_transaction(engine) as conn:
             record = domains.find(conn, name)
             record.check_readable()
-            keys, counts = counts_sql.all_counts_arrays(conn, record.id, record.n_actions)
-        return Read(record, CountsTable(keys, counts), priors.etag(record, record.version))
+            keys, found = counts.all_counts_arrays(conn, record.id, record.n_actions)
+        return Read(record, CountsTable(keys, found), priors.etag(record, record.version))
     past = history.read(engine, name, flt, every)
     return Read(past.record, past.table, priors.etag(past.record, past.record.version, flt))

@@ -1,0 +1,49 @@
+"""What the prior routes share: the answer to a look-up of a few keys, live or past, and the
+caching headers of past answers (`prior_routes` has the batched query, `prior_read_routes`
+the hot GET reads)."""
+
+from fastapi import Response
+from sqlalchemy import Engine
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import State
+
+from ..reads import history, priors
+from ..reads.inline_reads import INLINE_KEYS, small_read
+from ..reads.ledger_filters import LedgerFilter
+from ..reads.read_lane import ReadLane
+from .payloads import check_query_keys
+from .responses import json_response, priors_body
+
+#: A prior as of a version never changes: caches may keep it as long as they like.
+IMMUTABLE = "max-age=31536000, immutable"
+
+
+def plain(flt: LedgerFilter) -> bool:
+    return flt.as_of is None and not flt.excludes
+
+
+def past_headers(flt: LedgerFilter, tag: str | None = None) -> dict[str, str]:
+    """As-of answers are immutable; a filtered one without as_of follows the domain."""
+    headers = {"ETag": tag} if tag else {}
+    return headers if flt.as_of is None else {**headers, "Cache-Control": IMMUTABLE}
+
+
+async def answer_query(
+    state: State, name: str, observations: list[str], mode: str, seed: int | None, flt: LedgerFilter
+) -> Response:
+    """A look-up of a few keys; a past or filtered one replays in the read lane, where
+    concurrent reads of the same past (one ETag) share the replay."""
+    engine: Engine = state.engine
+    check_query_keys(observations, state.limits)
+    if plain(flt):
+        result = await small_read(engine, len(observations), priors.query, name, observations, mode, seed)
+        return json_response(priors_body(result, mode))
+    tag = await small_read(engine, 1, priors.past_tag, name, flt)
+    every = state.settings.checkpoint_every
+    lane: ReadLane = state.read_lane
+    past = await lane.run(name, ("past", tag), lambda: history.read(engine, name, flt, every))
+    if len(observations) <= INLINE_KEYS:
+        result = priors.past_priors(past, observations, mode, seed)
+    else:
+        result = await run_in_threadpool(priors.past_priors, past, observations, mode, seed)
+    return json_response(priors_body(result, mode), 200, **past_headers(flt))

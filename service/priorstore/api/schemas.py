@@ -1,0 +1,193 @@
+"""Request and response bodies of the v1 API; requests are strict and reject unknown fields."""
+
+from datetime import UTC, datetime
+from typing import Annotated, Literal
+
+from pydantic import AfterValidator, BaseModel, Field, StringConstraints
+
+from ..counting.deltas import TrajectoryMode
+from ..ops.export_format import DomainName, Label, PositiveFloat, StrictModel, Tags
+from ..store.api_keys import Role
+from ..store.models import MAX_ID, MAX_VERSION
+
+PriorMode = Literal["mean", "sample", "alpha"]
+MAX_SEED = 2**63 - 1  # a seed is a signed 64-bit integer
+#: A tag filter on the wire: "key:value".
+TagFilter = Annotated[str, StringConstraints(min_length=3, max_length=321)]
+
+
+def _as_utc(value: datetime) -> datetime:
+    """The database keeps naive UTC; answers carry the offset, as RFC 3339 date-times must."""
+    return value.replace(tzinfo=UTC) if value.tzinfo is None else value
+
+
+UtcDatetime = Annotated[datetime, AfterValidator(_as_utc)]
+
+
+class DomainOut(BaseModel):
+    name: str
+    actions: list[str]
+    pseudocount: list[float]
+    tie_policy: str
+    description: str
+    encoder: str | None
+    version: int
+    n_observations: int
+    n_contributions: int
+    created_at: UtcDatetime
+
+
+class DomainList(BaseModel):
+    domains: list[DomainOut]
+    next_after: str | None = Field(
+        None, description="Pass as `after` to get the next page; null on the last page."
+    )
+
+
+class QFunctionIn(StrictModel):
+    """A Q-function as columns: `observations` (one key per row) or `keys` + `obs_index`."""
+
+    observations: list[str] | None = None
+    keys: list[str] | None = None
+    obs_index: list[Annotated[int, Field(ge=0, le=MAX_ID)]] | None = None
+    q: list[list[float]]
+    weight: PositiveFloat = 1.0
+    label: Label = ""
+    tags: Tags = Field(default_factory=dict)
+
+
+class Step(StrictModel):
+    obs: str
+    action: int | str | None
+
+
+class TrajectoriesIn(StrictModel):
+    trajectories: list[list[Step]]
+    mode: TrajectoryMode = "presence"
+    weight: PositiveFloat = 1.0
+    label: Label = ""
+    tags: Tags = Field(default_factory=dict)
+
+
+class ContributionOut(BaseModel):
+    id: int
+    domain: str
+    kind: str
+    label: str
+    weight: float
+    n_rows: int
+    n_cells: int
+    version: int
+    created_at: UtcDatetime
+    retracted_at: UtcDatetime | None
+    retracted_version: int | None
+    tags: dict[str, str]
+
+
+class ContributionList(BaseModel):
+    contributions: list[ContributionOut]
+    next_after: int | None = Field(
+        None, description="Pass as `after` to get the next page; null on the last page."
+    )
+
+
+class LedgerFilterIn(StrictModel):
+    """Which part of the ledger a prior sums: as of a version, without some contributions."""
+
+    as_of: Annotated[int, Field(ge=0, le=MAX_VERSION)] | None = None
+    exclude: list[Annotated[int, Field(ge=0, le=MAX_ID)]] = Field(default_factory=list)
+    exclude_tag: list[TagFilter] = Field(default_factory=list)
+    only_tag: list[TagFilter] = Field(default_factory=list)
+
+
+class PriorQueryIn(LedgerFilterIn):
+    observations: list[str] = Field(min_length=1)
+    mode: PriorMode = "mean"
+    seed: Annotated[int, Field(ge=0, lt=MAX_SEED + 1)] | None = None
+
+
+class PriorsOut(BaseModel):
+    domain: str
+    version: int
+    mode: str
+    actions: list[str]
+    observations: list[str]
+    priors: list[list[float]]
+    known: list[bool]
+    excluded: list[int] | None = Field(
+        None, description="With exclude, exclude_tag or only_tag: the contributions left out."
+    )
+
+
+class SnapshotOut(BaseModel):
+    domain: str
+    version: int
+    actions: list[str]
+    alpha0: list[float]
+    encoder: str | None
+    observations: list[str]
+    alpha: list[list[float]]
+    excluded: list[int] | None = Field(
+        None, description="With exclude, exclude_tag or only_tag: the contributions left out."
+    )
+
+
+class ErrorBody(BaseModel):
+    type: str
+    message: str
+    details: object | None = None
+
+
+class ErrorOut(BaseModel):
+    error: ErrorBody
+
+
+class Health(BaseModel):
+    status: str
+
+
+class KeyIn(StrictModel):
+    role: Role
+    domain: DomainName | None = None
+    label: Label = ""
+
+
+class KeyOut(BaseModel):
+    prefix: str
+    role: str
+    domain: str | None
+    label: str
+    created_at: UtcDatetime
+    revoked_at: UtcDatetime | None
+
+
+class KeyCreated(KeyOut):
+    key: str = Field(description="The full key. It is shown once and cannot be recovered.")
+
+
+class KeyList(BaseModel):
+    keys: list[KeyOut]
+
+
+class InfoOut(BaseModel):
+    """What this store is; the same facts `priorstore serve` prints at start-up, no secrets."""
+
+    url: str = Field(description="The base URL this request reached the store at.")
+    docs: str = Field(description="The interactive API docs (Swagger UI).")
+    version: str = Field(description="The action-priors package version the server runs.")
+    database: str | None = Field(
+        description="An absolute SQLite path, or postgresql://user@host:port/db; null to a key limited "
+        "to one domain."
+    )
+    schema_revision: str | None = Field(description="The Alembic revision the database is at.")
+    schema_head: str | None = Field(description="The newest revision this server knows.")
+    auth: bool = Field(description="Whether callers must send an API key.")
+    auth_reason: str
+    workers: int = Field(description="uvicorn worker processes serving this store.")
+
+
+class ImportResult(BaseModel):
+    domain: str
+    imported: int
+    already_present: int
+    version: int

@@ -1,0 +1,1 @@
+"""Running a store: the `priorstore` command, backup and restore, verify, export and import."""

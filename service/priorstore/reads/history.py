@@ -1,0 +1,244 @@
+"""Priors from the ledger's history: the counts right after any version, over any subset.
+
+The counts right after version N are the deltas of the contributions applied at or before N
+minus those retracted at or before N. Replay starts from the newest checkpoint at or before
+N, so it reads at most `checkpoint_every` versions of the ledger, and a filter subtracts the
+excluded contributions from that (or, when it keeps fewer than it drops, sums the kept ones).
+
+Every read, the current version included, replays in one fixed order (checkpoints are built
+in one chain from version 0, deltas are summed in id order), so an answer is a function of
+the ledger alone, to the last bit: a run pinned to a version reproduces exactly. The live
+counts table sums in commit order instead, so it agrees to rounding (exactly for dyadic
+weights and tie splits).
+"""
+
+import dataclasses
+from collections.abc import Hashable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from threading import Lock
+
+import numpy as np
+from sqlalchemy import Connection, Engine
+from sqlalchemy.exc import IntegrityError
+
+from ..counting.deltas import sum_deltas
+from ..errors import InvalidInput
+from ..store import checkpoints, domains, ledger
+from ..store.counts import ZERO_TOLERANCE
+from ..store.db import read_transaction, write_transaction
+from ..store.delta import Delta
+from ..store.key_arrays import key_array
+from .ledger_filters import LedgerFilter
+
+
+@dataclass(frozen=True)
+class CountsTable:
+    """Every observation with a non-zero count: sorted keys and a dense keys x actions matrix."""
+
+    keys: np.ndarray
+    counts: np.ndarray
+
+    @classmethod
+    def empty(cls, n_actions: int) -> "CountsTable":
+        return cls(np.array([], dtype=str), np.zeros((0, n_actions)))
+
+    @classmethod
+    def from_delta(cls, delta: Delta, n_actions: int) -> "CountsTable":
+        """A checkpoint's sparse cells (sorted, distinct keys) as a table."""
+        counts = np.zeros((delta.keys.shape[0], n_actions))
+        counts[delta.obs_index, delta.action] = delta.count
+        return cls(delta.keys, counts)
+
+    def to_delta(self) -> Delta:
+        rows, actions = np.nonzero(self.counts)
+        return Delta(self.keys, rows.astype(np.int32), actions.astype(np.int32), self.counts[rows, actions])
+
+    def changed(self, added: Sequence[Delta], removed: Sequence[Delta]) -> "CountsTable":
+        """This table plus `added` minus `removed`: the few changed keys are merged into the
+        sorted table (no re-sort of the whole), and cells back within tolerance of zero are
+        dropped as the counts table drops them."""
+        if not added and not removed:
+            return self
+        n_actions = self.counts.shape[1]
+        change = sum_deltas([*added, *(d.negated() for d in removed)], n_actions)
+        position = np.searchsorted(self.keys, change.keys)
+        found = position < self.keys.shape[0]
+        found[found] = self.keys[position[found]] == change.keys[found]
+        dtype = np.result_type(self.keys.dtype, change.keys.dtype)
+        keys = np.insert(self.keys.astype(dtype), position[~found], change.keys[~found])
+        counts = np.insert(self.counts, position[~found], 0.0, axis=0)
+        rows = np.searchsorted(keys, change.keys)[change.obs_index]
+        np.add.at(counts, (rows, change.action), change.count)
+        touched = counts[rows]
+        touched[np.abs(touched) < ZERO_TOLERANCE] = 0.0
+        counts[rows] = touched
+        keep = counts.any(axis=1)
+        return CountsTable(keys[keep], counts[keep]) if not keep.all() else CountsTable(keys, counts)
+
+    def lookup(self, observations: list[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Counts (len(observations) x A) and which observations have any, as `counts_for_observations`."""
+        wanted = key_array(observations)
+        position = np.searchsorted(self.keys, wanted)
+        known = position < self.keys.shape[0]
+        known[known] = self.keys[position[known]] == wanted[known]
+        counts = np.zeros((wanted.shape[0], self.counts.shape[1]))
+        counts[known] = self.counts[position[known]]
+        return counts, known
+
+
+@dataclass(frozen=True)
+class Past:
+    """A domain's counts over part of its ledger; `record.version` is the version they are as of."""
+
+    record: domains.DomainRecord
+    table: CountsTable
+    excluded: list[int] | None  # the contributions left out, when the filter excludes any
+
+
+def replay(
+    conn: Connection, table: CountsTable, entries: Sequence[ledger.Entry], since: int, until: int
+) -> CountsTable:
+    """From the counts right after `since` to those right after `until`."""
+    added = [e.id for e in entries if since < e.version and e.live_at(until)]
+    removed = [
+        e.id
+        for e in entries
+        if e.version <= since and e.retracted_version is not None and since < e.retracted_version <= until
+    ]
+    return table.changed(ledger.deltas(conn, added), ledger.deltas(conn, removed))
+
+
+def _replayed(conn: Connection, record: domains.DomainRecord, version: int) -> CountsTable:
+    """The newest checkpoint at or before `version`, replayed up to it: the ledger is read
+    only for the versions after that checkpoint."""
+    start = checkpoints.latest(conn, record.id, version)
+    if start is None:
+        since, table = 0, CountsTable.empty(record.n_actions)
+    else:
+        since, table = start[0], CountsTable.from_delta(start[1], record.n_actions)
+    return replay(conn, table, ledger.changes(conn, record.id, since, version), since, version)
+
+
+def target_version(record: domains.DomainRecord, flt: LedgerFilter) -> int:
+    """The version a filtered read is as of; beyond the domain's current version is a 422."""
+    if flt.as_of is None:
+        return record.version
+    if flt.as_of > record.version:
+        raise InvalidInput(
+            f"as_of {flt.as_of} is beyond the domain's current version {record.version}",
+            details={"as_of": flt.as_of, "version": record.version},
+        )
+    return flt.as_of
+
+
+def check_known(unknown: Sequence[int]) -> None:
+    """Refuse an exclusion of contributions the domain does not have (a 422)."""
+    if unknown:
+        raise InvalidInput(
+            "exclude names contributions this domain does not have", details={"unknown": list(unknown[:100])}
+        )
+
+
+def read(engine: Engine, domain_name: str, flt: LedgerFilter, every: int) -> Past:
+    """The counts right after `flt.as_of` (default: now) without the contributions it excludes."""
+    ensure_checkpoints(engine, domain_name, target_version(domains.load(engine, domain_name), flt), every)
+    with read_transaction(engine, snapshot=True) as conn:
+        record = domains.find(conn, domain_name)  # newer, or even re-created: check again
+        record.check_readable()
+        version = target_version(record, flt)
+        check_known(sorted(flt.exclude - ledger.present_ids(conn, record.id, list(flt.exclude))))
+        if not flt.excludes:
+            return Past(dataclasses.replace(record, version=version), _replayed(conn, record, version), None)
+        live = ledger.live_tags(conn, record.id, version)
+        kept = [i for i, tags in live if flt.keeps(i, tags)]
+        excluded = [i for i, tags in live if not flt.keeps(i, tags)]
+        if len(kept) < len(excluded):
+            table = CountsTable.empty(record.n_actions).changed(ledger.deltas(conn, kept), [])
+        else:
+            table = _replayed(conn, record, version).changed([], ledger.deltas(conn, excluded))
+    return Past(dataclasses.replace(record, version=version), table, excluded)
+
+
+#: Checkpoints one read builds at most: the rest of the way is replayed, and later reads
+#: build on, so no single request pays for a long history at once.
+BUILT_PER_READ = 16
+
+
+def ensure_checkpoints(engine: Engine, domain_name: str, version: int, every: int) -> int:
+    """Build the missing checkpoints at multiples of `every` up to `version`, each from the
+    one before it, the oldest first and at most `BUILT_PER_READ` of them; returns how many
+    were stored (0 too when the domain's history changed meanwhile)."""
+    target = version // every * every
+    if target == 0:
+        return 0
+    with _BUILDING.held((id(engine), domain_name)):  # concurrent first reads build once
+        with read_transaction(engine, snapshot=True) as conn:
+            record = domains.find(conn, domain_name)
+            record.check_readable()  # a checkpoint only ever covers a complete ledger
+            since = checkpoints.latest_version(conn, record.id, target)
+            if since == target:
+                return 0
+            table = _replayed(conn, record, since)
+            until = min(target, since + every * BUILT_PER_READ)
+            entries = ledger.changes(conn, record.id, since, until)
+            built = []
+            for at in range(since + every, until + 1, every):
+                table = replay(conn, table, entries, since, at)
+                built.append((at, table.to_delta().to_bytes()))
+                since = at
+        return _store_checkpoints(engine, record, built)
+
+
+def build_all_checkpoints(engine: Engine, domain_name: str, every: int) -> None:
+    """Every checkpoint up to the domain's current version (`verify --repair`), a bounded
+    batch at a time."""
+    while ensure_checkpoints(engine, domain_name, domains.load(engine, domain_name).version, every):
+        pass
+
+
+class _KeyedLocks:
+    """One lock per key, forgotten when no thread holds or waits for it."""
+
+    def __init__(self) -> None:
+        self._guard = Lock()
+        self._locks: dict[Hashable, tuple[Lock, int]] = {}
+
+    @contextmanager
+    def held(self, key: Hashable) -> Iterator[None]:
+        with self._guard:
+            lock, users = self._locks.get(key, (Lock(), 0))
+            self._locks[key] = (lock, users + 1)
+        try:
+            with lock:
+                yield
+        finally:
+            with self._guard:
+                lock, users = self._locks[key]
+                if users == 1:
+                    del self._locks[key]
+                else:
+                    self._locks[key] = (lock, users - 1)
+
+
+_BUILDING = _KeyedLocks()
+
+
+def _store_checkpoints(
+    engine: Engine, record: domains.DomainRecord, built: Sequence[tuple[int, bytes]]
+) -> int:
+    """Insert checkpoints of one domain, skipping any a concurrent reader stored first.
+
+    The domain's epoch is checked under its row lock: SQLite hands a deleted domain's id out
+    again, and a rewrite of its history gives a new epoch; a checkpoint must never land on
+    a successor, nor on a ledger an import is filling in.
+    """
+    for stored, (version, counts) in enumerate(built):
+        try:
+            with write_transaction(engine) as conn:
+                if not domains.hold_if_same(conn, record.id, record.epoch):
+                    return stored
+                checkpoints.insert_one(conn, record.id, version, counts)
+        except IntegrityError:
+            continue  # stored by a concurrent reader: the same counts
+    return len(built)

@@ -1,0 +1,114 @@
+"""Priors from counts: the Dirichlet mean, a vectorised Dirichlet draw, or the raw alpha."""
+
+from collections.abc import Callable
+from contextlib import AbstractContextManager
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Engine
+
+from ..counting.dirichlet import transform
+from ..store import counts, domains, ledger
+from ..store.db import dbapi_read, is_sqlite, read_transaction
+from . import history
+from .ledger_filters import LedgerFilter
+
+#: Where a small read gets its DBAPI cursor: the pool (`db.dbapi_read`), or the event
+#: loop's own connection (`inline_reads.inline_read`).
+Reader = Callable[[Engine], AbstractContextManager[Any]]
+
+
+@dataclass(frozen=True)
+class Priors:
+    record: domains.DomainRecord  # as of the read, version included
+    observations: list[str]
+    priors: np.ndarray  # len(observations) x A: the mean, a draw, or alpha (the read's mode)
+    known: np.ndarray
+    excluded: list[int] | None = None  # with a filter that excludes: the contributions left out
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    record: domains.DomainRecord  # as of the read, version included
+    observations: np.ndarray  # str, sorted
+    alpha: np.ndarray
+    excluded: list[int] | None = None
+
+
+def query(
+    engine: Engine,
+    domain_name: str,
+    observations: list[str],
+    mode: str,
+    seed: int | None,
+    reader: Reader = dbapi_read,
+) -> Priors:
+    """Priors for a batch of observation keys; unseen keys get alpha0 and known=False."""
+    with reader(engine) as cursor:
+        # The version is read before the counts, so counts are never older than the version.
+        record = domains.current_record(engine, cursor, domain_name)
+        record.check_readable()
+        found, known = counts.counts_for_observations(
+            cursor, is_sqlite(engine), record.id, observations, record.n_actions
+        )
+    return Priors(record, observations, transform(found + record.alpha0, mode, seed), known)
+
+
+def current_tag(engine: Engine, domain_name: str, reader: Reader = dbapi_read) -> str:
+    """The domain's snapshot ETag, read the cheap way: most snapshot calls are revalidations."""
+    with reader(engine) as cursor:
+        record = domains.current_record(engine, cursor, domain_name)
+    record.check_readable()
+    return etag(record, record.version)
+
+
+def snapshot(engine: Engine, domain_name: str, cached_tags: list[str]) -> tuple[str, Snapshot | None]:
+    """Every known observation's alpha, or only the ETag when the caller's copy is current."""
+    with read_transaction(engine) as conn:
+        record = domains.find(conn, domain_name)
+        record.check_readable()
+        tag = etag(record, record.version)
+        if tag in cached_tags:
+            return tag, None
+        keys, found = counts.all_counts_arrays(conn, record.id, record.n_actions)
+    return tag, Snapshot(record, keys, found + record.alpha0)
+
+
+def etag(record: domains.DomainRecord, version: int, flt: LedgerFilter | None = None) -> str:
+    """Names the domain's id and the epoch of its history, so neither a deleted and
+    re-created domain (SQLite hands the highest id out again) nor a restored or re-imported
+    one ever matches an old tag; and, for a read of the ledger (`flt` given), how it was
+    read. The live counts and the ledger replayed to the same version agree only to rounding
+    (see `history`), so they are tagged apart (`.h`): one tag, one body."""
+    source = "" if flt is None else f".x{flt.digest()}" if flt.excludes else ".h"
+    return f'"{record.id}.{record.epoch}.{version}{source}"'
+
+
+def past_priors(past: history.Past, observations: list[str], mode: str, seed: int | None) -> Priors:
+    """`query` over part of the ledger (as of a version, without some contributions), from
+    the counts `history.read` gave, which concurrent reads of the same past share."""
+    counts, known = past.table.lookup(observations)
+    priors = transform(counts + past.record.alpha0, mode, seed)
+    return Priors(past.record, observations, priors, known, past.excluded)
+
+
+def past_tag(engine: Engine, domain_name: str, flt: LedgerFilter, reader: Reader = dbapi_read) -> str:
+    """The ETag of a filtered snapshot, without computing it (for revalidation)."""
+    with reader(engine) as cursor:
+        record = domains.current_record(engine, cursor, domain_name)
+        record.check_readable()
+        version = history.target_version(record, flt)  # a 422 comes before any 304
+        unknown = ledger.unknown_ids(cursor, is_sqlite(engine), record.id, flt.exclude)
+    history.check_known(unknown)
+    return etag(record, version, flt)
+
+
+def snapshot_past(
+    engine: Engine, domain_name: str, flt: LedgerFilter, checkpoint_every: int
+) -> tuple[str, Snapshot]:
+    """`snapshot` over part of the ledger; its tag names a past that never changes."""
+    past = history.read(engine, domain_name, flt, checkpoint_every)
+    tag = etag(past.record, past.record.version, flt)  # the domain may have been re-created since
+    alpha = past.table.counts + past.record.alpha0
+    return tag, Snapshot(past.record, past.table.keys, alpha, past.excluded)

@@ -1,0 +1,179 @@
+"""The counts table, and the only module that reads or writes it: one statement per batch, for
+SQLite and PostgreSQL alike."""
+
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Connection
+
+from .delta import Delta
+from .key_arrays import padded
+
+ZERO_TOLERANCE = 1e-9  # a count this close to zero after a retraction is gone
+SQLITE_BATCH = 50_000
+SQLITE_IN_LIMIT = 30_000
+
+_SQLITE_UPSERT = (  # the domain id is an int literal: binding it per row cost ~15% of the upsert
+    "INSERT INTO counts (domain_id, obs_key, action, count) VALUES ({:d}, ?, ?, ?) "
+    "ON CONFLICT (domain_id, obs_key, action) DO UPDATE SET count = count + excluded.count"
+)
+# PostgreSQL: COPY the delta into a session-private staging table, then one upsert from it.
+# COPY parses rows far cheaper than binding three arrays to unnest (about 1.3x the rows/s).
+# A temporary table uses local buffers, so its sequential scan never starts mid-table (no
+# synchronised scans): rows are upserted in the order they were copied, i.e. key order.
+_PG_STAGING = "CREATE TEMPORARY TABLE IF NOT EXISTS delta_staging (obs_key text, action int, count float8)"
+_PG_COPY = "COPY delta_staging (obs_key, action, count) FROM STDIN"
+_PG_UPSERT = (
+    "INSERT INTO counts (domain_id, obs_key, action, count) "
+    "SELECT {:d}, obs_key, action, count FROM delta_staging "
+    "ON CONFLICT (domain_id, obs_key, action) DO UPDATE SET count = counts.count + excluded.count"
+)
+
+
+def _chunks(n: int, size: int) -> Iterator[slice]:
+    for start in range(0, n, size):
+        yield slice(start, min(start + size, n))
+
+
+def add_delta(conn: Connection, domain_id: int, delta: Delta) -> None:
+    """Add a delta with batched upserts in key order (so PostgreSQL writers cannot deadlock)."""
+    observations = delta.row_observations().tolist()
+    actions = delta.action.tolist()
+    amounts = delta.count.tolist()
+    if conn.dialect.name == "sqlite":
+        upsert = _SQLITE_UPSERT.format(int(domain_id))
+        for part in _chunks(len(observations), SQLITE_BATCH):
+            rows = zip(observations[part], actions[part], amounts[part], strict=True)
+            conn.exec_driver_sql(upsert, list(rows))
+    else:
+        conn.exec_driver_sql(_PG_STAGING)
+        raw = conn.connection.driver_connection
+        with raw.cursor() as cursor, cursor.copy(_PG_COPY) as copy:  # type: ignore[union-attr]
+            for row in zip(observations, actions, amounts, strict=True):
+                copy.write_row(row)
+        conn.exec_driver_sql(_PG_UPSERT.format(int(domain_id)))
+        conn.exec_driver_sql("TRUNCATE delta_staging")  # empty for the next delta of this transaction
+
+
+def remove_delta(conn: Connection, domain_id: int, delta: Delta) -> None:
+    """Subtract a delta exactly, then drop the rows it brought back to zero (counts stay sparse)."""
+    add_delta(conn, domain_id, delta.negated())
+    keys = delta.keys.tolist()
+    if conn.dialect.name == "sqlite":
+        for part in _chunks(len(keys), SQLITE_IN_LIMIT):
+            marks = ",".join("?" * (part.stop - part.start))
+            conn.exec_driver_sql(
+                f"DELETE FROM counts WHERE domain_id = ? AND obs_key IN ({marks}) AND abs(count) < ?",
+                (domain_id, *keys[part], ZERO_TOLERANCE),
+            )
+    else:
+        conn.exec_driver_sql(
+            "DELETE FROM counts WHERE domain_id = %s AND obs_key = ANY(%s) AND abs(count) < %s",
+            (domain_id, keys, ZERO_TOLERANCE),
+        )
+
+
+SNAPSHOT_CHUNK = 65_536
+
+
+def counts_for_observations(
+    cursor: Any, sqlite: bool, domain_id: int, observations: list[str], n_actions: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Counts matrix (len(observations) x A) for the given keys, and which have any counts.
+
+    It runs on a DBAPI cursor (see `db.dbapi_read`): look-ups are the hottest read.
+    """
+    position = {observation: i for i, observation in enumerate(observations)}
+    matrix = np.zeros((len(observations), n_actions), dtype=np.float64)
+    distinct = list(position)
+    rows: list[Any] = []
+    if sqlite:
+        for part in _chunks(len(distinct), SQLITE_IN_LIMIT):
+            marks = ",".join("?" * (part.stop - part.start))
+            cursor.execute(
+                f"SELECT obs_key, action, count FROM counts WHERE domain_id = ? AND obs_key IN ({marks})",
+                (domain_id, *distinct[part]),
+            )
+            rows.extend(cursor.fetchall())
+    else:
+        cursor.execute(
+            "SELECT obs_key, action, count FROM counts WHERE domain_id = %s AND obs_key = ANY(%s)",
+            (domain_id, distinct),
+        )
+        rows = cursor.fetchall()
+    known = np.zeros(len(observations), dtype=bool)
+    if rows:
+        row_observations, row_actions, row_counts = zip(*rows, strict=True)
+        index = np.fromiter((position[o] for o in row_observations), dtype=np.int64, count=len(rows))
+        matrix[index, np.asarray(row_actions)] = row_counts
+        known[index] = True
+    if len(position) < len(observations):  # a repeated key shares the first one's row
+        first = np.array([position[o] for o in observations])
+        matrix, known = matrix[first], known[first]
+    return matrix, known
+
+
+def all_counts(conn: Connection, domain_id: int, n_actions: int) -> tuple[list[str], np.ndarray]:
+    """Every stored observation of a domain with its counts row, sorted by key."""
+    keys, matrix = all_counts_arrays(conn, domain_id, n_actions)
+    return keys.tolist(), matrix
+
+
+def all_counts_arrays(conn: Connection, domain_id: int, n_actions: int) -> tuple[np.ndarray, np.ndarray]:
+    """`all_counts` as arrays, for snapshots of millions of observations: numpy turns each
+    chunk of the driver's rows into a structured array in C (only one chunk of row objects
+    lives at once), and the rows come sorted by key, so keys need no sort, only a comparison."""
+    length = "length" if conn.dialect.name == "sqlite" else "char_length"
+    cursor = conn.connection.cursor()
+    try:
+        cursor.execute(
+            _param(
+                f"SELECT max({length}(obs_key)), sum({length}(obs_key)), count(*) FROM counts"
+                " WHERE domain_id = {}",
+                conn,
+            ),
+            (domain_id,),
+        )
+        width, total, n_rows = cursor.fetchone()  # type: ignore[misc]  # an aggregate always has a row
+        if width is None:
+            return np.array([], dtype=str), np.zeros((0, n_actions))
+        key_type = object if padded(int(width), int(n_rows), int(total)) else f"U{width}"  # one long key
+        row_type = np.dtype([("key", key_type), ("action", np.int64), ("count", np.float64)])
+        cursor.execute(
+            _param("SELECT obs_key, action, count FROM counts WHERE domain_id = {} ORDER BY obs_key", conn),
+            (domain_id,),
+        )
+        parts = []
+        while chunk := cursor.fetchmany(SNAPSHOT_CHUNK):
+            parts.append(np.array(chunk, dtype=row_type))
+            del chunk
+    finally:
+        cursor.close()
+    rows = np.concatenate(parts)
+    del parts
+    starts = np.empty(rows.shape[0], dtype=bool)
+    starts[0] = True
+    np.not_equal(rows["key"][1:], rows["key"][:-1], out=starts[1:])
+    keys = rows["key"][starts]
+    matrix = np.zeros((keys.shape[0], n_actions))
+    matrix[np.cumsum(starts) - 1, rows["action"]] = rows["count"]
+    return keys, matrix
+
+
+def n_observations(conn: Connection, domain_id: int) -> int:
+    return int(
+        conn.exec_driver_sql(
+            _param("SELECT COUNT(DISTINCT obs_key) FROM counts WHERE domain_id = {}", conn),
+            (domain_id,),
+        ).scalar_one()
+    )
+
+
+def forget_domain(conn: Connection, domain_id: int) -> None:
+    """Delete a domain's counts (`domains.remove`, under its lock)."""
+    conn.exec_driver_sql(_param("DELETE FROM counts WHERE domain_id = {}", conn), (domain_id,))
+
+
+def _param(sql: str, conn: Connection) -> str:
+    return sql.format("?" if conn.dialect.name == "sqlite" else "%s")
