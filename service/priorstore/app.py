@@ -52,7 +52,7 @@ def _error(status: int, error_type: str, message: str, details: Any = None) -> R
 
 
 def _install_error_handlers(app: FastAPI) -> None:
-    """Every error, ours or the framework's, leaves in the one shape of DESIGN.md."""
+    """Every error, ours or the framework's, leaves in the one shape of docs/design.md ("Errors")."""
 
     @app.exception_handler(PriorStoreError)
     async def _store_error(_: Request, exc: PriorStoreError) -> Response:

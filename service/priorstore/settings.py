@@ -99,7 +99,7 @@ class Settings(BaseSettings):
 
 @dataclass(frozen=True)
 class Limits:
-    """Every size the store refuses past: rows per submission, observation key length,
+    """Every size the store refuses past: rows per contribution, observation key length,
     actions per domain, keys per query, and body bytes."""
 
     max_rows: int

@@ -163,7 +163,7 @@ class TestDeltaAlgebra:
         delta = q_delta(["x", "y", "y"], [[1, 1, 1], [0, 2, 1], [5, 5, 0]], weight=0.1)
         again = Delta.from_bytes(delta.to_bytes())
         assert again.keys.tolist() == delta.keys.tolist()
-        np.testing.assert_array_equal(again.obs_index, delta.obs_index)
+        np.testing.assert_array_equal(again.key_index, delta.key_index)
         np.testing.assert_array_equal(again.action, delta.action)
         np.testing.assert_array_equal(again.count, delta.count)
 

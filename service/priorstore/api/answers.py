@@ -15,7 +15,7 @@ import orjson
 from pydantic import BaseModel
 
 from ..store.domains import DomainSummary
-from ..store.ledger import ContributionRecord
+from ..store.ledger import ContributionSummary
 from .schemas import ContributionOut, DomainOut
 
 
@@ -31,7 +31,7 @@ def domain_out(summary: DomainSummary) -> DomainOut:
     return DomainOut(
         name=record.name,
         actions=record.actions,
-        pseudocount=record.alpha0.tolist(),
+        pseudocount=record.pseudocount.tolist(),
         tie_policy=record.tie_policy,
         description=record.description,
         encoder=record.encoder,
@@ -42,7 +42,7 @@ def domain_out(summary: DomainSummary) -> DomainOut:
     )
 
 
-def contribution_out(record: ContributionRecord) -> ContributionOut:
+def contribution_out(record: ContributionSummary) -> ContributionOut:
     return ContributionOut(**dataclasses.asdict(record))
 
 
@@ -50,5 +50,5 @@ def domain_answer(summary: DomainSummary) -> bytes:
     return json_bytes(domain_out(summary))
 
 
-def contribution_answer(record: ContributionRecord) -> bytes:
+def contribution_answer(record: ContributionSummary) -> bytes:
     return json_bytes(contribution_out(record))

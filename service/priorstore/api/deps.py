@@ -42,7 +42,7 @@ async def get_idempotency_key(
 
 
 async def read_body(request: Request) -> bytes:
-    """The raw body; its size limit is enforced as it streams, by `limits_asgi.RequestLimits`."""
+    """The raw body; its size limit is enforced as it streams, by `limits.RequestLimits`."""
     return await request.body()
 
 

@@ -28,7 +28,7 @@ NPZ_EXPANSION_LIMIT = 16  # an npz may unpack to at most this many times the bod
 @dataclass(frozen=True)
 class QFunctionRows:
     keys: np.ndarray  # distinct keys, sorted
-    obs_index: np.ndarray  # row -> key
+    key_index: np.ndarray  # row -> key
     q: np.ndarray  # S x A float64
     weight: float
     label: str
@@ -39,7 +39,7 @@ class QFunctionRows:
 class TrajectorySteps:
     keys: np.ndarray
     trajectory_id: np.ndarray
-    obs_index: np.ndarray
+    key_index: np.ndarray
     action: np.ndarray  # -1 where the step has no action
     mode: str
     weight: float
@@ -103,17 +103,17 @@ def _check_weight(weight: float) -> float:
     return float(weight)
 
 
-def _dictionary(keys: np.ndarray, obs_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _dictionary(keys: np.ndarray, key_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Make keys distinct and sorted, remapping the row index: sorting K keys, not S rows."""
-    if obs_index.size and (obs_index.min() < 0 or obs_index.max() >= keys.shape[0]):
+    if key_index.size and (key_index.min() < 0 or key_index.max() >= keys.shape[0]):
         raise InvalidInput("obs_index must index into keys", details={"n_keys": int(keys.shape[0])})
     distinct, remap = np.unique(keys, return_inverse=True)
-    return distinct, remap[obs_index]
+    return distinct, remap[key_index]
 
 
 def q_function_rows(
     keys: np.ndarray,
-    obs_index: np.ndarray,
+    key_index: np.ndarray,
     q: np.ndarray,
     weight: float,
     label: str,
@@ -132,15 +132,15 @@ def q_function_rows(
         raise InvalidInput(
             f"at most {limits.max_rows} rows per submission", details={"rows": int(q.shape[0])}
         )
-    if obs_index.shape != (q.shape[0],):
+    if key_index.shape != (q.shape[0],):
         raise InvalidInput(
             "there must be one observation per q row",
-            details={"observations": int(obs_index.shape[0]), "rows": int(q.shape[0])},
+            details={"observations": int(key_index.shape[0]), "rows": int(q.shape[0])},
         )
     if not np.isfinite(q).all():
         raise InvalidInput("q must hold finite numbers (no NaN or infinity)")
     _check_keys(keys, limits)
-    distinct, index = _dictionary(keys, obs_index)
+    distinct, index = _dictionary(keys, key_index)
     return QFunctionRows(distinct, index, q, _check_weight(weight), label)
 
 
@@ -157,13 +157,13 @@ def q_function_from_json(body: bytes, n_actions: int, limits: Limits) -> QFuncti
     reject_unstorable(payload.observations or payload.keys or [])
     if payload.observations is not None and payload.keys is None and payload.obs_index is None:
         keys = key_array(payload.observations)
-        obs_index = np.arange(keys.shape[0])
+        key_index = np.arange(keys.shape[0])
     elif payload.observations is None and payload.keys is not None and payload.obs_index is not None:
         keys = key_array(payload.keys)
-        obs_index = np.asarray(payload.obs_index, dtype=np.int64)
+        key_index = np.asarray(payload.obs_index, dtype=np.int64)
     else:
         raise InvalidInput("give either `observations`, or `keys` with `obs_index`")
-    rows = q_function_rows(keys, obs_index, q, payload.weight, payload.label, n_actions, limits)
+    rows = q_function_rows(keys, key_index, q, payload.weight, payload.label, n_actions, limits)
     return dataclasses.replace(rows, tags=payload.tags)
 
 
@@ -281,11 +281,11 @@ def q_function_from_npz(
     q = arrays["q"].astype(np.float64, copy=False)
     if "obs" in arrays:
         keys = _string_array(arrays["obs"], "obs")
-        obs_index = np.arange(keys.shape[0])
+        key_index = np.arange(keys.shape[0])
     else:
         keys = _string_array(arrays["keys"], "keys")
-        obs_index = arrays["obs_index"]
-    return q_function_rows(keys, obs_index, q, weight, label, n_actions, limits)
+        key_index = arrays["obs_index"]
+    return q_function_rows(keys, key_index, q, weight, label, n_actions, limits)
 
 
 def _action_index(action: int | str | None, actions: dict[str, int], where: dict[str, int]) -> int:
@@ -375,11 +375,11 @@ def trajectories_from_json(body: bytes, action_names: list[str], limits: Limits)
     reject_unstorable(observations)
     keys = key_array(observations)
     _check_keys(keys, limits)
-    distinct, obs_index = np.unique(keys, return_inverse=True)
+    distinct, key_index = np.unique(keys, return_inverse=True)
     return TrajectorySteps(
         keys=distinct,
         trajectory_id=np.asarray(trajectory_id, dtype=np.int64),
-        obs_index=obs_index,
+        key_index=key_index,
         action=np.asarray(action, dtype=np.int64),
         mode=payload.mode,
         weight=_check_weight(payload.weight),

@@ -18,32 +18,32 @@ from .responses import json_response, priors_body
 IMMUTABLE = "max-age=31536000, immutable"
 
 
-def plain(flt: LedgerFilter) -> bool:
-    return flt.as_of is None and not flt.excludes
+def plain(ledger_filter: LedgerFilter) -> bool:
+    return ledger_filter.as_of is None and not ledger_filter.excludes
 
 
-def past_headers(flt: LedgerFilter, tag: str | None = None) -> dict[str, str]:
+def past_headers(ledger_filter: LedgerFilter, tag: str | None = None) -> dict[str, str]:
     """As-of answers are immutable; a filtered one without as_of follows the domain."""
     headers = {"ETag": tag} if tag else {}
-    return headers if flt.as_of is None else {**headers, "Cache-Control": IMMUTABLE}
+    return headers if ledger_filter.as_of is None else {**headers, "Cache-Control": IMMUTABLE}
 
 
 async def answer_query(
-    state: State, name: str, observations: list[str], mode: str, seed: int | None, flt: LedgerFilter
+    state: State, name: str, observations: list[str], mode: str, seed: int | None, ledger_filter: LedgerFilter
 ) -> Response:
     """A look-up of a few keys; a past or filtered one replays in the read lane, where
     concurrent reads of the same past (one ETag) share the replay."""
     engine: Engine = state.engine
     check_query_keys(observations, state.limits)
-    if plain(flt):
+    if plain(ledger_filter):
         result = await small_read(engine, len(observations), priors.query, name, observations, mode, seed)
         return json_response(priors_body(result, mode))
-    tag = await small_read(engine, 1, priors.past_tag, name, flt)
+    tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter)
     every = state.settings.checkpoint_every
     lane: ReadLane = state.read_lane
-    past = await lane.run(name, ("past", tag), lambda: history.read(engine, name, flt, every))
+    past = await lane.run(name, ("past", tag), lambda: history.read(engine, name, ledger_filter, every))
     if len(observations) <= INLINE_KEYS:
         result = priors.past_priors(past, observations, mode, seed)
     else:
         result = await run_in_threadpool(priors.past_priors, past, observations, mode, seed)
-    return json_response(priors_body(result, mode), 200, **past_headers(flt))
+    return json_response(priors_body(result, mode), 200, **past_headers(ledger_filter))

@@ -23,7 +23,7 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 from ..errors import InvalidInput
 from ..reads import priors
 from ..reads.inline_reads import small_read
-from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, ledger_filter
+from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, parse_ledger_filter
 from ..reads.read_lane import ReadLane
 from ..store.domains import MAX_NAME, NAME_PATTERN
 from ..store.models import MAX_ID, MAX_VERSION
@@ -54,7 +54,7 @@ NAME_PARAMETER = {
     ),
     "required": True,
 }
-#: The history parameters of both GET routes, read by `_history`: declared as FastAPI
+#: The history parameters of both GET routes, read by `_parsed_ledger_filter`: declared as FastAPI
 #: parameters they cost every look-up about 50 us of CPU, a sixth of it.
 HISTORY_PARAMETERS = [
     _parameter(
@@ -157,14 +157,14 @@ def _id(value: str, name: str, maximum: int = MAX_ID) -> int:
     return number
 
 
-def _history(params: QueryParams) -> LedgerFilter:
+def _parsed_ledger_filter(params: QueryParams) -> LedgerFilter:
     """The history parameters, checked as strictly as a body would be."""
     if not any(key in params for key in HISTORY_KEYS):
         return PLAIN
     as_of = params.getlist("as_of")
     if len(as_of) > 1:
         raise InvalidInput("give as_of once", details={"as_of": as_of[:10]})
-    return ledger_filter(
+    return parse_ledger_filter(
         _id(as_of[0], "as_of", MAX_VERSION) if as_of else None,
         [_id(value, "exclude") for value in params.getlist("exclude")[: MAX_FILTER_TERMS + 1]],
         params.getlist("exclude_tag"),
@@ -186,8 +186,8 @@ async def get_priors(request: Request) -> Response:
     observations = params.getlist("obs")
     if not observations:
         raise _invalid("query", "obs", "Field required", "missing")
-    mode, seed, flt = _choice(params, "mode", MODES), _seed(params), _history(params)
-    return await answer_query(request.app.state, name, observations, mode, seed, flt)
+    mode, seed, ledger_filter = _choice(params, "mode", MODES), _seed(params), _parsed_ledger_filter(params)
+    return await answer_query(request.app.state, name, observations, mode, seed, ledger_filter)
 
 
 ENCODERS = {"json": json_snapshot, "npz": npz_snapshot}
@@ -212,26 +212,26 @@ async def get_snapshot(request: Request) -> Response:
     check_role(request, "reader")
     params = request.query_params
     format = _choice(params, "format", FORMATS)
-    flt = _history(params)
+    ledger_filter = _parsed_ledger_filter(params)
     state = request.app.state
     engine = state.engine
     held = _held_tags(request.headers.get("if-none-match"))
-    if plain(flt):
+    if plain(ledger_filter):
         tag = await small_read(engine, 1, priors.current_tag, name)
     else:
-        tag = await small_read(engine, 1, priors.past_tag, name, flt)
-    headers = past_headers(flt, tag)
+        tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter)
+    headers = past_headers(ledger_filter, tag)
     if tag in held or "*" in held:  # `*`: any current copy (the domain exists: the read found it)
         return Response(status_code=304, headers=headers)
     media_type = FORMATS[format]
     # The live table and a replay of the ledger agree only to rounding at one version (see
     # `history`), and a replayed answer must reproduce to the bit: they are kept apart.
-    variant = f"{format}.{'live' if plain(flt) else 'ledger'}"
+    variant = f"{format}.{'live' if plain(ledger_filter) else 'ledger'}"
     body = state.snapshot_cache.get(tag, variant)
     if body is None:
-        if plain(flt):
+        if plain(ledger_filter):
             tag, snapshot = await run_in_threadpool(priors.snapshot, engine, name, held)
-            headers = past_headers(flt, tag)  # a write may have landed since the first read
+            headers = past_headers(ledger_filter, tag)  # a write may have landed since the first read
             if snapshot is None:
                 return Response(status_code=304, headers=headers)
             # Encoding a million observations takes a while: in the pool, so small reads go on.
@@ -239,18 +239,20 @@ async def get_snapshot(request: Request) -> Response:
         else:
             every = state.settings.checkpoint_every
             lane: ReadLane = state.read_lane
-            work = functools.partial(_encoded_past, engine, name, flt, every, format)
+            work = functools.partial(_encoded_past, engine, name, ledger_filter, every, format)
             tag, body = await lane.run(name, ("snapshot", tag, variant), work)
-            headers = past_headers(flt, tag)
+            headers = past_headers(ledger_filter, tag)
             if tag in held:  # the domain was re-created since the first read, as the caller's copy
                 return Response(status_code=304, headers=headers)
         state.snapshot_cache.put(tag, variant, body)
     return Response(body, media_type=media_type, headers=headers)
 
 
-def _encoded_past(engine: Engine, name: str, flt: LedgerFilter, every: int, format: str) -> tuple[str, bytes]:
+def _encoded_past(
+    engine: Engine, name: str, ledger_filter: LedgerFilter, every: int, format: str
+) -> tuple[str, bytes]:
     """A past or filtered snapshot, encoded: the work concurrent requests for it share."""
-    tag, snapshot = priors.snapshot_past(engine, name, flt, every)
+    tag, snapshot = priors.snapshot_past(engine, name, ledger_filter, every)
     return tag, ENCODERS[format](snapshot)
 
 

@@ -4,7 +4,7 @@ from fastapi import APIRouter, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from ..ops.export_format import DomainName
-from ..reads.ledger_filters import MAX_FILTER_TERMS, ledger_filter
+from ..reads.ledger_filters import MAX_FILTER_TERMS, parse_ledger_filter
 from .auth import ReaderDep
 from .deps import BodyDep
 from .media import JSON_ONLY
@@ -38,5 +38,5 @@ async def query_priors(name: DomainName, raw: BodyDep, request: Request, _: Read
         body = parse_json(PriorQueryIn, raw)
     else:  # a big body is parsed in the pool: on the event loop it stalls every other request
         body = await run_in_threadpool(parse_json, PriorQueryIn, raw)
-    flt = ledger_filter(body.as_of, body.exclude, body.exclude_tag, body.only_tag)
-    return await answer_query(request.app.state, name, body.observations, body.mode, body.seed, flt)
+    ledger_filter = parse_ledger_filter(body.as_of, body.exclude, body.exclude_tag, body.only_tag)
+    return await answer_query(request.app.state, name, body.observations, body.mode, body.seed, ledger_filter)

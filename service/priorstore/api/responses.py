@@ -74,7 +74,7 @@ def npz_snapshot(snapshot: priors.Snapshot) -> bytes:
     arrays: dict[str, Any] = {
         "observations": np.asarray(snapshot.observations, dtype=str),
         "alpha": snapshot.alpha,
-        "alpha0": snapshot.record.alpha0,
+        "alpha0": snapshot.record.pseudocount,
         "actions": np.asarray(snapshot.record.actions, dtype=str),
         "version": np.int64(snapshot.record.version),
         "encoder": np.asarray(snapshot.record.encoder or "", dtype=str),
@@ -93,7 +93,7 @@ def json_snapshot(snapshot: priors.Snapshot) -> bytes:
             "domain": snapshot.record.name,
             "version": snapshot.record.version,
             "actions": snapshot.record.actions,
-            "alpha0": snapshot.record.alpha0,
+            "alpha0": snapshot.record.pseudocount,
             "encoder": snapshot.record.encoder,
             "observations": snapshot.observations.tolist(),
             "alpha": snapshot.alpha,

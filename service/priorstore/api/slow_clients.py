@@ -4,7 +4,7 @@ The app is called only once a request's head is complete, so a client that sends
 headers a byte a minute, or headers without end, holds a connection and memory before any
 check of ours can run. This protocol gives each head `HEADER_READ_TIMEOUT_SECONDS` to arrive
 (408) and caps its bytes (431), answering in the one error shape. Keep-alive idling between
-requests stays uvicorn's `timeout_keep_alive`; the body's pace is bounded by `limits_asgi`.
+requests stays uvicorn's `timeout_keep_alive`; the body's pace is bounded by `api.limits`.
 """
 
 import asyncio

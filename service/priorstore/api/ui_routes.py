@@ -26,7 +26,7 @@ from ..counting.dirichlet import transform
 from ..errors import Forbidden, InvalidInput, NotFound, PriorStoreError, Unauthorized
 from ..ops import about
 from ..reads import contributions, priors
-from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, ledger_filter, parse_term
+from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, parse_ledger_filter, parse_term
 from ..store import domains, ledger
 from ..store.api_keys import KeyInfo
 from ..store.db import read_transaction
@@ -122,7 +122,7 @@ def _terms(request: Request, name: str) -> list[str]:
 
 def _filter(request: Request) -> LedgerFilter:
     """`as_of`, `exclude_tag` and `only_tag`, checked as the API checks them."""
-    return ledger_filter(
+    return parse_ledger_filter(
         _int(request, "as_of", MAX_VERSION), [], _terms(request, "exclude_tag"), _terms(request, "only_tag")
     )
 
@@ -148,11 +148,11 @@ def _query(request: Request, **changes: Any) -> str:
     return f"?{text}" if text else ""
 
 
-def _filter_query(flt: LedgerFilter) -> str:
+def _filter_query(ledger_filter: LedgerFilter) -> str:
     """The query string of a filter, for links to the domain's other pages that keep it."""
-    pairs: list[tuple[str, Any]] = [] if flt.as_of is None else [("as_of", flt.as_of)]
-    pairs += [("exclude_tag", f"{k}:{v}") for k, v in flt.exclude_tags]
-    pairs += [("only_tag", f"{k}:{v}") for k, v in flt.only_tags]
+    pairs: list[tuple[str, Any]] = [] if ledger_filter.as_of is None else [("as_of", ledger_filter.as_of)]
+    pairs += [("exclude_tag", f"{k}:{v}") for k, v in ledger_filter.exclude_tags]
+    pairs += [("only_tag", f"{k}:{v}") for k, v in ledger_filter.only_tags]
     return "?" + urlencode(pairs) if pairs else ""
 
 
@@ -257,12 +257,12 @@ async def domain_page(request: Request) -> Response:
 
 
 def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
-    name, flt, current = _viewed(request, viewer)
+    name, ledger_filter, current = _viewed(request, viewer)
     state = request.app.state
     tables: TableCache = state.ui_tables
-    read = tables.read(state.engine, name, flt, state.settings.checkpoint_every)
+    read = tables.read(state.engine, name, ledger_filter, state.settings.checkpoint_every)
     info = tables.result(
-        ("informativeness", read.tag), lambda: summaries.informativeness(read.table, read.record.alpha0)
+        ("informativeness", read.tag), lambda: summaries.informativeness(read.table, read.record.pseudocount)
     )
     tag_terms = _terms(request, "tag")
     wanted = [parse_term(t) for t in tag_terms]
@@ -271,11 +271,11 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     starts, applied, retracted = _activity(tables, state.engine, current.record)
     entropy_labels = [f"{lo:.1f}" for lo in info.entropy_edges[:-1]]
     count_labels = ["<1"] + [f"{int(lo)}+" for lo in info.count_edges[1:-1]]
-    fq = _filter_query(flt)
+    fq = _filter_query(ledger_filter)
     return "domain.html", {
         "domain": current,
         "read": read,
-        "flt": flt,
+        "ledger_filter": ledger_filter,
         "fq": fq,
         "info": info,
         "ledger": page,
@@ -303,16 +303,16 @@ def _activity(tables: TableCache, engine: Any, record: domains.DomainRecord) -> 
 
 
 def _prior_row(
-    request: Request, name: str, flt: LedgerFilter, key: str
+    request: Request, name: str, ledger_filter: LedgerFilter, key: str
 ) -> tuple[domains.DomainRecord, Any, bool]:
     """One observation's alpha as the API's prior read answers it, and whether it is known."""
     state = request.app.state
-    if is_plain(flt):
+    if is_plain(ledger_filter):
         found = priors.query(state.engine, name, [key], "alpha", None)
         return found.record, found.priors[0], bool(found.known[0])
-    read = state.ui_tables.read(state.engine, name, flt, state.settings.checkpoint_every)
+    read = state.ui_tables.read(state.engine, name, ledger_filter, state.settings.checkpoint_every)
     counts, known = read.table.lookup([key])
-    return read.record, counts[0] + read.record.alpha0, bool(known[0])
+    return read.record, counts[0] + read.record.pseudocount, bool(known[0])
 
 
 @router.get("/ui/domains/{name}/observations")
@@ -321,29 +321,29 @@ async def observation_page(request: Request) -> Response:
 
 
 def _observation(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
-    name, flt, current = _viewed(request, viewer)
+    name, ledger_filter, current = _viewed(request, viewer)
     key = request.query_params.get("key")
     seed = _int(request, "seed", MAX_SEED)
     seed = 0 if seed is None else seed
     context: dict[str, Any] = {
         "domain": current,
-        "flt": flt,
-        "fq": _filter_query(flt),
+        "ledger_filter": ledger_filter,
+        "fq": _filter_query(ledger_filter),
         "key": key,
         "seed": seed,
     }
     if key is None or key == "":
         return "observation.html", {**context, "row": None}
     check_query_keys([key], request.app.state.limits)  # as the API's prior read checks it
-    record, alpha, known = _prior_row(request, name, flt, key)
+    record, alpha, known = _prior_row(request, name, ledger_filter, key)
     mean = transform(alpha[None, :], "mean", None)[0]
     sample = transform(alpha[None, :], "sample", seed)[0]
     actions = record.actions
     row = {
         "record": record,
         "known": known,
-        "alpha0": record.alpha0.tolist(),
-        "counts": (alpha - record.alpha0).tolist(),
+        "alpha0": record.pseudocount.tolist(),
+        "counts": (alpha - record.pseudocount).tolist(),
         "alpha": alpha.tolist(),
         "mean": mean.tolist(),
         "sample": sample.tolist(),
@@ -359,20 +359,20 @@ async def diff_page(request: Request) -> Response:
 
 
 def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
-    name, flt, current = _viewed(request, viewer)
+    name, ledger_filter, current = _viewed(request, viewer)
     state = request.app.state
     tables: TableCache = state.ui_tables
     since = _int(request, "from", MAX_VERSION)
-    after_version = flt.as_of if flt.as_of is not None else current.record.version
+    after_version = ledger_filter.as_of if ledger_filter.as_of is not None else current.record.version
     since = max(0, after_version - 1) if since is None else since
     before_flt = LedgerFilter(as_of=since)
     every = state.settings.checkpoint_every
     before = tables.read(state.engine, name, before_flt, every)
-    after = tables.read(state.engine, name, flt, every)
+    after = tables.read(state.engine, name, ledger_filter, every)
     moved, rows = tables.result(
         ("diff", before.tag, after.tag),
         lambda: summaries.diff(
-            before.table, before.record.alpha0, after.table, after.record.alpha0, DIFF_TOP
+            before.table, before.record.pseudocount, after.table, after.record.pseudocount, DIFF_TOP
         ),
     )
     actions = current.record.actions
@@ -386,8 +386,8 @@ def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     ]
     return "diff.html", {
         "domain": current,
-        "flt": flt,
-        "fq": _filter_query(flt),
+        "ledger_filter": ledger_filter,
+        "fq": _filter_query(ledger_filter),
         "since": since,
         "before": before,
         "after": after,
@@ -402,7 +402,7 @@ async def map_page(request: Request) -> Response:
 
 
 def _map(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
-    name, flt, current = _viewed(request, viewer)
+    name, ledger_filter, current = _viewed(request, viewer)
     state = request.app.state
     record = current.record
     ids = worlds.world_ids()
@@ -415,13 +415,13 @@ def _map(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
             details={"actions": record.actions},
         )
     world = worlds.build(world_id, seed, record.encoder or "")
-    if is_plain(flt):
+    if is_plain(ledger_filter):
         found = priors.query(state.engine, name, world.keys, "mean", None)
         means, known, version = found.priors, found.known, found.record.version
     else:
-        read = state.ui_tables.read(state.engine, name, flt, state.settings.checkpoint_every)
+        read = state.ui_tables.read(state.engine, name, ledger_filter, state.settings.checkpoint_every)
         counts, known = read.table.lookup(world.keys)
-        means, version = transform(counts + read.record.alpha0, "mean", None), read.record.version
+        means, version = transform(counts + read.record.pseudocount, "mean", None), read.record.version
     index = [record.actions.index(m) for m in moves]
     by_cell = {
         cell: {m: float(means[i, j]) for m, j in zip(moves, index, strict=True)}
@@ -429,8 +429,8 @@ def _map(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     }
     return "map.html", {
         "domain": current,
-        "flt": flt,
-        "fq": _filter_query(flt),
+        "ledger_filter": ledger_filter,
+        "fq": _filter_query(ledger_filter),
         "world_ids": ids,
         "world": world,
         "version": version,

@@ -46,7 +46,7 @@ def submit_q_function(
         raise InvalidInput("a JSON body carries its tags in the body, not in the query string")
     else:
         rows = payloads.q_function_from_json(body, record.n_actions, limits)
-    delta = q_function_delta(rows.keys, rows.obs_index, rows.q, rows.weight, record.tie_policy)
+    delta = q_function_delta(rows.keys, rows.key_index, rows.q, rows.weight, record.tie_policy)
     query_tags = [repr(sorted(tags.items()))] if tags else []  # unchanged digests without tags
     contribution = Contribution(
         kind="q_function",
@@ -70,7 +70,7 @@ def submit_trajectories(
     delta = trajectory_delta(
         steps.keys,
         steps.trajectory_id,
-        steps.obs_index,
+        steps.key_index,
         steps.action,
         steps.weight,
         steps.mode,

@@ -1,4 +1,4 @@
-"""The one place a contribution changes a domain's counts: applied (a submission), retracted,
+"""The one place a contribution changes a domain's counts: applied (submitted), retracted,
 or imported (`ops.transfer`).
 
 Each holds the domain's row (`domains.hold`, so writes to one domain queue and a delete waits
@@ -39,7 +39,7 @@ def _replay(
     conn: Connection,
     record: domains.DomainRecord,
     contribution: Contribution,
-    answer: AnswerOf[ledger.ContributionRecord],
+    answer: AnswerOf[ledger.ContributionSummary],
 ) -> bytes | None:
     """The first answer of the contribution that took this key (the contribution as it reads
     now, for one made before answers were kept), or None."""
@@ -60,7 +60,7 @@ def apply(
     engine: Engine,
     record: domains.DomainRecord,
     contribution: Contribution,
-    answer: AnswerOf[ledger.ContributionRecord],
+    answer: AnswerOf[ledger.ContributionSummary],
 ) -> Written:
     """Add the delta, bump the version and write the ledger row (with its answer, when the
     write carries an Idempotency-Key) in one transaction; a replay of an earlier identical
@@ -74,7 +74,7 @@ def apply(
             counts.add_delta(conn, record.id, contribution.delta)
             version = domains.bump_version(conn, record.id)
             uid = ledger.new_uid()
-            entry = ledger.NewEntry(
+            new = ledger.NewContribution(
                 uid=uid,
                 kind=contribution.kind,
                 label=contribution.label,
@@ -87,7 +87,7 @@ def apply(
                 tags=contribution.tags,
                 idempotency_key=contribution.idempotency_key,
             )
-            ledger.record(conn, record.id, [entry])
+            ledger.add(conn, record.id, [new])
             row = ledger.by_uid(conn, record.id, uid)
             first = answer(ledger.contribution(row, record.name))
             if contribution.idempotency_key is not None:
@@ -109,7 +109,7 @@ def retract(
     domain_name: str,
     contribution_id: int,
     idempotency_key: str | None,
-    answer: AnswerOf[ledger.ContributionRecord],
+    answer: AnswerOf[ledger.ContributionSummary],
 ) -> Written:
     """Subtract exactly what a contribution added; a second retraction is a conflict, and a
     retry with the first one's Idempotency-Key returns its first answer."""
@@ -144,7 +144,7 @@ def apply_imported(
     conn: Connection,
     record: domains.DomainRecord,
     live: Delta,
-    entries: Sequence[ledger.NewEntry],
+    contributions: Sequence[ledger.NewContribution],
     version: int | None,
 ) -> None:
     """Add a batch of imported contributions inside the import's transaction, under the hold
@@ -153,7 +153,7 @@ def apply_imported(
     their ledger rows, each with the versions it was numbered."""
     if live.n_cells:
         counts.add_delta(conn, record.id, live)
-    if entries:
+    if contributions:
         if version is not None:
             domains.set_version(conn, record.id, version)
-        ledger.record(conn, record.id, entries)
+        ledger.add(conn, record.id, contributions)

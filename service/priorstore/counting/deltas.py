@@ -1,4 +1,5 @@
-"""The counting rules of DESIGN.md, vectorised: submissions become sparse count deltas."""
+"""The counting rules (docs/design.md, "The math"), vectorised: contributions become sparse count
+deltas."""
 
 from typing import Literal
 
@@ -18,14 +19,14 @@ DENSE_CELLS_FLOOR = 1 << 16
 
 
 def _aggregate(
-    keys: np.ndarray, obs_index: np.ndarray, action: np.ndarray, amount: np.ndarray, n_actions: int
+    keys: np.ndarray, key_index: np.ndarray, action: np.ndarray, amount: np.ndarray, n_actions: int
 ) -> Delta:
     """Sum amounts per (key, action) cell, then drop unused keys.
 
     When the K x A grid of cells is not much larger than the rows, a dense bincount needs no
     sort at all; otherwise one sort of the integer cells does.
     """
-    flat = obs_index.astype(np.int64) * n_actions + action.astype(np.int64)
+    flat = key_index.astype(np.int64) * n_actions + action.astype(np.int64)
     n_cells = int(keys.shape[0]) * n_actions
     if n_cells <= DENSE_CELLS_PER_ROW * flat.shape[0] + DENSE_CELLS_FLOOR:
         dense = np.bincount(flat, weights=amount, minlength=n_cells)
@@ -37,7 +38,7 @@ def _aggregate(
     used, compact_index = np.unique(cells // n_actions, return_inverse=True)
     return Delta(
         keys=keys[used],
-        obs_index=compact_index.astype(np.int32),
+        key_index=compact_index.astype(np.int32),
         action=(cells % n_actions).astype(np.int32),
         count=sums.astype(np.float64),
     )
@@ -51,7 +52,7 @@ def tied_actions(q: np.ndarray) -> np.ndarray:
 
 
 def q_function_delta(
-    keys: np.ndarray, obs_index: np.ndarray, q: np.ndarray, weight: float, tie_policy: str
+    keys: np.ndarray, key_index: np.ndarray, q: np.ndarray, weight: float, tie_policy: str
 ) -> Delta:
     """The argmax action of each row gets `weight`; ties follow the domain's tie policy."""
     n_actions = q.shape[1]
@@ -66,13 +67,13 @@ def q_function_delta(
             amount = weight / tied.sum(axis=1)[rows]
         else:
             amount = np.full(rows.shape[0], weight, dtype=np.float64)
-    return _aggregate(keys, obs_index[rows], actions, amount, n_actions)
+    return _aggregate(keys, key_index[rows], actions, amount, n_actions)
 
 
 def trajectory_delta(
     keys: np.ndarray,
     trajectory_id: np.ndarray,
-    obs_index: np.ndarray,
+    key_index: np.ndarray,
     action: np.ndarray,
     weight: float,
     mode: str,
@@ -83,16 +84,16 @@ def trajectory_delta(
     Steps with action -1 (a final step with no action) count nothing.
     """
     acted = action >= 0
-    trajectory_id, obs_index, action = trajectory_id[acted], obs_index[acted], action[acted]
+    trajectory_id, key_index, action = trajectory_id[acted], key_index[acted], action[acted]
     if mode == "presence":
         n_keys = max(int(keys.shape[0]), 1)
         step_cell = (
-            trajectory_id.astype(np.int64) * n_keys + obs_index.astype(np.int64)
+            trajectory_id.astype(np.int64) * n_keys + key_index.astype(np.int64)
         ) * n_actions + action.astype(np.int64)
         _, first = np.unique(step_cell, return_index=True)
-        obs_index, action = obs_index[first], action[first]
-    amount = np.full(obs_index.shape[0], weight, dtype=np.float64)
-    return _aggregate(keys, obs_index, action, amount, n_actions)
+        key_index, action = key_index[first], action[first]
+    amount = np.full(key_index.shape[0], weight, dtype=np.float64)
+    return _aggregate(keys, key_index, action, amount, n_actions)
 
 
 def sum_deltas(deltas: list[Delta], n_actions: int) -> Delta:
@@ -101,7 +102,7 @@ def sum_deltas(deltas: list[Delta], n_actions: int) -> Delta:
         empty = np.array([], dtype=str)
         return Delta(empty, np.array([], np.int32), np.array([], np.int32), np.array([]))
     row_observations = np.concatenate([d.row_observations() for d in deltas])
-    keys, obs_index = np.unique(row_observations, return_inverse=True)
+    keys, key_index = np.unique(row_observations, return_inverse=True)
     action = np.concatenate([d.action for d in deltas])
     amount = np.concatenate([d.count for d in deltas])
-    return _aggregate(keys, obs_index, action, amount, n_actions)
+    return _aggregate(keys, key_index, action, amount, n_actions)

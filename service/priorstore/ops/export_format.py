@@ -76,9 +76,10 @@ EncoderName = Annotated[str, StringConstraints(min_length=1, max_length=MAX_NAME
 class DomainIn(StrictModel):
     name: DomainName
     actions: list[ActionName] = Field(min_length=2)
-    #: alpha0 per action; with neither this nor `pseudocount_total`, a total of 1 (`domains._alpha0`).
+    #: The pseudocount per action; with neither this nor `pseudocount_total`, a total of 1
+    #: (`domains._pseudocount`).
     pseudocount: PositiveFloat | list[PositiveFloat] | None = None
-    #: Instead of `pseudocount`: a total pseudo-mass (its relation to alpha0: `domains._alpha0`).
+    #: Instead of `pseudocount`: a total pseudo-mass (its relation to alpha0: `domains._pseudocount`).
     pseudocount_total: PositiveFloat | None = None
     tie_policy: TiePolicy = "split"
     description: Annotated[str, StringConstraints(max_length=4096), Storable] = ""

@@ -37,7 +37,7 @@ def export_domain(engine: Engine, name: str) -> ExportDocument:
         record = domains.find(conn, name)
         record.check_readable()  # a ledger an import is filling in is not a whole history
         rows = ledger.full_rows(conn, record.id)
-    pseudocount = record.alpha0.tolist()
+    pseudocount = record.pseudocount.tolist()
     spec = DomainIn(
         name=record.name,
         actions=record.actions,
@@ -106,9 +106,9 @@ def _require(sound: bool, field: str) -> None:
 
 def _check_shapes(delta: Delta) -> None:
     """The arrays' kinds and shapes: str keys, integer cells, float counts, all 1-D."""
-    keys, obs_index, action, count = delta.keys, delta.obs_index, delta.action, delta.count
+    keys, key_index, action, count = delta.keys, delta.key_index, delta.action, delta.count
     _require(keys.dtype.kind in "UO" and keys.ndim == 1, "delta.keys")  # O: stored as UTF-8
-    for field, column in ((INDEX_FIELD, obs_index), ("delta.action", action)):
+    for field, column in ((INDEX_FIELD, key_index), ("delta.action", action)):
         _require(column.dtype.kind in "iu" and column.shape == count.shape and column.ndim == 1, field)
     _require(count.dtype.kind == "f" and count.ndim == 1, "delta.count")
     _require(count.size > 0 or keys.size == 0, "delta.keys")
@@ -118,16 +118,16 @@ def _check_values(delta: Delta, item: ExportedContribution, n_actions: int, max_
     """The invariants of a delta the store computed itself (deltas._aggregate): keys storable,
     distinct, sorted and each used; cells in range, sorted and distinct; counts finite,
     positive and at most weight x rows."""
-    keys, obs_index, action, count = delta.keys, delta.obs_index, delta.action, delta.count
+    keys, key_index, action, count = delta.keys, delta.key_index, delta.action, delta.count
     if count.size == 0:
         return
     _require(unstorable_keys(keys, max_key_length) is None, "delta.keys")
     _require(bool((keys[1:] > keys[:-1]).all()), "delta.keys")
     _require(action.min() >= 0 and action.max() < n_actions, "delta.action")
-    steps = np.diff(obs_index.astype(np.int64))
-    _require(obs_index[0] == 0 and obs_index[-1] < keys.size and bool((steps >= 0).all()), INDEX_FIELD)
-    _require(obs_index[-1] == keys.size - 1 and bool((steps <= 1).all()), "delta.keys")  # each key used
-    cells = obs_index.astype(np.int64) * n_actions + action
+    steps = np.diff(key_index.astype(np.int64))
+    _require(key_index[0] == 0 and key_index[-1] < keys.size and bool((steps >= 0).all()), INDEX_FIELD)
+    _require(key_index[-1] == keys.size - 1 and bool((steps <= 1).all()), "delta.keys")  # each key used
+    cells = key_index.astype(np.int64) * n_actions + action
     _require(bool((np.diff(cells) > 0).all()), "delta.action")  # sorted, no cell twice
     _require(bool(np.isfinite(count).all() and (count > 0).all()), "delta.count")
     _require(bool(count.max() <= item.weight * item.n_rows * COUNT_SLACK), "delta.count")
@@ -145,7 +145,7 @@ def _batch_sound(
     n_keys = np.array([delta.keys.size for _, delta in filled])
     n_cells = np.array([delta.count.size for _, delta in filled])
     keys = np.concatenate([delta.keys for _, delta in filled])
-    obs_index = np.concatenate([delta.obs_index for _, delta in filled]).astype(np.int64)
+    key_index = np.concatenate([delta.key_index for _, delta in filled]).astype(np.int64)
     action = np.concatenate([delta.action for _, delta in filled]).astype(np.int64)
     count = np.concatenate([delta.count for _, delta in filled]).astype(np.float64)
     first_key = np.zeros(keys.size, dtype=bool)
@@ -153,17 +153,17 @@ def _batch_sound(
     first_cell = np.zeros(count.size, dtype=bool)
     first_cell[np.cumsum(n_cells) - n_cells] = True
     last_cell = np.roll(first_cell, -1)
-    inner_steps = np.diff(obs_index)[~first_cell[1:]]
+    inner_steps = np.diff(key_index)[~first_cell[1:]]
     bound = np.repeat([item.weight * item.n_rows * COUNT_SLACK for item, _ in filled], n_cells)
     return bool(
         unstorable_keys(keys, max_key_length) is None
         and (keys[1:] > keys[:-1])[~first_key[1:]].all()
         and action.min() >= 0
         and action.max() < n_actions
-        and (obs_index[first_cell] == 0).all()
-        and (obs_index[last_cell] == n_keys - 1).all()
+        and (key_index[first_cell] == 0).all()
+        and (key_index[last_cell] == n_keys - 1).all()
         and (inner_steps.size == 0 or (inner_steps.min() >= 0 and inner_steps.max() <= 1))
-        and (np.diff(obs_index * n_actions + action)[~first_cell[1:]] > 0).all()
+        and (np.diff(key_index * n_actions + action)[~first_cell[1:]] > 0).all()
         and np.isfinite(count).all()
         and (count > 0).all()
         and (count <= bound).all()
@@ -317,7 +317,7 @@ def _import_batch(conn: Connection, spec: domains.DomainSpec, batch: _Batch, kee
             version += 1 if item.retracted_at is None else 0
             applied, retracted = version, version if item.retracted_at is not None else None
         rows.append(
-            ledger.NewEntry(
+            ledger.NewContribution(
                 uid=item.uid,
                 kind=item.kind,
                 label=item.label,

@@ -75,7 +75,7 @@ def check_domain(engine: Engine, name: str) -> DomainCheck:
         expected = sum_deltas(ledger.live_deltas(conn, record.id), record.n_actions)
         mismatches = _checkpoint_differences(conn, record)
     expected_matrix = np.zeros((expected.keys.shape[0], record.n_actions))
-    expected_matrix[expected.obs_index, expected.action] = expected.count
+    expected_matrix[expected.key_index, expected.action] = expected.count
     mismatches[:0] = _differences("counts", expected.keys.tolist(), expected_matrix, stored_keys, stored)
     return DomainCheck(name, not mismatches, len(stored_keys), mismatches)
 

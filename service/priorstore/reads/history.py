@@ -47,7 +47,7 @@ class CountsTable:
     def from_delta(cls, delta: Delta, n_actions: int) -> "CountsTable":
         """A checkpoint's sparse cells (sorted, distinct keys) as a table."""
         counts = np.zeros((delta.keys.shape[0], n_actions))
-        counts[delta.obs_index, delta.action] = delta.count
+        counts[delta.key_index, delta.action] = delta.count
         return cls(delta.keys, counts)
 
     def to_delta(self) -> Delta:
@@ -68,7 +68,7 @@ class CountsTable:
         dtype = np.result_type(self.keys.dtype, change.keys.dtype)
         keys = np.insert(self.keys.astype(dtype), position[~found], change.keys[~found])
         counts = np.insert(self.counts, position[~found], 0.0, axis=0)
-        rows = np.searchsorted(keys, change.keys)[change.obs_index]
+        rows = np.searchsorted(keys, change.keys)[change.key_index]
         np.add.at(counts, (rows, change.action), change.count)
         touched = counts[rows]
         touched[np.abs(touched) < ZERO_TOLERANCE] = 0.0
@@ -97,7 +97,11 @@ class Past:
 
 
 def replay(
-    conn: Connection, table: CountsTable, entries: Sequence[ledger.Entry], since: int, until: int
+    conn: Connection,
+    table: CountsTable,
+    entries: Sequence[ledger.ContributionVersions],
+    since: int,
+    until: int,
 ) -> CountsTable:
     """From the counts right after `since` to those right after `until`."""
     added = [e.id for e in entries if since < e.version and e.live_at(until)]
@@ -120,16 +124,16 @@ def _replayed(conn: Connection, record: domains.DomainRecord, version: int) -> C
     return replay(conn, table, ledger.changes(conn, record.id, since, version), since, version)
 
 
-def target_version(record: domains.DomainRecord, flt: LedgerFilter) -> int:
+def target_version(record: domains.DomainRecord, ledger_filter: LedgerFilter) -> int:
     """The version a filtered read is as of; beyond the domain's current version is a 422."""
-    if flt.as_of is None:
+    if ledger_filter.as_of is None:
         return record.version
-    if flt.as_of > record.version:
+    if ledger_filter.as_of > record.version:
         raise InvalidInput(
-            f"as_of {flt.as_of} is beyond the domain's current version {record.version}",
-            details={"as_of": flt.as_of, "version": record.version},
+            f"as_of {ledger_filter.as_of} is beyond the domain's current version {record.version}",
+            details={"as_of": ledger_filter.as_of, "version": record.version},
         )
-    return flt.as_of
+    return ledger_filter.as_of
 
 
 def check_known(unknown: Sequence[int]) -> None:
@@ -140,19 +144,23 @@ def check_known(unknown: Sequence[int]) -> None:
         )
 
 
-def read(engine: Engine, domain_name: str, flt: LedgerFilter, every: int) -> Past:
-    """The counts right after `flt.as_of` (default: now) without the contributions it excludes."""
-    ensure_checkpoints(engine, domain_name, target_version(domains.load(engine, domain_name), flt), every)
+def read(engine: Engine, domain_name: str, ledger_filter: LedgerFilter, every: int) -> Past:
+    """The counts right after `ledger_filter.as_of` (default: now) without the contributions it excludes."""
+    ensure_checkpoints(
+        engine, domain_name, target_version(domains.load(engine, domain_name), ledger_filter), every
+    )
     with read_transaction(engine, snapshot=True) as conn:
         record = domains.find(conn, domain_name)  # newer, or even re-created: check again
         record.check_readable()
-        version = target_version(record, flt)
-        check_known(sorted(flt.exclude - ledger.present_ids(conn, record.id, list(flt.exclude))))
-        if not flt.excludes:
+        version = target_version(record, ledger_filter)
+        check_known(
+            sorted(ledger_filter.exclude - ledger.present_ids(conn, record.id, list(ledger_filter.exclude)))
+        )
+        if not ledger_filter.excludes:
             return Past(dataclasses.replace(record, version=version), _replayed(conn, record, version), None)
         live = ledger.live_tags(conn, record.id, version)
-        kept = [i for i, tags in live if flt.keeps(i, tags)]
-        excluded = [i for i, tags in live if not flt.keeps(i, tags)]
+        kept = [i for i, tags in live if ledger_filter.keeps(i, tags)]
+        excluded = [i for i, tags in live if not ledger_filter.keeps(i, tags)]
         if len(kept) < len(excluded):
             table = CountsTable.empty(record.n_actions).changed(ledger.deltas(conn, kept), [])
         else:

@@ -1,6 +1,6 @@
 """The one SQLite connection the event loop reads through, for the small reads it answers inline.
 
-Small SQLite reads run on the event loop (`api.prior_routes.small_read`), one at a time, so they
+Small SQLite reads run on the event loop (`small_read`, below), one at a time, so they
 need one connection, not a pool: checking a connection out of SQLAlchemy's pool and
 handing it back cost about as much as the look-up's two statements. The connection comes
 from the engine's pool (so it has the pool's pragmas) and stays checked out until the app

@@ -36,7 +36,7 @@ def parse_term(term: str) -> Tag:
 
 
 def tags_from_terms(terms: Sequence[str]) -> dict[str, str]:
-    """The tags of an npz submission, given as repeated `tag=key:value` query parameters."""
+    """The tags of an npz Q-function, given as repeated `tag=key:value` query parameters."""
     pairs = [parse_term(term) for term in terms]
     tags = dict(pairs)
     if len(tags) != len(pairs):
@@ -86,7 +86,7 @@ class LedgerFilter:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def ledger_filter(
+def parse_ledger_filter(
     as_of: int | None, exclude: Sequence[int], exclude_tag: Sequence[str], only_tag: Sequence[str]
 ) -> LedgerFilter:
     terms = len(exclude) + len(exclude_tag) + len(only_tag)

@@ -44,7 +44,7 @@ def query(
     seed: int | None,
     reader: Reader = dbapi_read,
 ) -> Priors:
-    """Priors for a batch of observation keys; unseen keys get alpha0 and known=False."""
+    """Priors for a batch of observation keys; unseen keys get the pseudocount and known=False."""
     with reader(engine) as cursor:
         # The version is read before the counts, so counts are never older than the version.
         record = domains.current_record(engine, cursor, domain_name)
@@ -52,7 +52,7 @@ def query(
         found, known = counts.counts_for_observations(
             cursor, is_sqlite(engine), record.id, observations, record.n_actions
         )
-    return Priors(record, observations, transform(found + record.alpha0, mode, seed), known)
+    return Priors(record, observations, transform(found + record.pseudocount, mode, seed), known)
 
 
 def current_tag(engine: Engine, domain_name: str, reader: Reader = dbapi_read) -> str:
@@ -72,16 +72,18 @@ def snapshot(engine: Engine, domain_name: str, cached_tags: list[str]) -> tuple[
         if tag in cached_tags:
             return tag, None
         keys, found = counts.all_counts_arrays(conn, record.id, record.n_actions)
-    return tag, Snapshot(record, keys, found + record.alpha0)
+    return tag, Snapshot(record, keys, found + record.pseudocount)
 
 
-def etag(record: domains.DomainRecord, version: int, flt: LedgerFilter | None = None) -> str:
+def etag(record: domains.DomainRecord, version: int, ledger_filter: LedgerFilter | None = None) -> str:
     """Names the domain's id and the epoch of its history, so neither a deleted and
     re-created domain (SQLite hands the highest id out again) nor a restored or re-imported
-    one ever matches an old tag; and, for a read of the ledger (`flt` given), how it was
+    one ever matches an old tag; and, for a read of the ledger (`ledger_filter` given), how it was
     read. The live counts and the ledger replayed to the same version agree only to rounding
     (see `history`), so they are tagged apart (`.h`): one tag, one body."""
-    source = "" if flt is None else f".x{flt.digest()}" if flt.excludes else ".h"
+    source = (
+        "" if ledger_filter is None else f".x{ledger_filter.digest()}" if ledger_filter.excludes else ".h"
+    )
     return f'"{record.id}.{record.epoch}.{version}{source}"'
 
 
@@ -89,26 +91,28 @@ def past_priors(past: history.Past, observations: list[str], mode: str, seed: in
     """`query` over part of the ledger (as of a version, without some contributions), from
     the counts `history.read` gave, which concurrent reads of the same past share."""
     counts, known = past.table.lookup(observations)
-    priors = transform(counts + past.record.alpha0, mode, seed)
+    priors = transform(counts + past.record.pseudocount, mode, seed)
     return Priors(past.record, observations, priors, known, past.excluded)
 
 
-def past_tag(engine: Engine, domain_name: str, flt: LedgerFilter, reader: Reader = dbapi_read) -> str:
+def past_tag(
+    engine: Engine, domain_name: str, ledger_filter: LedgerFilter, reader: Reader = dbapi_read
+) -> str:
     """The ETag of a filtered snapshot, without computing it (for revalidation)."""
     with reader(engine) as cursor:
         record = domains.current_record(engine, cursor, domain_name)
         record.check_readable()
-        version = history.target_version(record, flt)  # a 422 comes before any 304
-        unknown = ledger.unknown_ids(cursor, is_sqlite(engine), record.id, flt.exclude)
+        version = history.target_version(record, ledger_filter)  # a 422 comes before any 304
+        unknown = ledger.unknown_ids(cursor, is_sqlite(engine), record.id, ledger_filter.exclude)
     history.check_known(unknown)
-    return etag(record, version, flt)
+    return etag(record, version, ledger_filter)
 
 
 def snapshot_past(
-    engine: Engine, domain_name: str, flt: LedgerFilter, checkpoint_every: int
+    engine: Engine, domain_name: str, ledger_filter: LedgerFilter, checkpoint_every: int
 ) -> tuple[str, Snapshot]:
     """`snapshot` over part of the ledger; its tag names a past that never changes."""
-    past = history.read(engine, domain_name, flt, checkpoint_every)
-    tag = etag(past.record, past.record.version, flt)  # the domain may have been re-created since
-    alpha = past.table.counts + past.record.alpha0
+    past = history.read(engine, domain_name, ledger_filter, checkpoint_every)
+    tag = etag(past.record, past.record.version, ledger_filter)  # the domain may have been re-created since
+    alpha = past.table.counts + past.record.pseudocount
     return tag, Snapshot(past.record, past.table.keys, alpha, past.excluded)

@@ -13,7 +13,7 @@ from .key_arrays import loaded_keys, stored_keys
 DELTA_COMPRESSLEVEL = 1
 
 
-#: The name `obs_index` is stored under in delta npz blobs (ledger rows, checkpoints, exports).
+#: The npz member the key index is stored under (ledger rows, checkpoints, exports).
 STORED_INDEX = "key_index"
 
 
@@ -22,7 +22,7 @@ class Delta:
     """Counts to add, one row per distinct (observation, action), sorted by key then action."""
 
     keys: np.ndarray  # str, distinct observation keys, sorted
-    obs_index: np.ndarray  # int, row -> index into keys (stored as STORED_INDEX)
+    key_index: np.ndarray  # int, row -> index into keys
     action: np.ndarray  # int, row -> action index
     count: np.ndarray  # float, row -> amount added
 
@@ -31,10 +31,10 @@ class Delta:
         return int(self.count.shape[0])
 
     def row_observations(self) -> np.ndarray:
-        return self.keys[self.obs_index]
+        return self.keys[self.key_index]
 
     def negated(self) -> "Delta":
-        return Delta(self.keys, self.obs_index, self.action, -self.count)
+        return Delta(self.keys, self.key_index, self.action, -self.count)
 
     def to_bytes(self) -> bytes:
         """An npz, deflated at level 1: numpy's default level took 7x as long (0.43 s for
@@ -42,7 +42,7 @@ class Delta:
         buffer = io.BytesIO()
         arrays = {
             **stored_keys(self.keys),
-            STORED_INDEX: self.obs_index,
+            STORED_INDEX: self.key_index,
             "action": self.action,
             "count": self.count,
         }

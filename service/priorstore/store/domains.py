@@ -47,7 +47,7 @@ class DomainRecord:
     id: int
     name: str
     actions: list[str]
-    alpha0: np.ndarray  # the pseudocount of each action (see `_alpha0`)
+    pseudocount: np.ndarray  # of each action (see `_pseudocount`)
     tie_policy: str
     description: str
     encoder: str | None
@@ -90,7 +90,7 @@ def _record(row: Any) -> DomainRecord:
         id=row.id,
         name=row.name,
         actions=list(row.actions),
-        alpha0=np.asarray(row.pseudocount, dtype=np.float64),
+        pseudocount=np.asarray(row.pseudocount, dtype=np.float64),
         tie_policy=row.tie_policy,
         description=row.description,
         encoder=row.encoder,
@@ -257,7 +257,7 @@ def describe(conn: Connection, record: DomainRecord) -> DomainSummary:
 DEFAULT_PSEUDOCOUNT_TOTAL = 1.0
 
 
-def _alpha0(spec: DomainSpec) -> list[float]:
+def _pseudocount(spec: DomainSpec) -> list[float]:
     """alpha0, the Dirichlet's prior mass per action, is the domain's pseudocount per action:
     `pseudocount` gives it (one number for all, or one per action), or `pseudocount_total`
     spreads a total evenly, alpha0 = pseudocount_total / |A|. The `pseudocount` column and
@@ -301,7 +301,7 @@ def insert_new(
         insert(domains_table).values(
             name=spec.name,
             actions=spec.actions,
-            pseudocount=_alpha0(spec),
+            pseudocount=_pseudocount(spec),
             tie_policy=spec.tie_policy,
             description=spec.description,
             encoder=spec.encoder,

@@ -1,5 +1,5 @@
 """Which observation keys the store can keep: 1..max_key_length characters of text both
-databases store (no NUL, no lone surrogate). One rule for submissions, queries and imports."""
+databases store (no NUL, no lone surrogate). One rule for contributions, queries and imports."""
 
 import numpy as np
 
@@ -32,7 +32,7 @@ def reject_unstorable(observations: list[str]) -> None:
 
 
 def length_problem(shortest: int, longest: int, max_key_length: int) -> str | None:
-    """The one rule for observation key lengths, for submissions, queries and imports alike."""
+    """The one rule for observation key lengths, for contributions, queries and imports alike."""
     if shortest == 0 or longest > max_key_length:
         return f"observation keys must be 1..{max_key_length} characters long"
     return None

@@ -1,5 +1,5 @@
 """The ledger: the only module that reads or writes the `contributions` table. It records new
-entries (from submissions and imports), marks one retracted, and reads pages, history and
+contributions (submitted or imported), marks one retracted, and reads pages, history and
 deltas; the transactions are its callers'."""
 
 import uuid
@@ -19,8 +19,8 @@ IMPORTED_DIGEST = "imported"  # contributions brought in by an import have no re
 
 
 @dataclass(frozen=True)
-class NewEntry:
-    """A ledger row to write: a submission's (created now) or an imported one's (with the
+class NewContribution:
+    """A ledger row to write: a submitted contribution's (created now) or an imported one's (with the
     times and retraction it had in its store)."""
 
     uid: str
@@ -44,25 +44,25 @@ def new_uid() -> str:
     return uuid.uuid4().hex
 
 
-def record(conn: Connection, domain_id: int, entries: Sequence[NewEntry]) -> None:
+def add(conn: Connection, domain_id: int, contributions: Sequence[NewContribution]) -> None:
     """Write new ledger rows, the one place contributions are inserted. The counts and the
     domain's version are the caller's to change, in the same transaction."""
     now = utcnow()
     rows = [
         {
-            **{f.name: getattr(entry, f.name) for f in fields(NewEntry)},
+            **{f.name: getattr(new, f.name) for f in fields(NewContribution)},
             "domain_id": domain_id,
-            "created_at": entry.created_at or now,
+            "created_at": new.created_at or now,
         }
-        for entry in entries
+        for new in contributions
     ]
     if rows:
         conn.execute(insert(contributions_table), rows)
 
 
 @dataclass(frozen=True)
-class ContributionRecord:
-    """A ledger entry without its delta: what a write answers and a page of the ledger lists."""
+class ContributionSummary:
+    """A contribution without its delta: what a write answers and a page of the ledger lists."""
 
     id: int
     domain: str
@@ -80,12 +80,12 @@ class ContributionRecord:
 
 @dataclass(frozen=True)
 class ContributionPage:
-    contributions: list[ContributionRecord]
+    contributions: list[ContributionSummary]
     next_after: int | None  # the id to page on from; None on the last page
 
 
-def contribution(row: Any, domain_name: str) -> ContributionRecord:
-    return ContributionRecord(
+def contribution(row: Any, domain_name: str) -> ContributionSummary:
+    return ContributionSummary(
         id=row.id,
         domain=domain_name,
         kind=row.kind,
@@ -143,7 +143,7 @@ def mark_retracted(conn: Connection, contribution_id: int, retraction_key: str |
 
 
 def keep_answer(conn: Connection, contribution_id: int, answer: bytes) -> None:
-    """Keep the body a submission with an Idempotency-Key answered, for its replays."""
+    """Keep the body a contribution with an Idempotency-Key answered, for its replays."""
     conn.execute(
         update(contributions_table).where(contributions_table.c.id == contribution_id).values(answer=answer)
     )
@@ -245,7 +245,7 @@ def forget_domain(conn: Connection, domain_id: int) -> None:
 
 
 @dataclass(frozen=True)
-class Entry:
+class ContributionVersions:
     """What replaying the ledger needs of a contribution: when it counted, and its tags."""
 
     id: int
@@ -260,7 +260,7 @@ class Entry:
         )
 
 
-def history(conn: Connection, domain_id: int) -> list[Entry]:
+def history(conn: Connection, domain_id: int) -> list[ContributionVersions]:
     """Every contribution of a domain, without its delta, in the order it was applied."""
     rows = conn.execute(
         select(
@@ -272,10 +272,10 @@ def history(conn: Connection, domain_id: int) -> list[Entry]:
         .where(contributions_table.c.domain_id == domain_id)
         .order_by(contributions_table.c.id)
     ).all()
-    return [Entry(row.id, row.version, row.retracted_version, row.tags or {}) for row in rows]
+    return [ContributionVersions(row.id, row.version, row.retracted_version, row.tags or {}) for row in rows]
 
 
-def changes(conn: Connection, domain_id: int, since: int, until: int) -> list[Entry]:
+def changes(conn: Connection, domain_id: int, since: int, until: int) -> list[ContributionVersions]:
     """The contributions applied or retracted after `since` and at or before `until` (tags
     left out): what replaying from one version to another needs, not the whole ledger."""
     c = contributions_table.c
@@ -288,7 +288,7 @@ def changes(conn: Connection, domain_id: int, since: int, until: int) -> list[En
         )
         .order_by(c.id)
     ).all()
-    return [Entry(row.id, row.version, row.retracted_version, {}) for row in rows]
+    return [ContributionVersions(row.id, row.version, row.retracted_version, {}) for row in rows]
 
 
 def live_tags(conn: Connection, domain_id: int, version: int) -> list[tuple[int, dict[str, str]]]:

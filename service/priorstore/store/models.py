@@ -61,7 +61,7 @@ class Domain(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     name: Mapped[str] = mapped_column(String(128), unique=True)
     actions: Mapped[list[str]] = mapped_column(JSON)
-    pseudocount: Mapped[list[float]] = mapped_column(JSON)  # alpha0, per action (domains._alpha0)
+    pseudocount: Mapped[list[float]] = mapped_column(JSON)  # alpha0, per action (domains._pseudocount)
     tie_policy: Mapped[str] = mapped_column(String(16))
     description: Mapped[str] = mapped_column(Text, default="")
     encoder: Mapped[str | None] = mapped_column(String(128))  # revision 0004
@@ -97,7 +97,7 @@ class Count(Base):
 
 
 class Contribution(Base):
-    """The ledger: each applied submission with the exact delta it added."""
+    """The ledger: each applied contribution with the exact delta it added."""
 
     __tablename__ = "contributions"
     __table_args__ = (
@@ -122,7 +122,7 @@ class Contribution(Base):
     retracted_at: Mapped[datetime | None] = mapped_column(default=None)
     retraction_key: Mapped[str | None] = mapped_column(String(256))
     retracted_version: Mapped[int | None] = mapped_column(BigInteger)
-    # Revision 0008: the bodies the submission and the retraction answered when they carried
+    # Revision 0008: the bodies the contribution and its retraction answered when they carried
     # an Idempotency-Key, which their replays return (`answers`); NULL otherwise.
     answer: Mapped[bytes | None] = mapped_column(LargeBinary)
     retraction_answer: Mapped[bytes | None] = mapped_column(LargeBinary)
@@ -160,7 +160,7 @@ class ApiKey(Base):
 
 
 # Table handles for Core queries, each used by the one module that owns its table (domains,
-# ledger, checkpoints, keys); counts_sql owns `counts` with SQL of its own.
+# ledger, checkpoints, keys); `counts` owns the counts table with SQL of its own.
 domains_table = cast(Table, Domain.__table__)
 contributions_table = cast(Table, Contribution.__table__)
 api_keys_table = cast(Table, ApiKey.__table__)

@@ -17,7 +17,7 @@ class Certainty:
 
     key: str
     entropy: float  # of the mean, over log |A|: 0 = one action, 1 = uniform
-    total: float  # the sum of its counts (alpha0 not included)
+    total: float  # the sum of its counts (the pseudocount not included)
 
 
 @dataclass(frozen=True)
@@ -40,8 +40,8 @@ def normalised_entropy(alpha: np.ndarray) -> np.ndarray:
     return np.asarray(terms.sum(axis=1) / -np.log(alpha.shape[1]))
 
 
-def informativeness(table: CountsTable, alpha0: np.ndarray) -> Informativeness:
-    entropy = normalised_entropy(table.counts + alpha0)
+def informativeness(table: CountsTable, pseudocount: np.ndarray) -> Informativeness:
+    entropy = normalised_entropy(table.counts + pseudocount)
     totals = table.counts.sum(axis=1)
     entropy_counts, edges = np.histogram(entropy, bins=ENTROPY_BINS, range=(0.0, 1.0))
     top = max(1.0, float(totals.max())) if totals.size else 1.0
@@ -87,13 +87,17 @@ class Moved:
 
 
 def diff(
-    before: CountsTable, alpha0_before: np.ndarray, after: CountsTable, alpha0_after: np.ndarray, top: int
+    before: CountsTable,
+    pseudocount_before: np.ndarray,
+    after: CountsTable,
+    pseudocount_after: np.ndarray,
+    top: int,
 ) -> tuple[int, list[Moved]]:
     """The observations whose mean moved most between two reads (total variation distance),
-    and how many moved at all; a key one read lacks has alpha0 there."""
+    and how many moved at all; a key one read lacks has the pseudocount there."""
     keys = np.union1d(before.keys, after.keys)
-    a = _aligned(before, keys) + alpha0_before
-    b = _aligned(after, keys) + alpha0_after
+    a = _aligned(before, keys) + pseudocount_before
+    b = _aligned(after, keys) + pseudocount_after
     mean_a = a / a.sum(axis=1, keepdims=True)
     mean_b = b / b.sum(axis=1, keepdims=True)
     distance = 0.5 * np.abs(mean_a - mean_b).sum(axis=1)

@@ -46,8 +46,8 @@ class Read:
     tag: str
 
 
-def is_plain(flt: LedgerFilter) -> bool:
-    return flt.as_of is None and not flt.excludes
+def is_plain(ledger_filter: LedgerFilter) -> bool:
+    return ledger_filter.as_of is None and not ledger_filter.excludes
 
 
 class TableCache:
@@ -61,17 +61,17 @@ class TableCache:
         self._loading = Lock()
         self._live: dict[tuple[int, str], str] = {}  # (domain id, epoch) -> its newest live read's tag
 
-    def read(self, engine: Engine, name: str, flt: LedgerFilter, every: int) -> Read:
-        """The counts of `name` as `flt` reads them, from the cache when this read was made."""
-        tag = read_tag(engine, name, flt)
+    def read(self, engine: Engine, name: str, ledger_filter: LedgerFilter, every: int) -> Read:
+        """The counts of `name` as `ledger_filter` reads them, from the cache when this read was made."""
+        tag = read_tag(engine, name, ledger_filter)
         found = self._get(tag)
         if found is not None:
             return found
         with self._loading:
             found = self._get(tag)
             if found is None:
-                found = self._caught_up(engine, name) if is_plain(flt) else None
-                found = found or load(engine, name, flt, every)
+                found = self._caught_up(engine, name) if is_plain(ledger_filter) else None
+                found = found or load(engine, name, ledger_filter, every)
                 self._put(found)
         return found
 
@@ -94,7 +94,8 @@ class TableCache:
             since = base.record.version
             changed = np.flatnonzero((versions > since) | (retracted > since))
             entries = [
-                ledger.Entry(int(ids[i]), int(versions[i]), int(retracted[i]) or None, {}) for i in changed
+                ledger.ContributionVersions(int(ids[i]), int(versions[i]), int(retracted[i]) or None, {})
+                for i in changed
             ]
             table = history.replay(conn, base.table, entries, since, record.version)
         return Read(record, table, tag)
@@ -153,21 +154,21 @@ def _bytes(read: Read) -> int:
     return int(read.table.keys.nbytes + read.table.counts.nbytes)
 
 
-def read_tag(engine: Engine, name: str, flt: LedgerFilter) -> str:
+def read_tag(engine: Engine, name: str, ledger_filter: LedgerFilter) -> str:
     """The ETag of this read, from the domain row alone (a 404, 409 or 422 comes from here)."""
-    if is_plain(flt):
+    if is_plain(ledger_filter):
         return priors.current_tag(engine, name)
-    return priors.past_tag(engine, name, flt)
+    return priors.past_tag(engine, name, ledger_filter)
 
 
-def load(engine: Engine, name: str, flt: LedgerFilter, every: int) -> Read:
+def load(engine: Engine, name: str, ledger_filter: LedgerFilter, every: int) -> Read:
     """The table the API's snapshot of this read holds: the live counts for a plain read,
     the ledger replayed (`history.read`) for a past or filtered one."""
-    if is_plain(flt):
+    if is_plain(ledger_filter):
         with read_transaction(engine) as conn:
             record = domains.find(conn, name)
             record.check_readable()
             keys, found = counts.all_counts_arrays(conn, record.id, record.n_actions)
         return Read(record, CountsTable(keys, found), priors.etag(record, record.version))
-    past = history.read(engine, name, flt, every)
-    return Read(past.record, past.table, priors.etag(past.record, past.record.version, flt))
+    past = history.read(engine, name, ledger_filter, every)
+    return Read(past.record, past.table, priors.etag(past.record, past.record.version, ledger_filter))
