@@ -27,12 +27,11 @@ from ..errors import Forbidden, InvalidInput, NotFound, PriorStoreError, Unautho
 from ..ops import about
 from ..reads import contributions, priors
 from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, parse_ledger_filter, parse_term
-from ..store import domains, ledger
+from ..store import domains
 from ..store.api_keys import KeyInfo
-from ..store.db import read_transaction
 from ..store.domains import MAX_NAME, NAME_PATTERN
 from ..store.models import MAX_ID, MAX_VERSION
-from ..ui import charts, summaries, worlds
+from ..ui import charts, summaries, tables, worlds
 from ..ui.tables import TableCache, is_plain
 from .payloads import check_query_keys
 from .schemas import MAX_SEED
@@ -211,14 +210,10 @@ def _store(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     if after is not None and (len(after) > MAX_NAME or not after.isprintable()):
         raise InvalidInput("after must be a domain name", details={"after": after[:80]})
     records, next_after = domains.search_page(state.engine, search, after, PAGE_SIZE, viewer.only)
-    rows = []
-    with read_transaction(state.engine) as conn:
-        for record in records:
-            summary = state.ui_tables.result(
-                ("store row", priors.etag(record, record.version)),
-                lambda record=record: (domains.describe(conn, record), ledger.last_write(conn, record.id)),
-            )
-            rows.append({"summary": summary[0], "last_write": summary[1]})
+    rows = [
+        {"summary": summary, "last_write": last_write}
+        for summary, last_write in tables.store_rows(state.engine, state.ui_tables, records)
+    ]
     facts = about.describe(state.engine, state.settings, state.schema_head)
     return "store.html", {
         "rows": rows,

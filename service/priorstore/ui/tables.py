@@ -15,6 +15,7 @@ again. It then equals the counts table to rounding (see `history`), which no fig
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import datetime
 from threading import Lock
 from typing import Any, TypeVar
 
@@ -172,3 +173,21 @@ def load(engine: Engine, name: str, ledger_filter: LedgerFilter, every: int) -> 
         return Read(record, CountsTable(keys, found), priors.etag(record, record.version))
     past = history.read(engine, name, ledger_filter, every)
     return Read(past.record, past.table, priors.etag(past.record, past.record.version, ledger_filter))
+
+
+def store_rows(
+    engine: Engine, cache: TableCache, records: list[domains.DomainRecord]
+) -> list[tuple[domains.DomainSummary, datetime | None]]:
+    """Each domain's summary and last write (the store page's rows), kept by the ETag of the
+    domain as it reads now."""
+    rows = []
+    with read_transaction(engine) as conn:
+        for record in records:
+
+            def row(
+                record: domains.DomainRecord = record,
+            ) -> tuple[domains.DomainSummary, datetime | None]:
+                return domains.describe(conn, record), ledger.last_write(conn, record.id)
+
+            rows.append(cache.result(("store row", priors.etag(record, record.version)), row))
+    return rows
