@@ -17,10 +17,10 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import Engine, create_engine, text
 
-from priorstore import keys
 from priorstore.app import create_app
+from priorstore.ops.verify import check_all
 from priorstore.settings import Settings
-from priorstore.verify import check_all
+from priorstore.store import api_keys
 
 ACTIONS = ["N", "S", "E", "W"]
 QF = "/v1/domains/grid/q-functions"
@@ -462,7 +462,7 @@ def test_revoking_a_prefix_no_key_can_have_is_a_404_on_every_database(
     client: TestClient, engine: Engine
 ) -> None:
     """A NUL in the prefix reached PostgreSQL, which refuses it in text: a 500."""
-    secret, _ = keys.create(engine, "admin")
+    secret, _ = api_keys.create(engine, "admin")
     admin = {"Authorization": f"Bearer {secret}"}
     for prefix in ("%00", "ab%00cdef", "x" * 300):
         answer = client.delete(f"/v1/keys/{prefix}", headers=admin)

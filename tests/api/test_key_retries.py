@@ -8,7 +8,7 @@ a lost answer left a live key whose secret nobody saw.
 from fastapi.testclient import TestClient
 from sqlalchemy import Engine
 
-from priorstore import keys
+from priorstore.store import api_keys
 
 from ..support import herd
 
@@ -17,7 +17,7 @@ TWINS = 6
 
 
 def _admin(client: TestClient, engine: Engine) -> dict[str, str]:
-    secret, _ = keys.create(engine, "admin")
+    secret, _ = api_keys.create(engine, "admin")
     return {"Authorization": f"Bearer {secret}"}
 
 
@@ -59,7 +59,7 @@ def test_concurrent_twins_of_a_key_creation_leave_one_live_key_and_no_500(
 ) -> None:
     """On PostgreSQL, twins that lost the Idempotency-Key to a concurrent twin and then waited
     on the same row lock lost again to each other: the second loss was a 500."""
-    secret, _ = keys.create(engine, "admin")
+    secret, _ = api_keys.create(engine, "admin")
     admin = {"Authorization": f"Bearer {secret}"}
     headers = {**admin, "Idempotency-Key": "twin"}
     answers = herd(TWINS, lambda _: client.post("/v1/keys", json={"role": "reader"}, headers=headers))

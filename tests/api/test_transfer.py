@@ -19,11 +19,11 @@ import pytest
 from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
-from priorstore import transfer
 from priorstore.app import create_app
-from priorstore.cli import app as cli
+from priorstore.ops import transfer
+from priorstore.ops.cli import app as cli
+from priorstore.ops.verify import check_all
 from priorstore.settings import Settings
-from priorstore.verify import check_all
 
 from ..support import cli_in_process, new_postgres_database
 

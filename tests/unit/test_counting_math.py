@@ -5,15 +5,9 @@ from typing import ClassVar
 import numpy as np
 import pytest
 
-from priorstore.deltas import (
-    Delta,
-    dirichlet_rows,
-    q_function_delta,
-    sum_deltas,
-    tied_actions,
-    trajectory_delta,
-    transform,
-)
+from priorstore.counting.deltas import q_function_delta, sum_deltas, tied_actions, trajectory_delta
+from priorstore.counting.dirichlet import dirichlet_rows, transform
+from priorstore.store.delta import Delta
 
 
 def cells(delta: Delta) -> dict[tuple[str, int], float]:
@@ -169,7 +163,7 @@ class TestDeltaAlgebra:
         delta = q_delta(["x", "y", "y"], [[1, 1, 1], [0, 2, 1], [5, 5, 0]], weight=0.1)
         again = Delta.from_bytes(delta.to_bytes())
         assert again.keys.tolist() == delta.keys.tolist()
-        np.testing.assert_array_equal(again.obs_index, delta.obs_index)
+        np.testing.assert_array_equal(again.key_index, delta.key_index)
         np.testing.assert_array_equal(again.action, delta.action)
         np.testing.assert_array_equal(again.count, delta.count)
 

@@ -10,8 +10,7 @@ from fastapi import Depends, Header, Request
 from sqlalchemy import Engine
 
 from ..errors import InvalidInput
-from ..payloads import Limits
-from ..settings import Settings
+from ..settings import Limits, Settings
 
 
 async def get_settings(request: Request) -> Settings:
@@ -43,7 +42,7 @@ async def get_idempotency_key(
 
 
 async def read_body(request: Request) -> bytes:
-    """The raw body; its size limit is enforced as it streams, by `limits_asgi.RequestLimits`."""
+    """The raw body; its size limit is enforced as it streams, by `limits.RequestLimits`."""
     return await request.body()
 
 

@@ -9,9 +9,12 @@ import numpy as np
 from fastapi import Response
 from pydantic import BaseModel
 
-from .. import domains, ledger, priors, transfer
-from ..answers import Written, contribution_out, domain_out, json_bytes
-from ..schemas import ContributionList, DomainList, ErrorOut, ImportResult
+from ..ops import transfer
+from ..reads import priors
+from ..store import domains, ledger
+from ..store.idempotency import Written
+from .answers import contribution_out, domain_out, json_bytes
+from .schemas import ContributionList, DomainList, ErrorOut, ImportResult
 
 REPLAY_HEADER = "Idempotent-Replayed"
 
@@ -71,7 +74,7 @@ def npz_snapshot(snapshot: priors.Snapshot) -> bytes:
     arrays: dict[str, Any] = {
         "observations": np.asarray(snapshot.observations, dtype=str),
         "alpha": snapshot.alpha,
-        "alpha0": snapshot.record.alpha0,
+        "alpha0": snapshot.record.pseudocount,
         "actions": np.asarray(snapshot.record.actions, dtype=str),
         "version": np.int64(snapshot.record.version),
         "encoder": np.asarray(snapshot.record.encoder or "", dtype=str),
@@ -90,7 +93,7 @@ def json_snapshot(snapshot: priors.Snapshot) -> bytes:
             "domain": snapshot.record.name,
             "version": snapshot.record.version,
             "actions": snapshot.record.actions,
-            "alpha0": snapshot.record.alpha0,
+            "alpha0": snapshot.record.pseudocount,
             "encoder": snapshot.record.encoder,
             "observations": snapshot.observations.tolist(),
             "alpha": snapshot.alpha,

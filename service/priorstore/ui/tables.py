@@ -15,16 +15,18 @@ again. It then equals the counts table to rounding (see `history`), which no fig
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import datetime
 from threading import Lock
 from typing import Any, TypeVar
 
 import numpy as np
 from sqlalchemy import Engine
 
-from .. import counts_sql, domains, history, ledger, priors
-from ..db import read_transaction
-from ..history import CountsTable
-from ..tags import LedgerFilter
+from ..reads import history, priors
+from ..reads.history import CountsTable
+from ..reads.ledger_filters import LedgerFilter
+from ..store import counts, domains, ledger
+from ..store.db import read_transaction
 
 #: Tables kept in process; a table larger than this is used once and not kept.
 TABLE_CACHE_BYTES = 512 * 1024 * 1024
@@ -45,8 +47,8 @@ class Read:
     tag: str
 
 
-def is_plain(flt: LedgerFilter) -> bool:
-    return flt.as_of is None and not flt.excludes
+def is_plain(ledger_filter: LedgerFilter) -> bool:
+    return ledger_filter.as_of is None and not ledger_filter.excludes
 
 
 class TableCache:
@@ -60,17 +62,17 @@ class TableCache:
         self._loading = Lock()
         self._live: dict[tuple[int, str], str] = {}  # (domain id, epoch) -> its newest live read's tag
 
-    def read(self, engine: Engine, name: str, flt: LedgerFilter, every: int) -> Read:
-        """The counts of `name` as `flt` reads them, from the cache when this read was made."""
-        tag = read_tag(engine, name, flt)
+    def read(self, engine: Engine, name: str, ledger_filter: LedgerFilter, every: int) -> Read:
+        """The counts of `name` as `ledger_filter` reads them, from the cache when this read was made."""
+        tag = read_tag(engine, name, ledger_filter)
         found = self._get(tag)
         if found is not None:
             return found
         with self._loading:
             found = self._get(tag)
             if found is None:
-                found = self._caught_up(engine, name) if is_plain(flt) else None
-                found = found or load(engine, name, flt, every)
+                found = self._caught_up(engine, name) if is_plain(ledger_filter) else None
+                found = found or load(engine, name, ledger_filter, every)
                 self._put(found)
         return found
 
@@ -93,7 +95,8 @@ class TableCache:
             since = base.record.version
             changed = np.flatnonzero((versions > since) | (retracted > since))
             entries = [
-                ledger.Entry(int(ids[i]), int(versions[i]), int(retracted[i]) or None, {}) for i in changed
+                ledger.ContributionVersions(int(ids[i]), int(versions[i]), int(retracted[i]) or None, {})
+                for i in changed
             ]
             table = history.replay(conn, base.table, entries, since, record.version)
         return Read(record, table, tag)
@@ -152,21 +155,39 @@ def _bytes(read: Read) -> int:
     return int(read.table.keys.nbytes + read.table.counts.nbytes)
 
 
-def read_tag(engine: Engine, name: str, flt: LedgerFilter) -> str:
+def read_tag(engine: Engine, name: str, ledger_filter: LedgerFilter) -> str:
     """The ETag of this read, from the domain row alone (a 404, 409 or 422 comes from here)."""
-    if is_plain(flt):
+    if is_plain(ledger_filter):
         return priors.current_tag(engine, name)
-    return priors.past_tag(engine, name, flt)
+    return priors.past_tag(engine, name, ledger_filter)
 
 
-def load(engine: Engine, name: str, flt: LedgerFilter, every: int) -> Read:
+def load(engine: Engine, name: str, ledger_filter: LedgerFilter, every: int) -> Read:
     """The table the API's snapshot of this read holds: the live counts for a plain read,
     the ledger replayed (`history.read`) for a past or filtered one."""
-    if is_plain(flt):
+    if is_plain(ledger_filter):
         with read_transaction(engine) as conn:
             record = domains.find(conn, name)
             record.check_readable()
-            keys, counts = counts_sql.all_counts_arrays(conn, record.id, record.n_actions)
-        return Read(record, CountsTable(keys, counts), priors.etag(record, record.version))
-    past = history.read(engine, name, flt, every)
-    return Read(past.record, past.table, priors.etag(past.record, past.record.version, flt))
+            keys, found = counts.all_counts_arrays(conn, record.id, record.n_actions)
+        return Read(record, CountsTable(keys, found), priors.etag(record, record.version))
+    past = history.read(engine, name, ledger_filter, every)
+    return Read(past.record, past.table, priors.etag(past.record, past.record.version, ledger_filter))
+
+
+def store_rows(
+    engine: Engine, cache: TableCache, records: list[domains.DomainRecord]
+) -> list[tuple[domains.DomainSummary, datetime | None]]:
+    """Each domain's summary and last write (the store page's rows), kept by the ETag of the
+    domain as it reads now."""
+    rows = []
+    with read_transaction(engine) as conn:
+        for record in records:
+
+            def row(
+                record: domains.DomainRecord = record,
+            ) -> tuple[domains.DomainSummary, datetime | None]:
+                return domains.describe(conn, record), ledger.last_write(conn, record.id)
+
+            rows.append(cache.result(("store row", priors.etag(record, record.version)), row))
+    return rows
