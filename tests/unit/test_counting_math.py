@@ -14,7 +14,7 @@ def cells(delta: Delta) -> dict[tuple[str, int], float]:
     """A delta as {(observation, action): count}, the form the expectations are written in."""
     return {
         (str(key), int(action)): float(count)
-        for key, action, count in zip(delta.row_observations(), delta.action, delta.count, strict=True)
+        for key, action, count in zip(delta.row_keys(), delta.action, delta.count, strict=True)
     }
 
 
@@ -55,7 +55,7 @@ class TestQFunctionArgmax:
     def test_delta_is_sparse_and_sorted_by_key_then_action(self):
         delta = q_delta(["z", "a", "m", "a"], [[0, 0, 1], [0, 1, 0], [1, 0, 0], [1, 0, 0]])
         assert delta.keys.tolist() == ["a", "m", "z"]
-        assert list(zip(delta.row_observations().tolist(), delta.action.tolist(), strict=True)) == [
+        assert list(zip(delta.row_keys().tolist(), delta.action.tolist(), strict=True)) == [
             ("a", 0),
             ("a", 1),
             ("m", 0),

@@ -84,17 +84,17 @@ def _check_keys(keys: np.ndarray, limits: Limits) -> None:
         raise InvalidInput(problem, details={"max_key_length": limits.max_key_length})
 
 
-def check_query_keys(observations: list[str], limits: Limits) -> None:
+def check_query_keys(keys: list[str], limits: Limits) -> None:
     """The observation keys of a prior read: how many, how long, and storable text."""
-    if len(observations) > limits.max_query_keys:
+    if len(keys) > limits.max_query_keys:
         raise InvalidInput(
-            f"at most {limits.max_query_keys} observations per query", details={"got": len(observations)}
+            f"at most {limits.max_query_keys} observations per query", details={"got": len(keys)}
         )
-    lengths = [len(observation) for observation in observations] or [1]
+    lengths = [len(key) for key in keys] or [1]
     problem = length_problem(min(lengths), max(lengths), limits.max_key_length)
     if problem:
         raise InvalidInput(problem)
-    reject_unstorable(observations)
+    reject_unstorable(keys)
 
 
 def _check_weight(weight: float) -> float:
@@ -358,7 +358,7 @@ def trajectories_from_json(body: bytes, action_names: list[str], limits: Limits)
     if n_steps > limits.max_rows:
         raise InvalidInput(f"at most {limits.max_rows} steps per submission", details={"steps": n_steps})
     actions = {name: index for index, name in enumerate(action_names)}
-    observations: list[str] = []
+    step_keys: list[str] = []
     trajectory_id: list[int] = []
     action: list[int] = []
     for t, trajectory in enumerate(payload.trajectories):
@@ -370,10 +370,10 @@ def trajectories_from_json(body: bytes, action_names: list[str], limits: Limits)
                     details={"trajectory": t, "step": s},
                 )
             action.append(_action_index(step.action, actions, {"trajectory": t, "step": s}))
-            observations.append(step.obs)
+            step_keys.append(step.obs)
             trajectory_id.append(t)
-    reject_unstorable(observations)
-    keys = key_array(observations)
+    reject_unstorable(step_keys)
+    keys = key_array(step_keys)
     _check_keys(keys, limits)
     distinct, key_index = np.unique(keys, return_inverse=True)
     return TrajectorySteps(

@@ -29,21 +29,21 @@ def past_headers(ledger_filter: LedgerFilter, tag: str | None = None) -> dict[st
 
 
 async def answer_query(
-    state: State, name: str, observations: list[str], mode: str, seed: int | None, ledger_filter: LedgerFilter
+    state: State, name: str, keys: list[str], mode: str, seed: int | None, ledger_filter: LedgerFilter
 ) -> Response:
     """A look-up of a few keys; a past or filtered one replays in the read lane, where
     concurrent reads of the same past (one ETag) share the replay."""
     engine: Engine = state.engine
-    check_query_keys(observations, state.limits)
+    check_query_keys(keys, state.limits)
     if plain(ledger_filter):
-        result = await small_read(engine, len(observations), priors.query, name, observations, mode, seed)
+        result = await small_read(engine, len(keys), priors.query, name, keys, mode, seed)
         return json_response(priors_body(result, mode))
     tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter)
     every = state.settings.checkpoint_every
     lane: ReadLane = state.read_lane
     past = await lane.run(name, ("past", tag), lambda: history.read(engine, name, ledger_filter, every))
-    if len(observations) <= INLINE_KEYS:
-        result = priors.past_priors(past, observations, mode, seed)
+    if len(keys) <= INLINE_KEYS:
+        result = priors.past_priors(past, keys, mode, seed)
     else:
-        result = await run_in_threadpool(priors.past_priors, past, observations, mode, seed)
+        result = await run_in_threadpool(priors.past_priors, past, keys, mode, seed)
     return json_response(priors_body(result, mode), 200, **past_headers(ledger_filter))

@@ -183,11 +183,11 @@ async def get_priors(request: Request) -> Response:
     name = _domain_name(request)
     check_role(request, "reader")
     params = request.query_params
-    observations = params.getlist("obs")
-    if not observations:
+    keys = params.getlist("obs")
+    if not keys:
         raise _invalid("query", "obs", "Field required", "missing")
     mode, seed, ledger_filter = _choice(params, "mode", MODES), _seed(params), _parsed_ledger_filter(params)
-    return await answer_query(request.app.state, name, observations, mode, seed, ledger_filter)
+    return await answer_query(request.app.state, name, keys, mode, seed, ledger_filter)
 
 
 ENCODERS = {"json": json_snapshot, "npz": npz_snapshot}

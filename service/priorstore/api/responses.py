@@ -62,7 +62,7 @@ def priors_body(result: priors.Priors, mode: str) -> dict:
         "version": result.record.version,
         "mode": mode,
         "actions": result.record.actions,
-        "observations": result.observations,
+        "observations": result.keys,
         "priors": result.priors,
         "known": result.known,
     }
@@ -72,7 +72,7 @@ def priors_body(result: priors.Priors, mode: str) -> dict:
 def npz_snapshot(snapshot: priors.Snapshot) -> bytes:
     """A snapshot as npz: arrays, no per-row Python objects (no pickle)."""
     arrays: dict[str, Any] = {
-        "observations": np.asarray(snapshot.observations, dtype=str),
+        "observations": np.asarray(snapshot.keys, dtype=str),
         "alpha": snapshot.alpha,
         "alpha0": snapshot.record.pseudocount,
         "actions": np.asarray(snapshot.record.actions, dtype=str),
@@ -95,7 +95,7 @@ def json_snapshot(snapshot: priors.Snapshot) -> bytes:
             "actions": snapshot.record.actions,
             "alpha0": snapshot.record.pseudocount,
             "encoder": snapshot.record.encoder,
-            "observations": snapshot.observations.tolist(),
+            "observations": snapshot.keys.tolist(),
             "alpha": snapshot.alpha,
             **({} if snapshot.excluded is None else {"excluded": snapshot.excluded}),
         }

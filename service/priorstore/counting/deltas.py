@@ -101,8 +101,8 @@ def sum_deltas(deltas: list[Delta], n_actions: int) -> Delta:
     if not deltas:
         empty = np.array([], dtype=str)
         return Delta(empty, np.array([], np.int32), np.array([], np.int32), np.array([]))
-    row_observations = np.concatenate([d.row_observations() for d in deltas])
-    keys, key_index = np.unique(row_observations, return_inverse=True)
+    row_keys = np.concatenate([d.row_keys() for d in deltas])
+    keys, key_index = np.unique(row_keys, return_inverse=True)
     action = np.concatenate([d.action for d in deltas])
     amount = np.concatenate([d.count for d in deltas])
     return _aggregate(keys, key_index, action, amount, n_actions)

@@ -76,9 +76,9 @@ class CountsTable:
         keep = counts.any(axis=1)
         return CountsTable(keys[keep], counts[keep]) if not keep.all() else CountsTable(keys, counts)
 
-    def lookup(self, observations: list[str]) -> tuple[np.ndarray, np.ndarray]:
-        """Counts (len(observations) x A) and which observations have any, as `counts_for_observations`."""
-        wanted = key_array(observations)
+    def lookup(self, keys: list[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Counts (len(keys) x A) and which keys have any, as `counts_for_keys`."""
+        wanted = key_array(keys)
         position = np.searchsorted(self.keys, wanted)
         known = position < self.keys.shape[0]
         known[known] = self.keys[position[known]] == wanted[known]

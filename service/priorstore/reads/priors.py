@@ -22,8 +22,8 @@ Reader = Callable[[Engine], AbstractContextManager[Any]]
 @dataclass(frozen=True)
 class Priors:
     record: domains.DomainRecord  # as of the read, version included
-    observations: list[str]
-    priors: np.ndarray  # len(observations) x A: the mean, a draw, or alpha (the read's mode)
+    keys: list[str]
+    priors: np.ndarray  # len(keys) x A: the mean, a draw, or alpha (the read's mode)
     known: np.ndarray
     excluded: list[int] | None = None  # with a filter that excludes: the contributions left out
 
@@ -31,7 +31,7 @@ class Priors:
 @dataclass(frozen=True)
 class Snapshot:
     record: domains.DomainRecord  # as of the read, version included
-    observations: np.ndarray  # str, sorted
+    keys: np.ndarray  # str, sorted
     alpha: np.ndarray
     excluded: list[int] | None = None
 
@@ -39,7 +39,7 @@ class Snapshot:
 def query(
     engine: Engine,
     domain_name: str,
-    observations: list[str],
+    keys: list[str],
     mode: str,
     seed: int | None,
     reader: Reader = dbapi_read,
@@ -49,10 +49,8 @@ def query(
         # The version is read before the counts, so counts are never older than the version.
         record = domains.current_record(engine, cursor, domain_name)
         record.check_readable()
-        found, known = counts.counts_for_observations(
-            cursor, is_sqlite(engine), record.id, observations, record.n_actions
-        )
-    return Priors(record, observations, transform(found + record.pseudocount, mode, seed), known)
+        found, known = counts.counts_for_keys(cursor, is_sqlite(engine), record.id, keys, record.n_actions)
+    return Priors(record, keys, transform(found + record.pseudocount, mode, seed), known)
 
 
 def current_tag(engine: Engine, domain_name: str, reader: Reader = dbapi_read) -> str:
@@ -87,12 +85,12 @@ def etag(record: domains.DomainRecord, version: int, ledger_filter: LedgerFilter
     return f'"{record.id}.{record.epoch}.{version}{source}"'
 
 
-def past_priors(past: history.Past, observations: list[str], mode: str, seed: int | None) -> Priors:
+def past_priors(past: history.Past, keys: list[str], mode: str, seed: int | None) -> Priors:
     """`query` over part of the ledger (as of a version, without some contributions), from
     the counts `history.read` gave, which concurrent reads of the same past share."""
-    counts, known = past.table.lookup(observations)
+    counts, known = past.table.lookup(keys)
     priors = transform(counts + past.record.pseudocount, mode, seed)
-    return Priors(past.record, observations, priors, known, past.excluded)
+    return Priors(past.record, keys, priors, known, past.excluded)
 
 
 def past_tag(

@@ -38,19 +38,19 @@ def _chunks(n: int, size: int) -> Iterator[slice]:
 
 def add_delta(conn: Connection, domain_id: int, delta: Delta) -> None:
     """Add a delta with batched upserts in key order (so PostgreSQL writers cannot deadlock)."""
-    observations = delta.row_observations().tolist()
+    keys = delta.row_keys().tolist()
     actions = delta.action.tolist()
     amounts = delta.count.tolist()
     if conn.dialect.name == "sqlite":
         upsert = _SQLITE_UPSERT.format(int(domain_id))
-        for part in _chunks(len(observations), SQLITE_BATCH):
-            rows = zip(observations[part], actions[part], amounts[part], strict=True)
+        for part in _chunks(len(keys), SQLITE_BATCH):
+            rows = zip(keys[part], actions[part], amounts[part], strict=True)
             conn.exec_driver_sql(upsert, list(rows))
     else:
         conn.exec_driver_sql(_PG_STAGING)
         raw = conn.connection.driver_connection
         with raw.cursor() as cursor, cursor.copy(_PG_COPY) as copy:  # type: ignore[union-attr]
-            for row in zip(observations, actions, amounts, strict=True):
+            for row in zip(keys, actions, amounts, strict=True):
                 copy.write_row(row)
         conn.exec_driver_sql(_PG_UPSERT.format(int(domain_id)))
         conn.exec_driver_sql("TRUNCATE delta_staging")  # empty for the next delta of this transaction
@@ -77,15 +77,15 @@ def remove_delta(conn: Connection, domain_id: int, delta: Delta) -> None:
 SNAPSHOT_CHUNK = 65_536
 
 
-def counts_for_observations(
-    cursor: Any, sqlite: bool, domain_id: int, observations: list[str], n_actions: int
+def counts_for_keys(
+    cursor: Any, sqlite: bool, domain_id: int, keys: list[str], n_actions: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Counts matrix (len(observations) x A) for the given keys, and which have any counts.
+    """Counts matrix (len(keys) x A) for the given keys, and which have any counts.
 
     It runs on a DBAPI cursor (see `db.dbapi_read`): look-ups are the hottest read.
     """
-    position = {observation: i for i, observation in enumerate(observations)}
-    matrix = np.zeros((len(observations), n_actions), dtype=np.float64)
+    position = {key: i for i, key in enumerate(keys)}
+    matrix = np.zeros((len(keys), n_actions), dtype=np.float64)
     distinct = list(position)
     rows: list[Any] = []
     if sqlite:
@@ -102,14 +102,14 @@ def counts_for_observations(
             (domain_id, distinct),
         )
         rows = cursor.fetchall()
-    known = np.zeros(len(observations), dtype=bool)
+    known = np.zeros(len(keys), dtype=bool)
     if rows:
-        row_observations, row_actions, row_counts = zip(*rows, strict=True)
-        index = np.fromiter((position[o] for o in row_observations), dtype=np.int64, count=len(rows))
+        row_keys, row_actions, row_counts = zip(*rows, strict=True)
+        index = np.fromiter((position[o] for o in row_keys), dtype=np.int64, count=len(rows))
         matrix[index, np.asarray(row_actions)] = row_counts
         known[index] = True
-    if len(position) < len(observations):  # a repeated key shares the first one's row
-        first = np.array([position[o] for o in observations])
+    if len(position) < len(keys):  # a repeated key shares the first one's row
+        first = np.array([position[o] for o in keys])
         matrix, known = matrix[first], known[first]
     return matrix, known
 
@@ -121,7 +121,7 @@ def all_counts(conn: Connection, domain_id: int, n_actions: int) -> tuple[list[s
 
 
 def all_counts_arrays(conn: Connection, domain_id: int, n_actions: int) -> tuple[np.ndarray, np.ndarray]:
-    """`all_counts` as arrays, for snapshots of millions of observations: numpy turns each
+    """`all_counts` as arrays, for snapshots of millions of keys: numpy turns each
     chunk of the driver's rows into a structured array in C (only one chunk of row objects
     lives at once), and the rows come sorted by key, so keys need no sort, only a comparison."""
     length = "length" if conn.dialect.name == "sqlite" else "char_length"

@@ -30,7 +30,7 @@ class Delta:
     def n_cells(self) -> int:
         return int(self.count.shape[0])
 
-    def row_observations(self) -> np.ndarray:
+    def row_keys(self) -> np.ndarray:
         return self.keys[self.key_index]
 
     def negated(self) -> "Delta":

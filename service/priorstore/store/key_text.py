@@ -18,10 +18,10 @@ MAX_CODE_POINT = 0x10FFFF
 SURROGATES = (0xD800, 0xDFFF)
 
 
-def reject_unstorable(observations: list[str]) -> None:
+def reject_unstorable(keys: list[str]) -> None:
     """Before numpy and the database: numpy drops trailing NULs (so "a\\0" would count as
     "a"), PostgreSQL refuses NULs, and neither database can store a lone surrogate."""
-    text = "".join(observations)
+    text = "".join(keys)
     if "\x00" in text:
         raise InvalidInput(NUL_MESSAGE)
     if not text.isascii():
