@@ -1,5 +1,5 @@
-"""Without the server extra, the pieces that need it (the embedded store, the experiments and
-their command line) say in one line which extra to install."""
+"""Without the server extra, the pieces that need it (the embedded store, the experiments,
+their command line and the `priorstore` command) say in one line which extra to install."""
 
 import subprocess
 import sys
@@ -50,3 +50,12 @@ def test_the_sdk_and_the_learner_need_no_server_extra() -> None:
     )
     done = run(code)
     assert done.returncode == 0 and done.stdout == "ok\n", done.stderr
+
+
+def test_the_priorstore_command_names_the_extra_in_one_line() -> None:
+    done = run("sys.argv = ['priorstore', 'serve']; from priorstore.__main__ import main; main()")
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.splitlines() == [
+        f"error: priorstore needs the server extra: {INSTALL} "
+        "(missing: typer, pydantic_settings, sqlalchemy, alembic, fastapi, uvicorn)"
+    ]
