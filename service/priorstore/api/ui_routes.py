@@ -255,10 +255,8 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     name, ledger_filter, current = _viewed(request, viewer)
     state = request.app.state
     tables: TableCache = state.ui_tables
-    read = tables.read(state.engine, name, ledger_filter, state.settings.checkpoint_every)
-    info = tables.result(
-        ("informativeness", read.tag), lambda: summaries.informativeness(read.table, read.record.pseudocount)
-    )
+    read = tables.figures(state.engine, name, ledger_filter, state.settings.checkpoint_every)
+    info = tables.summary(read)
     tag_terms = _terms(request, "tag")
     wanted = [parse_term(t) for t in tag_terms]
     after = _int(request, "after", MAX_ID)
@@ -362,14 +360,9 @@ def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     since = max(0, after_version - 1) if since is None else since
     before_flt = LedgerFilter(as_of=since)
     every = state.settings.checkpoint_every
-    before = tables.read(state.engine, name, before_flt, every)
-    after = tables.read(state.engine, name, ledger_filter, every)
-    moved, rows = tables.result(
-        ("diff", before.tag, after.tag),
-        lambda: summaries.diff(
-            before.table, before.record.pseudocount, after.table, after.record.pseudocount, DIFF_TOP
-        ),
-    )
+    before = tables.figures(state.engine, name, before_flt, every)
+    after = tables.figures(state.engine, name, ledger_filter, every)
+    moved, rows = tables.result(("diff", before.tag, after.tag), lambda: _moved(before, after))
     actions = current.record.actions
     shown = [
         {
@@ -389,6 +382,16 @@ def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
         "n_moved": moved,
         "rows": shown,
     }
+
+
+def _moved(before: tables.Read, after: tables.Read) -> tuple[int, list[summaries.Moved]]:
+    """The observations that moved most between two reads; only the keys of the
+    contributions between them, when both were moved from one live read."""
+    pseudocounts = (before.record.pseudocount, after.record.pseudocount)
+    keys = tables.differing_keys(before, after)
+    if keys is None:
+        return summaries.diff(before.table, pseudocounts[0], after.table, pseudocounts[1], DIFF_TOP)
+    return summaries.diff_of_keys(before.table, pseudocounts[0], after.table, pseudocounts[1], keys, DIFF_TOP)
 
 
 @router.get("/ui/domains/{name}/map")

@@ -104,13 +104,25 @@ def replay(
     until: int,
 ) -> CountsTable:
     """From the counts right after `since` to those right after `until`."""
+    added, removed = between(entries, since, until)
+    return table.changed(ledger.deltas(conn, added), ledger.deltas(conn, removed))
+
+
+def between(
+    entries: Sequence[ledger.ContributionVersions], since: int, until: int
+) -> tuple[list[int], list[int]]:
+    """The contributions to add and to take away to go from right after `since` to right
+    after `until` (either way round: a later `since` goes back in time)."""
+    if until < since:
+        removed, added = between(entries, until, since)
+        return added, removed
     added = [e.id for e in entries if since < e.version and e.live_at(until)]
     removed = [
         e.id
         for e in entries
         if e.version <= since and e.retracted_version is not None and since < e.retracted_version <= until
     ]
-    return table.changed(ledger.deltas(conn, added), ledger.deltas(conn, removed))
+    return added, removed
 
 
 def _replayed(conn: Connection, record: domains.DomainRecord, version: int) -> CountsTable:

@@ -40,27 +40,96 @@ def normalised_entropy(alpha: np.ndarray) -> np.ndarray:
     return np.asarray(terms.sum(axis=1) / -np.log(alpha.shape[1]))
 
 
+#: The counts histogram's edges, as many as any total needs: [0, 1), [1, 2), [2, 4), ... A page
+#: shows the first bins up to the largest total; kept counts per bin move with the changed keys.
+COUNT_EDGES = np.concatenate([[0.0], 2.0 ** np.arange(0, 1024)])
+
+
+@dataclass(frozen=True)
+class LiveSummary:
+    """What the informativeness figures are drawn from, row by row with a counts table: each
+    observation's entropy and total, and how many fall in each bin. A write moves only its
+    keys' rows and bins (`moved`), not a million entropies computed again."""
+
+    entropy: np.ndarray
+    totals: np.ndarray
+    entropy_counts: np.ndarray  # ENTROPY_BINS bins over [0, 1]
+    count_counts: np.ndarray  # one per bin of COUNT_EDGES
+
+    @classmethod
+    def of(cls, table: CountsTable, pseudocount: np.ndarray) -> "LiveSummary":
+        entropy = normalised_entropy(table.counts + pseudocount)
+        totals = table.counts.sum(axis=1)
+        return cls(entropy, totals, _entropy_bins(entropy), _count_bins(totals))
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.entropy.nbytes + self.totals.nbytes)
+
+    def moved(self, before: CountsTable, after: CountsTable, keys: np.ndarray, pseudocount: np.ndarray) -> "LiveSummary":
+        """This summary of `before`, moved to `after`, which differs from it only in `keys`
+        (sorted, distinct): their old rows leave their bins, their new rows join theirs, and
+        every other row keeps its entropy and total."""
+        old = _rows_of(before.keys, keys)
+        new = _rows_of(after.keys, keys)
+        entropy_new = normalised_entropy(after.counts[new] + pseudocount)
+        totals_new = after.counts[new].sum(axis=1)
+        entropy = np.empty(after.keys.shape[0])
+        totals = np.empty(after.keys.shape[0])
+        kept_after = np.ones(after.keys.shape[0], dtype=bool)
+        kept_after[new] = False
+        kept_before = np.ones(before.keys.shape[0], dtype=bool)
+        kept_before[old] = False
+        entropy[kept_after] = self.entropy[kept_before]
+        totals[kept_after] = self.totals[kept_before]
+        entropy[new] = entropy_new
+        totals[new] = totals_new
+        return LiveSummary(
+            entropy,
+            totals,
+            self.entropy_counts - _entropy_bins(self.entropy[old]) + _entropy_bins(entropy_new),
+            self.count_counts - _count_bins(self.totals[old]) + _count_bins(totals_new),
+        )
+
+    def informativeness(self, table: CountsTable) -> "Informativeness":
+        totals = self.totals
+        top = max(1.0, float(totals.max())) if totals.size else 1.0
+        n_bins = int(np.ceil(np.log2(top))) + 2
+        entropy = self.entropy
+
+        def rows(index: np.ndarray) -> list[Certainty]:
+            return [Certainty(str(table.keys[i]), float(entropy[i]), float(totals[i])) for i in index]
+
+        return Informativeness(
+            n_observations=int(table.keys.shape[0]),
+            entropy_edges=np.linspace(0.0, 1.0, ENTROPY_BINS + 1).tolist(),
+            entropy_counts=self.entropy_counts.tolist(),
+            count_edges=COUNT_EDGES[: n_bins + 1].tolist(),
+            count_counts=self.count_counts[:n_bins].tolist(),
+            # Most certain: lowest entropy, then the most counts; least certain the other way round.
+            most_certain=rows(smallest(entropy, -totals, TOP)),
+            least_certain=rows(smallest(-entropy, totals, TOP)),
+        )
+
+
+def _rows_of(keys: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+    """The rows of `keys` (sorted) that hold any of `wanted`."""
+    position = np.searchsorted(keys, wanted)
+    found = position < keys.shape[0]
+    found[found] = keys[position[found]] == wanted[found]
+    return position[found]
+
+
+def _entropy_bins(entropy: np.ndarray) -> np.ndarray:
+    return np.histogram(entropy, bins=ENTROPY_BINS, range=(0.0, 1.0))[0]
+
+
+def _count_bins(totals: np.ndarray) -> np.ndarray:
+    return np.histogram(totals, bins=COUNT_EDGES)[0]
+
+
 def informativeness(table: CountsTable, pseudocount: np.ndarray) -> Informativeness:
-    entropy = normalised_entropy(table.counts + pseudocount)
-    totals = table.counts.sum(axis=1)
-    entropy_counts, edges = np.histogram(entropy, bins=ENTROPY_BINS, range=(0.0, 1.0))
-    top = max(1.0, float(totals.max())) if totals.size else 1.0
-    count_edges = np.concatenate([[0.0], 2.0 ** np.arange(0, int(np.ceil(np.log2(top))) + 2)])
-    count_counts, _ = np.histogram(totals, bins=count_edges)
-
-    def rows(index: np.ndarray) -> list[Certainty]:
-        return [Certainty(str(table.keys[i]), float(entropy[i]), float(totals[i])) for i in index]
-
-    return Informativeness(
-        n_observations=int(table.keys.shape[0]),
-        entropy_edges=edges.tolist(),
-        entropy_counts=entropy_counts.tolist(),
-        count_edges=count_edges.tolist(),
-        count_counts=count_counts.tolist(),
-        # Most certain: lowest entropy, then the most counts; least certain the other way round.
-        most_certain=rows(smallest(entropy, -totals, TOP)),
-        least_certain=rows(smallest(-entropy, totals, TOP)),
-    )
+    return LiveSummary.of(table, pseudocount).informativeness(table)
 
 
 def smallest(primary: np.ndarray, secondary: np.ndarray, k: int) -> np.ndarray:
@@ -106,6 +175,25 @@ def diff(
     return moved, [
         Moved(str(keys[i]), float(distance[i]), mean_a[i].tolist(), mean_b[i].tolist()) for i in order
     ]
+
+
+def diff_of_keys(
+    before: CountsTable,
+    pseudocount_before: np.ndarray,
+    after: CountsTable,
+    pseudocount_after: np.ndarray,
+    keys: np.ndarray,
+    top: int,
+) -> tuple[int, list[Moved]]:
+    """`diff` when the two reads can differ only in `keys` (sorted): a change of a few
+    contributions compares their keys, not a million rows."""
+    return diff(
+        CountsTable(keys, _aligned(before, keys)),
+        pseudocount_before,
+        CountsTable(keys, _aligned(after, keys)),
+        pseudocount_after,
+        top,
+    )
 
 
 def _aligned(table: CountsTable, keys: np.ndarray) -> np.ndarray:

@@ -9,24 +9,33 @@ than one load's memory on top of the cache, and pages of small domains go on mea
 The live view moves on with every write. Its table at a new version is the newest live table
 kept for the domain's history (same id and epoch) plus the ledger's changes since, as
 `history.replay` applies them: a few keys merged into the table instead of a million read
-again. It then equals the counts table to rounding (see `history`), which no figure shows.
+again, and its summary (`summaries.LiveSummary`) moves by those keys' rows alone. It then
+equals the counts table to rounding (see `history`), which no figure shows. `keeper` keeps
+it moving in the background, so a page rarely does even that.
+
+The figures of a filtered or past read (`figures`) are the live table moved the same way:
+minus the contributions a filter leaves out (or only those it keeps, when fewer), or back
+by the ledger between that version and now; they equal the API's replayed answers to
+rounding. Pages that print a prior's digits (observation, map) read the history itself.
 """
 
 from collections import OrderedDict
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from datetime import datetime
 from threading import Lock
 from typing import Any, TypeVar
 
 import numpy as np
-from sqlalchemy import Engine
+from sqlalchemy import Connection, Engine
 
 from ..reads import history, priors
 from ..reads.history import CountsTable
 from ..reads.ledger_filters import LedgerFilter
 from ..store import counts, domains, ledger
 from ..store.db import read_transaction
+from ..store.delta import Delta
+from .summaries import Informativeness, LiveSummary
 
 #: Tables kept in process; a table larger than this is used once and not kept.
 TABLE_CACHE_BYTES = 512 * 1024 * 1024
@@ -34,6 +43,9 @@ TABLE_CACHE_BYTES = 512 * 1024 * 1024
 RESULT_CACHE_ENTRIES = 512
 #: The most versions a kept live table is moved forward by; further behind, it is read again.
 MAX_CATCH_UP = 1000
+#: The most contributions whose deltas a figure's read is moved by; past that, the history
+#: is replayed from its checkpoints instead.
+MAX_MOVED = 20_000
 
 T = TypeVar("T")
 
@@ -45,6 +57,9 @@ class Read:
     record: domains.DomainRecord  # as of the read, version included
     table: CountsTable
     tag: str
+    summary: LiveSummary | None = None  # once a page has drawn it
+    base: str | None = None  # the live read this one was moved from ...
+    changed: np.ndarray | None = None  # ... and the keys in which it differs from it (sorted)
 
 
 def is_plain(ledger_filter: LedgerFilter) -> bool:
@@ -61,6 +76,13 @@ class TableCache:
         self._lock = Lock()
         self._loading = Lock()
         self._live: dict[tuple[int, str], str] = {}  # (domain id, epoch) -> its newest live read's tag
+        # (domain id, epoch) -> the version its timeline is as of, and the timeline
+        self._timelines: dict[tuple[int, str], tuple[int, tuple[np.ndarray, ...]]] = {}
+
+    @property
+    def kept_bytes(self) -> int:
+        """What the kept tables and their summaries hold."""
+        return self._size
 
     def read(self, engine: Engine, name: str, ledger_filter: LedgerFilter, every: int) -> Read:
         """The counts of `name` as `ledger_filter` reads them, from the cache when this read was made."""
@@ -76,6 +98,71 @@ class TableCache:
                 self._put(found)
         return found
 
+    def figures(self, engine: Engine, name: str, ledger_filter: LedgerFilter, every: int) -> Read:
+        """A read whose figures are those of `read` (to rounding), moved from the kept live
+        table by the deltas of only the contributions that differ between the two."""
+        if is_plain(ledger_filter):
+            return self.read(engine, name, ledger_filter, every)
+        tag = read_tag(engine, name, ledger_filter)
+        for known in (tag, "~" + tag):
+            found = self._get(known)
+            if found is not None:
+                return found
+        live = self.read(engine, name, LedgerFilter(), every)
+        with self._loading:
+            found = self._get("~" + tag)
+            if found is None:
+                found = self._moved(engine, live, ledger_filter, "~" + tag)
+                if found is None:
+                    found = load(engine, name, ledger_filter, every)
+                self._put(found)
+        return found
+
+    def summary(self, read: Read) -> Informativeness:
+        """The informativeness figures of a read, kept with it (moved from its base's, when
+        that read was moved from a kept live one that has them)."""
+        found = read.summary
+        if found is None:
+            base = self._get(read.base) if read.base is not None else None
+            if base is not None and base.summary is not None and read.changed is not None:
+                found = base.summary.moved(base.table, read.table, read.changed, read.record.pseudocount)
+            else:
+                found = LiveSummary.of(read.table, read.record.pseudocount)
+            read = replace(read, summary=found)
+            self._replace(read)
+        return self.result(("informativeness", read.tag), lambda: found.informativeness(read.table))
+
+    def _moved(self, engine: Engine, live: Read, ledger_filter: LedgerFilter, tag: str) -> Read | None:
+        """`live` taken back to `ledger_filter.as_of` and without what the filter leaves out,
+        or None when that would read more deltas than replaying the history does."""
+        with read_transaction(engine, snapshot=True) as conn:
+            record = domains.find(conn, live.record.name)
+            if (record.id, record.epoch, record.version) != (
+                live.record.id,
+                live.record.epoch,
+                live.record.version,
+            ):
+                return None  # written meanwhile: the next view moves the newer live table
+            version = history.target_version(record, ledger_filter)
+            entries = ledger.changes(conn, record.id, version, record.version)
+            added, removed = history.between(entries, record.version, version)
+            if ledger_filter.excludes:
+                live_then = ledger.live_tags(conn, record.id, version)
+                kept = [i for i, tags in live_then if ledger_filter.keeps(i, tags)]
+                if len(kept) < len(live_then) - len(kept):  # summed as `history.read` sums them
+                    if len(kept) > MAX_MOVED:
+                        return None
+                    table, _ = _moved_table(conn, CountsTable.empty(record.n_actions), kept, [])
+                    return Read(replace(record, version=version), table, tag)
+                kept_set, back = set(kept), set(added)
+                left_out = {i for i, _ in live_then if i not in kept_set and i not in back}
+                added = [i for i in added if i in kept_set]
+                removed = sorted(set(removed) | left_out)
+            if len(added) + len(removed) > MAX_MOVED:
+                return None
+            table, keys = _moved_table(conn, live.table, added, removed)
+        return Read(replace(record, version=version), table, tag, base=live.tag, changed=keys)
+
     def _caught_up(self, engine: Engine, name: str) -> Read | None:
         """The live read now, from the newest live table kept for this domain's history."""
         record = domains.load(engine, name)
@@ -88,27 +175,48 @@ class TableCache:
             record.check_readable()
             if (record.id, record.epoch) != (base.record.id, base.record.epoch):
                 return None
-            tag = priors.etag(record, record.version)
-            ids, versions, retracted = self.result(
-                ("timeline", tag), lambda: ledger.timeline(conn, record.id)
-            )
             since = base.record.version
-            changed = np.flatnonzero((versions > since) | (retracted > since))
-            entries = [
-                ledger.ContributionVersions(int(ids[i]), int(versions[i]), int(retracted[i]) or None, {})
-                for i in changed
-            ]
-            table = history.replay(conn, base.table, entries, since, record.version)
-        return Read(record, table, tag)
+            entries = ledger.changes(conn, record.id, since, record.version)
+            added, removed = history.between(entries, since, record.version)
+            table, keys = _moved_table(conn, base.table, added, removed)
+        summary = None
+        if base.summary is not None:
+            summary = base.summary.moved(base.table, table, keys, record.pseudocount)
+        return Read(record, table, priors.etag(record, record.version), summary)
+
+    def live(self, engine: Engine, name: str, every: int) -> Read:
+        """The live read with its summary: what the keeper keeps ready for the pages."""
+        read = self.read(engine, name, LedgerFilter(), every)
+        self.summary(read)
+        return read
+
+    def is_kept(self, record: domains.DomainRecord) -> bool:
+        """Whether a live read of this domain's history is kept (at any version)."""
+        with self._lock:
+            return self._live.get((record.id, record.epoch), "") in self._tables
+
+    def kept_live(self, record: domains.DomainRecord) -> Read | None:
+        """The kept live read of this domain at exactly `record.version`, if any."""
+        return self._get(priors.etag(record, record.version))
 
     def timeline(self, engine: Engine, record: domains.DomainRecord) -> tuple[np.ndarray, ...]:
-        """`ledger.timeline` of the domain at `record.version`, once per version."""
-
-        def scan() -> tuple[np.ndarray, ...]:
-            with read_transaction(engine) as conn:
-                return ledger.timeline(conn, record.id)
-
-        return self.result(("timeline", priors.etag(record, record.version)), scan)
+        """`ledger.timeline` of the domain at `record.version`: the kept one moved forward by
+        the ledger's changes since (new rows, new retractions), not the whole ledger again."""
+        domain = (record.id, record.epoch)
+        with self._lock:
+            kept = self._timelines.get(domain)
+        if kept is not None and kept[0] == record.version:
+            return kept[1]
+        with read_transaction(engine) as conn:
+            if kept is not None and 0 < record.version - kept[0] <= MAX_CATCH_UP:
+                found = _timeline_moved(kept[1], ledger.changes(conn, record.id, kept[0], record.version))
+            else:
+                found = ledger.timeline(conn, record.id)
+        with self._lock:
+            newest = self._timelines.get(domain)
+            if newest is None or newest[0] < record.version:
+                self._timelines[domain] = (record.version, found)
+        return found
 
     def result(self, key: tuple[str, ...], compute: Callable[[], T]) -> T:
         """`compute()` once per key (a key names the reads it was computed from)."""
@@ -123,12 +231,20 @@ class TableCache:
                 self._results.popitem(last=False)
         return value
 
-    def _get(self, tag: str) -> Read | None:
+    def _get(self, tag: str | None) -> Read | None:
         with self._lock:
-            found = self._tables.get(tag)
+            found = self._tables.get(tag) if tag is not None else None
             if found is not None:
-                self._tables.move_to_end(tag)
+                self._tables.move_to_end(tag)  # type: ignore[arg-type]
             return found
+
+    def _replace(self, read: Read) -> None:
+        """Keep `read` (with what was computed for it since) in place of the one of its tag."""
+        with self._lock:
+            previous = self._tables.pop(read.tag, None)
+            if previous is not None:
+                self._size -= _bytes(previous)
+        self._put(read)
 
     def _put(self, read: Read) -> None:
         size = _bytes(read)
@@ -151,8 +267,58 @@ class TableCache:
         return next((tag for tag in self._tables if tag not in newest_live), next(iter(self._tables)))
 
 
+def differing_keys(before: Read, after: Read) -> np.ndarray | None:
+    """The keys in which two reads can differ, when both were moved from the same live read
+    (every other row is that read's, in both), else None."""
+
+    def moved_from(read: Read) -> tuple[str, np.ndarray] | None:
+        if read.base is not None and read.changed is not None:
+            return read.base, read.changed
+        if read.tag == priors.etag(read.record, read.record.version):
+            return read.tag, np.array([], dtype=str)
+        return None
+
+    a, b = moved_from(before), moved_from(after)
+    if a is None or b is None or a[0] != b[0]:
+        return None
+    return np.union1d(a[1], b[1])
+
+
+def _moved_table(
+    conn: Connection, table: CountsTable, added: Sequence[int], removed: Sequence[int]
+) -> tuple[CountsTable, np.ndarray]:
+    """`table` plus the deltas of `added` minus those of `removed`, and the keys that changed."""
+    plus, minus = ledger.deltas(conn, added), ledger.deltas(conn, removed)
+    return table.changed(plus, minus), _keys_of([*plus, *minus])
+
+
+def _keys_of(deltas: Sequence[Delta]) -> np.ndarray:
+    if not deltas:
+        return np.array([], dtype=str)
+    return np.unique(np.concatenate([d.keys for d in deltas]))
+
+
+def _timeline_moved(
+    timeline: tuple[np.ndarray, ...], entries: Sequence[ledger.ContributionVersions]
+) -> tuple[np.ndarray, ...]:
+    """A timeline moved forward by the ledger's changes since: new rows appended (ids only
+    grow), retractions of existing rows set."""
+    ids, versions, retracted = (np.array(a) for a in timeline)
+    known = np.isin([e.id for e in entries], ids)
+    for entry, old in zip(entries, known, strict=True):
+        if old:
+            retracted[np.searchsorted(ids, entry.id)] = entry.retracted_version or 0
+    new = [e for e, old in zip(entries, known, strict=True) if not old]
+    return (
+        np.concatenate([ids, np.array([e.id for e in new], dtype=np.int64)]),
+        np.concatenate([versions, np.array([e.version for e in new], dtype=np.int64)]),
+        np.concatenate([retracted, np.array([e.retracted_version or 0 for e in new], dtype=np.int64)]),
+    )
+
+
 def _bytes(read: Read) -> int:
-    return int(read.table.keys.nbytes + read.table.counts.nbytes)
+    summary = read.summary.nbytes if read.summary is not None else 0
+    return int(read.table.keys.nbytes + read.table.counts.nbytes) + summary
 
 
 def read_tag(engine: Engine, name: str, ledger_filter: LedgerFilter) -> str:
