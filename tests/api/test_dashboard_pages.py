@@ -87,7 +87,8 @@ def test_the_live_figures_follow_writes_and_equal_a_fresh_read(client: TestClien
     assert client.get("/ui/domains/maze").status_code == 200  # keeps the live table
     loads = []
     load = tables.load
-    monkeypatch.setattr(tables, "load", lambda *args: loads.append(args) or load(*args))
+    # Only this domain's: the dashboard's keeper may load the others meanwhile, in the background.
+    monkeypatch.setattr(tables, "load", lambda *args: args[1] != "maze" or loads.append(args) or load(*args))
     body = {"observations": [KEYS[0], "occ8.v1:00011000"], "q": [[0, 0, 3, 0], [0, 1, 0, 0]]}
     assert client.post("/v1/domains/maze/q-functions", json=body).status_code == 201
     assert client.delete("/v1/domains/maze/contributions/3").status_code == 200
@@ -100,6 +101,40 @@ def test_the_live_figures_follow_writes_and_equal_a_fresh_read(client: TestClien
     assert kept.tag == fresh.tag and kept.record.version == domain["version"]
     assert kept.table.keys.tolist() == fresh.table.keys.tolist()
     assert np.allclose(kept.table.counts, fresh.table.counts, rtol=0, atol=1e-12)
+
+
+def test_filtered_and_past_figures_moved_from_the_live_table_equal_the_history_read(
+    client: TestClient,
+) -> None:
+    """A filtered or past read's figures come from the kept live table moved by the deltas of
+    the contributions between; they must be the figures of the API's own replayed read."""
+    _fill(client)
+    state = client.app.state  # type: ignore[attr-defined]
+    cache: tables.TableCache = state.ui_tables
+    every = state.settings.checkpoint_every
+    body = {"observations": [KEYS[0], "occ8.v1:00011000"], "q": [[0, 0, 3, 0], [0, 1, 0, 0]]}
+    assert client.post("/v1/domains/maze/q-functions", json=body).status_code == 201
+    cache.live(state.engine, "maze", every)
+    for ledger_filter in [
+        LedgerFilter(exclude_tags=(("task", "1"),)),
+        LedgerFilter(only_tags=(("task", "2"),)),
+        LedgerFilter(as_of=2),
+        LedgerFilter(as_of=5),
+        LedgerFilter(as_of=3, exclude_tags=(("task", "2"),)),
+    ]:
+        moved = cache.figures(state.engine, "maze", ledger_filter, every)
+        exact = tables.load(state.engine, "maze", ledger_filter, every)
+        assert moved.tag.lstrip("~") == exact.tag and moved.record.version == exact.record.version
+        assert moved.table.keys.tolist() == exact.table.keys.tolist()
+        assert np.allclose(moved.table.counts, exact.table.counts, rtol=0, atol=1e-12)
+        found = cache.summary(moved)
+        expected = summaries.informativeness(exact.table, exact.record.pseudocount)
+        assert (found.n_observations, found.entropy_counts, found.count_counts) == (
+            expected.n_observations,
+            expected.entropy_counts,
+            expected.count_counts,
+        )
+        assert [c.key for c in found.most_certain] == [c.key for c in expected.most_certain]
 
 
 def test_the_top_lists_are_the_first_rows_of_a_full_sort() -> None:

@@ -11,6 +11,8 @@ with the status the API would give.
 import dataclasses
 import json
 import re
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlencode
@@ -29,9 +31,11 @@ from ..reads import contributions, priors
 from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, parse_ledger_filter, parse_term
 from ..store import domains
 from ..store.api_keys import KeyInfo
+from ..store.db import make_engine
 from ..store.domains import MAX_NAME, NAME_PATTERN
 from ..store.models import MAX_ID, MAX_VERSION
 from ..ui import charts, summaries, tables, worlds
+from ..ui.keeper import Keeper
 from ..ui.tables import TableCache, is_plain
 from .payloads import check_query_keys
 from .schemas import MAX_SEED
@@ -63,6 +67,23 @@ router = APIRouter(include_in_schema=False)
 def mount(app: FastAPI) -> None:
     """The pages, their static files, and `/` sending a visitor to them."""
     app.state.ui_tables = TableCache()
+    inner = app.router.lifespan_context
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[Any]:
+        """The app's own lifespan, with the dashboard's keeper running inside it."""
+        async with inner(app) as state:
+            settings = app.state.settings
+            engine = make_engine(settings.database_url, settings.sqlite_busy_timeout_ms, pool_size=1)
+            keeper = Keeper(engine, app.state.ui_tables, settings.checkpoint_every)
+            keeper.start()
+            try:
+                yield state
+            finally:
+                await run_in_threadpool(keeper.stop)
+                engine.dispose()
+
+    app.router.lifespan_context = lifespan
     app.mount("/ui/static", StaticFiles(directory=UI / "static"), name="ui-static")
     app.include_router(router)
 
@@ -220,6 +241,7 @@ def _store(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
         "search": search,
         "next": _query(request, after=next_after) if next_after else None,
         "facts": facts,
+        "kept_bytes": state.ui_tables.kept_bytes,
         "url": str(request.base_url).rstrip("/"),
     }
 

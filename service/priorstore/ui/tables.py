@@ -353,7 +353,13 @@ def store_rows(
             def row(
                 record: domains.DomainRecord = record,
             ) -> tuple[domains.DomainSummary, datetime | None]:
-                return domains.describe(conn, record), ledger.last_write(conn, record.id)
+                kept = cache.kept_live(record)
+                if kept is None:
+                    return domains.describe(conn, record), ledger.last_write(conn, record.id)
+                # The kept live table holds every observation with counts: no count over them.
+                n_observations = int(kept.table.keys.shape[0])
+                summary = domains.DomainSummary(record, n_observations, ledger.n_live(conn, record.id))
+                return summary, ledger.last_write(conn, record.id)
 
             rows.append(cache.result(("store row", priors.etag(record, record.version)), row))
     return rows

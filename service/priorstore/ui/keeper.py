@@ -1,0 +1,65 @@
+"""Keeps the dashboard's live tables ready in the background, so no page waits on a load
+that could have been done ahead.
+
+At start and then every POLL_SECONDS it reads every domain's version (one small query on
+its own one-connection engine, so the API's pool and its statements never see it) and, for
+each domain that moved, moves its kept live table and summary forward, or loads it once when
+none is kept and the cache has room (half of it: the rest is for what pages ask for).
+"""
+
+import logging
+from threading import Event, Thread
+
+from sqlalchemy import Engine
+
+from ..errors import PriorStoreError
+from ..store import domains
+from ..store.db import read_transaction
+from .tables import TableCache
+
+POLL_SECONDS = 0.5
+log = logging.getLogger(__name__)
+
+
+class Keeper:
+    def __init__(self, engine: Engine, cache: TableCache, every: int) -> None:
+        self.engine = engine
+        self.cache = cache
+        self.every = every
+        self._stop = Event()
+        self._seen: dict[str, int] = {}
+        self._thread = Thread(target=self._run, name="dashboard-keeper", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.tick()
+            except Exception:  # the keeper only saves pages time; it never takes the store down
+                log.exception("the dashboard's keeper failed; it tries again")
+            self._stop.wait(POLL_SECONDS)
+
+    def tick(self) -> None:
+        """One round: every domain whose version moved since the last round is brought up to date."""
+        with read_transaction(self.engine) as conn:
+            versions = dict(domains.versions(conn))
+        for name, version in sorted(versions.items(), key=lambda item: -item[1]):
+            if self._stop.is_set():
+                return
+            if self._seen.get(name) == version:
+                continue
+            try:
+                record = domains.load(self.engine, name)
+                if self.cache.is_kept(record) or self.cache.kept_bytes < self.cache.max_bytes // 2:
+                    self.cache.live(self.engine, name, self.every)
+                    self.cache.timeline(self.engine, record)
+            except PriorStoreError:
+                continue  # deleted, or importing: seen again when it moves
+            self._seen[name] = version
+        self._seen = {name: v for name, v in self._seen.items() if name in versions}

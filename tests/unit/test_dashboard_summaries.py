@@ -1,0 +1,102 @@
+"""The dashboard's summaries moved by a write's keys equal those computed from scratch, after
+any sequence of contributions added, retracted and filtered out (a small domain, many
+random sequences), and both equal a plain reference (numpy's histogram, a full sort)."""
+
+import numpy as np
+import pytest
+
+from priorstore.reads.history import CountsTable
+from priorstore.store.delta import Delta
+from priorstore.ui import summaries
+
+N_ACTIONS = 4
+PSEUDOCOUNT = np.full(N_ACTIONS, 0.25)
+
+
+def _delta(rng: np.random.Generator) -> Delta:
+    """A contribution over a few of 30 keys, with counts that often tie (equal entropies)."""
+    keys = np.array(sorted({f"k{int(i):02d}" for i in rng.integers(0, 30, rng.integers(1, 6))}))
+    key_index = np.repeat(np.arange(keys.shape[0], dtype=np.int32), 2)
+    action = rng.integers(0, N_ACTIONS, key_index.shape[0]).astype(np.int32)
+    order = np.lexsort((action, key_index))
+    key_index, action = key_index[order], action[order]
+    distinct = np.ones(key_index.shape[0], dtype=bool)
+    distinct[1:] = (key_index[1:] != key_index[:-1]) | (action[1:] != action[:-1])
+    count = rng.choice([0.5, 1.0, 2.0, 1 / 3], distinct.sum())
+    return Delta(keys, key_index[distinct], action[distinct], count)
+
+
+def _reference(table: CountsTable) -> summaries.Informativeness:
+    """The figures as the first dashboard drew them: everything from the table, fully sorted."""
+    entropy = summaries.normalised_entropy(table.counts + PSEUDOCOUNT)
+    totals = table.counts.sum(axis=1)
+    entropy_counts, edges = np.histogram(entropy, bins=summaries.ENTROPY_BINS, range=(0.0, 1.0))
+    top = max(1.0, float(totals.max())) if totals.size else 1.0
+    count_edges = np.concatenate([[0.0], 2.0 ** np.arange(0, int(np.ceil(np.log2(top))) + 2)])
+    count_counts, _ = np.histogram(totals, bins=count_edges)
+
+    def rows(order: np.ndarray) -> list[summaries.Certainty]:
+        return [summaries.Certainty(str(table.keys[i]), float(entropy[i]), float(totals[i])) for i in order]
+
+    return summaries.Informativeness(
+        int(table.keys.shape[0]),
+        edges.tolist(),
+        entropy_counts.tolist(),
+        count_edges.tolist(),
+        count_counts.tolist(),
+        rows(np.lexsort((-totals, entropy))[: summaries.TOP]),
+        rows(np.lexsort((totals, -entropy))[: summaries.TOP]),
+    )
+
+
+def _same(found: summaries.Informativeness, expected: summaries.Informativeness) -> None:
+    assert found.n_observations == expected.n_observations
+    assert found.entropy_counts == expected.entropy_counts
+    assert found.entropy_edges == pytest.approx(expected.entropy_edges, abs=1e-15)
+    assert (found.count_edges, found.count_counts) == (expected.count_edges, expected.count_counts)
+    for a, b in [(found.most_certain, expected.most_certain), (found.least_certain, expected.least_certain)]:
+        # Ties may list other keys; their places in the order may not differ.
+        assert [(c.entropy, c.total) for c in a] == [(c.entropy, c.total) for c in b]
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_moved_summaries_equal_summaries_from_scratch(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    live: list[Delta] = []
+    table = CountsTable.empty(N_ACTIONS)
+    summary = summaries.LiveSummary.of(table, PSEUDOCOUNT)
+    for _ in range(40):
+        if live and rng.random() < 0.35:  # a retraction
+            added, removed = [], [live.pop(int(rng.integers(len(live))))]
+        else:
+            added, removed = [_delta(rng)], []
+            live.extend(added)
+        after = table.changed(added, removed)
+        keys = np.unique(np.concatenate([d.keys for d in [*added, *removed]]))
+        summary = summary.moved(table, after, keys, PSEUDOCOUNT)
+        table = after
+        scratch = summaries.LiveSummary.of(table, PSEUDOCOUNT)
+        assert np.array_equal(summary.entropy, scratch.entropy)
+        assert np.array_equal(summary.totals, scratch.totals)
+        _same(summary.informativeness(table), _reference(table))
+        _same(summary.informativeness(table), scratch.informativeness(table))
+        # A filter: the live table without some of its contributions, moved by their keys.
+        if len(live) > 2:
+            left_out = [live[i] for i in rng.choice(len(live), 2, replace=False)]
+            filtered = table.changed([], left_out)
+            keys = np.unique(np.concatenate([d.keys for d in left_out]))
+            _same(summary.moved(table, filtered, keys, PSEUDOCOUNT).informativeness(filtered), _reference(filtered))
+
+
+def test_a_diff_over_the_changed_keys_is_the_diff_over_every_key() -> None:
+    rng = np.random.default_rng(7)
+    deltas = [_delta(rng) for _ in range(12)]
+    before = CountsTable.empty(N_ACTIONS).changed(deltas, [])
+    after = before.changed([], deltas[3:5])
+    keys = np.unique(np.concatenate([d.keys for d in deltas[3:5]]))
+    whole = summaries.diff(before, PSEUDOCOUNT, after, PSEUDOCOUNT, 5)
+    few = summaries.diff_of_keys(before, PSEUDOCOUNT, after, PSEUDOCOUNT, keys, 5)
+    assert whole[0] == few[0]
+    assert [(m.key, m.distance, m.before, m.after) for m in whole[1]] == [
+        (m.key, m.distance, m.before, m.after) for m in few[1]
+    ]
