@@ -4,10 +4,12 @@ observations and 1e5 contributions.
 The domain is loaded through `POST /v1/import` (1e5 requests one by one would measure
 ingest, not the pages): CONTRIBUTIONS contributions of KEYS_EACH distinct state keys each,
 tagged task = i % 100, then RETRACTIONS of them retracted through the API. Each page is
-timed cold (its first request: the read behind its figures is loaded and summarised) and
-warm (the median of REPEATS more: the summaries are kept by the read's ETag), and the live
-pages once after each of REPEATS new writes (the kept table moved forward by the ledger),
-against the API's own `GET /v1/domains/{name}` and current snapshot measured in the same run.
+timed cold (its first request: the read behind its figures is moved from the live table
+the dashboard's keeper loaded in the background after the import, or replayed) and warm
+(the median of REPEATS more: the summaries are kept by the read's ETag), and the live pages
+after each of REPEATS new writes (cold: the slowest; warm: the median), each judged against
+300 ms and against the API's own `GET /v1/domains/{name}` and current snapshot measured in
+the same run; last, the memory the dashboard keeps.
 
     .venv/bin/python bench/dashboard.py                # 1e5 x 10 = 1e6 observations
     .venv/bin/python bench/dashboard.py --contributions 10000 --keys-each 10   # a quick run
@@ -16,6 +18,7 @@ against the API's own `GET /v1/domains/{name}` and current snapshot measured in 
 from __future__ import annotations
 
 import argparse
+import re
 import time
 
 import httpx
@@ -110,14 +113,20 @@ def main() -> None:
             f"current npz snapshot {api_snapshot:.0f} ms"
         )
         print(
-            f"{'page':32} {'cold ms':>9} {'warm ms':>9} {'warm / API domain read':>24}  "
-            f"<= {LIMIT_MS:.0f} ms warm"
+            f"{'page':32} {'cold ms':>9} {'warm ms':>9} {'cold/domain':>12} {'cold/snapshot':>14}  "
+            f"<= {LIMIT_MS:.0f} ms cold, warm"
         )
+
+        def line(name: str, cold: float, warm: float) -> None:
+            verdict = " ".join("yes" if t <= LIMIT_MS else "NO" for t in (cold, warm))
+            print(
+                f"{name:32} {cold:9.0f} {warm:9.0f} {cold / api_domain:11.2f}x "
+                f"{cold / api_snapshot:13.2f}x  {verdict}"
+            )
+
         for name, path in pages.items():
             cold = _ms(http, path)
-            warm = _warm(http, path)
-            verdict = "yes" if warm <= LIMIT_MS else "NO"
-            print(f"{name:32} {cold:9.0f} {warm:9.0f} {warm / api_domain:23.2f}x  {verdict}")
+            line(name, cold, _warm(http, path))
         # The live view of a domain being written: each view follows one new contribution.
         for name, path in {
             "domain, after each write": pages["domain"],
@@ -131,9 +140,9 @@ def main() -> None:
                 }
                 http.post(f"/v1/domains/{DOMAIN}/q-functions", json=body).raise_for_status()
                 times.append(_ms(http, path))
-            after = float(np.median(times))
-            verdict = "yes" if after <= LIMIT_MS else "NO"
-            print(f"{name:32} {'-':>9} {after:9.0f} {after / api_domain:23.2f}x  {verdict}")
+            line(name, max(times), float(np.median(times)))
+        kept = re.search(r'data-bytes="(\d+)"', http.get("/ui").text)
+        print(f"\nthe dashboard keeps {int(kept.group(1)) / 2**20:.0f} MiB of tables" if kept else "")
 
 
 if __name__ == "__main__":

@@ -85,7 +85,10 @@ def test_moved_summaries_equal_summaries_from_scratch(seed: int) -> None:
             left_out = [live[i] for i in rng.choice(len(live), 2, replace=False)]
             filtered = table.changed([], left_out)
             keys = np.unique(np.concatenate([d.keys for d in left_out]))
-            _same(summary.moved(table, filtered, keys, PSEUDOCOUNT).informativeness(filtered), _reference(filtered))
+            _same(
+                summary.moved(table, filtered, keys, PSEUDOCOUNT).informativeness(filtered),
+                _reference(filtered),
+            )
 
 
 def test_a_diff_over_the_changed_keys_is_the_diff_over_every_key() -> None:

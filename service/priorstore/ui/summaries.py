@@ -66,7 +66,9 @@ class LiveSummary:
     def nbytes(self) -> int:
         return int(self.entropy.nbytes + self.totals.nbytes)
 
-    def moved(self, before: CountsTable, after: CountsTable, keys: np.ndarray, pseudocount: np.ndarray) -> "LiveSummary":
+    def moved(
+        self, before: CountsTable, after: CountsTable, keys: np.ndarray, pseudocount: np.ndarray
+    ) -> "LiveSummary":
         """This summary of `before`, moved to `after`, which differs from it only in `keys`
         (sorted, distinct): their old rows leave their bins, their new rows join theirs, and
         every other row keeps its entropy and total."""
