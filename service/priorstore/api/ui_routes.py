@@ -233,7 +233,9 @@ def _store(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     records, next_after = domains.search_page(state.engine, search, after, PAGE_SIZE, viewer.only)
     rows = [
         {"summary": summary, "last_write": last_write}
-        for summary, last_write in tables.store_rows(state.engine, state.ui_tables, records)
+        for summary, last_write in tables.store_rows(
+            state.engine, state.ui_tables, records, state.settings.checkpoint_every
+        )
     ]
     facts = about.describe(state.engine, state.settings, state.schema_head)
     return "store.html", {

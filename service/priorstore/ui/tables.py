@@ -342,7 +342,7 @@ def load(engine: Engine, name: str, ledger_filter: LedgerFilter, every: int) -> 
 
 
 def store_rows(
-    engine: Engine, cache: TableCache, records: list[domains.DomainRecord]
+    engine: Engine, cache: TableCache, records: list[domains.DomainRecord], every: int
 ) -> list[tuple[domains.DomainSummary, datetime | None]]:
     """Each domain's summary and last write (the store page's rows), kept by the ETag of the
     domain as it reads now."""
@@ -354,6 +354,8 @@ def store_rows(
                 record: domains.DomainRecord = record,
             ) -> tuple[domains.DomainSummary, datetime | None]:
                 kept = cache.kept_live(record)
+                if kept is None and cache.is_kept(record):  # moved forward: cheaper than a count
+                    kept = cache.read(engine, record.name, LedgerFilter(), every)
                 if kept is None:
                     return domains.describe(conn, record), ledger.last_write(conn, record.id)
                 # The kept live table holds every observation with counts: no count over them.
