@@ -11,6 +11,8 @@ with the status the API would give.
 import dataclasses
 import json
 import re
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlencode
@@ -29,9 +31,11 @@ from ..reads import contributions, priors
 from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, parse_ledger_filter, parse_term
 from ..store import domains
 from ..store.api_keys import KeyInfo
+from ..store.db import make_engine
 from ..store.domains import MAX_NAME, NAME_PATTERN
 from ..store.models import MAX_ID, MAX_VERSION
 from ..ui import charts, summaries, tables, worlds
+from ..ui.keeper import Keeper
 from ..ui.tables import TableCache, is_plain
 from .payloads import check_query_keys
 from .schemas import MAX_SEED
@@ -63,6 +67,23 @@ router = APIRouter(include_in_schema=False)
 def mount(app: FastAPI) -> None:
     """The pages, their static files, and `/` sending a visitor to them."""
     app.state.ui_tables = TableCache()
+    inner = app.router.lifespan_context
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[Any]:
+        """The app's own lifespan, with the dashboard's keeper running inside it."""
+        async with inner(app) as state:
+            settings = app.state.settings
+            engine = make_engine(settings.database_url, settings.sqlite_busy_timeout_ms, pool_size=1)
+            keeper = Keeper(engine, app.state.ui_tables, settings.checkpoint_every)
+            keeper.start()
+            try:
+                yield state
+            finally:
+                await run_in_threadpool(keeper.stop)
+                engine.dispose()
+
+    app.router.lifespan_context = lifespan
     app.mount("/ui/static", StaticFiles(directory=UI / "static"), name="ui-static")
     app.include_router(router)
 
@@ -212,7 +233,9 @@ def _store(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     records, next_after = domains.search_page(state.engine, search, after, PAGE_SIZE, viewer.only)
     rows = [
         {"summary": summary, "last_write": last_write}
-        for summary, last_write in tables.store_rows(state.engine, state.ui_tables, records)
+        for summary, last_write in tables.store_rows(
+            state.engine, state.ui_tables, records, state.settings.checkpoint_every
+        )
     ]
     facts = about.describe(state.engine, state.settings, state.schema_head)
     return "store.html", {
@@ -220,6 +243,7 @@ def _store(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
         "search": search,
         "next": _query(request, after=next_after) if next_after else None,
         "facts": facts,
+        "kept_bytes": state.ui_tables.kept_bytes,
         "url": str(request.base_url).rstrip("/"),
     }
 
@@ -255,10 +279,8 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     name, ledger_filter, current = _viewed(request, viewer)
     state = request.app.state
     tables: TableCache = state.ui_tables
-    read = tables.read(state.engine, name, ledger_filter, state.settings.checkpoint_every)
-    info = tables.result(
-        ("informativeness", read.tag), lambda: summaries.informativeness(read.table, read.record.pseudocount)
-    )
+    read = tables.figures(state.engine, name, ledger_filter, state.settings.checkpoint_every)
+    info = tables.summary(read)
     tag_terms = _terms(request, "tag")
     wanted = [parse_term(t) for t in tag_terms]
     after = _int(request, "after", MAX_ID)
@@ -362,14 +384,9 @@ def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     since = max(0, after_version - 1) if since is None else since
     before_flt = LedgerFilter(as_of=since)
     every = state.settings.checkpoint_every
-    before = tables.read(state.engine, name, before_flt, every)
-    after = tables.read(state.engine, name, ledger_filter, every)
-    moved, rows = tables.result(
-        ("diff", before.tag, after.tag),
-        lambda: summaries.diff(
-            before.table, before.record.pseudocount, after.table, after.record.pseudocount, DIFF_TOP
-        ),
-    )
+    before = tables.figures(state.engine, name, before_flt, every)
+    after = tables.figures(state.engine, name, ledger_filter, every)
+    moved, rows = tables.result(("diff", before.tag, after.tag), lambda: _moved(before, after))
     actions = current.record.actions
     shown = [
         {
@@ -389,6 +406,16 @@ def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
         "n_moved": moved,
         "rows": shown,
     }
+
+
+def _moved(before: tables.Read, after: tables.Read) -> tuple[int, list[summaries.Moved]]:
+    """The observations that moved most between two reads; only the keys of the
+    contributions between them, when both were moved from one live read."""
+    pseudocounts = (before.record.pseudocount, after.record.pseudocount)
+    keys = tables.differing_keys(before, after)
+    if keys is None:
+        return summaries.diff(before.table, pseudocounts[0], after.table, pseudocounts[1], DIFF_TOP)
+    return summaries.diff_of_keys(before.table, pseudocounts[0], after.table, pseudocounts[1], keys, DIFF_TOP)
 
 
 @router.get("/ui/domains/{name}/map")
