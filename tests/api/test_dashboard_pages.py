@@ -99,8 +99,8 @@ def test_the_live_figures_follow_writes_and_equal_a_fresh_read(client: TestClien
     kept = state.ui_tables.read(state.engine, "maze", LedgerFilter(), state.settings.checkpoint_every)
     fresh = tables.load(state.engine, "maze", LedgerFilter(), state.settings.checkpoint_every)
     assert kept.tag == fresh.tag and kept.record.version == domain["version"]
-    assert kept.table.keys.tolist() == fresh.table.keys.tolist()
-    assert np.allclose(kept.table.counts, fresh.table.counts, rtol=0, atol=1e-12)
+    assert kept.table.merged().keys.tolist() == fresh.table.merged().keys.tolist()
+    assert np.allclose(kept.table.merged().counts, fresh.table.merged().counts, rtol=0, atol=1e-12)
 
 
 def test_filtered_and_past_figures_moved_from_the_live_table_equal_the_history_read(
@@ -125,10 +125,10 @@ def test_filtered_and_past_figures_moved_from_the_live_table_equal_the_history_r
         moved = cache.figures(state.engine, "maze", ledger_filter, every)
         exact = tables.load(state.engine, "maze", ledger_filter, every)
         assert moved.tag.lstrip("~") == exact.tag and moved.record.version == exact.record.version
-        assert moved.table.keys.tolist() == exact.table.keys.tolist()
-        assert np.allclose(moved.table.counts, exact.table.counts, rtol=0, atol=1e-12)
+        assert moved.table.merged().keys.tolist() == exact.table.merged().keys.tolist()
+        assert np.allclose(moved.table.merged().counts, exact.table.merged().counts, rtol=0, atol=1e-12)
         found = cache.summary(moved)
-        expected = summaries.informativeness(exact.table, exact.record.pseudocount)
+        expected = summaries.informativeness(exact.table.merged(), exact.record.pseudocount)
         assert (found.n_observations, found.entropy_counts, found.count_counts) == (
             expected.n_observations,
             expected.entropy_counts,

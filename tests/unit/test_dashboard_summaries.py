@@ -8,6 +8,7 @@ import pytest
 from priorstore.reads.history import CountsTable
 from priorstore.store.delta import Delta
 from priorstore.ui import summaries
+from priorstore.ui.split_tables import SplitTable
 
 N_ACTIONS = 4
 PSEUDOCOUNT = np.full(N_ACTIONS, 0.25)
@@ -61,25 +62,34 @@ def _same(found: summaries.Informativeness, expected: summaries.Informativeness)
 
 @pytest.mark.parametrize("seed", range(20))
 def test_moved_summaries_equal_summaries_from_scratch(seed: int) -> None:
+    """The live table is a split one (new keys aside, emptied rows dead, merged now and then):
+    it holds what the one sorted table holds, and its moved summary what one from scratch does."""
     rng = np.random.default_rng(seed)
     live: list[Delta] = []
-    table = CountsTable.empty(N_ACTIONS)
+    table = SplitTable.of(CountsTable.empty(N_ACTIONS))
+    reference = CountsTable.empty(N_ACTIONS)
     summary = summaries.LiveSummary.of(table, PSEUDOCOUNT)
-    for _ in range(40):
+    for step in range(40):
         if live and rng.random() < 0.35:  # a retraction
             added, removed = [], [live.pop(int(rng.integers(len(live))))]
         else:
             added, removed = [_delta(rng)], []
             live.extend(added)
         after = table.changed(added, removed)
+        reference = reference.changed(added, removed)
         keys = np.unique(np.concatenate([d.keys for d in [*added, *removed]]))
         summary = summary.moved(table, after, keys, PSEUDOCOUNT)
         table = after
-        scratch = summaries.LiveSummary.of(table, PSEUDOCOUNT)
-        assert np.array_equal(summary.entropy, scratch.entropy)
-        assert np.array_equal(summary.totals, scratch.totals)
-        _same(summary.informativeness(table), _reference(table))
-        _same(summary.informativeness(table), scratch.informativeness(table))
+        if step % 13 == 12:  # merged into one table, as the live one is past SIDE_ROWS
+            summary, table = summary.compacted(table), table.compacted()
+        merged = table.merged()
+        assert merged.keys.tolist() == reference.keys.tolist()
+        assert np.array_equal(merged.counts, reference.counts)
+        assert table.n_observations == reference.keys.shape[0]
+        scratch = summaries.LiveSummary.of(SplitTable.of(merged), PSEUDOCOUNT)
+        assert np.array_equal(table.merged_rows(summary.entropy, summary.side_entropy), scratch.entropy)
+        assert np.array_equal(table.merged_rows(summary.totals, summary.side_totals), scratch.totals)
+        _same(summary.informativeness(table), _reference(merged))
         # A filter: the live table without some of its contributions, moved by their keys.
         if len(live) > 2:
             left_out = [live[i] for i in rng.choice(len(live), 2, replace=False)]
@@ -87,8 +97,20 @@ def test_moved_summaries_equal_summaries_from_scratch(seed: int) -> None:
             keys = np.unique(np.concatenate([d.keys for d in left_out]))
             _same(
                 summary.moved(table, filtered, keys, PSEUDOCOUNT).informativeness(filtered),
-                _reference(filtered),
+                _reference(reference.changed([], left_out)),
             )
+
+
+def test_a_split_table_looks_keys_up_as_the_sorted_one_does() -> None:
+    rng = np.random.default_rng(3)
+    deltas = [_delta(rng) for _ in range(30)]
+    table = SplitTable.of(CountsTable.empty(N_ACTIONS).changed(deltas[:10], []))
+    table = table.changed(deltas[10:], deltas[:6])  # new keys aside, some rows emptied
+    reference = CountsTable.empty(N_ACTIONS).changed(deltas[6:], [])
+    wanted = [f"k{i:02d}" for i in range(32)]
+    found, expected = table.lookup(wanted), reference.lookup(wanted)
+    assert np.array_equal(found[1], expected[1])
+    assert np.allclose(found[0], expected[0], rtol=0, atol=1e-12)
 
 
 def test_a_diff_over_the_changed_keys_is_the_diff_over_every_key() -> None:
@@ -98,7 +120,9 @@ def test_a_diff_over_the_changed_keys_is_the_diff_over_every_key() -> None:
     after = before.changed([], deltas[3:5])
     keys = np.unique(np.concatenate([d.keys for d in deltas[3:5]]))
     whole = summaries.diff(before, PSEUDOCOUNT, after, PSEUDOCOUNT, 5)
-    few = summaries.diff_of_keys(before, PSEUDOCOUNT, after, PSEUDOCOUNT, keys, 5)
+    few = summaries.diff_of_keys(
+        SplitTable.of(before), PSEUDOCOUNT, SplitTable.of(after), PSEUDOCOUNT, keys, 5
+    )
     assert whole[0] == few[0]
     assert [(m.key, m.distance, m.before, m.after) for m in whole[1]] == [
         (m.key, m.distance, m.before, m.after) for m in few[1]

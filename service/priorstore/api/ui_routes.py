@@ -414,7 +414,9 @@ def _moved(before: tables.Read, after: tables.Read) -> tuple[int, list[summaries
     pseudocounts = (before.record.pseudocount, after.record.pseudocount)
     keys = tables.differing_keys(before, after)
     if keys is None:
-        return summaries.diff(before.table, pseudocounts[0], after.table, pseudocounts[1], DIFF_TOP)
+        return summaries.diff(
+            before.table.merged(), pseudocounts[0], after.table.merged(), pseudocounts[1], DIFF_TOP
+        )
     return summaries.diff_of_keys(before.table, pseudocounts[0], after.table, pseudocounts[1], keys, DIFF_TOP)
 
 

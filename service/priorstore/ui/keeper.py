@@ -3,8 +3,9 @@ that could have been done ahead.
 
 At start and then every POLL_SECONDS it reads every domain's version (one small query on
 its own one-connection engine, so the API's pool and its statements never see it) and, for
-each domain that moved, moves its kept live table and summary forward, or loads it once when
-none is kept and the cache has room (half of it: the rest is for what pages ask for).
+each domain that moved, moves its kept live table, summary, timeline and tag index forward,
+or loads them once when none is kept and the cache has room (half of it: the rest is for
+what pages ask for).
 """
 
 import logging
@@ -58,7 +59,9 @@ class Keeper:
                 record = domains.load(self.engine, name)
                 if self.cache.is_kept(record) or self.cache.kept_bytes < self.cache.max_bytes // 2:
                     self.cache.live(self.engine, name, self.every)
-                    self.cache.timeline(self.engine, record)
+                    ids, _, _ = self.cache.timeline(self.engine, record)
+                    with read_transaction(self.engine) as conn:
+                        self.cache.tag_index(conn, record, int(ids[-1]) if ids.size else 0)
             except PriorStoreError:
                 continue  # deleted, or importing: seen again when it moves
             self._seen[name] = version

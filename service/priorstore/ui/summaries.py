@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..reads.history import CountsTable
+from .split_tables import SplitTable
 
 ENTROPY_BINS = 10
 TOP = 10
@@ -47,71 +48,116 @@ COUNT_EDGES = np.concatenate([[0.0], 2.0 ** np.arange(0, 1024)])
 
 @dataclass(frozen=True)
 class LiveSummary:
-    """What the informativeness figures are drawn from, row by row with a counts table: each
-    observation's entropy and total, and how many fall in each bin. A write moves only its
-    keys' rows and bins (`moved`), not a million entropies computed again."""
+    """What the informativeness figures are drawn from, row by row with a split table: each
+    observation's entropy and total (NaN and 0 on a dead row), and how many fall in each bin.
+    A write moves only its keys' rows and bins (`moved`), not a million entropies computed
+    again; the side's few rows are computed afresh."""
 
-    entropy: np.ndarray
+    entropy: np.ndarray  # per main row
     totals: np.ndarray
+    side_entropy: np.ndarray  # per side row
+    side_totals: np.ndarray
     entropy_counts: np.ndarray  # ENTROPY_BINS bins over [0, 1]
     count_counts: np.ndarray  # one per bin of COUNT_EDGES
 
     @classmethod
-    def of(cls, table: CountsTable, pseudocount: np.ndarray) -> "LiveSummary":
-        entropy = normalised_entropy(table.counts + pseudocount)
-        totals = table.counts.sum(axis=1)
-        return cls(entropy, totals, _entropy_bins(entropy), _count_bins(totals))
+    def of(cls, table: SplitTable, pseudocount: np.ndarray) -> "LiveSummary":
+        entropy, totals = _rows_summary(table.main.counts, table.dead, pseudocount)
+        side_entropy, side_totals = _rows_summary(table.side.counts, None, pseudocount)
+        alive = ~table.dead
+        return cls(
+            entropy,
+            totals,
+            side_entropy,
+            side_totals,
+            _entropy_bins(entropy[alive]) + _entropy_bins(side_entropy),
+            _count_bins(totals[alive]) + _count_bins(side_totals),
+        )
 
     @property
     def nbytes(self) -> int:
-        return int(self.entropy.nbytes + self.totals.nbytes)
+        arrays = (self.entropy, self.totals, self.side_entropy, self.side_totals)
+        return sum(int(a.nbytes) for a in arrays)
 
     def moved(
-        self, before: CountsTable, after: CountsTable, keys: np.ndarray, pseudocount: np.ndarray
+        self, before: SplitTable, after: SplitTable, keys: np.ndarray, pseudocount: np.ndarray
     ) -> "LiveSummary":
-        """This summary of `before`, moved to `after`, which differs from it only in `keys`
-        (sorted, distinct): their old rows leave their bins, their new rows join theirs, and
-        every other row keeps its entropy and total."""
-        old = _rows_of(before.keys, keys)
-        new = _rows_of(after.keys, keys)
-        entropy_new = normalised_entropy(after.counts[new] + pseudocount)
-        totals_new = after.counts[new].sum(axis=1)
-        entropy = np.empty(after.keys.shape[0])
-        totals = np.empty(after.keys.shape[0])
-        kept_after = np.ones(after.keys.shape[0], dtype=bool)
-        kept_after[new] = False
-        kept_before = np.ones(before.keys.shape[0], dtype=bool)
-        kept_before[old] = False
-        entropy[kept_after] = self.entropy[kept_before]
-        totals[kept_after] = self.totals[kept_before]
-        entropy[new] = entropy_new
-        totals[new] = totals_new
+        """This summary of `before`, moved to `after`, which shares its main keys and differs
+        from it only in `keys` (sorted, distinct): their old main rows leave their bins, their
+        new ones join theirs, and every other main row keeps its entropy and total."""
+        if after.main.keys is not before.main.keys:
+            return LiveSummary.of(after, pseudocount)
+        rows = _rows_of(after.main.keys, keys)
+        was_alive, is_alive = ~before.dead[rows], ~after.dead[rows]
+        entropy_new, totals_new = _rows_summary(after.main.counts[rows], after.dead[rows], pseudocount)
+        entropy, totals = self.entropy.copy(), self.totals.copy()
+        entropy[rows], totals[rows] = entropy_new, totals_new
+        side_entropy, side_totals = self.side_entropy, self.side_totals
+        if after.side is not before.side:
+            side_entropy, side_totals = _rows_summary(after.side.counts, None, pseudocount)
         return LiveSummary(
             entropy,
             totals,
-            self.entropy_counts - _entropy_bins(self.entropy[old]) + _entropy_bins(entropy_new),
-            self.count_counts - _count_bins(self.totals[old]) + _count_bins(totals_new),
+            side_entropy,
+            side_totals,
+            self.entropy_counts
+            - _entropy_bins(self.entropy[rows][was_alive])
+            + _entropy_bins(entropy_new[is_alive])
+            - _entropy_bins(self.side_entropy)
+            + _entropy_bins(side_entropy),
+            self.count_counts
+            - _count_bins(self.totals[rows][was_alive])
+            + _count_bins(totals_new[is_alive])
+            - _count_bins(self.side_totals)
+            + _count_bins(side_totals),
         )
 
-    def informativeness(self, table: CountsTable) -> "Informativeness":
-        totals = self.totals
+    def compacted(self, table: SplitTable) -> "LiveSummary":
+        """This summary of `table`, for `table.compacted()`: the same rows in its one order."""
+        empty = np.zeros(0)
+        return LiveSummary(
+            table.merged_rows(self.entropy, self.side_entropy),
+            table.merged_rows(self.totals, self.side_totals),
+            empty,
+            empty,
+            self.entropy_counts,
+            self.count_counts,
+        )
+
+    def informativeness(self, table: SplitTable) -> "Informativeness":
+        entropy = np.concatenate([self.entropy, self.side_entropy])
+        totals = np.concatenate([self.totals, self.side_totals])
+        rows = np.arange(entropy.shape[0])
+        if table.n_dead and table.n_observations <= TOP:  # else the NaNs partition past the top
+            rows = np.flatnonzero(~np.isnan(entropy))
+            entropy, totals = entropy[rows], totals[rows]
         top = max(1.0, float(totals.max())) if totals.size else 1.0
         n_bins = int(np.ceil(np.log2(top))) + 2
-        entropy = self.entropy
 
-        def rows(index: np.ndarray) -> list[Certainty]:
-            return [Certainty(str(table.keys[i]), float(entropy[i]), float(totals[i])) for i in index]
+        def certain(index: np.ndarray) -> list[Certainty]:
+            return [Certainty(table.key_at(int(rows[i])), float(entropy[i]), float(totals[i])) for i in index]
 
         return Informativeness(
-            n_observations=int(table.keys.shape[0]),
+            n_observations=table.n_observations,
             entropy_edges=np.linspace(0.0, 1.0, ENTROPY_BINS + 1).tolist(),
             entropy_counts=self.entropy_counts.tolist(),
             count_edges=COUNT_EDGES[: n_bins + 1].tolist(),
             count_counts=self.count_counts[:n_bins].tolist(),
             # Most certain: lowest entropy, then the most counts; least certain the other way round.
-            most_certain=rows(smallest(entropy, -totals, TOP)),
-            least_certain=rows(smallest(-entropy, totals, TOP)),
+            most_certain=certain(smallest(entropy, -totals, TOP)),
+            least_certain=certain(smallest(-entropy, totals, TOP)),
         )
+
+
+def _rows_summary(
+    counts: np.ndarray, dead: np.ndarray | None, pseudocount: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's normalised entropy and total; NaN and 0 on dead rows (they are in no bin)."""
+    entropy = normalised_entropy(counts + pseudocount)
+    totals = counts.sum(axis=1)
+    if dead is not None and dead.any():
+        entropy[dead], totals[dead] = np.nan, 0.0
+    return entropy, totals
 
 
 def _rows_of(keys: np.ndarray, wanted: np.ndarray) -> np.ndarray:
@@ -131,7 +177,8 @@ def _count_bins(totals: np.ndarray) -> np.ndarray:
 
 
 def informativeness(table: CountsTable, pseudocount: np.ndarray) -> Informativeness:
-    return LiveSummary.of(table, pseudocount).informativeness(table)
+    split = SplitTable.of(table)
+    return LiveSummary.of(split, pseudocount).informativeness(split)
 
 
 def smallest(primary: np.ndarray, secondary: np.ndarray, k: int) -> np.ndarray:
@@ -139,6 +186,7 @@ def smallest(primary: np.ndarray, secondary: np.ndarray, k: int) -> np.ndarray:
     time: a full sort of a million rows cost most of a domain page's first view."""
     if primary.shape[0] <= k:
         return np.lexsort((secondary, primary))
+    # NaN (a dead row) is in no top: partition puts it last, and no comparison holds for it.
     kth = np.partition(primary, k - 1)[k - 1]
     below = np.flatnonzero(primary < kth)
     tied = np.flatnonzero(primary == kth)
@@ -180,9 +228,9 @@ def diff(
 
 
 def diff_of_keys(
-    before: CountsTable,
+    before: SplitTable,
     pseudocount_before: np.ndarray,
-    after: CountsTable,
+    after: SplitTable,
     pseudocount_after: np.ndarray,
     keys: np.ndarray,
     top: int,
@@ -190,20 +238,14 @@ def diff_of_keys(
     """`diff` when the two reads can differ only in `keys` (sorted): a change of a few
     contributions compares their keys, not a million rows."""
     return diff(
-        CountsTable(keys, _aligned(before, keys)),
+        CountsTable(keys, before.aligned(keys)[0]),
         pseudocount_before,
-        CountsTable(keys, _aligned(after, keys)),
+        CountsTable(keys, after.aligned(keys)[0]),
         pseudocount_after,
         top,
     )
 
 
 def _aligned(table: CountsTable, keys: np.ndarray) -> np.ndarray:
-    """The table's counts for each of these keys (zeros where it has none): the lookup of
-    `CountsTable.lookup` on an array, without a million-item list in between."""
-    position = np.searchsorted(table.keys, keys)
-    known = position < table.keys.shape[0]
-    known[known] = table.keys[position[known]] == keys[known]
-    counts = np.zeros((keys.shape[0], table.counts.shape[1]))
-    counts[known] = table.counts[position[known]]
-    return counts
+    """The table's counts for each of these keys (zeros where it has none)."""
+    return SplitTable.of(table).aligned(keys)[0]

@@ -35,7 +35,9 @@ from ..reads.ledger_filters import LedgerFilter
 from ..store import counts, domains, ledger
 from ..store.db import read_transaction
 from ..store.delta import Delta
+from .split_tables import SplitTable
 from .summaries import Informativeness, LiveSummary
+from .tag_index import TagIndex
 
 #: Tables kept in process; a table larger than this is used once and not kept.
 TABLE_CACHE_BYTES = 512 * 1024 * 1024
@@ -55,7 +57,7 @@ class Read:
     """A domain's counts over part of its ledger, named by the ETag the API gives that read."""
 
     record: domains.DomainRecord  # as of the read, version included
-    table: CountsTable
+    table: SplitTable
     tag: str
     summary: LiveSummary | None = None  # once a page has drawn it
     base: str | None = None  # the live read this one was moved from ...
@@ -78,6 +80,7 @@ class TableCache:
         self._live: dict[tuple[int, str], str] = {}  # (domain id, epoch) -> its newest live read's tag
         # (domain id, epoch) -> the version its timeline is as of, and the timeline
         self._timelines: dict[tuple[int, str], tuple[int, tuple[np.ndarray, ...]]] = {}
+        self._tag_indexes: dict[tuple[int, str], TagIndex] = {}  # (domain id, epoch) -> its tags
 
     @property
     def kept_bytes(self) -> int:
@@ -147,21 +150,38 @@ class TableCache:
             entries = ledger.changes(conn, record.id, version, record.version)
             added, removed = history.between(entries, record.version, version)
             if ledger_filter.excludes:
-                live_then = ledger.live_tags(conn, record.id, version)
-                kept = [i for i, tags in live_then if ledger_filter.keeps(i, tags)]
-                if len(kept) < len(live_then) - len(kept):  # summed as `history.read` sums them
-                    if len(kept) > MAX_MOVED:
+                ids, versions, retracted = self.timeline(engine, record)
+                live_then = ids[(versions <= version) & ((retracted == 0) | (retracted > version))]
+                keeps = self.tag_index(conn, record, int(ids[-1]) if ids.size else 0).keeps(
+                    ledger_filter, live_then
+                )
+                kept = live_then[keeps]
+                if kept.shape[0] < live_then.shape[0] - kept.shape[0]:  # summed as `history.read` sums them
+                    if kept.shape[0] > MAX_MOVED:
                         return None
-                    table, _ = _moved_table(conn, CountsTable.empty(record.n_actions), kept, [])
+                    empty = SplitTable.of(CountsTable.empty(record.n_actions))
+                    table, _ = _moved_table(conn, empty, kept.tolist(), [])
                     return Read(replace(record, version=version), table, tag)
-                kept_set, back = set(kept), set(added)
-                left_out = {i for i, _ in live_then if i not in kept_set and i not in back}
-                added = [i for i in added if i in kept_set]
-                removed = sorted(set(removed) | left_out)
+                back = np.array(added, dtype=np.int64)
+                left_out = np.setdiff1d(live_then[~keeps], back)
+                added = back[np.isin(back, kept)].tolist()
+                removed = np.union1d(np.array(removed, dtype=np.int64), left_out).tolist()
             if len(added) + len(removed) > MAX_MOVED:
                 return None
             table, keys = _moved_table(conn, live.table, added, removed)
         return Read(replace(record, version=version), table, tag, base=live.tag, changed=keys)
+
+    def tag_index(self, conn: Connection, record: domains.DomainRecord, last_id: int) -> TagIndex:
+        """The domain's tag index, knowing every contribution up to `last_id` at least."""
+        domain = (record.id, record.epoch)
+        with self._lock:
+            found = self._tag_indexes.get(domain, TagIndex.empty())
+        if found.last_id < last_id or last_id == 0:
+            found = found.moved(conn, record.id)
+            with self._lock:
+                if self._tag_indexes.get(domain, TagIndex.empty()).last_id < found.last_id:
+                    self._tag_indexes[domain] = found
+        return found
 
     def _caught_up(self, engine: Engine, name: str) -> Read | None:
         """The live read now, from the newest live table kept for this domain's history."""
@@ -182,6 +202,9 @@ class TableCache:
         summary = None
         if base.summary is not None:
             summary = base.summary.moved(base.table, table, keys, record.pseudocount)
+        if table.needs_compaction:
+            summary = summary.compacted(table) if summary is not None else None
+            table = table.compacted()
         return Read(record, table, priors.etag(record, record.version), summary)
 
     def live(self, engine: Engine, name: str, every: int) -> Read:
@@ -254,9 +277,15 @@ class TableCache:
             if read.tag in self._tables:
                 return
             self._tables[read.tag] = read
-            if read.tag == priors.etag(read.record, read.record.version):  # a live read
-                self._live[(read.record.id, read.record.epoch)] = read.tag
             self._size += size
+            if read.tag == priors.etag(read.record, read.record.version):  # a live read
+                domain = (read.record.id, read.record.epoch)
+                older = self._tables.get(self._live.get(domain, ""))
+                if older is not None and older.record.version < read.record.version:
+                    # No page asks for a version gone by: its copy of the counts goes with it.
+                    self._size -= _bytes(self._tables.pop(older.tag))
+                if older is None or older.record.version < read.record.version:
+                    self._live[domain] = read.tag
             while self._size > self.max_bytes:
                 self._size -= _bytes(self._tables.pop(self._victim()))
 
@@ -285,8 +314,8 @@ def differing_keys(before: Read, after: Read) -> np.ndarray | None:
 
 
 def _moved_table(
-    conn: Connection, table: CountsTable, added: Sequence[int], removed: Sequence[int]
-) -> tuple[CountsTable, np.ndarray]:
+    conn: Connection, table: SplitTable, added: Sequence[int], removed: Sequence[int]
+) -> tuple[SplitTable, np.ndarray]:
     """`table` plus the deltas of `added` minus those of `removed`, and the keys that changed."""
     plus, minus = ledger.deltas(conn, added), ledger.deltas(conn, removed)
     return table.changed(plus, minus), _keys_of([*plus, *minus])
@@ -318,7 +347,7 @@ def _timeline_moved(
 
 def _bytes(read: Read) -> int:
     summary = read.summary.nbytes if read.summary is not None else 0
-    return int(read.table.keys.nbytes + read.table.counts.nbytes) + summary
+    return read.table.nbytes + summary
 
 
 def read_tag(engine: Engine, name: str, ledger_filter: LedgerFilter) -> str:
@@ -336,9 +365,10 @@ def load(engine: Engine, name: str, ledger_filter: LedgerFilter, every: int) -> 
             record = domains.find(conn, name)
             record.check_readable()
             keys, found = counts.all_counts_arrays(conn, record.id, record.n_actions)
-        return Read(record, CountsTable(keys, found), priors.etag(record, record.version))
+        return Read(record, SplitTable.of(CountsTable(keys, found)), priors.etag(record, record.version))
     past = history.read(engine, name, ledger_filter, every)
-    return Read(past.record, past.table, priors.etag(past.record, past.record.version, ledger_filter))
+    tag = priors.etag(past.record, past.record.version, ledger_filter)
+    return Read(past.record, SplitTable.of(past.table), tag)
 
 
 def store_rows(
@@ -359,7 +389,7 @@ def store_rows(
                 if kept is None:
                     return domains.describe(conn, record), ledger.last_write(conn, record.id)
                 # The kept live table holds every observation with counts: no count over them.
-                n_observations = int(kept.table.keys.shape[0])
+                n_observations = kept.table.n_observations
                 summary = domains.DomainSummary(record, n_observations, ledger.n_live(conn, record.id))
                 return summary, ledger.last_write(conn, record.id)
 
