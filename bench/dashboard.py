@@ -5,7 +5,8 @@ The domain is loaded through `POST /v1/import` (1e5 requests one by one would me
 ingest, not the pages): CONTRIBUTIONS contributions of KEYS_EACH distinct state keys each,
 tagged task = i % 100, then RETRACTIONS of them retracted through the API. Each page is
 timed cold (its first request: the read behind its figures is moved from the live table
-the dashboard's keeper loaded in the background after the import, or replayed) and warm
+the dashboard's keeper loaded in the background after the import, or replayed from the
+checkpoints it built, given `--settle` seconds) and warm
 (the median of REPEATS more: the summaries are kept by the read's ETag), and the live pages
 after each of REPEATS new writes (cold: the slowest; warm: the median), each judged against
 300 ms and against the API's own `GET /v1/domains/{name}` and current snapshot measured in
@@ -78,6 +79,12 @@ def main() -> None:
     )
     parser.add_argument("--contributions", type=int, default=100_000)
     parser.add_argument("--keys-each", type=int, default=10)
+    parser.add_argument(
+        "--settle",
+        type=float,
+        default=120.0,
+        help="seconds to leave the keeper after the import (it builds the checkpoints past pages start from)",
+    )
     args = parser.parse_args()
     n, keys_each = args.contributions, args.keys_each
     with (
@@ -91,6 +98,7 @@ def main() -> None:
             f"loaded {n:,} contributions, {n * keys_each:,} observations "
             f"in {time.perf_counter() - started:.0f} s"
         )
+        time.sleep(args.settle)  # a store that has been up a while: the keeper's work is done
         version = http.get(f"/v1/domains/{DOMAIN}").json()["version"]
         middle = version // 2
         api_domain = _warm(http, f"/v1/domains/{DOMAIN}")

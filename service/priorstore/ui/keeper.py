@@ -5,7 +5,8 @@ At start and then every POLL_SECONDS it reads every domain's version (one small 
 its own one-connection engine, so the API's pool and its statements never see it) and, for
 each domain that moved, moves its kept live table, summary, timeline and tag index forward,
 or loads them once when none is kept and the cache has room (half of it: the rest is for
-what pages ask for).
+what pages ask for); and it builds the checkpoints a past read replays from, a bounded batch
+a round, as the API's own history reads would on their first request.
 """
 
 import logging
@@ -14,6 +15,7 @@ from threading import Event, Thread
 from sqlalchemy import Engine
 
 from ..errors import PriorStoreError
+from ..reads import history
 from ..store import domains
 from ..store.db import read_transaction
 from .tables import TableCache
@@ -62,6 +64,10 @@ class Keeper:
                     ids, _, _ = self.cache.timeline(self.engine, record)
                     with read_transaction(self.engine) as conn:
                         self.cache.tag_index(conn, record, int(ids[-1]) if ids.size else 0)
+                    # A past version's figures start from the checkpoint before it, as the
+                    # API's history read builds them: built here, no page waits on that.
+                    if history.ensure_checkpoints(self.engine, name, version, self.every):
+                        continue  # a bounded batch a round: the next round builds on
             except PriorStoreError:
                 continue  # deleted, or importing: seen again when it moves
             self._seen[name] = version
