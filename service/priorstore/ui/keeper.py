@@ -1,12 +1,16 @@
-"""Keeps the dashboard's live tables ready in the background, so no page waits on a load
-that could have been done ahead.
+"""Keeps the dashboard's live tables up to date in the background, so a page that was viewed
+once never waits on the writes made since.
 
-At start and then every POLL_SECONDS it reads every domain's version (one small query on
-its own one-connection engine, so the API's pool and its statements never see it) and, for
-each domain that moved, moves its kept live table, summary, timeline and tag index forward,
-or loads them once when none is kept and the cache has room (half of it: the rest is for
-what pages ask for); and it builds the checkpoints a past read replays from, a bounded batch
-a round, as the API's own history reads would on their first request.
+Every POLL_SECONDS it reads every domain's version (one small query on its own
+one-connection engine, so the API's pool and its statements never see it) and, for each
+domain whose live table the dashboard keeps and that moved, moves that table, its summary,
+timeline and tag index forward, and builds the checkpoints a past read replays from (a
+bounded batch a round, as the API's own history reads would on their first request).
+
+It never loads a domain nobody looked at: its work shares the process (and the GIL) with the
+API, and a store written by many learners must not pay for pages nobody opens (loading every
+domain eagerly doubled another tenant's p99 under thirty past reads in
+`tests/system/test_history_lane.py`).
 """
 
 import logging
@@ -59,7 +63,7 @@ class Keeper:
                 continue
             try:
                 record = domains.load(self.engine, name)
-                if self.cache.is_kept(record) or self.cache.kept_bytes < self.cache.max_bytes // 2:
+                if self.cache.is_kept(record):
                     self.cache.live(self.engine, name, self.every)
                     ids, _, _ = self.cache.timeline(self.engine, record)
                     with read_transaction(self.engine) as conn:
