@@ -5,7 +5,7 @@ The domain is loaded through `POST /v1/import` (1e5 requests one by one would me
 ingest, not the pages): CONTRIBUTIONS contributions of KEYS_EACH distinct state keys each,
 tagged task = i % 100, then RETRACTIONS of them retracted through the API. Each page is
 timed cold (its first request: the read behind its figures is moved from the live table
-the dashboard's keeper loaded in the background after the import, or replayed from the
+the dashboard's keeper loaded in the background after the import (`UI_PRELOAD=true`), or replayed from the
 checkpoints it built, given `--settle` seconds) and warm
 (the median of REPEATS more: the summaries are kept by the read's ETag), and the live pages
 after each of REPEATS new writes (cold: the slowest; warm: the median), each judged against
@@ -89,7 +89,10 @@ def main() -> None:
     n, keys_each = args.contributions, args.keys_each
     with (
         harness.sqlite_store() as db,
-        harness.priorstore(db, ACCESS_LOG="false", MAX_BODY_BYTES=str(1 << 30)) as (url, _),
+        harness.priorstore(db, ACCESS_LOG="false", MAX_BODY_BYTES=str(1 << 30), UI_PRELOAD="true") as (
+            url,
+            _,
+        ),
         httpx.Client(base_url=url, timeout=3600) as http,
     ):
         started = time.perf_counter()

@@ -72,6 +72,9 @@ class Settings(BaseSettings):
     auth_cache_seconds: float = Field(1.0, ge=0)
     # Encoded snapshots kept per process, by ETag (a body larger than this is not kept).
     snapshot_cache_bytes: int = Field(64 * 1024 * 1024, ge=0)
+    # The dashboard loads every domain's live table in the background, not only those it was
+    # asked about, so no first view waits on a load; it shares the GIL with the API (`ui.keeper`).
+    ui_preload: bool = False
     access_log: bool = True
     # Access lines: short text on a terminal (errors only, unless LOG_LEVEL=debug), JSON
     # otherwise; `json` or `text` chooses one everywhere.

@@ -7,10 +7,12 @@ domain whose live table the dashboard keeps and that moved, moves that table, it
 timeline and tag index forward, and builds the checkpoints a past read replays from (a
 bounded batch a round, as the API's own history reads would on their first request).
 
-It never loads a domain nobody looked at: its work shares the process (and the GIL) with the
-API, and a store written by many learners must not pay for pages nobody opens (loading every
-domain eagerly doubled another tenant's p99 under thirty past reads in
-`tests/system/test_history_lane.py`).
+By default it never loads a domain nobody looked at: its work shares the process (and the
+GIL) with the API, and a store written by many learners must not pay for pages nobody opens
+(loading every domain eagerly doubled another tenant's p99 under thirty past reads in
+`tests/system/test_history_lane.py`). With `UI_PRELOAD=true` it also loads each domain once,
+while the cache has room (half of it: the rest is for what pages ask for), so that no first
+view waits on a load either.
 """
 
 import logging
@@ -29,10 +31,11 @@ log = logging.getLogger(__name__)
 
 
 class Keeper:
-    def __init__(self, engine: Engine, cache: TableCache, every: int) -> None:
+    def __init__(self, engine: Engine, cache: TableCache, every: int, preload: bool = False) -> None:
         self.engine = engine
         self.cache = cache
         self.every = every
+        self.preload = preload
         self._stop = Event()
         self._seen: dict[str, int] = {}
         self._thread = Thread(target=self._run, name="dashboard-keeper", daemon=True)
@@ -63,7 +66,7 @@ class Keeper:
                 continue
             try:
                 record = domains.load(self.engine, name)
-                if self.cache.is_kept(record):
+                if self.cache.is_kept(record) or (self.preload and self._has_room()):
                     self.cache.live(self.engine, name, self.every)
                     ids, _, _ = self.cache.timeline(self.engine, record)
                     with read_transaction(self.engine) as conn:
@@ -76,3 +79,6 @@ class Keeper:
                 continue  # deleted, or importing: seen again when it moves
             self._seen[name] = version
         self._seen = {name: v for name, v in self._seen.items() if name in versions}
+
+    def _has_room(self) -> bool:
+        return self.cache.kept_bytes < self.cache.max_bytes // 2
