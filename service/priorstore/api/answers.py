@@ -35,6 +35,7 @@ def domain_out(summary: DomainSummary) -> DomainOut:
         tie_policy=record.tie_policy,
         description=record.description,
         encoder=record.encoder,
+        half_life=record.half_life,
         version=record.version,
         n_observations=summary.n_observations,
         n_contributions=summary.n_contributions,

@@ -7,7 +7,7 @@ from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import State
 
-from ..reads import history, priors
+from ..reads import decay, history, priors
 from ..reads.inline_reads import INLINE_KEYS, small_read
 from ..reads.ledger_filters import LedgerFilter
 from ..reads.read_lane import ReadLane
@@ -18,8 +18,10 @@ from .responses import json_response, priors_body
 IMMUTABLE = "max-age=31536000, immutable"
 
 
-def plain(ledger_filter: LedgerFilter) -> bool:
-    return ledger_filter.as_of is None and not ledger_filter.excludes
+def plain(ledger_filter: LedgerFilter, half_life: float | None = None) -> bool:
+    """Whether the live counts table may answer: no as-of, no exclusion, and no half-life
+    asked for (a domain's own is found on reading its row: `DecayedDomain`)."""
+    return ledger_filter.as_of is None and not ledger_filter.excludes and not decay.asks_decay(half_life)
 
 
 def past_headers(ledger_filter: LedgerFilter, tag: str | None = None) -> dict[str, str]:
@@ -29,19 +31,31 @@ def past_headers(ledger_filter: LedgerFilter, tag: str | None = None) -> dict[st
 
 
 async def answer_query(
-    state: State, name: str, keys: list[str], mode: str, seed: int | None, ledger_filter: LedgerFilter
+    state: State,
+    name: str,
+    keys: list[str],
+    mode: str,
+    seed: int | None,
+    ledger_filter: LedgerFilter,
+    half_life: float | None = None,
 ) -> Response:
-    """A look-up of a few keys; a past or filtered one replays in the read lane, where
-    concurrent reads of the same past (one ETag) share the replay."""
+    """A look-up of a few keys; a past, filtered or decayed one replays in the read lane, where
+    concurrent reads of the same past (one ETag) share the replay. `half_life`: the request's
+    (None: the domain's own, `decay.NO_DECAY`: none)."""
     engine: Engine = state.engine
     check_query_keys(keys, state.limits)
-    if plain(ledger_filter):
-        result = await small_read(engine, len(keys), priors.query, name, keys, mode, seed)
-        return json_response(priors_body(result, mode))
-    tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter)
+    if plain(ledger_filter, half_life):
+        try:
+            result = await small_read(engine, len(keys), priors.query, name, keys, mode, seed, half_life)
+            return json_response(priors_body(result, mode))
+        except decay.DecayedDomain:
+            pass  # the domain decays by default: its prior comes from the ledger
+    tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter, half_life)
     every = state.settings.checkpoint_every
     lane: ReadLane = state.read_lane
-    past = await lane.run(name, ("past", tag), lambda: history.read(engine, name, ledger_filter, every))
+    past = await lane.run(
+        name, ("past", tag), lambda: history.read(engine, name, ledger_filter, every, half_life)
+    )
     if len(keys) <= INLINE_KEYS:
         result = priors.past_priors(past, keys, mode, seed)
     else:

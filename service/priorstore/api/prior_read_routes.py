@@ -21,7 +21,7 @@ from starlette.routing import Match, Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from ..errors import InvalidInput
-from ..reads import priors
+from ..reads import decay, priors
 from ..reads.inline_reads import small_read
 from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, parse_ledger_filter
 from ..reads.read_lane import ReadLane
@@ -76,6 +76,12 @@ HISTORY_PARAMETERS = [
         "only_tag",
         {"type": "array", "items": {"type": "string"}},
         "Only contributions tagged `key:value`; repeatable (all must match).",
+    ),
+    _parameter(
+        "half_life",
+        {"type": "string", "examples": ["100", "inf"]},
+        "Decay each contribution by 2^(-age/H), its age in versions (default: the domain's "
+        "half_life); `inf`: no decay.",
     ),
 ]
 PRIORS_PARAMETERS = [
@@ -157,6 +163,13 @@ def _id(value: str, name: str, maximum: int = MAX_ID) -> int:
     return number
 
 
+def _half_life(params: QueryParams) -> float | None:
+    values = params.getlist("half_life")
+    if len(values) > 1:
+        raise InvalidInput("give half_life once", details={"half_life": values[:10]})
+    return decay.parse_half_life(values[0]) if values else None
+
+
 def _parsed_ledger_filter(params: QueryParams) -> LedgerFilter:
     """The history parameters, checked as strictly as a body would be."""
     if not any(key in params for key in HISTORY_KEYS):
@@ -187,7 +200,8 @@ async def get_priors(request: Request) -> Response:
     if not keys:
         raise _invalid("query", "obs", "Field required", "missing")
     mode, seed, ledger_filter = _choice(params, "mode", MODES), _seed(params), _parsed_ledger_filter(params)
-    return await answer_query(request.app.state, name, keys, mode, seed, ledger_filter)
+    half_life = _half_life(params)
+    return await answer_query(request.app.state, name, keys, mode, seed, ledger_filter, half_life)
 
 
 ENCODERS = {"json": json_snapshot, "npz": npz_snapshot}
@@ -212,25 +226,29 @@ async def get_snapshot(request: Request) -> Response:
     check_role(request, "reader")
     params = request.query_params
     format = _choice(params, "format", FORMATS)
-    ledger_filter = _parsed_ledger_filter(params)
+    ledger_filter, half_life = _parsed_ledger_filter(params), _half_life(params)
     state = request.app.state
     engine = state.engine
     held = _held_tags(request.headers.get("if-none-match"))
-    if plain(ledger_filter):
-        tag = await small_read(engine, 1, priors.current_tag, name)
-    else:
-        tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter)
+    live = plain(ledger_filter, half_life)
+    if live:
+        try:
+            tag = await small_read(engine, 1, priors.current_tag, name, half_life)
+        except decay.DecayedDomain:
+            live = False  # the domain decays by default: its snapshot comes from the ledger
+    if not live:
+        tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter, half_life)
     headers = past_headers(ledger_filter, tag)
     if tag in held or "*" in held:  # `*`: any current copy (the domain exists: the read found it)
         return Response(status_code=304, headers=headers)
     media_type = FORMATS[format]
     # The live table and a replay of the ledger agree only to rounding at one version (see
     # `history`), and a replayed answer must reproduce to the bit: they are kept apart.
-    variant = f"{format}.{'live' if plain(ledger_filter) else 'ledger'}"
+    variant = f"{format}.{'live' if live else 'ledger'}"
     body = state.snapshot_cache.get(tag, variant)
     if body is None:
-        if plain(ledger_filter):
-            tag, snapshot = await run_in_threadpool(priors.snapshot, engine, name, held)
+        if live:
+            tag, snapshot = await run_in_threadpool(priors.snapshot, engine, name, held, half_life)
             headers = past_headers(ledger_filter, tag)  # a write may have landed since the first read
             if snapshot is None:
                 return Response(status_code=304, headers=headers)
@@ -239,7 +257,7 @@ async def get_snapshot(request: Request) -> Response:
         else:
             every = state.settings.checkpoint_every
             lane: ReadLane = state.read_lane
-            work = functools.partial(_encoded_past, engine, name, ledger_filter, every, format)
+            work = functools.partial(_encoded_past, engine, name, ledger_filter, every, format, half_life)
             tag, body = await lane.run(name, ("snapshot", tag, variant), work)
             headers = past_headers(ledger_filter, tag)
             if tag in held:  # the domain was re-created since the first read, as the caller's copy
@@ -249,10 +267,10 @@ async def get_snapshot(request: Request) -> Response:
 
 
 def _encoded_past(
-    engine: Engine, name: str, ledger_filter: LedgerFilter, every: int, format: str
+    engine: Engine, name: str, ledger_filter: LedgerFilter, every: int, format: str, half_life: float | None
 ) -> tuple[str, bytes]:
-    """A past or filtered snapshot, encoded: the work concurrent requests for it share."""
-    tag, snapshot = priors.snapshot_past(engine, name, ledger_filter, every)
+    """A past, filtered or decayed snapshot, encoded: the work concurrent requests for it share."""
+    tag, snapshot = priors.snapshot_past(engine, name, ledger_filter, every, half_life)
     return tag, ENCODERS[format](snapshot)
 
 

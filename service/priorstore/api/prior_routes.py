@@ -4,6 +4,7 @@ from fastapi import APIRouter, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from ..ops.export_format import DomainName
+from ..reads.decay import parse_half_life
 from ..reads.ledger_filters import MAX_FILTER_TERMS, parse_ledger_filter
 from .auth import ReaderDep
 from .deps import BodyDep
@@ -39,4 +40,7 @@ async def query_priors(name: DomainName, raw: BodyDep, request: Request, _: Read
     else:  # a big body is parsed in the pool: on the event loop it stalls every other request
         body = await run_in_threadpool(parse_json, PriorQueryIn, raw)
     ledger_filter = parse_ledger_filter(body.as_of, body.exclude, body.exclude_tag, body.only_tag)
-    return await answer_query(request.app.state, name, body.observations, body.mode, body.seed, ledger_filter)
+    half_life = parse_half_life(body.half_life)
+    return await answer_query(
+        request.app.state, name, body.observations, body.mode, body.seed, ledger_filter, half_life
+    )

@@ -66,7 +66,11 @@ def priors_body(result: priors.Priors, mode: str) -> dict:
         "priors": result.priors,
         "known": result.known,
     }
-    return body if result.excluded is None else {**body, "excluded": result.excluded}
+    if result.excluded is not None:
+        body["excluded"] = result.excluded
+    if result.half_life is not None:  # an undecayed answer stays as it was before decay
+        body.update(half_life=result.half_life, effective_counts=result.effective_counts)
+    return body
 
 
 def npz_snapshot(snapshot: priors.Snapshot) -> bytes:
@@ -81,6 +85,9 @@ def npz_snapshot(snapshot: priors.Snapshot) -> bytes:
     }
     if snapshot.excluded is not None:
         arrays["excluded"] = np.asarray(snapshot.excluded, dtype=np.int64)
+    if snapshot.half_life is not None:
+        arrays["half_life"] = np.float64(snapshot.half_life)
+        arrays["effective_counts"] = snapshot.effective_counts
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     return buffer.getvalue()
@@ -98,5 +105,10 @@ def json_snapshot(snapshot: priors.Snapshot) -> bytes:
             "observations": snapshot.keys.tolist(),
             "alpha": snapshot.alpha,
             **({} if snapshot.excluded is None else {"excluded": snapshot.excluded}),
+            **(
+                {}
+                if snapshot.half_life is None
+                else {"half_life": snapshot.half_life, "effective_counts": snapshot.effective_counts}
+            ),
         }
     )

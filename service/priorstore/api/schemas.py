@@ -31,6 +31,7 @@ class DomainOut(BaseModel):
     tie_policy: str
     description: str
     encoder: str | None
+    half_life: float | None = Field(description="In versions: its prior reads decay by it; null: none.")
     version: int
     n_observations: int
     n_contributions: int
@@ -104,6 +105,10 @@ class PriorQueryIn(LedgerFilterIn):
     observations: list[str] = Field(min_length=1)
     mode: PriorMode = "mean"
     seed: Annotated[int, Field(ge=0, lt=MAX_SEED + 1)] | None = None
+    #: Checked by `decay.parse_half_life` (so a bad one is refused as the query string's is).
+    half_life: float | Literal["inf"] | None = Field(
+        None, description='Decay by 2^(-age/H), age in versions (default: the domain\'s); "inf": none.'
+    )
 
 
 class PriorsOut(BaseModel):
@@ -117,6 +122,10 @@ class PriorsOut(BaseModel):
     excluded: list[int] | None = Field(
         None, description="With exclude, exclude_tag or only_tag: the contributions left out."
     )
+    half_life: float | None = Field(None, description="A decayed read's half-life, in versions.")
+    effective_counts: list[float] | None = Field(
+        None, description="A decayed read's: per observation, its decayed counts summed."
+    )
 
 
 class SnapshotOut(BaseModel):
@@ -129,6 +138,10 @@ class SnapshotOut(BaseModel):
     alpha: list[list[float]]
     excluded: list[int] | None = Field(
         None, description="With exclude, exclude_tag or only_tag: the contributions left out."
+    )
+    half_life: float | None = Field(None, description="A decayed read's half-life, in versions.")
+    effective_counts: list[float] | None = Field(
+        None, description="A decayed read's: per observation, its decayed counts summed."
     )
 
 

@@ -12,6 +12,7 @@ from typing import Annotated, Literal
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PlainSerializer, StringConstraints
 
 from ..counting.deltas import MAX_AMOUNT, TiePolicy
+from ..reads.decay import MAX_HALF_LIFE
 from ..reads.ledger_filters import MAX_TAGS, TAG_KEY_PATTERN, TAG_VALUE_PATTERN
 from ..store.domains import MAX_NAME, NAME_PATTERN, DomainSpec
 from ..store.models import MAX_ID, MAX_VERSION, as_naive_utc, utc_text
@@ -42,6 +43,9 @@ ActionName = Annotated[str, StringConstraints(min_length=1, max_length=64), Stor
 
 
 PositiveFloat = Annotated[float, Field(gt=0, le=MAX_AMOUNT, allow_inf_nan=False)]
+
+
+HalfLife = Annotated[float, Field(gt=0, le=MAX_HALF_LIFE, allow_inf_nan=False)]
 
 
 Label = Annotated[str, StringConstraints(max_length=256), Storable]
@@ -85,6 +89,8 @@ class DomainIn(StrictModel):
     description: Annotated[str, StringConstraints(max_length=4096), Storable] = ""
     #: The encoder the domain's observation keys come from; learners check it.
     encoder: EncoderName | None = None
+    #: In versions: the domain's prior reads decay by it (`reads.decay`); none by default.
+    half_life: HalfLife | None = None
 
     def spec(self) -> DomainSpec:
         return DomainSpec(**self.model_dump())

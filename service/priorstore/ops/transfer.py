@@ -45,6 +45,7 @@ def export_domain(engine: Engine, name: str) -> ExportDocument:
         tie_policy=record.tie_policy,  # type: ignore[arg-type]
         description=record.description,
         encoder=record.encoder,
+        half_life=record.half_life,
     )
     exported = [
         ExportedContribution.model_construct(
@@ -291,6 +292,11 @@ def _target_domain(conn: Connection, spec: domains.DomainSpec) -> domains.Domain
         raise Conflict(
             f"domain {spec.name!r} exists here with other actions",
             details={"here": record.actions, "export": spec.actions},
+        )
+    if record.half_life != spec.half_life:  # its reads would not be the export's
+        raise Conflict(
+            f"domain {spec.name!r} exists here with another half_life",
+            details={"here": record.half_life, "export": spec.half_life},
         )
     return domains.find(conn, spec.name)  # the version as of this lock
 

@@ -29,6 +29,7 @@ from ..store.counts import ZERO_TOLERANCE
 from ..store.db import read_transaction, write_transaction
 from ..store.delta import Delta
 from ..store.key_arrays import key_array
+from . import decay
 from .ledger_filters import LedgerFilter
 
 
@@ -94,6 +95,7 @@ class Past:
     record: domains.DomainRecord
     table: CountsTable
     excluded: list[int] | None  # the contributions left out, when the filter excludes any
+    half_life: float | None = None  # the table's counts decayed by it (`decay`); None: not decayed
 
 
 def replay(
@@ -156,8 +158,15 @@ def check_known(unknown: Sequence[int]) -> None:
         )
 
 
-def read(engine: Engine, domain_name: str, ledger_filter: LedgerFilter, every: int) -> Past:
-    """The counts right after `ledger_filter.as_of` (default: now) without the contributions it excludes."""
+def read(
+    engine: Engine,
+    domain_name: str,
+    ledger_filter: LedgerFilter,
+    every: int,
+    half_life: float | None = decay.NO_DECAY,
+) -> Past:
+    """The counts right after `ledger_filter.as_of` (default: now) without the contributions it
+    excludes, decayed by the half-life asked for (`half_life`) or the domain's (`decay`)."""
     ensure_checkpoints(
         engine, domain_name, target_version(domains.load(engine, domain_name), ledger_filter), every
     )
@@ -168,8 +177,12 @@ def read(engine: Engine, domain_name: str, ledger_filter: LedgerFilter, every: i
         check_known(
             sorted(ledger_filter.exclude - ledger.present_ids(conn, record.id, list(ledger_filter.exclude)))
         )
+        at_version = dataclasses.replace(record, version=version)
+        used = decay.used_half_life(record, half_life)
+        if used is not None:
+            return _decayed(conn, at_version, ledger_filter, used)
         if not ledger_filter.excludes:
-            return Past(dataclasses.replace(record, version=version), _replayed(conn, record, version), None)
+            return Past(at_version, _replayed(conn, record, version), None)
         live = ledger.live_tags(conn, record.id, version)
         kept = [i for i, tags in live if ledger_filter.keeps(i, tags)]
         excluded = [i for i, tags in live if not ledger_filter.keeps(i, tags)]
@@ -177,7 +190,31 @@ def read(engine: Engine, domain_name: str, ledger_filter: LedgerFilter, every: i
             table = CountsTable.empty(record.n_actions).changed(ledger.deltas(conn, kept), [])
         else:
             table = _replayed(conn, record, version).changed([], ledger.deltas(conn, excluded))
-    return Past(dataclasses.replace(record, version=version), table, excluded)
+    return Past(at_version, table, excluded)
+
+
+def _decayed(
+    conn: Connection, record: domains.DomainRecord, ledger_filter: LedgerFilter, half_life: float
+) -> Past:
+    """The weighted sum of the deltas of the contributions the filter keeps at `record.version`,
+    each weighted by its age in versions. Only live deltas are summed (a retracted one is
+    simply left out), so nothing cancels and no cell is dropped for coming back near zero: a
+    key any kept contribution touched stays known, however small its decayed count."""
+    version = record.version
+    live = [entry for entry in ledger.changes(conn, record.id, 0, version) if entry.live_at(version)]
+    excluded: list[int] | None = None
+    if ledger_filter.excludes:
+        tags = dict(ledger.live_tags(conn, record.id, version))
+        excluded = [entry.id for entry in live if not ledger_filter.keeps(entry.id, tags[entry.id])]
+        left_out = set(excluded)
+        live = [entry for entry in live if entry.id not in left_out]
+    share = decay.weights(np.array([entry.version for entry in live], dtype=np.int64), version, half_life)
+    weighted = [
+        Delta(delta.keys, delta.key_index, delta.action, delta.count * weight)
+        for delta, weight in zip(ledger.deltas(conn, [entry.id for entry in live]), share, strict=True)
+    ]
+    table = CountsTable.from_delta(sum_deltas(weighted, record.n_actions), record.n_actions)
+    return Past(record, table, excluded, half_life)
 
 
 #: Checkpoints one read builds at most: the rest of the way is replayed, and later reads

@@ -11,7 +11,7 @@ from sqlalchemy import Engine
 from ..counting.dirichlet import transform
 from ..store import counts, domains, ledger
 from ..store.db import dbapi_read, is_sqlite, read_transaction
-from . import history
+from . import decay, history
 from .ledger_filters import LedgerFilter
 
 #: Where a small read gets its DBAPI cursor: the pool (`db.dbapi_read`), or the event
@@ -26,6 +26,8 @@ class Priors:
     priors: np.ndarray  # len(keys) x A: the mean, a draw, or alpha (the read's mode)
     known: np.ndarray
     excluded: list[int] | None = None  # with a filter that excludes: the contributions left out
+    half_life: float | None = None  # a decayed read's half-life (`decay`)
+    effective_counts: np.ndarray | None = None  # a decayed read's: each key's decayed counts, summed
 
 
 @dataclass(frozen=True)
@@ -34,6 +36,8 @@ class Snapshot:
     keys: np.ndarray  # str, sorted
     alpha: np.ndarray
     excluded: list[int] | None = None
+    half_life: float | None = None
+    effective_counts: np.ndarray | None = None
 
 
 def query(
@@ -42,30 +46,45 @@ def query(
     keys: list[str],
     mode: str,
     seed: int | None,
+    half_life: float | None = decay.NO_DECAY,
     reader: Reader = dbapi_read,
 ) -> Priors:
-    """Priors for a batch of observation keys; unseen keys get the pseudocount and known=False."""
+    """Priors for a batch of observation keys; unseen keys get the pseudocount and known=False.
+    A domain that decays (and `half_life` not `inf`) raises `DecayedDomain`: read the ledger."""
     with reader(engine) as cursor:
         # The version is read before the counts, so counts are never older than the version.
         record = domains.current_record(engine, cursor, domain_name)
         record.check_readable()
+        _check_live(record, half_life)
         found, known = counts.counts_for_keys(cursor, is_sqlite(engine), record.id, keys, record.n_actions)
     return Priors(record, keys, transform(found + record.pseudocount, mode, seed), known)
 
 
-def current_tag(engine: Engine, domain_name: str, reader: Reader = dbapi_read) -> str:
+def _check_live(record: domains.DomainRecord, half_life: float | None) -> None:
+    """The live counts table holds undecayed counts only."""
+    if decay.used_half_life(record, half_life) is not None:
+        raise decay.DecayedDomain(record.name)
+
+
+def current_tag(
+    engine: Engine, domain_name: str, half_life: float | None = decay.NO_DECAY, reader: Reader = dbapi_read
+) -> str:
     """The domain's snapshot ETag, read the cheap way: most snapshot calls are revalidations."""
     with reader(engine) as cursor:
         record = domains.current_record(engine, cursor, domain_name)
     record.check_readable()
+    _check_live(record, half_life)
     return etag(record, record.version)
 
 
-def snapshot(engine: Engine, domain_name: str, cached_tags: list[str]) -> tuple[str, Snapshot | None]:
+def snapshot(
+    engine: Engine, domain_name: str, cached_tags: list[str], half_life: float | None = decay.NO_DECAY
+) -> tuple[str, Snapshot | None]:
     """Every known observation's alpha, or only the ETag when the caller's copy is current."""
     with read_transaction(engine) as conn:
         record = domains.find(conn, domain_name)
         record.check_readable()
+        _check_live(record, half_life)
         tag = etag(record, record.version)
         if tag in cached_tags:
             return tag, None
@@ -73,16 +92,22 @@ def snapshot(engine: Engine, domain_name: str, cached_tags: list[str]) -> tuple[
     return tag, Snapshot(record, keys, found + record.pseudocount)
 
 
-def etag(record: domains.DomainRecord, version: int, ledger_filter: LedgerFilter | None = None) -> str:
+def etag(
+    record: domains.DomainRecord,
+    version: int,
+    ledger_filter: LedgerFilter | None = None,
+    half_life: float | None = None,
+) -> str:
     """Names the domain's id and the epoch of its history, so neither a deleted and
     re-created domain (SQLite hands the highest id out again) nor a restored or re-imported
     one ever matches an old tag; and, for a read of the ledger (`ledger_filter` given), how it was
     read. The live counts and the ledger replayed to the same version agree only to rounding
-    (see `history`), so they are tagged apart (`.h`): one tag, one body."""
+    (see `history`), so they are tagged apart (`.h`): one tag, one body. A decayed read adds
+    its half-life (`.d<H>`)."""
     source = (
         "" if ledger_filter is None else f".x{ledger_filter.digest()}" if ledger_filter.excludes else ".h"
     )
-    return f'"{record.id}.{record.epoch}.{version}{source}"'
+    return f'"{record.id}.{record.epoch}.{version}{source}{decay.tag_suffix(half_life)}"'
 
 
 def past_priors(past: history.Past, keys: list[str], mode: str, seed: int | None) -> Priors:
@@ -90,27 +115,38 @@ def past_priors(past: history.Past, keys: list[str], mode: str, seed: int | None
     the counts `history.read` gave, which concurrent reads of the same past share."""
     counts, known = past.table.lookup(keys)
     priors = transform(counts + past.record.pseudocount, mode, seed)
-    return Priors(past.record, keys, priors, known, past.excluded)
+    effective = None if past.half_life is None else counts.sum(axis=1)
+    return Priors(past.record, keys, priors, known, past.excluded, past.half_life, effective)
 
 
 def past_tag(
-    engine: Engine, domain_name: str, ledger_filter: LedgerFilter, reader: Reader = dbapi_read
+    engine: Engine,
+    domain_name: str,
+    ledger_filter: LedgerFilter,
+    half_life: float | None = decay.NO_DECAY,
+    reader: Reader = dbapi_read,
 ) -> str:
-    """The ETag of a filtered snapshot, without computing it (for revalidation)."""
+    """The ETag of a filtered or decayed snapshot, without computing it (for revalidation)."""
     with reader(engine) as cursor:
         record = domains.current_record(engine, cursor, domain_name)
         record.check_readable()
         version = history.target_version(record, ledger_filter)  # a 422 comes before any 304
         unknown = ledger.unknown_ids(cursor, is_sqlite(engine), record.id, ledger_filter.exclude)
     history.check_known(unknown)
-    return etag(record, version, ledger_filter)
+    return etag(record, version, ledger_filter, decay.used_half_life(record, half_life))
 
 
 def snapshot_past(
-    engine: Engine, domain_name: str, ledger_filter: LedgerFilter, checkpoint_every: int
+    engine: Engine,
+    domain_name: str,
+    ledger_filter: LedgerFilter,
+    checkpoint_every: int,
+    half_life: float | None = decay.NO_DECAY,
 ) -> tuple[str, Snapshot]:
-    """`snapshot` over part of the ledger; its tag names a past that never changes."""
-    past = history.read(engine, domain_name, ledger_filter, checkpoint_every)
-    tag = etag(past.record, past.record.version, ledger_filter)  # the domain may have been re-created since
+    """`snapshot` over part of the ledger, decayed or not; its tag names a past that never changes."""
+    past = history.read(engine, domain_name, ledger_filter, checkpoint_every, half_life)
+    # The domain may have been re-created since the tag was first read: this one names these counts.
+    tag = etag(past.record, past.record.version, ledger_filter, past.half_life)
     alpha = past.table.counts + past.record.pseudocount
-    return tag, Snapshot(past.record, past.table.keys, alpha, past.excluded)
+    effective = None if past.half_life is None else past.table.counts.sum(axis=1)
+    return tag, Snapshot(past.record, past.table.keys, alpha, past.excluded, past.half_life, effective)

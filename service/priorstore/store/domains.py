@@ -38,6 +38,7 @@ class DomainSpec:
     tie_policy: str = "split"
     description: str = ""
     encoder: str | None = None
+    half_life: float | None = None
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,7 @@ class DomainRecord:
     created_at: datetime
     epoch: str  # the identity of its history (`models.Domain.epoch`): in every ETag
     importing: bool = False  # an import that keeps versions has not finished
+    half_life: float | None = None  # in versions: its prior reads decay by it (`reads.decay`)
 
     @property
     def n_actions(self) -> int:
@@ -98,6 +100,7 @@ def _record(row: Any) -> DomainRecord:
         created_at=row.created_at,
         epoch=row.epoch,
         importing=bool(row.importing),
+        half_life=row.half_life,
     )
 
 
@@ -126,6 +129,7 @@ _DOMAIN_COLUMNS = (
     "tie_policy",
     "description",
     "encoder",
+    "half_life",
 )
 _records: "weakref.WeakKeyDictionary[Engine, dict[tuple[Any, Any], DomainRecord]]" = (
     weakref.WeakKeyDictionary()
@@ -149,6 +153,9 @@ def current_record(engine: Engine, cursor: Any, name: str) -> DomainRecord:
             cache.clear()
         decoded = {}
         for column, value in zip(_DOMAIN_COLUMNS, row, strict=True):
+            if column == "half_life":  # a double either DBAPI returns as a float; PostgreSQL's
+                decoded[column] = value  # numeric processor would need the cursor's type code
+                continue
             impl = domains_table.c[column].type.dialect_impl(engine.dialect)
             process = impl.result_processor(engine.dialect, None)
             decoded[column] = process(value) if process is not None and value is not None else value
@@ -305,6 +312,7 @@ def insert_new(
             tie_policy=spec.tie_policy,
             description=spec.description,
             encoder=spec.encoder,
+            half_life=spec.half_life,
             version=0,
             epoch=new_epoch(),
             idempotency_key=idempotency_key,

@@ -65,6 +65,8 @@ class Domain(Base):
     tie_policy: Mapped[str] = mapped_column(String(16))
     description: Mapped[str] = mapped_column(Text, default="")
     encoder: Mapped[str | None] = mapped_column(String(128))  # revision 0004
+    # Revision 0009: the half-life in versions its prior reads decay by; NULL: no decay.
+    half_life: Mapped[float | None] = mapped_column(Float(precision=53))
     version: Mapped[int] = mapped_column(BigInteger, default=0)  # revision 0007: BIGINT
     idempotency_key: Mapped[str | None] = mapped_column(String(256), unique=True)
     request_digest: Mapped[str | None] = mapped_column(String(64))
