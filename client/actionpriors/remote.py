@@ -32,7 +32,9 @@ class RemotePrior:
 
     `as_of`, `exclude`, `exclude_tags` and `only_tags` pick part of the ledger, as in
     `PriorClient.snapshot`. With `as_of` the prior is pinned: it is downloaded once and a
-    refresh makes no request, since the counts as of a version never change. `pinned()`
+    refresh makes no request, since the counts as of a version never change. `half_life` (in
+    versions) decays the counts, overriding the domain's own (`math.inf`: no decay); the one
+    used is `half_life_used`. `pinned()`
     says which version is served, which is what a result should record to be rerun.
 
     `encoder` and `actions` are the domain's (a learner checks them), and `coverage()`
@@ -49,6 +51,7 @@ class RemotePrior:
         exclude: Sequence[int] = (),
         exclude_tags: TagTerms | None = None,
         only_tags: TagTerms | None = None,
+        half_life: float | None = None,
         refresh_every: float | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -56,6 +59,9 @@ class RemotePrior:
             raise ValueError("refresh_every must be > 0 seconds, or None")
         self.domain = domain
         self.ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
+        self.half_life = half_life
+        #: The half-life the served counts decayed by (None: undecayed).
+        self.half_life_used: float | None = None
         #: The contributions the server left out (None without exclusions).
         self.excluded: list[int] | None = None
         self.refresh_every = refresh_every
@@ -105,6 +111,7 @@ class RemotePrior:
                 exclude=ledger_filter.exclude,
                 exclude_tags=ledger_filter.exclude_tags,
                 only_tags=ledger_filter.only_tags,
+                half_life=self.half_life,
             )
         finally:
             if self.refresh_every is not None:
@@ -124,6 +131,7 @@ class RemotePrior:
             self.sample = table.sample  # type: ignore[method-assign]
         self._etag = snapshot["etag"]
         self.excluded = snapshot.get("excluded")
+        self.half_life_used = snapshot.get("half_life")
         self.last_error = None
         return True
 

@@ -22,6 +22,7 @@ def create_domain_call(
     description: str,
     encoder: str | None = None,
     pseudocount_total: float | None = None,
+    half_life: float | None = None,
 ) -> Call[Domain]:
     body: dict[str, Any] = {
         "name": name,
@@ -36,6 +37,7 @@ def create_domain_call(
         body["pseudocount_total"] = float(pseudocount_total)
     if encoder is not None:
         body["encoder"] = encoder
+    body.update(wire.half_life_wire(half_life))  # NaN as text, which the store refuses
     return Call(
         "POST", "/v1/domains", wire.parse_domain_response, None, wire.json_bytes(body), write_headers()
     )
@@ -62,9 +64,10 @@ def check_same_domain(
     encoder: str | None = None,
     pseudocount: float | Sequence[float] | None = None,
     pseudocount_total: float | None = None,
+    half_life: float | None = None,
 ) -> Domain:
     """`ensure_domain` reuses an existing domain only when its actions are the ones asked for,
-    and its encoder and pseudocount too when they are given."""
+    and its encoder, pseudocount and half-life too when they are given."""
     asked_pseudocount = None
     if pseudocount is not None or pseudocount_total is not None:
         asked_pseudocount = np.broadcast_to(
@@ -74,6 +77,7 @@ def check_same_domain(
         ("actions", domain.actions, list(actions)),
         ("encoder", domain.encoder, encoder),
         ("pseudocount", domain.pseudocount, asked_pseudocount),
+        ("half_life", domain.half_life, None if half_life is None else float(half_life)),
     ):
         if asked is None or existing == asked or (what == "pseudocount" and _close(existing, asked)):
             continue
@@ -101,13 +105,15 @@ class Domains(SyncAPI):
         *,
         encoder: str | None = None,
         pseudocount_total: float | None = None,
+        half_life: float | None = None,
     ) -> Domain:
         """``encoder``: the name of the encoder the observation keys come from. Give
         ``pseudocount`` (alpha0 per action) or ``pseudocount_total`` (spread over the
-        actions; neither: the store's default, a total of 1): see `actionpriors.priors`."""
+        actions; neither: the store's default, a total of 1): see `actionpriors.priors`.
+        ``half_life``: in versions, the decay of the domain's prior reads (none by default)."""
         return self._send(
             create_domain_call(
-                name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
+                name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total, half_life
             )
         )
 
@@ -121,24 +127,27 @@ class Domains(SyncAPI):
         *,
         encoder: str | None = None,
         pseudocount_total: float | None = None,
+        half_life: float | None = None,
     ) -> Domain:
-        """Create the domain, or return the existing one when its actions (and the encoder and
-        pseudocount, if given) match, so a script can run twice; a mismatch raises DomainMismatchError
-        (a ConflictError). A key that may not create domains (a writer's, a reader's) gets
+        """Create the domain, or return the existing one when its actions (and the encoder,
+        pseudocount and half-life, if given) match, so a script can run twice; a mismatch raises
+        DomainMismatchError (a ConflictError). A key that may not create domains (a writer's, a reader's) gets
         the existing one too; the 403 stands only when there is none."""
         call = create_domain_call(
-            name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
+            name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total, half_life
         )
         try:
             return self._send(call)
         except ConflictError:
-            return check_same_domain(self.get_domain(name), actions, encoder, pseudocount, pseudocount_total)
+            return check_same_domain(
+                self.get_domain(name), actions, encoder, pseudocount, pseudocount_total, half_life
+            )
         except PermissionDeniedError as denied:
             try:
                 existing = self.get_domain(name)
             except NotFoundError:
                 raise denied from None
-            return check_same_domain(existing, actions, encoder, pseudocount, pseudocount_total)
+            return check_same_domain(existing, actions, encoder, pseudocount, pseudocount_total, half_life)
 
     def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
         """Every domain by name, fetched a page at a time."""
@@ -174,13 +183,15 @@ class AsyncDomains(AsyncAPI):
         *,
         encoder: str | None = None,
         pseudocount_total: float | None = None,
+        half_life: float | None = None,
     ) -> Domain:
         """``encoder``: the name of the encoder the observation keys come from. Give
         ``pseudocount`` (alpha0 per action) or ``pseudocount_total`` (spread over the
-        actions; neither: the store's default, a total of 1): see `actionpriors.priors`."""
+        actions; neither: the store's default, a total of 1): see `actionpriors.priors`.
+        ``half_life``: in versions, the decay of the domain's prior reads (none by default)."""
         return await self._send(
             create_domain_call(
-                name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
+                name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total, half_life
             )
         )
 
@@ -194,26 +205,27 @@ class AsyncDomains(AsyncAPI):
         *,
         encoder: str | None = None,
         pseudocount_total: float | None = None,
+        half_life: float | None = None,
     ) -> Domain:
-        """Create the domain, or return the existing one when its actions (and the encoder and
-        pseudocount, if given) match, so a script can run twice; a mismatch raises DomainMismatchError
-        (a ConflictError). A key that may not create domains (a writer's, a reader's) gets
+        """Create the domain, or return the existing one when its actions (and the encoder,
+        pseudocount and half-life, if given) match, so a script can run twice; a mismatch raises
+        DomainMismatchError (a ConflictError). A key that may not create domains (a writer's, a reader's) gets
         the existing one too; the 403 stands only when there is none."""
         call = create_domain_call(
-            name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total
+            name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total, half_life
         )
         try:
             return await self._send(call)
         except ConflictError:
             return check_same_domain(
-                await self.get_domain(name), actions, encoder, pseudocount, pseudocount_total
+                await self.get_domain(name), actions, encoder, pseudocount, pseudocount_total, half_life
             )
         except PermissionDeniedError as denied:
             try:
                 existing = await self.get_domain(name)
             except NotFoundError:
                 raise denied from None
-            return check_same_domain(existing, actions, encoder, pseudocount, pseudocount_total)
+            return check_same_domain(existing, actions, encoder, pseudocount, pseudocount_total, half_life)
 
     async def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
         """Every domain by name, fetched a page at a time."""
@@ -248,6 +260,7 @@ def ensure_domain(
     description: str = "",
     encoder: str | None = None,
     pseudocount_total: float | None = None,
+    half_life: float | None = None,
 ) -> Domain:
     """`client.ensure_domain` as a function, the form the lifelong loop and experiments call."""
     return client.ensure_domain(
@@ -257,4 +270,5 @@ def ensure_domain(
         description=description,
         encoder=encoder,
         pseudocount_total=pseudocount_total,
+        half_life=half_life,
     )

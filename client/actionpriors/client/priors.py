@@ -23,6 +23,7 @@ def priors_calls(
     mode: PriorMode,
     seed: int | None,
     ledger_filter: LedgerFilter | None = None,
+    half_life: float | None = None,
 ) -> list[Call[Priors]]:
     wire.require_string_keys(observations)
     keys = [str(key) for key in observations]  # plain str, numpy's str_ included
@@ -34,6 +35,7 @@ def priors_calls(
             "observations": keys[start : start + QUERY_CHUNK_KEYS],
             "mode": mode,
             **(ledger_filter or LedgerFilter()).wire(),
+            **wire.half_life_wire(half_life),
         }
         if seed is not None:
             body["seed"] = wire.chunk_seed(seed, i)
@@ -43,11 +45,15 @@ def priors_calls(
 
 
 def snapshot_call(
-    domain: str, etag: str | None, format: Format, ledger_filter: LedgerFilter | None = None
+    domain: str,
+    etag: str | None,
+    format: Format,
+    ledger_filter: LedgerFilter | None = None,
+    half_life: float | None = None,
 ) -> Call[Snapshot | None]:
     headers = {"If-None-Match": etag} if etag else {}
     path = f"/v1/domains/{domain}/snapshot"
-    params = {"format": format, **(ledger_filter or LedgerFilter()).wire()}
+    params = {"format": format, **(ledger_filter or LedgerFilter()).wire(), **wire.half_life_wire(half_life)}
     return Call("GET", path, wire.snapshot_parser(domain), params, headers=headers)
 
 
@@ -63,11 +69,14 @@ class PriorReads(SyncAPI):
         exclude: Sequence[int] = (),
         exclude_tags: TagTerms | None = None,
         only_tags: TagTerms | None = None,
+        half_life: float | None = None,
     ) -> Priors:
         """Priors for these observation keys; `as_of` and the exclusions pick part of the ledger (see
-        `LedgerFilter`), and `Priors.excluded` names what was left out."""
+        `LedgerFilter`), and `Priors.excluded` names what was left out. `half_life` (in versions)
+        decays each contribution by 2^(-age/half_life), overriding the domain's own; `math.inf`
+        reads without decay; `Priors.half_life` and `Priors.effective_counts` say what was used."""
         ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
-        calls = priors_calls(domain, observations, mode, seed, ledger_filter)
+        calls = priors_calls(domain, observations, mode, seed, ledger_filter, half_life)
         return wire.merge_priors([self._send(c) for c in calls])
 
     def snapshot(
@@ -80,11 +89,12 @@ class PriorReads(SyncAPI):
         exclude: Sequence[int] = (),
         exclude_tags: TagTerms | None = None,
         only_tags: TagTerms | None = None,
+        half_life: float | None = None,
     ) -> Snapshot | None:
         """Every known observation key's alpha, or None when `etag` is still current (a 304);
-        `as_of` and the exclusions pick part of the ledger, as in `priors`."""
+        `as_of`, the exclusions and `half_life` pick part of the ledger and its decay, as in `priors`."""
         ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
-        return self._send(snapshot_call(domain, etag, format, ledger_filter))
+        return self._send(snapshot_call(domain, etag, format, ledger_filter, half_life))
 
 
 class AsyncPriorReads(AsyncAPI):
@@ -99,11 +109,14 @@ class AsyncPriorReads(AsyncAPI):
         exclude: Sequence[int] = (),
         exclude_tags: TagTerms | None = None,
         only_tags: TagTerms | None = None,
+        half_life: float | None = None,
     ) -> Priors:
         """Priors for these observation keys; `as_of` and the exclusions pick part of the ledger (see
-        `LedgerFilter`), and `Priors.excluded` names what was left out."""
+        `LedgerFilter`), and `Priors.excluded` names what was left out. `half_life` (in versions)
+        decays each contribution by 2^(-age/half_life), overriding the domain's own; `math.inf`
+        reads without decay; `Priors.half_life` and `Priors.effective_counts` say what was used."""
         ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
-        calls = priors_calls(domain, observations, mode, seed, ledger_filter)
+        calls = priors_calls(domain, observations, mode, seed, ledger_filter, half_life)
         return wire.merge_priors([await self._send(c) for c in calls])
 
     async def snapshot(
@@ -116,8 +129,9 @@ class AsyncPriorReads(AsyncAPI):
         exclude: Sequence[int] = (),
         exclude_tags: TagTerms | None = None,
         only_tags: TagTerms | None = None,
+        half_life: float | None = None,
     ) -> Snapshot | None:
         """Every known observation key's alpha, or None when `etag` is still current (a 304);
-        `as_of` and the exclusions pick part of the ledger, as in `priors`."""
+        `as_of`, the exclusions and `half_life` pick part of the ledger and its decay, as in `priors`."""
         ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
-        return await self._send(snapshot_call(domain, etag, format, ledger_filter))
+        return await self._send(snapshot_call(domain, etag, format, ledger_filter, half_life))

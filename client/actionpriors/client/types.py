@@ -39,6 +39,8 @@ class Domain:
     created_at: datetime
     #: The encoder the domain's observation keys come from, when its creator said (a learner checks it).
     encoder: str | None = None
+    #: In versions: the domain's prior reads decay by it, unless a read asks otherwise; None: no decay.
+    half_life: float | None = None
 
 
 @dataclass(frozen=True)
@@ -89,6 +91,10 @@ class Priors:
     known: np.ndarray
     #: With exclude, exclude_tags or only_tags: the contribution ids the server left out.
     excluded: list[int] | None = None
+    #: A decayed read's half-life in versions (None: the counts undecayed).
+    half_life: float | None = None
+    #: A decayed read's: per observation, its decayed counts summed (None when undecayed).
+    effective_counts: np.ndarray | None = None
 
 
 class Snapshot(TypedDict):
@@ -103,6 +109,9 @@ class Snapshot(TypedDict):
     alpha: np.ndarray
     excluded: NotRequired[list[int] | None]
     encoder: str | None
+    #: A decayed snapshot's half-life, and each observation's decayed counts summed.
+    half_life: NotRequired[float | None]
+    effective_counts: NotRequired[np.ndarray | None]
 
 
 @dataclass(frozen=True)

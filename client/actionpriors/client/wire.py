@@ -8,6 +8,7 @@ edge where v1's names (``observations``, ``obs``, ``obs_index``) meet the code's
 from __future__ import annotations
 
 import io
+import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import fields
 from datetime import datetime
@@ -58,7 +59,22 @@ def parse_domain(data: Mapping[str, Any]) -> Domain:
         n_contributions=int(data["n_contributions"]),
         created_at=datetime.fromisoformat(data["created_at"]),
         encoder=data.get("encoder"),
+        half_life=data.get("half_life"),
     )
+
+
+def half_life_wire(half_life: float | None) -> dict[str, Any]:
+    """A read's `half_life` on the wire: a number of versions, or "inf" (math.inf) for no
+    decay; nothing when None (the domain's own). NaN and -inf go as text ("nan"), which the
+    store refuses, where JSON would have turned NaN into null."""
+    if half_life is None:
+        return {}
+    value = float(half_life)
+    return {"half_life": value if math.isfinite(value) else str(value)}
+
+
+def _effective(values: Any) -> np.ndarray | None:
+    return None if values is None else np.asarray(values, dtype=np.float64)
 
 
 def parse_domain_response(response: httpx.Response) -> Domain:
@@ -130,6 +146,8 @@ def parse_priors(response: httpx.Response) -> Priors:
         priors=np.asarray(data["priors"], dtype=np.float64).reshape(len(data["observations"]), -1),
         known=np.asarray(data["known"], dtype=bool),
         excluded=data.get("excluded"),
+        half_life=data.get("half_life"),
+        effective_counts=_effective(data.get("effective_counts")),
     )
 
 
@@ -147,7 +165,14 @@ def merge_priors(parts: Sequence[Priors]) -> Priors:
         priors=np.concatenate([p.priors for p in parts]),
         known=np.concatenate([p.known for p in parts]),
         excluded=first.excluded,
+        half_life=first.half_life,
+        effective_counts=_merged_effective(parts),
     )
+
+
+def _merged_effective(parts: Sequence[Priors]) -> np.ndarray | None:
+    counts = [p.effective_counts for p in parts if p.effective_counts is not None]
+    return np.concatenate(counts) if len(counts) == len(parts) else None
 
 
 def snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]:
@@ -167,6 +192,8 @@ def snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]:
                     alpha=data["alpha"],
                     excluded=data["excluded"].tolist() if "excluded" in data.files else None,
                     encoder=(str(data["encoder"]) or None) if "encoder" in data.files else None,
+                    half_life=float(data["half_life"]) if "half_life" in data.files else None,
+                    effective_counts=data["effective_counts"] if "effective_counts" in data.files else None,
                 )
         body = json_body(response)
         return Snapshot(
@@ -182,6 +209,8 @@ def snapshot_parser(domain: str) -> Callable[[httpx.Response], Snapshot | None]:
             ),
             excluded=body.get("excluded"),
             encoder=body.get("encoder"),
+            half_life=body.get("half_life"),
+            effective_counts=_effective(body.get("effective_counts")),
         )
 
     return parse
