@@ -65,7 +65,7 @@ def test_the_openapi_page_describes_the_parameters_the_hot_reads_read(client):
     paths = client.app.openapi()["paths"]  # type: ignore[attr-defined]
     priors = {p["name"]: p for p in paths["/v1/domains/{name}/priors"]["get"]["parameters"]}
     snapshot = {p["name"]: p for p in paths["/v1/domains/{name}/snapshot"]["get"]["parameters"]}
-    history = {"as_of", "exclude", "exclude_tag", "only_tag"}
+    history = {"as_of", "exclude", "exclude_tag", "only_tag", "half_life"}
     assert set(priors) == {"name", "obs", "mode", "seed"} | history
     assert set(snapshot) == {"name", "format", "If-None-Match"} | history
     assert priors["obs"]["required"] and priors["name"]["in"] == "path"
