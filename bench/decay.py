@@ -69,8 +69,8 @@ def main(quick: bool) -> None:
                 assert response.status_code == 200, response.text
 
             for format in ("json", "npz"):
-                plain = _median(lambda: snapshot(format=format), repeats)
-                decayed = _median(lambda: snapshot(format=format, half_life=HALF_LIFE), repeats)
+                plain = _median(lambda f=format: snapshot(format=f), repeats)
+                decayed = _median(lambda f=format: snapshot(format=f, half_life=HALF_LIFE), repeats)
                 print(
                     f"snapshot ({format}) of {n_contributions * keys_each:,} observations, "
                     f"{n_contributions:,} contributions: undecayed {plain:.2f} s, "
