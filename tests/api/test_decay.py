@@ -3,6 +3,7 @@ checked against a ledger decayed by hand; without a half-life every read is as i
 
 import io
 import json
+import re
 
 import numpy as np
 import pytest
@@ -178,7 +179,8 @@ def test_without_a_half_life_or_with_inf_a_read_is_as_it_was(ledger, path, param
     assert plain.status_code == infinite.status_code == 200
     assert plain.content == infinite.content
     assert plain.headers.get("ETag") == infinite.headers.get("ETag")
-    assert ".d" not in plain.headers.get("ETag", "")
+    if "ETag" in plain.headers:  # no half-life named: id, epoch, version, how the ledger was read
+        assert re.fullmatch(r'"\d+\.[0-9a-f]{16}\.\d+(\.h|\.x[0-9a-f]{16})?"', plain.headers["ETag"])
     if "npz" not in params.values():
         assert "half_life" not in plain.json() and "effective_counts" not in plain.json()
 

@@ -50,7 +50,8 @@ def query(
     reader: Reader = dbapi_read,
 ) -> Priors:
     """Priors for a batch of observation keys; unseen keys get the pseudocount and known=False.
-    A domain that decays (and `half_life` not `inf`) raises `DecayedDomain`: read the ledger."""
+    With `half_life=None` (the domain's own) a domain that decays raises `DecayedDomain`: its
+    prior is read from the ledger (`history.read`); the default reads the counts undecayed."""
     with reader(engine) as cursor:
         # The version is read before the counts, so counts are never older than the version.
         record = domains.current_record(engine, cursor, domain_name)
