@@ -9,8 +9,13 @@ OperationalError a database that went away raises.
 A SQLite connection that went read-only is replaced, not kept: writes recover on their own.
 `PRAGMA query_only` makes a real pooled connection answer writes with SQLITE_READONLY, as one
 opened while the store's folder was read-only does once the folder is writable again.
+
+Engines opening a new store file at once all get a connection: the first to put it in WAL
+mode wins, and the others wait for that instead of failing with "database is locked".
 """
 
+import sqlite3
+import threading
 from pathlib import Path
 
 import httpx
@@ -18,6 +23,7 @@ from fastapi.testclient import TestClient
 
 from priorstore.app import create_app
 from priorstore.settings import Settings
+from priorstore.store.db import make_engine, read_transaction
 
 PRIORS = "/v1/domains/maze/priors?obs=a"
 QUERY = "/v1/domains/maze/priors/query"
@@ -81,3 +87,33 @@ def test_a_connection_that_turned_read_only_is_discarded(tmp_path: Path) -> None
         assert statuses == [201] * 10
         assert http.get("/readyz").status_code == 200
         assert http.get("/v1/domains/maze").json()["version"] == 10
+
+
+def _open_and_read(path: Path, start: threading.Barrier, failures: list[BaseException]) -> None:
+    engine = make_engine(f"sqlite:///{path}")
+    start.wait()
+    try:
+        with read_transaction(engine) as conn:
+            conn.exec_driver_sql("SELECT count(*) FROM t")
+    except BaseException as exc:
+        failures.append(exc)
+    finally:
+        engine.dispose()
+
+
+def test_engines_opening_a_new_store_at_once_all_connect(tmp_path: Path) -> None:
+    """The dashboard's keeper opened its engine beside the app's pool as a fresh store
+    started, and one of them failed to switch the file to WAL (about 1 start in 15)."""
+    for trial in range(40):
+        path = tmp_path / f"store{trial}.sqlite"
+        with sqlite3.connect(path) as made:  # as migrations leave it: a rollback journal
+            made.execute("CREATE TABLE t (x INTEGER)")
+        start, failures = threading.Barrier(3), list[BaseException]()
+        threads = [threading.Thread(target=_open_and_read, args=(path, start, failures)) for _ in range(3)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        assert failures == []
+        with sqlite3.connect(path) as check:
+            assert check.execute("PRAGMA journal_mode").fetchone()[0] == "wal"

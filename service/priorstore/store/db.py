@@ -1,5 +1,7 @@
 """Engine construction: SQLite gets WAL and explicit transactions, PostgreSQL is used as is."""
 
+import sqlite3
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -48,7 +50,7 @@ def _sqlite_engine(
         # Hand transaction control to SQLAlchemy's begin event below.
         dbapi_conn.isolation_level = None
         cursor = dbapi_conn.cursor()
-        cursor.execute("PRAGMA journal_mode=WAL")
+        _use_wal(cursor, busy_timeout_ms / 1000)
         cursor.execute("PRAGMA synchronous=NORMAL")
         cursor.execute(f"PRAGMA busy_timeout={int(busy_timeout_ms)}")
         cursor.execute("PRAGMA foreign_keys=ON")
@@ -127,3 +129,21 @@ def read_transaction(engine: Engine, *, snapshot: bool = False) -> Iterator[Conn
             conn = conn.execution_options(isolation_level="REPEATABLE READ")
         with conn.begin():
             yield conn
+
+
+def _use_wal(cursor: Any, timeout_seconds: float) -> None:
+    """Put the file in WAL mode, once: it stays so. Two connections opening a new file at once
+    (the app's pool and the dashboard's keeper) may both try, and the loser's switch fails at
+    once, "database is locked", since SQLite does not wait to upgrade a lock it holds; it
+    tries again until the winner's switch shows."""
+    if cursor.execute("PRAGMA journal_mode").fetchone()[0] == "wal":
+        return
+    deadline = time.monotonic() + timeout_seconds
+    while True:
+        try:
+            cursor.execute("PRAGMA journal_mode=WAL")  # an in-memory store answers "memory"
+            return
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.01)
