@@ -127,3 +127,23 @@ def test_a_diff_over_the_changed_keys_is_the_diff_over_every_key() -> None:
     assert [(m.key, m.distance, m.before, m.after) for m in whole[1]] == [
         (m.key, m.distance, m.before, m.after) for m in few[1]
     ]
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_the_sorted_union_and_its_rows_are_numpys(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    pool = np.array([f"k{i:0{rng.integers(1, 4)}d}" for i in range(60)])
+    first = np.unique(rng.choice(pool, rng.integers(0, 40)))
+    second = np.unique(rng.choice(pool, rng.integers(0, 40))).astype("U8")  # wider keys too
+    union, rows_first, rows_second = summaries.sorted_union(first, second)
+    assert union.tolist() == np.union1d(first, second).tolist()
+    assert union[rows_first].tolist() == first.tolist() and union[rows_second].tolist() == second.tolist()
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_the_largest_come_first_as_a_stable_sort_orders_them(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    values = rng.integers(0, 6, rng.integers(0, 50)) / 5  # many ties
+    for count in (0, 1, 3, 12, values.shape[0], values.shape[0] + 2):
+        expected = np.argsort(-values, kind="stable")[:count]
+        assert summaries.largest_first(values, count).tolist() == expected.tolist()

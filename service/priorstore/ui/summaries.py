@@ -214,17 +214,53 @@ def diff(
 ) -> tuple[int, list[Moved]]:
     """The observations whose mean moved most between two reads (total variation distance),
     and how many moved at all; a key one read lacks has the pseudocount there."""
-    keys = np.union1d(before.keys, after.keys)
-    a = _aligned(before, keys) + pseudocount_before
-    b = _aligned(after, keys) + pseudocount_after
+    keys, rows_before, rows_after = sorted_union(before.keys, after.keys)
+    a = np.zeros((keys.shape[0], before.counts.shape[1]))
+    b = np.zeros_like(a)
+    a[rows_before] = before.counts
+    b[rows_after] = after.counts
+    a += pseudocount_before
+    b += pseudocount_after
     mean_a = a / a.sum(axis=1, keepdims=True)
     mean_b = b / b.sum(axis=1, keepdims=True)
     distance = 0.5 * np.abs(mean_a - mean_b).sum(axis=1)
     moved = int(np.count_nonzero(distance > 1e-12))
-    order = np.argsort(-distance, kind="stable")[: min(top, moved)]
     return moved, [
-        Moved(str(keys[i]), float(distance[i]), mean_a[i].tolist(), mean_b[i].tolist()) for i in order
+        Moved(str(keys[i]), float(distance[i]), mean_a[i].tolist(), mean_b[i].tolist())
+        for i in largest_first(distance, min(top, moved))
     ]
+
+
+def sorted_union(first: np.ndarray, second: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The sorted union of two sorted arrays of distinct keys, and where each array's keys sit
+    in it: one search of the second in the first, where `np.union1d` sorted a million strings
+    again (1.9 s of a diff's 2.5 s)."""
+    at = np.searchsorted(first, second)
+    shared = at < first.shape[0]
+    shared[shared] = first[at[shared]] == second[shared]
+    extra = np.flatnonzero(~shared)  # the second's keys the first lacks, in order
+    # Each of the first's keys moves down by the extra keys that sort before it.
+    rows_first = np.arange(first.shape[0]) + np.searchsorted(at[extra], np.arange(first.shape[0]), "right")
+    rows_second = np.empty(second.shape[0], dtype=np.int64)
+    rows_second[shared] = rows_first[at[shared]]
+    rows_second[extra] = at[extra] + np.arange(extra.shape[0])
+    union = np.empty(first.shape[0] + extra.shape[0], dtype=np.promote_types(first.dtype, second.dtype))
+    union[rows_first] = first
+    union[rows_second[extra]] = second[extra]
+    return union, rows_first, rows_second
+
+
+def largest_first(values: np.ndarray, count: int) -> np.ndarray:
+    """The indices of the `count` largest values, largest first and ties by index, as a stable
+    argsort of `-values` orders them, without sorting all of them."""
+    if count <= 0:
+        return np.zeros(0, dtype=np.int64)
+    if count < values.shape[0]:
+        threshold = np.partition(values, values.shape[0] - count)[values.shape[0] - count]
+        candidates = np.flatnonzero(values >= threshold)
+    else:
+        candidates = np.arange(values.shape[0])
+    return candidates[np.lexsort((candidates, -values[candidates]))][:count]
 
 
 def diff_of_keys(
@@ -244,8 +280,3 @@ def diff_of_keys(
         pseudocount_after,
         top,
     )
-
-
-def _aligned(table: CountsTable, keys: np.ndarray) -> np.ndarray:
-    """The table's counts for each of these keys (zeros where it has none)."""
-    return SplitTable.of(table).aligned(keys)[0]
