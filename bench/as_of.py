@@ -16,26 +16,11 @@ import numpy as np
 
 import harness
 from actionpriors.client import PriorClient
-from figures import ACTIONS, Config, Row, median, timed
-from harness import export_document
+from figures import Config, Row, median, timed
+from harness import tagged_export
 
 CHECKPOINT_EVERY = 1000  # the service's default; a quick run's smaller ledger uses a tenth
 RETRACTIONS = 100
-
-
-def _export(n_contributions: int, keys_each: int, seed: int = 0) -> bytes:
-    """An export document: contribution i holds observations o{i}-{j}, tagged task=i."""
-    rng = np.random.default_rng(seed)
-    domain = {"name": "history", "actions": ACTIONS, "pseudocount": 1.0, "tie_policy": "split"}
-    q_functions = (
-        (
-            sorted(f"o{i:05d}-{j:03d}" for j in range(keys_each)),
-            rng.normal(size=(keys_each, len(ACTIONS))),
-            {"task": str(i)},
-        )
-        for i in range(n_contributions)
-    )
-    return export_document(domain, q_functions)
 
 
 def as_of(config: Config) -> list[Row]:
@@ -48,7 +33,9 @@ def as_of(config: Config) -> list[Row]:
         harness.priorstore(db, CHECKPOINT_EVERY=str(every), ACCESS_LOG="false") as (url, _),
         PriorClient(base_url=url, timeout=600) as client,
     ):
-        loaded = httpx.post(f"{url}/v1/import", content=_export(n_contributions, keys_each), timeout=600)
+        loaded = httpx.post(
+            f"{url}/v1/import", content=tagged_export("history", n_contributions, keys_each), timeout=600
+        )
         loaded.raise_for_status()
         for contribution_id in rng.choice(n_contributions, RETRACTIONS, replace=False):
             client.retract("history", int(contribution_id) + 1)

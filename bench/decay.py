@@ -17,29 +17,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
 from fastapi.testclient import TestClient
 
-from harness import export_document
+from harness import tagged_export
 from priorstore.app import create_app
 from priorstore.settings import Settings
 
-ACTIONS = ["N", "S", "E", "W"]
 HALF_LIFE = 1000.0
-
-
-def _export(n_contributions: int, keys_each: int) -> bytes:
-    rng = np.random.default_rng(0)
-    domain = {"name": "decay", "actions": ACTIONS, "pseudocount": 1.0, "tie_policy": "split"}
-    q_functions = (
-        (
-            sorted(f"o{i:05d}-{j:03d}" for j in range(keys_each)),
-            rng.normal(size=(keys_each, len(ACTIONS))),
-            {"task": str(i)},
-        )
-        for i in range(n_contributions)
-    )
-    return export_document(domain, q_functions)
 
 
 def _median(read: Callable[[], object], repeats: int) -> float:
@@ -61,7 +45,7 @@ def main(quick: bool) -> None:
             max_body_bytes=1 << 31,
         )
         with TestClient(create_app(settings)) as http:
-            loaded = http.post("/v1/import", content=_export(n_contributions, keys_each))
+            loaded = http.post("/v1/import", content=tagged_export("decay", n_contributions, keys_each))
             assert loaded.status_code in (200, 201), loaded.text
 
             def snapshot(**params: object) -> None:

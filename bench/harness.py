@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 from sqlalchemy import create_engine
 
 from actionpriors.embedded import free_port, server_process
@@ -23,6 +24,21 @@ from tests.support import scratch_postgres_database  # noqa: E402
 PG_ADMIN_URL = os.environ.get(
     "PRIORSTORE_BENCH_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
 )
+
+
+def tagged_export(domain_name: str, n_contributions: int, keys_each: int, seed: int = 0) -> bytes:
+    """An export document of one domain: contribution i holds observations o{i}-{j}, tagged task=i."""
+    rng = np.random.default_rng(seed)
+    domain = {"name": domain_name, "actions": ["N", "S", "E", "W"], "pseudocount": 1.0, "tie_policy": "split"}
+    q_functions = (
+        (
+            sorted(f"o{i:05d}-{j:03d}" for j in range(keys_each)),
+            rng.normal(size=(keys_each, 4)),
+            {"task": str(i)},
+        )
+        for i in range(n_contributions)
+    )
+    return export_document(domain, q_functions)
 
 
 @contextmanager
