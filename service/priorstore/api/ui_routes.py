@@ -382,9 +382,9 @@ def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     since = _int(request, "from", MAX_VERSION)
     after_version = ledger_filter.as_of if ledger_filter.as_of is not None else current.record.version
     since = max(0, after_version - 1) if since is None else since
-    before_flt = LedgerFilter(as_of=since)
+    before_filter = LedgerFilter(as_of=since)
     every = state.settings.checkpoint_every
-    before = tables.figures(state.engine, name, before_flt, every)
+    before = tables.figures(state.engine, name, before_filter, every)
     after = tables.figures(state.engine, name, ledger_filter, every)
     moved, rows = tables.result(("diff", before.tag, after.tag), lambda: _moved(before, after))
     actions = current.record.actions
