@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from actionpriors.features import FeatureLayout
+
 
 class Encoder:
     """Maps one observation to an observation key; ``keys`` maps a batch of them.
@@ -20,9 +22,15 @@ class Encoder:
     encoding changes) and implement ``key``. A batch is either a sequence of observations
     or, for ``Dict`` observations, a mapping of stacked arrays (one row per observation);
     override ``keys`` when a vectorised batch is faster.
+
+    A structured encoder also sets ``features``: the layout of its keys, one value per
+    feature (`actionpriors.features`), which a domain records beside the encoder's name so
+    the store can rank the features and a prior can back off over them. ``None``: the keys
+    are opaque strings.
     """
 
     name: str = ""
+    features: FeatureLayout | None = None
 
     def key(self, obs: Any) -> str:
         raise NotImplementedError
@@ -39,15 +47,20 @@ class FunctionEncoder(Encoder):
     """An encoder from a plain function: ``key(obs) = f"{name}:{fn(obs)}"``.
 
     ``fn`` must return the same string for observations that should share a prior, and
-    must be deterministic; ``name`` should carry a version, like ``"lake4.v1"``.
+    must be deterministic; ``name`` should carry a version, like ``"lake4.v1"``. With
+    ``features`` (a `FeatureLayout`), ``fn`` returns a tuple of one value per feature and the
+    key is ``f"{name}:{features.body(fn(obs))}"``: the values joined by the layout's separator.
     """
 
-    def __init__(self, name: str, fn: Callable[[Any], object]) -> None:
+    def __init__(self, name: str, fn: Callable[[Any], Any], features: FeatureLayout | None = None) -> None:
         _check_name(name)
         self.name = name
         self.fn = fn
+        self.features = features
 
     def key(self, obs: Any) -> str:
+        if self.features is not None:
+            return f"{self.name}:{self.features.body(self.fn(obs))}"
         return f"{self.name}:{self.fn(obs)}"
 
 
@@ -77,6 +90,8 @@ class Occupancy8Encoder(Encoder):
     """
 
     name = "occ8.v1"
+    #: One binary cell per neighbour, in the key's order; ``"1"`` is blocked.
+    features = FeatureLayout.of([(d, "01") for d in ("N", "NE", "E", "SE", "S", "SW", "W", "NW")], "")
 
     def __init__(self) -> None:
         self._by_code = [f"{self.name}:{code:08b}" for code in range(256)]

@@ -24,13 +24,18 @@ from gymnasium import spaces
 from actionpriors.adapters.minigrid_model import LayoutObjects, LayoutState, build_model, goal_reward
 from actionpriors.adapters.minigrid_model import observations as layout_observations
 from actionpriors.encoders import Encoder
+from actionpriors.features import FeatureLayout
 from actionpriors.tabular import TabularModel
 from actionpriors.tasks import TaskEnv, reachable
 
 try:
     import minigrid  # noqa: F401  (registers the MiniGrid ids)
+    from minigrid.core.constants import OBJECT_TO_IDX
 except ImportError as exc:  # pragma: no cover - depends on the extra
     raise ImportError("install the minigrid extra: pip install 'action-priors[minigrid]'") from exc
+
+#: The object-type indices a view cell can show (MiniGrid's ``OBJECT_TO_IDX``).
+OBJECT_INDICES = tuple(range(max(OBJECT_TO_IDX.values()) + 1))
 
 #: MiniGrid's actions, in env order.
 ACTIONS = ("left", "right", "forward", "pickup", "drop", "toggle", "done")
@@ -53,7 +58,11 @@ def state_fn(env: gym.Env[Any, Any]) -> Any:
 
 class EgoViewEncoder(Encoder):
     """Object types of the ``size`` x ``size`` cells ahead of and beside the agent (the
-    agent's own cell shows what it carries), read from each observation as it comes."""
+    agent's own cell shows what it carries), read from each observation as it comes.
+
+    Structured: one feature per cell, rows from the farthest ahead to the agent's own, each
+    left to right (``ahead2_left1``, ..., ``self``), valued by MiniGrid's object indices; the
+    key joins them with ``"."``."""
 
     def __init__(self, size: int = 3) -> None:
         if size < 1 or size > 7 or size % 2 == 0:
@@ -62,10 +71,23 @@ class EgoViewEncoder(Encoder):
         half = size // 2
         self._cols = slice(3 - half, 4 + half)
         self._rows = slice(7 - size, 7)
+        self.features = FeatureLayout.of([(name, OBJECT_INDICES) for name in cell_names(size)], ".")
 
     def key(self, obs: Any) -> str:
         view = np.asarray(obs["image"])[self._cols, self._rows, 0]
         return f"{self.name}:" + ".".join(map(str, view.T.ravel().tolist()))
+
+
+def cell_names(size: int) -> list[str]:
+    """The ego view's cells in key order: ``ahead{d}_left{k}``/``ahead{d}_right{k}``, ``d``
+    rows ahead of the agent, ``self`` for its own cell."""
+    half, names = size // 2, []
+    for row in range(size):
+        ahead = size - 1 - row
+        for offset in range(-half, half + 1):
+            side = f"_left{-offset}" if offset < 0 else f"_right{offset}" if offset > 0 else ""
+            names.append("self" if ahead == 0 and offset == 0 else f"ahead{ahead}{side}")
+    return names
 
 
 class LayoutEnv(TaskEnv):

@@ -36,6 +36,7 @@ def domain_out(summary: DomainSummary) -> DomainOut:
         description=record.description,
         encoder=record.encoder,
         half_life=record.half_life,
+        features=record.features,
         version=record.version,
         n_observations=summary.n_observations,
         n_contributions=summary.n_contributions,

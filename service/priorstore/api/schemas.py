@@ -1,7 +1,7 @@
 """Request and response bodies of the v1 API; requests are strict and reject unknown fields."""
 
 from datetime import UTC, datetime
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, Field, StringConstraints
 
@@ -32,6 +32,10 @@ class DomainOut(BaseModel):
     description: str
     encoder: str | None
     half_life: float | None = Field(description="In versions: its prior reads decay by it; null: none.")
+    features: dict[str, Any] | None = Field(
+        None,
+        description="The feature layout of its structured keys ({separator, features}); null: opaque keys.",
+    )
     version: int
     n_observations: int
     n_contributions: int
@@ -204,3 +208,39 @@ class ImportResult(BaseModel):
     imported: int
     already_present: int
     version: int
+
+
+class FeatureScore(BaseModel):
+    name: str
+    importance: float = Field(
+        description="Bits: the entropy's rise when this feature alone is marginalised out."
+    )
+
+
+class FeatureSubset(BaseModel):
+    kept: list[str]
+    entropy: float = Field(
+        description="Bits: the visit-weighted entropy of the prior's mean over these features."
+    )
+    information: float = Field(description="Bits kept: the entropy with no feature, minus this one.")
+
+
+class FeaturesOut(BaseModel):
+    """Which features of a domain's structured keys its counts depend on."""
+
+    domain: str
+    version: int
+    encoder: str | None
+    layout: dict[str, Any]
+    entropy: float = Field(
+        description="Bits: the visit-weighted entropy of the prior's mean, every feature kept."
+    )
+    features: list[FeatureScore]
+    ranking: list[str] = Field(description="The features, most important first (greedy).")
+    subsets: list[FeatureSubset] = Field(
+        description="The greedy ranking: every feature kept, then one fewer each."
+    )
+    n_observations: int = Field(description="Observation keys of the layout with counts.")
+    n_unparsed: int = Field(description="Observation keys with counts that are not of the layout (left out).")
+    excluded: list[int] | None = None
+    half_life: float | None = None

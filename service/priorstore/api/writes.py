@@ -22,8 +22,9 @@ from .payloads import NPZ_MEDIA_TYPE
 
 def create_domain(engine: Engine, body: DomainIn, max_actions: int, idempotency_key: str | None) -> Written:
     """Create a domain; a replay of an earlier identical call returns its first answer."""
-    # Without a half-life, the digest a create made before half-lives existed.
-    digest = request_digest(body.model_dump_json(exclude={"half_life"} if body.half_life is None else None))
+    # Without a half-life or features, the digest a create made before they existed.
+    new_fields = {name for name in ("half_life", "features") if getattr(body, name) is None}
+    digest = request_digest(body.model_dump_json(exclude=new_fields or None))
     return domains.create(engine, body.spec(), max_actions, idempotency_key, digest, domain_answer)
 
 

@@ -9,10 +9,19 @@ labels, tags, amounts) live here, and `api.schemas` builds on them.
 from datetime import datetime
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PlainSerializer, StringConstraints
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    StringConstraints,
+    model_validator,
+)
 
 from ..counting.deltas import MAX_AMOUNT, TiePolicy
 from ..reads.decay import MAX_HALF_LIFE
+from ..reads.features import MAX_FEATURES, MAX_VALUES, check_layout
 from ..reads.ledger_filters import MAX_TAGS, TAG_KEY_PATTERN, TAG_VALUE_PATTERN
 from ..store.domains import MAX_NAME, NAME_PATTERN, DomainSpec
 from ..store.models import MAX_ID, MAX_VERSION, as_naive_utc, utc_text
@@ -77,6 +86,27 @@ class StrictModel(BaseModel):
 EncoderName = Annotated[str, StringConstraints(min_length=1, max_length=MAX_NAME, pattern=NAME_PATTERN)]
 
 
+FeatureText = Annotated[str, StringConstraints(min_length=1, max_length=64), Storable]
+
+
+class FeatureIn(StrictModel):
+    name: FeatureText
+    values: list[FeatureText] = Field(min_length=1, max_length=MAX_VALUES)
+
+
+class FeatureLayoutIn(StrictModel):
+    """The layout of a structured encoder's keys (`reads.features`): one value per feature,
+    in this order, joined by `separator` ("": one character each)."""
+
+    separator: Annotated[str, StringConstraints(max_length=1), Storable] = "."
+    features: list[FeatureIn] = Field(min_length=1, max_length=MAX_FEATURES)
+
+    @model_validator(mode="after")
+    def _rules(self) -> "FeatureLayoutIn":
+        check_layout(self.separator, [f.name for f in self.features], [f.values for f in self.features])
+        return self
+
+
 class DomainIn(StrictModel):
     name: DomainName
     actions: list[ActionName] = Field(min_length=2)
@@ -91,6 +121,14 @@ class DomainIn(StrictModel):
     encoder: EncoderName | None = None
     #: In versions: the domain's prior reads decay by it (`reads.decay`); none by default.
     half_life: HalfLife | None = None
+    #: The feature layout of the encoder's keys (structured keys); none: opaque keys.
+    features: FeatureLayoutIn | None = None
+
+    @model_validator(mode="after")
+    def _features_need_an_encoder(self) -> "DomainIn":
+        if self.features is not None and self.encoder is None:
+            raise ValueError("a feature layout describes an encoder's keys: give the encoder too")
+        return self
 
     def spec(self) -> DomainSpec:
         return DomainSpec(**self.model_dump())

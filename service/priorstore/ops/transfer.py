@@ -46,6 +46,7 @@ def export_domain(engine: Engine, name: str) -> ExportDocument:
         description=record.description,
         encoder=record.encoder,
         half_life=record.half_life,
+        features=record.features,
     )
     exported = [
         ExportedContribution.model_construct(

@@ -39,6 +39,7 @@ class DomainSpec:
     description: str = ""
     encoder: str | None = None
     half_life: float | None = None
+    features: dict[str, Any] | None = None  # the layout of its keys (`reads.features`)
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,7 @@ class DomainRecord:
     epoch: str  # the identity of its history (`models.Domain.epoch`): in every ETag
     importing: bool = False  # an import that keeps versions has not finished
     half_life: float | None = None  # in versions: its prior reads decay by it (`reads.decay`)
+    features: dict[str, Any] | None = None  # the layout of its structured keys (`reads.features`)
 
     @property
     def n_actions(self) -> int:
@@ -101,6 +103,7 @@ def _record(row: Any) -> DomainRecord:
         epoch=row.epoch,
         importing=bool(row.importing),
         half_life=row.half_life,
+        features=row.features,
     )
 
 
@@ -130,6 +133,7 @@ _DOMAIN_COLUMNS = (
     "description",
     "encoder",
     "half_life",
+    "features",
 )
 _records: "weakref.WeakKeyDictionary[Engine, dict[tuple[Any, Any], DomainRecord]]" = (
     weakref.WeakKeyDictionary()
@@ -313,6 +317,7 @@ def insert_new(
             description=spec.description,
             encoder=spec.encoder,
             half_life=spec.half_life,
+            features=spec.features,
             version=0,
             epoch=new_epoch(),
             idempotency_key=idempotency_key,

@@ -1,7 +1,7 @@
 """The schema, as typed SQLAlchemy models; Alembic revisions are generated against it."""
 
 from datetime import UTC, datetime
-from typing import cast
+from typing import Any, cast
 
 from sqlalchemy import (
     JSON,
@@ -67,6 +67,8 @@ class Domain(Base):
     encoder: Mapped[str | None] = mapped_column(String(128))  # revision 0004
     # Revision 0009: the half-life in versions its prior reads decay by; NULL: no decay.
     half_life: Mapped[float | None] = mapped_column(Float(precision=53))
+    # Revision 0010: the feature layout of its structured keys ({separator, features}); NULL: opaque keys.
+    features: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     version: Mapped[int] = mapped_column(BigInteger, default=0)  # revision 0007: BIGINT
     idempotency_key: Mapped[str | None] = mapped_column(String(256), unique=True)
     request_digest: Mapped[str | None] = mapped_column(String(64))
