@@ -115,7 +115,7 @@ def learn(
     rng.setstate((version_, tuple(state.tolist()), gauss))
     if table is not None:
         explored[[s for s, restricted in enumerate(kept) if restricted is not None]] = 0  # not sample()
-        _count_lookups(table, keys, explored + asked)
+        table.add_lookups(keys, explored + asked)
     return Run(returns, steps, done, last, visits)
 
 
@@ -139,13 +139,6 @@ def _explore_arrays(
             cdf[s, : length[s]] = restricted[0]
             actions[s, : length[s]] = restricted[1]
     return by_index, cdf, actions, length
-
-
-def _count_lookups(table: TablePrior, keys: Sequence[str], calls: np.ndarray) -> None:
-    """Add the kernel's ``sample``/``probs`` calls per state to the table's coverage."""
-    known = np.fromiter(map(table.__contains__, keys), dtype=np.bool_, count=len(keys))
-    table.hits += int(calls[known].sum())
-    table.misses += int(calls[~known].sum())
 
 
 def _compiled(function: Any) -> Any:

@@ -14,11 +14,14 @@ from __future__ import annotations
 
 import random
 from bisect import bisect_right
+from collections import Counter
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
+
+from actionpriors.features import FeatureLayout, Marginals, importance
 
 #: Where a sample's one uniform float comes from: numpy's Generator, or (in the learner's
 #: inner loop, 8x cheaper per call) a stdlib ``random.Random`` seeded from one.
@@ -42,16 +45,25 @@ def pseudocount_of(
 
 
 class Coverage(NamedTuple):
-    """Look-ups a prior answered from its table (hits) or with alpha0 (misses)."""
+    """Look-ups a prior answered from its table (hits), from the counts of similar keys
+    (``backoff``: a back-off prior's keys with too few counts of their own), or with alpha0
+    (misses)."""
 
     hits: int
     misses: int
+    backoff: int = 0
 
     @property
     def share(self) -> float:
         """The share of look-ups that found their observation key (1.0 before any look-up)."""
-        total = self.hits + self.misses
+        total = self.hits + self.misses + self.backoff
         return self.hits / total if total else 1.0
+
+    @property
+    def answered(self) -> float:
+        """The share of look-ups answered by counts, exact or backed off (1.0 before any)."""
+        total = self.hits + self.misses + self.backoff
+        return (self.hits + self.backoff) / total if total else 1.0
 
 
 def supported(mean: np.ndarray, support: float) -> np.ndarray:
@@ -65,12 +77,14 @@ def supported(mean: np.ndarray, support: float) -> np.ndarray:
 def uncounted(prior: Any) -> Iterator[None]:
     """Look-ups inside leave a table's coverage counts (``hits``, ``misses``) as they were."""
     table = getattr(prior, "table", prior)
-    saved = getattr(table, "hits", 0), getattr(table, "misses", 0)
+    saved = getattr(table, "hits", 0), getattr(table, "misses", 0), getattr(table, "backoff_hits", 0)
+    levels = Counter(getattr(table, "backoff_levels", ()))
     try:
         yield
     finally:
         if isinstance(table, TablePrior):
-            table.hits, table.misses = saved
+            table.hits, table.misses, table.backoff_hits = saved
+            table.backoff_levels = levels
 
 
 class ActionPrior(Protocol):
@@ -127,6 +141,13 @@ class TablePrior:
     the encoder the observation keys came from (a learner refuses a prior built with
     another), and ``coverage()`` counts how many look-ups found their observation key: a
     wrong encoder shows as all misses, not as a uniform prior.
+
+    ``backoff=True`` (structured keys: ``features``, the encoder's layout) answers a key with
+    fewer than ``min_counts`` counts of its own from the counts of the keys that agree with it
+    on the most important features, level by level: level L drops the L least important
+    (``ranking``, most important first; by default computed from this table with
+    `actionpriors.features.importance`), down to every key pooled, then alpha0. `level`
+    says which level answers a key, and ``coverage().backoff`` counts those look-ups.
     """
 
     def __init__(
@@ -136,7 +157,15 @@ class TablePrior:
         *,
         pseudocount_total: float | None = None,
         encoder: str | None = None,
+        backoff: bool = False,
+        features: FeatureLayout | None = None,
+        ranking: Sequence[str] | None = None,
+        min_counts: float = 1.0,
     ) -> None:
+        if backoff and features is None:
+            raise ValueError("back-off needs the keys' feature layout (features=encoder.features)")
+        if not min_counts > 0:
+            raise ValueError("min_counts must be > 0")
         first = next(iter(alpha.values()), None)
         if first is None and (alpha0 is None or np.ndim(alpha0) == 0):
             raise ValueError("an empty table needs a per-action alpha0 to know n_actions")
@@ -146,7 +175,12 @@ class TablePrior:
         self.version: int | None = None
         self.actions: list[str] | None = None
         self.encoder = encoder
-        self.hits = self.misses = 0
+        self.hits = self.misses = self.backoff_hits = 0
+        #: Look-ups each back-off level answered.
+        self.backoff_levels: Counter[int] = Counter()
+        self.features = features if backoff else None
+        self.min_counts = min_counts
+        self._ranking = list(ranking) if ranking is not None else None
         self.update(list(alpha.keys()), list(alpha.values()), alpha0)
 
     @classmethod
@@ -158,8 +192,10 @@ class TablePrior:
         *,
         pseudocount_total: float | None = None,
         encoder: str | None = None,
+        **backoff: Any,
     ) -> TablePrior:
-        """``alpha = alpha0 + counts`` per observation key; a repeated key has its counts summed."""
+        """``alpha = alpha0 + counts`` per observation key; a repeated key has its counts summed.
+        ``backoff``: the constructor's back-off options."""
         counts = np.asarray(counts, dtype=np.float64)
         if counts.ndim != 2 or counts.shape[0] != len(keys):
             raise ValueError("counts must be a [len(keys), n_actions] matrix")
@@ -168,12 +204,14 @@ class TablePrior:
         np.add.at(summed, inverse, counts)
         alpha0 = pseudocount_of(alpha0, pseudocount_total, counts.shape[1])
         a0 = np.broadcast_to(np.asarray(alpha0, dtype=np.float64), (counts.shape[1],))
-        return cls(dict(zip(unique.tolist(), summed + a0, strict=True)), a0.tolist(), encoder=encoder)
+        alpha = dict(zip(unique.tolist(), summed + a0, strict=True))
+        return cls(alpha, a0.tolist(), encoder=encoder, **backoff)
 
     @classmethod
-    def from_snapshot(cls, snapshot: Mapping[str, Any]) -> TablePrior:
-        """Build from a `PriorClient.snapshot` (npz or JSON); its ``alpha`` already includes ``alpha0``."""
-        prior = cls({}, snapshot["alpha0"])
+    def from_snapshot(cls, snapshot: Mapping[str, Any], **backoff: Any) -> TablePrior:
+        """Build from a `PriorClient.snapshot` (npz or JSON); its ``alpha`` already includes
+        ``alpha0``. ``backoff``: the constructor's back-off options."""
+        prior = cls({}, snapshot["alpha0"], **backoff)
         prior.update(snapshot["observations"], snapshot["alpha"], snapshot["alpha0"])
         prior.version = int(snapshot["version"])
         prior.actions = list(snapshot["actions"])
@@ -205,6 +243,72 @@ class TablePrior:
         self._mean0 = a0 / a0.sum()
         self._mean0.setflags(write=False)
         self._cdf0 = np.cumsum(self._mean0).tolist()
+        self._backed: dict[str, tuple[int | None, np.ndarray, np.ndarray, list[float]]] = {}
+        self._marginals: Marginals | None = None
+        if self.features is not None:
+            self._set_backoff(list(keys), a - a0)
+
+    def _set_backoff(self, keys: list[str], counts: np.ndarray) -> None:
+        """The back-off levels of this table; keys with too few counts of their own leave the
+        exact path (they are answered as unseen keys are)."""
+        assert self.features is not None
+        ranking = self._ranking or importance(self.features, keys, counts, self.alpha0).ranking
+        #: The features, most important first, that back-off drops from the end.
+        self.ranking = list(ranking)
+        self._marginals = Marginals(self.features, self.ranking, keys, counts)
+        for key, total in zip(keys, counts.sum(axis=1).tolist(), strict=True):
+            if total < self.min_counts:
+                del self._mean[key], self._cdf[key]
+
+    def level(self, key: str) -> int | None:
+        """Which level answers ``key``: 0 its own counts, L >= 1 those of the keys that agree
+        on all but the L least important features, None alpha0 (not counted in ``coverage``)."""
+        return 0 if key in self._mean else self._fallback(key)[0]
+
+    def _fallback(self, key: str) -> tuple[int | None, np.ndarray, np.ndarray, list[float]]:
+        """(level, alpha, mean, cdf) for a key off the exact path, cached per key."""
+        found = self._backed.get(key)
+        if found is None:
+            answer = self._marginals.answer(key, self.min_counts) if self._marginals is not None else None
+            if answer is None:
+                found = (None, self.alpha0, self._mean0, self._cdf0)
+            else:
+                alpha = self.alpha0 + answer[1]
+                mean = alpha / alpha.sum()
+                alpha.setflags(write=False)
+                mean.setflags(write=False)
+                found = (answer[0], alpha, mean, np.cumsum(mean).tolist())
+            self._backed[key] = found
+        return found
+
+    def _missed(self, key: str) -> tuple[int | None, np.ndarray, np.ndarray, list[float]]:
+        """A look-up off the exact path, counted: back-off or a miss."""
+        found = (
+            self._fallback(key)
+            if self._marginals is not None
+            else (None, self.alpha0, self._mean0, self._cdf0)
+        )
+        if found[0] is None:
+            self.misses += 1
+        else:
+            self.backoff_hits += 1
+            self.backoff_levels[found[0]] += 1
+        return found
+
+    def add_lookups(self, keys: Sequence[str], calls: np.ndarray) -> None:
+        """Count ``calls[i]`` look-ups of ``keys[i]`` as ``probs``/``sample`` would (the
+        compiled learner's, made off the table)."""
+        for key, n in zip(keys, np.asarray(calls).tolist(), strict=True):
+            if not n:
+                continue
+            level = self.level(key)
+            if level == 0:
+                self.hits += n
+            elif level is None:
+                self.misses += n
+            else:
+                self.backoff_hits += n
+                self.backoff_levels[level] += n
 
     def __contains__(self, key: object) -> bool:
         return key in self._alpha
@@ -217,7 +321,10 @@ class TablePrior:
         return list(self._alpha)
 
     def alpha(self, key: str) -> np.ndarray:
-        """The raw Dirichlet parameters (``alpha0`` for an unseen observation key)."""
+        """The raw Dirichlet parameters (``alpha0`` for an unseen observation key; with
+        back-off, those of the level that answers it)."""
+        if self._marginals is not None and key not in self._mean:
+            return self._fallback(key)[1]
         return self._alpha.get(key, self.alpha0)
 
     def table_view(self) -> TablePrior:
@@ -225,22 +332,20 @@ class TablePrior:
         return self
 
     def coverage(self) -> Coverage:
-        """Hits and misses of ``probs`` and ``sample`` so far."""
-        return Coverage(self.hits, self.misses)
+        """Hits, misses and back-off answers of ``probs`` and ``sample`` so far."""
+        return Coverage(self.hits, self.misses, self.backoff_hits)
 
     def probs(self, key: str) -> np.ndarray:
         mean = self._mean.get(key)
         if mean is None:
-            self.misses += 1
-            return self._mean0
+            return self._missed(key)[2]
         self.hits += 1
         return mean
 
     def sample(self, key: str, rng: Uniforms) -> int:
         cdf = self._cdf.get(key)
         if cdf is None:
-            self.misses += 1
-            cdf = self._cdf0
+            cdf = self._missed(key)[3]
         else:
             self.hits += 1
         # min() guards against the last cumulative value rounding to just below 1.

@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from actionpriors.client import PriorClient
-from actionpriors.client.types import LedgerFilter, TagTerms
+from actionpriors.client.types import DomainFeatures, LedgerFilter, Snapshot, TagTerms
 from actionpriors.errors import DomainMismatchError, PriorStoreError
 from actionpriors.priors import Coverage, TablePrior, Uniforms
 
@@ -40,6 +40,12 @@ class RemotePrior:
     `encoder` and `actions` are the domain's (a learner checks them), and `coverage()`
     counts look-ups across refreshes. A domain deleted and made again with other actions or
     another encoder is refused (`DomainMismatchError`): the learner was built for the first.
+
+    `backoff=True` (a domain with structured keys) answers a key with fewer than `min_counts`
+    counts from the keys that agree with it on its most important features, as
+    `TablePrior(backoff=True)` does, with the store's ranking of the same counts
+    (`PriorClient.features` as of the snapshot's version: one more request per new snapshot);
+    `features` keeps that answer, and `coverage().backoff` counts the backed-off look-ups.
     """
 
     def __init__(
@@ -54,6 +60,8 @@ class RemotePrior:
         half_life: float | None = None,
         refresh_every: float | None = None,
         clock: Callable[[], float] = time.monotonic,
+        backoff: bool = False,
+        min_counts: float = 1.0,
     ) -> None:
         if refresh_every is not None and not refresh_every > 0:
             raise ValueError("refresh_every must be > 0 seconds, or None")
@@ -65,6 +73,10 @@ class RemotePrior:
         #: The contributions the server left out (None without exclusions).
         self.excluded: list[int] | None = None
         self.refresh_every = refresh_every
+        self.backoff = backoff
+        self.min_counts = min_counts
+        #: With back-off: the store's feature ranking the table backs off by.
+        self.features: DomainFeatures | None = None
         #: Snapshot requests made, 304s included: what a test bounds.
         self.requests = 0
         self.last_error: PriorStoreError | None = None
@@ -118,11 +130,17 @@ class RemotePrior:
                 self._due = self._clock() + self.refresh_every
         if snapshot is None:
             return False
-        table = TablePrior.from_snapshot(snapshot)
+        table = self._table_of(snapshot)
         previous: TablePrior | None = getattr(self, "_table", None)
         if previous is not None:
             _check_same_domain(self.domain, previous, table)
-            table.hits, table.misses = previous.hits, previous.misses  # coverage counts across refreshes
+            # coverage counts across refreshes
+            table.hits, table.misses, table.backoff_hits = (
+                previous.hits,
+                previous.misses,
+                previous.backoff_hits,
+            )
+            table.backoff_levels = previous.backoff_levels
         self._table = table
         if self.refresh_every is None:
             # Nothing to check per call: the learner's calls go straight to the table (one
@@ -134,6 +152,28 @@ class RemotePrior:
         self.half_life_used = snapshot.get("half_life")
         self.last_error = None
         return True
+
+    def _table_of(self, snapshot: Snapshot) -> TablePrior:
+        if not self.backoff:
+            return TablePrior.from_snapshot(snapshot)
+        ledger_filter = self.ledger_filter
+        features = self._client.features(
+            self.domain,
+            as_of=int(snapshot["version"]),  # the snapshot's counts, whatever landed since
+            exclude=ledger_filter.exclude,
+            exclude_tags=ledger_filter.exclude_tags,
+            only_tags=ledger_filter.only_tags,
+            half_life=self.half_life,
+        )
+        assert features is not None  # no ETag was sent
+        self.features = features
+        return TablePrior.from_snapshot(
+            snapshot,
+            backoff=True,
+            features=features.layout,
+            ranking=features.ranking,
+            min_counts=self.min_counts,
+        )
 
     @property
     def encoder(self) -> str | None:

@@ -11,6 +11,7 @@ from actionpriors.client import wire
 from actionpriors.client.transport import AsyncAPI, Call, SyncAPI, write_headers
 from actionpriors.client.types import Domain, DomainPage, TiePolicy
 from actionpriors.errors import ConflictError, DomainMismatchError, NotFoundError, PermissionDeniedError
+from actionpriors.features import FeatureLayout
 from actionpriors.priors import pseudocount_of
 
 
@@ -23,6 +24,7 @@ def create_domain_call(
     encoder: str | None = None,
     pseudocount_total: float | None = None,
     half_life: float | None = None,
+    features: FeatureLayout | None = None,
 ) -> Call[Domain]:
     body: dict[str, Any] = {
         "name": name,
@@ -38,6 +40,8 @@ def create_domain_call(
     if encoder is not None:
         body["encoder"] = encoder
     body.update(wire.half_life_wire(half_life))  # NaN as text, which the store refuses
+    if features is not None:
+        body["features"] = features.to_wire()
     return Call(
         "POST", "/v1/domains", wire.parse_domain_response, None, wire.json_bytes(body), write_headers()
     )
@@ -106,14 +110,25 @@ class Domains(SyncAPI):
         encoder: str | None = None,
         pseudocount_total: float | None = None,
         half_life: float | None = None,
+        features: FeatureLayout | None = None,
     ) -> Domain:
         """``encoder``: the name of the encoder the observation keys come from. Give
         ``pseudocount`` (alpha0 per action) or ``pseudocount_total`` (spread over the
         actions; neither: the store's default, a total of 1): see `actionpriors.priors`.
-        ``half_life``: in versions, the decay of the domain's prior reads (none by default)."""
+        ``half_life``: in versions, the decay of the domain's prior reads (none by default).
+        ``features``: the layout of the encoder's structured keys (``encoder.features``), which
+        `features` ranks and back-off uses."""
         return self._send(
             create_domain_call(
-                name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total, half_life
+                name,
+                actions,
+                pseudocount,
+                tie_policy,
+                description,
+                encoder,
+                pseudocount_total,
+                half_life,
+                features,
             )
         )
 
@@ -128,13 +143,22 @@ class Domains(SyncAPI):
         encoder: str | None = None,
         pseudocount_total: float | None = None,
         half_life: float | None = None,
+        features: FeatureLayout | None = None,
     ) -> Domain:
         """Create the domain, or return the existing one when its actions (and the encoder,
         pseudocount and half-life, if given) match, so a script can run twice; a mismatch raises
         DomainMismatchError (a ConflictError). A key that may not create domains (a writer's, a reader's) gets
         the existing one too; the 403 stands only when there is none."""
         call = create_domain_call(
-            name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total, half_life
+            name,
+            actions,
+            pseudocount,
+            tie_policy,
+            description,
+            encoder,
+            pseudocount_total,
+            half_life,
+            features,
         )
         try:
             return self._send(call)
@@ -184,14 +208,25 @@ class AsyncDomains(AsyncAPI):
         encoder: str | None = None,
         pseudocount_total: float | None = None,
         half_life: float | None = None,
+        features: FeatureLayout | None = None,
     ) -> Domain:
         """``encoder``: the name of the encoder the observation keys come from. Give
         ``pseudocount`` (alpha0 per action) or ``pseudocount_total`` (spread over the
         actions; neither: the store's default, a total of 1): see `actionpriors.priors`.
-        ``half_life``: in versions, the decay of the domain's prior reads (none by default)."""
+        ``half_life``: in versions, the decay of the domain's prior reads (none by default).
+        ``features``: the layout of the encoder's structured keys (``encoder.features``), which
+        `features` ranks and back-off uses."""
         return await self._send(
             create_domain_call(
-                name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total, half_life
+                name,
+                actions,
+                pseudocount,
+                tie_policy,
+                description,
+                encoder,
+                pseudocount_total,
+                half_life,
+                features,
             )
         )
 
@@ -206,13 +241,22 @@ class AsyncDomains(AsyncAPI):
         encoder: str | None = None,
         pseudocount_total: float | None = None,
         half_life: float | None = None,
+        features: FeatureLayout | None = None,
     ) -> Domain:
         """Create the domain, or return the existing one when its actions (and the encoder,
         pseudocount and half-life, if given) match, so a script can run twice; a mismatch raises
         DomainMismatchError (a ConflictError). A key that may not create domains (a writer's, a reader's) gets
         the existing one too; the 403 stands only when there is none."""
         call = create_domain_call(
-            name, actions, pseudocount, tie_policy, description, encoder, pseudocount_total, half_life
+            name,
+            actions,
+            pseudocount,
+            tie_policy,
+            description,
+            encoder,
+            pseudocount_total,
+            half_life,
+            features,
         )
         try:
             return await self._send(call)

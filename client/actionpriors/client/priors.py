@@ -9,9 +9,20 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import httpx
+
 from actionpriors.client import wire
 from actionpriors.client.transport import JSON_CONTENT, AsyncAPI, Call, SyncAPI
-from actionpriors.client.types import Format, LedgerFilter, PriorMode, Priors, Snapshot, TagTerms
+from actionpriors.client.types import (
+    DomainFeatures,
+    Format,
+    LedgerFilter,
+    PriorMode,
+    Priors,
+    Snapshot,
+    TagTerms,
+)
+from actionpriors.features import FeatureLayout, Subset
 
 #: Keys per POST /priors/query; the server refuses more than 100k by default.
 QUERY_CHUNK_KEYS = 50_000
@@ -57,6 +68,37 @@ def snapshot_call(
     return Call("GET", path, wire.snapshot_parser(domain), params, headers=headers)
 
 
+def features_call(
+    domain: str, etag: str | None, ledger_filter: LedgerFilter | None = None, half_life: float | None = None
+) -> Call[DomainFeatures | None]:
+    headers = {"If-None-Match": etag} if etag else {}
+    params = {**(ledger_filter or LedgerFilter()).wire(), **wire.half_life_wire(half_life)}
+    return Call("GET", f"/v1/domains/{domain}/features", _parse_features, params, headers=headers)
+
+
+def _parse_features(response: httpx.Response) -> DomainFeatures | None:
+    if response.status_code == 304:
+        return None
+    body = wire.json_body(response)
+    return DomainFeatures(
+        domain=body["domain"],
+        version=int(body["version"]),
+        etag=response.headers.get("ETag", ""),
+        encoder=body.get("encoder"),
+        layout=FeatureLayout.from_wire(body["layout"]),
+        entropy=float(body["entropy"]),
+        importance={f["name"]: float(f["importance"]) for f in body["features"]},
+        ranking=list(body["ranking"]),
+        subsets=[
+            Subset(tuple(s["kept"]), float(s["entropy"]), float(s["information"])) for s in body["subsets"]
+        ],
+        n_observations=int(body["n_observations"]),
+        n_unparsed=int(body["n_unparsed"]),
+        excluded=body.get("excluded"),
+        half_life=body.get("half_life"),
+    )
+
+
 class PriorReads(SyncAPI):
     def priors(
         self,
@@ -95,6 +137,23 @@ class PriorReads(SyncAPI):
         `as_of`, the exclusions and `half_life` pick part of the ledger and its decay, as in `priors`."""
         ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
         return self._send(snapshot_call(domain, etag, format, ledger_filter, half_life))
+
+    def features(
+        self,
+        domain: str,
+        etag: str | None = None,
+        *,
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
+        half_life: float | None = None,
+    ) -> DomainFeatures | None:
+        """Each feature's importance and the greedy ranking of a domain with structured keys
+        (a `ConflictError` for one without a feature layout), over the part of the ledger
+        `as_of`, the exclusions and `half_life` pick, as in `priors`; None when `etag` is current."""
+        ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
+        return self._send(features_call(domain, etag, ledger_filter, half_life))
 
 
 class AsyncPriorReads(AsyncAPI):
@@ -135,3 +194,20 @@ class AsyncPriorReads(AsyncAPI):
         `as_of`, the exclusions and `half_life` pick part of the ledger and its decay, as in `priors`."""
         ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
         return await self._send(snapshot_call(domain, etag, format, ledger_filter, half_life))
+
+    async def features(
+        self,
+        domain: str,
+        etag: str | None = None,
+        *,
+        as_of: int | None = None,
+        exclude: Sequence[int] = (),
+        exclude_tags: TagTerms | None = None,
+        only_tags: TagTerms | None = None,
+        half_life: float | None = None,
+    ) -> DomainFeatures | None:
+        """Each feature's importance and the greedy ranking of a domain with structured keys
+        (a `ConflictError` for one without a feature layout), over the part of the ledger
+        `as_of`, the exclusions and `half_life` pick, as in `priors`; None when `etag` is current."""
+        ledger_filter = LedgerFilter.of(as_of, exclude, exclude_tags, only_tags)
+        return await self._send(features_call(domain, etag, ledger_filter, half_life))

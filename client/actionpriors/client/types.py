@@ -12,6 +12,8 @@ from typing import Any, Literal, NotRequired, TypedDict, get_args
 
 import numpy as np
 
+from actionpriors.features import FeatureLayout, Subset
+
 #: The server's names, each defined here only: what a prior query answers, how tied maxima
 #: of a Q row share its weight, how a trajectory counts, and how a body or snapshot travels.
 PriorMode = Literal["mean", "sample", "alpha"]
@@ -41,6 +43,8 @@ class Domain:
     encoder: str | None = None
     #: In versions: the domain's prior reads decay by it, unless a read asks otherwise; None: no decay.
     half_life: float | None = None
+    #: The feature layout of its structured keys (`actionpriors.features`); None: opaque keys.
+    features: FeatureLayout | None = None
 
 
 @dataclass(frozen=True)
@@ -197,3 +201,23 @@ class LedgerFilter:
             if values:
                 params[name] = list(values)
         return params
+
+
+@dataclass(frozen=True)
+class DomainFeatures:
+    """`PriorClient.features`: which features of a domain's structured keys its counts depend on
+    (the definitions: `actionpriors.features`). ``etag`` revalidates it."""
+
+    domain: str
+    version: int
+    etag: str
+    encoder: str | None
+    layout: FeatureLayout
+    entropy: float  # bits: the visit-weighted entropy of the prior's mean, every feature kept
+    importance: dict[str, float]  # bits per feature, in layout order
+    ranking: list[str]  # most important first
+    subsets: list[Subset]  # every feature kept, then one fewer each step, down to none
+    n_observations: int
+    n_unparsed: int
+    excluded: list[int] | None = None
+    half_life: float | None = None

@@ -28,6 +28,7 @@ from actionpriors.client.types import (
     Snapshot,
     Step,
 )
+from actionpriors.features import FeatureLayout
 
 NPZ_MEDIA_TYPE = "application/x-npz"
 JSON_MEDIA_TYPE = "application/json"
@@ -60,6 +61,7 @@ def parse_domain(data: Mapping[str, Any]) -> Domain:
         created_at=datetime.fromisoformat(data["created_at"]),
         encoder=data.get("encoder"),
         half_life=data.get("half_life"),
+        features=FeatureLayout.from_wire(data["features"]) if data.get("features") else None,
     )
 
 

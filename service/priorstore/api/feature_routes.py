@@ -20,8 +20,8 @@ from .prior_read_routes import (
     _domain_name,
     _half_life,
     _held_tags,
-    _parsed_ledger_filter,
     _parameter,
+    _parsed_ledger_filter,
 )
 from .responses import errors
 from .schemas import FeatureScore, FeaturesOut, FeatureSubset
