@@ -30,6 +30,12 @@ ACTIONS = ["N", "S", "E", "W"]
 Q_BODY = {"observations": ["a", "b"], "q": [[1, 0, 0, 0], [0, 0, 2, 0]]}
 ROLE_RANK = {"reader": 0, "writer": 1, "admin": 2}
 OPEN_PATHS = {"/healthz", "/readyz"}
+#: The matrix's domain has structured keys (one feature, the key itself), so its features read.
+STRUCTURED = {
+    "actions": ACTIONS,
+    "encoder": "maze.v1",
+    "features": {"separator": "", "features": [{"name": "cell", "values": ["a", "b"]}]},
+}
 _names = count()
 
 
@@ -155,6 +161,13 @@ ENDPOINTS = [
     ),
     Endpoint(
         "GET",
+        "/v1/domains/{name}/features",
+        "reader",
+        200,
+        lambda a: Request("GET", f"{D}/features", None, DOMAIN),
+    ),
+    Endpoint(
+        "GET",
         "/v1/domains/{name}/snapshot",
         "reader",
         200,
@@ -247,7 +260,7 @@ class Store:
             self.callers[name] = Caller(name, f"Bearer {key}", role, domain)
         assert (
             self.admin.post(
-                "/v1/domains", json={"name": DOMAIN, "actions": ACTIONS, "pseudocount": 1.0}
+                "/v1/domains", json={**STRUCTURED, "name": DOMAIN, "pseudocount": 1.0}
             ).status_code
             == 201
         )
