@@ -69,7 +69,7 @@ def test_coverage_counts_back_off_apart_from_hits_and_misses() -> None:
 
 def test_sample_draws_from_the_level_that_answers() -> None:
     prior = table()
-    low, high = mean([0, 4])  # "010" backs off to 000: (0.1, 0.9)
+    low = mean([0, 4])[0]  # "010" backs off to 000: (0.1, 0.9)
     assert prior.sample("t.v1:010", Fixed(low - 0.01)) == 0
     assert prior.sample("t.v1:010", Fixed(low + 0.01)) == 1
     assert (
