@@ -305,6 +305,7 @@ def ensure_domain(
     encoder: str | None = None,
     pseudocount_total: float | None = None,
     half_life: float | None = None,
+    features: FeatureLayout | None = None,
 ) -> Domain:
     """`client.ensure_domain` as a function, the form the lifelong loop and experiments call."""
     return client.ensure_domain(
@@ -315,4 +316,5 @@ def ensure_domain(
         encoder=encoder,
         pseudocount_total=pseudocount_total,
         half_life=half_life,
+        features=features,
     )

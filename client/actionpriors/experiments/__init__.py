@@ -8,7 +8,16 @@ from actionpriors.extras import require_server
 
 require_server("actionpriors.experiments")
 
-from actionpriors.experiments import actions, claims, lattice, lifelong, noise, priors_map, transfer  # noqa: E402
+from actionpriors.experiments import (  # noqa: E402
+    actions,
+    claims,
+    features,
+    lattice,
+    lifelong,
+    noise,
+    priors_map,
+    transfer,
+)
 from actionpriors.experiments.base import Experiment, Report  # noqa: E402
 
 EXPERIMENTS: dict[str, Experiment] = {
@@ -22,6 +31,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         actions.EXPERIMENT,
         claims.EXPERIMENT,
         transfer.EXPERIMENT,
+        features.EXPERIMENT,
     )
 }
 

@@ -266,6 +266,7 @@ def train(ctx: Context, domain: str, tasks: Sequence[Task], encoder: Encoder, *,
             pseudocount=ctx.pseudocount(actions),
             description=desc,
             encoder=encoder.name,
+            features=encoder.features,  # structured keys: the store can rank them
         )
         with progress(len(tasks), f"train {desc}") as bar:
             for i, env in enumerate(tasks):
