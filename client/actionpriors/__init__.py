@@ -17,6 +17,7 @@ if TYPE_CHECKING:
         Contribution,
         ContributionPage,
         Domain,
+        DomainFeatures,
         DomainPage,
         ImportResult,
         LedgerFilter,
@@ -50,6 +51,7 @@ if TYPE_CHECKING:
         ServiceUnavailableError,
         UnprocessableEntityError,
     )
+    from actionpriors.features import FeatureLayout
     from actionpriors.priors import ActionPrior, Coverage, TablePrior, UniformPrior
     from actionpriors.remote import RemotePrior
     from actionpriors.solver import value_iteration
@@ -70,8 +72,10 @@ _HOMES = {
     "Coverage": "actionpriors.priors",
     "Domain": "actionpriors.client.types",
     "DomainMismatchError": "actionpriors.errors",
+    "DomainFeatures": "actionpriors.client.types",
     "DomainPage": "actionpriors.client.types",
     "Encoder": "actionpriors.encoders",
+    "FeatureLayout": "actionpriors.features",
     "FunctionEncoder": "actionpriors.encoders",
     "ImportResult": "actionpriors.client.types",
     "InternalServerError": "actionpriors.errors",
@@ -125,9 +129,11 @@ __all__ = [
     "ContributionPage",
     "Coverage",
     "Domain",
+    "DomainFeatures",
     "DomainMismatchError",
     "DomainPage",
     "Encoder",
+    "FeatureLayout",
     "FunctionEncoder",
     "ImportResult",
     "InternalServerError",

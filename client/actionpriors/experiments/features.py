@@ -3,9 +3,10 @@
 Each world trains a domain on its tasks' optimal Q-functions (as the other experiments do),
 then reads `GET .../features`: each feature's importance, the rise (bits) in the
 visit-weighted entropy of the prior's mean when that feature is marginalised out, and the
-greedy ranking (most important first). Worlds: the lattice and the open noise worlds keyed
-by occ8 (8 neighbour cells), and MiniGrid Crossing keyed by the 3x3 and 5x5 ego views (one
-feature per cell ahead of and beside the agent).
+greedy ranking (most important first) with the information (bits) its top subsets keep.
+Worlds: the lattice and the open noise worlds keyed by occ8 (8 neighbour cells), and MiniGrid
+Crossing keyed by the 3x3 and 5x5 ego views (one feature per cell ahead of and beside the
+agent).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from actionpriors.experiments.protocol import Context, RunSizes, train
 from actionpriors.experiments.results import table
 
 NAME = "features"
-COLUMNS = ("world", "encoder", "keys", "entropy", "ranking (importance, bits)")
+COLUMNS = ("world", "encoder", "keys", "kept by top 1/2/4/all", "ranking (importance, bits)")
 CROSSING = "MiniGrid-SimpleCrossingS9N2-v0"
 SHOWN = 6  # features shown per world, most important first
 
@@ -69,12 +70,15 @@ def run(ctx: Context) -> Report:
         found = ctx.client.features(domain, as_of=version)
         assert found is not None
         shown = ", ".join(f"{name} {found.importance[name]:.3f}" for name in found.ranking[:SHOWN])
+        kept = {len(s.kept): s.information for s in found.subsets}  # bits each top-k subset keeps
+        every = len(found.ranking)
         rows.append(
             {
                 "world": world,
                 "encoder": encoder.name,
                 "keys": found.n_observations,
                 "entropy": found.entropy,
+                "kept by top 1/2/4/all": " / ".join(f"{kept[k]:.2f}" for k in (1, 2, 4, every)),
                 "ranking (importance, bits)": shown + (", ..." if len(found.ranking) > SHOWN else ""),
                 "domain": domain,
                 "version": version,
