@@ -10,6 +10,7 @@ require_server("actionpriors.experiments")
 
 from actionpriors.experiments import (  # noqa: E402
     actions,
+    backoff,
     claims,
     features,
     lattice,
@@ -32,6 +33,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         claims.EXPERIMENT,
         transfer.EXPERIMENT,
         features.EXPERIMENT,
+        backoff.EXPERIMENT,
     )
 }
 

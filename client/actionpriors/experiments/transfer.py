@@ -191,7 +191,7 @@ def episodes_to_target(success: np.ndarray, budget: int) -> int | None:
     return int(hits[0]) + 1 if hits.size else None
 
 
-def _measures(success: np.ndarray, early: int) -> dict[str, np.ndarray]:
+def success_measures(success: np.ndarray, early: int) -> dict[str, np.ndarray]:
     """Per held-out task (repeats averaged): early success, episodes to 90%, reached share."""
     budget = success.shape[2]
     hits = [[episodes_to_target(run, budget) for run in task] for task in success]
@@ -231,7 +231,7 @@ def _rows(ctx: Context, jobs: list[Job], results: list[np.ndarray], early: int) 
     rows: list[dict[str, Any]] = []
     baseline: dict[str, dict[str, np.ndarray]] = {}
     for job, success in zip(jobs, results, strict=True):
-        m = _measures(success, early)
+        m = success_measures(success, early)
         if job.use is None:
             baseline[job.world.name] = m
         base = baseline[job.world.name]
