@@ -26,7 +26,7 @@ from ..store import domains, ledger
 from ..store.db import read_transaction, write_transaction
 from ..store.delta import STORED_INDEX, Delta
 from ..store.key_text import unstorable_keys
-from .export_format import EXPORT_FORMAT, DomainIn, ExportDocument, ExportedContribution
+from .export_format import EXPORT_FORMAT, DomainIn, ExportDocument, ExportedContribution, FeatureLayoutIn
 
 
 def export_domain(engine: Engine, name: str) -> ExportDocument:
@@ -46,7 +46,8 @@ def export_domain(engine: Engine, name: str) -> ExportDocument:
         description=record.description,
         encoder=record.encoder,
         half_life=record.half_life,
-        features=record.features,
+        # Checked when the domain was made: read back as it was given.
+        features=None if record.features is None else FeatureLayoutIn.model_validate(record.features),
     )
     exported = [
         ExportedContribution.model_construct(
