@@ -18,16 +18,16 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from functools import partial
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar
 
 import numpy as np
 
 from actionpriors.client.domains import ensure_domain
 from actionpriors.encoders import Encoder, Occupancy8Encoder
 from actionpriors.envs.mazes import NoiseMaze
-from actionpriors.experiments import plots
+from actionpriors.experiments import plots, transfer
 from actionpriors.experiments.base import Experiment, Report
-from actionpriors.experiments.protocol import LEARNER, PRIOR_USE, Context, Method, RunSizes, progress
+from actionpriors.experiments.protocol import LEARNER, PRIOR_USE, Context, Method, progress
 from actionpriors.experiments.results import table
 from actionpriors.experiments.stats import paired_difference, ratio_interval
 from actionpriors.experiments.transfer import success_measures
@@ -130,16 +130,10 @@ def worlds(quick: bool) -> list[World]:
 
 
 @dataclass(frozen=True)
-class Sizes(RunSizes):
-    """Runs per held-out task, the early window, worker processes; worlds set the rest."""
+class Sizes(transfer.Sizes):
+    """`transfer`'s, with an early window of 50 episodes (of 300)."""
 
-    repeats: int = 3
     early: int = 50
-    workers: int = 2
-
-    @classmethod
-    def quick(cls) -> Self:
-        return cls(repeats=1, early=20, workers=1)
 
 
 @dataclass(frozen=True)
