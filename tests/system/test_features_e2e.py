@@ -12,7 +12,7 @@ import pytest
 from actionpriors import AsyncPriorClient, PriorClient
 from actionpriors.encoders import Occupancy8Encoder
 from actionpriors.envs.mazes import LatticeMaze, NoiseMaze
-from actionpriors.errors import ConflictError
+from actionpriors.errors import ConflictError, DomainMismatchError
 from actionpriors.priors import TablePrior
 from actionpriors.remote import RemotePrior
 from actionpriors.task_contributions import contribute
@@ -84,3 +84,5 @@ def test_a_domain_without_a_layout_is_refused_clearly(client: PriorClient) -> No
     assert caught.value.status == 409 and caught.value.type == "not_structured"
     with pytest.raises(ConflictError):
         RemotePrior(client, "opaque", backoff=True)
+    with pytest.raises(DomainMismatchError):  # ensure_domain does not reuse it as a structured one
+        client.ensure_domain("opaque", ["N", "S"], encoder="state.v1", features=ENCODER.features)

@@ -69,9 +69,10 @@ def check_same_domain(
     pseudocount: float | Sequence[float] | None = None,
     pseudocount_total: float | None = None,
     half_life: float | None = None,
+    features: FeatureLayout | None = None,
 ) -> Domain:
     """`ensure_domain` reuses an existing domain only when its actions are the ones asked for,
-    and its encoder, pseudocount and half-life too when they are given."""
+    and its encoder, pseudocount, half-life and feature layout too when they are given."""
     asked_pseudocount = None
     if pseudocount is not None or pseudocount_total is not None:
         asked_pseudocount = np.broadcast_to(
@@ -82,6 +83,7 @@ def check_same_domain(
         ("encoder", domain.encoder, encoder),
         ("pseudocount", domain.pseudocount, asked_pseudocount),
         ("half_life", domain.half_life, None if half_life is None else float(half_life)),
+        ("features", domain.features, features),
     ):
         if asked is None or existing == asked or (what == "pseudocount" and _close(existing, asked)):
             continue
@@ -164,14 +166,16 @@ class Domains(SyncAPI):
             return self._send(call)
         except ConflictError:
             return check_same_domain(
-                self.get_domain(name), actions, encoder, pseudocount, pseudocount_total, half_life
+                self.get_domain(name), actions, encoder, pseudocount, pseudocount_total, half_life, features
             )
         except PermissionDeniedError as denied:
             try:
                 existing = self.get_domain(name)
             except NotFoundError:
                 raise denied from None
-            return check_same_domain(existing, actions, encoder, pseudocount, pseudocount_total, half_life)
+            return check_same_domain(
+                existing, actions, encoder, pseudocount, pseudocount_total, half_life, features
+            )
 
     def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
         """Every domain by name, fetched a page at a time."""
@@ -262,14 +266,22 @@ class AsyncDomains(AsyncAPI):
             return await self._send(call)
         except ConflictError:
             return check_same_domain(
-                await self.get_domain(name), actions, encoder, pseudocount, pseudocount_total, half_life
+                await self.get_domain(name),
+                actions,
+                encoder,
+                pseudocount,
+                pseudocount_total,
+                half_life,
+                features,
             )
         except PermissionDeniedError as denied:
             try:
                 existing = await self.get_domain(name)
             except NotFoundError:
                 raise denied from None
-            return check_same_domain(existing, actions, encoder, pseudocount, pseudocount_total, half_life)
+            return check_same_domain(
+                existing, actions, encoder, pseudocount, pseudocount_total, half_life, features
+            )
 
     async def list_domains(self, *, page_size: int = 1000) -> list[Domain]:
         """Every domain by name, fetched a page at a time."""
