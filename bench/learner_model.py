@@ -14,6 +14,7 @@ full) is retried after its Retry-After, as the SDK does, and timed from the firs
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 import uuid
 from collections import Counter, defaultdict
@@ -111,19 +112,29 @@ def pool_keys(observations: int) -> np.ndarray:
 @dataclass
 class Tally:
     """What every learner of one run saw. Latencies and bytes cover the whole run (a learner's
-    start included); the rates count only what started inside the measured window."""
+    start included); the rates count only what started inside the measured window, which
+    opens once every learner has started (`open_window`) and ends the run."""
 
-    window: tuple[float, float]
+    window: tuple[float, float] = (math.inf, math.inf)
+    started: int = 0  # learners past their start (ensure and download)
     latencies: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
     body_bytes: Counter[str] = field(default_factory=Counter)
     retried_503: Counter[str] = field(default_factory=Counter)
     errors: Counter[str] = field(default_factory=Counter)
+    unfinished: list[float] = field(default_factory=list)  # seconds waited by requests cut off at the end
     requests_in_window: int = 0
     episodes_in_window: int = 0
     tasks_in_window: int = 0
 
     def inside(self, moment: float) -> bool:
         return self.window[0] <= moment < self.window[1]
+
+    def open_window(self, seconds: float) -> None:
+        now = time.perf_counter()
+        self.window = (now, now + seconds)
+
+    def over(self) -> bool:
+        return time.perf_counter() >= self.window[1]
 
 
 def version_of(etag: str) -> int:
@@ -142,12 +153,16 @@ class Learner:
         self, kind: str, call: Call[object], ok: tuple[int, ...], extra: dict[str, str] | None = None
     ) -> Answer:
         started = time.perf_counter()
-        while True:
-            answer = await self.connection.send(call, extra)
-            if answer.status != 503:
-                break
-            self.tally.retried_503[kind] += 1
-            await asyncio.sleep(float(answer.headers.get("retry-after", "1")))
+        try:
+            while True:
+                answer = await self.connection.send(call, extra)
+                if answer.status != 503:
+                    break
+                self.tally.retried_503[kind] += 1
+                await asyncio.sleep(float(answer.headers.get("retry-after", "1")))
+        except asyncio.CancelledError:  # still waiting when the run's drain ran out
+            self.tally.unfinished.append(time.perf_counter() - started)
+            raise
         if kind == "revalidate":
             kind = f"revalidate {answer.status}"
         self.tally.latencies[kind].append(1e3 * (time.perf_counter() - started))
@@ -157,13 +172,15 @@ class Learner:
             self.tally.errors[f"{kind} -> {answer.status}"] += 1
         return answer
 
-    async def run(self, start_at: float, stop_at: float) -> None:
+    async def run(self, start_at: float) -> None:
+        """From `start_at` until the tally's window closes."""
         await asyncio.sleep(max(0.0, start_at - time.perf_counter()))
         await self.connection.open()
         try:
             await self._start()
-            while time.perf_counter() < stop_at:
-                if not await self._task(stop_at):
+            self.tally.started += 1
+            while not self.tally.over():
+                if not await self._task():
                     return
         finally:
             self.connection.close()
@@ -176,7 +193,7 @@ class Learner:
             "etag"
         ]
 
-    async def _task(self, stop_at: float) -> bool:
+    async def _task(self) -> bool:
         """One task; False when the run ended inside it (its submission is then not sent)."""
         mix, tally = self.mix, self.tally
         pinned = version_of(self.etag)
@@ -184,7 +201,7 @@ class Learner:
             set(np.linspace(0, mix.episodes - 1, mix.lookups).astype(int).tolist()) if mix.lookups else set()
         )
         for episode in range(mix.episodes):
-            if time.perf_counter() >= stop_at:
+            if tally.over():
                 return False
             if episode % mix.revalidate_every == 0:
                 snapshot = snapshot_call(self.domain, None, "npz")

@@ -1,17 +1,19 @@
 """Issue 25's learner load model: N remote learners sharing one prior at once, against
 `priorstore serve` on SQLite and PostgreSQL with 1 and 2 workers, beside the trivial
-endpoint's rate and CPU per request measured in the same run; then the storage cost model.
+endpoint's rate and CPU per request measured in the same run; then the cost model (CPU per
+request kind, `request_costs`; bytes stored and sent, `storage_cost`).
 
 Run: ``.venv/bin/python bench/learners.py`` (the full matrix, about 10 minutes),
 ``--quick`` (well under a minute), ``--json PATH`` to keep the figures; ``bench/run.py
 --only learners`` prints its summary rows. What a learner does is `learner_model.Learner`.
 
 In a full run each configuration has a fresh database and server; a quick one shares one per
-store, a domain for each learner count. Learners start spread over one task's length (the
-herd of first downloads), then the window of `seconds` is measured: requests/s, the learners
-sustained (learner-equivalents of episodes done: a learner that waits on the store does
-fewer), the server's CPU (the service's processes, and PostgreSQL's backends of the run's
-database) and peak RSS from /proc. Latencies per request kind cover the whole run.
+store, a domain for each learner count. Learners start spread over one task's length; once
+the last has its snapshot (how long that took is the herd's time) and half a task more, the
+window of `seconds` is measured: requests/s, the learners sustained (learner-equivalents of
+episodes done: a learner that waits on the store does fewer), the server's CPU (the
+service's processes, and PostgreSQL's backends of the run's database) and peak RSS from
+/proc. Latencies per request kind cover the whole run.
 """
 
 from __future__ import annotations
@@ -31,8 +33,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+import figures
 import harness
 import load
+import request_costs
 import storage_cost
 from actionpriors.client import PriorClient
 from actionpriors.embedded import free_port, server_process
@@ -52,8 +56,11 @@ class Plan:
     workers: tuple[int, ...]
     stores: tuple[str, ...]
     seconds: float  # the measured window of each run
+    herd_limit_s: float  # the longest the window waits for every learner to have started
+    drain_s: float  # how long requests in flight at the window's end may take before being cut off
     trivial_seconds: float
     storage: storage_cost.Sizes
+    cost_repeats: int  # requests of each kind in the CPU cost model
     quick: bool
 
 
@@ -63,8 +70,11 @@ FULL = Plan(
     (1, 2),
     ("sqlite", "postgres"),
     15.0,
+    30.0,
+    10.0,
     4.0,
     storage_cost.FULL,
+    cost_repeats=50,
     quick=False,
 )
 QUICK = Plan(
@@ -73,8 +83,11 @@ QUICK = Plan(
     (1,),
     ("sqlite", "postgres"),
     2.0,
+    5.0,
+    3.0,
     1.0,
     storage_cost.QUICK,
+    cost_repeats=5,
     quick=True,
 )
 
@@ -107,14 +120,22 @@ class RunResult:
     database_cpu_cores: float
     peak_rss_mib: float
     load_generator_cpu_cores: float
+    herd_s: float  # from the first learner's start until the last one had its snapshot (or herd_limit_s)
+    started: int  # learners that had their snapshot when the window opened
+    unfinished: int  # requests still waiting at the end of the drain, cut off
+    longest_unfinished_s: float
     kinds: dict[str, KindFigures]
     errors: dict[str, int]
     trivial: Trivial
 
     @property
+    def cores(self) -> float:
+        """The server's CPU during the window: the service's processes and PostgreSQL's backends."""
+        return self.service_cpu_cores + self.database_cpu_cores
+
+    @property
     def cpu_us_per_request(self) -> float:
-        cores = self.service_cpu_cores + self.database_cpu_cores
-        return 1e6 * cores / max(self.requests_per_s, 1e-9)
+        return 1e6 * self.cores / max(self.requests_per_s, 1e-9)
 
     @property
     def requests_per_core(self) -> float:
@@ -122,7 +143,7 @@ class RunResult:
 
     @property
     def learners_per_core(self) -> float:
-        return self.sustained_learners / max(self.service_cpu_cores + self.database_cpu_cores, 1e-9)
+        return self.sustained_learners / max(self.cores, 1e-9)
 
 
 @contextmanager
@@ -166,24 +187,38 @@ async def drive(
     rng = np.random.default_rng(n)
     pools = Pools.build(mix, domain, rng)
     begin = time.perf_counter() + 0.2
-    window = (begin + 1.5 * mix.task_s, begin + 1.5 * mix.task_s + plan.seconds)
-    tally = Tally(window)
+    tally = Tally()
     learners = [Learner(url, domain, mix, pools, tally, np.random.default_rng([n, i])) for i in range(n)]
     usage = UsageWindow(pid, backends)
 
     async def watch() -> dict[str, float]:
-        await asyncio.sleep(window[0] - time.perf_counter())
+        """Wait for every learner to start (at most `herd_limit_s`) and half a task more, then
+        measure the window; a learner still starting then counts as not sustained."""
+        while tally.started < n and time.perf_counter() < begin + plan.herd_limit_s:
+            await asyncio.sleep(0.05)
+        herd, started = time.perf_counter() - begin, tally.started
+        await asyncio.sleep(mix.task_s / 2)
         await asyncio.to_thread(usage.start)
         cpu = time.process_time()
-        while time.perf_counter() < window[1] - 1.0:
+        tally.open_window(plan.seconds)
+        while time.perf_counter() < tally.window[1] - 1.0:
             await asyncio.sleep(1.0)
             await asyncio.to_thread(usage.sample)
-        await asyncio.sleep(max(0.0, window[1] - time.perf_counter()))
+        await asyncio.sleep(max(0.0, tally.window[1] - time.perf_counter()))
         spent = await asyncio.to_thread(usage.stop)
-        return {**asdict(spent), "load_generator_cpu_s": time.process_time() - cpu}
+        cpu = time.process_time() - cpu
+        return {**asdict(spent), "load_generator_cpu_s": cpu, "herd_s": herd, "started": started}
 
-    runs = [learner.run(begin + i * mix.task_s / n, window[1]) for i, learner in enumerate(learners)]
-    watched, *_ = await asyncio.gather(watch(), *runs)
+    running = [
+        asyncio.ensure_future(learner.run(begin + i * mix.task_s / n)) for i, learner in enumerate(learners)
+    ]
+    watched = await watch()
+    _, late = await asyncio.wait(running, timeout=plan.drain_s)  # the requests in flight at the end
+    for task in late:
+        task.cancel()
+    for outcome in await asyncio.gather(*running, return_exceptions=True):
+        if isinstance(outcome, Exception):
+            raise outcome
     return tally, watched
 
 
@@ -216,6 +251,10 @@ def run_once(served: Served, n: int, plan: Plan, trivial: Trivial) -> RunResult:
         used["database_cpu_s"] / seconds,
         used["peak_rss_bytes"] / 2**20,
         used["load_generator_cpu_s"] / seconds,
+        used["herd_s"],
+        int(used["started"]),
+        len(tally.unfinished),
+        max(tally.unfinished, default=0.0),
         kinds,
         dict(tally.errors),
         trivial,
@@ -256,11 +295,13 @@ def served(store: str, workers: int) -> Iterator[Served]:
                 backends.close()
 
 
-def matrix(plan: Plan) -> tuple[list[RunResult], list[storage_cost.Measured]]:
-    """Every configuration, then the storage cost model. A full run gives each configuration
-    and the storage model a fresh database and server; a quick one runs its learner counts
-    and then the storage model on one server per store, a domain each."""
-    results, storage = [], []
+def matrix(plan: Plan) -> tuple[list[RunResult], list[request_costs.Costs], list[storage_cost.Measured]]:
+    """Every configuration, then the cost model (CPU per request kind, storage). A full run
+    gives each configuration and each store's cost model a fresh database and server; a quick
+    one runs its learner counts and then the cost model on one server per store."""
+    results: list[RunResult] = []
+    costs: list[request_costs.Costs] = []
+    storage: list[storage_cost.Measured] = []
     for workers in plan.workers:
         print(f"trivial endpoint, {workers} worker(s) ...", file=sys.stderr, flush=True)
         trivial = measure_trivial(workers, plan.trivial_seconds)
@@ -273,13 +314,22 @@ def matrix(plan: Plan) -> tuple[list[RunResult], list[storage_cost.Measured]]:
                         server = one or own.enter_context(served(store, workers))
                         results.append(run_once(server, n, plan, trivial))
                 if one is not None and workers == plan.workers[-1]:
-                    print(f"storage cost model, {store} ...", file=sys.stderr, flush=True)
-                    storage += storage_cost.measure(plan.storage, store, (one.database_url, one.url))
+                    costs.append(cost_model(one, plan, storage))
     for store in plan.stores if not plan.quick else ():
-        print(f"storage cost model, {store} ...", file=sys.stderr, flush=True)
-        with storage_cost.served(store) as fresh:
-            storage += storage_cost.measure(plan.storage, store, fresh)
-    return results, storage
+        with served(store, 1) as fresh:
+            costs.append(cost_model(fresh, plan, storage))
+    return results, costs, storage
+
+
+def cost_model(server: Served, plan: Plan, storage: list[storage_cost.Measured]) -> request_costs.Costs:
+    """CPU per request kind on a domain of the mix's size; the storage series go to `storage`."""
+    print(f"cost model, {server.store} ...", file=sys.stderr, flush=True)
+    seed(server.url, "costed", plan.mix, np.random.default_rng(0))
+    costs = request_costs.measure(
+        server.store, server.url, server.pid, server.backends, plan.mix, "costed", plan.cost_repeats
+    )
+    storage += storage_cost.measure(plan.storage, server.store, (server.database_url, server.url))
+    return costs
 
 
 def stores_available(plan: Plan) -> Plan:
@@ -304,6 +354,8 @@ def throughput_table(results: list[RunResult]) -> str:
         "req per core",
         "learners per core",
         "peak RSS",
+        "all started in",
+        "cut off at the end (waited)",
         "errors, 503 retried",
     )
     rows = []
@@ -320,6 +372,8 @@ def throughput_table(results: list[RunResult]) -> str:
                 f"{r.requests_per_core:,.0f}",
                 f"{r.learners_per_core:,.0f}",
                 f"{r.peak_rss_mib:,.0f} MiB",
+                f"{r.herd_s:.1f} s" if r.started == r.learners else f"{r.started:,} in {r.herd_s:.0f} s",
+                f"{r.unfinished} ({r.longest_unfinished_s:.0f} s)" if r.unfinished else "0",
                 f"{sum(r.errors.values())}, {retried}",
             )
         )
@@ -354,11 +408,16 @@ def mix_table(results: list[RunResult]) -> str:
     return markdown(("request kind", "requests (all runs)", "share", "mean answer bytes"), rows)
 
 
-def report(plan: Plan, results: list[RunResult], storage: list[storage_cost.Measured]) -> str:
+def report(
+    plan: Plan,
+    results: list[RunResult],
+    costs: list[request_costs.Costs],
+    storage: list[storage_cost.Measured],
+) -> str:
     parts = [
         f"mix: {plan.mix.describe()}",
         f"{'one server per store' if plan.quick else 'a fresh database and server per run'}, "
-        f"{plan.seconds:.0f} s measured after the learners' start; trivial endpoint: "
+        f"{plan.seconds:.0f} s measured once every learner has started; trivial endpoint: "
         f"{TRIVIAL_CONNECTIONS} keep-alive connections for {plan.trivial_seconds:.0f} s, as many workers",
         "",
         throughput_table(results),
@@ -366,6 +425,11 @@ def report(plan: Plan, results: list[RunResult], storage: list[storage_cost.Meas
         latency_table(results),
         "",
         mix_table(results),
+        "",
+        "server CPU per request, one at a time (service + PostgreSQL backends), and the learners per core it "
+        "predicts for this mix when every revalidation is a 304 (quiet) or finds a write since (busy):",
+        "",
+        request_costs.table(costs, plan.mix, KINDS),
         "",
         storage_cost.table(storage),
         "",
@@ -376,6 +440,42 @@ def report(plan: Plan, results: list[RunResult], storage: list[storage_cost.Meas
     return "\n".join(parts)
 
 
+def figure(config: figures.Config) -> list[figures.Row]:
+    """`bench/run.py --only learners`: one summary row per configuration (the tables: `main`)."""
+    plan = stores_available(QUICK if config.quick else FULL)
+    results, costs, storage = matrix(plan)
+    rows = [
+        figures.Row(
+            f"{r.learners} learners, {_config(r).rsplit(',', 1)[0]}",
+            "-",
+            f"{r.sustained_learners:,.0f} sustained, {r.requests_per_s:,.0f} req/s, "
+            f"{r.learners_per_core:,.0f} learners/core ({r.cores:.2f} cores)",
+            f"trivial {r.trivial.rate:,.0f} req/s, {r.trivial.cpu_us_per_request:,.0f} us CPU/req",
+            f"{r.cpu_us_per_request / r.trivial.cpu_us_per_request:.1f}x trivial CPU/req",
+            None,
+        )
+        for r in results
+    ]
+    for c in costs:
+        quiet, busy = (1 / c.per_learner_second(plan.mix, changed) for changed in (False, True))
+        largest = max(
+            (m for m in storage if m.store == c.store and m.series == "observations"),
+            key=lambda m: m.observations,
+        )
+        rows.append(
+            figures.Row(
+                f"cost model, {c.store}",
+                "-",
+                f"{quiet:,.0f} / {busy:,.0f} learners per core (quiet / busy domain)",
+                f"{largest.total_bytes / largest.observations:,.0f} bytes per observation, snapshot "
+                f"{largest.snapshot_bytes / largest.observations:,.0f} bytes per observation",
+                "-",
+                None,
+            )
+        )
+    return rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small domain, N = 10 and 100, one worker")
@@ -383,16 +483,18 @@ def main() -> int:
     args = parser.parse_args()
     plan = stores_available(QUICK if args.quick else FULL)
     started = time.perf_counter()
-    results, storage = matrix(plan)
-    print(report(plan, results, storage))
+    results, costs, storage = matrix(plan)
+    print(report(plan, results, costs, storage))
     print(f"{time.perf_counter() - started:.0f} s")
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(
                 {
                     "quick": plan.quick,
+                    "plan": {k: v for k, v in asdict(plan).items() if k != "mix"},
                     "mix": asdict(plan.mix),
                     "runs": [{**asdict(r), "requests_per_core": r.requests_per_core} for r in results],
+                    "costs": [asdict(c) for c in costs],
                     "storage": [asdict(s) for s in storage],
                 },
                 handle,

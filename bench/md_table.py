@@ -1,6 +1,8 @@
 """A Markdown table, the form the load model's figures are pasted into docs/ in."""
 
+from collections.abc import Sequence
 
-def markdown(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> str:
+
+def markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in rows])

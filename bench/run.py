@@ -19,6 +19,7 @@ import as_of
 import figures
 import heavy
 import history_lanes
+import learners
 import load
 
 FIGURES = {
@@ -26,6 +27,7 @@ FIGURES = {
     **heavy.FIGURES,
     "as-of": as_of.as_of,
     "history-lanes": history_lanes.history_lanes,
+    "learners": learners.figure,
 }
 QUICK = figures.Config(repeats=1, seconds=2.0, rows=200_000, learner_episodes=60, quick=True)
 FULL = figures.Config(repeats=3, seconds=5.0, rows=1_000_000, learner_episodes=300, quick=False)

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import itertools
 import sqlite3
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import httpx
@@ -155,16 +153,6 @@ def _ledger(store: str, served: tuple[str, str], contributions: int, pool: int) 
         httpx.post(f"{served[1]}/v1/import", content=document, timeout=600).raise_for_status()
         client.snapshot(name, as_of=client.get_domain(name).version - 1)  # builds the checkpoints
     return _grown(store, "ledger", served, name, contributions * ROWS_EACH, before)
-
-
-@contextmanager
-def served(store: str) -> Iterator[tuple[str, str]]:
-    """A fresh database behind `priorstore serve`: its URL and the server's."""
-    with (
-        harness.sqlite_store() if store == "sqlite" else harness.postgres_store() as db,
-        harness.priorstore(db, ACCESS_LOG="false") as (url, _),
-    ):
-        yield db, url
 
 
 def measure(sizes: Sizes, store: str, served: tuple[str, str]) -> list[Measured]:
