@@ -2,7 +2,7 @@
 
 It sends the SDK's own `Call`s (method, path, params, body, headers) as raw bytes over one
 asyncio stream, and reads back the status, the headers and the body's length; the body itself
-is read and dropped unless asked for. One learner holds one connection, as a learner process
+is read and dropped. One learner holds one connection, as a learner process
 holds one `httpx.Client`.
 """
 
@@ -25,8 +25,7 @@ _HEADER = re.compile(rb"(?m)^([^:\r\n]+): *([^\r\n]*)\r$")
 class Answer:
     status: int
     headers: Mapping[str, str]  # lower-case names
-    body_bytes: int
-    body: bytes  # empty unless the caller asked to keep it
+    body_bytes: int  # read and dropped
 
 
 class LeanConnection:
@@ -45,6 +44,7 @@ class LeanConnection:
     def close(self) -> None:
         if self._writer is not None:
             self._writer.close()
+        self._reader = self._writer = None
 
     def request_bytes(self, call: Call[Any], extra: Mapping[str, str] | None = None) -> bytes:
         query = urlencode({k: v for k, v in (call.params or {}).items() if v not in (None, [])}, doseq=True)
@@ -55,10 +55,11 @@ class LeanConnection:
         head = "".join(f"{k}: {v}\r\n" for k, v in headers.items())
         return f"{call.method} {target} HTTP/1.1\r\n{head}\r\n".encode() + (call.content or b"")
 
-    async def send(
-        self, call: Call[Any], extra: Mapping[str, str] | None = None, keep: bool = False
-    ) -> Answer:
-        assert self._reader is not None and self._writer is not None, "open() first"
+    async def send(self, call: Call[Any], extra: Mapping[str, str] | None = None) -> Answer:
+        """One request and its answer; a connection the server closed is opened again first."""
+        if self._reader is None or self._writer is None:
+            await self.open()
+        assert self._reader is not None and self._writer is not None
         self._writer.write(self.request_bytes(call, extra))
         head = await self._reader.readuntil(b"\r\n\r\n")
         status = int(head[9:12])
@@ -67,12 +68,16 @@ class LeanConnection:
         if length is None and status not in (204, 304):
             raise RuntimeError(f"an answer without Content-Length (status {status}): {head[:200]!r}")
         size = int(length.group(1)) if length else 0
-        if keep:
-            return Answer(status, headers, size, await self._reader.readexactly(size))
+        await self._drop(size)
+        if headers.get("connection", "").lower() == "close":
+            self.close()
+        return Answer(status, headers, size)
+
+    async def _drop(self, size: int) -> None:
+        assert self._reader is not None
         left = size
         while left:  # a snapshot is dropped as it arrives: 1,000 learners must not hold 1,000 copies
             chunk = await self._reader.read(min(left, 1 << 16))
             if not chunk:
                 raise asyncio.IncompleteReadError(b"", left)
             left -= len(chunk)
-        return Answer(status, headers, size, b"")

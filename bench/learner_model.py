@@ -30,6 +30,7 @@ from actionpriors.client.types import LedgerFilter
 from lean_http import Answer, LeanConnection
 
 ACTIONS = ["N", "S", "E", "W"]
+RETRIES = 3  # the SDK's default max_retries
 KINDS = (
     "ensure",
     "download",
@@ -121,6 +122,7 @@ class Tally:
     body_bytes: Counter[str] = field(default_factory=Counter)
     retried_503: Counter[str] = field(default_factory=Counter)
     errors: Counter[str] = field(default_factory=Counter)
+    reconnects: Counter[str] = field(default_factory=Counter)  # connections lost mid-request, retried
     unfinished: list[float] = field(default_factory=list)  # seconds waited by requests cut off at the end
     requests_in_window: int = 0
     episodes_in_window: int = 0
@@ -153,9 +155,20 @@ class Learner:
         self, kind: str, call: Call[object], ok: tuple[int, ...], extra: dict[str, str] | None = None
     ) -> Answer:
         started = time.perf_counter()
+        lost = 0
         try:
             while True:
-                answer = await self.connection.send(call, extra)
+                try:
+                    answer = await self.connection.send(call, extra)
+                except (asyncio.IncompleteReadError, ConnectionError):
+                    # The server closed the connection (say, its keep-alive timer fired as the
+                    # request left): the SDK retries on a new one, with the same Idempotency-Key.
+                    self.connection.close()
+                    self.tally.reconnects[kind] += 1
+                    lost += 1
+                    if lost > RETRIES:
+                        raise
+                    continue
                 if answer.status != 503:
                     break
                 self.tally.retried_503[kind] += 1

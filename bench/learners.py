@@ -126,6 +126,7 @@ class RunResult:
     longest_unfinished_s: float
     kinds: dict[str, KindFigures]
     errors: dict[str, int]
+    reconnects: int  # connections the server closed under a request, which was sent again
     trivial: Trivial
 
     @property
@@ -257,6 +258,7 @@ def run_once(served: Served, n: int, plan: Plan, trivial: Trivial) -> RunResult:
         max(tally.unfinished, default=0.0),
         kinds,
         dict(tally.errors),
+        sum(tally.reconnects.values()),
         trivial,
     )
 
@@ -313,6 +315,7 @@ def matrix(plan: Plan) -> tuple[list[RunResult], list[request_costs.Costs], list
                     with ExitStack() as own:
                         server = one or own.enter_context(served(store, workers))
                         results.append(run_once(server, n, plan, trivial))
+                        print(throughput_table(results[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
                 if one is not None and workers == plan.workers[-1]:
                     costs.append(cost_model(one, plan, storage))
     for store in plan.stores if not plan.quick else ():
@@ -356,7 +359,7 @@ def throughput_table(results: list[RunResult]) -> str:
         "peak RSS",
         "all started in",
         "cut off at the end (waited)",
-        "errors, 503 retried",
+        "errors, 503 retried, reconnected",
     )
     rows = []
     for r in results:
@@ -374,7 +377,7 @@ def throughput_table(results: list[RunResult]) -> str:
                 f"{r.peak_rss_mib:,.0f} MiB",
                 f"{r.herd_s:.1f} s" if r.started == r.learners else f"{r.started:,} in {r.herd_s:.0f} s",
                 f"{r.unfinished} ({r.longest_unfinished_s:.0f} s)" if r.unfinished else "0",
-                f"{sum(r.errors.values())}, {retried}",
+                f"{sum(r.errors.values())}, {retried}, {r.reconnects}",
             )
         )
     return markdown(header, rows)
