@@ -41,7 +41,7 @@ import storage_cost
 from actionpriors.client import PriorClient
 from actionpriors.embedded import free_port, server_process
 from learner_model import ACTIONS, KINDS, Learner, Mix, Pools, Tally, pool_keys
-from md_table import markdown
+from md_table import markdown, store_name
 from server_usage import PostgresBackends, UsageWindow
 
 SERVER_ENV = {"ACCESS_LOG": "false"}  # as the other benches: the log line's cost is not the store's
@@ -343,7 +343,7 @@ def stores_available(plan: Plan) -> Plan:
 
 
 def _config(r: RunResult) -> str:
-    return f"{'SQLite' if r.store == 'sqlite' else 'PostgreSQL'}, {r.workers}w, {r.learners}"
+    return f"{store_name(r.store)}, {r.workers}w, {r.learners}"
 
 
 def throughput_table(results: list[RunResult]) -> str:

@@ -23,7 +23,7 @@ from actionpriors.client.priors import snapshot_call
 from actionpriors.client.transport import Call
 from actionpriors.client.types import LedgerFilter
 from learner_model import ACTIONS, Mix, Pools, version_of
-from md_table import markdown
+from md_table import markdown, store_name
 from server_usage import PostgresBackends
 
 
@@ -129,6 +129,6 @@ def table(costs: list[Costs], mix: Mix, kinds: tuple[str, ...]) -> str:
     rows = []
     for c in costs:
         quiet, busy = (1 / c.per_learner_second(mix, changed) for changed in (False, True))
-        name = "SQLite" if c.store == "sqlite" else "PostgreSQL"
+        name = store_name(c.store)
         rows.append((name, *(f"{c.cpu_ms[k]:.2f}" for k in kinds), f"{quiet:,.0f} / {busy:,.0f}"))
     return markdown(header, rows)

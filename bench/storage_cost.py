@@ -26,7 +26,7 @@ from sqlalchemy import create_engine, text
 import harness
 from actionpriors.client import PriorClient
 from learner_model import ACTIONS, pool_keys
-from md_table import markdown
+from md_table import markdown, store_name
 
 TABLES = ("counts", "contributions", "checkpoints")
 ROWS_EACH = 100
@@ -185,7 +185,7 @@ def table(measured: list[Measured]) -> str:
         t = m.table_bytes
         rows.append(
             (
-                f"{'SQLite' if m.store == 'sqlite' else 'PostgreSQL'}, {m.series}",
+                f"{store_name(m.store)}, {m.series}",
                 f"{m.observations:,}",
                 f"{m.cells:,}",
                 f"{m.contributions:,} ({m.ledger_rows:,})",
@@ -220,7 +220,7 @@ def growth(measured: list[Measured]) -> str:
     """How each cost grows: the marginal bytes between the sizes measured."""
     lines = []
     for store in dict.fromkeys(m.store for m in measured):
-        name = "SQLite" if store == "sqlite" else "PostgreSQL"
+        name = store_name(store)
         sized = _series(measured, store, "observations")
         ledger = _series(measured, store, "ledger")
         if len(sized) > 1:
