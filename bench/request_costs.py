@@ -116,9 +116,11 @@ def measure(
             "submit": sender.cost_ms(repeats, submit),
             "submit tagged": sender.cost_ms(repeats, lambda i: submit(i, tagged=True)),
         }
-        cpu["revalidate 200"] = sender.cost_ms(repeats, fresh_snapshot) - cpu["submit"]
+        # Differences of two measurements, each to a clock tick (10 ms) over `repeats` calls:
+        # a cheap kind can come out below zero, which is noise, so it is read as zero.
+        cpu["revalidate 200"] = max(0.0, sender.cost_ms(repeats, fresh_snapshot) - cpu["submit"])
         # The current snapshot (cached after its first read) is in every as_of call: take it out.
-        cpu["as_of snapshot"] = sender.cost_ms(repeats, as_of) - cpu["download"]
+        cpu["as_of snapshot"] = max(0.0, sender.cost_ms(repeats, as_of) - cpu["download"])
     finally:
         sender.http.close()
     return Costs(store, cpu)

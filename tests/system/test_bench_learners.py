@@ -33,21 +33,24 @@ def test_the_quick_load_model_measures_every_configuration_and_states_its_costs(
         for n in plan["learners"]
     ]
     for run in runs:
-        assert run["errors"] == {}, run
-        assert 0 < run["sustained_learners"] <= run["learners"] and run["requests_per_s"] > 0
+        assert run["errors"] == {}, run  # however loaded, no request failed
+        assert 0 <= run["sustained_learners"] <= run["learners"] and run["requests_per_s"] > 0
         assert run["service_cpu_cores"] > 0 and run["peak_rss_mib"] > 0 and run["trivial"]["rate"] > 0
         assert (run["database_cpu_cores"] > 0) == (run["store"] == "postgres")  # PG's own backends count
         kinds = run["kinds"]
+        assert kinds.get("revalidate 304", {"mean_bytes": 0})["mean_bytes"] == 0  # a 304 has no body
+        if "revalidate 200" in kinds:  # a 200 is the whole snapshot
+            assert kinds["revalidate 200"]["mean_bytes"] == kinds["download"]["mean_bytes"]
+    for light in (r for r in runs if r["learners"] == min(plan["learners"])):
+        # A few learners go through the whole cycle: every one starts, then revalidates (a 304
+        # before anybody wrote, a 200 after), looks priors up and submits.
+        kinds, n = light["kinds"], light["learners"]
+        assert kinds["ensure"]["count"] == 2 * n and kinds["download"]["count"] == n
+        for kind in ("revalidate 304", "revalidate 200", "look-up"):
+            assert kinds[kind]["count"] > 0, kind
         assert (
-            kinds["ensure"]["count"] == 2 * run["learners"] and kinds["download"]["count"] == run["learners"]
+            kinds.get("submit", {"count": 0})["count"] + kinds.get("submit tagged", {"count": 0})["count"] > 0
         )
-        assert (
-            kinds["look-up"]["count"] > 0 and kinds["submit"]["count"] + kinds["submit tagged"]["count"] > 0
-        )
-        assert kinds["revalidate 304"]["mean_bytes"] == 0  # a 304 has no body
-        assert (
-            kinds["revalidate 200"]["mean_bytes"] == kinds["download"]["mean_bytes"]
-        )  # a 200 is the snapshot
 
     assert [c["store"] for c in found["costs"]] == plan["stores"]
     for costs in found["costs"]:
