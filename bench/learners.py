@@ -3,8 +3,8 @@
 endpoint's rate and CPU per request measured in the same run; then the cost model (CPU per
 request kind, `request_costs`; bytes stored and sent, `storage_cost`).
 
-Run: ``.venv/bin/python bench/learners.py`` (the full matrix, about 10 minutes),
-``--quick`` (well under a minute), ``--json PATH`` to keep the figures; ``bench/run.py
+Run: ``.venv/bin/python bench/learners.py`` (the full matrix: 17 minutes on 2 busy cores),
+``--quick`` (a smoke run of every part, 75 s there), ``--json PATH`` to keep the figures; ``bench/run.py
 --only learners`` prints its summary rows. What a learner does is `learner_model.Learner`.
 
 In a full run each configuration has a fresh database and server; a quick one shares one per
