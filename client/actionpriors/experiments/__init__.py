@@ -8,7 +8,7 @@ from actionpriors.extras import require_server
 
 require_server("actionpriors.experiments")
 
-from actionpriors.experiments import actions, claims, lattice, lifelong, noise, priors_map, transfer  # noqa: E402
+from actionpriors.experiments import actions, claims, drift, lattice, lifelong, noise, priors_map, transfer  # noqa: E402
 from actionpriors.experiments.base import Experiment, Report  # noqa: E402
 
 EXPERIMENTS: dict[str, Experiment] = {
@@ -22,6 +22,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         actions.EXPERIMENT,
         claims.EXPERIMENT,
         transfer.EXPERIMENT,
+        drift.EXPERIMENT,
     )
 }
 

@@ -37,8 +37,8 @@ from actionpriors.experiments.protocol import (
     Context,
     Method,
     RunSizes,
-    episodes_to_threshold,
     optimal_return,
+    tasks_to_threshold,
 )
 from actionpriors.experiments.results import table, write_rows
 from actionpriors.experiments.stats import paired_difference, ratio_interval
@@ -220,17 +220,8 @@ def run(ctx: Context) -> Report:
     return _report(ctx, sizes, jobs, results)
 
 
-def _to_90(returns: np.ndarray, optimal: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
-    """Per task: mean episodes to 90% (a miss counts as the budget) and the share reached."""
-    budget = returns.shape[2]
-    hits = [[episodes_to_threshold(run, optimal[t]) for run in task] for t, task in enumerate(returns)]
-    to_90 = np.array([[budget if h is None else h for h in task] for task in hits], dtype=float)
-    reached = np.array([[h is not None for h in task] for task in hits], dtype=float)
-    return to_90.mean(axis=1), reached.mean(axis=1)
-
-
 def _per_task(returns: np.ndarray, greedy: np.ndarray, optimal: Sequence[float]) -> dict[str, np.ndarray]:
-    to_90, reached = _to_90(returns, optimal)
+    to_90, reached = tasks_to_threshold(returns, optimal)
     return {
         "early_return": returns[:, :, :EARLY].mean(axis=(1, 2)),
         "episodes_to_90": to_90,

@@ -13,6 +13,7 @@ with it. Three contribution rules run side by side, each in its own domain:
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Self
@@ -40,6 +41,7 @@ from actionpriors.experiments.results import table
 from actionpriors.lifelong_loop import LifelongConfig, Source, run_lifelong
 from actionpriors.remote import RemotePrior
 from actionpriors.task_contributions import Form
+from actionpriors.tasks import Task
 
 NAME = "lifelong"
 RULES: dict[str, tuple[Source, Form]] = {
@@ -50,17 +52,28 @@ RULES: dict[str, tuple[Source, Form]] = {
 COLUMNS = ("rule", "tasks_in_store", "version", *SUMMARY_COLUMNS)
 
 
-def _learn_sequence(
-    ctx: Context, rule: str, domain: str, sequence: list[NoiseMaze], episodes: int
+def learn_sequence(
+    ctx: Context,
+    rule: str,
+    domain: str,
+    sequence: Sequence[Task],
+    episodes: int,
+    description: str | None = None,
 ) -> tuple[list[dict[str, Any]], list[int]]:
-    """The whole sequence through the lifelong loop; returns each task's record and the
-    domain's version after 0, 1, ... tasks. A replay learns nothing (its versions are pinned)."""
+    """The whole sequence through the lifelong loop into ``domain`` (made if missing, with
+    ``description``), contributing by ``rule`` (one of `RULES`); returns each task's record
+    and the domain's version after 0, 1, ... tasks. A replay learns nothing (its versions
+    are pinned)."""
     if ctx.replaying:
         return [], []
     source, form = RULES[rule]
     actions = sequence[0].action_names
     ensure_domain(
-        ctx.client, domain, actions, pseudocount=ctx.pseudocount(actions), description=f"lifelong, {rule}"
+        ctx.client,
+        domain,
+        actions,
+        pseudocount=ctx.pseudocount(actions),
+        description=description or f"lifelong, {rule}",
     )
     config = LifelongConfig(episodes=episodes, source=source, form=form, learner=ctx.learner)
     prior = RemotePrior(ctx.client, domain)
@@ -105,21 +118,22 @@ class Evaluation:
     domains: dict[str, str] = field(default_factory=dict)
 
 
-def _mazes(ctx: Context, n: int) -> list[NoiseMaze]:
+def mazes(ctx: Context, n: int) -> list[NoiseMaze]:
+    """``n`` open noise mazes, each with its own layout and goal from the run's seeds."""
     return [NoiseMaze(maze_seed=m, task_seed=g) for m, g in zip(ctx.seeds(n), ctx.seeds(n), strict=True)]
 
 
 def _evaluate(ctx: Context, sizes: Sizes) -> Evaluation:
     """Each rule's sequence through the loop, then the held-out mazes at each checkpoint."""
-    sequence = _mazes(ctx, sizes.checkpoints[-1])
-    test_tasks = _mazes(ctx, sizes.tasks)
+    sequence = mazes(ctx, sizes.checkpoints[-1])
+    test_tasks = mazes(ctx, sizes.tasks)
     optimal = [optimal_return(env) for env in test_tasks]
     run_seeds = [ctx.seeds(sizes.repeats) for _ in test_tasks]
     done = Evaluation()
     for rule, (source, form) in RULES.items():
         domain = ctx.domain(NAME, source, form)
         done.domains[rule] = domain
-        done.sequence[rule], after = _learn_sequence(ctx, rule, domain, sequence, sizes.task_episodes)
+        done.sequence[rule], after = learn_sequence(ctx, rule, domain, sequence, sizes.task_episodes)
         for k in sizes.checkpoints:
             # The store's prior as it was after k tasks: as_of pins it, nothing is rebuilt.
             method = dataclasses.replace(qpap(domain), as_of=after[k] if after else None)

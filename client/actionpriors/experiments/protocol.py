@@ -98,13 +98,15 @@ def public_url(url: str) -> str:
 class Method:
     """A learner: Q-learning when ``domain`` is None, else eps-Q*AP with that domain's prior,
     as of version ``as_of`` (default: the current one), without contributions tagged with
-    one of ``exclude_tags`` (``key:value``)."""
+    one of ``exclude_tags`` (``key:value``), its counts decayed by ``half_life`` versions
+    (default: the domain's own; ``math.inf``: none)."""
 
     name: str
     encoder: Encoder
     domain: str | None = None
     as_of: int | None = None
     exclude_tags: tuple[str, ...] = ()
+    half_life: float | None = None
 
 
 @dataclass
@@ -175,23 +177,43 @@ class Context:
         as_of = method.as_of
         if self.replay is not None:
             recorded = list(self.replay.get("priors", []))
-            wanted = {"domain": method.domain, "exclude_tags": list(method.exclude_tags)}
+            wanted = {
+                "domain": method.domain,
+                "exclude_tags": list(method.exclude_tags),
+                "half_life": method.half_life,
+            }
             if len(self.served) >= len(recorded):
                 raise ReplayError(f"the run asks for more priors than the {len(recorded)} recorded")
             used = recorded[len(self.served)]
-            if {"domain": used["domain"], "exclude_tags": used["filters"]["exclude_tags"]} != wanted:
+            found = {
+                "domain": used["domain"],
+                "exclude_tags": used["filters"]["exclude_tags"],
+                "half_life": used["filters"].get("half_life"),  # runs before decay recorded none
+            }
+            if found != wanted:
                 raise ReplayError(f"prior {len(self.served)} was {used}, the replay asks for {wanted}")
             as_of = used["version"]
         if as_of is None:  # pinned even now: a replay then reads the same replayed counts
             as_of = self.client.get_domain(method.domain).version
-        prior = RemotePrior(self.client, method.domain, as_of=as_of, exclude_tags=method.exclude_tags)
+        prior = RemotePrior(
+            self.client,
+            method.domain,
+            as_of=as_of,
+            exclude_tags=method.exclude_tags,
+            half_life=method.half_life,
+        )
         self.served.append(
             {
                 "method": method.name,
                 "store": public_url(self.client.base_url),
                 "domain": method.domain,
                 "version": prior.pinned(),
-                "filters": {"exclude_tags": list(method.exclude_tags), "excluded": prior.excluded},
+                "filters": {
+                    "exclude_tags": list(method.exclude_tags),
+                    "excluded": prior.excluded,
+                    "half_life": method.half_life,
+                    "half_life_used": prior.half_life_used,
+                },
             }
         )
         return prior
@@ -317,6 +339,16 @@ def episodes_to_threshold(
     trailing = (sums[end] - sums[begin]) / (end - begin)
     hits = np.flatnonzero(trailing >= threshold * optimal)
     return int(hits[0]) + 1 if hits.size else None
+
+
+def tasks_to_threshold(returns: np.ndarray, optimal: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Per task of [task, repeat, episode] returns: the mean episodes to 90% (a miss counts
+    as the budget) and the share of its runs that reached it: paired statistics' inputs."""
+    budget = returns.shape[2]
+    hits = [[episodes_to_threshold(run, optimal[t]) for run in task] for t, task in enumerate(returns)]
+    to_90 = np.array([[budget if h is None else h for h in task] for task in hits], dtype=float)
+    reached = np.array([[h is not None for h in task] for task in hits], dtype=float)
+    return to_90.mean(axis=1), reached.mean(axis=1)
 
 
 def summarise(
