@@ -32,7 +32,7 @@ def grow(store_url: str, recorded: dict) -> None:
             client.submit_q_function(domain, q, keys, weight=5.0, label="someone else")
 
 
-@pytest.mark.parametrize("name", ["lattice", "lifelong", "noise-loo", "claims"])
+@pytest.mark.parametrize("name", ["lattice", "lifelong", "noise-loo", "claims", "drift"])
 def test_a_replay_reproduces_the_run_exactly_after_the_store_moved_on(
     name: str, store_url: str, tmp_path: Path
 ) -> None:
@@ -42,7 +42,12 @@ def test_a_replay_reproduces_the_run_exactly_after_the_store_moved_on(
     assert recorded["priors"], "every store prior is recorded"
     for prior in recorded["priors"]:
         assert prior["store"] == store_url and prior["domain"].endswith(recorded["run_id"])
-        assert isinstance(prior["version"], int) and set(prior["filters"]) == {"exclude_tags", "excluded"}
+        assert isinstance(prior["version"], int) and set(prior["filters"]) == {
+            "exclude_tags",
+            "excluded",
+            "half_life",
+            "half_life_used",
+        }
     grow(store_url, recorded)
 
     output = run(name, "--replay", str(first / "results.json"))

@@ -83,7 +83,7 @@ def assert_readable(name: str, fig: Figure, prior_use: str | None, sizes: dict[s
         assert "y axis cut at" in ax.get_xlabel(), (name, ax.get_xlabel())
 
 
-@pytest.mark.parametrize("name", ["lattice", "noise", "lifelong", "actions", "claims"])
+@pytest.mark.parametrize("name", ["lattice", "noise", "lifelong", "actions", "claims", "drift"])
 def test_quick_run_writes_csv_json_png_and_prints_a_table(
     name: str, store_url: str, tmp_path: Path, figures: dict[str, Figure]
 ) -> None:
@@ -99,7 +99,7 @@ def test_quick_run_writes_csv_json_png_and_prints_a_table(
     assert results["summary"] and len(rows) == len(results["summary"])
     assert list(tmp_path.glob("*.png"))
     assert "early_return_mean" in output.splitlines()[0], output
-    assert "eps-QPAP" in output or "learned Q" in output
+    assert "eps-QPAP" in output or "learned Q" in output or "no decay" in output
     assert len((tmp_path / "curves.csv").read_text().splitlines()) > 1
 
 
@@ -186,3 +186,39 @@ def test_transfer_quick_run_compares_every_mode_on_every_world(store_url: str, t
     assert {p.name for p in tmp_path.glob("*.png")} == {"early_success.png", "episodes_to_90.png"}
     assert len(results["priors"]) == len(worlds)  # one pinned prior per world, for --replay
     assert "guided" in output
+
+
+def test_drift_quick_run_reads_one_ledger_with_each_half_life_and_the_stale_prior_hurts(
+    store_url: str, tmp_path: Path
+) -> None:
+    run("drift", "--quick", "--store-url", store_url, "--out", str(tmp_path), "--seed", "3")
+
+    results = json.loads((tmp_path / "results.json").read_text())
+    sizes, rows = results["sizes"], results["summary"]
+    by = {(r["phase"], r["turned_tasks"], r["method"]): r for r in rows}
+    longest_first = [f"half-life {h}" for h in sorted(sizes["half_lives"], reverse=True)]
+    arms = ["no decay", *longest_first, "empty store", "new store at the change"]
+    before = {("before", 0, arm) for arm in arms[:-1]}  # nothing to start anew before the change
+    assert set(by) == before | {("after", k, arm) for k in sizes["after"] for arm in arms}
+    # Before the change the prior helps; right after it, it is worse than no prior at all.
+    assert (
+        by[("before", 0, "no decay")]["early_return_mean"]
+        > by[("before", 0, "empty store")]["early_return_mean"]
+    )
+    assert (
+        by[("after", 0, "no decay")]["early_return_mean"]
+        < by[("after", 0, "empty store")]["early_return_mean"]
+    )
+    # The shorter the half-life, the more of the counts' weight the turned tasks carry.
+    for k in sizes["after"][1:]:
+        shares = [by[("after", k, arm)]["turned_share"] for arm in arms[:-2]]
+        assert shares == sorted(shares) and len(set(shares)) == len(shares), (k, shares)
+        assert by[("after", k, "new store at the change")]["turned_share"] == 1.0
+    for row in rows:  # paired against no decay at the same checkpoint
+        assert row["ratio_low"] <= row["ratio_to_90"] <= row["ratio_high"]
+        if row["method"] == "no decay":
+            assert row["early_gain"] == 0.0 and row["ratio_to_90"] == 1.0
+    decayed = [p for p in results["priors"] if p["filters"]["half_life"] is not None]
+    assert decayed and all(p["filters"]["half_life_used"] == p["filters"]["half_life"] for p in decayed)
+    assert {p["filters"]["half_life"] for p in decayed} == set(sizes["half_lives"])
+    assert results["versions_per_task"] == 1.0  # so a half-life in versions is one in tasks

@@ -28,6 +28,7 @@ import numpy as np
 
 from actionpriors.encoders import Encoder, Occupancy8Encoder
 from actionpriors.envs.grid import MOVES, GridWorld
+from actionpriors.envs.mazes import NoiseMaze
 from actionpriors.experiments import plots
 from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.lifelong import learn_sequence, mazes
@@ -153,11 +154,11 @@ class Lifelong:
     records: dict[str, list[dict[str, Any]]]
 
 
-def _lifelong(ctx: Context, sizes: Sizes, index: int) -> Lifelong:
-    """The sequence through the loop: ``before`` plain mazes then the turned ones, and the
-    turned ones alone into the new store. A replay learns nothing: its versions are recorded."""
-    plain = mazes(ctx, sizes.before)
-    turned = [TurnedMoves(maze) for maze in mazes(ctx, sizes.after[-1])]
+def _lifelong(
+    ctx: Context, sizes: Sizes, index: int, plain: list[NoiseMaze], turned: list[TurnedMoves]
+) -> Lifelong:
+    """The sequence through the loop: the plain mazes, then the turned ones; and the turned
+    ones alone into the new store. A replay learns nothing: its versions are recorded."""
     domain = ctx.domain(NAME, f"seq{index}")
     new_store = ctx.domain(NAME, f"seq{index}", "new")
     records, versions = learn_sequence(ctx, RULE, domain, [*plain, *turned], sizes.task_episodes, "drift")
@@ -168,6 +169,27 @@ def _lifelong(ctx: Context, sizes: Sizes, index: int) -> Lifelong:
         recorded = ctx.replay["lifelong"][index]
         versions, new_versions = recorded["versions"], recorded["new_versions"]
     return Lifelong(domain, new_store, versions, new_versions, {"all": records, "new store": new_records})
+
+
+@dataclass(frozen=True)
+class Draw:
+    """One sequence's tasks and its held-out mazes with their run seeds, all drawn before
+    any task is learned (learning draws from the run's generator too, and a replay learns
+    nothing: drawn first, the tasks are the same in both)."""
+
+    plain: list[NoiseMaze]
+    turned: list[TurnedMoves]
+    held_out: list[NoiseMaze]
+    seeds: list[list[int]]
+
+
+def _draw(ctx: Context, sizes: Sizes) -> Draw:
+    return Draw(
+        mazes(ctx, sizes.before),
+        [TurnedMoves(maze) for maze in mazes(ctx, sizes.after[-1])],
+        held_out := mazes(ctx, sizes.tasks),
+        [ctx.seeds(sizes.repeats) for _ in held_out],
+    )
 
 
 def _method(arm: str, run: Lifelong, in_store: int, turned: int, half_lives: tuple[int, ...]) -> Method:
@@ -217,13 +239,12 @@ def _evaluate(ctx: Context, sizes: Sizes) -> tuple[dict[tuple[str, int, str], Ce
     plain mazes before the change, the same mazes turned after it."""
     cells: dict[tuple[str, int, str], Cell] = {}
     runs = []
-    for index in range(sizes.sequences):
-        run = _lifelong(ctx, sizes, index)
+    for index, draw in enumerate([_draw(ctx, sizes) for _ in range(sizes.sequences)]):
+        run = _lifelong(ctx, sizes, index, draw.plain, draw.turned)
         runs.append(run)
-        held_out = mazes(ctx, sizes.tasks)
-        worlds = {"before": held_out, "after": [TurnedMoves(maze) for maze in held_out]}
+        worlds = {"before": draw.held_out, "after": [TurnedMoves(maze) for maze in draw.held_out]}
         optimal = {phase: [optimal_return(t) for t in tasks] for phase, tasks in worlds.items()}
-        seeds = [ctx.seeds(sizes.repeats) for _ in held_out]
+        seeds = draw.seeds
         for phase, turned in _checkpoints(sizes):
             for arm in _arms(sizes):
                 if phase == "before" and arm == NEW_STORE:
@@ -311,13 +332,13 @@ def _plots(ctx: Context, sizes: Sizes, rows: list[dict[str, Any]], cells: dict[A
         )
         for measure, title, ylabel in MEASURES
     ]
-    shown = sizes.after[min(1, len(sizes.after) - 1)]
+    shown = sizes.after[min(2, len(sizes.after) - 1)]  # the new counts are half the old under H=2
     files.append(
         plots.curves(
             ctx.out / "curves.png",
             {arm: curve_stats(cells[("after", shown, arm)].pooled()) for arm in _arms(sizes)},
             title=f"held-out turned mazes, {shown} turned task(s) in the store",
-            ylim_bottom=-1200,
+            ylim_bottom=-2500,
             note=note,
         )
     )
