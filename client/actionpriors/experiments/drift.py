@@ -19,6 +19,7 @@ with their standard error, and the ratio of episodes to 90% a paired bootstrap i
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Self
@@ -48,7 +49,7 @@ from actionpriors.experiments.protocol import (
 from actionpriors.experiments.results import table
 from actionpriors.experiments.stats import paired_difference, ratio_interval
 from actionpriors.tabular import TabularModel
-from actionpriors.tasks import TaskEnv
+from actionpriors.tasks import Task, TaskEnv
 
 NAME = "drift"
 #: The change: where each named move goes afterwards (a quarter turn clockwise).
@@ -112,7 +113,7 @@ class Sizes(RunSizes):
     maze, episodes per held-out run and per sequence task; independent sequences."""
 
     before: int = 16
-    after: tuple[int, ...] = (0, 1, 2, 4, 8)
+    after: tuple[int, ...] = (0, 1, 2, 4, 8, 16)
     half_lives: tuple[int, ...] = (2, 8)
     tasks: int = 10
     repeats: int = 2
@@ -203,24 +204,23 @@ def _method(arm: str, run: Lifelong, in_store: int, turned: int, half_lives: tup
     return Method(arm, encoder, run.domain, as_of=run.versions[in_store], half_life=half_life)
 
 
-def turned_share(versions: list[int], first_turned: int, read_at: int, half_life: float | None) -> float:
-    """The turned tasks' share of the counts' weight in a read as of ``read_at``: task i,
-    applied at ``versions[i + 1]``, weighs 2^-((read_at - v) / H), or 1 without decay."""
-    applied = np.asarray(versions[1:], dtype=float)
-    age = read_at - applied
-    weight = np.where(age >= 0, np.exp2(-age / half_life) if half_life else 1.0, 0.0)
-    total = weight.sum()
-    return float(weight[first_turned:].sum() / total) if total else 0.0
+def task_weights(versions: list[int], read_at: int, half_life: float | None) -> np.ndarray:
+    """Each task's weight in a read as of ``read_at``: task i, applied at ``versions[i + 1]``,
+    weighs 2^-((read_at - v) / H), 1 without decay, and 0 when applied after ``read_at``."""
+    age = read_at - np.asarray(versions[1:], dtype=float)
+    decayed = np.exp2(-np.maximum(age, 0) / half_life) if half_life else np.ones(len(age))
+    return np.where(age >= 0, decayed, 0.0)
 
 
 @dataclass
 class Cell:
     """One learner at one checkpoint, pooled over the sequences: its [task, repeat, episode]
-    returns, each held-out task's optimal return, and the turned tasks' share of its counts."""
+    returns, each held-out task's optimal return, and the weight of each sequence task in its
+    prior (plain tasks first)."""
 
     returns: list[np.ndarray] = field(default_factory=list)
     optimal: list[float] = field(default_factory=list)
-    share: list[float] = field(default_factory=list)
+    weights: list[np.ndarray] = field(default_factory=list)
 
     def pooled(self) -> np.ndarray:
         return np.concatenate(self.returns)
@@ -242,7 +242,10 @@ def _evaluate(ctx: Context, sizes: Sizes) -> tuple[dict[tuple[str, int, str], Ce
     for index, draw in enumerate([_draw(ctx, sizes) for _ in range(sizes.sequences)]):
         run = _lifelong(ctx, sizes, index, draw.plain, draw.turned)
         runs.append(run)
-        worlds = {"before": draw.held_out, "after": [TurnedMoves(maze) for maze in draw.held_out]}
+        worlds: dict[str, Sequence[Task]] = {
+            "before": draw.held_out,
+            "after": [TurnedMoves(maze) for maze in draw.held_out],
+        }
         optimal = {phase: [optimal_return(t) for t in tasks] for phase, tasks in worlds.items()}
         seeds = draw.seeds
         for phase, turned in _checkpoints(sizes):
@@ -253,19 +256,27 @@ def _evaluate(ctx: Context, sizes: Sizes) -> tuple[dict[tuple[str, int, str], Ce
                 cell = cells.setdefault((phase, turned, arm), Cell())
                 cell.returns.append(learn(ctx, method, worlds[phase], sizes.episodes, seeds, ctx.learner))
                 cell.optimal += optimal[phase]
-                cell.share.append(_share(arm, run, sizes, turned, method.half_life))
+                cell.weights.append(_weights(arm, run, sizes, turned, method.half_life))
     return cells, runs
 
 
-def _share(arm: str, run: Lifelong, sizes: Sizes, turned: int, half_life: float | None) -> float:
+def _weights(arm: str, run: Lifelong, sizes: Sizes, turned: int, half_life: float | None) -> np.ndarray:
+    """The weight of each task of the sequence in the arm's prior."""
+    n = sizes.before + sizes.after[-1]
     if arm == EMPTY:
-        return 0.0
+        return np.zeros(n)
     if arm == NEW_STORE:
-        return 1.0 if turned else 0.0
-    return turned_share(run.versions, sizes.before, run.versions[sizes.before + turned], half_life)
+        task = np.arange(n)
+        return ((task >= sizes.before) & (task < sizes.before + turned)).astype(float)
+    return task_weights(run.versions, run.versions[sizes.before + turned], half_life)
 
 
-def _rows(ctx: Context, cells: dict[tuple[str, int, str], Cell]) -> list[dict[str, Any]]:
+def _turned_share(weights: np.ndarray, before: int) -> float:
+    total = weights.sum()
+    return float(weights[before:].sum() / total) if total else 0.0
+
+
+def _rows(ctx: Context, sizes: Sizes, cells: dict[tuple[str, int, str], Cell]) -> list[dict[str, Any]]:
     """One row per cell: `summarise`'s measures, and the paired differences against no decay
     at the same checkpoint (same held-out tasks and run seeds)."""
     rng = np.random.default_rng(ctx.seed)
@@ -284,7 +295,8 @@ def _rows(ctx: Context, cells: dict[tuple[str, int, str], Cell]) -> list[dict[st
         rows.append(
             row
             | {
-                "turned_share": float(np.mean(cell.share)),
+                "effective_tasks": float(np.mean([w.sum() for w in cell.weights])),
+                "turned_share": float(np.mean([_turned_share(w, sizes.before) for w in cell.weights])),
                 "early_gain": gain,
                 "early_gain_se": gain_se,
                 "episodes_to_90_saved": saved,
@@ -337,7 +349,7 @@ def _plots(ctx: Context, sizes: Sizes, rows: list[dict[str, Any]], cells: dict[A
         plots.curves(
             ctx.out / "curves.png",
             {arm: curve_stats(cells[("after", shown, arm)].pooled()) for arm in _arms(sizes)},
-            title=f"held-out turned mazes, {shown} turned task(s) in the store",
+            title=f"held-out turned mazes, after {shown} turned tasks went into the store",
             ylim_bottom=-2500,
             note=note,
         )
@@ -362,6 +374,7 @@ COLUMNS = (
     "phase",
     "turned_tasks",
     "method",
+    "effective_tasks",
     "turned_share",
     *SUMMARY_COLUMNS,
     "early_gain",
@@ -374,10 +387,27 @@ COLUMNS = (
 )
 
 
+def _by_checkpoint(sizes: Sizes, rows: list[dict[str, Any]]) -> list[dict[str, str]]:
+    """The README's view: per arm, early return (episodes to 90%) before the change and after
+    each number of turned tasks; a dash where the arm has no such read."""
+    by = {(r["phase"], r["turned_tasks"], r["method"]): r for r in rows}
+    out = []
+    for arm in _arms(sizes):
+        line = {"method": arm}
+        for phase, turned in _checkpoints(sizes):
+            row = by.get((phase, turned, arm))
+            name = "before" if phase == "before" else f"after {turned}"
+            line[name] = (
+                "-" if row is None else f"{row['early_return_mean']:.0f} ({row['episodes_to_90_mean']:.0f})"
+            )
+        out.append(line)
+    return out
+
+
 def run(ctx: Context) -> Report:
     sizes = ctx.sizes(Sizes)
     cells, runs = _evaluate(ctx, sizes)
-    rows = _rows(ctx, cells)
+    rows = _rows(ctx, sizes, cells)
     files = _plots(ctx, sizes, rows, cells)
     lifelong = [vars(run) for run in runs]
     per_task = [
@@ -388,7 +418,8 @@ def run(ctx: Context) -> Report:
     written = ctx.write_results(
         NAME, rows, _series(cells), lifelong=lifelong, versions_per_task=float(np.mean(per_task)), turn=TURN
     )
-    return Report(table(rows, COLUMNS), [*written, *files])
+    pivot = _by_checkpoint(sizes, rows)
+    return Report(table(rows, COLUMNS) + "\n\n" + table(pivot, list(pivot[0])), [*written, *files])
 
 
 EXPERIMENT = Experiment(
