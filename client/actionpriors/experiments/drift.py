@@ -36,7 +36,6 @@ from actionpriors.experiments.lifelong import learn_sequence, mazes
 from actionpriors.experiments.protocol import (
     EARLY,
     SUMMARY_COLUMNS,
-    THRESHOLD,
     Context,
     Method,
     RunSizes,
@@ -316,34 +315,19 @@ def _series(cells: dict[tuple[str, int, str], Cell]) -> dict[str, tuple[np.ndarr
     }
 
 
-#: The measures drawn against the turned tasks in the store: (summary column, title, y label).
-MEASURES = (
-    ("early_return", f"mean return over the first {EARLY} episodes", "return (higher is better)"),
-    ("episodes_to_90", f"episodes to {THRESHOLD:.0%} of optimal return", "episodes (lower is better)"),
-)
-
-
 def _plots(ctx: Context, sizes: Sizes, rows: list[dict[str, Any]], cells: dict[Any, Cell]) -> list[Path]:
     """Each measure against the turned tasks in the store (one line per arm), the curves
-    after the first turned task, and the cost of decay before the change."""
+    after two turned tasks, and early return before the change."""
     note = plots.run_note(ctx)
     after = {arm: [r for r in rows if r["phase"] == "after" and r["method"] == arm] for arm in _arms(sizes)}
-    files = [
-        plots.lines(
-            ctx.out / f"{measure}.png",
-            list(sizes.after),
-            {
-                arm: ([r[f"{measure}_mean"] for r in got], [r[f"{measure}_sd"] for r in got])
-                for arm, got in after.items()
-            },
-            title=f"after the moves turn: {title}",
-            xlabel="turned tasks in the store",
-            ylabel=ylabel,
-            logx=True,
-            note=note,
-        )
-        for measure, title, ylabel in MEASURES
-    ]
+    files = plots.measure_lines(
+        ctx.out,
+        list(sizes.after),
+        after,
+        title="after the moves turn",
+        xlabel="turned tasks in the store",
+        note=note,
+    )
     shown = sizes.after[min(2, len(sizes.after) - 1)]  # the new counts are half the old under H=2
     files.append(
         plots.curves(

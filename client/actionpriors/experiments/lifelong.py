@@ -28,7 +28,6 @@ from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import (
     EARLY,
     SUMMARY_COLUMNS,
-    THRESHOLD,
     Context,
     RunSizes,
     curve_stats,
@@ -145,32 +144,17 @@ def _evaluate(ctx: Context, sizes: Sizes) -> Evaluation:
     return done
 
 
-#: The measures drawn against the store's size: (summary column, title, y label).
-MEASURES = (
-    ("early_return", f"mean return over the first {EARLY} episodes", "return (higher is better)"),
-    ("episodes_to_90", f"episodes to {THRESHOLD:.0%} of optimal return", "episodes (lower is better)"),
-)
-
-
 def _plots(ctx: Context, sizes: Sizes, done: Evaluation) -> list[Path]:
     """Each measure against the store's size, and the curves of the empty and full store."""
     by_rule = {rule: [r for r in done.rows if r["method"] == rule] for rule in RULES}
-    files = [
-        plots.lines(
-            ctx.out / f"{measure}.png",
-            list(sizes.checkpoints),
-            {
-                rule: ([x[f"{measure}_mean"] for x in rows], [x[f"{measure}_sd"] for x in rows])
-                for rule, rows in by_rule.items()
-            },
-            title=f"held-out noise mazes: {title}",
-            xlabel="tasks in the store",
-            ylabel=ylabel,
-            logx=True,
-            note=plots.run_note(ctx),
-        )
-        for measure, title, ylabel in MEASURES
-    ]
+    files = plots.measure_lines(
+        ctx.out,
+        list(sizes.checkpoints),
+        by_rule,
+        title="held-out noise mazes",
+        xlabel="tasks in the store",
+        note=plots.run_note(ctx),
+    )
     curves = plots.curves(
         ctx.out / "curves.png",
         _one_curve_per_store(done.series, sizes.checkpoints[0]),

@@ -223,6 +223,42 @@ def lines(
     return _save(fig, path)
 
 
+#: The two measures drawn against a store's contents: (summary column, title, y label).
+MEASURES = (
+    ("early_return", f"mean return over the first {EARLY} episodes", "return (higher is better)"),
+    ("episodes_to_90", f"episodes to {THRESHOLD:.0%} of optimal return", "episodes (lower is better)"),
+)
+
+
+def measure_lines(
+    out: Path,
+    x: Sequence[float],
+    rows: Mapping[str, Sequence[Mapping[str, Any]]],
+    *,
+    title: str,
+    xlabel: str,
+    note: str,
+) -> list[Path]:
+    """`lines` of each of `MEASURES` (``NAME.png`` in ``out``): one line per series of summary
+    rows (one row per x), titled ``title`` followed by the measure's."""
+    return [
+        lines(
+            out / f"{measure}.png",
+            x,
+            {
+                name: ([r[f"{measure}_mean"] for r in got], [r[f"{measure}_sd"] for r in got])
+                for name, got in rows.items()
+            },
+            title=f"{title}: {what}",
+            xlabel=xlabel,
+            ylabel=ylabel,
+            logx=True,
+            note=note,
+        )
+        for measure, what, ylabel in MEASURES
+    ]
+
+
 def prior_map(path: Path, blocked: np.ndarray, means: np.ndarray, *, title: str, note: str = "") -> Path:
     """The paper's Figure 1: per free cell, an arrow per move with length = prior mean."""
     h, w = blocked.shape
