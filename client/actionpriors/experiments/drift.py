@@ -203,7 +203,7 @@ def _method(arm: str, run: Lifelong, in_store: int, turned: int, half_lives: tup
     return Method(arm, encoder, run.domain, as_of=run.versions[in_store], half_life=half_life)
 
 
-def task_weights(versions: list[int], read_at: int, half_life: float | None) -> np.ndarray:
+def _task_weights(versions: list[int], read_at: int, half_life: float | None) -> np.ndarray:
     """Each task's weight in a read as of ``read_at``: task i, applied at ``versions[i + 1]``,
     weighs 2^-((read_at - v) / H), 1 without decay, and 0 when applied after ``read_at``."""
     age = read_at - np.asarray(versions[1:], dtype=float)
@@ -246,14 +246,15 @@ def _evaluate(ctx: Context, sizes: Sizes) -> tuple[dict[tuple[str, int, str], Ce
             "after": [TurnedMoves(maze) for maze in draw.held_out],
         }
         optimal = {phase: [optimal_return(t) for t in tasks] for phase, tasks in worlds.items()}
-        seeds = draw.seeds
         for phase, turned in _checkpoints(sizes):
             for arm in _arms(sizes):
                 if phase == "before" and arm == NEW_STORE:
                     continue  # no change yet: nothing to start anew
                 method = _method(arm, run, sizes.before + turned, turned, sizes.half_lives)
                 cell = cells.setdefault((phase, turned, arm), Cell())
-                cell.returns.append(learn(ctx, method, worlds[phase], sizes.episodes, seeds, ctx.learner))
+                cell.returns.append(
+                    learn(ctx, method, worlds[phase], sizes.episodes, draw.seeds, ctx.learner)
+                )
                 cell.optimal += optimal[phase]
                 cell.weights.append(_weights(arm, run, sizes, turned, method.half_life))
     return cells, runs
@@ -267,7 +268,7 @@ def _weights(arm: str, run: Lifelong, sizes: Sizes, turned: int, half_life: floa
     if arm == NEW_STORE:
         task = np.arange(n)
         return ((task >= sizes.before) & (task < sizes.before + turned)).astype(float)
-    return task_weights(run.versions, run.versions[sizes.before + turned], half_life)
+    return _task_weights(run.versions, run.versions[sizes.before + turned], half_life)
 
 
 def _turned_share(weights: np.ndarray, before: int) -> float:
@@ -393,14 +394,11 @@ def run(ctx: Context) -> Report:
     cells, runs = _evaluate(ctx, sizes)
     rows = _rows(ctx, sizes, cells)
     files = _plots(ctx, sizes, rows, cells)
-    lifelong = [vars(run) for run in runs]
-    per_task = [
-        (b - a) / n
-        for run in runs
-        for a, b, n in [(run.versions[0], run.versions[-1], len(run.versions) - 1)]
-    ]
+    # What a half-life in versions is in tasks: 1 when each task is one contribution.
+    per_task = np.mean([(r.versions[-1] - r.versions[0]) / (len(r.versions) - 1) for r in runs])
+    lifelong = [vars(r) for r in runs]
     written = ctx.write_results(
-        NAME, rows, _series(cells), lifelong=lifelong, versions_per_task=float(np.mean(per_task)), turn=TURN
+        NAME, rows, _series(cells), lifelong=lifelong, versions_per_task=float(per_task), turn=TURN
     )
     pivot = _by_checkpoint(sizes, rows)
     return Report(table(rows, COLUMNS) + "\n\n" + table(pivot, list(pivot[0])), [*written, *files])
