@@ -12,6 +12,7 @@ from actionpriors.experiments import (  # noqa: E402
     actions,
     backoff,
     claims,
+    drift,
     features,
     lattice,
     lifelong,
@@ -34,6 +35,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         transfer.EXPERIMENT,
         features.EXPERIMENT,
         backoff.EXPERIMENT,
+        drift.EXPERIMENT,
     )
 }
 
