@@ -155,8 +155,13 @@ def test_a_domain_with_a_half_life_decays_by_it_unless_a_read_asks_otherwise(sto
         asked = store.get(f"/v1/domains/fade/{path}", params={**params, "half_life": "inf"})
         assert asked.content == undecayed.content.replace(b'"domain":"grid"', b'"domain":"fade"')
         assert "half_life" not in asked.json()
+    # The live read comes from the decayed counts the writes keep, the past one from the
+    # ledger: equal to rounding, so tagged apart (no `.h`: not read from the ledger).
     snap = store.get("/v1/domains/fade/snapshot")
-    assert snap.json()["half_life"] == 1.0 and snap.headers["ETag"].endswith('.h.d1.0"')
+    assert snap.json()["half_life"] == 1.0 and snap.headers["ETag"].endswith('.5.d1.0"')
+    replayed = store.get("/v1/domains/fade/snapshot", params={"as_of": 5})
+    assert replayed.headers["ETag"].endswith('.5.h.d1.0"')
+    np.testing.assert_allclose(snap.json()["alpha"], replayed.json()["alpha"], rtol=1e-12)
 
 
 READS = [

@@ -18,10 +18,10 @@ from .responses import json_response, priors_body
 IMMUTABLE = "max-age=31536000, immutable"
 
 
-def plain(ledger_filter: LedgerFilter, half_life: float | None = None) -> bool:
-    """Whether the live counts table may answer: no as-of, no exclusion, and no half-life
-    asked for (a domain's own is found on reading its row: `DecayedDomain`)."""
-    return ledger_filter.as_of is None and not ledger_filter.excludes and not decay.asks_decay(half_life)
+def plain(ledger_filter: LedgerFilter) -> bool:
+    """Whether the live counts table may answer: no as-of and no exclusion. A half-life other
+    than the domain's own is found on reading its row (`DecayedDomain`): the ledger answers."""
+    return ledger_filter.as_of is None and not ledger_filter.excludes
 
 
 def past_headers(ledger_filter: LedgerFilter, tag: str | None = None) -> dict[str, str]:
@@ -44,12 +44,12 @@ async def answer_query(
     (None: the domain's own, `decay.NO_DECAY`: none)."""
     engine: Engine = state.engine
     check_query_keys(keys, state.limits)
-    if plain(ledger_filter, half_life):
+    if plain(ledger_filter):
         try:
             result = await small_read(engine, len(keys), priors.query, name, keys, mode, seed, half_life)
             return json_response(priors_body(result, mode))
         except decay.DecayedDomain:
-            pass  # the domain decays by default: its prior comes from the ledger
+            pass  # no decayed counts are kept for this half-life: its prior comes from the ledger
     tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter, half_life)
     every = state.settings.checkpoint_every
     lane: ReadLane = state.read_lane

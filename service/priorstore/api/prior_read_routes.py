@@ -230,12 +230,12 @@ async def get_snapshot(request: Request) -> Response:
     state = request.app.state
     engine = state.engine
     held = _held_tags(request.headers.get("if-none-match"))
-    live = plain(ledger_filter, half_life)
+    live = plain(ledger_filter)
     if live:
         try:
             tag = await small_read(engine, 1, priors.current_tag, name, half_life)
         except decay.DecayedDomain:
-            live = False  # the domain decays by default: its snapshot comes from the ledger
+            live = False  # no decayed counts for this half-life: the snapshot comes from the ledger
     if not live:
         tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter, half_life)
     headers = past_headers(ledger_filter, tag)

@@ -4,6 +4,9 @@ or imported (`ops.transfer`).
 Each holds the domain's row (`domains.hold`, so writes to one domain queue and a delete waits
 for them), adds or subtracts the delta in the counts table, moves the domain's version and
 writes the ledger, in that order and in one transaction: counts and ledger never disagree.
+A domain with a half-life also keeps its forward-decayed counts here, in the same statements
+(`forward_decay`): every way a contribution comes or goes keeps them exact. (A domain's
+half-life is set when it is created and never changes, so nothing else moves them.)
 """
 
 from collections.abc import Sequence
@@ -19,6 +22,7 @@ from ..store.db import read_transaction, write_transaction
 from ..store.delta import Delta
 from ..store.idempotency import AnswerOf, Written
 from ..store.models import utc_text
+from . import forward_decay
 
 
 @dataclass(frozen=True)
@@ -71,8 +75,10 @@ def apply(
             if replay is not None:
                 return Written(replay, replayed=True)
             domains.hold(conn, record.id)
-            counts.add_delta(conn, record.id, contribution.delta)
             version = domains.bump_version(conn, record.id)
+            scale = forward_decay.held_scale(conn, record.id, version)
+            decayed = None if scale is None else scale.decayed(contribution.delta, version)
+            counts.add_delta(conn, record.id, contribution.delta, decayed)
             uid = ledger.new_uid()
             new = ledger.NewContribution(
                 uid=uid,
@@ -130,9 +136,15 @@ def retract(
                 f"contribution {contribution_id} was already retracted",
                 details={"contribution": contribution_id, "retracted_at": utc_text(row.retracted_at)},
             )
-        counts.remove_delta(conn, record.id, Delta.from_bytes(row.delta))
+        delta = Delta.from_bytes(row.delta)
         version = domains.bump_version(conn, record.id)
+        scale = forward_decay.held_scale(conn, record.id, version)
+        counts.remove_delta(
+            conn, record.id, delta, None if scale is None else scale.decayed(delta, row.version)
+        )
         updated = ledger.mark_retracted(conn, contribution_id, idempotency_key, version)
+        if scale is not None:
+            forward_decay.repair_after_retraction(conn, record.id, scale, delta.keys.tolist())
         first = answer(ledger.contribution(updated, record.name))
         if idempotency_key is not None:
             ledger.keep_retraction_answer(conn, contribution_id, first)
@@ -150,10 +162,22 @@ def apply_imported(
     """Add a batch of imported contributions inside the import's transaction, under the hold
     its target look-up took: the sum of their live deltas into the counts, the domain moved
     to `version` (None: the versions the export recorded, set before the first batch), and
-    their ledger rows, each with the versions it was numbered."""
-    if live.n_cells:
+    their ledger rows, each with the versions it was numbered. A decaying domain's decayed
+    counts get each live contribution scaled by the version it was numbered."""
+    if contributions and version is not None:
+        domains.set_version(conn, record.id, version)
+    scale = forward_decay.held_scale(conn, record.id, record.version if version is None else version)
+    if scale is not None:
+        kept = [new for new in contributions if new.retracted_at is None]
+        live, decayed = forward_decay.scaled_sum(
+            [Delta.from_bytes(new.delta) for new in kept],
+            [new.version for new in kept],
+            scale,
+            record.n_actions,
+        )
+        if live.n_cells:
+            counts.add_delta(conn, record.id, live, decayed)
+    elif live.n_cells:
         counts.add_delta(conn, record.id, live)
     if contributions:
-        if version is not None:
-            domains.set_version(conn, record.id, version)
         ledger.add(conn, record.id, contributions)

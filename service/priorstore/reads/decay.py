@@ -2,9 +2,13 @@
 delta in a prior read as of version V, for a half-life of H versions; alpha0 never decays.
 
 A domain may have its own half-life, and a read may ask for another, or for none (`inf`).
-A decayed read is a weighted sum of the deltas of the contributions live at V, replayed from
-the ledger in id order (`history.read`), so, as every read of the ledger, it is a function of
-the ledger alone, and its ETag names H beside the version and the filter.
+A live read by the domain's own half-life reads the decayed counts its writes keep
+(`counting.forward_decay`): a look-up, normalised here. Any other decayed read (as of a past
+version, with a filter, or by another half-life) is a weighted sum of the deltas of the
+contributions live at V, replayed from the ledger in id order (`history.read`), so, as every
+read of the ledger, it is a function of the ledger alone. The two agree to ~1e-10 relative,
+and, as the live counts and the ledger do, are tagged apart: an ETag names H beside the
+version and how the counts were read.
 """
 
 import math
@@ -53,9 +57,18 @@ def used_half_life(record: DomainRecord, requested: float | None) -> float | Non
     return None if half_life is None or half_life == NO_DECAY else half_life
 
 
-def asks_decay(requested: float | None) -> bool:
-    """Whether the request itself asks for a decayed read (a finite `half_life`)."""
-    return requested is not None and requested != NO_DECAY
+def live_half_life(record: DomainRecord, requested: float | None) -> float | None:
+    """The half-life a live read decays by: None (the counts as stored) or the domain's own,
+    which its decayed counts are kept for; another raises `DecayedDomain` (the ledger answers)."""
+    used = used_half_life(record, requested)
+    if used is not None and used != record.half_life:
+        raise DecayedDomain(record.name)
+    return used
+
+
+def normalised(decayed: np.ndarray, version: int, base: int, half_life: float) -> np.ndarray:
+    """Forward-decayed counts (scaled against version `base`) as of `version`."""
+    return decayed * np.exp2(-(version - base) / half_life)
 
 
 def weights(applied_at: np.ndarray, version: int, half_life: float) -> np.ndarray:
@@ -69,9 +82,9 @@ def tag_suffix(half_life: float | None) -> str:
 
 
 class DecayedDomain(ServiceUnavailable):
-    """A live read of a domain that decays by default: the prior routes catch it and read the
-    ledger instead. Should it escape (the domain was re-created with a half-life while the
-    request ran), the caller retries, as after any 503."""
+    """A live read by a half-life the domain keeps no decayed counts for: the prior routes
+    catch it and read the ledger instead. Should it escape (the domain was re-created with
+    another half-life while the request ran), the caller retries, as after any 503."""
 
     def __init__(self, name: str) -> None:
         super().__init__(f"domain {name!r} changed while the request ran; retry", details={"domain": name})

@@ -1,5 +1,6 @@
 """Priors from counts: the Dirichlet mean, a vectorised Dirichlet draw, or the raw alpha."""
 
+import dataclasses
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
@@ -50,21 +51,27 @@ def query(
     reader: Reader = dbapi_read,
 ) -> Priors:
     """Priors for a batch of observation keys; unseen keys get the pseudocount and known=False.
-    With `half_life=None` (the domain's own) a domain that decays raises `DecayedDomain`: its
-    prior is read from the ledger (`history.read`); the default reads the counts undecayed."""
+    `half_life=None` (the domain's own) or the domain's own reads its decayed counts; another
+    raises `DecayedDomain`: that prior is read from the ledger (`history.read`); the default
+    reads the counts undecayed."""
     with reader(engine) as cursor:
         # The version is read before the counts, so counts are never older than the version.
         record = domains.current_record(engine, cursor, domain_name)
         record.check_readable()
-        _check_live(record, half_life)
-        found, known = counts.counts_for_keys(cursor, is_sqlite(engine), record.id, keys, record.n_actions)
-    return Priors(record, keys, transform(found + record.pseudocount, mode, seed), known)
-
-
-def _check_live(record: domains.DomainRecord, half_life: float | None) -> None:
-    """The live counts table holds undecayed counts only."""
-    if decay.used_half_life(record, half_life) is not None:
-        raise decay.DecayedDomain(record.name)
+        used = decay.live_half_life(record, half_life)
+        if used is None:
+            found, known = counts.counts_for_keys(
+                cursor, is_sqlite(engine), record.id, keys, record.n_actions
+            )
+            return Priors(record, keys, transform(found + record.pseudocount, mode, seed), known)
+        found, known, as_of = counts.decayed_for_keys(
+            cursor, is_sqlite(engine), record.id, keys, record.n_actions
+        )
+    if as_of is not None:  # the version the decayed counts were read at (a write may have come since)
+        record = dataclasses.replace(record, version=as_of[0])
+        found = decay.normalised(found, as_of[0], as_of[1], used)
+    priors = transform(found + record.pseudocount, mode, seed)
+    return Priors(record, keys, priors, known, None, used, found.sum(axis=1))
 
 
 def current_tag(
@@ -74,23 +81,28 @@ def current_tag(
     with reader(engine) as cursor:
         record = domains.current_record(engine, cursor, domain_name)
     record.check_readable()
-    _check_live(record, half_life)
-    return etag(record, record.version)
+    return etag(record, record.version, None, decay.live_half_life(record, half_life))
 
 
 def snapshot(
     engine: Engine, domain_name: str, cached_tags: list[str], half_life: float | None = decay.NO_DECAY
 ) -> tuple[str, Snapshot | None]:
-    """Every known observation's alpha, or only the ETag when the caller's copy is current."""
-    with read_transaction(engine) as conn:
+    """Every known observation's alpha, or only the ETag when the caller's copy is current;
+    decayed by the domain's own half-life from its decayed counts, whose base this one
+    snapshot reads with them."""
+    with read_transaction(engine, snapshot=True) as conn:
         record = domains.find(conn, domain_name)
         record.check_readable()
-        _check_live(record, half_life)
-        tag = etag(record, record.version)
+        used = decay.live_half_life(record, half_life)
+        tag = etag(record, record.version, None, used)
         if tag in cached_tags:
             return tag, None
-        keys, found = counts.all_counts_arrays(conn, record.id, record.n_actions)
-    return tag, Snapshot(record, keys, found + record.pseudocount)
+        keys, found = counts.all_counts_arrays(conn, record.id, record.n_actions, decayed=used is not None)
+        if used is None:
+            return tag, Snapshot(record, keys, found + record.pseudocount)
+        _, base = domains.decay_state(conn, record.id)
+    found = decay.normalised(found, record.version, int(base or 0), used)
+    return tag, Snapshot(record, keys, found + record.pseudocount, None, used, found.sum(axis=1))
 
 
 def etag(

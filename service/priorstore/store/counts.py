@@ -1,7 +1,12 @@
 """The counts table, and the only module that reads or writes it: one statement per batch, for
-SQLite and PostgreSQL alike."""
+SQLite and PostgreSQL alike.
+
+A domain with a half-life keeps two more columns per cell beside the count: its forward-
+decayed count and a bound on that one's rounding error (`counting.forward_decay` computes
+what goes in them; here they are only stored, summed and read)."""
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -13,6 +18,24 @@ from .key_arrays import padded
 ZERO_TOLERANCE = 1e-9  # a count this close to zero after a retraction is gone
 SQLITE_BATCH = 50_000
 SQLITE_IN_LIMIT = 30_000
+#: The unit roundoff: one addition of the decayed column adds at most this times its result
+#: to its error, which `decayed_slack` adds up in the same statement.
+UNIT = 2.0**-53
+
+
+def _decayed_sums(row: str) -> str:
+    """The SET clause of an upsert of the decayed columns; `row` names the stored row."""
+    return (
+        f"count = {row}count + excluded.count, decayed = {row}decayed + excluded.decayed, "
+        f"decayed_slack = {row}decayed_slack + excluded.decayed_slack"
+        f" + {UNIT!r} * abs({row}decayed + excluded.decayed)"
+    )
+
+
+_SQLITE_DECAYED_UPSERT = (
+    "INSERT INTO counts (domain_id, obs_key, action, count, decayed, decayed_slack) "
+    "VALUES ({:d}, ?, ?, ?, ?, ?) ON CONFLICT (domain_id, obs_key, action) DO UPDATE SET " + _decayed_sums("")
+)
 
 _SQLITE_UPSERT = (  # the domain id is an int literal: binding it per row cost ~15% of the upsert
     "INSERT INTO counts (domain_id, obs_key, action, count) VALUES ({:d}, ?, ?, ?) "
@@ -29,6 +52,16 @@ _PG_UPSERT = (
     "SELECT {:d}, obs_key, action, count FROM delta_staging "
     "ON CONFLICT (domain_id, obs_key, action) DO UPDATE SET count = counts.count + excluded.count"
 )
+_PG_DECAYED_STAGING = (
+    "CREATE TEMPORARY TABLE IF NOT EXISTS decayed_staging "
+    "(obs_key text, action int, count float8, decayed float8, decayed_slack float8)"
+)
+_PG_DECAYED_COPY = "COPY decayed_staging (obs_key, action, count, decayed, decayed_slack) FROM STDIN"
+_PG_DECAYED_UPSERT = (
+    "INSERT INTO counts (domain_id, obs_key, action, count, decayed, decayed_slack) "
+    "SELECT {:d}, obs_key, action, count, decayed, decayed_slack FROM decayed_staging "
+    "ON CONFLICT (domain_id, obs_key, action) DO UPDATE SET " + _decayed_sums("counts.")
+)
 
 
 def _chunks(n: int, size: int) -> Iterator[slice]:
@@ -36,8 +69,12 @@ def _chunks(n: int, size: int) -> Iterator[slice]:
         yield slice(start, min(start + size, n))
 
 
-def add_delta(conn: Connection, domain_id: int, delta: Delta) -> None:
-    """Add a delta with batched upserts in key order (so PostgreSQL writers cannot deadlock)."""
+def add_delta(conn: Connection, domain_id: int, delta: Delta, decayed: "Decayed | None" = None) -> None:
+    """Add a delta with batched upserts in key order (so PostgreSQL writers cannot deadlock),
+    and, for a domain with a half-life, its decayed amounts to the decayed column."""
+    if decayed is not None:
+        _add_decayed(conn, domain_id, delta, decayed)
+        return
     keys = delta.row_keys().tolist()
     actions = delta.action.tolist()
     amounts = delta.count.tolist()
@@ -56,9 +93,37 @@ def add_delta(conn: Connection, domain_id: int, delta: Delta) -> None:
         conn.exec_driver_sql("TRUNCATE delta_staging")  # empty for the next delta of this transaction
 
 
-def remove_delta(conn: Connection, domain_id: int, delta: Delta) -> None:
+@dataclass(frozen=True)
+class Decayed:
+    """A delta's decayed amounts, one per cell, and the rounding error each already carries."""
+
+    amount: np.ndarray
+    slack: np.ndarray
+
+    def negated(self) -> "Decayed":
+        return Decayed(-self.amount, self.slack)
+
+
+def _add_decayed(conn: Connection, domain_id: int, delta: Delta, decayed: Decayed) -> None:
+    keys = delta.row_keys().tolist()
+    columns = (delta.action.tolist(), delta.count.tolist(), decayed.amount.tolist(), decayed.slack.tolist())
+    if conn.dialect.name == "sqlite":
+        upsert = _SQLITE_DECAYED_UPSERT.format(int(domain_id))
+        for part in _chunks(len(keys), SQLITE_BATCH):
+            conn.exec_driver_sql(upsert, list(zip(keys[part], *(c[part] for c in columns), strict=True)))
+        return
+    conn.exec_driver_sql(_PG_DECAYED_STAGING)
+    raw = conn.connection.driver_connection
+    with raw.cursor() as cursor, cursor.copy(_PG_DECAYED_COPY) as copy:  # type: ignore[union-attr]
+        for row in zip(keys, *columns, strict=True):
+            copy.write_row(row)
+    conn.exec_driver_sql(_PG_DECAYED_UPSERT.format(int(domain_id)))
+    conn.exec_driver_sql("TRUNCATE decayed_staging")
+
+
+def remove_delta(conn: Connection, domain_id: int, delta: Delta, decayed: Decayed | None = None) -> None:
     """Subtract a delta exactly, then drop the rows it brought back to zero (counts stay sparse)."""
-    add_delta(conn, domain_id, delta.negated())
+    add_delta(conn, domain_id, delta.negated(), None if decayed is None else decayed.negated())
     keys = delta.keys.tolist()
     if conn.dialect.name == "sqlite":
         for part in _chunks(len(keys), SQLITE_IN_LIMIT):
@@ -74,6 +139,69 @@ def remove_delta(conn: Connection, domain_id: int, delta: Delta) -> None:
         )
 
 
+def rescale_decayed(conn: Connection, domain_id: int, factor: float, factor_error: float) -> None:
+    """Multiply a domain's decayed column by `factor` (a rebase), in one statement; each
+    cell's slack grows by the product's rounding and `factor`'s own relative error."""
+    conn.exec_driver_sql(
+        _param(
+            "UPDATE counts SET decayed = decayed * {0}, "
+            "decayed_slack = decayed_slack * {0} + {0} * abs(decayed * {0}) WHERE domain_id = {0}",
+            conn,
+        ),
+        (factor, factor, UNIT + factor_error, factor, domain_id),
+    )
+
+
+def imprecise_keys(
+    conn: Connection, domain_id: int, keys: list[str], relative: float, floor: float
+) -> list[str]:
+    """Those of `keys` with a cell whose decayed count's error bound passes `relative` of it
+    (plus `floor`): after a retraction, what cancelled out left too little to trust."""
+    found: list[str] = []
+    test = "decayed_slack > {0} * abs(decayed) + {0}"
+    for part in _chunks(len(keys), SQLITE_IN_LIMIT):
+        if conn.dialect.name == "sqlite":
+            marks = ",".join("?" * (part.stop - part.start))
+            sql = f"SELECT DISTINCT obs_key FROM counts WHERE domain_id = ? AND obs_key IN ({marks}) AND "
+            params: tuple[Any, ...] = (domain_id, *keys[part], relative, floor)
+        else:
+            sql = "SELECT DISTINCT obs_key FROM counts WHERE domain_id = %s AND obs_key = ANY(%s) AND "
+            params = (domain_id, keys[part], relative, floor)
+        rows = conn.exec_driver_sql(sql + _param(test, conn), params).all()
+        found.extend(row[0] for row in rows)
+    return sorted(found)
+
+
+def set_decayed(conn: Connection, domain_id: int, keys: list[str], cells: Delta, slack: np.ndarray) -> None:
+    """Overwrite the decayed column of every cell of `keys`: `cells` holds the new values (a
+    cell of those keys that it lacks has no live contribution left: zero)."""
+    for part in _chunks(len(keys), SQLITE_IN_LIMIT):
+        if conn.dialect.name == "sqlite":
+            marks = ",".join("?" * (part.stop - part.start))
+            conn.exec_driver_sql(
+                "UPDATE counts SET decayed = 0, decayed_slack = 0 "
+                f"WHERE domain_id = ? AND obs_key IN ({marks})",
+                (domain_id, *keys[part]),
+            )
+        else:
+            conn.exec_driver_sql(
+                "UPDATE counts SET decayed = 0, decayed_slack = 0 WHERE domain_id = %s AND obs_key = ANY(%s)",
+                (domain_id, keys[part]),
+            )
+    rows = zip(
+        cells.count.tolist(), slack.tolist(), cells.row_keys().tolist(), cells.action.tolist(), strict=True
+    )
+    if cells.n_cells:
+        conn.exec_driver_sql(
+            _param(
+                "UPDATE counts SET decayed = {0}, decayed_slack = {0} "
+                f"WHERE domain_id = {int(domain_id):d} AND obs_key = {{0}} AND action = {{0}}",
+                conn,
+            ),
+            list(rows),
+        )
+
+
 SNAPSHOT_CHUNK = 65_536
 
 
@@ -84,6 +212,31 @@ def counts_for_keys(
 
     It runs on a DBAPI cursor (see `db.dbapi_read`): look-ups are the hottest read.
     """
+    select = "SELECT obs_key, action, count FROM counts WHERE domain_id = {0} AND obs_key"
+    matrix, known, _ = _cells_for_keys(cursor, sqlite, select, domain_id, keys, n_actions)
+    return matrix, known
+
+
+#: The decayed cells with the version and base they are as of, in one statement: PostgreSQL
+#: reads each statement from one snapshot, so a rebase or a write never comes between them.
+_DECAYED_FOR_KEYS = (
+    "SELECT c.obs_key, c.action, c.decayed, d.version, d.decay_base FROM counts c "
+    "JOIN domains d ON d.id = c.domain_id WHERE c.domain_id = {0} AND c.obs_key"
+)
+
+
+def decayed_for_keys(
+    cursor: Any, sqlite: bool, domain_id: int, keys: list[str], n_actions: int
+) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
+    """`counts_for_keys` of the forward-decayed column, and the (version, base) the stored
+    values are as of (None when no key has any)."""
+    matrix, known, rows = _cells_for_keys(cursor, sqlite, _DECAYED_FOR_KEYS, domain_id, keys, n_actions)
+    return matrix, known, (int(rows[0][3]), int(rows[0][4])) if rows else None
+
+
+def _cells_for_keys(
+    cursor: Any, sqlite: bool, select: str, domain_id: int, keys: list[str], n_actions: int
+) -> tuple[np.ndarray, np.ndarray, list[Any]]:
     position = {key: i for i, key in enumerate(keys)}
     matrix = np.zeros((len(keys), n_actions), dtype=np.float64)
     distinct = list(position)
@@ -91,27 +244,21 @@ def counts_for_keys(
     if sqlite:
         for part in _chunks(len(distinct), SQLITE_IN_LIMIT):
             marks = ",".join("?" * (part.stop - part.start))
-            cursor.execute(
-                f"SELECT obs_key, action, count FROM counts WHERE domain_id = ? AND obs_key IN ({marks})",
-                (domain_id, *distinct[part]),
-            )
+            cursor.execute(f"{select.format('?')} IN ({marks})", (domain_id, *distinct[part]))
             rows.extend(cursor.fetchall())
     else:
-        cursor.execute(
-            "SELECT obs_key, action, count FROM counts WHERE domain_id = %s AND obs_key = ANY(%s)",
-            (domain_id, distinct),
-        )
+        cursor.execute(f"{select.format('%s')} = ANY(%s)", (domain_id, distinct))
         rows = cursor.fetchall()
     known = np.zeros(len(keys), dtype=bool)
     if rows:
-        row_keys, row_actions, row_counts = zip(*rows, strict=True)
+        row_keys, row_actions, row_counts = zip(*(row[:3] for row in rows), strict=True)
         index = np.fromiter((position[o] for o in row_keys), dtype=np.int64, count=len(rows))
         matrix[index, np.asarray(row_actions)] = row_counts
         known[index] = True
     if len(position) < len(keys):  # a repeated key shares the first one's row
         first = np.array([position[o] for o in keys])
         matrix, known = matrix[first], known[first]
-    return matrix, known
+    return matrix, known, rows
 
 
 def all_counts(conn: Connection, domain_id: int, n_actions: int) -> tuple[list[str], np.ndarray]:
@@ -120,10 +267,14 @@ def all_counts(conn: Connection, domain_id: int, n_actions: int) -> tuple[list[s
     return keys.tolist(), matrix
 
 
-def all_counts_arrays(conn: Connection, domain_id: int, n_actions: int) -> tuple[np.ndarray, np.ndarray]:
+def all_counts_arrays(
+    conn: Connection, domain_id: int, n_actions: int, decayed: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """`all_counts` as arrays, for snapshots of millions of keys: numpy turns each
     chunk of the driver's rows into a structured array in C (only one chunk of row objects
-    lives at once), and the rows come sorted by key, so keys need no sort, only a comparison."""
+    lives at once), and the rows come sorted by key, so keys need no sort, only a comparison.
+    `decayed`: the forward-decayed column instead (the caller's transaction reads its base)."""
+    column = "decayed" if decayed else "count"
     length = "length" if conn.dialect.name == "sqlite" else "char_length"
     cursor = conn.connection.cursor()
     try:
@@ -141,7 +292,9 @@ def all_counts_arrays(conn: Connection, domain_id: int, n_actions: int) -> tuple
         key_type = object if padded(int(width), int(n_rows), int(total)) else f"U{width}"  # one long key
         row_type = np.dtype([("key", key_type), ("action", np.int64), ("count", np.float64)])
         cursor.execute(
-            _param("SELECT obs_key, action, count FROM counts WHERE domain_id = {} ORDER BY obs_key", conn),
+            _param(
+                f"SELECT obs_key, action, {column} FROM counts WHERE domain_id = {{}} ORDER BY obs_key", conn
+            ),
             (domain_id,),
         )
         parts = []

@@ -257,6 +257,20 @@ def bump_version(conn: Connection, domain_id: int) -> int:
     return int(version)
 
 
+def decay_state(conn: Connection, domain_id: int) -> tuple[float | None, int | None]:
+    """The domain's half-life and the base version of its forward-decayed counts, as its row
+    holds them now (a writer reads them under `hold`)."""
+    row = conn.execute(
+        select(domains_table.c.half_life, domains_table.c.decay_base).where(domains_table.c.id == domain_id)
+    ).one()
+    return row.half_life, row.decay_base
+
+
+def set_decay_base(conn: Connection, domain_id: int, base: int) -> None:
+    """Move the base of the forward-decayed counts (a rebase), in the transaction that rescales them."""
+    conn.execute(update(domains_table).where(domains_table.c.id == domain_id).values(decay_base=base))
+
+
 def describe(conn: Connection, record: DomainRecord) -> DomainSummary:
     return DomainSummary(record, counts.n_observations(conn, record.id), ledger.n_live(conn, record.id))
 
@@ -313,6 +327,7 @@ def insert_new(
             description=spec.description,
             encoder=spec.encoder,
             half_life=spec.half_life,
+            decay_base=None if spec.half_life is None else 0,  # `counting.forward_decay`
             version=0,
             epoch=new_epoch(),
             idempotency_key=idempotency_key,

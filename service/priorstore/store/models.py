@@ -67,6 +67,9 @@ class Domain(Base):
     encoder: Mapped[str | None] = mapped_column(String(128))  # revision 0004
     # Revision 0009: the half-life in versions its prior reads decay by; NULL: no decay.
     half_life: Mapped[float | None] = mapped_column(Float(precision=53))
+    # Revision 0010: the base version B of its forward-decayed counts (`counts.decayed`), for
+    # a domain with a half-life; NULL for one without.
+    decay_base: Mapped[int | None] = mapped_column(BigInteger)
     version: Mapped[int] = mapped_column(BigInteger, default=0)  # revision 0007: BIGINT
     idempotency_key: Mapped[str | None] = mapped_column(String(256), unique=True)
     request_digest: Mapped[str | None] = mapped_column(String(64))
@@ -96,6 +99,11 @@ class Count(Base):
     obs_key: Mapped[str] = mapped_column(String(512), primary_key=True)  # the observation key
     action: Mapped[int] = mapped_column(Integer, primary_key=True)
     count: Mapped[float] = mapped_column(Float(precision=53))
+    # Revision 0010, for a domain with a half-life H only (NULL otherwise): the forward-decayed
+    # count, sum of delta * 2^((v - B)/H) over its live contributions, and a bound on its
+    # rounding error (`counting.forward_decay`).
+    decayed: Mapped[float | None] = mapped_column(Float(precision=53))
+    decayed_slack: Mapped[float | None] = mapped_column(Float(precision=53))
 
 
 class Contribution(Base):
