@@ -1,13 +1,16 @@
-"""What decay by version costs: a decayed snapshot of a large domain against the undecayed
-snapshot of the same domain, in one run on one SQLite store.
+"""What decay by version costs: decayed reads of a large domain against the undecayed reads
+of the same counts, in one run on one SQLite store.
 
-The domain holds N_CONTRIBUTIONS contributions of KEYS_EACH distinct observations each (1e4 x
-100 = 1e6 observations in a full run), loaded in one import. Each read is timed cold: the
-snapshot cache is off, and the decayed one replays every live contribution's delta with its
-weight (`reads.decay`), where the undecayed one reads the live counts table.
+Two domains hold the same N_CONTRIBUTIONS contributions of KEYS_EACH distinct observations
+each (1e4 x 100 = 1e6 observations in a full run), each loaded in one import: `plain`
+without a half-life, `decay` with half_life=HALF_LIFE, which keeps forward-decayed counts at
+write time (`counting.forward_decay`). Each read is timed cold: the snapshot cache is off.
 
-Run: ``python bench/decay.py [--quick]``; prints both medians and their ratio (the issue's
-bound is 2x), and the same for a look-up of a few keys right after a write.
+- own half-life: a live read of `decay` by its own half-life reads its decayed counts;
+- another half-life, or as of a past version: the ledger is replayed (`history.read`).
+
+Run: ``python bench/decay.py [--quick]``; prints the medians and their ratios to the
+undecayed read (the issue's bound is 2x), and what the decayed counts cost an import.
 """
 
 import statistics
@@ -15,8 +18,8 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from pathlib import Path
 
+import orjson
 from fastapi.testclient import TestClient
 
 from harness import tagged_export
@@ -24,6 +27,7 @@ from priorstore.app import create_app
 from priorstore.settings import Settings
 
 HALF_LIFE = 1000.0
+KEYS = {"obs": ["o00000-000", "o00001-000", "nowhere"]}
 
 
 def _median(read: Callable[[], object], repeats: int) -> float:
@@ -35,39 +39,58 @@ def _median(read: Callable[[], object], repeats: int) -> float:
     return statistics.median(times)
 
 
+def _imported(http: TestClient, document: bytes) -> float:
+    start = time.perf_counter()
+    loaded = http.post("/v1/import", content=document)
+    assert loaded.status_code in (200, 201), loaded.text
+    return time.perf_counter() - start
+
+
 def main(quick: bool) -> None:
     n_contributions, keys_each, repeats = (1_000, 100, 3) if quick else (10_000, 100, 3)
+    export = orjson.loads(tagged_export("plain", n_contributions, keys_each))
     with tempfile.TemporaryDirectory() as tmp:
         settings = Settings(
-            database_url=f"sqlite:///{Path(tmp) / 'store.sqlite'}",
+            database_url=f"sqlite:///{tmp}/store.sqlite",
             access_log=False,
             snapshot_cache_bytes=0,  # every read computed afresh
             max_body_bytes=1 << 31,
         )
         with TestClient(create_app(settings)) as http:
-            loaded = http.post("/v1/import", content=tagged_export("decay", n_contributions, keys_each))
-            assert loaded.status_code in (200, 201), loaded.text
+            plain_import = _imported(http, orjson.dumps(export))
+            export["domain"] = {**export["domain"], "name": "decay", "half_life": HALF_LIFE}
+            decay_import = _imported(http, orjson.dumps(export))
+            version = http.get("/v1/domains/decay").json()["version"]
+            print(
+                f"import of {n_contributions:,} contributions ({n_contributions * keys_each:,} observations): "
+                f"undecayed {plain_import:.2f} s, with a half-life {decay_import:.2f} s, "
+                f"ratio {decay_import / plain_import:.2f}"
+            )
 
-            def snapshot(**params: object) -> None:
-                response = http.get("/v1/domains/decay/snapshot", params=params)
-                assert response.status_code == 200, response.text
+            def get(path: str, domain: str, **params: object) -> Callable[[], None]:
+                def read() -> None:
+                    response = http.get(f"/v1/domains/{domain}/{path}", params=params)
+                    assert response.status_code == 200, response.text
+
+                return read
 
             for format in ("json", "npz"):
-                plain = _median(lambda f=format: snapshot(format=f), repeats)
-                decayed = _median(lambda f=format: snapshot(format=f, half_life=HALF_LIFE), repeats)
+                base = _median(get("snapshot", "plain", format=format), repeats)
+                own = _median(get("snapshot", "decay", format=format), repeats)
+                other = _median(get("snapshot", "decay", format=format, half_life=HALF_LIFE / 2), repeats)
                 print(
-                    f"snapshot ({format}) of {n_contributions * keys_each:,} observations, "
-                    f"{n_contributions:,} contributions: undecayed {plain:.2f} s, "
-                    f"decayed (half_life={HALF_LIFE:g}) {decayed:.2f} s, ratio {decayed / plain:.2f}"
+                    f"snapshot ({format}): undecayed {base:.2f} s; own half-life {own:.2f} s "
+                    f"(ratio {own / base:.2f}); half_life={HALF_LIFE / 2:g} (replayed) {other:.2f} s "
+                    f"(ratio {other / base:.2f})"
                 )
-            keys = {"obs": ["o00000-000", "o00001-000", "nowhere"]}
-            plain = _median(lambda: http.get("/v1/domains/decay/priors", params=keys), 20)
-            decayed = _median(
-                lambda: http.get("/v1/domains/decay/priors", params={**keys, "half_life": HALF_LIFE}), repeats
-            )
+            base = _median(get("priors", "plain", **KEYS), 50)
+            own = _median(get("priors", "decay", **KEYS), 50)
+            other = _median(get("priors", "decay", **KEYS, half_life=HALF_LIFE / 2), repeats)
+            past = _median(get("priors", "decay", **KEYS, as_of=version - 1), repeats)
             print(
-                f"look-up of 3 keys: undecayed {plain * 1e3:.2f} ms, decayed {decayed * 1e3:.0f} ms "
-                "(each decayed look-up replays the ledger)"
+                f"look-up of 3 keys: undecayed {base * 1e3:.2f} ms; own half-life {own * 1e3:.2f} ms "
+                f"(ratio {own / base:.2f}); half_life={HALF_LIFE / 2:g} {other * 1e3:.0f} ms "
+                f"(ratio {other / base:.0f}); as_of={version - 1} {past * 1e3:.0f} ms (ratio {past / base:.0f})"
             )
 
 

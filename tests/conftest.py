@@ -14,7 +14,7 @@ from priorstore.settings import Settings
 from .pg_ready import PG_SKIPPED, unreachable
 from .support import new_postgres_database
 
-TABLES = "api_keys, counts, contributions, domains"
+TABLES = "api_keys, counts, decay_keys, contributions, domains"
 #: Tests that time a server against the wall clock (a request's latency under a slow body, how
 #: long a shutdown takes, probes' p99 under a burst) or measure its memory: `make test` runs
 #: them alone, after the parallel run, not beside it. A file, or one test function of a file.

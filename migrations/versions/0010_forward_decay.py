@@ -5,9 +5,12 @@
   decays with one multiplication (`counting.forward_decay`); NULL for other domains.
 - `counts.decayed_slack`: a bound on the rounding error of `decayed`.
 - `domains.decay_base`: B, that base version; NULL for a domain without a half-life.
+- `decay_keys`: for a domain with a half-life, which contributions touched each key, so a
+  decayed read of a few keys that replays the ledger decodes only their deltas.
 
-Existing domains with a half-life get B = their version and their decayed counts summed
-from their ledger here, in id order (the deltas are read as the store keeps them: npz).
+Existing domains with a half-life get B = their version, their decayed counts summed from
+their ledger here, in id order, and their keys (the deltas are read as the store keeps
+them: npz).
 
 Revision ID: 0010
 Revises: 0009
@@ -36,6 +39,14 @@ def upgrade() -> None:
     op.add_column("counts", sa.Column("decayed_slack", sa.Float(precision=53), nullable=True))
     with op.batch_alter_table("domains") as batch:
         batch.add_column(sa.Column("decay_base", sa.BigInteger(), nullable=True))
+    op.create_table(
+        "decay_keys",
+        sa.Column("domain_id", sa.Integer(), nullable=False),
+        sa.Column("obs_key", sa.String(length=512), nullable=False),
+        sa.Column("contribution_id", sa.Integer(), nullable=False),
+        sa.PrimaryKeyConstraint("domain_id", "obs_key", "contribution_id", name=op.f("pk_decay_keys")),
+        sqlite_with_rowid=False,
+    )
     conn = op.get_bind()
     decaying = conn.execute(
         sa.text("SELECT id, version, half_life FROM domains WHERE half_life IS NOT NULL")
@@ -45,18 +56,24 @@ def upgrade() -> None:
 
 
 def _backfill(conn: sa.Connection, domain_id: int, base: int, half_life: float) -> None:
-    """Every cell's decayed count from the live ledger, with B = the domain's version."""
+    """Every cell's decayed count from the live ledger, with B = the domain's version, and
+    every contribution's keys."""
     sums: dict[tuple[str, int], float] = defaultdict(float)
     terms: dict[tuple[str, int], int] = defaultdict(int)
     rows = conn.execute(
         sa.text(
-            "SELECT version, delta FROM contributions WHERE domain_id = :d AND retracted_version IS NULL "
-            "ORDER BY id"
+            "SELECT id, version, retracted_version, delta FROM contributions WHERE domain_id = :d ORDER BY id"
         ),
         {"d": domain_id},
     )
-    for version, blob in rows:
+    for contribution_id, version, retracted_version, blob in rows:
         delta = Delta.from_bytes(blob)
+        conn.execute(
+            sa.text("INSERT INTO decay_keys (domain_id, obs_key, contribution_id) VALUES (:d, :k, :c)"),
+            [{"d": domain_id, "k": key, "c": contribution_id} for key in delta.keys.tolist()],
+        )
+        if retracted_version is not None:
+            continue
         scaled = delta.count * np.exp2((int(version) - base) / half_life)
         for key, action, amount in zip(
             delta.row_keys().tolist(), delta.action.tolist(), scaled.tolist(), strict=True
@@ -81,6 +98,7 @@ def _backfill(conn: sa.Connection, domain_id: int, base: int, half_life: float) 
 
 
 def downgrade() -> None:
+    op.drop_table("decay_keys")
     with op.batch_alter_table("domains") as batch:
         batch.drop_column("decay_base")
     op.drop_column("counts", "decayed_slack")

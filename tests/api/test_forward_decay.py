@@ -3,6 +3,7 @@ equal the definition (each live contribution's delta times 2^(-(V - v)/H)) and t
 replayed, to 1e-9 relative, after any sequence of submits, retractions and imports, rebases
 included; under concurrent writers and retried writes too."""
 
+import itertools
 import json
 import math
 import threading
@@ -20,6 +21,7 @@ from priorstore.settings import Settings
 ACTIONS = ["N", "S", "E", "W"]
 KEYS = ["a", "b", "c", "d", "e"]
 RTOL, ATOL = 1e-9, forward_decay.ABSOLUTE_FLOOR
+EXAMPLES = itertools.count()
 
 
 @pytest.fixture
@@ -113,9 +115,7 @@ half_lives = st.sampled_from([0.05, 0.7, 3.0, 1000.0])
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(half_life=half_lives, steps=operations)
 def test_live_decayed_reads_equal_the_definition_and_the_replay(store, half_life, steps):
-    name = f"fd{abs(hash((half_life, repr(steps)))) % 10**12}"
-    if store.get(f"/v1/domains/{name}").status_code == 200:
-        store.delete(f"/v1/domains/{name}")
+    name = f"fd{next(EXAMPLES)}"  # one domain per example
     create(store, name, half_life)
     cells_of: dict[str, list] = {}
     live_ids: list[int] = []
@@ -251,3 +251,38 @@ def test_concurrent_writers_and_retried_writes_keep_the_decayed_counts_exact(sto
     assert not failures, failures
     assert len(ledger_page(store, "fade")) == 48
     check_reads(store, "fade", cells_of, 3.0)
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        {"as_of": 5},
+        {"half_life": 0.5},
+        {"as_of": 6, "half_life": 4},
+        {"exclude_tag": "task:1"},
+        {"only_tag": "task:0", "as_of": 7},
+        {"exclude": "FIRST"},
+    ],
+)
+def test_a_look_up_that_replays_reads_only_its_keys_deltas_and_equals_the_whole_replay(store, params):
+    """A past, filtered or other-half-life look-up of a decaying domain decodes only the
+    contributions that touched its keys: its answer is the whole replay's (the snapshot's)."""
+    create(store, "fade", 2.0)
+    ids = []
+    for number in range(9):
+        body = q_body(
+            [(KEYS[number % 5], number % 4), (KEYS[(number + 1) % 5], 0)], 1.0 + number, f"c{number}"
+        )
+        body["tags"] = {"task": str(number % 2)}
+        ids.append(store.post("/v1/domains/fade/q-functions", json=body).json()["id"])
+    assert store.delete(f"/v1/domains/fade/contributions/{ids[3]}").status_code == 200
+    params = {key: ids[0] if value == "FIRST" else value for key, value in params.items()}
+    snapshot = store.get("/v1/domains/fade/snapshot", params=params).json()
+    wanted = ["b", "e", "nowhere"]
+    body = store.get("/v1/domains/fade/priors", params={**params, "obs": wanted, "mode": "alpha"}).json()
+    whole = dict(zip(snapshot["observations"], snapshot["alpha"], strict=True))
+    assert body["known"] == [key in whole for key in wanted]
+    assert body["priors"] == [whole.get(key, [0.5] * 4) for key in wanted]
+    effective = dict(zip(snapshot["observations"], snapshot["effective_counts"], strict=True))
+    assert body["effective_counts"] == [effective.get(key, 0.0) for key in wanted]
+    assert body.get("excluded") == snapshot.get("excluded")

@@ -50,11 +50,16 @@ async def answer_query(
             return json_response(priors_body(result, mode))
         except decay.DecayedDomain:
             pass  # no decayed counts are kept for this half-life: its prior comes from the ledger
-    tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter, half_life)
+    tag, decays = await small_read(engine, 1, priors.past_read, name, ledger_filter, half_life)
     every = state.settings.checkpoint_every
     lane: ReadLane = state.read_lane
+    # A decayed read replays only the deltas that touched these keys (`history.read`): it is
+    # shared with concurrent reads of the same keys only.
+    wanted = None if decays is None else keys
     past = await lane.run(
-        name, ("past", tag), lambda: history.read(engine, name, ledger_filter, every, half_life)
+        name,
+        ("past", tag, None if wanted is None else tuple(wanted)),
+        lambda: history.read(engine, name, ledger_filter, every, half_life, wanted),
     )
     if len(keys) <= INLINE_KEYS:
         result = priors.past_priors(past, keys, mode, seed)

@@ -17,7 +17,7 @@ from sqlalchemy.exc import IntegrityError
 
 from .. import metrics
 from ..errors import Conflict, IdempotencyKeyReused, NotFound
-from ..store import counts, domains, ledger
+from ..store import counts, decay_keys, domains, ledger
 from ..store.db import read_transaction, write_transaction
 from ..store.delta import Delta
 from ..store.idempotency import AnswerOf, Written
@@ -95,6 +95,8 @@ def apply(
             )
             ledger.add(conn, record.id, [new])
             row = ledger.by_uid(conn, record.id, uid)
+            if scale is not None:
+                decay_keys.add(conn, record.id, [(row.id, contribution.delta.keys)])
             first = answer(ledger.contribution(row, record.name))
             if contribution.idempotency_key is not None:
                 ledger.keep_answer(conn, row.id, first)
@@ -167,17 +169,28 @@ def apply_imported(
     if contributions and version is not None:
         domains.set_version(conn, record.id, version)
     scale = forward_decay.held_scale(conn, record.id, record.version if version is None else version)
-    if scale is not None:
-        kept = [new for new in contributions if new.retracted_at is None]
-        live, decayed = forward_decay.scaled_sum(
-            [Delta.from_bytes(new.delta) for new in kept],
-            [new.version for new in kept],
-            scale,
-            record.n_actions,
-        )
+    if scale is None:
         if live.n_cells:
-            counts.add_delta(conn, record.id, live, decayed)
-    elif live.n_cells:
-        counts.add_delta(conn, record.id, live)
+            counts.add_delta(conn, record.id, live)
+        if contributions:
+            ledger.add(conn, record.id, contributions)
+        return
+    deltas = [Delta.from_bytes(new.delta) for new in contributions]
+    kept = [
+        (new.version, delta)
+        for new, delta in zip(contributions, deltas, strict=True)
+        if new.retracted_at is None
+    ]
+    live, decayed = forward_decay.scaled_sum(
+        [d for _, d in kept], [v for v, _ in kept], scale, record.n_actions
+    )
+    if live.n_cells:
+        counts.add_delta(conn, record.id, live, decayed)
     if contributions:
         ledger.add(conn, record.id, contributions)
+        ids = ledger.ids_by_uid(conn, record.id, [new.uid for new in contributions])
+        decay_keys.add(
+            conn,
+            record.id,
+            [(ids[new.uid], delta.keys) for new, delta in zip(contributions, deltas, strict=True)],
+        )

@@ -106,3 +106,12 @@ def sum_deltas(deltas: list[Delta], n_actions: int) -> Delta:
     action = np.concatenate([d.action for d in deltas])
     amount = np.concatenate([d.count for d in deltas])
     return _aggregate(keys, key_index, action, amount, n_actions)
+
+
+def restricted(delta: Delta, wanted: np.ndarray) -> Delta:
+    """The cells of `delta` whose key is one of `wanted` (sorted, distinct)."""
+    position = np.searchsorted(wanted, delta.keys)
+    inside = position < wanted.shape[0]
+    inside[inside] = wanted[position[inside]] == delta.keys[inside]
+    rows = inside[delta.key_index]
+    return Delta(delta.keys, delta.key_index[rows], delta.action[rows], delta.count[rows])

@@ -31,7 +31,7 @@ from sqlalchemy import Connection
 from ..store import counts, domains, ledger
 from ..store.counts import UNIT, Decayed
 from ..store.delta import Delta
-from .deltas import sum_deltas
+from .deltas import restricted, sum_deltas
 
 #: A write more than this many half-lives past the base rebases first: stored values stay
 #: below 2^256 times the counts, far from overflow, and the scale's own error (which grows
@@ -115,7 +115,7 @@ def repair_after_retraction(conn: Connection, domain_id: int, scale: Scale, keys
     live = [entry for entry in ledger.history(conn, domain_id) if entry.retracted_version is None]
     parts, terms = [], []
     for entry, delta in zip(live, ledger.deltas(conn, [entry.id for entry in live]), strict=True):
-        part = _restricted(delta, wanted)
+        part = restricted(delta, wanted)
         if part.n_cells:
             parts.append(Delta(part.keys, part.key_index, part.action, part.count * scale.of(entry.version)))
             terms.append(Delta(part.keys, part.key_index, part.action, np.ones(part.n_cells)))
@@ -124,12 +124,3 @@ def repair_after_retraction(conn: Connection, domain_id: int, scale: Scale, keys
     n_terms = sum_deltas(terms, n_actions).count
     counts.set_decayed(conn, domain_id, imprecise, cells, UNIT * n_terms * np.abs(cells.count))
     return len(imprecise)
-
-
-def _restricted(delta: Delta, wanted: np.ndarray) -> Delta:
-    """The cells of `delta` whose key is one of `wanted` (sorted)."""
-    position = np.searchsorted(wanted, delta.keys)
-    inside = position < wanted.shape[0]
-    inside[inside] = wanted[position[inside]] == delta.keys[inside]
-    rows = inside[delta.key_index]
-    return Delta(delta.keys, delta.key_index[rows], delta.action[rows], delta.count[rows])

@@ -22,9 +22,9 @@ import numpy as np
 from sqlalchemy import Connection, Engine
 from sqlalchemy.exc import IntegrityError
 
-from ..counting.deltas import sum_deltas
+from ..counting.deltas import restricted, sum_deltas
 from ..errors import InvalidInput
-from ..store import checkpoints, domains, ledger
+from ..store import checkpoints, decay_keys, domains, ledger
 from ..store.counts import ZERO_TOLERANCE
 from ..store.db import read_transaction, write_transaction
 from ..store.delta import Delta
@@ -164,9 +164,12 @@ def read(
     ledger_filter: LedgerFilter,
     every: int,
     half_life: float | None = decay.NO_DECAY,
+    keys: Sequence[str] | None = None,
 ) -> Past:
     """The counts right after `ledger_filter.as_of` (default: now) without the contributions it
-    excludes, decayed by the half-life asked for (`half_life`) or the domain's (`decay`)."""
+    excludes, decayed by the half-life asked for (`half_life`) or the domain's (`decay`).
+    `keys`: only these are wanted (a look-up), so a decayed read of a domain that records
+    which contributions touched each key (one with a half-life) decodes only theirs."""
     ensure_checkpoints(
         engine, domain_name, target_version(domains.load(engine, domain_name), ledger_filter), every
     )
@@ -180,7 +183,7 @@ def read(
         at_version = dataclasses.replace(record, version=version)
         used = decay.used_half_life(record, half_life)
         if used is not None:
-            return _decayed(conn, at_version, ledger_filter, used)
+            return _decayed(conn, at_version, ledger_filter, used, keys)
         if not ledger_filter.excludes:
             return Past(at_version, _replayed(conn, record, version), None)
         live = ledger.live_tags(conn, record.id, version)
@@ -194,24 +197,39 @@ def read(
 
 
 def _decayed(
-    conn: Connection, record: domains.DomainRecord, ledger_filter: LedgerFilter, half_life: float
+    conn: Connection,
+    record: domains.DomainRecord,
+    ledger_filter: LedgerFilter,
+    half_life: float,
+    keys: Sequence[str] | None = None,
 ) -> Past:
     """The weighted sum of the deltas of the contributions the filter keeps at `record.version`,
     each weighted by its age in versions. Only live deltas are summed (a retracted one is
     simply left out), so nothing cancels and no cell is dropped for coming back near zero: a
-    key any kept contribution touched stays known, however small its decayed count."""
+    key any kept contribution touched stays known, however small its decayed count. With
+    `keys`, for a domain with a half-life, only the contributions that touched them are
+    decoded, and only their cells of those keys summed (the ledger's versions and tags are
+    still read whole: they are small, and the answer lists every exclusion)."""
     version = record.version
     live = [entry for entry in ledger.changes(conn, record.id, 0, version) if entry.live_at(version)]
+    wanted = None if keys is None or record.half_life is None else key_array(sorted(set(keys)))
+    if wanted is not None:
+        touching = decay_keys.contributions(conn, record.id, wanted.tolist())
     excluded: list[int] | None = None
     if ledger_filter.excludes:
         tags = dict(ledger.live_tags(conn, record.id, version))
         excluded = [entry.id for entry in live if not ledger_filter.keeps(entry.id, tags[entry.id])]
         left_out = set(excluded)
         live = [entry for entry in live if entry.id not in left_out]
+    if wanted is not None:
+        live = [entry for entry in live if entry.id in touching]
     share = decay.weights(np.array([entry.version for entry in live], dtype=np.int64), version, half_life)
+    deltas = ledger.deltas(conn, [entry.id for entry in live])
+    if wanted is not None:
+        deltas = [restricted(delta, wanted) for delta in deltas]
     weighted = [
         Delta(delta.keys, delta.key_index, delta.action, delta.count * weight)
-        for delta, weight in zip(ledger.deltas(conn, [entry.id for entry in live]), share, strict=True)
+        for delta, weight in zip(deltas, share, strict=True)
     ]
     table = CountsTable.from_delta(sum_deltas(weighted, record.n_actions), record.n_actions)
     return Past(record, table, excluded, half_life)

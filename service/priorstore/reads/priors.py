@@ -140,13 +140,25 @@ def past_tag(
     reader: Reader = dbapi_read,
 ) -> str:
     """The ETag of a filtered or decayed snapshot, without computing it (for revalidation)."""
+    return past_read(engine, domain_name, ledger_filter, half_life, reader)[0]
+
+
+def past_read(
+    engine: Engine,
+    domain_name: str,
+    ledger_filter: LedgerFilter,
+    half_life: float | None = decay.NO_DECAY,
+    reader: Reader = dbapi_read,
+) -> tuple[str, float | None]:
+    """`past_tag`, and the half-life the read decays by (None: it does not)."""
     with reader(engine) as cursor:
         record = domains.current_record(engine, cursor, domain_name)
         record.check_readable()
         version = history.target_version(record, ledger_filter)  # a 422 comes before any 304
         unknown = ledger.unknown_ids(cursor, is_sqlite(engine), record.id, ledger_filter.exclude)
     history.check_known(unknown)
-    return etag(record, version, ledger_filter, decay.used_half_life(record, half_life))
+    used = decay.used_half_life(record, half_life)
+    return etag(record, version, ledger_filter, used), used
 
 
 def snapshot_past(

@@ -14,7 +14,7 @@ from sqlalchemy import Connection, Engine, Select, delete, insert, select, updat
 from sqlalchemy.exc import IntegrityError
 
 from ..errors import Conflict, IdempotencyKeyReused, InvalidInput, NotFound
-from . import checkpoints, counts, ledger
+from . import checkpoints, counts, decay_keys, ledger
 from .db import is_sqlite, read_transaction, write_transaction
 from .idempotency import AnswerOf, Written
 from .models import domains_table
@@ -434,6 +434,7 @@ def remove(engine: Engine, name: str) -> None:
         record = find(conn, name)
         conn.execute(select(domains_table.c.id).where(domains_table.c.id == record.id).with_for_update())
         counts.forget_domain(conn, record.id)
+        decay_keys.forget_domain(conn, record.id)
         ledger.forget_domain(conn, record.id)
         checkpoints.forget_domain(conn, record.id)
         conn.execute(delete(domains_table).where(domains_table.c.id == record.id))

@@ -205,6 +205,17 @@ def present_uids(conn: Connection, domain_id: int, uids: Sequence[str]) -> set[s
     )
 
 
+def ids_by_uid(conn: Connection, domain_id: int, uids: Sequence[str]) -> dict[str, int]:
+    """The ids of these contributions, by uid (an import's batch, just added)."""
+    c = contributions_table.c
+    found: dict[str, int] = {}
+    for start in range(0, len(uids), 10_000):
+        part = list(uids[start : start + 10_000])
+        rows = conn.execute(select(c.uid, c.id).where(c.domain_id == domain_id, c.uid.in_(part)))
+        found.update((uid, contribution_id) for uid, contribution_id in rows)
+    return found
+
+
 def unknown_ids(cursor: Any, sqlite: bool, domain_id: int, ids: Collection[int]) -> list[int]:
     """Which of these contribution ids the domain does not have, on a DBAPI cursor (the
     revalidation of a filtered snapshot checks them before it may answer 304)."""

@@ -106,6 +106,20 @@ class Count(Base):
     decayed_slack: Mapped[float | None] = mapped_column(Float(precision=53))
 
 
+class DecayKey(Base):
+    """Revision 0010, for a domain with a half-life only: which contributions (live or
+    retracted) touched each observation key, so a decayed read of a few keys that replays the
+    ledger decodes only their deltas. Like counts, no foreign key (checked per row); writes
+    and `domains.remove` lock the domain row instead."""
+
+    __tablename__ = "decay_keys"
+    __table_args__ = {"sqlite_with_rowid": False}  # noqa: RUF012
+
+    domain_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    obs_key: Mapped[str] = mapped_column(String(512), primary_key=True)
+    contribution_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+
+
 class Contribution(Base):
     """The ledger: each applied contribution with the exact delta it added."""
 

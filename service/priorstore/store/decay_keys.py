@@ -1,0 +1,52 @@
+"""The decay_keys table, and the only module that reads or writes it: for a domain with a
+half-life, which contributions touched each observation key (`models.DecayKey`)."""
+
+from collections.abc import Sequence
+
+import numpy as np
+from sqlalchemy import Connection
+
+SQLITE_BATCH = 50_000
+SQLITE_IN_LIMIT = 30_000
+
+
+def add(conn: Connection, domain_id: int, touched: Sequence[tuple[int, np.ndarray]]) -> None:
+    """Record each contribution's keys (its delta's distinct keys), in the writer's transaction."""
+    rows = [(key, contribution_id) for contribution_id, keys in touched for key in keys.tolist()]
+    if not rows:
+        return
+    if conn.dialect.name == "sqlite":
+        insert = (
+            f"INSERT INTO decay_keys (domain_id, obs_key, contribution_id) VALUES ({int(domain_id):d}, ?, ?)"
+        )
+        for start in range(0, len(rows), SQLITE_BATCH):
+            conn.exec_driver_sql(insert, rows[start : start + SQLITE_BATCH])
+        return
+    raw = conn.connection.driver_connection
+    copy_rows = "COPY decay_keys (domain_id, obs_key, contribution_id) FROM STDIN"
+    with raw.cursor() as cursor, cursor.copy(copy_rows) as copy:  # type: ignore[union-attr]
+        for key, contribution_id in rows:
+            copy.write_row((domain_id, key, contribution_id))
+
+
+def contributions(conn: Connection, domain_id: int, keys: Sequence[str]) -> set[int]:
+    """The contributions that touched any of `keys`."""
+    found: set[int] = set()
+    distinct = sorted(set(keys))
+    for start in range(0, len(distinct), SQLITE_IN_LIMIT):
+        part = distinct[start : start + SQLITE_IN_LIMIT]
+        if conn.dialect.name == "sqlite":
+            marks = ",".join("?" * len(part))
+            sql = f"SELECT contribution_id FROM decay_keys WHERE domain_id = ? AND obs_key IN ({marks})"
+            rows = conn.exec_driver_sql(sql, (domain_id, *part))
+        else:
+            sql = "SELECT contribution_id FROM decay_keys WHERE domain_id = %s AND obs_key = ANY(%s)"
+            rows = conn.exec_driver_sql(sql, (domain_id, part))
+        found.update(row[0] for row in rows)
+    return found
+
+
+def forget_domain(conn: Connection, domain_id: int) -> None:
+    """Delete a domain's rows (`domains.remove`, under its lock)."""
+    mark = "?" if conn.dialect.name == "sqlite" else "%s"
+    conn.exec_driver_sql(f"DELETE FROM decay_keys WHERE domain_id = {mark}", (domain_id,))
