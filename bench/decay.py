@@ -62,8 +62,9 @@ def main(quick: bool) -> None:
             decay_import = _imported(http, orjson.dumps(export))
             version = http.get("/v1/domains/decay").json()["version"]
             print(
-                f"import of {n_contributions:,} contributions ({n_contributions * keys_each:,} observations): "
-                f"undecayed {plain_import:.2f} s, with a half-life {decay_import:.2f} s, "
+                f"import of {n_contributions:,} contributions "
+                f"({n_contributions * keys_each:,} observations): undecayed {plain_import:.2f} s, "
+                f"with a half-life {decay_import:.2f} s, "
                 f"ratio {decay_import / plain_import:.2f}"
             )
 
@@ -90,7 +91,8 @@ def main(quick: bool) -> None:
             print(
                 f"look-up of 3 keys: undecayed {base * 1e3:.2f} ms; own half-life {own * 1e3:.2f} ms "
                 f"(ratio {own / base:.2f}); half_life={HALF_LIFE / 2:g} {other * 1e3:.0f} ms "
-                f"(ratio {other / base:.0f}); as_of={version - 1} {past * 1e3:.0f} ms (ratio {past / base:.0f})"
+                f"(ratio {other / base:.0f}); as_of={version - 1} {past * 1e3:.0f} ms "
+                f"(ratio {past / base:.0f})"
             )
 
 

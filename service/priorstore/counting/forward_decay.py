@@ -19,7 +19,8 @@ Sums of positive terms stay within a few units in the last place; but a retracti
 subtracts, and when what it leaves is small next to what it took away (a recent
 contribution retracted from a cell whose others are many half-lives older), the
 cancellation leaves more error than value. So after a retraction, every cell of its keys
-whose slack passes `RELATIVE_TOLERANCE` of its value is summed again from the live ledger.
+whose slack passes `RELATIVE_TOLERANCE` of its value is summed again from the live
+contributions that touched it (`store.decay_keys` names them).
 The answer then equals the ledger replayed (`history.read`) to ~1e-10 relative.
 """
 
@@ -28,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from sqlalchemy import Connection
 
-from ..store import counts, domains, ledger
+from ..store import counts, decay_keys, domains, ledger
 from ..store.counts import UNIT, Decayed
 from ..store.delta import Delta
 from .deltas import restricted, sum_deltas
@@ -106,13 +107,14 @@ def scaled_sum(
 
 def repair_after_retraction(conn: Connection, domain_id: int, scale: Scale, keys: list[str]) -> int:
     """Sum the decayed cells of those `keys` that cancellation left imprecise again from the
-    live ledger (the retracted contribution already marked), in id order; returns how many
-    keys were summed again."""
+    live contributions that touched them (the retracted one already marked), in id order;
+    returns how many keys were summed again."""
     imprecise = counts.imprecise_keys(conn, domain_id, keys, RELATIVE_TOLERANCE, ABSOLUTE_FLOOR)
     if not imprecise:
         return 0
     wanted = np.array(imprecise)
-    live = [entry for entry in ledger.history(conn, domain_id) if entry.retracted_version is None]
+    touching = decay_keys.contributions(conn, domain_id, imprecise)
+    live = [e for e in ledger.history(conn, domain_id) if e.retracted_version is None and e.id in touching]
     parts, terms = [], []
     for entry, delta in zip(live, ledger.deltas(conn, [entry.id for entry in live]), strict=True):
         part = restricted(delta, wanted)

@@ -170,9 +170,9 @@ def read(
     excludes, decayed by the half-life asked for (`half_life`) or the domain's (`decay`).
     `keys`: only these are wanted (a look-up), so a decayed read of a domain that records
     which contributions touched each key (one with a half-life) decodes only theirs."""
-    ensure_checkpoints(
-        engine, domain_name, target_version(domains.load(engine, domain_name), ledger_filter), every
-    )
+    loaded = domains.load(engine, domain_name)
+    if decay.used_half_life(loaded, half_life) is None:  # a decayed read sums live deltas only
+        ensure_checkpoints(engine, domain_name, target_version(loaded, ledger_filter), every)
     with read_transaction(engine, snapshot=True) as conn:
         record = domains.find(conn, domain_name)  # newer, or even re-created: check again
         record.check_readable()
@@ -208,21 +208,22 @@ def _decayed(
     simply left out), so nothing cancels and no cell is dropped for coming back near zero: a
     key any kept contribution touched stays known, however small its decayed count. With
     `keys`, for a domain with a half-life, only the contributions that touched them are
-    decoded, and only their cells of those keys summed (the ledger's versions and tags are
-    still read whole: they are small, and the answer lists every exclusion)."""
+    decoded, and only their cells of those keys summed (with a filter, the tags of the live
+    ledger are still read whole: the answer lists every exclusion)."""
     version = record.version
-    live = [entry for entry in ledger.changes(conn, record.id, 0, version) if entry.live_at(version)]
     wanted = None if keys is None or record.half_life is None else key_array(sorted(set(keys)))
-    if wanted is not None:
+    if wanted is None:
+        entries = ledger.changes(conn, record.id, 0, version)
+    else:
         touching = decay_keys.contributions(conn, record.id, wanted.tolist())
+        entries = ledger.versions_of(conn, record.id, sorted(touching))
+    live = [entry for entry in entries if entry.live_at(version)]
     excluded: list[int] | None = None
     if ledger_filter.excludes:
-        tags = dict(ledger.live_tags(conn, record.id, version))
-        excluded = [entry.id for entry in live if not ledger_filter.keeps(entry.id, tags[entry.id])]
+        tagged = ledger.live_tags(conn, record.id, version)
+        excluded = [i for i, tags in tagged if not ledger_filter.keeps(i, tags)]
         left_out = set(excluded)
         live = [entry for entry in live if entry.id not in left_out]
-    if wanted is not None:
-        live = [entry for entry in live if entry.id in touching]
     share = decay.weights(np.array([entry.version for entry in live], dtype=np.int64), version, half_life)
     deltas = ledger.deltas(conn, [entry.id for entry in live])
     if wanted is not None:
