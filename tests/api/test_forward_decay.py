@@ -10,6 +10,7 @@ import threading
 
 import numpy as np
 import pytest
+from alembic import command
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -17,6 +18,9 @@ from hypothesis import strategies as st
 from priorstore.app import create_app
 from priorstore.counting import forward_decay
 from priorstore.settings import Settings
+from priorstore.store.migrate import alembic_config
+
+from ..support import new_postgres_database
 
 ACTIONS = ["N", "S", "E", "W"]
 KEYS = ["a", "b", "c", "d", "e"]
@@ -286,3 +290,33 @@ def test_a_look_up_that_replays_reads_only_its_keys_deltas_and_equals_the_whole_
     effective = dict(zip(snapshot["observations"], snapshot["effective_counts"], strict=True))
     assert body["effective_counts"] == [effective.get(key, 0.0) for key in wanted]
     assert body.get("excluded") == snapshot.get("excluded")
+
+
+@pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
+def test_the_migration_keeps_decayed_counts_for_a_domain_that_had_a_half_life(tmp_path, backend):
+    """A store written before revision 0010 (here: written at head, then taken back to 0009,
+    which drops the decayed counts) gets them from its ledger on upgrading."""
+
+    def check(url: str) -> None:
+        cells_of = {}
+        with TestClient(create_app(Settings(database_url=url))) as http:
+            create(http, "fade", 0.7)
+            for number in range(12):
+                cells = [(KEYS[number % 5], number % 4), (KEYS[(number + 3) % 5], 1)]
+                cells_of[f"c{number}"] = cells
+                made = submit(http, "fade", cells, 1.0 + number, f"c{number}")
+                if number % 5 == 2:
+                    assert http.delete(f"/v1/domains/fade/contributions/{made}").status_code == 200
+        command.downgrade(alembic_config(url), "0009")
+        command.upgrade(alembic_config(url), "head")
+        with TestClient(create_app(Settings(database_url=url), migrate=False)) as http:
+            check_reads(http, "fade", cells_of, 0.7)
+            submit(http, "fade", [("a", 2)], 5.0, "later")  # and the kept counts go on from there
+            cells_of["later"] = [("a", 2)]
+            check_reads(http, "fade", cells_of, 0.7)
+
+    if backend == "sqlite":
+        check(f"sqlite:///{tmp_path / 'old.sqlite'}")
+    else:
+        with new_postgres_database() as url:
+            check(url)
