@@ -14,7 +14,7 @@ from sqlalchemy import Connection, Engine, Select, delete, insert, select, updat
 from sqlalchemy.exc import IntegrityError
 
 from ..errors import Conflict, IdempotencyKeyReused, InvalidInput, NotFound
-from . import checkpoints, counts, ledger
+from . import checkpoints, counts, decay_keys, ledger
 from .db import is_sqlite, read_transaction, write_transaction
 from .idempotency import AnswerOf, Written
 from .models import domains_table
@@ -261,6 +261,20 @@ def bump_version(conn: Connection, domain_id: int) -> int:
     return int(version)
 
 
+def decay_state(conn: Connection, domain_id: int) -> tuple[float | None, int | None]:
+    """The domain's half-life and the base version of its forward-decayed counts, as its row
+    holds them now (a writer reads them under `hold`)."""
+    row = conn.execute(
+        select(domains_table.c.half_life, domains_table.c.decay_base).where(domains_table.c.id == domain_id)
+    ).one()
+    return row.half_life, row.decay_base
+
+
+def set_decay_base(conn: Connection, domain_id: int, base: int) -> None:
+    """Move the base of the forward-decayed counts (a rebase), in the transaction that rescales them."""
+    conn.execute(update(domains_table).where(domains_table.c.id == domain_id).values(decay_base=base))
+
+
 def describe(conn: Connection, record: DomainRecord) -> DomainSummary:
     return DomainSummary(record, counts.n_observations(conn, record.id), ledger.n_live(conn, record.id))
 
@@ -318,6 +332,7 @@ def insert_new(
             encoder=spec.encoder,
             half_life=spec.half_life,
             features=spec.features,
+            decay_base=None if spec.half_life is None else 0,  # `counting.forward_decay`
             version=0,
             epoch=new_epoch(),
             idempotency_key=idempotency_key,
@@ -424,6 +439,7 @@ def remove(engine: Engine, name: str) -> None:
         record = find(conn, name)
         conn.execute(select(domains_table.c.id).where(domains_table.c.id == record.id).with_for_update())
         counts.forget_domain(conn, record.id)
+        decay_keys.forget_domain(conn, record.id)
         ledger.forget_domain(conn, record.id)
         checkpoints.forget_domain(conn, record.id)
         conn.execute(delete(domains_table).where(domains_table.c.id == record.id))

@@ -205,6 +205,17 @@ def present_uids(conn: Connection, domain_id: int, uids: Sequence[str]) -> set[s
     )
 
 
+def ids_by_uid(conn: Connection, domain_id: int, uids: Sequence[str]) -> dict[str, int]:
+    """The ids of these contributions, by uid (an import's batch, just added)."""
+    c = contributions_table.c
+    found: dict[str, int] = {}
+    for start in range(0, len(uids), 10_000):
+        part = list(uids[start : start + 10_000])
+        rows = conn.execute(select(c.uid, c.id).where(c.domain_id == domain_id, c.uid.in_(part)))
+        found.update((uid, contribution_id) for uid, contribution_id in rows)
+    return found
+
+
 def unknown_ids(cursor: Any, sqlite: bool, domain_id: int, ids: Collection[int]) -> list[int]:
     """Which of these contribution ids the domain does not have, on a DBAPI cursor (the
     revalidation of a filtered snapshot checks them before it may answer 304)."""
@@ -289,6 +300,23 @@ def changes(conn: Connection, domain_id: int, since: int, until: int) -> list[Co
         .order_by(c.id)
     ).all()
     return [ContributionVersions(row.id, row.version, row.retracted_version, {}) for row in rows]
+
+
+def versions_of(
+    conn: Connection, domain_id: int, contribution_ids: Sequence[int]
+) -> list[ContributionVersions]:
+    """`changes` of only these contributions (tags left out), in id order."""
+    c = contributions_table.c
+    found: list[ContributionVersions] = []
+    ids = sorted(contribution_ids)
+    for start in range(0, len(ids), 10_000):
+        rows = conn.execute(
+            select(c.id, c.version, c.retracted_version)
+            .where(c.domain_id == domain_id, c.id.in_(ids[start : start + 10_000]))
+            .order_by(c.id)
+        )
+        found.extend(ContributionVersions(row.id, row.version, row.retracted_version, {}) for row in rows)
+    return found
 
 
 def live_tags(conn: Connection, domain_id: int, version: int) -> list[tuple[int, dict[str, str]]]:

@@ -69,6 +69,9 @@ class Domain(Base):
     half_life: Mapped[float | None] = mapped_column(Float(precision=53))
     # Revision 0010: the feature layout of its structured keys ({separator, features}); NULL: opaque keys.
     features: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    # Revision 0011: the base version B of its forward-decayed counts (`counts.decayed`), for
+    # a domain with a half-life; NULL for one without.
+    decay_base: Mapped[int | None] = mapped_column(BigInteger)
     version: Mapped[int] = mapped_column(BigInteger, default=0)  # revision 0007: BIGINT
     idempotency_key: Mapped[str | None] = mapped_column(String(256), unique=True)
     request_digest: Mapped[str | None] = mapped_column(String(64))
@@ -98,6 +101,25 @@ class Count(Base):
     obs_key: Mapped[str] = mapped_column(String(512), primary_key=True)  # the observation key
     action: Mapped[int] = mapped_column(Integer, primary_key=True)
     count: Mapped[float] = mapped_column(Float(precision=53))
+    # Revision 0011, for a domain with a half-life H only (NULL otherwise): the forward-decayed
+    # count, sum of delta * 2^((v - B)/H) over its live contributions, and a bound on its
+    # rounding error (`counting.forward_decay`).
+    decayed: Mapped[float | None] = mapped_column(Float(precision=53))
+    decayed_slack: Mapped[float | None] = mapped_column(Float(precision=53))
+
+
+class DecayKey(Base):
+    """Revision 0011, for a domain with a half-life only: which contributions (live or
+    retracted) touched each observation key, so a decayed read of a few keys that replays the
+    ledger decodes only their deltas. Like counts, no foreign key (checked per row); writes
+    and `domains.remove` lock the domain row instead."""
+
+    __tablename__ = "decay_keys"
+    __table_args__ = {"sqlite_with_rowid": False}  # noqa: RUF012
+
+    domain_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    obs_key: Mapped[str] = mapped_column(String(512), primary_key=True)
+    contribution_id: Mapped[int] = mapped_column(Integer, primary_key=True)
 
 
 class Contribution(Base):
