@@ -35,10 +35,19 @@ class Informativeness:
 def normalised_entropy(alpha: np.ndarray) -> np.ndarray:
     """H(mean) / log |A| per row of alpha. Every alpha is positive (alpha0 > 0, counts >= 0),
     so every mean is too and needs no guard against log 0."""
-    mean = alpha / alpha.sum(axis=1, keepdims=True)
+    mean = alpha / row_sums(alpha)[:, None]
     terms = np.log(mean)
     terms *= mean
-    return np.asarray(terms.sum(axis=1) / -np.log(alpha.shape[1]))
+    return np.asarray(row_sums(terms) / -np.log(alpha.shape[1]))
+
+
+def row_sums(values: np.ndarray) -> np.ndarray:
+    """Each row's sum, a column at a time: `sum(axis=1)` over a few columns per row costs
+    numpy 75 ms for a million rows, adding the columns 5 ms."""
+    total = values[:, 0].copy()  # every domain has an action at least
+    for column in range(1, values.shape[1]):
+        total += values[:, column]
+    return total
 
 
 #: The counts histogram's edges, as many as any total needs: [0, 1), [1, 2), [2, 4), ... A page
@@ -154,7 +163,7 @@ def _rows_summary(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Each row's normalised entropy and total; NaN and 0 on dead rows (they are in no bin)."""
     entropy = normalised_entropy(counts + pseudocount)
-    totals = counts.sum(axis=1)
+    totals = row_sums(counts)
     if dead is not None and dead.any():
         entropy[dead], totals[dead] = np.nan, 0.0
     return entropy, totals
@@ -214,40 +223,52 @@ def diff(
 ) -> tuple[int, list[Moved]]:
     """The observations whose mean moved most between two reads (total variation distance),
     and how many moved at all; a key one read lacks has the pseudocount there."""
-    keys, rows_before, rows_after = sorted_union(before.keys, after.keys)
-    a = np.zeros((keys.shape[0], before.counts.shape[1]))
+    source, rows_before, rows_after = sorted_union(before.keys, after.keys)
+    a = np.zeros((source.shape[0], before.counts.shape[1]))
     b = np.zeros_like(a)
     a[rows_before] = before.counts
     b[rows_after] = after.counts
+    if np.array_equal(pseudocount_before, pseudocount_after):
+        # A row with the same counts in both has the same mean, to the bit: only the others
+        # are compared (two past reads share most of their rows).
+        rows = np.flatnonzero(row_sums(a != b))
+        source, a, b = source[rows], a[rows], b[rows]
     a += pseudocount_before
     b += pseudocount_after
-    mean_a = a / a.sum(axis=1, keepdims=True)
-    mean_b = b / b.sum(axis=1, keepdims=True)
-    distance = 0.5 * np.abs(mean_a - mean_b).sum(axis=1)
+    mean_a = a / row_sums(a)[:, None]
+    mean_b = b / row_sums(b)[:, None]
+    distance = 0.5 * row_sums(np.abs(mean_a - mean_b))
     moved = int(np.count_nonzero(distance > 1e-12))
     return moved, [
-        Moved(str(keys[i]), float(distance[i]), mean_a[i].tolist(), mean_b[i].tolist())
+        Moved(
+            _key_at(before.keys, after.keys, int(source[i])),
+            float(distance[i]),
+            mean_a[i].tolist(),
+            mean_b[i].tolist(),
+        )
         for i in largest_first(distance, min(top, moved))
     ]
 
 
 def sorted_union(first: np.ndarray, second: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The sorted union of two sorted arrays of distinct keys, and where each array's keys sit
-    in it: one search of the second in the first, where `np.union1d` sorted a million strings
-    again (1.9 s of a diff's 2.5 s)."""
-    at = np.searchsorted(first, second)
-    shared = at < first.shape[0]
-    shared[shared] = first[at[shared]] == second[shared]
-    extra = np.flatnonzero(~shared)  # the second's keys the first lacks, in order
-    # Each of the first's keys moves down by the extra keys that sort before it.
-    rows_first = np.arange(first.shape[0]) + np.searchsorted(at[extra], np.arange(first.shape[0]), "right")
-    rows_second = np.empty(second.shape[0], dtype=np.int64)
-    rows_second[shared] = rows_first[at[shared]]
-    rows_second[extra] = at[extra] + np.arange(extra.shape[0])
-    union = np.empty(first.shape[0] + extra.shape[0], dtype=np.promote_types(first.dtype, second.dtype))
-    union[rows_first] = first
-    union[rows_second[extra]] = second[extra]
-    return union, rows_first, rows_second
+    """The sorted union of two sorted arrays of distinct keys, as where each of its keys is in
+    `first` then `second` end to end (the union itself is that array taken at these, which
+    a diff does only for the few rows it shows), and where each array's keys sit in it. A
+    stable sort of the two end to end merges two runs in linear time (60 ms for 1.5e6 keys),
+    where a binary search of one in the other compared strings 20 times a key (0.9 s)."""
+    both = np.concatenate([first, second])
+    order = np.argsort(both, kind="stable")  # a key in both: the first's copy just before
+    ordered = both[order]
+    starts = np.ones(both.shape[0], dtype=bool)
+    np.not_equal(ordered[1:], ordered[:-1], out=starts[1:])
+    rows = np.empty(both.shape[0], dtype=np.int64)
+    rows[order] = np.cumsum(starts) - 1
+    return order[starts], rows[: first.shape[0]], rows[first.shape[0] :]
+
+
+def _key_at(first: np.ndarray, second: np.ndarray, at: int) -> str:
+    """The key at `at` of `first` and `second` end to end."""
+    return str(first[at] if at < first.shape[0] else second[at - first.shape[0]])
 
 
 def largest_first(values: np.ndarray, count: int) -> np.ndarray:

@@ -32,7 +32,7 @@ from sqlalchemy import Connection, Engine
 from ..reads import history, priors
 from ..reads.history import CountsTable
 from ..reads.ledger_filters import LedgerFilter
-from ..store import counts, domains, ledger
+from ..store import checkpoints, counts, domains, ledger
 from ..store.db import read_transaction
 from ..store.delta import Delta
 from .split_tables import SplitTable
@@ -48,6 +48,9 @@ MAX_CATCH_UP = 1000
 #: The most contributions whose deltas a figure's read is moved by; past that, the history
 #: is replayed from its checkpoints instead.
 MAX_MOVED = 20_000
+#: What decoding a checkpoint costs, in deltas read (a 5e5-key checkpoint decodes in about the
+#: time 1e3 deltas do): a past read moves from the live table only when that reads fewer.
+CHECKPOINT_COST = 2_000
 
 T = TypeVar("T")
 
@@ -113,9 +116,11 @@ class TableCache:
                 return found
         live = self.read(engine, name, LedgerFilter(), every)
         with self._loading:
-            found = self._get("~" + tag)
+            found = self._get("~" + tag) or self._get(tag)
             if found is None:
-                found = self._moved(engine, live, ledger_filter, "~" + tag)
+                found = self._moved(engine, live, ledger_filter, "~" + tag, every)
+                if found is None and not ledger_filter.excludes:
+                    found = self._from_checkpoint(engine, name, ledger_filter, tag, every)
                 if found is None:
                     found = load(engine, name, ledger_filter, every)
                 self._put(found)
@@ -123,19 +128,26 @@ class TableCache:
 
     def summary(self, read: Read) -> Informativeness:
         """The informativeness figures of a read, kept with it (moved from its base's, when
-        that read was moved from a kept live one that has them)."""
+        that read was moved from a kept one: the base's are computed and kept first, so that
+        the next read moved from it pays only for the keys it changes)."""
         found = read.summary
         if found is None:
             base = self._get(read.base) if read.base is not None else None
-            if base is not None and base.summary is not None and read.changed is not None:
-                found = base.summary.moved(base.table, read.table, read.changed, read.record.pseudocount)
+            if base is not None and read.changed is not None:
+                kept = base.summary
+                if kept is None:
+                    kept = LiveSummary.of(base.table, base.record.pseudocount)
+                    self._replace(replace(base, summary=kept))
+                found = kept.moved(base.table, read.table, read.changed, read.record.pseudocount)
             else:
                 found = LiveSummary.of(read.table, read.record.pseudocount)
             read = replace(read, summary=found)
             self._replace(read)
         return self.result(("informativeness", read.tag), lambda: found.informativeness(read.table))
 
-    def _moved(self, engine: Engine, live: Read, ledger_filter: LedgerFilter, tag: str) -> Read | None:
+    def _moved(
+        self, engine: Engine, live: Read, ledger_filter: LedgerFilter, tag: str, every: int
+    ) -> Read | None:
         """`live` taken back to `ledger_filter.as_of` and without what the filter leaves out,
         or None when that would read more deltas than replaying the history does."""
         with read_transaction(engine, snapshot=True) as conn:
@@ -147,10 +159,14 @@ class TableCache:
             ):
                 return None  # written meanwhile: the next view moves the newer live table
             version = history.target_version(record, ledger_filter)
-            entries = ledger.changes(conn, record.id, version, record.version)
-            added, removed = history.between(entries, record.version, version)
+            timeline = self.timeline(engine, record)
+            added, removed = between(timeline, record.version, version)
+            # From the checkpoint before `version`: its decoding, and a delta at most for each
+            # version after it (one contribution or retraction each).
+            if not ledger_filter.excludes and len(added) + len(removed) > version % every + CHECKPOINT_COST:
+                return None
             if ledger_filter.excludes:
-                ids, versions, retracted = self.timeline(engine, record)
+                ids, versions, retracted = timeline
                 live_then = ids[(versions <= version) & ((retracted == 0) | (retracted > version))]
                 keeps = self.tag_index(conn, record, int(ids[-1]) if ids.size else 0).keeps(
                     ledger_filter, live_then
@@ -170,6 +186,41 @@ class TableCache:
                 return None
             table, keys = _moved_table(conn, live.table, added, removed)
         return Read(replace(record, version=version), table, tag, base=live.tag, changed=keys)
+
+    def _from_checkpoint(
+        self, engine: Engine, name: str, ledger_filter: LedgerFilter, tag: str, every: int
+    ) -> Read | None:
+        """A past read as `history.read` replays it: the checkpoint before it (decoded once and
+        kept, so that the versions near it move from it too) plus the ledger after it, summed
+        in the same order, so its counts are the API's to the bit; None if that is far."""
+        history.ensure_checkpoints(
+            engine, name, history.target_version(domains.load(engine, name), ledger_filter), every
+        )
+        with read_transaction(engine, snapshot=True) as conn:
+            record = domains.find(conn, name)
+            record.check_readable()
+            version = history.target_version(record, ledger_filter)
+            since = checkpoints.latest_version(conn, record.id, version)
+            added, removed = between(self.timeline(engine, record), since, version)
+            if len(added) + len(removed) > MAX_MOVED:
+                return None  # its checkpoints are not built yet: the history read builds them
+            base = self._checkpoint(conn, record, since)
+            table, keys = _moved_table(conn, base.table, added, removed)
+        return Read(replace(record, version=version), table, tag, base=base.tag, changed=keys)
+
+    def _checkpoint(self, conn: Connection, record: domains.DomainRecord, version: int) -> Read:
+        """The domain's checkpoint at `version` (0: the empty table) as a kept read."""
+        tag = f"checkpoint {record.id} {record.epoch} {version}"
+        found = self._get(tag)
+        if found is None:
+            start = checkpoints.latest(conn, record.id, version) if version else None
+            if start is None or start[0] != version:
+                table = CountsTable.empty(record.n_actions)
+            else:
+                table = CountsTable.from_delta(start[1], record.n_actions)
+            found = Read(replace(record, version=version), SplitTable.of(table), tag)
+            self._put(found)
+        return found
 
     def tag_index(self, conn: Connection, record: domains.DomainRecord, last_id: int) -> TagIndex:
         """The domain's tag index, knowing every contribution up to `last_id` at least."""
@@ -311,6 +362,18 @@ def differing_keys(before: Read, after: Read) -> np.ndarray | None:
     if a is None or b is None or a[0] != b[0]:
         return None
     return np.union1d(a[1], b[1])
+
+
+def between(timeline: tuple[np.ndarray, ...], since: int, until: int) -> tuple[list[int], list[int]]:
+    """`history.between` from the domain's timeline (as new as `until` at least), not from a
+    scan of the ledger's rows: the contributions to add and to take away, either way round."""
+    if until < since:
+        removed, added = between(timeline, until, since)
+        return added, removed
+    ids, versions, retracted = timeline
+    added = ids[(versions > since) & (versions <= until) & ((retracted == 0) | (retracted > until))]
+    removed = ids[(versions <= since) & (retracted > since) & (retracted <= until)]
+    return added.tolist(), removed.tolist()
 
 
 def _moved_table(
