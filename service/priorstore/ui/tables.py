@@ -368,12 +368,12 @@ def between(timeline: tuple[np.ndarray, ...], since: int, until: int) -> tuple[l
     """`history.between` from the domain's timeline (as new as `until` at least), not from a
     scan of the ledger's rows: the contributions to add and to take away, either way round."""
     if until < since:
-        removed, added = between(timeline, until, since)
-        return added, removed
+        back, forth = between(timeline, until, since)
+        return forth, back
     ids, versions, retracted = timeline
-    added = ids[(versions > since) & (versions <= until) & ((retracted == 0) | (retracted > until))]
-    removed = ids[(versions <= since) & (retracted > since) & (retracted <= until)]
-    return added.tolist(), removed.tolist()
+    added = (versions > since) & (versions <= until) & ((retracted == 0) | (retracted > until))
+    removed = (versions <= since) & (retracted > since) & (retracted <= until)
+    return ids[added].tolist(), ids[removed].tolist()
 
 
 def _moved_table(
