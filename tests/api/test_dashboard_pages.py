@@ -137,17 +137,55 @@ def test_filtered_and_past_figures_moved_from_the_live_table_equal_the_history_r
         assert [c.key for c in found.most_certain] == [c.key for c in expected.most_certain]
 
 
+def test_past_figures_replayed_from_a_kept_checkpoint_are_the_history_reads_to_the_bit(
+    client: TestClient, monkeypatch
+) -> None:
+    """A version far behind the live one is the checkpoint before it (decoded once, kept)
+    plus the ledger after it, summed as `history.read` sums them: the same counts to the
+    last bit, so the observation page may print them; a diff of two versions moved from the
+    one checkpoint compares only the keys either changed."""
+    _fill(client)
+    state = client.app.state  # type: ignore[attr-defined]
+    rng = np.random.default_rng(5)
+    for task in range(9):
+        keys = [f"occ8.v1:{k:08b}" for k in rng.choice(256, 6, replace=False)]
+        body = {"observations": keys, "q": rng.normal(size=(6, 4)).tolist(), "tags": {"task": str(task)}}
+        assert client.post("/v1/domains/maze/q-functions", json=body).status_code == 201
+    assert client.delete("/v1/domains/maze/contributions/6").status_code == 200
+    monkeypatch.setattr(tables, "CHECKPOINT_COST", 0)  # as if a checkpoint were cheap to decode
+    cache, every = tables.TableCache(), 4
+    cache.live(state.engine, "maze", every)
+    reads = {}
+    for as_of in (9, 10, 2, 5):
+        ledger_filter = LedgerFilter(as_of=as_of)
+        past = reads[as_of] = cache.figures(state.engine, "maze", ledger_filter, every)
+        exact = tables.load(state.engine, "maze", ledger_filter, every)
+        assert past.base is not None and past.base.startswith("checkpoint")
+        assert past.tag == exact.tag and past.record.version == as_of
+        assert past.table.merged().keys.tolist() == exact.table.merged().keys.tolist()
+        assert np.array_equal(past.table.merged().counts, exact.table.merged().counts)
+        assert cache.summary(past) == summaries.informativeness(
+            exact.table.merged(), exact.record.pseudocount
+        )
+    # 9 and 10 are moved from the one checkpoint at 8, decoded once; 2 from the empty table.
+    assert [reads[v].base.rsplit(" ", 1)[1] for v in (9, 10, 2, 5)] == ["8", "8", "0", "4"]  # type: ignore[union-attr]
+    page = client.get("/ui/domains/maze/observations?key=occ8.v1:01100010&as_of=9").text
+    assert "occ8.v1:01100010" in page
+    before, after = reads[9], reads[10]
+    assert tables.differing_keys(before, after) is not None  # both moved from checkpoint 8
+    fast = ui_routes._moved(before, after)
+    pseudocount = before.record.pseudocount
+    whole = summaries.diff(before.table.merged(), pseudocount, after.table.merged(), pseudocount, 12)
+    assert fast == whole
+
+
 def test_the_top_lists_are_the_first_rows_of_a_full_sort() -> None:
     rng = np.random.default_rng(3)
     for n, k in [(5, 10), (1000, 10), (1000, 1)]:
         primary = rng.integers(0, 4, n).astype(float)  # many ties, as equal counts give
         secondary = rng.integers(0, 3, n).astype(float)
         chosen = summaries.smallest(primary, secondary, k)
-        expected = np.lexsort((secondary, primary))[:k]
-        assert len(chosen) == min(n, k)
-        assert (primary[chosen] == primary[expected]).all() and (
-            secondary[chosen] == secondary[expected]
-        ).all()
+        assert chosen.tolist() == np.lexsort((secondary, primary))[:k].tolist()  # ties by row too
 
 
 def test_a_bad_url_gets_the_error_page_with_the_apis_status(client: TestClient) -> None:

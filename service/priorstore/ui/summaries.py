@@ -137,8 +137,9 @@ class LiveSummary:
         entropy = np.concatenate([self.entropy, self.side_entropy])
         totals = np.concatenate([self.totals, self.side_totals])
         rows = np.arange(entropy.shape[0])
-        if table.n_dead and table.n_observations <= TOP:  # else the NaNs partition past the top
-            rows = np.flatnonzero(~np.isnan(entropy))
+        if table.n_dead or table.side.keys.shape[0]:
+            # The live rows in key order, so that ties fall as they do in the one sorted table.
+            rows = table.merged_rows(rows[: table.n_main], rows[table.n_main :])
             entropy, totals = entropy[rows], totals[rows]
         top = max(1.0, float(totals.max())) if totals.size else 1.0
         n_bins = int(np.ceil(np.log2(top))) + 2
@@ -191,18 +192,21 @@ def informativeness(table: CountsTable, pseudocount: np.ndarray) -> Informativen
 
 
 def smallest(primary: np.ndarray, secondary: np.ndarray, k: int) -> np.ndarray:
-    """The indices of the k smallest rows by (primary, secondary), in that order, in linear
-    time: a full sort of a million rows cost most of a domain page's first view."""
+    """The indices of the k smallest rows by (primary, secondary, index), in that order, in
+    linear time: a full sort of a million rows cost most of a domain page's first view."""
     if primary.shape[0] <= k:
         return np.lexsort((secondary, primary))
-    # NaN (a dead row) is in no top: partition puts it last, and no comparison holds for it.
+    # NaN is in no top: partition puts it last, and no comparison holds for it.
     kth = np.partition(primary, k - 1)[k - 1]
     below = np.flatnonzero(primary < kth)
     tied = np.flatnonzero(primary == kth)
     need = k - below.shape[0]
-    if tied.shape[0] > need:
-        tied = tied[np.argpartition(secondary[tied], need - 1)[:need]]
-    chosen = np.concatenate([below, tied])
+    if tied.shape[0] > need:  # the least secondaries, then the first rows of those tied in both
+        kept = secondary[tied]
+        last = np.partition(kept, need - 1)[need - 1]
+        under = tied[kept < last]
+        tied = np.concatenate([under, tied[kept == last][: need - under.shape[0]]])
+    chosen = np.sort(np.concatenate([below, tied]))
     return chosen[np.lexsort((secondary[chosen], primary[chosen]))]
 
 
