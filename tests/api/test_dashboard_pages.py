@@ -5,6 +5,7 @@ nothing. (The browser tests, tests/system/test_dashboard.py, follow the pages as
 import re
 
 import numpy as np
+import pytest
 from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 
@@ -177,6 +178,32 @@ def test_past_figures_replayed_from_a_kept_checkpoint_are_the_history_reads_to_t
     pseudocount = before.record.pseudocount
     whole = summaries.diff(before.table.merged(), pseudocount, after.table.merged(), pseudocount, 12)
     assert fast == whole
+
+
+def test_a_decaying_domain_shows_its_half_life_and_the_apis_decayed_prior(client: TestClient) -> None:
+    _fill(client)
+    body = {"name": "drift", "actions": ACTIONS, "encoder": "occ8.v1", "half_life": 2.0}
+    assert client.post("/v1/domains", json=body).status_code == 201
+    for task in range(4):
+        q = [[1, 0, 0, 0], [0, task, 1, 0], [0, 0, 0, 1]]
+        body = {"observations": KEYS, "q": q, "tags": {"task": str(task)}}
+        assert client.post("/v1/domains/drift/q-functions", json=body).status_code == 201
+    assert '<dd data-field="half_life">2 versions' in client.get("/ui/domains/drift").text
+    assert '<dd data-field="half_life">none' in client.get("/ui/domains/maze").text
+    for query in ({}, {"half_life": "0.5"}, {"half_life": "inf"}, {"half_life": "1", "as_of": "3"}):
+        page = client.get("/ui/domains/drift/observations", params={"key": KEYS[1], **query})
+        assert page.status_code == 200, page.text[:300]
+        api = client.get("/v1/domains/drift/priors", params={"obs": KEYS[1], "mode": "mean", **query}).json()
+        means = [float(m) for m in re.findall(r'data-mean="([^"]+)"', page.text)]
+        assert means == pytest.approx(api["priors"][0], rel=0, abs=1e-12)
+        effective = re.search(r'data-effective="([^"]+)"', page.text)
+        if api.get("half_life") is None:
+            assert effective is None and 'data-half-life="none"' in page.text
+        else:
+            assert float(effective.group(1)) == pytest.approx(api["effective_counts"][0], rel=1e-12)  # type: ignore[union-attr]
+            assert f'data-half-life="{api["half_life"]!r}"' in page.text
+    bad = client.get("/ui/domains/drift/observations", params={"key": KEYS[1], "half_life": "-1"})
+    assert bad.status_code == 422 and "half_life" in bad.text
 
 
 def test_the_top_lists_are_the_first_rows_of_a_full_sort() -> None:

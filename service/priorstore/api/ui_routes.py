@@ -27,7 +27,7 @@ from starlette.concurrency import run_in_threadpool
 from ..counting.dirichlet import transform
 from ..errors import Forbidden, InvalidInput, NotFound, PriorStoreError, Unauthorized
 from ..ops import about
-from ..reads import contributions, priors
+from ..reads import contributions, decay, priors
 from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, parse_ledger_filter, parse_term
 from ..store import domains
 from ..store.api_keys import KeyInfo
@@ -320,14 +320,19 @@ def _activity(tables: TableCache, engine: Any, record: domains.DomainRecord) -> 
 
 
 def _prior_row(
-    request: Request, name: str, ledger_filter: LedgerFilter, key: str
+    request: Request, name: str, ledger_filter: LedgerFilter, key: str, half_life: float | None
 ) -> tuple[domains.DomainRecord, Any, bool]:
-    """One observation's alpha as the API's prior read answers it, and whether it is known."""
+    """One observation's alpha as the API's prior read answers it, and whether it is known
+    (decayed by `half_life`: the domain's own for None, as on the API)."""
     state = request.app.state
-    if is_plain(ledger_filter):
+    every = state.settings.checkpoint_every
+    if decay.used_half_life(domains.load(state.engine, name), half_life) is not None:
+        read = state.ui_tables.decayed(state.engine, name, ledger_filter, every, half_life)
+    elif is_plain(ledger_filter):
         found = priors.query(state.engine, name, [key], "alpha", None)
         return found.record, found.priors[0], bool(found.known[0])
-    read = state.ui_tables.read(state.engine, name, ledger_filter, state.settings.checkpoint_every)
+    else:
+        read = state.ui_tables.read(state.engine, name, ledger_filter, every)
     counts, known = read.table.lookup([key])
     return read.record, counts[0] + read.record.pseudocount, bool(known[0])
 
@@ -342,17 +347,22 @@ def _observation(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]
     key = request.query_params.get("key")
     seed = _int(request, "seed", MAX_SEED)
     seed = 0 if seed is None else seed
+    half_life_text = request.query_params.get("half_life") or None
+    half_life = decay.parse_half_life(half_life_text)
     context: dict[str, Any] = {
         "domain": current,
         "ledger_filter": ledger_filter,
         "fq": _filter_query(ledger_filter),
         "key": key,
         "seed": seed,
+        "half_life": half_life_text,
+        "undecayed": _query(request, half_life="inf"),
     }
     if key is None or key == "":
         return "observation.html", {**context, "row": None}
     check_query_keys([key], request.app.state.limits)  # as the API's prior read checks it
-    record, alpha, known = _prior_row(request, name, ledger_filter, key)
+    record, alpha, known = _prior_row(request, name, ledger_filter, key, half_life)
+    used = decay.used_half_life(current.record, half_life)
     mean = transform(alpha[None, :], "mean", None)[0]
     sample = transform(alpha[None, :], "sample", seed)[0]
     actions = record.actions
@@ -361,6 +371,8 @@ def _observation(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]
         "known": known,
         "alpha0": record.pseudocount.tolist(),
         "counts": (alpha - record.pseudocount).tolist(),
+        "half_life": used,
+        "effective": None if used is None else float((alpha - record.pseudocount).sum()),
         "alpha": alpha.tolist(),
         "mean": mean.tolist(),
         "sample": sample.tolist(),

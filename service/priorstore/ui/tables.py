@@ -126,6 +126,22 @@ class TableCache:
                 self._put(found)
         return found
 
+    def decayed(
+        self, engine: Engine, name: str, ledger_filter: LedgerFilter, every: int, half_life: float | None
+    ) -> Read:
+        """The API's decayed read (`history.read` with `half_life`; None: the domain's own),
+        kept by its ETag, which names the half-life: a weighted replay of the whole ledger."""
+        tag = priors.past_tag(engine, name, ledger_filter, half_life)
+        found = self._get(tag)
+        if found is None:
+            with self._loading:
+                found = self._get(tag)
+                if found is None:
+                    past = history.read(engine, name, ledger_filter, every, half_life)
+                    found = Read(past.record, SplitTable.of(past.table), tag)
+                    self._put(found)
+        return found
+
     def summary(self, read: Read) -> Informativeness:
         """The informativeness figures of a read, kept with it (moved from its base's, when
         that read was moved from a kept one: the base's are computed and kept first, so that
