@@ -3,6 +3,8 @@ store's own-origin policy and local assets, reads the history the API reads, and
 nothing. (The browser tests, tests/system/test_dashboard.py, follow the pages as a user.)"""
 
 import re
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -204,6 +206,31 @@ def test_a_decaying_domain_shows_its_half_life_and_the_apis_decayed_prior(client
             assert f'data-half-life="{api["half_life"]!r}"' in page.text
     bad = client.get("/ui/domains/drift/observations", params={"key": KEYS[1], "half_life": "-1"})
     assert bad.status_code == 422 and "half_life" in bad.text
+
+
+def test_a_big_domains_first_view_loads_in_the_background_and_the_page_reloads_until_it_is_ready(
+    client: TestClient, monkeypatch
+) -> None:
+    """An unviewed domain whose load takes long answers at once with a page that reloads
+    itself (no script: a meta refresh) until the load, run in the background, is over; then
+    the page is the usual one, and an error in it is the usual error page."""
+    _fill(client)
+    monkeypatch.setattr(tables, "BIG_LOAD_ROWS", 1)  # every domain is big
+    release = threading.Event()
+    load = tables.load
+    monkeypatch.setattr(tables, "load", lambda *args: release.wait(10) and load(*args))
+    assert client.get("/ui/domains/maze?as_of=99").status_code == 422  # a bad URL fails at once
+    path = "/ui/domains/maze/diff?from=1"
+    first = client.get(path)
+    assert first.status_code == 202 and '<meta http-equiv="refresh" content="1">' in first.text
+    assert "<script" not in first.text and client.get(path).status_code == 202  # still loading
+    release.set()
+    deadline = time.monotonic() + 10
+    while (answer := client.get(path)).status_code == 202 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert answer.status_code == 200 and 'data-moved="' in answer.text
+    release.clear()  # a load would wait again: the kept table answers
+    assert client.get("/ui/domains/maze?as_of=2").status_code == 200
 
 
 def test_the_top_lists_are_the_first_rows_of_a_full_sort() -> None:

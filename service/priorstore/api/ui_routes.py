@@ -11,7 +11,7 @@ with the status the API would give.
 import dataclasses
 import json
 import re
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
@@ -46,6 +46,8 @@ PAGE_SIZE = 50
 DIFF_TOP = 12
 ACTIVITY_BARS = 60
 MAX_SIGN_IN_BYTES = 4096
+#: How long a page waits for a domain's first load before it answers "loading" instead.
+FIRST_VIEW_WAIT = 0.2
 # Only the store's own origin, for everything; no inline script or style anywhere.
 CSP = (
     "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self'; font-src 'self'; "
@@ -81,6 +83,7 @@ def mount(app: FastAPI) -> None:
                 yield state
             finally:
                 await run_in_threadpool(keeper.stop)
+                await run_in_threadpool(app.state.ui_tables.close)
                 engine.dispose()
 
     app.router.lifespan_context = lifespan
@@ -200,6 +203,10 @@ def _error(request: Request, exc: PriorStoreError, viewer: Viewer | None = None)
     return _render(request, "error.html", context, status=exc.status_code)
 
 
+#: A page's build: its template and the template's context, from the request and its viewer.
+Build = Callable[[Request, "Viewer"], tuple[str, dict[str, Any]]]
+
+
 async def _page(request: Request, build: Any, *args: Any) -> Response:
     """Run a page's reads in the pool; a store error becomes the error page, with its status."""
     viewer = None
@@ -208,7 +215,8 @@ async def _page(request: Request, build: Any, *args: Any) -> Response:
         template, context = await run_in_threadpool(build, request, viewer, *args)
     except PriorStoreError as exc:
         return _error(request, exc, viewer)
-    return _render(request, template, {"viewer": viewer, **context})
+    status = context.pop("status", 200)
+    return _render(request, template, {"viewer": viewer, **context}, status)
 
 
 # -- pages ------------------------------------------------------------------------------------
@@ -272,7 +280,25 @@ def _current(state: Any, name: str) -> Current:
 
 @router.get("/ui/domains/{name}")
 async def domain_page(request: Request) -> Response:
-    return await _page(request, _domain)
+    return await _page(request, _loaded, _domain)
+
+
+def _loaded(request: Request, viewer: Viewer, build: Build) -> tuple[str, dict[str, Any]]:
+    """A page whose figures need the domain's live table: built as usual when it is kept;
+    else the table is loaded in the background (seconds, for a million observations) and,
+    unless that is over within FIRST_VIEW_WAIT, the page says so and reloads itself."""
+    name = _name(request)
+    viewer.check(name)
+    state = request.app.state
+    cache: TableCache = state.ui_tables
+    record = domains.load(state.engine, name)
+    if cache.is_kept(record) or not tables.is_big(state.engine, record):
+        return build(request, viewer)
+    key = (request.url.path, request.url.query, viewer)
+    found = cache.soon(key, lambda: build(request, viewer), FIRST_VIEW_WAIT)
+    if found is not None:
+        return found
+    return "loading.html", {"record": record, "status": 202}
 
 
 def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
@@ -384,7 +410,7 @@ def _observation(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]
 
 @router.get("/ui/domains/{name}/diff")
 async def diff_page(request: Request) -> Response:
-    return await _page(request, _diff)
+    return await _page(request, _loaded, _diff)
 
 
 def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:

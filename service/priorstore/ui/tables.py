@@ -20,14 +20,15 @@ rounding. Pages that print a prior's digits (observation, map) read the history 
 """
 
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from datetime import datetime
 from threading import Lock
 from typing import Any, TypeVar
 
 import numpy as np
-from sqlalchemy import Connection, Engine
+from sqlalchemy import Connection, Engine, select
 
 from ..reads import history, priors
 from ..reads.history import CountsTable
@@ -35,6 +36,7 @@ from ..reads.ledger_filters import LedgerFilter
 from ..store import checkpoints, counts, domains, ledger
 from ..store.db import read_transaction
 from ..store.delta import Delta
+from ..store.models import Count
 from .split_tables import SplitTable
 from .summaries import Informativeness, LiveSummary
 from .tag_index import TagIndex
@@ -48,6 +50,9 @@ MAX_CATCH_UP = 1000
 #: The most contributions whose deltas a figure's read is moved by; past that, the history
 #: is replayed from its checkpoints instead.
 MAX_MOVED = 20_000
+#: Count rows (observation, action) from which a domain's first load takes long enough
+#: (about 0.1 s) for a page to leave it to the background (`TableCache.soon`).
+BIG_LOAD_ROWS = 250_000
 #: What decoding a checkpoint costs, in deltas read (a 5e5-key checkpoint decodes in about the
 #: time 1e3 deltas do): a past read moves from the live table only when that reads fewer.
 CHECKPOINT_COST = 2_000
@@ -84,6 +89,36 @@ class TableCache:
         # (domain id, epoch) -> the version its timeline is as of, and the timeline
         self._timelines: dict[tuple[int, str], tuple[int, tuple[np.ndarray, ...]]] = {}
         self._tag_indexes: dict[tuple[int, str], TagIndex] = {}  # (domain id, epoch) -> its tags
+        self._workers: ThreadPoolExecutor | None = None  # for `soon`, started on first use
+        self._pending: dict[Hashable, Future[Any]] = {}
+
+    def soon(self, key: Hashable, compute: Callable[[], T], wait: float) -> T | None:
+        """`compute()` in the background, waited for `wait` seconds: its value, or None while
+        it runs on (a later call with the same key waits for the same run, then takes it)."""
+        with self._lock:
+            for done in [k for k, f in self._pending.items() if f.done() and k != key]:
+                del self._pending[done]  # nobody came back for it: what it kept is kept
+            if self._workers is None:
+                self._workers = ThreadPoolExecutor(max_workers=2, thread_name_prefix="dashboard-load")
+            future = self._pending.get(key)
+            if future is None:
+                future = self._pending[key] = self._workers.submit(compute)
+        try:
+            value = future.result(timeout=wait)
+        except TimeoutError:
+            return None
+        finally:
+            if future.done():
+                with self._lock:
+                    self._pending.pop(key, None)
+        return value
+
+    def close(self) -> None:
+        """Let the background computations finish, and start no more."""
+        with self._lock:
+            workers, self._workers = self._workers, None
+        if workers is not None:
+            workers.shutdown(cancel_futures=True)
 
     @property
     def kept_bytes(self) -> int:
@@ -427,6 +462,15 @@ def _timeline_moved(
 def _bytes(read: Read) -> int:
     summary = read.summary.nbytes if read.summary is not None else 0
     return read.table.nbytes + summary
+
+
+def is_big(engine: Engine, record: domains.DomainRecord) -> bool:
+    """Whether loading the domain's counts takes long (BIG_LOAD_ROWS rows or more), from the
+    primary key's index: one skip over that many entries, not a count of them all."""
+    c = Count.__table__.c
+    with read_transaction(engine) as conn:
+        past = select(c.domain_id).where(c.domain_id == record.id).offset(BIG_LOAD_ROWS - 1).limit(1)
+        return conn.execute(past).first() is not None
 
 
 def read_tag(engine: Engine, name: str, ledger_filter: LedgerFilter) -> str:
