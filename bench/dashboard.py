@@ -4,9 +4,10 @@ observations and 1e5 contributions.
 The domain is loaded through `POST /v1/import` (1e5 requests one by one would measure
 ingest, not the pages): CONTRIBUTIONS contributions of KEYS_EACH distinct state keys each,
 tagged task = i % 100, then RETRACTIONS of them retracted through the API. Each page is
-timed cold (its first request: the read behind its figures is moved from the live table
-the dashboard's keeper loaded in the background after the import (`UI_PRELOAD=true`), or replayed from the
-checkpoints it built, given `--settle` seconds) and warm
+timed cold (its first request: the read behind its figures is moved from the live table the
+dashboard's keeper loaded in the background after the import (`UI_PRELOAD=true`), or replayed
+from the checkpoints it built, given `--settle` seconds; with `--no-preload` the first view
+loads it in the background and answers 202 meanwhile: both times are printed) and warm
 (the median of REPEATS more: the summaries are kept by the read's ETag), and the live pages
 after each of REPEATS new writes (cold: the slowest; warm: the median), each judged against
 300 ms and against the API's own `GET /v1/domains/{name}` and current snapshot measured in
@@ -14,6 +15,7 @@ the same run; last, the memory the dashboard keeps.
 
     .venv/bin/python bench/dashboard.py                # 1e5 x 10 = 1e6 observations
     .venv/bin/python bench/dashboard.py --contributions 10000 --keys-each 10   # a quick run
+    .venv/bin/python bench/dashboard.py --no-preload --settle 30   # the default UI_PRELOAD=false
 """
 
 from __future__ import annotations
@@ -60,13 +62,23 @@ def _load(http: httpx.Client, n_contributions: int, keys_each: int) -> None:
         http.delete(f"/v1/domains/{DOMAIN}/contributions/{int(contribution_id) + 1}").raise_for_status()
 
 
-def _ms(http: httpx.Client, path: str) -> float:
+def _view(http: httpx.Client, path: str) -> tuple[float, float]:
+    """A page as a browser gets it: the first answer, and the page with its figures (a big
+    domain's first view answers 202 and reloads itself until its load is over; polled here
+    every 50 ms rather than the page's 1 s), both in ms."""
     started = time.perf_counter()
     response = http.get(path)
-    elapsed = (time.perf_counter() - started) * 1000
+    first = (time.perf_counter() - started) * 1000
+    while response.status_code == 202:
+        time.sleep(0.05)
+        response = http.get(path)
     if response.status_code != 200:
         raise RuntimeError(f"{path}: {response.status_code} {response.text[:300]}")
-    return elapsed
+    return first, (time.perf_counter() - started) * 1000
+
+
+def _ms(http: httpx.Client, path: str) -> float:
+    return _view(http, path)[1]
 
 
 def _warm(http: httpx.Client, path: str) -> float:
@@ -85,11 +97,17 @@ def main() -> None:
         default=120.0,
         help="seconds to leave the keeper after the import (it builds the checkpoints past pages start from)",
     )
+    parser.add_argument(
+        "--no-preload",
+        action="store_true",
+        help="the default UI_PRELOAD=false: no domain is loaded before a page asks for it",
+    )
     args = parser.parse_args()
     n, keys_each = args.contributions, args.keys_each
+    preload = "false" if args.no_preload else "true"
     with (
         harness.sqlite_store() as db,
-        harness.priorstore(db, ACCESS_LOG="false", MAX_BODY_BYTES=str(1 << 30), UI_PRELOAD="true") as (
+        harness.priorstore(db, ACCESS_LOG="false", MAX_BODY_BYTES=str(1 << 30), UI_PRELOAD=preload) as (
             url,
             _,
         ),
@@ -136,8 +154,10 @@ def main() -> None:
             )
 
         for name, path in pages.items():
-            cold = _ms(http, path)
+            first, cold = _view(http, path)
             line(name, cold, _warm(http, path))
+            if first < cold * 0.9:
+                print(f"{'':32} {first:9.0f}  first answer: 202, the page reloads until its load is over")
         # The live view of a domain being written: each view follows one new contribution.
         for name, path in {
             "domain, after each write": pages["domain"],
