@@ -176,10 +176,15 @@ def test_past_figures_replayed_from_a_kept_checkpoint_are_the_history_reads_to_t
     assert "occ8.v1:01100010" in page
     before, after = reads[9], reads[10]
     assert tables.differing_keys(before, after) is not None  # both moved from checkpoint 8
-    fast = ui_routes._moved(before, after)
+    fast = cache.diff(before, after)
     pseudocount = before.record.pseudocount
     whole = summaries.diff(before.table.merged(), pseudocount, after.table.merged(), pseudocount, 12)
     assert fast == whole
+    # The keeper diffs the newest far past read against the live one before a page asks.
+    cache.build_ahead(state.engine, every)
+    live = cache.live(state.engine, "maze", every)
+    monkeypatch.setattr(summaries, "diff", lambda *args: pytest.fail("computed again"))
+    assert cache.diff(reads[5], live)[0] > 0
 
 
 def test_a_decaying_domain_shows_its_half_life_and_the_apis_decayed_prior(client: TestClient) -> None:

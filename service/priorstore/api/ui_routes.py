@@ -34,7 +34,7 @@ from ..store.api_keys import KeyInfo
 from ..store.db import make_engine
 from ..store.domains import MAX_NAME, NAME_PATTERN
 from ..store.models import MAX_ID, MAX_VERSION
-from ..ui import charts, summaries, tables, worlds
+from ..ui import charts, tables, worlds
 from ..ui.keeper import Keeper
 from ..ui.tables import TableCache, is_plain
 from .payloads import check_query_keys
@@ -43,7 +43,6 @@ from .schemas import MAX_SEED
 UI = Path(__file__).resolve().parents[1] / "ui"
 COOKIE = "priorstore_key"
 PAGE_SIZE = 50
-DIFF_TOP = 12
 ACTIVITY_BARS = 60
 MAX_SIGN_IN_BYTES = 4096
 #: How long a page waits for a domain's first load before it answers "loading" instead.
@@ -424,7 +423,7 @@ def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     every = state.settings.checkpoint_every
     before = tables.figures(state.engine, name, before_filter, every)
     after = tables.figures(state.engine, name, ledger_filter, every)
-    moved, rows = tables.result(("diff", before.tag, after.tag), lambda: _moved(before, after))
+    moved, rows = tables.diff(before, after)
     actions = current.record.actions
     shown = [
         {
@@ -444,18 +443,6 @@ def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
         "n_moved": moved,
         "rows": shown,
     }
-
-
-def _moved(before: tables.Read, after: tables.Read) -> tuple[int, list[summaries.Moved]]:
-    """The observations that moved most between two reads; only the keys of the
-    contributions between them, when both were moved from one live read."""
-    pseudocounts = (before.record.pseudocount, after.record.pseudocount)
-    keys = tables.differing_keys(before, after)
-    if keys is None:
-        return summaries.diff(
-            before.table.merged(), pseudocounts[0], after.table.merged(), pseudocounts[1], DIFF_TOP
-        )
-    return summaries.diff_of_keys(before.table, pseudocounts[0], after.table, pseudocounts[1], keys, DIFF_TOP)
 
 
 @router.get("/ui/domains/{name}/map")

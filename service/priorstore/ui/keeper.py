@@ -5,7 +5,9 @@ Every POLL_SECONDS it reads every domain's version (one small query on its own
 one-connection engine, so the API's pool and its statements never see it) and, for each
 domain whose live table the dashboard keeps and that moved, moves that table, its summary,
 timeline and tag index forward, and builds the checkpoints a past read replays from (a
-bounded batch a round, as the API's own history reads would on their first request).
+bounded batch a round, as the API's own history reads would on their first request); last,
+the diff of the newest past version a page drew far from the live one against it, which a
+diff page asks for next (`TableCache.build_ahead`).
 
 By default it never loads a domain nobody looked at: its work shares the process (and the
 GIL) with the API, and a store written by many learners must not pay for pages nobody opens
@@ -79,6 +81,8 @@ class Keeper:
                 continue  # deleted, or importing: seen again when it moves
             self._seen[name] = version
         self._seen = {name: v for name, v in self._seen.items() if name in versions}
+        if not self._stop.is_set():
+            self.cache.build_ahead(self.engine, self.every)
 
     def _has_room(self) -> bool:
         return self.cache.kept_bytes < self.cache.max_bytes // 2

@@ -37,8 +37,9 @@ from ..store import checkpoints, counts, domains, ledger
 from ..store.db import read_transaction
 from ..store.delta import Delta
 from ..store.models import Count
+from . import summaries
 from .split_tables import SplitTable
-from .summaries import Informativeness, LiveSummary
+from .summaries import Informativeness, LiveSummary, Moved
 from .tag_index import TagIndex
 
 #: Tables kept in process; a table larger than this is used once and not kept.
@@ -50,6 +51,10 @@ MAX_CATCH_UP = 1000
 #: The most contributions whose deltas a figure's read is moved by; past that, the history
 #: is replayed from its checkpoints instead.
 MAX_MOVED = 20_000
+#: The observations a diff lists.
+DIFF_TOP = 12
+#: The past reads far from the live one whose diff with it the keeper computes ahead.
+RECENT_PAST = 4
 #: Count rows (observation, action) from which a domain's first load takes long enough
 #: (about 0.1 s) for a page to leave it to the background (`TableCache.soon`).
 BIG_LOAD_ROWS = 250_000
@@ -90,6 +95,7 @@ class TableCache:
         self._timelines: dict[tuple[int, str], tuple[int, tuple[np.ndarray, ...]]] = {}
         self._tag_indexes: dict[tuple[int, str], TagIndex] = {}  # (domain id, epoch) -> its tags
         self._workers: ThreadPoolExecutor | None = None  # for `soon`, started on first use
+        self._recent_past: OrderedDict[tuple[str, LedgerFilter], None] = OrderedDict()  # for `build_ahead`
         self._pending: dict[Hashable, Future[Any]] = {}
 
     def soon(self, key: Hashable, compute: Callable[[], T], wait: float) -> T | None:
@@ -156,6 +162,10 @@ class TableCache:
                 found = self._moved(engine, live, ledger_filter, "~" + tag, every)
                 if found is None and not ledger_filter.excludes:
                     found = self._from_checkpoint(engine, name, ledger_filter, tag, every)
+                    with self._lock:  # far from the live read: its diff with it is long
+                        self._recent_past[(name, ledger_filter)] = None
+                        while len(self._recent_past) > RECENT_PAST:
+                            self._recent_past.popitem(last=False)
                 if found is None:
                     found = load(engine, name, ledger_filter, every)
                 self._put(found)
@@ -176,6 +186,37 @@ class TableCache:
                     found = Read(past.record, SplitTable.of(past.table), tag)
                     self._put(found)
         return found
+
+    def diff(self, before: Read, after: Read) -> tuple[int, list[Moved]]:
+        """How many observations moved between two reads and the DIFF_TOP that moved most,
+        kept by the two reads' tags; only the keys of the contributions between them when
+        both were moved from one kept read."""
+
+        def compute() -> tuple[int, list[Moved]]:
+            pseudocounts = (before.record.pseudocount, after.record.pseudocount)
+            keys = differing_keys(before, after)
+            if keys is None:
+                return summaries.diff(
+                    before.table.merged(), pseudocounts[0], after.table.merged(), pseudocounts[1], DIFF_TOP
+                )
+            return summaries.diff_of_keys(
+                before.table, pseudocounts[0], after.table, pseudocounts[1], keys, DIFF_TOP
+            )
+
+        return self.result(("diff", before.tag, after.tag), compute)
+
+    def build_ahead(self, engine: Engine, every: int) -> None:
+        """The diff of the newest past read a page drew against the domain's live read now,
+        which its diff page compares it with by default: a diff of two distant versions
+        compares every key of both (a second, for a million), so the keeper does it first."""
+        with self._lock:
+            if not self._recent_past:
+                return
+            (name, ledger_filter), _ = self._recent_past.popitem()
+        record = domains.load(engine, name)
+        if not self.is_kept(record):
+            return  # no load for it: only what pages keep
+        self.diff(self.figures(engine, name, ledger_filter, every), self.live(engine, name, every))
 
     def summary(self, read: Read) -> Informativeness:
         """The informativeness figures of a read, kept with it (moved from its base's, when
