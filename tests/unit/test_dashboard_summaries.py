@@ -2,12 +2,14 @@
 any sequence of contributions added, retracted and filtered out (a small domain, many
 random sequences), and both equal a plain reference (numpy's histogram, a full sort)."""
 
+import threading
+
 import numpy as np
 import pytest
 
 from priorstore.reads.history import CountsTable
 from priorstore.store.delta import Delta
-from priorstore.ui import summaries
+from priorstore.ui import summaries, tables
 from priorstore.ui.split_tables import SplitTable
 
 N_ACTIONS = 4
@@ -148,3 +150,29 @@ def test_the_largest_come_first_as_a_stable_sort_orders_them(seed: int) -> None:
     for count in (0, 1, 3, 12, values.shape[0], values.shape[0] + 2):
         expected = np.argsort(-values, kind="stable")[:count]
         assert summaries.largest_first(values, count).tolist() == expected.tolist()
+
+
+def test_a_result_asked_for_while_it_is_computed_is_computed_once() -> None:
+    """A page asking for the diff the keeper is computing ahead waits for it, not a second run."""
+    cache, started, release, calls = tables.TableCache(), threading.Event(), threading.Event(), []
+
+    def compute() -> int:
+        calls.append(1)
+        started.set()
+        release.wait(10)
+        return 7
+
+    ahead = threading.Thread(target=lambda: cache.result(("diff", "a", "b"), compute))
+    ahead.start()
+    started.wait(10)
+    threading.Timer(0.2, release.set).start()
+    assert cache.result(("diff", "a", "b"), compute) == 7
+    ahead.join()
+    assert calls == [1]
+
+    def failing() -> int:
+        raise ValueError("no")
+
+    with pytest.raises(ValueError):
+        cache.result(("diff", "c", "d"), failing)
+    assert cache.result(("diff", "c", "d"), lambda: 8) == 8  # a failure is not kept

@@ -97,6 +97,7 @@ class TableCache:
         self._workers: ThreadPoolExecutor | None = None  # for `soon`, started on first use
         self._recent_past: OrderedDict[tuple[str, LedgerFilter], None] = OrderedDict()  # for `build_ahead`
         self._pending: dict[Hashable, Future[Any]] = {}
+        self._running: dict[tuple[str, ...], Future[Any]] = {}  # `result`s being computed
 
     def soon(self, key: Hashable, compute: Callable[[], T], wait: float) -> T | None:
         """`compute()` in the background, waited for `wait` seconds: its value, or None while
@@ -385,16 +386,31 @@ class TableCache:
         return found
 
     def result(self, key: tuple[str, ...], compute: Callable[[], T]) -> T:
-        """`compute()` once per key (a key names the reads it was computed from)."""
+        """`compute()` once per key (a key names the reads it was computed from); a second
+        caller while it runs (a page, while the keeper computes ahead) waits for that run."""
         with self._lock:
             if key in self._results:
                 self._results.move_to_end(key)
                 return self._results[key]
-        value = compute()
+            running = self._running.get(key)
+            if running is None:
+                mine: Future[T] = Future()
+                self._running[key] = mine
+        if running is not None:
+            return running.result()
+        try:
+            value = compute()
+        except BaseException as error:
+            with self._lock:
+                self._running.pop(key, None)
+            mine.set_exception(error)
+            raise
         with self._lock:
             self._results[key] = value
             while len(self._results) > self.max_results:
                 self._results.popitem(last=False)
+            self._running.pop(key, None)
+        mine.set_result(value)
         return value
 
     def _get(self, tag: str | None) -> Read | None:
