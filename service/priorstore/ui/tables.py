@@ -298,18 +298,22 @@ class TableCache:
             if len(added) + len(removed) > MAX_MOVED:
                 return None  # its checkpoints are not built yet: the history read builds them
             base = self._checkpoint(conn, record, since)
+            if base is None:
+                return None
             table, keys = _moved_table(conn, base.table, added, removed)
         return Read(replace(record, version=version), table, tag, base=base.tag, changed=keys)
 
-    def _checkpoint(self, conn: Connection, record: domains.DomainRecord, version: int) -> Read:
-        """The domain's checkpoint at `version` (0: the empty table) as a kept read."""
+    def _checkpoint(self, conn: Connection, record: domains.DomainRecord, version: int) -> Read | None:
+        """The domain's checkpoint at `version` (0: the empty table) as a kept read; None if
+        it is gone (the domain deleted meanwhile)."""
         tag = f"checkpoint {record.id} {record.epoch} {version}"
         found = self._get(tag)
         if found is None:
-            start = checkpoints.latest(conn, record.id, version) if version else None
-            if start is None or start[0] != version:
-                table = CountsTable.empty(record.n_actions)
-            else:
+            table = CountsTable.empty(record.n_actions)
+            if version:
+                start = checkpoints.latest(conn, record.id, version)
+                if start is None or start[0] != version:
+                    return None
                 table = CountsTable.from_delta(start[1], record.n_actions)
             found = Read(replace(record, version=version), SplitTable.of(table), tag)
             self._put(found)
