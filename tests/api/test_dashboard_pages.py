@@ -236,6 +236,20 @@ def test_a_big_domains_first_view_loads_in_the_background_and_the_page_reloads_u
     assert answer.status_code == 200 and 'data-moved="' in answer.text
     release.clear()  # a load would wait again: the kept table answers
     assert client.get("/ui/domains/maze?as_of=2").status_code == 200
+    # A past read of a kept domain that takes long answers "loading" too; the live page not.
+    moved = tables.TableCache._moved
+    monkeypatch.setattr(tables.TableCache, "_moved", lambda *args: release.wait(10) and moved(*args))
+    monkeypatch.setattr(ui_routes, "SLOW_VIEW_WAIT", 0.1)
+    past = client.get("/ui/domains/maze?as_of=3")
+    assert past.status_code == 202 and "replaying this domain's history" in past.text
+    assert client.get("/ui/domains/maze").status_code == 200
+    release.set()
+    deadline = time.monotonic() + 10
+    while (
+        answer := client.get("/ui/domains/maze?as_of=3")
+    ).status_code == 202 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert answer.status_code == 200 and 'data-version="3"' in answer.text
 
 
 def test_the_top_lists_are_the_first_rows_of_a_full_sort() -> None:

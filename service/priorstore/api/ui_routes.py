@@ -45,8 +45,10 @@ COOKIE = "priorstore_key"
 PAGE_SIZE = 50
 ACTIVITY_BARS = 60
 MAX_SIGN_IN_BYTES = 4096
-#: How long a page waits for a domain's first load before it answers "loading" instead.
+#: How long a page waits for a domain's first load before it answers "loading" instead ...
 FIRST_VIEW_WAIT = 0.2
+#: ... and for a past or filtered read of a domain whose live table is kept.
+SLOW_VIEW_WAIT = 1.0
 # Only the store's own origin, for everything; no inline script or style anywhere.
 CSP = (
     "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self'; font-src 'self'; "
@@ -283,21 +285,23 @@ async def domain_page(request: Request) -> Response:
 
 
 def _loaded(request: Request, viewer: Viewer, build: Build) -> tuple[str, dict[str, Any]]:
-    """A page whose figures need the domain's live table: built as usual when it is kept;
-    else the table is loaded in the background (seconds, for a million observations) and,
-    unless that is over within FIRST_VIEW_WAIT, the page says so and reloads itself."""
+    """A page whose figures need a big domain's tables: built in the background and, unless
+    that is over within FIRST_VIEW_WAIT (the first load of a million observations takes
+    seconds) or SLOW_VIEW_WAIT once the live table is kept (a past version whose checkpoints
+    are not built yet may take as long), the page says so and reloads itself."""
     name = _name(request)
     viewer.check(name)
     state = request.app.state
     cache: TableCache = state.ui_tables
     record = domains.load(state.engine, name)
-    if cache.is_kept(record) or not tables.is_big(state.engine, record):
+    kept = cache.is_kept(record)
+    if (kept and is_plain(_filter(request))) or not tables.is_big(state.engine, record):
         return build(request, viewer)
     key = (request.url.path, request.url.query, viewer)
-    found = cache.soon(key, lambda: build(request, viewer), FIRST_VIEW_WAIT)
+    found = cache.soon(key, lambda: build(request, viewer), SLOW_VIEW_WAIT if kept else FIRST_VIEW_WAIT)
     if found is not None:
         return found
-    return "loading.html", {"record": record, "status": 202}
+    return "loading.html", {"record": record, "first": not kept, "status": 202}
 
 
 def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
