@@ -16,7 +16,9 @@ it moving in the background, so a page rarely does even that.
 The figures of a filtered or past read (`figures`) are the live table moved the same way:
 minus the contributions a filter leaves out (or only those it keeps, when fewer), or back
 by the ledger between that version and now; they equal the API's replayed answers to
-rounding. Pages that print a prior's digits (observation, map) read the history itself.
+rounding. A version far from now is instead the checkpoint before it (decoded once, kept)
+plus the ledger after it, summed as `history.read` sums them: the API's counts to the bit.
+Pages that print a prior's digits (observation, map) read the history itself.
 """
 
 from collections import OrderedDict
