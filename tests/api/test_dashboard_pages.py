@@ -3,8 +3,11 @@ store's own-origin policy and local assets, reads the history the API reads, and
 nothing. (The browser tests, tests/system/test_dashboard.py, follow the pages as a user.)"""
 
 import re
+import threading
+import time
 
 import numpy as np
+import pytest
 from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 
@@ -137,17 +140,125 @@ def test_filtered_and_past_figures_moved_from_the_live_table_equal_the_history_r
         assert [c.key for c in found.most_certain] == [c.key for c in expected.most_certain]
 
 
+def test_past_figures_replayed_from_a_kept_checkpoint_are_the_history_reads_to_the_bit(
+    client: TestClient, monkeypatch
+) -> None:
+    """A version far behind the live one is the checkpoint before it (decoded once, kept)
+    plus the ledger after it, summed as `history.read` sums them: the same counts to the
+    last bit, so the observation page may print them; a diff of two versions moved from the
+    one checkpoint compares only the keys either changed."""
+    _fill(client)
+    state = client.app.state  # type: ignore[attr-defined]
+    rng = np.random.default_rng(5)
+    for task in range(9):
+        keys = [f"occ8.v1:{k:08b}" for k in rng.choice(256, 6, replace=False)]
+        body = {"observations": keys, "q": rng.normal(size=(6, 4)).tolist(), "tags": {"task": str(task)}}
+        assert client.post("/v1/domains/maze/q-functions", json=body).status_code == 201
+    assert client.delete("/v1/domains/maze/contributions/6").status_code == 200
+    monkeypatch.setattr(tables, "CHECKPOINT_COST", 0)  # as if a checkpoint were cheap to decode
+    cache, every = tables.TableCache(), 4
+    cache.live(state.engine, "maze", every)
+    reads = {}
+    for as_of in (9, 10, 2, 5):
+        ledger_filter = LedgerFilter(as_of=as_of)
+        past = reads[as_of] = cache.figures(state.engine, "maze", ledger_filter, every)
+        exact = tables.load(state.engine, "maze", ledger_filter, every)
+        assert past.base is not None and past.base.startswith("checkpoint")
+        assert past.tag == exact.tag and past.record.version == as_of
+        assert past.table.merged().keys.tolist() == exact.table.merged().keys.tolist()
+        assert np.array_equal(past.table.merged().counts, exact.table.merged().counts)
+        assert cache.summary(past) == summaries.informativeness(
+            exact.table.merged(), exact.record.pseudocount
+        )
+    # 9 and 10 are moved from the one checkpoint at 8, decoded once; 2 from the empty table.
+    assert [reads[v].base.rsplit(" ", 1)[1] for v in (9, 10, 2, 5)] == ["8", "8", "0", "4"]  # type: ignore[union-attr]
+    page = client.get("/ui/domains/maze/observations?key=occ8.v1:01100010&as_of=9").text
+    assert "occ8.v1:01100010" in page
+    before, after = reads[9], reads[10]
+    assert tables.differing_keys(before, after) is not None  # both moved from checkpoint 8
+    fast = cache.diff(before, after)
+    pseudocount = before.record.pseudocount
+    whole = summaries.diff(before.table.merged(), pseudocount, after.table.merged(), pseudocount, 12)
+    assert fast == whole
+    # The keeper diffs the newest far past read against the live one before a page asks.
+    cache.build_ahead(state.engine, every)
+    live = cache.live(state.engine, "maze", every)
+    monkeypatch.setattr(summaries, "diff", lambda *args: pytest.fail("computed again"))
+    assert cache.diff(reads[5], live)[0] > 0
+
+
+def test_a_decaying_domain_shows_its_half_life_and_the_apis_decayed_prior(client: TestClient) -> None:
+    _fill(client)
+    body = {"name": "drift", "actions": ACTIONS, "encoder": "occ8.v1", "half_life": 2.0}
+    assert client.post("/v1/domains", json=body).status_code == 201
+    for task in range(4):
+        q = [[1, 0, 0, 0], [0, task, 1, 0], [0, 0, 0, 1]]
+        body = {"observations": KEYS, "q": q, "tags": {"task": str(task)}}
+        assert client.post("/v1/domains/drift/q-functions", json=body).status_code == 201
+    assert '<dd data-field="half_life">2 versions' in client.get("/ui/domains/drift").text
+    assert '<dd data-field="half_life">none' in client.get("/ui/domains/maze").text
+    for query in ({}, {"half_life": "0.5"}, {"half_life": "inf"}, {"half_life": "1", "as_of": "3"}):
+        page = client.get("/ui/domains/drift/observations", params={"key": KEYS[1], **query})
+        assert page.status_code == 200, page.text[:300]
+        api = client.get("/v1/domains/drift/priors", params={"obs": KEYS[1], "mode": "mean", **query}).json()
+        means = [float(m) for m in re.findall(r'data-mean="([^"]+)"', page.text)]
+        assert means == pytest.approx(api["priors"][0], rel=0, abs=1e-12)
+        effective = re.search(r'data-effective="([^"]+)"', page.text)
+        if api.get("half_life") is None:
+            assert effective is None and 'data-half-life="none"' in page.text
+        else:
+            assert float(effective.group(1)) == pytest.approx(api["effective_counts"][0], rel=1e-12)  # type: ignore[union-attr]
+            assert f'data-half-life="{api["half_life"]!r}"' in page.text
+    bad = client.get("/ui/domains/drift/observations", params={"key": KEYS[1], "half_life": "-1"})
+    assert bad.status_code == 422 and "half_life" in bad.text
+
+
+def test_a_big_domains_first_view_loads_in_the_background_and_the_page_reloads_until_it_is_ready(
+    client: TestClient, monkeypatch
+) -> None:
+    """An unviewed domain whose load takes long answers at once with a page that reloads
+    itself (no script: a meta refresh) until the load, run in the background, is over; then
+    the page is the usual one, and an error in it is the usual error page."""
+    _fill(client)
+    monkeypatch.setattr(tables, "BIG_LOAD_ROWS", 1)  # every domain is big
+    release = threading.Event()
+    load = tables.load
+    monkeypatch.setattr(tables, "load", lambda *args: release.wait(10) and load(*args))
+    assert client.get("/ui/domains/maze?as_of=99").status_code == 422  # a bad URL fails at once
+    path = "/ui/domains/maze/diff?from=1"
+    first = client.get(path)
+    assert first.status_code == 202 and '<meta http-equiv="refresh" content="1">' in first.text
+    assert "<script" not in first.text and client.get(path).status_code == 202  # still loading
+    release.set()
+    deadline = time.monotonic() + 10
+    while (answer := client.get(path)).status_code == 202 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert answer.status_code == 200 and 'data-moved="' in answer.text
+    release.clear()  # a load would wait again: the kept table answers
+    assert client.get("/ui/domains/maze?as_of=2").status_code == 200
+    # A past read of a kept domain that takes long answers "loading" too; the live page not.
+    moved = tables.TableCache._moved
+    monkeypatch.setattr(tables.TableCache, "_moved", lambda *args: release.wait(10) and moved(*args))
+    monkeypatch.setattr(ui_routes, "SLOW_VIEW_WAIT", 0.1)
+    past = client.get("/ui/domains/maze?as_of=3")
+    assert past.status_code == 202 and "replaying this domain's history" in past.text
+    assert client.get("/ui/domains/maze").status_code == 200
+    release.set()
+    deadline = time.monotonic() + 10
+    while (
+        answer := client.get("/ui/domains/maze?as_of=3")
+    ).status_code == 202 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert answer.status_code == 200 and 'data-version="3"' in answer.text
+
+
 def test_the_top_lists_are_the_first_rows_of_a_full_sort() -> None:
     rng = np.random.default_rng(3)
     for n, k in [(5, 10), (1000, 10), (1000, 1)]:
         primary = rng.integers(0, 4, n).astype(float)  # many ties, as equal counts give
         secondary = rng.integers(0, 3, n).astype(float)
         chosen = summaries.smallest(primary, secondary, k)
-        expected = np.lexsort((secondary, primary))[:k]
-        assert len(chosen) == min(n, k)
-        assert (primary[chosen] == primary[expected]).all() and (
-            secondary[chosen] == secondary[expected]
-        ).all()
+        assert chosen.tolist() == np.lexsort((secondary, primary))[:k].tolist()  # ties by row too
 
 
 def test_a_bad_url_gets_the_error_page_with_the_apis_status(client: TestClient) -> None:

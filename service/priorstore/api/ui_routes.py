@@ -11,7 +11,7 @@ with the status the API would give.
 import dataclasses
 import json
 import re
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
@@ -27,14 +27,14 @@ from starlette.concurrency import run_in_threadpool
 from ..counting.dirichlet import transform
 from ..errors import Forbidden, InvalidInput, NotFound, PriorStoreError, Unauthorized
 from ..ops import about
-from ..reads import contributions, priors
+from ..reads import contributions, decay, priors
 from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, parse_ledger_filter, parse_term
 from ..store import domains
 from ..store.api_keys import KeyInfo
 from ..store.db import make_engine
 from ..store.domains import MAX_NAME, NAME_PATTERN
 from ..store.models import MAX_ID, MAX_VERSION
-from ..ui import charts, summaries, tables, worlds
+from ..ui import charts, tables, worlds
 from ..ui.keeper import Keeper
 from ..ui.tables import TableCache, is_plain
 from .payloads import check_query_keys
@@ -43,9 +43,12 @@ from .schemas import MAX_SEED
 UI = Path(__file__).resolve().parents[1] / "ui"
 COOKIE = "priorstore_key"
 PAGE_SIZE = 50
-DIFF_TOP = 12
 ACTIVITY_BARS = 60
 MAX_SIGN_IN_BYTES = 4096
+#: How long a page waits for a domain's first load before it answers "loading" instead ...
+FIRST_VIEW_WAIT = 0.2
+#: ... and for a past or filtered read of a domain whose live table is kept.
+SLOW_VIEW_WAIT = 1.0
 # Only the store's own origin, for everything; no inline script or style anywhere.
 CSP = (
     "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self'; font-src 'self'; "
@@ -81,6 +84,7 @@ def mount(app: FastAPI) -> None:
                 yield state
             finally:
                 await run_in_threadpool(keeper.stop)
+                await run_in_threadpool(app.state.ui_tables.close)
                 engine.dispose()
 
     app.router.lifespan_context = lifespan
@@ -200,6 +204,10 @@ def _error(request: Request, exc: PriorStoreError, viewer: Viewer | None = None)
     return _render(request, "error.html", context, status=exc.status_code)
 
 
+#: A page's build: its template and the template's context, from the request and its viewer.
+Build = Callable[[Request, "Viewer"], tuple[str, dict[str, Any]]]
+
+
 async def _page(request: Request, build: Any, *args: Any) -> Response:
     """Run a page's reads in the pool; a store error becomes the error page, with its status."""
     viewer = None
@@ -208,7 +216,8 @@ async def _page(request: Request, build: Any, *args: Any) -> Response:
         template, context = await run_in_threadpool(build, request, viewer, *args)
     except PriorStoreError as exc:
         return _error(request, exc, viewer)
-    return _render(request, template, {"viewer": viewer, **context})
+    status = context.pop("status", 200)
+    return _render(request, template, {"viewer": viewer, **context}, status)
 
 
 # -- pages ------------------------------------------------------------------------------------
@@ -272,7 +281,27 @@ def _current(state: Any, name: str) -> Current:
 
 @router.get("/ui/domains/{name}")
 async def domain_page(request: Request) -> Response:
-    return await _page(request, _domain)
+    return await _page(request, _loaded, _domain)
+
+
+def _loaded(request: Request, viewer: Viewer, build: Build) -> tuple[str, dict[str, Any]]:
+    """A page whose figures need a big domain's tables: built in the background and, unless
+    that is over within FIRST_VIEW_WAIT (the first load of a million observations takes
+    seconds) or SLOW_VIEW_WAIT once the live table is kept (a past version whose checkpoints
+    are not built yet may take as long), the page says so and reloads itself."""
+    name = _name(request)
+    viewer.check(name)
+    state = request.app.state
+    cache: TableCache = state.ui_tables
+    record = domains.load(state.engine, name)
+    kept = cache.is_kept(record)
+    if (kept and is_plain(_filter(request))) or not tables.is_big(state.engine, record):
+        return build(request, viewer)
+    key = (request.url.path, request.url.query, viewer)
+    found = cache.soon(key, lambda: build(request, viewer), SLOW_VIEW_WAIT if kept else FIRST_VIEW_WAIT)
+    if found is not None:
+        return found
+    return "loading.html", {"record": record, "first": not kept, "status": 202}
 
 
 def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
@@ -320,14 +349,19 @@ def _activity(tables: TableCache, engine: Any, record: domains.DomainRecord) -> 
 
 
 def _prior_row(
-    request: Request, name: str, ledger_filter: LedgerFilter, key: str
+    request: Request, name: str, ledger_filter: LedgerFilter, key: str, half_life: float | None
 ) -> tuple[domains.DomainRecord, Any, bool]:
-    """One observation's alpha as the API's prior read answers it, and whether it is known."""
+    """One observation's alpha as the API's prior read answers it, and whether it is known
+    (decayed by `half_life`: the domain's own for None, as on the API)."""
     state = request.app.state
-    if is_plain(ledger_filter):
+    every = state.settings.checkpoint_every
+    if decay.used_half_life(domains.load(state.engine, name), half_life) is not None:
+        read = state.ui_tables.decayed(state.engine, name, ledger_filter, every, half_life)
+    elif is_plain(ledger_filter):
         found = priors.query(state.engine, name, [key], "alpha", None)
         return found.record, found.priors[0], bool(found.known[0])
-    read = state.ui_tables.read(state.engine, name, ledger_filter, state.settings.checkpoint_every)
+    else:
+        read = state.ui_tables.read(state.engine, name, ledger_filter, every)
     counts, known = read.table.lookup([key])
     return read.record, counts[0] + read.record.pseudocount, bool(known[0])
 
@@ -342,17 +376,22 @@ def _observation(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]
     key = request.query_params.get("key")
     seed = _int(request, "seed", MAX_SEED)
     seed = 0 if seed is None else seed
+    half_life_text = request.query_params.get("half_life") or None
+    half_life = decay.parse_half_life(half_life_text)
     context: dict[str, Any] = {
         "domain": current,
         "ledger_filter": ledger_filter,
         "fq": _filter_query(ledger_filter),
         "key": key,
         "seed": seed,
+        "half_life": half_life_text,
+        "undecayed": _query(request, half_life="inf"),
     }
     if key is None or key == "":
         return "observation.html", {**context, "row": None}
     check_query_keys([key], request.app.state.limits)  # as the API's prior read checks it
-    record, alpha, known = _prior_row(request, name, ledger_filter, key)
+    record, alpha, known = _prior_row(request, name, ledger_filter, key, half_life)
+    used = decay.used_half_life(current.record, half_life)
     mean = transform(alpha[None, :], "mean", None)[0]
     sample = transform(alpha[None, :], "sample", seed)[0]
     actions = record.actions
@@ -361,6 +400,8 @@ def _observation(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]
         "known": known,
         "alpha0": record.pseudocount.tolist(),
         "counts": (alpha - record.pseudocount).tolist(),
+        "half_life": used,
+        "effective": None if used is None else float((alpha - record.pseudocount).sum()),
         "alpha": alpha.tolist(),
         "mean": mean.tolist(),
         "sample": sample.tolist(),
@@ -372,7 +413,7 @@ def _observation(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]
 
 @router.get("/ui/domains/{name}/diff")
 async def diff_page(request: Request) -> Response:
-    return await _page(request, _diff)
+    return await _page(request, _loaded, _diff)
 
 
 def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
@@ -386,7 +427,7 @@ def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     every = state.settings.checkpoint_every
     before = tables.figures(state.engine, name, before_filter, every)
     after = tables.figures(state.engine, name, ledger_filter, every)
-    moved, rows = tables.result(("diff", before.tag, after.tag), lambda: _moved(before, after))
+    moved, rows = tables.diff(before, after)
     actions = current.record.actions
     shown = [
         {
@@ -406,18 +447,6 @@ def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
         "n_moved": moved,
         "rows": shown,
     }
-
-
-def _moved(before: tables.Read, after: tables.Read) -> tuple[int, list[summaries.Moved]]:
-    """The observations that moved most between two reads; only the keys of the
-    contributions between them, when both were moved from one live read."""
-    pseudocounts = (before.record.pseudocount, after.record.pseudocount)
-    keys = tables.differing_keys(before, after)
-    if keys is None:
-        return summaries.diff(
-            before.table.merged(), pseudocounts[0], after.table.merged(), pseudocounts[1], DIFF_TOP
-        )
-    return summaries.diff_of_keys(before.table, pseudocounts[0], after.table, pseudocounts[1], keys, DIFF_TOP)
 
 
 @router.get("/ui/domains/{name}/map")

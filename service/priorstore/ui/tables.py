@@ -16,27 +16,32 @@ it moving in the background, so a page rarely does even that.
 The figures of a filtered or past read (`figures`) are the live table moved the same way:
 minus the contributions a filter leaves out (or only those it keeps, when fewer), or back
 by the ledger between that version and now; they equal the API's replayed answers to
-rounding. Pages that print a prior's digits (observation, map) read the history itself.
+rounding. A version far from now is instead the checkpoint before it (decoded once, kept)
+plus the ledger after it, summed as `history.read` sums them: the API's counts to the bit.
+Pages that print a prior's digits (observation, map) read the history itself.
 """
 
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from datetime import datetime
 from threading import Lock
 from typing import Any, TypeVar
 
 import numpy as np
-from sqlalchemy import Connection, Engine
+from sqlalchemy import Connection, Engine, select
 
 from ..reads import history, priors
 from ..reads.history import CountsTable
 from ..reads.ledger_filters import LedgerFilter
-from ..store import counts, domains, ledger
+from ..store import checkpoints, counts, domains, ledger
 from ..store.db import read_transaction
 from ..store.delta import Delta
+from ..store.models import Count
+from . import summaries
 from .split_tables import SplitTable
-from .summaries import Informativeness, LiveSummary
+from .summaries import Informativeness, LiveSummary, Moved
 from .tag_index import TagIndex
 
 #: Tables kept in process; a table larger than this is used once and not kept.
@@ -48,6 +53,16 @@ MAX_CATCH_UP = 1000
 #: The most contributions whose deltas a figure's read is moved by; past that, the history
 #: is replayed from its checkpoints instead.
 MAX_MOVED = 20_000
+#: The observations a diff lists.
+DIFF_TOP = 12
+#: The past reads far from the live one whose diff with it the keeper computes ahead.
+RECENT_PAST = 4
+#: Count rows (observation, action) from which a domain's first load takes long enough
+#: (about 0.1 s) for a page to leave it to the background (`TableCache.soon`).
+BIG_LOAD_ROWS = 250_000
+#: What decoding a checkpoint costs, in deltas read (a 5e5-key checkpoint decodes in about the
+#: time 1e3 deltas do): a past read moves from the live table only when that reads fewer.
+CHECKPOINT_COST = 2_000
 
 T = TypeVar("T")
 
@@ -81,6 +96,38 @@ class TableCache:
         # (domain id, epoch) -> the version its timeline is as of, and the timeline
         self._timelines: dict[tuple[int, str], tuple[int, tuple[np.ndarray, ...]]] = {}
         self._tag_indexes: dict[tuple[int, str], TagIndex] = {}  # (domain id, epoch) -> its tags
+        self._workers: ThreadPoolExecutor | None = None  # for `soon`, started on first use
+        self._recent_past: OrderedDict[tuple[str, LedgerFilter], None] = OrderedDict()  # for `build_ahead`
+        self._pending: dict[Hashable, Future[Any]] = {}
+        self._running: dict[tuple[str, ...], Future[Any]] = {}  # `result`s being computed
+
+    def soon(self, key: Hashable, compute: Callable[[], T], wait: float) -> T | None:
+        """`compute()` in the background, waited for `wait` seconds: its value, or None while
+        it runs on (a later call with the same key waits for the same run, then takes it)."""
+        with self._lock:
+            for done in [k for k, f in self._pending.items() if f.done() and k != key]:
+                del self._pending[done]  # nobody came back for it: what it kept is kept
+            if self._workers is None:
+                self._workers = ThreadPoolExecutor(max_workers=2, thread_name_prefix="dashboard-load")
+            future = self._pending.get(key)
+            if future is None:
+                future = self._pending[key] = self._workers.submit(compute)
+        try:
+            value = future.result(timeout=wait)
+        except TimeoutError:
+            return None
+        finally:
+            if future.done():
+                with self._lock:
+                    self._pending.pop(key, None)
+        return value
+
+    def close(self) -> None:
+        """Let the background computations finish, and start no more."""
+        with self._lock:
+            workers, self._workers = self._workers, None
+        if workers is not None:
+            workers.shutdown(cancel_futures=True)
 
     @property
     def kept_bytes(self) -> int:
@@ -113,29 +160,89 @@ class TableCache:
                 return found
         live = self.read(engine, name, LedgerFilter(), every)
         with self._loading:
-            found = self._get("~" + tag)
+            found = self._get("~" + tag) or self._get(tag)
             if found is None:
-                found = self._moved(engine, live, ledger_filter, "~" + tag)
+                found = self._moved(engine, live, ledger_filter, "~" + tag, every)
+                if found is None and not ledger_filter.excludes:
+                    found = self._from_checkpoint(engine, name, ledger_filter, tag, every)
+                    with self._lock:  # far from the live read: its diff with it is long
+                        self._recent_past[(name, ledger_filter)] = None
+                        while len(self._recent_past) > RECENT_PAST:
+                            self._recent_past.popitem(last=False)
                 if found is None:
                     found = load(engine, name, ledger_filter, every)
                 self._put(found)
         return found
 
+    def decayed(
+        self, engine: Engine, name: str, ledger_filter: LedgerFilter, every: int, half_life: float | None
+    ) -> Read:
+        """The API's decayed read (`history.read` with `half_life`; None: the domain's own),
+        kept by its ETag, which names the half-life: a weighted replay of the whole ledger."""
+        tag = priors.past_tag(engine, name, ledger_filter, half_life)
+        found = self._get(tag)
+        if found is None:
+            with self._loading:
+                found = self._get(tag)
+                if found is None:
+                    past = history.read(engine, name, ledger_filter, every, half_life)
+                    found = Read(past.record, SplitTable.of(past.table), tag)
+                    self._put(found)
+        return found
+
+    def diff(self, before: Read, after: Read) -> tuple[int, list[Moved]]:
+        """How many observations moved between two reads and the DIFF_TOP that moved most,
+        kept by the two reads' tags; only the keys of the contributions between them when
+        both were moved from one kept read."""
+
+        def compute() -> tuple[int, list[Moved]]:
+            pseudocounts = (before.record.pseudocount, after.record.pseudocount)
+            keys = differing_keys(before, after)
+            if keys is None:
+                return summaries.diff(
+                    before.table.merged(), pseudocounts[0], after.table.merged(), pseudocounts[1], DIFF_TOP
+                )
+            return summaries.diff_of_keys(
+                before.table, pseudocounts[0], after.table, pseudocounts[1], keys, DIFF_TOP
+            )
+
+        return self.result(("diff", before.tag, after.tag), compute)
+
+    def build_ahead(self, engine: Engine, every: int) -> None:
+        """The diff of the newest past read a page drew against the domain's live read now,
+        which its diff page compares it with by default: a diff of two distant versions
+        compares every key of both (a second, for a million), so the keeper does it first."""
+        with self._lock:
+            if not self._recent_past:
+                return
+            (name, ledger_filter), _ = self._recent_past.popitem()
+        record = domains.load(engine, name)
+        if not self.is_kept(record):
+            return  # no load for it: only what pages keep
+        self.diff(self.figures(engine, name, ledger_filter, every), self.live(engine, name, every))
+
     def summary(self, read: Read) -> Informativeness:
         """The informativeness figures of a read, kept with it (moved from its base's, when
-        that read was moved from a kept live one that has them)."""
+        that read was moved from a kept one: the base's are computed and kept first, so that
+        the next read moved from it pays only for the keys it changes)."""
         found = read.summary
         if found is None:
             base = self._get(read.base) if read.base is not None else None
-            if base is not None and base.summary is not None and read.changed is not None:
-                found = base.summary.moved(base.table, read.table, read.changed, read.record.pseudocount)
+            if base is not None and read.changed is not None:
+                kept = base.summary
+                if kept is None:
+                    kept = LiveSummary.of(base.table, base.record.pseudocount)
+                    self._replace(replace(base, summary=kept))
+                found = kept.moved(base.table, read.table, read.changed, read.record.pseudocount)
             else:
                 found = LiveSummary.of(read.table, read.record.pseudocount)
             read = replace(read, summary=found)
             self._replace(read)
         return self.result(("informativeness", read.tag), lambda: found.informativeness(read.table))
 
-    def _moved(self, engine: Engine, live: Read, ledger_filter: LedgerFilter, tag: str) -> Read | None:
+    def _moved(
+        self, engine: Engine, live: Read, ledger_filter: LedgerFilter, tag: str, every: int
+    ) -> Read | None:
         """`live` taken back to `ledger_filter.as_of` and without what the filter leaves out,
         or None when that would read more deltas than replaying the history does."""
         with read_transaction(engine, snapshot=True) as conn:
@@ -147,10 +254,14 @@ class TableCache:
             ):
                 return None  # written meanwhile: the next view moves the newer live table
             version = history.target_version(record, ledger_filter)
-            entries = ledger.changes(conn, record.id, version, record.version)
-            added, removed = history.between(entries, record.version, version)
+            timeline = self.timeline(engine, record)
+            added, removed = between(timeline, record.version, version)
+            # From the checkpoint before `version`: its decoding, and a delta at most for each
+            # version after it (one contribution or retraction each).
+            if not ledger_filter.excludes and len(added) + len(removed) > version % every + CHECKPOINT_COST:
+                return None
             if ledger_filter.excludes:
-                ids, versions, retracted = self.timeline(engine, record)
+                ids, versions, retracted = timeline
                 live_then = ids[(versions <= version) & ((retracted == 0) | (retracted > version))]
                 keeps = self.tag_index(conn, record, int(ids[-1]) if ids.size else 0).keeps(
                     ledger_filter, live_then
@@ -170,6 +281,45 @@ class TableCache:
                 return None
             table, keys = _moved_table(conn, live.table, added, removed)
         return Read(replace(record, version=version), table, tag, base=live.tag, changed=keys)
+
+    def _from_checkpoint(
+        self, engine: Engine, name: str, ledger_filter: LedgerFilter, tag: str, every: int
+    ) -> Read | None:
+        """A past read as `history.read` replays it: the checkpoint before it (decoded once and
+        kept, so that the versions near it move from it too) plus the ledger after it, summed
+        in the same order, so its counts are the API's to the bit; None if that is far."""
+        history.ensure_checkpoints(
+            engine, name, history.target_version(domains.load(engine, name), ledger_filter), every
+        )
+        with read_transaction(engine, snapshot=True) as conn:
+            record = domains.find(conn, name)
+            record.check_readable()
+            version = history.target_version(record, ledger_filter)
+            since = checkpoints.latest_version(conn, record.id, version)
+            added, removed = between(self.timeline(engine, record), since, version)
+            if len(added) + len(removed) > MAX_MOVED:
+                return None  # its checkpoints are not built yet: the history read builds them
+            base = self._checkpoint(conn, record, since)
+            if base is None:
+                return None
+            table, keys = _moved_table(conn, base.table, added, removed)
+        return Read(replace(record, version=version), table, tag, base=base.tag, changed=keys)
+
+    def _checkpoint(self, conn: Connection, record: domains.DomainRecord, version: int) -> Read | None:
+        """The domain's checkpoint at `version` (0: the empty table) as a kept read; None if
+        it is gone (the domain deleted meanwhile)."""
+        tag = f"checkpoint {record.id} {record.epoch} {version}"
+        found = self._get(tag)
+        if found is None:
+            table = CountsTable.empty(record.n_actions)
+            if version:
+                start = checkpoints.latest(conn, record.id, version)
+                if start is None or start[0] != version:
+                    return None
+                table = CountsTable.from_delta(start[1], record.n_actions)
+            found = Read(replace(record, version=version), SplitTable.of(table), tag)
+            self._put(found)
+        return found
 
     def tag_index(self, conn: Connection, record: domains.DomainRecord, last_id: int) -> TagIndex:
         """The domain's tag index, knowing every contribution up to `last_id` at least."""
@@ -242,16 +392,31 @@ class TableCache:
         return found
 
     def result(self, key: tuple[str, ...], compute: Callable[[], T]) -> T:
-        """`compute()` once per key (a key names the reads it was computed from)."""
+        """`compute()` once per key (a key names the reads it was computed from); a second
+        caller while it runs (a page, while the keeper computes ahead) waits for that run."""
         with self._lock:
             if key in self._results:
                 self._results.move_to_end(key)
                 return self._results[key]
-        value = compute()
+            running = self._running.get(key)
+            if running is None:
+                mine: Future[T] = Future()
+                self._running[key] = mine
+        if running is not None:
+            return running.result()
+        try:
+            value = compute()
+        except BaseException as error:
+            with self._lock:
+                self._running.pop(key, None)
+            mine.set_exception(error)
+            raise
         with self._lock:
             self._results[key] = value
             while len(self._results) > self.max_results:
                 self._results.popitem(last=False)
+            self._running.pop(key, None)
+        mine.set_result(value)
         return value
 
     def _get(self, tag: str | None) -> Read | None:
@@ -313,6 +478,18 @@ def differing_keys(before: Read, after: Read) -> np.ndarray | None:
     return np.union1d(a[1], b[1])
 
 
+def between(timeline: tuple[np.ndarray, ...], since: int, until: int) -> tuple[list[int], list[int]]:
+    """`history.between` from the domain's timeline (as new as `until` at least), not from a
+    scan of the ledger's rows: the contributions to add and to take away, either way round."""
+    if until < since:
+        back, forth = between(timeline, until, since)
+        return forth, back
+    ids, versions, retracted = timeline
+    added = (versions > since) & (versions <= until) & ((retracted == 0) | (retracted > until))
+    removed = (versions <= since) & (retracted > since) & (retracted <= until)
+    return ids[added].tolist(), ids[removed].tolist()
+
+
 def _moved_table(
     conn: Connection, table: SplitTable, added: Sequence[int], removed: Sequence[int]
 ) -> tuple[SplitTable, np.ndarray]:
@@ -348,6 +525,15 @@ def _timeline_moved(
 def _bytes(read: Read) -> int:
     summary = read.summary.nbytes if read.summary is not None else 0
     return read.table.nbytes + summary
+
+
+def is_big(engine: Engine, record: domains.DomainRecord) -> bool:
+    """Whether loading the domain's counts takes long (BIG_LOAD_ROWS rows or more), from the
+    primary key's index: one skip over that many entries, not a count of them all."""
+    c = Count.__table__.c
+    with read_transaction(engine) as conn:
+        past = select(c.domain_id).where(c.domain_id == record.id).offset(BIG_LOAD_ROWS - 1).limit(1)
+        return conn.execute(past).first() is not None
 
 
 def read_tag(engine: Engine, name: str, ledger_filter: LedgerFilter) -> str:
