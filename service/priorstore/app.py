@@ -37,6 +37,7 @@ from .reads.snapshot_cache import SnapshotCache
 from .settings import Limits, Settings
 from .store.db import make_engine
 from .store.migrate import head_revision, upgrade_to_head
+from .store.replicas import ReadEngines, replica_engine
 
 HTTP_ERROR_TYPES = {
     404: "not_found",
@@ -125,10 +126,13 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         app.state.key_cache = KeyCache(key_engine, settings.auth_cache_seconds)
         app.state.snapshot_cache = SnapshotCache(settings.snapshot_cache_bytes)
         app.state.read_lane = ReadLane(settings.history_reads, settings.history_reads_per_domain)
+        replicas = [replica_engine(url) for url in settings.read_database_urls()]
+        app.state.read_engines = ReadEngines(app.state.engine, replicas, settings.replica_down_seconds)
         try:
             yield
         finally:
             inline_reads.release(app.state.engine)
+            app.state.read_engines.dispose()
             app.state.engine.dispose()
             app.state.key_cache.close()
 

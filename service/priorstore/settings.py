@@ -5,7 +5,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 DEFAULT_DATABASE_URL = "sqlite:///./data/priorstore.sqlite"
@@ -48,6 +48,11 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="", extra="ignore")
 
     database_url: str = Field(default_factory=default_database_url)
+    # PostgreSQL streaming replicas for snapshot, prior and history reads, comma-separated
+    # (`store.replicas`); writes, and reads that must see a newer version, go to DATABASE_URL.
+    read_database_url: str | None = None
+    # A replica that failed to answer is left out of the rotation for this long.
+    replica_down_seconds: float = Field(5.0, gt=0)
     max_body_bytes: int = Field(64 * 1024 * 1024, gt=0)
     max_url_bytes: int = Field(8192, ge=256)
     max_header_bytes: int = Field(16384, ge=1024)
@@ -86,6 +91,26 @@ class Settings(BaseSettings):
     @classmethod
     def _known_backend(cls, url: str) -> str:
         return normalised_database_url(url)
+
+    @field_validator("read_database_url")
+    @classmethod
+    def _replicas_are_postgres(cls, urls: str | None) -> str | None:
+        if urls is None or not urls.strip():
+            return None
+        normalised = [normalised_database_url(url.strip()) for url in urls.split(",")]
+        if any(url.startswith("sqlite") for url in normalised):
+            raise ValueError("READ_DATABASE_URL names PostgreSQL streaming replicas; SQLite has none")
+        return ",".join(normalised)
+
+    @model_validator(mode="after")
+    def _replicas_need_a_postgres_primary(self) -> "Settings":
+        if self.read_database_url and self.database_url.startswith("sqlite"):
+            raise ValueError("READ_DATABASE_URL needs DATABASE_URL on PostgreSQL, the replicas' primary")
+        return self
+
+    def read_database_urls(self) -> list[str]:
+        """The replicas' URLs, in the order given (none: every read goes to DATABASE_URL)."""
+        return self.read_database_url.split(",") if self.read_database_url else []
 
     @field_validator("log_format", "log_level", mode="before")
     @classmethod

@@ -65,14 +65,14 @@ def test_the_openapi_page_describes_the_parameters_the_hot_reads_read(client):
     paths = client.app.openapi()["paths"]  # type: ignore[attr-defined]
     priors = {p["name"]: p for p in paths["/v1/domains/{name}/priors"]["get"]["parameters"]}
     snapshot = {p["name"]: p for p in paths["/v1/domains/{name}/snapshot"]["get"]["parameters"]}
-    history = {"as_of", "exclude", "exclude_tag", "only_tag", "half_life"}
+    history = {"as_of", "exclude", "exclude_tag", "only_tag", "half_life", "min_version"}
     assert set(priors) == {"name", "obs", "mode", "seed"} | history
     assert set(snapshot) == {"name", "format", "If-None-Match"} | history
     assert priors["obs"]["required"] and priors["name"]["in"] == "path"
     assert priors["mode"]["schema"]["enum"] == ["mean", "sample", "alpha"]
     assert snapshot["If-None-Match"]["in"] == "header"
     responses = paths["/v1/domains/{name}/snapshot"]["get"]["responses"]
-    assert {"200", "304", "401", "403", "404", "422"} <= set(responses)
+    assert {"200", "304", "401", "403", "404", "409", "422"} <= set(responses)
 
 
 def test_a_repeated_snapshot_is_the_same_body_and_a_write_makes_a_new_one(grid):

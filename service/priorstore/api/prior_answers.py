@@ -11,6 +11,7 @@ from ..reads import decay, history, priors
 from ..reads.inline_reads import INLINE_KEYS, small_read
 from ..reads.ledger_filters import LedgerFilter
 from ..reads.read_lane import ReadLane
+from ..reads.replica_reads import Needed, routed
 from .payloads import check_query_keys
 from .responses import json_response, priors_body
 
@@ -38,12 +39,32 @@ async def answer_query(
     seed: int | None,
     ledger_filter: LedgerFilter,
     half_life: float | None = None,
+    min_version: int | None = None,
 ) -> Response:
-    """A look-up of a few keys; a past, filtered or decayed one replays in the read lane, where
-    concurrent reads of the same past (one ETag) share the replay. `half_life`: the request's
-    (None: the domain's own, `decay.NO_DECAY`: none)."""
-    engine: Engine = state.engine
+    """A look-up of a few keys, on a replica that has replayed `min_version` and `as_of`, or
+    on the primary (`replica_reads`). `half_life`: the request's (None: the domain's own,
+    `decay.NO_DECAY`: none)."""
     check_query_keys(keys, state.limits)
+    needed = Needed(min_version, ledger_filter.as_of or 0)
+
+    async def read(engine: Engine) -> Response:
+        return await _answer(state, engine, name, keys, mode, seed, ledger_filter, half_life)
+
+    return await routed(state.read_engines, name, needed, read)
+
+
+async def _answer(
+    state: State,
+    engine: Engine,
+    name: str,
+    keys: list[str],
+    mode: str,
+    seed: int | None,
+    ledger_filter: LedgerFilter,
+    half_life: float | None,
+) -> Response:
+    """The look-up on one engine; a past, filtered or decayed one replays in the read lane,
+    where concurrent reads of the same past (one ETag) share the replay."""
     if plain(ledger_filter, half_life):
         try:
             result = await small_read(engine, len(keys), priors.query, name, keys, mode, seed, half_life)
@@ -53,8 +74,9 @@ async def answer_query(
     tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter, half_life)
     every = state.settings.checkpoint_every
     lane: ReadLane = state.read_lane
+    primary = state.engine
     past = await lane.run(
-        name, ("past", tag), lambda: history.read(engine, name, ledger_filter, every, half_life)
+        name, ("past", tag), lambda: history.read(engine, name, ledger_filter, every, half_life, primary)
     )
     if len(keys) <= INLINE_KEYS:
         result = priors.past_priors(past, keys, mode, seed)

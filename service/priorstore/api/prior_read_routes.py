@@ -16,7 +16,7 @@ from typing import Any, get_args
 from fastapi import APIRouter, Request, Response
 from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
-from starlette.datastructures import QueryParams
+from starlette.datastructures import QueryParams, State
 from starlette.routing import Match, Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
@@ -25,6 +25,7 @@ from ..reads import decay, priors
 from ..reads.inline_reads import small_read
 from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, parse_ledger_filter
 from ..reads.read_lane import ReadLane
+from ..reads.replica_reads import Needed, routed
 from ..store.domains import MAX_NAME, NAME_PATTERN
 from ..store.models import MAX_ID, MAX_VERSION
 from .auth import check_role
@@ -84,6 +85,12 @@ HISTORY_PARAMETERS = [
         "half_life); `inf`: no decay.",
     ),
 ]
+MIN_VERSION_PARAMETER = _parameter(
+    "min_version",
+    {"type": "integer", "minimum": 0, "maximum": MAX_VERSION},
+    "Answer from counts at this version or newer (the version a write of yours answered): a "
+    "replica that has not replayed it leaves the read to the primary; 409 if the domain is older.",
+)
 PRIORS_PARAMETERS = [
     NAME_PARAMETER,
     {
@@ -99,6 +106,7 @@ PRIORS_PARAMETERS = [
         "seed", {"type": "integer", "minimum": 0, "maximum": MAX_SEED}, "Makes mode=sample reproducible."
     ),
     *HISTORY_PARAMETERS,
+    MIN_VERSION_PARAMETER,
 ]
 SNAPSHOT_PARAMETERS = [
     NAME_PARAMETER,
@@ -107,6 +115,7 @@ SNAPSHOT_PARAMETERS = [
         "If-None-Match", {"type": "string"}, "ETags the caller holds: 304 if one is current.", "header"
     ),
     *HISTORY_PARAMETERS,
+    MIN_VERSION_PARAMETER,
 ]
 
 described = APIRouter(prefix=PREFIX, tags=["priors"], responses=errors(401, 403))
@@ -170,6 +179,13 @@ def _half_life(params: QueryParams) -> float | None:
     return decay.parse_half_life(values[0]) if values else None
 
 
+def _min_version(params: QueryParams) -> int | None:
+    values = params.getlist("min_version")
+    if len(values) > 1:
+        raise InvalidInput("give min_version once", details={"min_version": values[:10]})
+    return _id(values[0], "min_version", MAX_VERSION) if values else None
+
+
 def _parsed_ledger_filter(params: QueryParams) -> LedgerFilter:
     """The history parameters, checked as strictly as a body would be."""
     if not any(key in params for key in HISTORY_KEYS):
@@ -188,7 +204,7 @@ def _parsed_ledger_filter(params: QueryParams) -> LedgerFilter:
 @described.get(
     "/priors",
     response_model=PriorsOut,
-    responses=errors(404, 422),
+    responses=errors(404, 409, 422),
     openapi_extra={"parameters": PRIORS_PARAMETERS},
 )
 async def get_priors(request: Request) -> Response:
@@ -200,8 +216,10 @@ async def get_priors(request: Request) -> Response:
     if not keys:
         raise _invalid("query", "obs", "Field required", "missing")
     mode, seed, ledger_filter = _choice(params, "mode", MODES), _seed(params), _parsed_ledger_filter(params)
-    half_life = _half_life(params)
-    return await answer_query(request.app.state, name, keys, mode, seed, ledger_filter, half_life)
+    half_life, min_version = _half_life(params), _min_version(params)
+    return await answer_query(
+        request.app.state, name, keys, mode, seed, ledger_filter, half_life, min_version
+    )
 
 
 ENCODERS = {"json": json_snapshot, "npz": npz_snapshot}
@@ -211,7 +229,7 @@ ENCODERS = {"json": json_snapshot, "npz": npz_snapshot}
     "/snapshot",
     response_model=SnapshotOut,
     responses={
-        **errors(404, 422),
+        **errors(404, 409, 422),
         200: {"content": {NPZ_MEDIA_TYPE: {}}, "description": "JSON, or npz with format=npz"},
         304: {"description": "The snapshot has not changed since the ETag sent."},
     },
@@ -227,9 +245,29 @@ async def get_snapshot(request: Request) -> Response:
     params = request.query_params
     format = _choice(params, "format", FORMATS)
     ledger_filter, half_life = _parsed_ledger_filter(params), _half_life(params)
-    state = request.app.state
-    engine = state.engine
     held = _held_tags(request.headers.get("if-none-match"))
+    # A replica behind the caller's own copy would hand it an older snapshot than it holds.
+    held_versions = [version for version in map(priors.tag_version, held) if version is not None]
+    needed = Needed(_min_version(params), max([ledger_filter.as_of or 0, *held_versions]))
+    state = request.app.state
+
+    async def read(engine: Engine) -> Response:
+        return await _snapshot(state, engine, name, format, ledger_filter, half_life, held)
+
+    return await routed(state.read_engines, name, needed, read)
+
+
+async def _snapshot(
+    state: State,
+    engine: Engine,
+    name: str,
+    format: str,
+    ledger_filter: LedgerFilter,
+    half_life: float | None,
+    held: list[str],
+) -> Response:
+    """The snapshot read on one engine. The cache is keyed by ETag, which names the version:
+    a replica's body for a version is the primary's, and an older one has an older tag."""
     live = plain(ledger_filter, half_life)
     if live:
         try:
@@ -257,7 +295,9 @@ async def get_snapshot(request: Request) -> Response:
         else:
             every = state.settings.checkpoint_every
             lane: ReadLane = state.read_lane
-            work = functools.partial(_encoded_past, engine, name, ledger_filter, every, format, half_life)
+            work = functools.partial(
+                _encoded_past, engine, name, ledger_filter, every, format, half_life, state.engine
+            )
             tag, body = await lane.run(name, ("snapshot", tag, variant), work)
             headers = past_headers(ledger_filter, tag)
             if tag in held:  # the domain was re-created since the first read, as the caller's copy
@@ -267,10 +307,16 @@ async def get_snapshot(request: Request) -> Response:
 
 
 def _encoded_past(
-    engine: Engine, name: str, ledger_filter: LedgerFilter, every: int, format: str, half_life: float | None
+    engine: Engine,
+    name: str,
+    ledger_filter: LedgerFilter,
+    every: int,
+    format: str,
+    half_life: float | None,
+    primary: Engine,
 ) -> tuple[str, bytes]:
     """A past, filtered or decayed snapshot, encoded: the work concurrent requests for it share."""
-    tag, snapshot = priors.snapshot_past(engine, name, ledger_filter, every, half_life)
+    tag, snapshot = priors.snapshot_past(engine, name, ledger_filter, every, half_life, primary)
     return tag, ENCODERS[format](snapshot)
 
 

@@ -164,11 +164,13 @@ def read(
     ledger_filter: LedgerFilter,
     every: int,
     half_life: float | None = decay.NO_DECAY,
+    writer: Engine | None = None,
 ) -> Past:
     """The counts right after `ledger_filter.as_of` (default: now) without the contributions it
-    excludes, decayed by the half-life asked for (`half_life`) or the domain's (`decay`)."""
+    excludes, decayed by the half-life asked for (`half_life`) or the domain's (`decay`).
+    `writer`: where missing checkpoints are stored when `engine` is a read-only replica."""
     ensure_checkpoints(
-        engine, domain_name, target_version(domains.load(engine, domain_name), ledger_filter), every
+        engine, domain_name, target_version(domains.load(engine, domain_name), ledger_filter), every, writer
     )
     with read_transaction(engine, snapshot=True) as conn:
         record = domains.find(conn, domain_name)  # newer, or even re-created: check again
@@ -222,10 +224,14 @@ def _decayed(
 BUILT_PER_READ = 16
 
 
-def ensure_checkpoints(engine: Engine, domain_name: str, version: int, every: int) -> int:
+def ensure_checkpoints(
+    engine: Engine, domain_name: str, version: int, every: int, writer: Engine | None = None
+) -> int:
     """Build the missing checkpoints at multiples of `every` up to `version`, each from the
     one before it, the oldest first and at most `BUILT_PER_READ` of them; returns how many
-    were stored (0 too when the domain's history changed meanwhile)."""
+    were stored (0 too when the domain's history changed meanwhile). They are read from
+    `engine` and stored through `writer` (default: the same): a replica's ledger up to a
+    version is the primary's, and the primary checks the epoch as it stores them."""
     target = version // every * every
     if target == 0:
         return 0
@@ -244,7 +250,7 @@ def ensure_checkpoints(engine: Engine, domain_name: str, version: int, every: in
                 table = replay(conn, table, entries, since, at)
                 built.append((at, table.to_delta().to_bytes()))
                 since = at
-        return _store_checkpoints(engine, record, built)
+        return _store_checkpoints(writer or engine, record, built)
 
 
 def build_all_checkpoints(engine: Engine, domain_name: str, every: int) -> None:

@@ -111,6 +111,13 @@ def etag(
     return f'"{record.id}.{record.epoch}.{version}{source}{decay.tag_suffix(half_life)}"'
 
 
+def tag_version(tag: str) -> int | None:
+    """The version an ETag of `etag` names, or None for a tag it did not make."""
+    parts = tag.strip('"').split(".")
+    version = parts[2] if len(parts) > 2 else ""
+    return int(version) if version.isascii() and version.isdigit() and len(version) <= 18 else None
+
+
 def past_priors(past: history.Past, keys: list[str], mode: str, seed: int | None) -> Priors:
     """`query` over part of the ledger (as of a version, without some contributions), from
     the counts `history.read` gave, which concurrent reads of the same past share."""
@@ -143,9 +150,10 @@ def snapshot_past(
     ledger_filter: LedgerFilter,
     checkpoint_every: int,
     half_life: float | None = decay.NO_DECAY,
+    writer: Engine | None = None,
 ) -> tuple[str, Snapshot]:
     """`snapshot` over part of the ledger, decayed or not; its tag names a past that never changes."""
-    past = history.read(engine, domain_name, ledger_filter, checkpoint_every, half_life)
+    past = history.read(engine, domain_name, ledger_filter, checkpoint_every, half_life, writer)
     # The domain may have been re-created since the tag was first read: this one names these counts.
     tag = etag(past.record, past.record.version, ledger_filter, past.half_life)
     alpha = past.table.counts + past.record.pseudocount
