@@ -42,6 +42,7 @@ SERIAL = (
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "serial: run alone, not beside other pytest-xdist workers")
+    config.addinivalue_line("markers", "replica: starts a PostgreSQL standby of its own (never skipped)")
     message = unreachable()
     if message:
         raise pytest.UsageError(message)

@@ -40,7 +40,8 @@ def priors_calls(
         if seed is not None:
             body["seed"] = wire.chunk_seed(seed, i)
         path = f"/v1/domains/{domain}/priors/query"
-        calls.append(Call("POST", path, wire.parse_priors, None, wire.json_bytes(body), JSON_CONTENT))
+        content = wire.json_bytes(body)
+        calls.append(Call("POST", path, wire.parse_priors, None, content, JSON_CONTENT, reads_domain=domain))
     return calls
 
 
@@ -54,7 +55,7 @@ def snapshot_call(
     headers = {"If-None-Match": etag} if etag else {}
     path = f"/v1/domains/{domain}/snapshot"
     params = {"format": format, **(ledger_filter or LedgerFilter()).wire(), **wire.half_life_wire(half_life)}
-    return Call("GET", path, wire.snapshot_parser(domain), params, headers=headers)
+    return Call("GET", path, wire.snapshot_parser(domain), params, headers=headers, reads_domain=domain)
 
 
 class PriorReads(SyncAPI):

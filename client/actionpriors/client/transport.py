@@ -19,6 +19,7 @@ from typing import Any, Generic, TypeVar
 import httpx
 
 from actionpriors.client import wire
+from actionpriors.client.types import Contribution
 from actionpriors.client.wire import JSON_MEDIA_TYPE
 from actionpriors.errors import APIConnectionError, APITimeoutError, PriorStoreError, error_for_status
 
@@ -26,6 +27,8 @@ DEFAULT_BASE_URL = "http://127.0.0.1:8000"
 DEFAULT_CHUNK_ROWS = 250_000
 #: 409 is not here: the server's conflicts (domain exists, already retracted) are final, and
 #: SQLite lock waits are absorbed server-side by busy_timeout (a timeout there is a 500).
+#: The 409 of a read whose min_version is beyond the domain's version on the primary.
+VERSION_NOT_REACHED = "version_not_reached"
 RETRY_STATUSES = frozenset({408, 429, 500, 502, 503, 504})
 JSON_CONTENT = {"Content-Type": JSON_MEDIA_TYPE}  # for bodies that need no Idempotency-Key
 
@@ -47,6 +50,9 @@ class Call(Generic[T]):
     headers: Mapping[str, str] = field(default_factory=dict)
     #: DELETE /domains has no idempotency key: a 404 on a retry means an earlier attempt won.
     missing_ok_on_retry: bool = False
+    #: A prior or snapshot read of this domain: it asks for this client's writes to it
+    #: (`min_version`), so a replica that has not replayed them leaves it to the primary.
+    reads_domain: str | None = None
 
 
 @dataclass(frozen=True)
@@ -128,15 +134,27 @@ class BaseClient(Generic[HttpT]):
         self._headers = {"Accept": "application/json", "User-Agent": "actionpriors-client"}
         if self.api_key:
             self._headers["Authorization"] = f"Bearer {self.api_key}"
+        #: Per domain, the newest version this client's writes answered: read-your-writes.
+        self.written_versions: dict[str, int] = {}
 
     def _request_args(self, call: Call[Any]) -> dict[str, Any]:
+        params = call.params
+        written = self.written_versions.get(call.reads_domain) if call.reads_domain else None
+        if written is not None:
+            params = {**(params or {}), "min_version": written}
         return {
             "method": call.method,
             "url": self.base_url + call.path,
-            "params": call.params,
+            "params": params,
             "content": call.content,
             "headers": {**self._headers, **call.headers},
         }
+
+    def _remember_write(self, result: object) -> None:
+        """A contribution's answer names the domain's version after it (or after its retraction)."""
+        if isinstance(result, Contribution):
+            version = result.retracted_version if result.retracted_version is not None else result.version
+            self.written_versions[result.domain] = max(version, self.written_versions.get(result.domain, 0))
 
     @staticmethod
     def _result(call: Call[T], response: httpx.Response, attempt: int) -> T:
@@ -170,9 +188,17 @@ class BaseClient(Generic[HttpT]):
             error, retry_after = self._transport_error(answer), None
         else:
             try:
-                return self._result(call, answer, attempt)
+                result = self._result(call, answer, attempt)
             except PriorStoreError as exc:
                 error, retry_after = exc, answer.headers.get("Retry-After")
+            else:
+                self._remember_write(result)
+                return result
+        if error.type == VERSION_NOT_REACHED and call.reads_domain in self.written_versions:
+            # The domain is older than our writes to it: deleted and re-created, or restored.
+            # Those writes are gone; read what the store has now.
+            del self.written_versions[call.reads_domain]
+            return Backoff(0.0)
         delay = self.retry.delay(attempt, error, retry_after)
         if delay is None:
             raise error

@@ -88,7 +88,8 @@ def dbapi_read(engine: Engine) -> Iterator[Any]:
     cursor does the same two statements in ~30 us. Parameters are `?` on SQLite, `%s` on psycopg.
     A connection that failed in the database is discarded, not handed back to the pool.
     """
-    connection = engine.raw_connection()
+    with driver_errors(engine):  # a refused connection is the database's unavailability too
+        connection = engine.raw_connection()
     try:
         with driver_errors(engine):
             cursor = connection.cursor()
