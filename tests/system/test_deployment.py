@@ -15,18 +15,34 @@ def _compose() -> dict:
     return yaml.safe_load((ROOT / "docker-compose.yml").read_text())
 
 
-def test_compose_runs_postgres_a_one_shot_migration_and_the_api():
-    services = _compose()["services"]
-    assert set(services) == {"db", "migrate", "api"}
+def test_compose_runs_postgres_a_replica_a_one_shot_migration_and_two_apis():
+    compose = _compose()
+    services = compose["services"]
+    assert set(services) == {"db", "db-replica", "migrate", "api", "api-2"}
     assert services["db"]["image"].startswith("postgres:")
-    assert "pgdata" in _compose()["volumes"]
+    assert {"pgdata", "pgreplica"} <= set(compose["volumes"])
     assert any(v.startswith("pgdata:") for v in services["db"]["volumes"])
     assert "pg_isready" in " ".join(services["db"]["healthcheck"]["test"])
     assert services["migrate"]["command"] == ["priorstore", "migrate"]
     assert services["migrate"]["depends_on"]["db"]["condition"] == "service_healthy"
-    assert services["api"]["depends_on"]["migrate"]["condition"] == "service_completed_successfully"
-    assert services["api"]["ports"] == ["8000:8000"]
-    assert "/readyz" in " ".join(services["api"]["healthcheck"]["test"])
+    # The replica: a base backup of `db` with standby settings, as the role the primary's init makes.
+    replica = services["db-replica"]
+    assert any(v.startswith("pgreplica:") for v in replica["volumes"])
+    assert replica["depends_on"]["db"]["condition"] == "service_healthy"
+    script = replica["command"][0]
+    assert "pg_basebackup -h db -U replicator" in script and " -R " in script
+    assert "exec postgres -c hot_standby=on" in script
+    init = compose["configs"]["replication-role"]["content"]
+    assert "CREATE ROLE replicator WITH REPLICATION LOGIN" in init and "host replication replicator" in init
+    assert services["db"]["configs"][0]["target"].startswith("/docker-entrypoint-initdb.d/")
+    # Two API processes, each writing to the primary and reading from the replica.
+    for name, port in (("api", "8000"), ("api-2", "8001")):
+        api = services[name]
+        assert api["depends_on"]["migrate"]["condition"] == "service_completed_successfully"
+        assert api["ports"] == [f"{port}:8000"]
+        assert "/readyz" in " ".join(api["healthcheck"]["test"])
+        assert "@db:5432/" in api["environment"]["DATABASE_URL"]
+        assert "@db-replica:5432/" in api["environment"]["READ_DATABASE_URL"]
     readme = (ROOT / "README.md").read_text()
     assert "docker compose up" in readme and "localhost:8000" in readme
     operations = (ROOT / "docs" / "operations.md").read_text()
@@ -35,7 +51,10 @@ def test_compose_runs_postgres_a_one_shot_migration_and_the_api():
 
 
 def _in_env(service: dict, database_url: str) -> dict[str, str]:
-    return {**service["environment"], "DATABASE_URL": database_url}
+    """The service's environment on the local database; its replica is that database too (a
+    replica always caught up: tests/system/test_read_replicas.py has a real standby)."""
+    replica = {"READ_DATABASE_URL": database_url} if "READ_DATABASE_URL" in service["environment"] else {}
+    return {**service["environment"], "DATABASE_URL": database_url, **replica}
 
 
 def test_compose_commands_work_when_run_directly():
