@@ -18,11 +18,11 @@ CONNECT_TIMEOUT_SECONDS = 2
 
 
 def replica_engine(url: str) -> Engine:
-    """A pool on one replica: reads only, a short connect timeout, connections checked out
-    alive (a replica restarted under a pool would otherwise fail the next read on each)."""
+    """A pool on one replica, with a short connect timeout. Connections are not pinged on
+    checkout (the primary's are): that was a second transaction per read, and a broken one
+    costs only a read sent on to the primary, after which `mark_down` empties the pool."""
     return create_engine(
         url,
-        pool_pre_ping=True,
         pool_size=10,
         max_overflow=20,
         connect_args={"connect_timeout": CONNECT_TIMEOUT_SECONDS},
@@ -50,9 +50,12 @@ class ReadEngines:
         return [engine for engine in order if self._down_until[id(engine)] <= now]
 
     def mark_down(self, engine: Engine) -> None:
-        """Leave this replica out for a while: it refused a connection or broke one."""
+        """Leave this replica out for a while: it refused a connection or broke one. Its
+        pooled connections go too (a restarted replica broke them all), so it comes back
+        on fresh ones."""
         with self._lock:
             self._down_until[id(engine)] = time.monotonic() + self.down_seconds
+        engine.dispose()
 
     def dispose(self) -> None:
         for engine in self.replicas:
