@@ -7,7 +7,7 @@ replica behind either would answer 422, or hand back an older snapshot than the 
 A replica that has not replayed that version is skipped, not waited for; one that fails
 (refused or broken connection, a query cancelled by replay) is marked down and the read
 goes on to the next, and in the end to the primary. An error a replica gives from the data
-(404, 422) may be its lag: the primary answers instead. So a replica never answers older
+(404, 409, 422) may be its lag: the primary answers instead. So a replica never answers older
 than asked and never fails a read the primary could answer; the primary alone refuses a
 `min_version` it has not reached, with a 409.
 """
@@ -19,7 +19,7 @@ from typing import TypeVar
 from sqlalchemy import Engine
 from sqlalchemy.exc import SQLAlchemyError
 
-from ..errors import Conflict, PriorStoreError
+from ..errors import Conflict, InvalidInput, NotFound
 from ..store import domains
 from ..store.db import dbapi_read
 from ..store.replicas import ReadEngines
@@ -27,6 +27,10 @@ from .inline_reads import small_read
 from .priors import Reader
 
 T = TypeVar("T")
+#: What a replica may answer only because it is behind: an unknown domain or contribution, an
+#: as_of beyond its version, an import it has not seen finish. (A 503, the history lane full,
+#: is this process's own and stands.)
+LAG_ERRORS = (NotFound, InvalidInput, Conflict)
 
 
 class VersionNotReached(Conflict):
@@ -67,7 +71,7 @@ async def routed(
             return await read(replica)
         except SQLAlchemyError:
             engines.mark_down(replica)
-        except PriorStoreError:
+        except LAG_ERRORS:
             break  # maybe the replica's lag (a domain it has not seen yet): the primary decides
     if needed.min_version is not None:
         version = await small_read(engines.primary, 1, domain_version, name)
