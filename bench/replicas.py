@@ -26,10 +26,10 @@ from sqlalchemy.pool import NullPool
 BENCH = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [BENCH, os.path.dirname(BENCH)]  # the benches, and the repository (for tests/)
 
-from tests.replica_support import Standby
+from tests.replica_support import Standby  # noqa: E402 (after the path is set)
 
-import harness
-import load
+import harness  # noqa: E402
+import load  # noqa: E402
 
 KEYS = 10_000
 CONNECTIONS = 16
@@ -126,18 +126,19 @@ def main() -> int:
     )
     print(
         "| read | primary only: req/s, p50, p99 | with the replica: req/s, p50, p99 | rate ratio |"
-        " primary tx/request (primary only -> with replica) | replica tx/request |"
+        " primary tx/request (primary only -> with replica) | replica tx/request | errors |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     for name, base, base_tx, replica, replica_tx in rows:
         print(
             f"| {name} | {base.rate:,.0f}, {base.p50_ms:.1f} ms, {base.p99_ms:.1f} ms "
             f"| {replica.rate:,.0f}, {replica.p50_ms:.1f} ms, {replica.p99_ms:.1f} ms "
             f"| {replica.rate / base.rate:.2f}x "
-            f"| {base_tx['primary']:.2f} -> {replica_tx['primary']:.2f} | {replica_tx['replica']:.2f} |"
+            f"| {base_tx['primary']:.2f} -> {replica_tx['primary']:.2f} | {replica_tx['replica']:.2f} "
+            f"| {base.errors} / {replica.errors} |"
         )
     errors = sum(base.errors + replica.errors for _, base, _, replica, _ in rows)
-    print(f"errors: {errors}")
+    print("errors: responses of 400 or more (primary only / with the replica); tx: transactions")
     return 1 if errors else 0
 
 
