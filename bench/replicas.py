@@ -1,10 +1,11 @@
 """Reads from a PostgreSQL streaming replica against reads from the primary, in the same run.
 
-Run: ``.venv/bin/python bench/replicas.py`` (about a minute; ``--seconds 2`` for a smoke run).
+Run: ``.venv/bin/python bench/replicas.py`` (about 5 minutes; ``--seconds 2 --repeats 1`` for a
+smoke run).
 It starts a standby of the local PostgreSQL (``tests/replica_support.py``: ``pg_basebackup -R``,
 ``pg_ctl``), puts one domain of 10,000 observation keys in a fresh database, and serves it with
 two ``priorstore serve`` processes (one worker each): one without ``READ_DATABASE_URL``, one
-with the standby. Each read is measured on both, one after the other, with the same load, and
+with the standby. Each read is measured on both in turn, with the same load, and
 ``pg_stat_database`` says how many transactions each database ran for it. The standby shares
 the machine's cores with the primary, the servers and the load: the figures say what routing
 costs and how much of the reading leaves the primary, not what a second machine adds.
@@ -17,6 +18,7 @@ import os
 import sys
 import time
 from contextlib import ExitStack
+from dataclasses import dataclass
 
 import httpx
 import numpy as np
@@ -60,17 +62,50 @@ def _transactions(url: str) -> int:
     return int(count)
 
 
+@dataclass(frozen=True)
+class Measured:
+    """One read on one server over the repeats: medians, and the transactions per request each
+    database ran (the statistics are flushed about once a second: read after a pause)."""
+
+    rate: float
+    p50_ms: float
+    p99_ms: float
+    errors: int
+    transactions: dict[str, float]
+
+
 def _measured(
     url: str, seconds: float, headers: dict[str, str], databases: dict[str, str]
-) -> tuple[load.LoadResult, dict[str, float]]:
-    """The load, and per database the transactions it ran per request (the statistics are
-    flushed about once a second: the count is read after a pause)."""
+) -> tuple[load.LoadResult, dict[str, int]]:
     time.sleep(1.5)
     before = {name: _transactions(db) for name, db in databases.items()}
     result = load.closed_loop(url, CONNECTIONS, seconds, headers)
     time.sleep(1.5)
-    requests = max(1.0, result.rate * seconds)
-    return result, {name: (_transactions(db) - before[name]) / requests for name, db in databases.items()}
+    return result, {name: _transactions(db) - before[name] for name, db in databases.items()}
+
+
+def _compared(
+    urls: tuple[str, str], seconds: float, repeats: int, headers: dict[str, str], databases: dict[str, str]
+) -> tuple[Measured, Measured]:
+    """The same load on both servers, one after the other, `repeats` times."""
+    runs: tuple[list[tuple[load.LoadResult, dict[str, int]]], ...] = ([], [])
+    for _ in range(repeats):
+        for url, found in zip(urls, runs, strict=True):
+            found.append(_measured(url, seconds, headers, databases))
+    return _summary(runs[0], seconds, databases), _summary(runs[1], seconds, databases)
+
+
+def _summary(
+    found: list[tuple[load.LoadResult, dict[str, int]]], seconds: float, databases: dict[str, str]
+) -> Measured:
+    requests = max(1.0, sum(result.rate * seconds for result, _ in found))
+    return Measured(
+        float(np.median([result.rate for result, _ in found])),
+        float(np.median([result.p50_ms for result, _ in found])),
+        float(np.median([result.p99_ms for result, _ in found])),
+        sum(result.errors for result, _ in found),
+        {name: sum(tx[name] for _, tx in found) / requests for name in databases},
+    )
 
 
 def _write(base_url: str) -> int:
@@ -84,7 +119,8 @@ def _write(base_url: str) -> int:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=5.0, help="load per read and server")
+    parser.add_argument("--seconds", type=float, default=5.0, help="load per run of a read on a server")
+    parser.add_argument("--repeats", type=int, default=3, help="runs per read and server (medians)")
     args = parser.parse_args()
     with ExitStack() as stack:
         standby = stack.enter_context(Standby.create())
@@ -106,38 +142,39 @@ def main() -> int:
         ]
         rows = []
         for name, path, headers in reads:
-            base, base_tx = _measured(primary_only + path, args.seconds, headers, databases)
-            replica, replica_tx = _measured(routed + path, args.seconds, headers, databases)
-            rows.append((name, base, base_tx, replica, replica_tx))
+            measured = _compared(
+                (primary_only + path, routed + path), args.seconds, args.repeats, headers, databases
+            )
+            rows.append((name, *measured))
         # A replica behind min_version: the read goes on to the primary, after asking the replica.
         standby.pause_replay()
         try:
-            written = _write(primary_only)
-            path = f"{look_up}&min_version={written}"
-            base, base_tx = _measured(primary_only + path, args.seconds, {}, databases)
-            replica, replica_tx = _measured(routed + path, args.seconds, {}, databases)
-            rows.append(
-                ("1-key look-up, min_version (replica paused behind)", base, base_tx, replica, replica_tx)
+            path = f"{look_up}&min_version={_write(primary_only)}"
+            measured = _compared(
+                (primary_only + path, routed + path), args.seconds, args.repeats, {}, databases
             )
+            rows.append(("1-key look-up, min_version (replica paused behind)", *measured))
         finally:
             standby.resume_replay()
     print(
-        f"{KEYS:,} keys, {CONNECTIONS} connections, {args.seconds:g} s per read and server, one worker each"
+        f"{KEYS:,} keys, {CONNECTIONS} connections, one worker each; medians of {args.repeats} runs "
+        f"of {args.seconds:g} s per read and server, taken in turn"
     )
     print(
         "| read | primary only: req/s, p50, p99 | with the replica: req/s, p50, p99 | rate ratio |"
         " primary tx/request (primary only -> with replica) | replica tx/request | errors |"
     )
     print("|---|---|---|---|---|---|---|")
-    for name, base, base_tx, replica, replica_tx in rows:
+    for name, base, replica in rows:
         print(
             f"| {name} | {base.rate:,.0f}, {base.p50_ms:.1f} ms, {base.p99_ms:.1f} ms "
             f"| {replica.rate:,.0f}, {replica.p50_ms:.1f} ms, {replica.p99_ms:.1f} ms "
             f"| {replica.rate / base.rate:.2f}x "
-            f"| {base_tx['primary']:.2f} -> {replica_tx['primary']:.2f} | {replica_tx['replica']:.2f} "
+            f"| {base.transactions['primary']:.2f} -> {replica.transactions['primary']:.2f} "
+            f"| {replica.transactions['replica']:.2f} "
             f"| {base.errors} / {replica.errors} |"
         )
-    errors = sum(base.errors + replica.errors for _, base, _, replica, _ in rows)
+    errors = sum(base.errors + replica.errors for _, base, replica in rows)
     print("errors: responses of 400 or more (primary only / with the replica); tx: transactions")
     return 1 if errors else 0
 
