@@ -36,6 +36,12 @@ def test_a_read_at_its_writes_version_answers_and_one_beyond_the_domain_is_409(c
             "message": beyond.json()["error"]["message"],
             "details": {"min_version": version + 1, "version": version},
         }
+    # A read of the ledger (as of a version, filtered) is held to the domain's version too.
+    for params in ({"as_of": version}, {"exclude": 1}):
+        past = client.get("/v1/domains/maze/snapshot", params={**params, "min_version": version + 1})
+        assert past.status_code == 409 and past.json()["error"]["type"] == "version_not_reached"
+        fine = client.get("/v1/domains/maze/priors", params={**params, "obs": "k", "min_version": version})
+        assert fine.status_code == 200, fine.text
     assert client.get("/v1/domains/maze").json()["version"] == version  # nothing changed
 
 

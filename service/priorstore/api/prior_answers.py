@@ -11,7 +11,7 @@ from ..reads import decay, history, priors
 from ..reads.inline_reads import INLINE_KEYS, small_read
 from ..reads.ledger_filters import LedgerFilter
 from ..reads.read_lane import ReadLane
-from ..reads.replica_reads import Needed, routed
+from ..reads.replica_reads import Needed, check_reached, check_version, routed
 from .payloads import check_query_keys
 from .responses import json_response, priors_body
 
@@ -47,8 +47,8 @@ async def answer_query(
     check_query_keys(keys, state.limits)
     needed = Needed(min_version, ledger_filter.as_of or 0)
 
-    async def read(engine: Engine) -> Response:
-        return await _answer(state, engine, name, keys, mode, seed, ledger_filter, half_life)
+    async def read(engine: Engine, at_least: int | None) -> Response:
+        return await _answer(state, engine, at_least, name, keys, mode, seed, ledger_filter, half_life)
 
     return await routed(state.read_engines, name, needed, read)
 
@@ -56,6 +56,7 @@ async def answer_query(
 async def _answer(
     state: State,
     engine: Engine,
+    at_least: int | None,
     name: str,
     keys: list[str],
     mode: str,
@@ -63,14 +64,16 @@ async def _answer(
     ledger_filter: LedgerFilter,
     half_life: float | None,
 ) -> Response:
-    """The look-up on one engine; a past, filtered or decayed one replays in the read lane,
-    where concurrent reads of the same past (one ETag) share the replay."""
+    """The look-up on one engine, refused if older than `at_least`; a past, filtered or decayed
+    one replays in the read lane, where concurrent reads of the same past (one ETag) share the replay."""
     if plain(ledger_filter, half_life):
         try:
             result = await small_read(engine, len(keys), priors.query, name, keys, mode, seed, half_life)
+            check_reached(result.record.version, at_least)
             return json_response(priors_body(result, mode))
         except decay.DecayedDomain:
             pass  # the domain decays by default: its prior comes from the ledger
+    await check_version(engine, name, at_least)
     tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter, half_life)
     every = state.settings.checkpoint_every
     lane: ReadLane = state.read_lane

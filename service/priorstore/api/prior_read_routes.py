@@ -25,7 +25,7 @@ from ..reads import decay, priors
 from ..reads.inline_reads import small_read
 from ..reads.ledger_filters import MAX_FILTER_TERMS, LedgerFilter, parse_ledger_filter
 from ..reads.read_lane import ReadLane
-from ..reads.replica_reads import Needed, routed
+from ..reads.replica_reads import Needed, check_reached, check_version, routed
 from ..store.domains import MAX_NAME, NAME_PATTERN
 from ..store.models import MAX_ID, MAX_VERSION
 from .auth import check_role
@@ -251,8 +251,8 @@ async def get_snapshot(request: Request) -> Response:
     needed = Needed(_min_version(params), max([ledger_filter.as_of or 0, *held_versions]))
     state = request.app.state
 
-    async def read(engine: Engine) -> Response:
-        return await _snapshot(state, engine, name, format, ledger_filter, half_life, held)
+    async def read(engine: Engine, at_least: int | None) -> Response:
+        return await _snapshot(state, engine, at_least, name, format, ledger_filter, half_life, held)
 
     return await routed(state.read_engines, name, needed, read)
 
@@ -260,21 +260,25 @@ async def get_snapshot(request: Request) -> Response:
 async def _snapshot(
     state: State,
     engine: Engine,
+    at_least: int | None,
     name: str,
     format: str,
     ledger_filter: LedgerFilter,
     half_life: float | None,
     held: list[str],
 ) -> Response:
-    """The snapshot read on one engine. The cache is keyed by ETag, which names the version:
-    a replica's body for a version is the primary's, and an older one has an older tag."""
+    """The snapshot read on one engine, refused if older than `at_least`. The cache is keyed by
+    ETag, which names the version: a replica's body for a version is the primary's, and an
+    older one has an older tag."""
     live = plain(ledger_filter, half_life)
     if live:
         try:
             tag = await small_read(engine, 1, priors.current_tag, name, half_life)
+            check_reached(priors.tag_version(tag) or 0, at_least)
         except decay.DecayedDomain:
             live = False  # the domain decays by default: its snapshot comes from the ledger
     if not live:
+        await check_version(engine, name, at_least)
         tag = await small_read(engine, 1, priors.past_tag, name, ledger_filter, half_life)
     headers = past_headers(ledger_filter, tag)
     if tag in held or "*" in held:  # `*`: any current copy (the domain exists: the read found it)

@@ -60,25 +60,37 @@ def domain_version(engine: Engine, name: str, reader: Reader = dbapi_read) -> in
         return domains.current_record(engine, cursor, name).version
 
 
+def check_reached(version: int, min_version: int | None) -> None:
+    """Refuse an answer from the primary older than `min_version`: the caller's writes are not here."""
+    if min_version is not None and version < min_version:
+        raise VersionNotReached(
+            f"min_version {min_version} is beyond the domain's version {version}: "
+            "was it deleted and re-created, or restored?",
+            details={"min_version": min_version, "version": version},
+        )
+
+
+async def check_version(engine: Engine, name: str, min_version: int | None) -> None:
+    """`check_reached` for a read whose answer does not show the domain's current version
+    (as of a version, filtered, decayed): one more small read."""
+    if min_version is not None:
+        check_reached(await small_read(engine, 1, domain_version, name), min_version)
+
+
 async def routed(
-    engines: ReadEngines, name: str, needed: Needed, read: Callable[[Engine], Awaitable[T]]
+    engines: ReadEngines, name: str, needed: Needed, read: Callable[[Engine, int | None], Awaitable[T]]
 ) -> T:
-    """`read` on the first replica in turn that is up and has replayed `needed`, else on the primary."""
+    """`read(engine, min_version)` on the first replica in turn that is up and has replayed
+    `needed`, else on the primary. Only the primary's read is given `min_version`, to check
+    against the version it reads (`check_reached`): the live reads see it anyway, so a read
+    on the primary costs no extra query."""
     for replica in engines.in_turn():
         try:
             if needed.version and await small_read(replica, 1, domain_version, name) < needed.version:
                 continue
-            return await read(replica)
+            return await read(replica, None)
         except SQLAlchemyError:
             engines.mark_down(replica)
         except LAG_ERRORS:
             break  # maybe the replica's lag (a domain it has not seen yet): the primary decides
-    if needed.min_version is not None:
-        version = await small_read(engines.primary, 1, domain_version, name)
-        if version < needed.min_version:
-            raise VersionNotReached(
-                f"min_version {needed.min_version} is beyond the domain's version {version}: "
-                "was it deleted and re-created, or restored?",
-                details={"min_version": needed.min_version, "version": version},
-            )
-    return await read(engines.primary)
+    return await read(engines.primary, needed.min_version)
