@@ -11,6 +11,7 @@ from ..reads import decay, history, priors
 from ..reads.inline_reads import INLINE_KEYS, small_read
 from ..reads.ledger_filters import LedgerFilter
 from ..reads.read_lane import ReadLane
+from ..reads.replica_reads import Needed, check_reached, check_version, routed
 from .payloads import check_query_keys
 from .responses import json_response, priors_body
 
@@ -38,28 +39,52 @@ async def answer_query(
     seed: int | None,
     ledger_filter: LedgerFilter,
     half_life: float | None = None,
+    min_version: int | None = None,
 ) -> Response:
-    """A look-up of a few keys; a past, filtered or decayed one replays in the read lane, where
-    concurrent reads of the same past (one ETag) share the replay. `half_life`: the request's
-    (None: the domain's own, `decay.NO_DECAY`: none)."""
-    engine: Engine = state.engine
+    """A look-up of a few keys, on a replica that has replayed `min_version` and `as_of`, or
+    on the primary (`replica_reads`). `half_life`: the request's (None: the domain's own,
+    `decay.NO_DECAY`: none)."""
     check_query_keys(keys, state.limits)
+    needed = Needed(min_version, ledger_filter.as_of or 0)
+
+    async def read(engine: Engine, at_least: int | None) -> Response:
+        return await _answer(state, engine, at_least, name, keys, mode, seed, ledger_filter, half_life)
+
+    return await routed(state.read_engines, name, needed, read)
+
+
+async def _answer(
+    state: State,
+    engine: Engine,
+    at_least: int | None,
+    name: str,
+    keys: list[str],
+    mode: str,
+    seed: int | None,
+    ledger_filter: LedgerFilter,
+    half_life: float | None,
+) -> Response:
+    """The look-up on one engine, refused if older than `at_least`; a past, filtered or decayed
+    one replays in the read lane, where concurrent reads of the same past (one ETag) share the replay."""
     if plain(ledger_filter):
         try:
             result = await small_read(engine, len(keys), priors.query, name, keys, mode, seed, half_life)
+            check_reached(result.record.version, at_least)
             return json_response(priors_body(result, mode))
         except decay.DecayedDomain:
             pass  # no decayed counts are kept for this half-life: its prior comes from the ledger
+    await check_version(engine, name, at_least)
     tag, decays = await small_read(engine, 1, priors.past_read, name, ledger_filter, half_life)
     every = state.settings.checkpoint_every
     lane: ReadLane = state.read_lane
+    primary = state.engine
     # A decayed read replays only the deltas that touched these keys (`history.read`): it is
     # shared with concurrent reads of the same keys only.
     wanted = None if decays is None else keys
     past = await lane.run(
         name,
         ("past", tag, None if wanted is None else tuple(wanted)),
-        lambda: history.read(engine, name, ledger_filter, every, half_life, wanted),
+        lambda: history.read(engine, name, ledger_filter, every, half_life, wanted, primary),
     )
     if len(keys) <= INLINE_KEYS:
         result = priors.past_priors(past, keys, mode, seed)
