@@ -28,8 +28,8 @@ import httpx
 import numpy as np
 
 import harness
-from as_of import _export
 from figures import Config, Row, median, timed
+from harness import tagged_export
 
 LONG_KEY = "L" * 512
 BURST = 30
@@ -166,7 +166,7 @@ def _cache_growth(cache_bytes: int, n_contributions: int) -> float:
         harness.priorstore(db, **env) as (url, pid),
         httpx.Client(base_url=url, timeout=600) as http,
     ):
-        http.post("/v1/import", content=_export(n_contributions, 30)).raise_for_status()
+        http.post("/v1/import", content=tagged_export("history", n_contributions, 30)).raise_for_status()
         http.get("/v1/domains/history/snapshot", params={"exclude": 1}).raise_for_status()
         before = _rss_kib(pid)
         for i in range(DISTINCT_SNAPSHOTS):
@@ -188,7 +188,7 @@ def history_lanes(config: Config) -> list[Row]:
             httpx.Client(base_url=url, headers={"Authorization": f"Bearer {admin}"}, timeout=3600) as http,
         ):
             print(f"  building a {n_contributions:,}-contribution ledger ...", flush=True)
-            http.post("/v1/import", content=_export(n_contributions, 10)).raise_for_status()
+            http.post("/v1/import", content=tagged_export("history", n_contributions, 10)).raise_for_status()
             http.post("/v1/domains", json={"name": "other", "actions": ["up", "down", "left", "right"]})
             http.post("/v1/domains/other/q-functions", json={"observations": ["here"], "q": [[1, 0, 0, 0]]})
             version = n_contributions
