@@ -15,7 +15,7 @@ from ..ops.export_format import DomainIn
 from ..settings import Limits
 from ..store import domains
 from ..store.idempotency import Written, request_digest
-from . import payloads
+from . import payloads, write_process
 from .answers import contribution_answer, domain_answer
 from .payloads import NPZ_MEDIA_TYPE
 
@@ -39,7 +39,22 @@ def submit_q_function(
     tags: dict[str, str] | None = None,
 ) -> Written:
     """Count the argmax action of each row; JSON carries weight, label and tags, npz the query
-    string (`tags` here)."""
+    string (`tags` here). A big body is written by the write process (`write_process`)."""
+    args = (domain_name, body, media_type, weight, label, limits, idempotency_key, tags)
+    return write_process.run(engine, len(body), _submit_q_function, *args)
+
+
+def _submit_q_function(
+    engine: Engine,
+    domain_name: str,
+    body: bytes,
+    media_type: str,
+    weight: float,
+    label: str,
+    limits: Limits,
+    idempotency_key: str | None,
+    tags: dict[str, str] | None,
+) -> Written:
     record = domains.load(engine, domain_name)
     if media_type == NPZ_MEDIA_TYPE:
         rows = payloads.q_function_from_npz(body, weight, label, record.n_actions, limits)
@@ -65,7 +80,15 @@ def submit_q_function(
 def submit_trajectories(
     engine: Engine, domain_name: str, body: bytes, limits: Limits, idempotency_key: str | None
 ) -> Written:
-    """Count (observation, action) pairs by presence per trajectory, or by visits."""
+    """Count (observation, action) pairs by presence per trajectory, or by visits; a big body
+    in the write process."""
+    args = (domain_name, body, limits, idempotency_key)
+    return write_process.run(engine, len(body), _submit_trajectories, *args)
+
+
+def _submit_trajectories(
+    engine: Engine, domain_name: str, body: bytes, limits: Limits, idempotency_key: str | None
+) -> Written:
     record = domains.load(engine, domain_name)
     steps = payloads.trajectories_from_json(body, record.actions, limits)
     delta = trajectory_delta(

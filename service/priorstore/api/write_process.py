@@ -1,0 +1,145 @@
+"""Big writes are parsed, counted and applied in a process of their own, not in the one that
+answers reads.
+
+In the server's process a big write holds the GIL for long stretches: orjson's parse of a
+million-step JSON body is one C call of hundreds of milliseconds, and sorting its keys and
+binding the counts upsert are others. The event loop, in another thread of the same process,
+answered nothing meanwhile (a small read waited 627 ms behind one trajectory, and a look-up's
+p99 was 10x its idle p99 under a streaming writer). A child process does the whole write with
+its own interpreter and its own engine on the same database: the same transaction, the same
+idempotency, the same errors (they come back pickled, details included). The server only
+hands the body over and the answer back, waiting with the GIL released. The child runs at a
+lower CPU priority, so on a busy machine reads come first; small bodies stay in the thread
+pool, where their work costs less than the hand-over.
+
+The child's counters are not the server's: it runs without the workers' shared metrics
+folder, and what it counted is sent back with the answer and counted here.
+"""
+
+import multiprocessing
+import os
+import signal
+import threading
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import TYPE_CHECKING, Any, TypeVar
+
+from ..errors import ServiceUnavailable
+
+if TYPE_CHECKING:
+    from sqlalchemy import Engine
+
+CHILD_BODY_BYTES = 256 * 1024  # bodies larger than this are written by the child
+WRITE_PROCESSES = 1  # writes queue on the domain's row and SQLite's one writer anyway
+CHILD_NICENESS = 10  # the scheduler favours the reads' process over the writes'
+CHILD_ENGINES = 4  # engines a child keeps open (one per database it has written to)
+
+T = TypeVar("T")
+Counted = dict[tuple[str, tuple[tuple[str, str], ...]], float]
+
+_lock = threading.Lock()
+_pool: ProcessPoolExecutor | None = None
+_busy_timeouts: dict[str, int] = {}
+
+
+def run(engine: "Engine", body_bytes: int, work: Callable[..., T], *args: Any) -> T:
+    """`work(engine, *args)`, in the write process when the body is big and the database is
+    one another process can open (not an in-memory SQLite)."""
+    if body_bytes <= CHILD_BODY_BYTES or engine.url.database in (None, "", ":memory:"):
+        return work(engine, *args)
+    url = engine.url.render_as_string(hide_password=False)
+    try:
+        result, counted = _executor().submit(_in_child, url, _busy_timeout(engine), work, args).result()
+    except BrokenProcessPool:
+        _discard_executor()
+        raise ServiceUnavailable("the write process stopped during this write; retry it") from None
+    _count(counted)
+    return result
+
+
+def _executor() -> ProcessPoolExecutor:
+    global _pool
+    with _lock:
+        if _pool is None:
+            _pool = ProcessPoolExecutor(
+                WRITE_PROCESSES, mp_context=multiprocessing.get_context("spawn"), initializer=_start_child
+            )
+        return _pool
+
+
+def _discard_executor() -> None:
+    global _pool
+    with _lock:
+        broken, _pool = _pool, None
+    if broken is not None:
+        broken.shutdown(wait=False, cancel_futures=True)
+
+
+def _busy_timeout(engine: "Engine") -> int:
+    """The engine's SQLite busy timeout (ms), for the child's engine; 0 for PostgreSQL."""
+    key = engine.url.render_as_string(hide_password=False)
+    if key not in _busy_timeouts:
+        timeout = 0
+        if engine.dialect.name == "sqlite":
+            with engine.connect() as conn:
+                timeout = int(conn.exec_driver_sql("PRAGMA busy_timeout").scalar() or 0)
+        _busy_timeouts[key] = timeout
+    return _busy_timeouts[key]
+
+
+def _count(counted: Counted) -> None:
+    from .. import metrics
+
+    counters = {_family(c): c for c in (metrics.CONTRIBUTIONS_APPLIED, metrics.ROWS_INGESTED)}
+    for (name, labels), amount in counted.items():
+        counter = counters[name]
+        (counter.labels(**dict(labels)) if labels else counter).inc(amount)
+
+
+def _family(counter: Any) -> str:
+    return next(iter(counter.collect())).name
+
+
+# The child's side. Nothing heavy is imported above, so these run before the metrics exist.
+def _start_child() -> None:
+    os.environ.pop("PROMETHEUS_MULTIPROC_DIR", None)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the server, which stops the child
+    os.nice(CHILD_NICENESS)
+
+
+_engines: dict[tuple[str, int], "Engine"] = {}
+
+
+def _child_engine(url: str, busy_timeout_ms: int) -> "Engine":
+    from ..store.db import make_engine
+
+    key = (url, busy_timeout_ms)
+    if key not in _engines:
+        if len(_engines) >= CHILD_ENGINES:
+            _engines.pop(next(iter(_engines))).dispose()
+        _engines[key] = make_engine(url, busy_timeout_ms or 60_000, pool_size=1)
+    return _engines[key]
+
+
+def _counter_values() -> Counted:
+    from .. import metrics
+
+    values: Counted = {}
+    for counter in (metrics.CONTRIBUTIONS_APPLIED, metrics.ROWS_INGESTED):
+        for family in counter.collect():
+            for sample in family.samples:
+                if sample.name.endswith("_total"):
+                    values[(family.name, tuple(sorted(sample.labels.items())))] = sample.value
+    return values
+
+
+def _in_child(
+    url: str, busy_timeout_ms: int, work: Callable[..., T], args: tuple[Any, ...]
+) -> tuple[T, Counted]:
+    before = _counter_values()
+    result = work(_child_engine(url, busy_timeout_ms), *args)
+    after = _counter_values()
+    return result, {
+        key: value - before.get(key, 0.0) for key, value in after.items() if value != before.get(key)
+    }
