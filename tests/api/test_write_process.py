@@ -87,7 +87,8 @@ def test_a_big_trajectory_counts_every_step_once_and_a_retry_replays(client: Tes
     steps = 30_000
     body = _trajectories(steps)
     assert len(body) > CHILD_BODY_BYTES
-    assert client.post("/v1/domains", json={"name": "walks", "actions": ACTIONS, "pseudocount": 1.0}).status_code == 201
+    created = client.post("/v1/domains", json={"name": "walks", "actions": ACTIONS, "pseudocount": 1.0})
+    assert created.status_code == 201
     key = {"Idempotency-Key": "walk-1", **JSON}
 
     first = client.post("/v1/domains/walks/trajectories", content=body, headers=key)
@@ -111,9 +112,12 @@ def test_a_big_trajectory_counts_every_step_once_and_a_retry_replays(client: Tes
 
 def test_a_bad_big_body_is_refused_and_changes_nothing(client: TestClient) -> None:
     assert client.post("/v1/domains", json={"name": "maze", "actions": ACTIONS}).status_code == 201
-    assert client.post(
-        "/v1/domains/maze/q-functions", json={"observations": ["a"], "q": [[1, 0, 0, 0]]}
-    ).status_code == 201
+    assert (
+        client.post(
+            "/v1/domains/maze/q-functions", json={"observations": ["a"], "q": [[1, 0, 0, 0]]}
+        ).status_code
+        == 201
+    )
     before = _state(client, "maze")
     keys, q = _q_function(20_000)
     q[7, 2] = np.nan
