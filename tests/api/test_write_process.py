@@ -15,7 +15,7 @@ JSON = {"Content-Type": "application/json"}
 NPZ = {"Content-Type": "application/x-npz"}
 
 
-def _npz(**arrays: np.ndarray) -> bytes:
+def _npz(**arrays: Any) -> bytes:
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     return buffer.getvalue()
