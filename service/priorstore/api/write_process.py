@@ -19,10 +19,12 @@ folder, and what it counted is sent back with the answer and counted here.
 import multiprocessing
 import os
 import signal
+import tempfile
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from ..errors import ServiceUnavailable
@@ -33,6 +35,7 @@ if TYPE_CHECKING:
 CHILD_BODY_BYTES = 256 * 1024  # bodies larger than this are written by the child
 WRITE_PROCESSES = 1  # writes queue on the domain's row and SQLite's one writer anyway
 CHILD_NICENESS = 10  # the scheduler favours the reads' process over the writes'
+BODY_FOLDER = "/dev/shm"  # a body handed to the child is a file here (memory), else in the temp folder
 CHILD_ENGINES = 4  # engines a child keeps open (one per database it has written to)
 
 T = TypeVar("T")
@@ -43,17 +46,29 @@ _pool: ProcessPoolExecutor | None = None
 _busy_timeouts: dict[str, int] = {}
 
 
-def run(engine: "Engine", body_bytes: int, work: Callable[..., T], *args: Any) -> T:
-    """`work(engine, *args)`, in the write process when the body is big and the database is
-    one another process can open (not an in-memory SQLite)."""
-    if body_bytes <= CHILD_BODY_BYTES or engine.url.database in (None, "", ":memory:"):
-        return work(engine, *args)
+def run(engine: "Engine", body: bytes, work: Callable[..., T], *args: Any) -> T:
+    """`work(engine, body, *args)`, in the write process when the body is big and the database
+    is one another process can open (not an in-memory SQLite).
+
+    The body goes over as a file in memory (`/dev/shm` where there is one): one `write` that
+    copies it with the GIL released. Pickling it to the child's pipe held the GIL for about
+    100 ms a body of 35 MB."""
+    if len(body) <= CHILD_BODY_BYTES or engine.url.database in (None, "", ":memory:"):
+        return work(engine, body, *args)
     url = engine.url.render_as_string(hide_password=False)
+    handle, path = tempfile.mkstemp(
+        prefix="priorstore-body-", dir=BODY_FOLDER if os.path.isdir(BODY_FOLDER) else None
+    )
     try:
-        result, counted = _executor().submit(_in_child, url, _busy_timeout(engine), work, args).result()
+        with os.fdopen(handle, "wb") as file:
+            file.write(body)
+        task = _executor().submit(_in_child, url, _busy_timeout(engine), path, work, args)
+        result, counted = task.result()
     except BrokenProcessPool:
         _discard_executor()
         raise ServiceUnavailable("the write process stopped during this write; retry it") from None
+    finally:
+        Path(path).unlink(missing_ok=True)
     _count(counted)
     return result
 
@@ -135,10 +150,12 @@ def _counter_values() -> Counted:
 
 
 def _in_child(
-    url: str, busy_timeout_ms: int, work: Callable[..., T], args: tuple[Any, ...]
+    url: str, busy_timeout_ms: int, body_path: str, work: Callable[..., T], args: tuple[Any, ...]
 ) -> tuple[T, Counted]:
+    body = Path(body_path).read_bytes()
+    Path(body_path).unlink(missing_ok=True)  # its memory goes back as soon as it is read
     before = _counter_values()
-    result = work(_child_engine(url, busy_timeout_ms), *args)
+    result = work(_child_engine(url, busy_timeout_ms), body, *args)
     after = _counter_values()
     return result, {
         key: value - before.get(key, 0.0) for key, value in after.items() if value != before.get(key)

@@ -40,14 +40,14 @@ def submit_q_function(
 ) -> Written:
     """Count the argmax action of each row; JSON carries weight, label and tags, npz the query
     string (`tags` here). A big body is written by the write process (`write_process`)."""
-    args = (domain_name, body, media_type, weight, label, limits, idempotency_key, tags)
-    return write_process.run(engine, len(body), _submit_q_function, *args)
+    args = (domain_name, media_type, weight, label, limits, idempotency_key, tags)
+    return write_process.run(engine, body, _submit_q_function, *args)
 
 
 def _submit_q_function(
     engine: Engine,
-    domain_name: str,
     body: bytes,
+    domain_name: str,
     media_type: str,
     weight: float,
     label: str,
@@ -82,12 +82,11 @@ def submit_trajectories(
 ) -> Written:
     """Count (observation, action) pairs by presence per trajectory, or by visits; a big body
     in the write process."""
-    args = (domain_name, body, limits, idempotency_key)
-    return write_process.run(engine, len(body), _submit_trajectories, *args)
+    return write_process.run(engine, body, _submit_trajectories, domain_name, limits, idempotency_key)
 
 
 def _submit_trajectories(
-    engine: Engine, domain_name: str, body: bytes, limits: Limits, idempotency_key: str | None
+    engine: Engine, body: bytes, domain_name: str, limits: Limits, idempotency_key: str | None
 ) -> Written:
     record = domains.load(engine, domain_name)
     steps = payloads.trajectories_from_json(body, record.actions, limits)
