@@ -9,7 +9,7 @@
 - domain pages: the first page of `GET /v1/domains` over 10,000 domains, and the SDK
   walking all of them, beside `/healthz` on the same server.
 - trajectory stall: the slowest small look-up while a 1,000,000-step trajectory is submitted
-  to the same one-worker server, against the slowest one while it is idle.
+  to the same one-worker server (at most 50 ms), against the slowest one while it is idle.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ from priorstore.store.delta import Delta
 SNAPSHOT_SECONDS, SNAPSHOT_MIB = 2.0, 300
 IMPORT_SECONDS = 60.0
 IMPORT_TEMPLATES = 1000  # distinct deltas, cycled under unique uids
+STALL_MS = 50  # the longest a small read may wait behind a big write
 
 
 def _status_kib(pid: int, field: str) -> int:
@@ -247,11 +248,11 @@ def trajectory_stall(config: Config) -> list[Row]:
     return [
         Row(
             f"slowest small read during a {steps:,}-step trajectory, 1 worker",
-            "informational",
+            f"<= {STALL_MS} ms",
             f"{busy * 1000:.0f} ms",
             f"idle {idle * 1000:.0f} ms",
-            f"{busy / idle:.0f}x idle",
-            None,
+            f"{busy / idle:.1f}x idle",
+            busy * 1000 <= STALL_MS,
         )
     ]
 
