@@ -23,6 +23,7 @@ from .api import (
     prior_routes,
     transfer_routes,
     ui_routes,
+    write_process,
 )
 from .api.answers import json_bytes
 from .api.key_cache import KeyCache
@@ -125,6 +126,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         app.state.key_cache = KeyCache(key_engine, settings.auth_cache_seconds)
         app.state.snapshot_cache = SnapshotCache(settings.snapshot_cache_bytes)
         app.state.read_lane = ReadLane(settings.history_reads, settings.history_reads_per_domain)
+        write_process.start()  # its imports take a second or two: not on the first big write
         try:
             yield
         finally:

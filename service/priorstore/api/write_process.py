@@ -73,6 +73,11 @@ def run(engine: "Engine", body: bytes, work: Callable[..., T], *args: Any) -> T:
     return result
 
 
+def start() -> None:
+    """Start the write process now, without waiting for it (once per server process)."""
+    _executor().submit(os.getpid)
+
+
 def _executor() -> ProcessPoolExecutor:
     global _pool
     with _lock:
