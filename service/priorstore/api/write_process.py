@@ -8,9 +8,10 @@ answered nothing meanwhile (a small read waited 627 ms behind one trajectory, an
 p99 was 10x its idle p99 under a streaming writer). A child process does the whole write with
 its own interpreter and its own engine on the same database: the same transaction, the same
 idempotency, the same errors (they come back pickled, details included). The server only
-hands the body over and the answer back, waiting with the GIL released. The child runs at a
-lower CPU priority, so on a busy machine reads come first; small bodies stay in the thread
-pool, where their work costs less than the hand-over.
+hands the body over and the answer back, waiting with the GIL released. Small bodies stay in
+the thread pool, where their work costs less than the hand-over. The child keeps the
+server's CPU priority: at `nice` 10 a loaded machine's other processes starved it (one
+50,000-row write in 6 s).
 
 The child's counters are not the server's: it runs without the workers' shared metrics
 folder, and what it counted is sent back with the answer and counted here.
@@ -34,7 +35,6 @@ if TYPE_CHECKING:
 
 CHILD_BODY_BYTES = 256 * 1024  # bodies larger than this are written by the child
 WRITE_PROCESSES = 1  # writes queue on the domain's row and SQLite's one writer anyway
-CHILD_NICENESS = 10  # the scheduler favours the reads' process over the writes'
 BODY_FOLDER = "/dev/shm"  # a body handed to the child is a file here (memory), else in the temp folder
 CHILD_ENGINES = 4  # engines a child keeps open (one per database it has written to)
 
@@ -125,7 +125,6 @@ def _family(counter: Any) -> str:
 def _start_child() -> None:
     os.environ.pop("PROMETHEUS_MULTIPROC_DIR", None)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the server, which stops the child
-    os.nice(CHILD_NICENESS)
 
 
 _engines: dict[tuple[str, int], "Engine"] = {}
