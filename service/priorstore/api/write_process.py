@@ -18,6 +18,7 @@ folder, and what it counted is sent back with the answer and counted here.
 """
 
 import multiprocessing
+import multiprocessing.connection
 import os
 import signal
 import tempfile
@@ -125,6 +126,17 @@ def _family(counter: Any) -> str:
 def _start_child() -> None:
     os.environ.pop("PROMETHEUS_MULTIPROC_DIR", None)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the server, which stops the child
+    threading.Thread(target=_exit_with_parent, daemon=True).start()
+
+
+def _exit_with_parent() -> None:
+    """The child holds both ends of its task pipe, so a server that dies without shutting the
+    pool down (SIGKILL, a crash) never closes it: watch the parent itself. A write it was
+    doing rolls back; there is no one left to answer."""
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        multiprocessing.connection.wait([parent.sentinel])
+        os._exit(0)
 
 
 _engines: dict[tuple[str, int], "Engine"] = {}
