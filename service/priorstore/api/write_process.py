@@ -125,7 +125,10 @@ def _family(counter: Any) -> str:
 # The child's side. Nothing heavy is imported above, so these run before the metrics exist.
 def _start_child() -> None:
     os.environ.pop("PROMETHEUS_MULTIPROC_DIR", None)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the server, which stops the child
+    # Ctrl-C and a SIGTERM to the server's process group are the server's to handle: it
+    # finishes the writes in flight (the child's among them), then stops the child.
+    for stop in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(stop, signal.SIG_IGN)
     threading.Thread(target=_exit_with_parent, daemon=True).start()
 
 
