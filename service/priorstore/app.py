@@ -24,6 +24,7 @@ from .api import (
     prior_routes,
     transfer_routes,
     ui_routes,
+    write_process,
 )
 from .api.answers import json_bytes
 from .api.key_cache import KeyCache
@@ -129,6 +130,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         app.state.read_lane = ReadLane(settings.history_reads, settings.history_reads_per_domain)
         replicas = [replica_engine(url) for url in settings.read_database_urls()]
         app.state.read_engines = ReadEngines(app.state.engine, replicas, settings.replica_down_seconds)
+        write_process.start()  # its imports take a second or two: not on the first big write
         try:
             yield
         finally:

@@ -1,0 +1,181 @@
+"""Big writes are parsed, counted and applied in a process of their own, not in the one that
+answers reads.
+
+In the server's process a big write holds the GIL for long stretches: orjson's parse of a
+million-step JSON body is one C call of hundreds of milliseconds, and sorting its keys and
+binding the counts upsert are others. The event loop, in another thread of the same process,
+answered nothing meanwhile (a small read waited 627 ms behind one trajectory, and a look-up's
+p99 was 10x its idle p99 under a streaming writer). A child process does the whole write with
+its own interpreter and its own engine on the same database: the same transaction, the same
+idempotency, the same errors (they come back pickled, details included). The server only
+hands the body over and the answer back, waiting with the GIL released. Small bodies stay in
+the thread pool, where their work costs less than the hand-over. The child keeps the
+server's CPU priority: at `nice` 10 a loaded machine's other processes starved it (one
+50,000-row write in 6 s).
+
+The child's counters are not the server's: it runs without the workers' shared metrics
+folder, and what it counted is sent back with the answer and counted here.
+"""
+
+import multiprocessing
+import multiprocessing.connection
+import os
+import signal
+import tempfile
+import threading
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
+
+from ..errors import ServiceUnavailable
+
+if TYPE_CHECKING:
+    from sqlalchemy import Engine
+
+CHILD_BODY_BYTES = 256 * 1024  # bodies larger than this are written by the child
+WRITE_PROCESSES = 1  # writes queue on the domain's row and SQLite's one writer anyway
+BODY_FOLDER = "/dev/shm"  # a body handed to the child is a file here (memory), else in the temp folder
+CHILD_ENGINES = 4  # engines a child keeps open (one per database it has written to)
+
+T = TypeVar("T")
+Counted = dict[tuple[str, tuple[tuple[str, str], ...]], float]
+
+_lock = threading.Lock()
+_pool: ProcessPoolExecutor | None = None
+_busy_timeouts: dict[str, int] = {}
+
+
+def run(engine: "Engine", body: bytes, work: Callable[..., T], *args: Any) -> T:
+    """`work(engine, body, *args)`, in the write process when the body is big and the database
+    is one another process can open (not an in-memory SQLite).
+
+    The body goes over as a file in memory (`/dev/shm` where there is one): one `write` that
+    copies it with the GIL released. Pickling it to the child's pipe held the GIL for about
+    100 ms a body of 35 MB."""
+    if len(body) <= CHILD_BODY_BYTES or engine.url.database in (None, "", ":memory:"):
+        return work(engine, body, *args)
+    url = engine.url.render_as_string(hide_password=False)
+    handle, path = tempfile.mkstemp(
+        prefix="priorstore-body-", dir=BODY_FOLDER if os.path.isdir(BODY_FOLDER) else None
+    )
+    try:
+        with os.fdopen(handle, "wb") as file:
+            file.write(body)
+        task = _executor().submit(_in_child, url, _busy_timeout(engine), path, work, args)
+        result, counted = task.result()
+    except BrokenProcessPool:
+        _discard_executor()
+        raise ServiceUnavailable("the write process stopped during this write; retry it") from None
+    finally:
+        Path(path).unlink(missing_ok=True)
+    _count(counted)
+    return result
+
+
+def start() -> None:
+    """Start the write process now, without waiting for it (once per server process)."""
+    _executor().submit(os.getpid)
+
+
+def _executor() -> ProcessPoolExecutor:
+    global _pool
+    with _lock:
+        if _pool is None:
+            _pool = ProcessPoolExecutor(
+                WRITE_PROCESSES, mp_context=multiprocessing.get_context("spawn"), initializer=_start_child
+            )
+        return _pool
+
+
+def _discard_executor() -> None:
+    global _pool
+    with _lock:
+        broken, _pool = _pool, None
+    if broken is not None:
+        broken.shutdown(wait=False, cancel_futures=True)
+
+
+def _busy_timeout(engine: "Engine") -> int:
+    """The engine's SQLite busy timeout (ms), for the child's engine; 0 for PostgreSQL."""
+    key = engine.url.render_as_string(hide_password=False)
+    if key not in _busy_timeouts:
+        timeout = 0
+        if engine.dialect.name == "sqlite":
+            with engine.connect() as conn:
+                timeout = int(conn.exec_driver_sql("PRAGMA busy_timeout").scalar() or 0)
+        _busy_timeouts[key] = timeout
+    return _busy_timeouts[key]
+
+
+def _count(counted: Counted) -> None:
+    from .. import metrics
+
+    counters = {_family(c): c for c in (metrics.CONTRIBUTIONS_APPLIED, metrics.ROWS_INGESTED)}
+    for (name, labels), amount in counted.items():
+        counter = counters[name]
+        (counter.labels(**dict(labels)) if labels else counter).inc(amount)
+
+
+def _family(counter: Any) -> str:
+    return next(iter(counter.collect())).name
+
+
+# The child's side. Nothing heavy is imported above, so these run before the metrics exist.
+def _start_child() -> None:
+    os.environ.pop("PROMETHEUS_MULTIPROC_DIR", None)
+    # Ctrl-C and a SIGTERM to the server's process group are the server's to handle: it
+    # finishes the writes in flight (the child's among them), then stops the child.
+    for stop in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(stop, signal.SIG_IGN)
+    threading.Thread(target=_exit_with_parent, daemon=True).start()
+
+
+def _exit_with_parent() -> None:
+    """The child holds both ends of its task pipe, so a server that dies without shutting the
+    pool down (SIGKILL, a crash) never closes it: watch the parent itself. A write it was
+    doing rolls back; there is no one left to answer."""
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        multiprocessing.connection.wait([parent.sentinel])
+        os._exit(0)
+
+
+_engines: dict[tuple[str, int], "Engine"] = {}
+
+
+def _child_engine(url: str, busy_timeout_ms: int) -> "Engine":
+    from ..store.db import make_engine
+
+    key = (url, busy_timeout_ms)
+    if key not in _engines:
+        if len(_engines) >= CHILD_ENGINES:
+            _engines.pop(next(iter(_engines))).dispose()
+        _engines[key] = make_engine(url, busy_timeout_ms or 60_000, pool_size=1)
+    return _engines[key]
+
+
+def _counter_values() -> Counted:
+    from .. import metrics
+
+    values: Counted = {}
+    for counter in (metrics.CONTRIBUTIONS_APPLIED, metrics.ROWS_INGESTED):
+        for family in counter.collect():
+            for sample in family.samples:
+                if sample.name.endswith("_total"):
+                    values[(family.name, tuple(sorted(sample.labels.items())))] = sample.value
+    return values
+
+
+def _in_child(
+    url: str, busy_timeout_ms: int, body_path: str, work: Callable[..., T], args: tuple[Any, ...]
+) -> tuple[T, Counted]:
+    body = Path(body_path).read_bytes()
+    Path(body_path).unlink(missing_ok=True)  # its memory goes back as soon as it is read
+    before = _counter_values()
+    result = work(_child_engine(url, busy_timeout_ms), body, *args)
+    after = _counter_values()
+    return result, {
+        key: value - before.get(key, 0.0) for key, value in after.items() if value != before.get(key)
+    }
