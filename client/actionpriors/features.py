@@ -8,8 +8,9 @@ counts summed over its values), which gives
 - each feature's *importance*: how much the visit-weighted entropy of the prior's mean rises
   when the feature is marginalised out (Rosman and Ramamoorthy, 2014-2015), and a greedy
   ranking of feature subsets by the information they keep (`importance`);
-- *back-off* for a key with too few counts: the counts of the keys that agree with it on the
-  most important features (`Marginals`), level by level, as n-gram models back off.
+- *back-off*: a key's counts read against those of the keys that agree with it on the most
+  important features (`Marginals`), level by level, each blended with the next coarser
+  one's mean, as n-gram models smooth.
 
 The store computes the same numbers for `GET /v1/domains/{name}/features` (its
 ``reads.features``): the client and the service never import each other, so this math is
@@ -209,9 +210,16 @@ def importance(
 
 
 class Marginals:
-    """Back-off counts: for each level L (1..F), the counts of the keys summed over the L least
+    """Back-off counts: for each level L (0..F), the counts of the keys summed over the L least
     important features, so a key is answered by the keys that agree with it on the F - L most
-    important ones (level F: every key of the layout)."""
+    important ones (level 0: the key itself; level F: every key of the layout).
+
+    `answer` blends the levels rather than picking one: a key's own counts are read against
+    the mean of the next coarser level that pools more keys, which counts as ``strength``
+    counts, and so on up to alpha0 (interpolated back-off, as n-gram models smooth). A sparse
+    key is then mostly its coarser levels' answer, a key seen often mostly its own: with one
+    hard threshold a key seen in one or two training tasks answered from those alone, and on
+    new layouts that confident guess was often wrong."""
 
     def __init__(
         self, layout: FeatureLayout, ranking: Sequence[str], keys: Sequence[str], counts: np.ndarray
@@ -222,26 +230,49 @@ class Marginals:
         position = {name: i for i, name in enumerate(layout.names)}
         order = [position[name] for name in ranking]
         codes, table, _ = parsed_table(layout, keys, counts)
-        #: Per level 1..F: the layout columns kept, and the counts by their values.
-        self.levels: list[tuple[list[int], dict[tuple[int, ...], np.ndarray]]] = []
-        for level in range(1, len(order) + 1):
+        #: Per level 0..F: the layout columns kept, and by their values the counts and how
+        #: many keys they pool.
+        self.levels: list[tuple[list[int], dict[tuple[int, ...], tuple[np.ndarray, int]]]] = []
+        for level in range(len(order) + 1):
             columns = sorted(order[: len(order) - level])
             group, n_groups = group_of(codes, columns)
             summed = np.zeros((n_groups, table.shape[1]))
             np.add.at(summed, group, table)
+            pooled = np.bincount(group, minlength=n_groups)
             first = np.zeros(n_groups, dtype=np.int64)
             first[group] = np.arange(len(group))  # a row of each group: they agree on `columns`
-            by_value = {tuple(codes[row, columns].tolist()): summed[g] for g, row in enumerate(first)}
+            by_value = {
+                tuple(codes[row, columns].tolist()): (summed[g], int(pooled[g]))
+                for g, row in enumerate(first)
+            }
             self.levels.append((columns, by_value))
 
-    def answer(self, key: str, min_counts: float) -> tuple[int, np.ndarray] | None:
-        """The first level (1..F) whose counts for ``key`` total at least ``min_counts``, and
-        those counts; None when none has (or ``key`` is not of the layout): alpha0 answers."""
+    def chain(self, key: str, min_counts: float) -> list[tuple[int, np.ndarray]]:
+        """The levels that answer ``key``, finest first: each with counts totalling at least
+        ``min_counts`` and pooling more keys than the one before (a level that pools the
+        same keys adds no evidence). Empty when none has (or ``key`` is not of the layout)."""
         parsed = self.layout.parse(key)
         if parsed is None:
-            return None
-        for level, (columns, by_value) in enumerate(self.levels, start=1):
+            return []
+        chain: list[tuple[int, np.ndarray]] = []
+        pooled_before = 0
+        for level, (columns, by_value) in enumerate(self.levels):
             found = by_value.get(tuple(parsed[c] for c in columns))
-            if found is not None and found.sum() >= min_counts:
-                return level, found
-        return None
+            if found is not None and found[1] > pooled_before and found[0].sum() >= min_counts:
+                chain.append((level, found[0]))
+                pooled_before = found[1]
+        return chain
+
+    def answer(
+        self, key: str, min_counts: float, alpha0: np.ndarray, strength: float
+    ) -> tuple[int, np.ndarray] | None:
+        """The finest level of ``key``'s `chain` and its Dirichlet parameters: the coarsest
+        level's counts plus alpha0, then at each finer level its counts plus ``strength``
+        times the coarser one's mean. None when the chain is empty: alpha0 answers."""
+        chain = self.chain(key, min_counts)
+        if not chain:
+            return None
+        alpha = alpha0 + chain[-1][1]
+        for _, counts in reversed(chain[:-1]):
+            alpha = counts + strength * alpha / alpha.sum()
+        return chain[0][0], alpha

@@ -23,6 +23,9 @@ import numpy as np
 
 from actionpriors.features import FeatureLayout, Marginals, importance
 
+#: How many counts a coarser back-off level's mean weighs against a key's own (`TablePrior`).
+BACKOFF_STRENGTH = 8.0
+
 #: Where a sample's one uniform float comes from: numpy's Generator, or (in the learner's
 #: inner loop, 8x cheaper per call) a stdlib ``random.Random`` seeded from one.
 Uniforms = np.random.Generator | random.Random
@@ -142,12 +145,15 @@ class TablePrior:
     another), and ``coverage()`` counts how many look-ups found their observation key: a
     wrong encoder shows as all misses, not as a uniform prior.
 
-    ``backoff=True`` (structured keys: ``features``, the encoder's layout) answers a key with
-    fewer than ``min_counts`` counts of its own from the counts of the keys that agree with it
-    on the most important features, level by level: level L drops the L least important
-    (``ranking``, most important first; by default computed from this table with
-    `actionpriors.features.importance`), down to every key pooled, then alpha0. `level`
-    says which level answers a key, and ``coverage().backoff`` counts those look-ups.
+    ``backoff=True`` (structured keys: ``features``, the encoder's layout) reads each key
+    against the keys that agree with it on the most important features, level by level:
+    level L drops the L least important (``ranking``, most important first; by default
+    computed from this table with `actionpriors.features.importance`), down to every key
+    pooled, then alpha0. A key's counts are blended with the next coarser level's mean,
+    weighted as ``strength`` counts, and that level's with the next (`features.Marginals`);
+    a key with fewer than ``min_counts`` counts of its own is answered by the finest level
+    that has them. `level` says which level answers a key (0: its own counts, blended), and
+    ``coverage().backoff`` counts the look-ups a coarser level answered.
     """
 
     def __init__(
@@ -161,11 +167,14 @@ class TablePrior:
         features: FeatureLayout | None = None,
         ranking: Sequence[str] | None = None,
         min_counts: float = 1.0,
+        strength: float = BACKOFF_STRENGTH,
     ) -> None:
         if backoff and features is None:
             raise ValueError("back-off needs the keys' feature layout (features=encoder.features)")
         if not min_counts > 0:
             raise ValueError("min_counts must be > 0")
+        if not strength > 0:
+            raise ValueError("strength must be > 0")
         first = next(iter(alpha.values()), None)
         if first is None and (alpha0 is None or np.ndim(alpha0) == 0):
             raise ValueError("an empty table needs a per-action alpha0 to know n_actions")
@@ -180,6 +189,7 @@ class TablePrior:
         self.backoff_levels: Counter[int] = Counter()
         self.features = features if backoff else None
         self.min_counts = min_counts
+        self.strength = strength
         self._ranking = list(ranking) if ranking is not None else None
         self.update(list(alpha.keys()), list(alpha.values()), alpha0)
 
@@ -249,16 +259,23 @@ class TablePrior:
             self._set_backoff(list(keys), a - a0)
 
     def _set_backoff(self, keys: list[str], counts: np.ndarray) -> None:
-        """The back-off levels of this table; keys with too few counts of their own leave the
-        exact path (they are answered as unseen keys are)."""
+        """The back-off levels of this table. A key of the layout with counts enough of its
+        own stays on the exact path with its blended answer; one with too few leaves it (it
+        is answered as unseen keys are). Keys not of the layout keep their own counts."""
         assert self.features is not None
         ranking = self._ranking or importance(self.features, keys, counts, self.alpha0).ranking
         #: The features, most important first, that back-off drops from the end.
         self.ranking = list(ranking)
         self._marginals = Marginals(self.features, self.ranking, keys, counts)
-        for key, total in zip(keys, counts.sum(axis=1).tolist(), strict=True):
-            if total < self.min_counts:
+        for key in keys:
+            if self.features.parse(key) is None:
+                continue
+            level, alpha, mean, cdf = self._fallback(key)
+            if level == 0:
+                self._alpha[key], self._mean[key], self._cdf[key] = alpha, mean, cdf
+            else:
                 del self._mean[key], self._cdf[key]
+        self._backed = {}
 
     def level(self, key: str) -> int | None:
         """Which level answers ``key``: 0 its own counts, L >= 1 those of the keys that agree
@@ -269,11 +286,15 @@ class TablePrior:
         """(level, alpha, mean, cdf) for a key off the exact path, cached per key."""
         found = self._backed.get(key)
         if found is None:
-            answer = self._marginals.answer(key, self.min_counts) if self._marginals is not None else None
+            answer = (
+                self._marginals.answer(key, self.min_counts, self.alpha0, self.strength)
+                if self._marginals is not None
+                else None
+            )
             if answer is None:
                 found = (None, self.alpha0, self._mean0, self._cdf0)
             else:
-                alpha = self.alpha0 + answer[1]
+                alpha = answer[1]
                 mean = alpha / alpha.sum()
                 alpha.setflags(write=False)
                 mean.setflags(write=False)

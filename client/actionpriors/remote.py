@@ -17,7 +17,7 @@ import numpy as np
 from actionpriors.client import PriorClient
 from actionpriors.client.types import DomainFeatures, LedgerFilter, Snapshot, TagTerms
 from actionpriors.errors import DomainMismatchError, PriorStoreError
-from actionpriors.priors import Coverage, TablePrior, Uniforms
+from actionpriors.priors import BACKOFF_STRENGTH, Coverage, TablePrior, Uniforms
 
 logger = logging.getLogger(__name__)
 
@@ -41,8 +41,8 @@ class RemotePrior:
     counts look-ups across refreshes. A domain deleted and made again with other actions or
     another encoder is refused (`DomainMismatchError`): the learner was built for the first.
 
-    `backoff=True` (a domain with structured keys) answers a key with fewer than `min_counts`
-    counts from the keys that agree with it on its most important features, as
+    `backoff=True` (a domain with structured keys) reads a key against the keys that agree
+    with it on its most important features (`min_counts`, `strength`), as
     `TablePrior(backoff=True)` does, with the store's ranking of the same counts
     (`PriorClient.features` as of the snapshot's version: one more request per new snapshot);
     `features` keeps that answer, and `coverage().backoff` counts the backed-off look-ups.
@@ -62,6 +62,7 @@ class RemotePrior:
         clock: Callable[[], float] = time.monotonic,
         backoff: bool = False,
         min_counts: float = 1.0,
+        strength: float = BACKOFF_STRENGTH,
     ) -> None:
         if refresh_every is not None and not refresh_every > 0:
             raise ValueError("refresh_every must be > 0 seconds, or None")
@@ -75,6 +76,7 @@ class RemotePrior:
         self.refresh_every = refresh_every
         self.backoff = backoff
         self.min_counts = min_counts
+        self.strength = strength
         #: With back-off: the store's feature ranking the table backs off by.
         self.features: DomainFeatures | None = None
         #: Snapshot requests made, 304s included: what a test bounds.
@@ -173,6 +175,7 @@ class RemotePrior:
             features=features.layout,
             ranking=features.ranking,
             min_counts=self.min_counts,
+            strength=self.strength,
         )
 
     @property

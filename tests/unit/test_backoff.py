@@ -1,5 +1,6 @@
-"""Back-off on a hand-built table: a key with too few counts of its own is answered by the
-keys that agree with it on the most important features, one level per feature dropped."""
+"""Back-off on a hand-built table: a key is read against the keys that agree with it on the
+most important features, one level per feature dropped, each level's counts blended with the
+next coarser one's mean; a key with too few counts of its own is answered from the levels."""
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ LAYOUT = FeatureLayout.of([("a", "01"), ("b", "01"), ("c", "01")], "")
 KEYS = ["t.v1:110", "t.v1:100", "t.v1:000"]
 COUNTS = np.array([[3.0, 0.0], [2.0, 0.0], [0.0, 4.0]])
 ALPHA0 = [0.5, 0.5]
+STRENGTH = 8.0
 
 
 class Fixed:
@@ -23,37 +25,81 @@ class Fixed:
         return self.u
 
 
-def table(min_counts: float = 1.0, backoff: bool = True) -> TablePrior:
+def table(min_counts: float = 1.0, backoff: bool = True, strength: float = STRENGTH) -> TablePrior:
     return TablePrior.from_counts(
-        KEYS, COUNTS, ALPHA0, backoff=backoff, features=LAYOUT, ranking=["a", "b", "c"], min_counts=min_counts
+        KEYS,
+        COUNTS,
+        ALPHA0,
+        backoff=backoff,
+        features=LAYOUT,
+        ranking=["a", "b", "c"],
+        min_counts=min_counts,
+        strength=strength,
     )
 
 
-def mean(counts: list[float]) -> np.ndarray:
-    alpha = np.array(counts) + ALPHA0
-    return alpha / alpha.sum()
+def blended(chain: list[list[float]], strength: float = STRENGTH) -> np.ndarray:
+    """By hand: the coarsest counts plus alpha0, then each finer level's counts plus
+    ``strength`` times the coarser one's mean; alpha0 alone for an empty chain."""
+    alpha = np.array(ALPHA0, dtype=float)
+    for i, counts in enumerate(reversed(chain)):
+        alpha = np.array(counts, dtype=float) + (alpha if i == 0 else strength * alpha / alpha.sum())
+    return alpha
 
 
+# Levels of the table: 1 drops c, 2 drops b and c, 3 pools every key. By a's and b's values
+# level 1 pools one key each (110, 100, 000); level 2 has a=1: 110 + 100 = (5, 0) and
+# a=0: (0, 4); level 3 (5, 4).
 @pytest.mark.parametrize(
-    ("min_counts", "key", "level", "counts"),
+    ("min_counts", "key", "level", "chain"),
     [
-        (1, "t.v1:110", 0, [3, 0]),  # its own
-        (1, "t.v1:111", 1, [3, 0]),  # c dropped: 110
-        (1, "t.v1:101", 1, [2, 0]),  # c dropped: 100
-        (1, "t.v1:010", 2, [0, 4]),  # no key has a=0, b=1: a alone, 000
-        (5, "t.v1:110", 2, [5, 0]),  # 3 < 5 of its own and with c dropped; a=1 has 5
-        (5, "t.v1:000", 3, [5, 4]),  # a=0 has 4 only: every key pooled
-        (10, "t.v1:000", None, [0, 0]),  # not even the pool has 10: alpha0
-        (1, "t.v1:1z0", None, [0, 0]),  # not of the layout
+        (1, "t.v1:110", 0, [[3, 0], [5, 0], [5, 4]]),  # its own; level 1 pools no other key
+        (1, "t.v1:111", 1, [[3, 0], [5, 0], [5, 4]]),  # unseen: c dropped finds 110
+        (1, "t.v1:101", 1, [[2, 0], [5, 0], [5, 4]]),  # c dropped finds 100
+        (1, "t.v1:000", 0, [[0, 4], [5, 4]]),  # a=0 pools 000 alone until every key is
+        (1, "t.v1:010", 2, [[0, 4], [5, 4]]),  # no key has a=0, b=1: a alone, 000
+        (5, "t.v1:110", 2, [[5, 0], [5, 4]]),  # 3 < 5 of its own and with c dropped; a=1 has 5
+        (5, "t.v1:000", 3, [[5, 4]]),  # a=0 has 4 only: every key pooled, plus alpha0
+        (10, "t.v1:000", None, []),  # not even the pool has 10: alpha0
+        (1, "t.v1:1z0", None, []),  # not of the layout
     ],
 )
-def test_each_level_answers_from_the_counts_it_keeps(
-    min_counts: float, key: str, level: int | None, counts: list[float]
+def test_each_key_blends_the_levels_that_pool_more_keys(
+    min_counts: float, key: str, level: int | None, chain: list[list[float]]
 ) -> None:
     prior = table(min_counts)
     assert prior.level(key) == level
-    np.testing.assert_allclose(prior.probs(key), mean(counts))
-    np.testing.assert_allclose(prior.alpha(key), np.array(counts) + ALPHA0)
+    np.testing.assert_allclose(prior.alpha(key), blended(chain))
+    np.testing.assert_allclose(prior.probs(key), blended(chain) / blended(chain).sum())
+
+
+def test_the_blend_by_the_numbers() -> None:
+    """110 with strength 2: (5, 4) + alpha0 = (5.5, 4.5), mean (0.55, 0.45); a=1's
+    (5, 0) + 2 * that = (6.1, 0.9), mean (6.1, 0.9) / 7; its own (3, 0) + 2 * that."""
+    np.testing.assert_allclose(table(strength=2).alpha("t.v1:110"), [3 + 12.2 / 7, 1.8 / 7])
+    np.testing.assert_allclose(table(strength=2).alpha("t.v1:110").sum(), 5.0)  # own counts + strength
+
+
+def test_a_sparse_key_follows_its_coarser_level_an_often_seen_one_its_own() -> None:
+    """Why blend: a key seen once in training (action 1 there) among keys that agree on the
+    important feature and chose action 0 twenty times over is, on a new task, more likely
+    an action-0 key; seen a hundred times, its own counts win."""
+    layout = FeatureLayout.of([("a", "01"), ("b", "01")], "")
+
+    def probs(own: float) -> np.ndarray:
+        prior = TablePrior.from_counts(
+            ["u.v1:11", "u.v1:10"],
+            np.array([[0.0, own], [20.0, 0.0]]),
+            ALPHA0,
+            backoff=True,
+            features=layout,
+            ranking=["a", "b"],
+        )
+        assert prior.level("u.v1:11") == 0
+        return prior.probs("u.v1:11")
+
+    assert probs(1)[0] > 0.75
+    assert probs(100)[1] > 0.95
 
 
 def test_coverage_counts_back_off_apart_from_hits_and_misses() -> None:
@@ -69,7 +115,8 @@ def test_coverage_counts_back_off_apart_from_hits_and_misses() -> None:
 
 def test_sample_draws_from_the_level_that_answers() -> None:
     prior = table()
-    low = mean([0, 4])[0]  # "010" backs off to 000: (0.1, 0.9)
+    answer = blended([[0, 4], [5, 4]])  # "010" backs off to 000, blended with the pool
+    low = answer[0] / answer.sum()
     assert prior.sample("t.v1:010", Fixed(low - 0.01)) == 0
     assert prior.sample("t.v1:010", Fixed(low + 0.01)) == 1
     assert (
@@ -100,6 +147,8 @@ def test_bulk_lookups_count_as_single_ones() -> None:
     assert bulk.backoff_levels == single.backoff_levels
 
 
-def test_back_off_needs_a_layout() -> None:
+def test_back_off_needs_a_layout_and_a_positive_strength() -> None:
     with pytest.raises(ValueError, match="feature layout"):
         TablePrior.from_counts(KEYS, COUNTS, ALPHA0, backoff=True)
+    with pytest.raises(ValueError, match="strength"):
+        table(strength=0)
