@@ -209,6 +209,28 @@ def importance(
     )
 
 
+def backoff_order(
+    layout: FeatureLayout, keys: Sequence[str], counts: np.ndarray, alpha0: np.ndarray | Sequence[float]
+) -> list[str]:
+    """The features most important first, for back-off: chosen forwards, each step adding
+    the feature that, with those already chosen, leaves the lowest visit-weighted entropy.
+
+    `importance`'s ranking drops features backwards from all of them, where a rich layout's
+    keys are sparse and alpha0 dominates their means: there pooling any feature lowers the
+    entropy by itself, and a cell the moves enter can rank below far ones. Chosen forwards,
+    the first features are picked where their groups are full, so the levels back-off
+    keeps longest are the ones the counts measure best."""
+    codes, table, _ = parsed_table(layout, keys, counts)
+    a0 = np.broadcast_to(np.asarray(alpha0, dtype=np.float64), (table.shape[1],))
+    chosen: list[int] = []
+    rest = list(range(len(layout.features)))
+    while rest:
+        _, best = min((weighted_entropy(codes, table, a0, [*chosen, f]), f) for f in rest)
+        chosen.append(best)
+        rest.remove(best)
+    return [layout.names[f] for f in chosen]
+
+
 class Marginals:
     """Back-off counts: for each level L (0..F), the counts of the keys summed over the L least
     important features, so a key is answered by the keys that agree with it on the F - L most

@@ -21,7 +21,7 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from actionpriors.features import FeatureLayout, Marginals, importance
+from actionpriors.features import FeatureLayout, Marginals, backoff_order
 
 #: How many counts a coarser back-off level's mean weighs against a key's own (`TablePrior`).
 BACKOFF_STRENGTH = 8.0
@@ -148,7 +148,7 @@ class TablePrior:
     ``backoff=True`` (structured keys: ``features``, the encoder's layout) reads each key
     against the keys that agree with it on the most important features, level by level:
     level L drops the L least important (``ranking``, most important first; by default
-    computed from this table with `actionpriors.features.importance`), down to every key
+    chosen forwards from this table, `actionpriors.features.backoff_order`), down to every key
     pooled, then alpha0. A key's counts are blended with the next coarser level's mean,
     weighted as ``strength`` counts, and that level's with the next (`features.Marginals`);
     a key with fewer than ``min_counts`` counts of its own is answered by the finest level
@@ -263,7 +263,7 @@ class TablePrior:
         own stays on the exact path with its blended answer; one with too few leaves it (it
         is answered as unseen keys are). Keys not of the layout keep their own counts."""
         assert self.features is not None
-        ranking = self._ranking or importance(self.features, keys, counts, self.alpha0).ranking
+        ranking = self._ranking or backoff_order(self.features, keys, counts, self.alpha0)
         #: The features, most important first, that back-off drops from the end.
         self.ranking = list(ranking)
         self._marginals = Marginals(self.features, self.ranking, keys, counts)

@@ -43,9 +43,10 @@ class RemotePrior:
 
     `backoff=True` (a domain with structured keys) reads a key against the keys that agree
     with it on its most important features (`min_counts`, `strength`), as
-    `TablePrior(backoff=True)` does, with the store's ranking of the same counts
-    (`PriorClient.features` as of the snapshot's version: one more request per new snapshot);
-    `features` keeps that answer, and `coverage().backoff` counts the backed-off look-ups.
+    `TablePrior(backoff=True)` does, in the order it chooses from the snapshot's counts
+    (`features.backoff_order`). The layout comes from the store's `PriorClient.features` as
+    of the snapshot's version (one more request per new snapshot); `features` keeps that
+    answer, its ranking included, and `coverage().backoff` counts the backed-off look-ups.
     """
 
     def __init__(
@@ -77,7 +78,7 @@ class RemotePrior:
         self.backoff = backoff
         self.min_counts = min_counts
         self.strength = strength
-        #: With back-off: the store's feature ranking the table backs off by.
+        #: With back-off: the store's features answer (the layout, and its own ranking).
         self.features: DomainFeatures | None = None
         #: Snapshot requests made, 304s included: what a test bounds.
         self.requests = 0
@@ -173,7 +174,6 @@ class RemotePrior:
             snapshot,
             backoff=True,
             features=features.layout,
-            ranking=features.ranking,
             min_counts=self.min_counts,
             strength=self.strength,
         )

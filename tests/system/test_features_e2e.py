@@ -61,7 +61,7 @@ async def test_the_sdk_reads_the_ranking_and_back_off_answers_unseen_keys(client
 
     remote = RemotePrior(client, "lattice", backoff=True)
     plain = RemotePrior(client, "lattice")
-    assert remote.features is not None and remote.table.ranking == found.ranking
+    assert remote.features is not None and remote.features.ranking == found.ranking
     levels = [remote.table.level(key) for key in unseen]
     assert all(level is None or level >= 1 for level in levels) and any(levels)
     for key in unseen:
@@ -70,9 +70,11 @@ async def test_the_sdk_reads_the_ranking_and_back_off_answers_unseen_keys(client
     backed = sum(level is not None for level in levels)
     assert remote.coverage() == (0, len(unseen) - backed, backed)
     assert plain.coverage() == (0, len(unseen), 0)
-    # The same table backed off locally, by the same ranking, answers the same.
+    # The same table backed off locally, in the order it chooses from the same counts,
+    # answers the same.
     snapshot = client.snapshot("lattice")
-    local = TablePrior.from_snapshot(snapshot, backoff=True, features=ENCODER.features, ranking=found.ranking)
+    local = TablePrior.from_snapshot(snapshot, backoff=True, features=ENCODER.features)
+    assert local.ranking == remote.table.ranking
     for key in unseen:
         np.testing.assert_allclose(local.probs(key), remote.probs(key))
 

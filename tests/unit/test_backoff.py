@@ -5,7 +5,7 @@ next coarser one's mean; a key with too few counts of its own is answered from t
 import numpy as np
 import pytest
 
-from actionpriors.features import FeatureLayout, importance
+from actionpriors.features import FeatureLayout, backoff_order
 from actionpriors.priors import TablePrior
 
 LAYOUT = FeatureLayout.of([("a", "01"), ("b", "01"), ("c", "01")], "")
@@ -130,9 +130,17 @@ def test_without_backoff_an_unseen_key_is_a_miss() -> None:
     assert prior.coverage() == (0, 1, 0) and prior.level("t.v1:111") is None
 
 
-def test_the_default_ranking_is_the_tables_own() -> None:
+def test_the_default_order_is_chosen_forwards_from_the_table() -> None:
     prior = TablePrior.from_counts(KEYS, COUNTS, ALPHA0, backoff=True, features=LAYOUT)
-    assert prior.ranking == importance(LAYOUT, KEYS, COUNTS, ALPHA0).ranking
+    assert prior.ranking == backoff_order(LAYOUT, KEYS, COUNTS, ALPHA0)
+
+
+def test_forwards_the_decisive_feature_comes_first_then_the_one_that_splits_what_is_left() -> None:
+    """a decides action 0 against 1; among a=1, b decides 1 against 2; c is noise. Alone, a
+    leaves the lowest entropy; with a, b does; c comes last."""
+    keys = [f"t.v1:{a}{b}{c}" for a in "01" for b in "01" for c in "01"]
+    counts = np.array([[4.0, 0, 0]] * 4 + [[0, 3.0, 0], [0, 3.0, 0], [0, 0, 3.0], [0, 0, 3.0]])
+    assert backoff_order(LAYOUT, keys, counts, [0.5, 0.5, 0.5]) == ["a", "b", "c"]
 
 
 def test_bulk_lookups_count_as_single_ones() -> None:
