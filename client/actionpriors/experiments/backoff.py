@@ -5,8 +5,9 @@ Two worlds, each with a small and a richer structured encoder: MiniGrid Crossing
 3x3 and 5x5 ego views, and the open noise worlds with occ8 and the 5x5 occupancy around the
 agent (`Occupancy24Encoder`). Each (world, encoder) trains one domain on the optimal
 Q-functions of its training tasks; held-out tasks are then learned under the run's prior use
-by Q-learning and, per encoder, with the store's prior as it is and with `backoff=True` (an
-unseen key answered by the keys that agree on its most important features). Runs are paired:
+by Q-learning and, per encoder, with the store's prior as it is and with `backoff=True` (a
+key read against the keys that agree on its most important features, a sparse key's counts
+blended with theirs, an unseen key answered by them). Runs are paired:
 every learner of a world gets the same tasks and run seeds. Measures as in `transfer`: early
 success, episodes to 90% success (trailing 20), and per task the paired differences in early
 success against Q-learning, against the same encoder without back-off, and against the small
