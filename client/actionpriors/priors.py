@@ -278,12 +278,13 @@ class TablePrior:
         self._backed = {}
 
     def level(self, key: str) -> int | None:
-        """Which level answers ``key``: 0 its own counts, L >= 1 those of the keys that agree
-        on all but the L least important features, None alpha0 (not counted in ``coverage``)."""
+        """Which level answers ``key``: 0 its own counts (blended with its coarser levels),
+        L >= 1 those of the keys that agree on all but the L least important features (and
+        the coarser ones), None alpha0 (not counted in ``coverage``)."""
         return 0 if key in self._mean else self._fallback(key)[0]
 
     def _fallback(self, key: str) -> tuple[int | None, np.ndarray, np.ndarray, list[float]]:
-        """(level, alpha, mean, cdf) for a key off the exact path, cached per key."""
+        """(level, alpha, mean, cdf) of a key's back-off answer, cached per key."""
         found = self._backed.get(key)
         if found is None:
             answer = (
