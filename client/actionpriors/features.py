@@ -238,10 +238,11 @@ class Marginals:
 
     `answer` blends the levels rather than picking one: a key's own counts are read against
     the mean of the next coarser level that pools more keys, which counts as ``strength``
-    counts, and so on up to alpha0 (interpolated back-off, as n-gram models smooth). A sparse
-    key is then mostly its coarser levels' answer, a key seen often mostly its own: with one
-    hard threshold a key seen in one or two training tasks answered from those alone, and on
-    new layouts that confident guess was often wrong."""
+    counts (each level also keeps alpha0), and so on up to the coarsest (interpolated
+    back-off, as n-gram models smooth). A sparse key is then mostly its coarser levels'
+    answer, a key seen often mostly its own: with one hard threshold a key seen in one or
+    two training tasks answered from those alone, and on new layouts that confident guess
+    was often wrong."""
 
     def __init__(
         self, layout: FeatureLayout, ranking: Sequence[str], keys: Sequence[str], counts: np.ndarray
@@ -289,12 +290,13 @@ class Marginals:
         self, key: str, min_counts: float, alpha0: np.ndarray, strength: float
     ) -> tuple[int, np.ndarray] | None:
         """The finest level of ``key``'s `chain` and its Dirichlet parameters: the coarsest
-        level's counts plus alpha0, then at each finer level its counts plus ``strength``
-        times the coarser one's mean. None when the chain is empty: alpha0 answers."""
+        level's counts plus alpha0, then at each finer level its counts plus alpha0 plus
+        ``strength`` times the coarser one's mean (alpha0 at every level keeps each action
+        some mass, as a key's own alpha0 does). None when the chain is empty: alpha0 answers."""
         chain = self.chain(key, min_counts)
         if not chain:
             return None
         alpha = alpha0 + chain[-1][1]
         for _, counts in reversed(chain[:-1]):
-            alpha = counts + strength * alpha / alpha.sum()
+            alpha = counts + alpha0 + strength * alpha / alpha.sum()
         return chain[0][0], alpha

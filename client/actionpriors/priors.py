@@ -149,8 +149,9 @@ class TablePrior:
     against the keys that agree with it on the most important features, level by level:
     level L drops the L least important (``ranking``, most important first; by default
     chosen forwards from this table, `actionpriors.features.backoff_order`), down to every key
-    pooled, then alpha0. A key's counts are blended with the next coarser level's mean,
-    weighted as ``strength`` counts, and that level's with the next (`features.Marginals`);
+    pooled, then alpha0. A key's counts plus alpha0 are blended with the next coarser
+    level's mean, weighted as ``strength`` counts, and that level's with the next
+    (`features.Marginals`);
     a key with fewer than ``min_counts`` counts of its own is answered by the finest level
     that has them. `level` says which level answers a key (0: its own counts, blended), and
     ``coverage().backoff`` counts the look-ups a coarser level answered.

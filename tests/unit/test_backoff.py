@@ -39,11 +39,12 @@ def table(min_counts: float = 1.0, backoff: bool = True, strength: float = STREN
 
 
 def blended(chain: list[list[float]], strength: float = STRENGTH) -> np.ndarray:
-    """By hand: the coarsest counts plus alpha0, then each finer level's counts plus
-    ``strength`` times the coarser one's mean; alpha0 alone for an empty chain."""
+    """By hand: the coarsest counts plus alpha0, then each finer level's counts plus alpha0
+    plus ``strength`` times the coarser one's mean; alpha0 alone for an empty chain."""
     alpha = np.array(ALPHA0, dtype=float)
     for i, counts in enumerate(reversed(chain)):
-        alpha = np.array(counts, dtype=float) + (alpha if i == 0 else strength * alpha / alpha.sum())
+        coarser = 0.0 if i == 0 else strength * alpha / alpha.sum()
+        alpha = np.array(counts, dtype=float) + ALPHA0 + coarser
     return alpha
 
 
@@ -75,9 +76,10 @@ def test_each_key_blends_the_levels_that_pool_more_keys(
 
 def test_the_blend_by_the_numbers() -> None:
     """110 with strength 2: (5, 4) + alpha0 = (5.5, 4.5), mean (0.55, 0.45); a=1's
-    (5, 0) + 2 * that = (6.1, 0.9), mean (6.1, 0.9) / 7; its own (3, 0) + 2 * that."""
-    np.testing.assert_allclose(table(strength=2).alpha("t.v1:110"), [3 + 12.2 / 7, 1.8 / 7])
-    np.testing.assert_allclose(table(strength=2).alpha("t.v1:110").sum(), 5.0)  # own counts + strength
+    (5, 0) + alpha0 + 2 * that = (6.6, 1.4), mean (6.6, 1.4) / 8; its own (3, 0) + alpha0 +
+    2 * that."""
+    np.testing.assert_allclose(table(strength=2).alpha("t.v1:110"), [3.5 + 13.2 / 8, 0.5 + 2.8 / 8])
+    np.testing.assert_allclose(table(strength=2).alpha("t.v1:110").sum(), 6.0)  # own + alpha0 + strength
 
 
 def test_a_sparse_key_follows_its_coarser_level_an_often_seen_one_its_own() -> None:
