@@ -30,8 +30,8 @@ from actionpriors.experiments import plots, transfer
 from actionpriors.experiments.base import Experiment, Report
 from actionpriors.experiments.protocol import LEARNER, PRIOR_USE, Context, Method, progress
 from actionpriors.experiments.results import table
-from actionpriors.experiments.stats import paired_difference, ratio_interval
-from actionpriors.experiments.transfer import success_measures
+from actionpriors.experiments.stats import paired_difference
+from actionpriors.experiments.transfer import paired_success, success_measures
 from actionpriors.experiments.workers import run_all
 from actionpriors.features import FeatureLayout
 from actionpriors.learner import QLearner
@@ -248,32 +248,21 @@ def _rows(
         base = measures[(job.world.name, None, False)]
         plain = measures.get((job.world.name, job.view, False), base)
         small = measures.get((job.world.name, 0, False), base)
-        gain, gain_se = paired_difference(m["early"], base["early"])
         backoff_gain, backoff_se = paired_difference(m["early"], plain["early"])
         vs_small, vs_small_se = paired_difference(m["early"], small["early"])
-        low, high = ratio_interval(m["to_90"], base["to_90"], ctx.rng)
         hits, misses, backed = coverage or (0, 0, 0)
         lookups = max(hits + misses + backed, 1)
         rows.append(
             {
                 "world": job.world.name,
                 "method": _method(job),
-                "early_success": float(m["early"].mean()),
-                "early_success_sd": float(m["early"].std()),
-                "to_90": float(m["to_90"].mean()),
-                "to_90_sd": float(m["to_90"].std()),
-                "reached": float(m["reached"].mean()),
+                **paired_success(m, base, ctx.rng),
                 "exact": hits / lookups if coverage else float("nan"),
                 "backed_off": backed / lookups if coverage else float("nan"),
-                "early_gain": gain,
-                "early_gain_se": gain_se,
                 "backoff_gain": backoff_gain,
                 "backoff_gain_se": backoff_se,
                 "vs_small": vs_small,
                 "vs_small_se": vs_small_se,
-                "to_90_ratio": float(m["to_90"].mean() / base["to_90"].mean()),
-                "to_90_ratio_low": low,
-                "to_90_ratio_high": high,
                 "episodes": job.world.episodes,
                 "train_tasks": job.world.train,
                 "held_out_tasks": job.world.tasks,

@@ -202,6 +202,26 @@ def success_measures(success: np.ndarray, early: int) -> dict[str, np.ndarray]:
     }
 
 
+def paired_success(
+    m: dict[str, np.ndarray], base: dict[str, np.ndarray], rng: np.random.Generator
+) -> dict[str, float]:
+    """A learner's success columns, paired against the baseline's on the same held-out tasks."""
+    gain, gain_se = paired_difference(m["early"], base["early"])
+    low, high = ratio_interval(m["to_90"], base["to_90"], rng)
+    return {
+        "early_success": float(m["early"].mean()),
+        "early_success_sd": float(m["early"].std()),
+        "to_90": float(m["to_90"].mean()),
+        "to_90_sd": float(m["to_90"].std()),
+        "reached": float(m["reached"].mean()),
+        "early_gain": gain,
+        "early_gain_se": gain_se,
+        "to_90_ratio": float(m["to_90"].mean() / base["to_90"].mean()),
+        "to_90_ratio_low": low,
+        "to_90_ratio_high": high,
+    }
+
+
 def _seeds(ctx: Context, world: World) -> tuple[list[int], list[int]]:
     """The world's training and held-out task seeds: fresh ones, or apart from its pool."""
     if world.pool is None:
@@ -234,24 +254,12 @@ def _rows(ctx: Context, jobs: list[Job], results: list[np.ndarray], early: int) 
         m = success_measures(success, early)
         if job.use is None:
             baseline[job.world.name] = m
-        base = baseline[job.world.name]
-        gain, gain_se = paired_difference(m["early"], base["early"])
-        low, high = ratio_interval(m["to_90"], base["to_90"], ctx.rng)
         rows.append(
             {
                 "world": job.world.name,
                 "label": job.world.label,
                 "method": "Q-learning" if job.use is None else job.use,
-                "early_success": float(m["early"].mean()),
-                "early_success_sd": float(m["early"].std()),
-                "to_90": float(m["to_90"].mean()),
-                "to_90_sd": float(m["to_90"].std()),
-                "reached": float(m["reached"].mean()),
-                "early_gain": gain,
-                "early_gain_se": gain_se,
-                "to_90_ratio": float(m["to_90"].mean() / base["to_90"].mean()),
-                "to_90_ratio_low": low,
-                "to_90_ratio_high": high,
+                **paired_success(m, baseline[job.world.name], ctx.rng),
                 "episodes": job.world.episodes,
                 "train_tasks": job.world.train,
                 "held_out_tasks": job.world.tasks,
