@@ -95,6 +95,28 @@ def test_the_domain_records_its_layout_and_exports_it(client: TestClient) -> Non
     assert response.json()["features"] is None
 
 
+SWAPPED = FeatureLayout.of([("colour", "rgb"), ("side", "LR")], "").to_wire()
+
+
+@pytest.mark.parametrize("layout_here", [None, SWAPPED])
+def test_an_import_into_a_domain_with_another_layout_is_a_conflict(
+    client: TestClient, layout_here: dict | None
+) -> None:
+    """Keys read by another layout would rank and back off by the wrong features."""
+    create(client)
+    submit(client, BY_SIDE, "side")
+    document = client.get(f"{BASE}/export").json()
+    client.delete(BASE)
+    here = {"name": "room", "actions": ACTIONS, "encoder": "room.v1", "features": layout_here}
+    assert client.post("/v1/domains", json=here).status_code == 201
+    assert_error(client.post("/v1/import", json=document), 409, "conflict")
+    assert client.get(BASE).json()["version"] == 0
+    client.delete(BASE)
+    create(client)  # the same layout: the ledger merges
+    assert client.post("/v1/import", json=document).status_code in (200, 201)
+    assert client.get(BASE).json()["version"] == 1
+
+
 @pytest.mark.parametrize(
     ("query", "error_type"),
     [

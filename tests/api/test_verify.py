@@ -135,3 +135,19 @@ def test_verify_through_an_api_tampering_free_retraction_cycle(busy, engine):
                 )
         assert busy.get(f"/v1/domains/{domain}/snapshot").json()["observations"] == []
     assert all(check.ok and check.n_observations == 0 for check in check_all(engine))
+
+
+def test_a_decaying_domains_decayed_counts_are_held_to_the_ledger(client, engine):
+    """The decayed column a live read answers from is checked too: consistent after writes
+    and a retraction, and a change to it alone (the raw counts left right) is reported."""
+    post(client, "/v1/domains", {"name": "fade", "actions": ACTIONS, "half_life": 2})
+    q = "/v1/domains/fade/q-functions"
+    post(client, q, {"observations": ["x", "y"], "q": [[1, 0, 0, 0], [0, 1, 0, 0]]})
+    gone = post(client, q, {"observations": ["x"], "q": [[0, 0, 1, 0]]})
+    post(client, q, {"observations": ["x", "z"], "q": [[1, 0, 0, 0], [0, 0, 0, 1]]})
+    assert client.delete(f"/v1/domains/fade/contributions/{gone['id']}").status_code == 200
+    assert check_domain(engine, "fade").ok
+    with engine.begin() as conn:
+        conn.execute(text("UPDATE counts SET decayed = decayed * 1.5 WHERE obs_key = 'y'"))
+    fade = check_domain(engine, "fade")
+    assert not fade.ok and fade.mismatches == ["decayed counts: counts of 'y' differ"]

@@ -300,6 +300,11 @@ def _target_domain(conn: Connection, spec: domains.DomainSpec) -> domains.Domain
             f"domain {spec.name!r} exists here with another half_life",
             details={"here": record.half_life, "export": spec.half_life},
         )
+    if record.features != spec.features:  # its keys would be read by another layout
+        raise Conflict(
+            f"domain {spec.name!r} exists here with another feature layout",
+            details={"here": record.features, "export": spec.features},
+        )
     return domains.find(conn, spec.name)  # the version as of this lock
 
 

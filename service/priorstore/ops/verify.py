@@ -1,5 +1,8 @@
 """The invariant every reliability test leans on: counts equal the sum of live contributions.
 
+A decaying domain's forward-decayed counts, read as of its version, must equal its live
+contributions weighted by their age in versions, summed again from the ledger.
+
 Checkpoints are held to the same standard: each must equal the ledger replayed, from
 nothing, up to its version. They are derived data, so `repair_checkpoints` can rebuild
 them; the counts are not rebuilt here (a mismatch there needs a person to look).
@@ -11,7 +14,7 @@ import numpy as np
 from sqlalchemy import Connection, Engine
 
 from ..counting.deltas import sum_deltas
-from ..reads import history
+from ..reads import decay, history
 from ..store import checkpoints, counts, domains, ledger
 from ..store.db import read_transaction, write_transaction
 
@@ -67,13 +70,30 @@ def _checkpoint_differences(conn: Connection, record: domains.DomainRecord) -> l
     return problems
 
 
+def _decayed_differences(conn: Connection, record: domains.DomainRecord) -> list[str]:
+    """The decayed column against the ledger decayed by the same half-life (none to check
+    for a domain without one). Both are read on the stored keys, which the counts check
+    holds to the ledger's."""
+    if record.half_life is None:
+        return []
+    _, base = domains.decay_state(conn, record.id)
+    keys, stored = counts.all_counts_arrays(conn, record.id, record.n_actions, decayed=True)
+    if base is None or not keys.size:
+        return [] if not keys.size else ["decayed counts: the domain has a half-life but no base version"]
+    found = decay.normalised(stored, record.version, base, record.half_life)
+    expected, _ = history.decayed_live_table(conn, record).lookup(keys.tolist())
+    wrong = np.abs(found - expected) > TOLERANCE * np.maximum(1.0, np.abs(expected))
+    bad = np.flatnonzero(wrong.any(axis=1))
+    return [f"decayed counts: counts of {str(keys[i])!r} differ" for i in bad[:10]]
+
+
 def check_domain(engine: Engine, name: str) -> DomainCheck:
     """Recompute a domain's counts and checkpoints from its ledger and compare them."""
     with read_transaction(engine, snapshot=True) as conn:
         record = domains.find(conn, name)
         stored_keys, stored = counts.all_counts(conn, record.id, record.n_actions)
         expected = sum_deltas(ledger.live_deltas(conn, record.id), record.n_actions)
-        mismatches = _checkpoint_differences(conn, record)
+        mismatches = _checkpoint_differences(conn, record) + _decayed_differences(conn, record)
     expected_matrix = np.zeros((expected.keys.shape[0], record.n_actions))
     expected_matrix[expected.key_index, expected.action] = expected.count
     mismatches[:0] = _differences("counts", expected.keys.tolist(), expected_matrix, stored_keys, stored)

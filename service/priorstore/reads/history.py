@@ -238,6 +238,14 @@ def _decayed(
     return Past(record, table, excluded, half_life)
 
 
+def decayed_live_table(conn: Connection, record: domains.DomainRecord) -> CountsTable:
+    """The live ledger decayed by the domain's own half-life as of its version, summed from the
+    deltas: what its forward-decayed counts must equal (`ops.verify`)."""
+    if record.half_life is None:
+        raise ValueError(f"domain {record.name!r} does not decay")
+    return _decayed(conn, record, LedgerFilter(), record.half_life).table
+
+
 #: Checkpoints one read builds at most: the rest of the way is replayed, and later reads
 #: build on, so no single request pays for a long history at once.
 BUILT_PER_READ = 16
