@@ -9,8 +9,9 @@ counts summed over its values), which gives
   when the feature is marginalised out (Rosman and Ramamoorthy, 2014-2015), and a greedy
   ranking of feature subsets by the information they keep (`importance`);
 - *back-off*: a key's counts read against those of the keys that agree with it on the most
-  important features (`Marginals`), level by level, each blended with the next coarser
-  one's mean, as n-gram models smooth.
+  important features (`Marginals`), level by level, each blended with the other keys of
+  the next coarser one by a strength fitted per level (empirical Bayes), as n-gram models
+  smooth.
 
 The store computes the same numbers for `GET /v1/domains/{name}/features` (its
 ``reads.features``): the client and the service never import each other, so this math is
@@ -231,21 +232,61 @@ def backoff_order(
     return [layout.names[f] for f in chosen]
 
 
+#: The concentrations `fitted_strength` chooses among: 1/4 to 4096 counts, 4 steps per doubling.
+STRENGTHS = np.geomspace(0.25, 4096.0, 57)
+
+
+def log_gamma(x: np.ndarray) -> np.ndarray:
+    """log Gamma(x) for x > 0: Stirling's series after raising x by 8 (error below 1e-10),
+    so the client needs no scipy."""
+    shift = np.zeros_like(x)
+    for i in range(8):
+        shift += np.log(x + i)
+    z = x + 8.0
+    series = 1 / (12 * z) - 1 / (360 * z**3) + 1 / (1260 * z**5)
+    return (z - 0.5) * np.log(z) - z + 0.5 * np.log(2 * np.pi) + series - shift
+
+
+def fitted_strength(counts: np.ndarray, mean: np.ndarray, alpha0: np.ndarray) -> float:
+    """The concentration s (of `STRENGTHS`) under which the groups' counts are likeliest when
+    each group's are Dirichlet-multinomial with parameters alpha0 + s * its ``mean`` (rows:
+    groups; empirical Bayes, as MacKay and Peto fit an n-gram model's back-off weights).
+
+    A large s says the groups follow ``mean`` (the feature that splits them tells nothing),
+    a small one that each group's counts are its own. The counts are treated as independent
+    draws: those one task contributes to a key are not, so a split a single task explains
+    looks more real than it is (the store's snapshot has no per-task counts to tell)."""
+    group, action = np.nonzero(counts)  # actions without counts add nothing to the evidence
+    a = alpha0[action] + STRENGTHS[:, None] * mean[group, action]  # [strength, (group, action)]
+    total = alpha0.sum() + STRENGTHS[:, None] * mean.sum(axis=1)  # [strength, group]
+    n = counts.sum(axis=1)
+    evidence = (log_gamma(a + counts[group, action]) - log_gamma(a)).sum(axis=1)
+    evidence += (log_gamma(total) - log_gamma(total + n)).sum(axis=1)
+    return float(STRENGTHS[int(np.argmax(evidence))])
+
+
 class Marginals:
     """Back-off counts: for each level L (0..F), the counts of the keys summed over the L least
     important features, so a key is answered by the keys that agree with it on the F - L most
     important ones (level 0: the key itself; level F: every key of the layout).
 
-    `answer` blends the levels rather than picking one: a key's own counts are read against
-    the mean of the next coarser level that pools more keys, which counts as ``strength``
-    counts (each level also keeps alpha0), and so on up to the coarsest (interpolated
-    back-off, as n-gram models smooth). A sparse key is then mostly its coarser levels'
-    answer, a key seen often mostly its own: with one hard threshold a key seen in one or
-    two training tasks answered from those alone, and on new layouts that confident guess
-    was often wrong."""
+    A group of keys at a level is read against the mean of the other keys of its parent (the
+    group one level coarser, which agree with it on one feature fewer), their mean weighted
+    as s counts, the group's own counts plus alpha0 on top, and so on up to every key pooled
+    (interpolated back-off, as n-gram models smooth). s is fitted per level from the table
+    (`fitted_strength`), or given (``strength``): a level whose extra feature says nothing
+    about the action gets a large s and answers as its parent, one whose feature decides the
+    action a small s and answers from its own counts. With one fixed s for every level, a
+    5x5 view's keys split by far cells that did not matter kept too much of their few counts."""
 
     def __init__(
-        self, layout: FeatureLayout, ranking: Sequence[str], keys: Sequence[str], counts: np.ndarray
+        self,
+        layout: FeatureLayout,
+        ranking: Sequence[str],
+        keys: Sequence[str],
+        counts: np.ndarray,
+        alpha0: np.ndarray,
+        strength: float | None = None,
     ) -> None:
         if sorted(ranking) != sorted(layout.names):
             raise ValueError("the ranking must name each feature of the layout once")
@@ -253,50 +294,49 @@ class Marginals:
         position = {name: i for i, name in enumerate(layout.names)}
         order = [position[name] for name in ranking]
         codes, table, _ = parsed_table(layout, keys, counts)
-        #: Per level 0..F: the layout columns kept, and by their values the counts and how
-        #: many keys they pool.
-        self.levels: list[tuple[list[int], dict[tuple[int, ...], tuple[np.ndarray, int]]]] = []
-        for level in range(len(order) + 1):
+        a0 = np.broadcast_to(np.asarray(alpha0, dtype=np.float64), (table.shape[1],))
+        #: Per level 0..F: the strength its groups were blended with (None: no group of the
+        #: level pools fewer keys than its parent, so none was blended there).
+        self.strengths: list[float | None] = [None] * (len(order) + 1)
+        #: Per level 0..F: the layout columns kept, and by their values the blended Dirichlet
+        #: parameters and the counts.
+        self.levels: list[tuple[list[int], dict[tuple[int, ...], tuple[np.ndarray, float]]]] = []
+        parent_alpha = parent_group = None
+        for level in range(len(order), -1, -1):  # coarsest first: each level reads its parent
             columns = sorted(order[: len(order) - level])
             group, n_groups = group_of(codes, columns)
             summed = np.zeros((n_groups, table.shape[1]))
             np.add.at(summed, group, table)
-            pooled = np.bincount(group, minlength=n_groups)
             first = np.zeros(n_groups, dtype=np.int64)
             first[group] = np.arange(len(group))  # a row of each group: they agree on `columns`
+            if parent_alpha is None:
+                alpha = summed + a0
+            else:
+                parent = parent_group[first]
+                others = parent_alpha[parent] - summed  # the parent without the group's counts
+                split = np.bincount(parent, minlength=len(parent_alpha))[parent] > 1
+                alpha = parent_alpha[parent].copy()  # a group alone in its parent is the parent
+                if split.any():
+                    mean = others[split] / others[split].sum(axis=1, keepdims=True)
+                    s = strength if strength is not None else fitted_strength(summed[split], mean, a0)
+                    self.strengths[level] = s
+                    alpha[split] = summed[split] + a0 + s * mean
+            parent_alpha, parent_group = alpha, group
             by_value = {
-                tuple(codes[row, columns].tolist()): (summed[g], int(pooled[g]))
+                tuple(codes[row, columns].tolist()): (alpha[g], float(summed[g].sum()))
                 for g, row in enumerate(first)
             }
-            self.levels.append((columns, by_value))
+            self.levels.insert(0, (columns, by_value))
 
-    def chain(self, key: str, min_counts: float) -> list[tuple[int, np.ndarray]]:
-        """The levels that answer ``key``, finest first: each with counts totalling at least
-        ``min_counts`` and pooling more keys than the one before (a level that pools the
-        same keys adds no evidence). Empty when none has (or ``key`` is not of the layout)."""
+    def answer(self, key: str, min_counts: float) -> tuple[int, np.ndarray] | None:
+        """The finest level whose group of ``key`` has counts totalling at least ``min_counts``
+        (a coarser level has at least as many), and its blended Dirichlet parameters. None
+        when no level has (or ``key`` is not of the layout): alpha0 answers."""
         parsed = self.layout.parse(key)
         if parsed is None:
-            return []
-        chain: list[tuple[int, np.ndarray]] = []
-        pooled_before = 0
+            return None
         for level, (columns, by_value) in enumerate(self.levels):
             found = by_value.get(tuple(parsed[c] for c in columns))
-            if found is not None and found[1] > pooled_before and found[0].sum() >= min_counts:
-                chain.append((level, found[0]))
-                pooled_before = found[1]
-        return chain
-
-    def answer(
-        self, key: str, min_counts: float, alpha0: np.ndarray, strength: float
-    ) -> tuple[int, np.ndarray] | None:
-        """The finest level of ``key``'s `chain` and its Dirichlet parameters: the coarsest
-        level's counts plus alpha0, then at each finer level its counts plus alpha0 plus
-        ``strength`` times the coarser one's mean (alpha0 at every level keeps each action
-        some mass, as a key's own alpha0 does). None when the chain is empty: alpha0 answers."""
-        chain = self.chain(key, min_counts)
-        if not chain:
-            return None
-        alpha = alpha0 + chain[-1][1]
-        for _, counts in reversed(chain[:-1]):
-            alpha = counts + alpha0 + strength * alpha / alpha.sum()
-        return chain[0][0], alpha
+            if found is not None and found[1] >= min_counts:
+                return level, found[0]
+        return None

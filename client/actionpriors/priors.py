@@ -23,9 +23,6 @@ import numpy as np
 
 from actionpriors.features import FeatureLayout, Marginals, backoff_order
 
-#: How many counts a coarser back-off level's mean weighs against a key's own (`TablePrior`).
-BACKOFF_STRENGTH = 8.0
-
 #: Where a sample's one uniform float comes from: numpy's Generator, or (in the learner's
 #: inner loop, 8x cheaper per call) a stdlib ``random.Random`` seeded from one.
 Uniforms = np.random.Generator | random.Random
@@ -149,10 +146,11 @@ class TablePrior:
     against the keys that agree with it on the most important features, level by level:
     level L drops the L least important (``ranking``, most important first; by default
     chosen forwards from this table, `actionpriors.features.backoff_order`), down to every key
-    pooled, then alpha0. A key's counts plus alpha0 are blended with the next coarser
-    level's mean, weighted as ``strength`` counts, and that level's with the next
-    (`features.Marginals`);
-    a key with fewer than ``min_counts`` counts of its own is answered by the finest level
+    pooled, then alpha0. A key's counts plus alpha0 are blended with the mean of the other
+    keys of its next coarser level, weighted as s counts, and that level's with the next
+    (`features.Marginals`); s is fitted per level from the table by empirical Bayes (a level
+    whose feature tells nothing answers as its parent), or fixed by ``strength``.
+    A key with fewer than ``min_counts`` counts of its own is answered by the finest level
     that has them. `level` says which level answers a key (0: its own counts, blended), and
     ``coverage().backoff`` counts the look-ups a coarser level answered.
     """
@@ -168,13 +166,13 @@ class TablePrior:
         features: FeatureLayout | None = None,
         ranking: Sequence[str] | None = None,
         min_counts: float = 1.0,
-        strength: float = BACKOFF_STRENGTH,
+        strength: float | None = None,
     ) -> None:
         if backoff and features is None:
             raise ValueError("back-off needs the keys' feature layout (features=encoder.features)")
         if not min_counts > 0:
             raise ValueError("min_counts must be > 0")
-        if not strength > 0:
+        if strength is not None and not strength > 0:
             raise ValueError("strength must be > 0")
         first = next(iter(alpha.values()), None)
         if first is None and (alpha0 is None or np.ndim(alpha0) == 0):
@@ -267,7 +265,7 @@ class TablePrior:
         ranking = self._ranking or backoff_order(self.features, keys, counts, self.alpha0)
         #: The features, most important first, that back-off drops from the end.
         self.ranking = list(ranking)
-        self._marginals = Marginals(self.features, self.ranking, keys, counts)
+        self._marginals = Marginals(self.features, self.ranking, keys, counts, self.alpha0, self.strength)
         for key in keys:
             if self.features.parse(key) is None:
                 continue
@@ -289,7 +287,7 @@ class TablePrior:
         found = self._backed.get(key)
         if found is None:
             answer = (
-                self._marginals.answer(key, self.min_counts, self.alpha0, self.strength)
+                self._marginals.answer(key, self.min_counts)
                 if self._marginals is not None
                 else None
             )

@@ -17,7 +17,7 @@ import numpy as np
 from actionpriors.client import PriorClient
 from actionpriors.client.types import DomainFeatures, LedgerFilter, Snapshot, TagTerms
 from actionpriors.errors import DomainMismatchError, PriorStoreError
-from actionpriors.priors import BACKOFF_STRENGTH, Coverage, TablePrior, Uniforms
+from actionpriors.priors import Coverage, TablePrior, Uniforms
 
 logger = logging.getLogger(__name__)
 
@@ -44,7 +44,7 @@ class RemotePrior:
     `backoff=True` (a domain with structured keys) reads a key against the keys that agree
     with it on its most important features (`min_counts`, `strength`), as
     `TablePrior(backoff=True)` does, in the order it chooses from the snapshot's counts
-    (`features.backoff_order`). The layout comes from the store's `PriorClient.features` as
+    (`features.backoff_order`) and with the blending strengths it fits to them. The layout comes from the store's `PriorClient.features` as
     of the snapshot's version (one more request per new snapshot); `features` keeps that
     answer, its ranking included, and `coverage().backoff` counts the backed-off look-ups.
     """
@@ -63,7 +63,7 @@ class RemotePrior:
         clock: Callable[[], float] = time.monotonic,
         backoff: bool = False,
         min_counts: float = 1.0,
-        strength: float = BACKOFF_STRENGTH,
+        strength: float | None = None,
     ) -> None:
         if refresh_every is not None and not refresh_every > 0:
             raise ValueError("refresh_every must be > 0 seconds, or None")
