@@ -301,7 +301,8 @@ class Marginals:
         #: Per level 0..F: the layout columns kept, and by their values the blended Dirichlet
         #: parameters and the counts.
         self.levels: list[tuple[list[int], dict[tuple[int, ...], tuple[np.ndarray, float]]]] = []
-        parent_alpha = parent_group = None
+        parent_alpha: np.ndarray | None = None  # the level just done, and each row's group in it
+        parent_group = np.zeros(0, dtype=np.int64)
         for level in range(len(order), -1, -1):  # coarsest first: each level reads its parent
             columns = sorted(order[: len(order) - level])
             group, n_groups = group_of(codes, columns)

@@ -286,11 +286,7 @@ class TablePrior:
         """(level, alpha, mean, cdf) of a key's back-off answer, cached per key."""
         found = self._backed.get(key)
         if found is None:
-            answer = (
-                self._marginals.answer(key, self.min_counts)
-                if self._marginals is not None
-                else None
-            )
+            answer = self._marginals.answer(key, self.min_counts) if self._marginals is not None else None
             if answer is None:
                 found = (None, self.alpha0, self._mean0, self._cdf0)
             else:

@@ -44,9 +44,10 @@ class RemotePrior:
     `backoff=True` (a domain with structured keys) reads a key against the keys that agree
     with it on its most important features (`min_counts`, `strength`), as
     `TablePrior(backoff=True)` does, in the order it chooses from the snapshot's counts
-    (`features.backoff_order`) and with the blending strengths it fits to them. The layout comes from the store's `PriorClient.features` as
-    of the snapshot's version (one more request per new snapshot); `features` keeps that
-    answer, its ranking included, and `coverage().backoff` counts the backed-off look-ups.
+    (`features.backoff_order`) and with the blending strengths it fits to them. The layout
+    comes from the store's `PriorClient.features` as of the snapshot's version (one more
+    request per new snapshot); `features` keeps that answer, its ranking included, and
+    `coverage().backoff` counts the backed-off look-ups.
     """
 
     def __init__(

@@ -115,7 +115,9 @@ def test_a_sparse_key_follows_the_keys_that_agree_an_often_seen_one_its_own() ->
 
     def probs(own: float) -> np.ndarray:
         counts = np.array([[15.0, 5.0]] * 4 + [[0.0, own]])
-        prior = TablePrior.from_counts(keys, counts, ALPHA0, backoff=True, features=layout, ranking=["a", "b"])
+        prior = TablePrior.from_counts(
+            keys, counts, ALPHA0, backoff=True, features=layout, ranking=["a", "b"]
+        )
         assert prior.level("u.v1:14") == 0
         return prior.probs("u.v1:14")
 
