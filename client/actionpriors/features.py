@@ -295,8 +295,8 @@ class Marginals:
         order = [position[name] for name in ranking]
         codes, table, _ = parsed_table(layout, keys, counts)
         a0 = np.broadcast_to(np.asarray(alpha0, dtype=np.float64), (table.shape[1],))
-        #: Per level 0..F: the strength its groups were blended with (None: no group of the
-        #: level pools fewer keys than its parent, so none was blended there).
+        #: Per level 0..F: the strength its groups were blended with (None: the coarsest, or a
+        #: level where each group is alone in its parent, so none was blended there).
         self.strengths: list[float | None] = [None] * (len(order) + 1)
         #: Per level 0..F: the layout columns kept, and by their values the blended Dirichlet
         #: parameters and the counts.

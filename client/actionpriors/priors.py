@@ -266,6 +266,8 @@ class TablePrior:
         #: The features, most important first, that back-off drops from the end.
         self.ranking = list(ranking)
         self._marginals = Marginals(self.features, self.ranking, keys, counts, self.alpha0, self.strength)
+        #: Per level 0..F, the strength its keys were blended with (`Marginals.strengths`).
+        self.strengths = self._marginals.strengths
         for key in keys:
             if self.features.parse(key) is None:
                 continue

@@ -98,8 +98,7 @@ def test_an_irrelevant_feature_gets_a_large_strength_a_decisive_one_a_small_one(
     keys = ["t.v1:00", "t.v1:01", "t.v1:10", "t.v1:11"]
     counts = np.array([[5.0, 1.0], [5.0, 1.0], [1.0, 5.0], [1.0, 5.0]])
     prior = TablePrior.from_counts(keys, counts, ALPHA0, backoff=True, features=layout, ranking=["a", "b"])
-    assert prior._marginals is not None
-    assert prior._marginals.strengths == [STRENGTHS[-1], STRENGTHS[0], None]  # levels 0, 1, 2
+    assert prior.strengths == [STRENGTHS[-1], STRENGTHS[0], None]  # levels 0, 1, 2
     a0_group = np.array([10.5, 2.5]) + STRENGTHS[0] * np.array([2.5, 10.5]) / 13  # a=0 against a=1
     other_key = a0_group - [5, 1]  # 01, the key that differs from 00 in b alone
     np.testing.assert_allclose(prior.probs("t.v1:00"), other_key / other_key.sum(), atol=1e-3)
