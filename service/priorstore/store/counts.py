@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import orjson
 from sqlalchemy import Connection
 
 from .delta import Delta
@@ -212,17 +213,14 @@ def counts_for_keys(
 
     It runs on a DBAPI cursor (see `db.dbapi_read`): look-ups are the hottest read.
     """
-    select = "SELECT obs_key, action, count FROM counts WHERE domain_id = {0} AND obs_key"
-    matrix, known, _ = _cells_for_keys(cursor, sqlite, select, domain_id, keys, n_actions)
+    matrix, known, _ = _cells_for_keys(cursor, sqlite, "c.count", "", domain_id, keys, n_actions)
     return matrix, known
 
 
 #: The decayed cells with the version and base they are as of, in one statement: PostgreSQL
 #: reads each statement from one snapshot, so a rebase or a write never comes between them.
-_DECAYED_FOR_KEYS = (
-    "SELECT c.obs_key, c.action, c.decayed, d.version, d.decay_base FROM counts c "
-    "JOIN domains d ON d.id = c.domain_id WHERE c.domain_id = {0} AND c.obs_key"
-)
+_DECAYED_COLUMNS = "c.decayed, d.version, d.decay_base"
+_DECAYED_JOIN = "JOIN domains d ON d.id = c.domain_id"
 
 
 def decayed_for_keys(
@@ -230,32 +228,53 @@ def decayed_for_keys(
 ) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
     """`counts_for_keys` of the forward-decayed column, and the (version, base) the stored
     values are as of (None when no key has any)."""
-    matrix, known, rows = _cells_for_keys(cursor, sqlite, _DECAYED_FOR_KEYS, domain_id, keys, n_actions)
+    matrix, known, rows = _cells_for_keys(
+        cursor, sqlite, _DECAYED_COLUMNS, _DECAYED_JOIN, domain_id, keys, n_actions
+    )
     return matrix, known, (int(rows[0][3]), int(rows[0][4])) if rows else None
 
 
+#: SQLite gets the keys as one JSON array, and each row names its key's position in it: rows
+#: map back to keys in numpy, with no dict look-up per row (10,000 keys: 17 ms against 27 ms
+#: for `IN (?, ...)` and a dict), and no statement comes near the limit on parameters.
+#: CROSS JOIN keeps the keys the outer loop, each one a probe of the primary key.
+_SQLITE_CELLS = (
+    "SELECT j.key, c.action, {columns} FROM json_each(?) j CROSS JOIN counts c {join} "
+    "WHERE c.domain_id = ? AND c.obs_key = j.value"
+)
+_PG_CELLS = (
+    "SELECT c.obs_key, c.action, {columns} FROM counts c {join} "
+    "WHERE c.domain_id = %s AND c.obs_key = ANY(%s)"
+)
+
+
 def _cells_for_keys(
-    cursor: Any, sqlite: bool, select: str, domain_id: int, keys: list[str], n_actions: int
+    cursor: Any, sqlite: bool, columns: str, join: str, domain_id: int, keys: list[str], n_actions: int
 ) -> tuple[np.ndarray, np.ndarray, list[Any]]:
-    position = {key: i for i, key in enumerate(keys)}
-    matrix = np.zeros((len(keys), n_actions), dtype=np.float64)
-    distinct = list(position)
-    rows: list[Any] = []
-    if sqlite:
-        for part in _chunks(len(distinct), SQLITE_IN_LIMIT):
-            marks = ",".join("?" * (part.stop - part.start))
-            cursor.execute(f"{select.format('?')} IN ({marks})", (domain_id, *distinct[part]))
-            rows.extend(cursor.fetchall())
+    """The cells of `keys`' rows, and the rows as the statement gave them (position or key,
+    action, then `columns`)."""
+    distinct = list(dict.fromkeys(keys))
+    repeated = len(distinct) < len(keys)
+    position = {key: i for i, key in enumerate(distinct)} if repeated or not sqlite else {}
+    if sqlite:  # as text: SQLite 3.45 and later read a BLOB argument as its binary JSONB
+        cursor.execute(
+            _SQLITE_CELLS.format(columns=columns, join=join), (orjson.dumps(distinct).decode(), domain_id)
+        )
     else:
-        cursor.execute(f"{select.format('%s')} = ANY(%s)", (domain_id, distinct))
-        rows = cursor.fetchall()
-    known = np.zeros(len(keys), dtype=bool)
+        cursor.execute(_PG_CELLS.format(columns=columns, join=join), (domain_id, distinct))
+    rows = cursor.fetchall()
+    matrix = np.zeros((len(distinct), n_actions), dtype=np.float64)
+    known = np.zeros(len(distinct), dtype=bool)
     if rows:
-        row_keys, row_actions, row_counts = zip(*(row[:3] for row in rows), strict=True)
-        index = np.fromiter((position[o] for o in row_keys), dtype=np.int64, count=len(rows))
-        matrix[index, np.asarray(row_actions)] = row_counts
+        places, actions, values = list(zip(*rows, strict=True))[:3]
+        index = (
+            np.asarray(places, dtype=np.int64)
+            if sqlite
+            else np.fromiter(map(position.__getitem__, places), np.int64, len(rows))
+        )
+        matrix[index, np.asarray(actions)] = values
         known[index] = True
-    if len(position) < len(keys):  # a repeated key shares the first one's row
+    if repeated:  # a repeated key shares the first one's row
         first = np.array([position[o] for o in keys])
         matrix, known = matrix[first], known[first]
     return matrix, known, rows
