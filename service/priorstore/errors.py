@@ -33,6 +33,11 @@ class NotFound(PriorStoreError):
     error_type = "not_found"
 
 
+class NotAcceptable(PriorStoreError):
+    status_code = 406
+    error_type = "not_acceptable"
+
+
 class Conflict(PriorStoreError):
     status_code = 409
     error_type = "conflict"

@@ -26,6 +26,12 @@ from actionpriors.features import FeatureLayout, Subset
 
 #: Keys per POST /priors/query; the server refuses more than 100k by default.
 QUERY_CHUNK_KEYS = 50_000
+#: From this many keys a query asks for its answer as npz: the JSON of 10,000 rows took 7 ms
+#: to parse, the npz 1.6 ms; below about 2,000 keys, JSON encodes and parses faster (unpacking
+#: an npz's ten members costs about 0.6 ms, whatever their size).
+NPZ_ANSWER_KEYS = 2_000
+#: npz first; an older server that answers only JSON is still understood (`wire.parse_priors`).
+NPZ_ANSWER = {**JSON_CONTENT, "Accept": f"{wire.NPZ_MEDIA_TYPE}, {wire.JSON_MEDIA_TYPE};q=0.5"}
 
 
 def priors_calls(
@@ -52,7 +58,8 @@ def priors_calls(
             body["seed"] = wire.chunk_seed(seed, i)
         path = f"/v1/domains/{domain}/priors/query"
         content = wire.json_bytes(body)
-        calls.append(Call("POST", path, wire.parse_priors, None, content, JSON_CONTENT, reads_domain=domain))
+        headers = NPZ_ANSWER if len(body["observations"]) >= NPZ_ANSWER_KEYS else JSON_CONTENT
+        calls.append(Call("POST", path, wire.parse_priors, None, content, headers, reads_domain=domain))
     return calls
 
 

@@ -138,6 +138,9 @@ def parse_contribution_page(response: httpx.Response) -> ContributionPage:
 
 
 def parse_priors(response: httpx.Response) -> Priors:
+    """A prior query's answer, npz (asked for by big queries, `priors.NPZ_ANSWER_KEYS`) or JSON."""
+    if response.headers.get("Content-Type", "").startswith(NPZ_MEDIA_TYPE):
+        return _npz_priors(response.content)
     data = json_body(response)
     return Priors(
         domain=data["domain"],
@@ -151,6 +154,33 @@ def parse_priors(response: httpx.Response) -> Priors:
         half_life=data.get("half_life"),
         effective_counts=_effective(data.get("effective_counts")),
     )
+
+
+def _npz_priors(content: bytes) -> Priors:
+    """The npz answer, as `parse_priors` makes the JSON one: the same types, to the bit."""
+    with np.load(io.BytesIO(content), allow_pickle=False) as data:
+        files = set(data.files)
+        return Priors(
+            domain=str(data["domain"]),
+            version=int(data["version"]),
+            mode=str(data["mode"]),  # type: ignore[arg-type]  # the server's, one of PriorMode
+            actions=data["actions"].tolist(),
+            observations=_npz_keys(data, "observations"),
+            priors=data["priors"],
+            known=data["known"],
+            excluded=data["excluded"].tolist() if "excluded" in files else None,
+            half_life=float(data["half_life"]) if "half_life" in files else None,
+            effective_counts=data["effective_counts"] if "effective_counts" in files else None,
+        )
+
+
+def _npz_keys(data: Any, name: str) -> list[str]:
+    """Keys sent as one fixed-width array (`name`), or, when one long key would have padded
+    all the others, as their UTF-8 bytes back to back (`name`_utf8) and where each ends."""
+    if name in data.files:
+        return list(data[name].tolist())
+    raw, ends = data[f"{name}_utf8"].tobytes(), data[f"{name}_end"].tolist()
+    return [raw[start:end].decode() for start, end in zip([0, *ends[:-1]], ends, strict=True)]
 
 
 def merge_priors(parts: Sequence[Priors]) -> Priors:

@@ -13,7 +13,7 @@ from ..reads.ledger_filters import LedgerFilter
 from ..reads.read_lane import ReadLane
 from ..reads.replica_reads import Needed, check_reached, check_version, routed
 from .payloads import check_query_keys
-from .responses import json_response, priors_body
+from .responses import priors_response
 
 #: A prior as of a version never changes: caches may keep it as long as they like.
 IMMUTABLE = "max-age=31536000, immutable"
@@ -40,15 +40,18 @@ async def answer_query(
     ledger_filter: LedgerFilter,
     half_life: float | None = None,
     min_version: int | None = None,
+    format: str = "json",
 ) -> Response:
     """A look-up of a few keys, on a replica that has replayed `min_version` and `as_of`, or
     on the primary (`replica_reads`). `half_life`: the request's (None: the domain's own,
-    `decay.NO_DECAY`: none)."""
+    `decay.NO_DECAY`: none); `format`: the answer's, "json" or "npz" (`media.answer_format`)."""
     check_query_keys(keys, state.limits)
     needed = Needed(min_version, ledger_filter.as_of or 0)
 
     async def read(engine: Engine, at_least: int | None) -> Response:
-        return await _answer(state, engine, at_least, name, keys, mode, seed, ledger_filter, half_life)
+        return await _answer(
+            state, engine, at_least, name, keys, mode, seed, ledger_filter, half_life, format
+        )
 
     return await routed(state.read_engines, name, needed, read)
 
@@ -63,6 +66,7 @@ async def _answer(
     seed: int | None,
     ledger_filter: LedgerFilter,
     half_life: float | None,
+    format: str,
 ) -> Response:
     """The look-up on one engine, refused if older than `at_least`; a past, filtered or decayed
     one replays in the read lane, where concurrent reads of the same past (one ETag) share the replay."""
@@ -70,7 +74,7 @@ async def _answer(
         try:
             result = await small_read(engine, len(keys), priors.query, name, keys, mode, seed, half_life)
             check_reached(result.record.version, at_least)
-            return json_response(priors_body(result, mode))
+            return priors_response(result, mode, format)
         except decay.DecayedDomain:
             pass  # no decayed counts are kept for this half-life: its prior comes from the ledger
     await check_version(engine, name, at_least)
@@ -90,4 +94,4 @@ async def _answer(
         result = priors.past_priors(past, keys, mode, seed)
     else:
         result = await run_in_threadpool(priors.past_priors, past, keys, mode, seed)
-    return json_response(priors_body(result, mode), 200, **past_headers(ledger_filter))
+    return priors_response(result, mode, format, **past_headers(ledger_filter))

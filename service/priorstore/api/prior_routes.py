@@ -11,8 +11,8 @@ from ..reads.ledger_filters import MAX_FILTER_TERMS, parse_ledger_filter
 from ..store.models import MAX_VERSION
 from .auth import ReaderDep
 from .deps import BodyDep
-from .media import JSON_ONLY
-from .payloads import JSON_MEDIA_TYPE, check_json_values, parse_json
+from .media import JSON_ONLY, answer_format
+from .payloads import JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE, check_json_values, parse_json
 from .prior_answers import answer_query
 from .responses import errors
 from .schemas import PriorQueryIn, PriorsOut
@@ -36,7 +36,13 @@ QUERY_FIELDS = len(PriorQueryIn.model_fields)
 @router.post(
     "/priors/query",
     response_model=PriorsOut,
-    responses=errors(400, 404, 409, 413, 415, 422),
+    responses={
+        **errors(400, 404, 406, 409, 413, 415, 422),
+        200: {
+            "content": {NPZ_MEDIA_TYPE: {}},
+            "description": "JSON, or with `Accept: application/x-npz` the same fields as npz members",
+        },
+    },
     dependencies=[JSON_ONLY],
     openapi_extra={
         "requestBody": {
@@ -48,6 +54,7 @@ QUERY_FIELDS = len(PriorQueryIn.model_fields)
 async def query_priors(
     name: DomainName, raw: BodyDep, request: Request, _: ReaderDep, min_version: MinVersionQuery = None
 ) -> Response:
+    format = answer_format(request.headers.get("accept"))  # a 406 before the body is parsed
     # Observations, ids and tag terms, and a few fields: anything past that is refused unparsed.
     check_json_values(raw, request.app.state.limits.max_query_keys + MAX_FILTER_TERMS + QUERY_FIELDS)
     if len(raw) <= INLINE_BODY_BYTES:
@@ -65,4 +72,5 @@ async def query_priors(
         ledger_filter,
         half_life,
         min_version,
+        format,
     )

@@ -13,7 +13,9 @@ from ..ops import transfer
 from ..reads import priors
 from ..store import domains, ledger
 from ..store.idempotency import Written
+from ..store.key_arrays import key_array, stored_keys
 from .answers import contribution_out, domain_out, json_bytes
+from .payloads import NPZ_MEDIA_TYPE
 from .schemas import ContributionList, DomainList, ErrorOut, ImportResult
 
 REPLAY_HEADER = "Idempotent-Replayed"
@@ -71,6 +73,36 @@ def priors_body(result: priors.Priors, mode: str) -> dict:
     if result.half_life is not None:  # an undecayed answer stays as it was before decay
         body.update(half_life=result.half_life, effective_counts=result.effective_counts)
     return body
+
+
+def npz_priors(result: priors.Priors, mode: str) -> bytes:
+    """`priors_body` as npz, member for member: a client reads a big answer's arrays as they
+    are, where parsing the JSON of 10,000 rows took longer than the server's look-up. The
+    observations come as `stored_keys` has them: one long key does not pad all the others."""
+    arrays: dict[str, Any] = {
+        "domain": np.asarray(result.record.name, dtype=str),
+        "version": np.int64(result.record.version),
+        "mode": np.asarray(mode, dtype=str),
+        "actions": np.asarray(result.record.actions, dtype=str),
+        **stored_keys(key_array(result.keys), "observations"),
+        "priors": result.priors,
+        "known": result.known,
+    }
+    if result.excluded is not None:
+        arrays["excluded"] = np.asarray(result.excluded, dtype=np.int64)
+    if result.half_life is not None:
+        arrays["half_life"] = np.float64(result.half_life)
+        arrays["effective_counts"] = result.effective_counts
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def priors_response(result: priors.Priors, mode: str, format: str, **headers: str) -> Response:
+    """A prior read's answer in the format the request chose (`media.answer_format`)."""
+    if format == "npz":
+        return Response(npz_priors(result, mode), media_type=NPZ_MEDIA_TYPE, headers=headers)
+    return json_response(priors_body(result, mode), 200, **headers)
 
 
 def npz_snapshot(snapshot: priors.Snapshot) -> bytes:
