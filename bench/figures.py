@@ -210,6 +210,9 @@ def batched_lookup(config: Config) -> list[Row]:
     with tempfile.TemporaryDirectory() as folder:
         floors.sqlite_ingest(f"{folder}/floor.sqlite", observations, q)
         floor = median([floors.sqlite_lookup(f"{folder}/floor.sqlite", asked, 4, r) for r in range(15)])
+        json_floor = median(
+            [floors.sqlite_lookup_json(f"{folder}/floor.sqlite", asked, 4, r) for r in range(15)]
+        )
     with (
         harness.sqlite_store() as db,
         harness.priorstore(db) as (url, _),
@@ -226,7 +229,7 @@ def batched_lookup(config: Config) -> list[Row]:
             "priors/query, 10,000 keys, mode=sample",
             "<= 1.2x floor",
             f"{seconds * 1e3:.1f} ms",
-            f"floor {floor * 1e3:.1f} ms",
+            f"floor {floor * 1e3:.1f} ms; with json_each {json_floor * 1e3:.1f} ms",
             f"{seconds / floor:.2f}x floor",
             seconds <= 1.2 * floor,
         )

@@ -11,6 +11,7 @@ import sqlite3
 import time
 
 import numpy as np
+import orjson
 import psycopg
 
 TIE_TOLERANCE = 1e-9
@@ -105,6 +106,26 @@ def sqlite_lookup(path: str, keys: list[str], n_actions: int, seed: int) -> floa
             f"SELECT obs_key, action, count FROM counts WHERE obs_key IN ({marks})", part
         ):
             alpha[position[key], action] += count
+    gamma = np.random.default_rng(seed).standard_gamma(alpha)
+    _ = gamma / gamma.sum(axis=1, keepdims=True)
+    elapsed = time.perf_counter() - started
+    con.close()
+    return elapsed
+
+
+def sqlite_lookup_json(path: str, keys: list[str], n_actions: int, seed: int) -> float:
+    """`sqlite_lookup` with the statement the service uses: the keys as one JSON array, each
+    row naming its key's position (context beside the floor, not the figure's baseline)."""
+    con = sqlite3.connect(path, isolation_level=None)
+    started = time.perf_counter()
+    alpha = np.ones((len(keys), n_actions))
+    rows = con.execute(
+        "SELECT j.key, c.action, c.count FROM json_each(?) j CROSS JOIN counts c ON c.obs_key = j.value",
+        (orjson.dumps(keys).decode(),),
+    ).fetchall()
+    if rows:
+        place, action, count = zip(*rows, strict=True)
+        np.add.at(alpha, (np.asarray(place), np.asarray(action)), count)
     gamma = np.random.default_rng(seed).standard_gamma(alpha)
     _ = gamma / gamma.sum(axis=1, keepdims=True)
     elapsed = time.perf_counter() - started
