@@ -26,6 +26,12 @@ from actionpriors.features import FeatureLayout, Subset
 
 #: Keys per POST /priors/query; the server refuses more than 100k by default.
 QUERY_CHUNK_KEYS = 50_000
+#: From this many keys a query asks for its answer as npz: the JSON of 10,000 rows took 7 ms
+#: to parse, the npz 1.6 ms; below about 2,000 keys, JSON encodes and parses faster (unpacking
+#: an npz's ten members costs about 0.6 ms, whatever their size).
+NPZ_ANSWER_KEYS = 2_000
+#: npz first; an older server that answers only JSON is still understood (`wire.parse_priors`).
+NPZ_ANSWER = {**JSON_CONTENT, "Accept": f"{wire.NPZ_MEDIA_TYPE}, {wire.JSON_MEDIA_TYPE};q=0.5"}
 
 
 def priors_calls(
@@ -36,8 +42,11 @@ def priors_calls(
     ledger_filter: LedgerFilter | None = None,
     half_life: float | None = None,
 ) -> list[Call[Priors]]:
-    wire.require_string_keys(observations)
-    keys = [str(key) for key in observations]  # plain str, numpy's str_ included
+    if set(map(type, observations)) <= {str}:  # the usual case, checked in C (10,000 keys: 0.4 ms, not 1.3)
+        keys = list(observations)
+    else:
+        wire.require_string_keys(observations)
+        keys = [str(key) for key in observations]  # plain str, numpy's str_ included
     if not keys:
         raise ValueError("ask for at least one observation")
     calls = []
@@ -52,7 +61,8 @@ def priors_calls(
             body["seed"] = wire.chunk_seed(seed, i)
         path = f"/v1/domains/{domain}/priors/query"
         content = wire.json_bytes(body)
-        calls.append(Call("POST", path, wire.parse_priors, None, content, JSON_CONTENT, reads_domain=domain))
+        headers = NPZ_ANSWER if len(body["observations"]) >= NPZ_ANSWER_KEYS else JSON_CONTENT
+        calls.append(Call("POST", path, wire.parse_priors, None, content, headers, reads_domain=domain))
     return calls
 
 
