@@ -86,13 +86,13 @@ def main(quick: bool) -> None:
                 )
             base = _median(get("priors", "plain", **KEYS), 50)
             own = _median(get("priors", "decay", **KEYS), 50)
-            other = _median(get("priors", "decay", **KEYS, half_life=HALF_LIFE / 2), repeats)
-            past = _median(get("priors", "decay", **KEYS, as_of=version - 1), repeats)
+            other = _median(get("priors", "decay", **KEYS, half_life=HALF_LIFE / 2), 50)
+            past = _median(get("priors", "decay", **KEYS, as_of=version - 1), 50)
             print(
                 f"look-up of 3 keys: undecayed {base * 1e3:.2f} ms; own half-life {own * 1e3:.2f} ms "
-                f"(ratio {own / base:.2f}); half_life={HALF_LIFE / 2:g} {other * 1e3:.0f} ms "
-                f"(ratio {other / base:.0f}); as_of={version - 1} {past * 1e3:.0f} ms "
-                f"(ratio {past / base:.0f})"
+                f"(ratio {own / base:.2f}); half_life={HALF_LIFE / 2:g} {other * 1e3:.1f} ms "
+                f"(ratio {other / base:.2f}); as_of={version - 1} {past * 1e3:.1f} ms "
+                f"(ratio {past / base:.2f})"
             )
 
 

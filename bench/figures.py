@@ -229,9 +229,9 @@ def batched_lookup(config: Config) -> list[Row]:
             "priors/query, 10,000 keys, mode=sample",
             "<= 1.2x floor",
             f"{seconds * 1e3:.1f} ms",
-            f"floor {floor * 1e3:.1f} ms; with json_each {json_floor * 1e3:.1f} ms",
-            f"{seconds / floor:.2f}x floor",
-            seconds <= 1.2 * floor,
+            f"floor {json_floor * 1e3:.1f} ms (with IN: {floor * 1e3:.1f} ms)",
+            f"{seconds / json_floor:.2f}x floor ({seconds / floor:.2f}x the IN one)",
+            seconds <= 1.2 * json_floor,
         )
     ]
 

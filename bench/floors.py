@@ -115,7 +115,9 @@ def sqlite_lookup(path: str, keys: list[str], n_actions: int, seed: int) -> floa
 
 def sqlite_lookup_json(path: str, keys: list[str], n_actions: int, seed: int) -> float:
     """`sqlite_lookup` with the statement the service uses: the keys as one JSON array, each
-    row naming its key's position (context beside the floor, not the figure's baseline)."""
+    row naming its key's position, mapped back in numpy. The query figure's floor: the
+    cheapest in-process way known, so the service's own statement is not credited as its
+    gain over a slower floor (`sqlite_lookup`, printed beside it)."""
     con = sqlite3.connect(path, isolation_level=None)
     started = time.perf_counter()
     alpha = np.ones((len(keys), n_actions))
