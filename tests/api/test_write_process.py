@@ -3,11 +3,14 @@ as the same contributions written in the server's own process, on SQLite and Pos
 
 import io
 import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 
+from priorstore.api import write_process
 from priorstore.api.write_process import CHILD_BODY_BYTES
 
 ACTIONS = ["N", "S", "E", "W"]
@@ -133,3 +136,24 @@ def test_a_bad_big_body_is_refused_and_changes_nothing(client: TestClient) -> No
         error = refused.json()["error"]
         assert set(error) == {"type", "message", "details"} and fragment in json.dumps(error)
     assert _state(client, "maze") == before
+
+
+def test_a_big_body_leaves_no_file_behind_whether_it_is_counted_or_refused(
+    client: TestClient, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A big body goes into a file in memory as it arrives; the file goes when the request ends:
+    after a write, after a refusal of the child's, and after one the route makes itself."""
+    bodies = tmp_path / "bodies"
+    bodies.mkdir()
+    monkeypatch.setattr(write_process, "BODY_FOLDER", str(bodies))
+    assert client.post("/v1/domains", json={"name": "maze", "actions": ACTIONS}).status_code == 201
+    keys, q = _q_function(20_000)
+    body = _npz(obs=keys, q=q)
+    assert len(body) > CHILD_BODY_BYTES
+    written = client.post("/v1/domains/maze/q-functions", content=body, headers=NPZ)
+    assert written.status_code == 201 and written.json()["n_rows"] == 20_000
+    assert client.post("/v1/domains/nowhere/q-functions", content=body, headers=NPZ).status_code == 404
+    unsupported = client.post("/v1/domains/maze/q-functions", content=body, headers={"Content-Type": "text/csv"})
+    assert unsupported.status_code == 415
+    assert list(bodies.iterdir()) == []
+    assert client.get("/v1/domains/maze").json()["version"] == 1

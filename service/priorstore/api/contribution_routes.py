@@ -12,7 +12,7 @@ from ..reads import contributions, ledger_filters
 from ..store.models import MAX_ID
 from . import writes
 from .auth import ReaderDep, WriterDep
-from .deps import BodyDep, EngineDep, IdempotencyKeyDep, LimitsDep
+from .deps import EngineDep, IdempotencyKeyDep, LimitsDep, WriteBodyDep
 from .media import JSON_ONLY
 from .payloads import JSON_MEDIA_TYPE, NPZ_MEDIA_TYPE, require_media_type
 from .responses import contribution_list, errors, json_response, written
@@ -45,7 +45,7 @@ def _body_doc(model: type, npz: bool) -> dict[str, Any]:
 async def submit_q_function(
     name: DomainName,
     request: Request,
-    body: BodyDep,
+    body: WriteBodyDep,
     engine: EngineDep,
     limits: LimitsDep,
     idempotency_key: IdempotencyKeyDep,
@@ -82,7 +82,7 @@ async def submit_q_function(
 )
 async def submit_trajectories(
     name: DomainName,
-    body: BodyDep,
+    body: WriteBodyDep,
     engine: EngineDep,
     limits: LimitsDep,
     idempotency_key: IdempotencyKeyDep,

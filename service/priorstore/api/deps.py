@@ -4,6 +4,7 @@ They are all `async def`: FastAPI runs a plain `def` dependency in the thread po
 thread hand-offs per request cost more than the whole of a small look-up.
 """
 
+from collections.abc import AsyncIterator
 from typing import Annotated
 
 from fastapi import Depends, Header, Request
@@ -11,6 +12,7 @@ from sqlalchemy import Engine
 
 from ..errors import InvalidInput
 from ..settings import Limits, Settings
+from .write_process import CHILD_BODY_BYTES, Body, BodyFile
 
 
 async def get_settings(request: Request) -> Settings:
@@ -46,8 +48,34 @@ async def read_body(request: Request) -> bytes:
     return await request.body()
 
 
+async def read_write_body(request: Request) -> AsyncIterator[Body]:
+    """A write's raw body: in memory, or, once it is past the write process's threshold, in a
+    `BodyFile` piece by piece as it streams in (never joined in this process). The file is
+    removed when the request ends, whatever ended it."""
+    pieces: list[bytes] = []
+    size = 0
+    file: BodyFile | None = None
+    try:
+        async for piece in request.stream():
+            if file is not None:
+                file.write(piece)
+                continue
+            pieces.append(piece)
+            size += len(piece)
+            if size > CHILD_BODY_BYTES:
+                file = BodyFile()
+                for held in pieces:
+                    file.write(held)
+                pieces.clear()
+        yield b"".join(pieces) if file is None else file
+    finally:
+        if file is not None:
+            file.discard()
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 EngineDep = Annotated[Engine, Depends(get_engine)]
 LimitsDep = Annotated[Limits, Depends(get_limits)]
 IdempotencyKeyDep = Annotated[str | None, Depends(get_idempotency_key)]
 BodyDep = Annotated[bytes, Depends(read_body)]
+WriteBodyDep = Annotated[Body, Depends(read_write_body)]

@@ -17,6 +17,7 @@ The child's counters are not the server's: it runs without the workers' shared m
 folder, and what it counted is sent back with the answer and counted here.
 """
 
+import contextlib
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -47,29 +48,77 @@ _pool: ProcessPoolExecutor | None = None
 _busy_timeouts: dict[str, int] = {}
 
 
-def run(engine: "Engine", body: bytes, work: Callable[..., T], *args: Any) -> T:
+class BodyFile:
+    """A big write's body, written to a file in memory (`/dev/shm` where there is one) piece by
+    piece as it arrived: the server never holds the whole body, and never joins its pieces with
+    the GIL held (1.8 MB of fresh memory, a page fault every 4 KiB, while every read waited).
+    The write process reads the file and removes it; `discard` removes it whatever happened."""
+
+    def __init__(self) -> None:
+        folder = BODY_FOLDER if os.path.isdir(BODY_FOLDER) else None
+        self._handle, self.path = tempfile.mkstemp(prefix="priorstore-body-", dir=folder)
+        self.size = 0
+
+    @classmethod
+    def of(cls, data: bytes) -> "BodyFile":
+        """A body already in memory, in one `write`."""
+        file = cls()
+        try:
+            file.write(data)
+        except BaseException:
+            file.discard()
+            raise
+        return file
+
+    def write(self, piece: bytes) -> None:
+        """Append a piece (a `write` to memory, the GIL released while it copies)."""
+        view = memoryview(piece)
+        while view:
+            view = view[os.write(self._handle, view) :]
+        self.size += len(piece)
+
+    def close(self) -> None:
+        if self._handle >= 0:
+            os.close(self._handle)
+            self._handle = -1
+
+    def read(self) -> bytes:
+        self.close()
+        return Path(self.path).read_bytes()
+
+    def discard(self) -> None:
+        self.close()
+        Path(self.path).unlink(missing_ok=True)
+
+
+Body = bytes | BodyFile
+
+
+def run(engine: "Engine", body: Body, work: Callable[..., T], *args: Any) -> T:
     """`work(engine, body, *args)`, in the write process when the body is big and the database
     is one another process can open (not an in-memory SQLite).
 
-    The body goes over as a file in memory (`/dev/shm` where there is one): one `write` that
-    copies it with the GIL released. Pickling it to the child's pipe held the GIL for about
-    100 ms a body of 35 MB."""
-    if len(body) <= CHILD_BODY_BYTES or engine.url.database in (None, "", ":memory:"):
+    The body goes over as a file in memory: the `BodyFile` it streamed into, or one `write`
+    that copies it with the GIL released. Pickling it to the child's pipe held the GIL for
+    about 100 ms a body of 35 MB."""
+    size = body.size if isinstance(body, BodyFile) else len(body)
+    if size <= CHILD_BODY_BYTES or engine.url.database in (None, "", ":memory:"):
+        if isinstance(body, BodyFile):
+            data = body.read()
+            body.discard()
+            return work(engine, data, *args)
         return work(engine, body, *args)
     url = engine.url.render_as_string(hide_password=False)
-    handle, path = tempfile.mkstemp(
-        prefix="priorstore-body-", dir=BODY_FOLDER if os.path.isdir(BODY_FOLDER) else None
-    )
+    file = body if isinstance(body, BodyFile) else BodyFile.of(body)
     try:
-        with os.fdopen(handle, "wb") as file:
-            file.write(body)
-        task = _executor().submit(_in_child, url, _busy_timeout(engine), path, work, args)
+        file.close()
+        task = _executor().submit(_in_child, url, _busy_timeout(engine), file.path, work, args)
         result, counted = task.result()
     except BrokenProcessPool:
         _discard_executor()
         raise ServiceUnavailable("the write process stopped during this write; retry it") from None
     finally:
-        Path(path).unlink(missing_ok=True)
+        file.discard()
     _count(counted)
     return result
 
@@ -130,6 +179,16 @@ def _start_child() -> None:
     for stop in (signal.SIGINT, signal.SIGTERM):
         signal.signal(stop, signal.SIG_IGN)
     threading.Thread(target=_exit_with_parent, daemon=True).start()
+    _yield_to_interactive_work()
+
+
+def _yield_to_interactive_work() -> None:
+    """`SCHED_BATCH`: unlike `nice`, the child keeps its full share of the CPU (at `nice` 10 a
+    loaded machine starved it), but the scheduler takes it for the batch work it is: its
+    wake-ups (each new write) do not preempt the processes answering reads."""
+    if hasattr(os, "sched_setscheduler"):
+        with contextlib.suppress(OSError):  # a system without it: the default policy
+            os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
 
 
 def _exit_with_parent() -> None:

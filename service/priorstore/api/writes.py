@@ -31,7 +31,7 @@ def create_domain(engine: Engine, body: DomainIn, max_actions: int, idempotency_
 def submit_q_function(
     engine: Engine,
     domain_name: str,
-    body: bytes,
+    body: write_process.Body,
     media_type: str,
     weight: float,
     label: str,
@@ -79,7 +79,7 @@ def _submit_q_function(
 
 
 def submit_trajectories(
-    engine: Engine, domain_name: str, body: bytes, limits: Limits, idempotency_key: str | None
+    engine: Engine, domain_name: str, body: write_process.Body, limits: Limits, idempotency_key: str | None
 ) -> Written:
     """Count (observation, action) pairs by presence per trajectory, or by visits; a big body
     in the write process."""
