@@ -141,8 +141,8 @@ def test_a_bad_big_body_is_refused_and_changes_nothing(client: TestClient) -> No
 def test_a_big_body_leaves_no_file_behind_whether_it_is_counted_or_refused(
     client: TestClient, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A big body goes into a file in memory as it arrives; the file goes when the request ends:
-    after a write, after a refusal of the child's, and after one the route makes itself."""
+    """A big body goes to the write process as a file in memory; the file goes when the write
+    ends, whether it was counted or refused (by the child, or by the route before any file)."""
     bodies = tmp_path / "bodies"
     bodies.mkdir()
     monkeypatch.setattr(write_process, "BODY_FOLDER", str(bodies))
@@ -153,7 +153,7 @@ def test_a_big_body_leaves_no_file_behind_whether_it_is_counted_or_refused(
     written = client.post("/v1/domains/maze/q-functions", content=body, headers=NPZ)
     assert written.status_code == 201 and written.json()["n_rows"] == 20_000
     assert client.post("/v1/domains/nowhere/q-functions", content=body, headers=NPZ).status_code == 404
-    unsupported = client.post("/v1/domains/maze/q-functions", content=body, headers={"Content-Type": "text/csv"})
-    assert unsupported.status_code == 415
+    csv = {"Content-Type": "text/csv"}
+    assert client.post("/v1/domains/maze/q-functions", content=body, headers=csv).status_code == 415
     assert list(bodies.iterdir()) == []
     assert client.get("/v1/domains/maze").json()["version"] == 1

@@ -4,7 +4,6 @@ They are all `async def`: FastAPI runs a plain `def` dependency in the thread po
 thread hand-offs per request cost more than the whole of a small look-up.
 """
 
-from collections.abc import AsyncIterator
 from typing import Annotated
 
 from fastapi import Depends, Header, Request
@@ -12,7 +11,7 @@ from sqlalchemy import Engine
 
 from ..errors import InvalidInput
 from ..settings import Limits, Settings
-from .write_process import CHILD_BODY_BYTES, Body, BodyFile
+from .write_process import CHILD_BODY_BYTES, Body, BodyPieces
 
 
 async def get_settings(request: Request) -> Settings:
@@ -48,29 +47,15 @@ async def read_body(request: Request) -> bytes:
     return await request.body()
 
 
-async def read_write_body(request: Request) -> AsyncIterator[Body]:
-    """A write's raw body: in memory, or, once it is past the write process's threshold, in a
-    `BodyFile` piece by piece as it streams in (never joined in this process). The file is
-    removed when the request ends, whatever ended it."""
+async def read_write_body(request: Request) -> Body:
+    """A write's raw body: joined when it is small, as the pieces it arrived in when the write
+    process will take it (`write_process.BodyPieces`)."""
     pieces: list[bytes] = []
-    size = 0
-    file: BodyFile | None = None
-    try:
-        async for piece in request.stream():
-            if file is not None:
-                file.write(piece)
-                continue
+    async for piece in request.stream():
+        if piece:
             pieces.append(piece)
-            size += len(piece)
-            if size > CHILD_BODY_BYTES:
-                file = BodyFile()
-                for held in pieces:
-                    file.write(held)
-                pieces.clear()
-        yield b"".join(pieces) if file is None else file
-    finally:
-        if file is not None:
-            file.discard()
+    body = BodyPieces(pieces)
+    return body if body.size > CHILD_BODY_BYTES else body.joined()
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]

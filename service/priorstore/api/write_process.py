@@ -39,6 +39,7 @@ CHILD_BODY_BYTES = 256 * 1024  # bodies larger than this are written by the chil
 WRITE_PROCESSES = 1  # writes queue on the domain's row and SQLite's one writer anyway
 BODY_FOLDER = "/dev/shm"  # a body handed to the child is a file here (memory), else in the temp folder
 CHILD_ENGINES = 4  # engines a child keeps open (one per database it has written to)
+IOV_MAX = 1024  # pieces one `writev` takes on Linux
 
 T = TypeVar("T")
 Counted = dict[tuple[str, tuple[tuple[str, str], ...]], float]
@@ -48,79 +49,62 @@ _pool: ProcessPoolExecutor | None = None
 _busy_timeouts: dict[str, int] = {}
 
 
-class BodyFile:
-    """A big write's body, written to a file in memory (`/dev/shm` where there is one) piece by
-    piece as it arrived: the server never holds the whole body, and never joins its pieces with
-    the GIL held (1.8 MB of fresh memory, a page fault every 4 KiB, while every read waited).
-    The write process reads the file and removes it; `discard` removes it whatever happened."""
+class BodyPieces:
+    """A big write's body as the pieces it arrived in (uvloop reads up to 256 KB at a time),
+    never joined in the server: joining a 1.8 MB body took fresh memory, with the GIL held, on
+    the event loop that answers the reads. The thread that hands the body to the write process
+    copies the pieces into its file in one `writev`, the GIL released."""
 
-    def __init__(self) -> None:
-        folder = BODY_FOLDER if os.path.isdir(BODY_FOLDER) else None
-        self._handle, self.path = tempfile.mkstemp(prefix="priorstore-body-", dir=folder)
-        self.size = 0
+    def __init__(self, pieces: list[bytes]) -> None:
+        self.pieces = pieces
+        self.size = sum(map(len, pieces))
 
-    @classmethod
-    def of(cls, data: bytes) -> "BodyFile":
-        """A body already in memory, in one `write`."""
-        file = cls()
-        try:
-            file.write(data)
-        except BaseException:
-            file.discard()
-            raise
-        return file
-
-    def write(self, piece: bytes) -> None:
-        """Append a piece (a `write` to memory, the GIL released while it copies)."""
-        view = memoryview(piece)
-        while view:
-            view = view[os.write(self._handle, view) :]
-        self.size += len(piece)
-
-    def close(self) -> None:
-        if self._handle >= 0:
-            os.close(self._handle)
-            self._handle = -1
-
-    def read(self) -> bytes:
-        self.close()
-        return Path(self.path).read_bytes()
-
-    def discard(self) -> None:
-        self.close()
-        Path(self.path).unlink(missing_ok=True)
+    def joined(self) -> bytes:
+        return b"".join(self.pieces)
 
 
-Body = bytes | BodyFile
+Body = bytes | BodyPieces
 
 
 def run(engine: "Engine", body: Body, work: Callable[..., T], *args: Any) -> T:
     """`work(engine, body, *args)`, in the write process when the body is big and the database
     is one another process can open (not an in-memory SQLite).
 
-    The body goes over as a file in memory: the `BodyFile` it streamed into, or one `write`
-    that copies it with the GIL released. Pickling it to the child's pipe held the GIL for
-    about 100 ms a body of 35 MB."""
-    size = body.size if isinstance(body, BodyFile) else len(body)
+    The body goes over as a file in memory (`/dev/shm` where there is one), written with the
+    GIL released. Pickling it to the child's pipe held the GIL for about 100 ms a body of 35 MB."""
+    size = len(body) if isinstance(body, bytes) else body.size
     if size <= CHILD_BODY_BYTES or engine.url.database in (None, "", ":memory:"):
-        if isinstance(body, BodyFile):
-            data = body.read()
-            body.discard()
-            return work(engine, data, *args)
-        return work(engine, body, *args)
+        return work(engine, body if isinstance(body, bytes) else body.joined(), *args)
     url = engine.url.render_as_string(hide_password=False)
-    file = body if isinstance(body, BodyFile) else BodyFile.of(body)
+    handle, path = tempfile.mkstemp(
+        prefix="priorstore-body-", dir=BODY_FOLDER if os.path.isdir(BODY_FOLDER) else None
+    )
     try:
-        file.close()
-        task = _executor().submit(_in_child, url, _busy_timeout(engine), file.path, work, args)
+        try:
+            _write_all(handle, [body] if isinstance(body, bytes) else body.pieces)
+        finally:
+            os.close(handle)
+        task = _executor().submit(_in_child, url, _busy_timeout(engine), path, work, args)
         result, counted = task.result()
     except BrokenProcessPool:
         _discard_executor()
         raise ServiceUnavailable("the write process stopped during this write; retry it") from None
     finally:
-        file.discard()
+        Path(path).unlink(missing_ok=True)
     _count(counted)
     return result
+
+
+def _write_all(handle: int, pieces: list[bytes]) -> None:
+    """`writev` until every byte is written (a write may stop short)."""
+    views = [memoryview(piece) for piece in pieces if piece]
+    while views:
+        written = os.writev(handle, views[:IOV_MAX])
+        while written and views:
+            if written >= len(views[0]):
+                written -= len(views.pop(0))
+            else:
+                views[0], written = views[0][written:], 0
 
 
 def start() -> None:
