@@ -17,6 +17,7 @@ from .api import (
     docs_assets,
     domain_routes,
     feature_routes,
+    freed_memory,
     health_routes,
     info_routes,
     key_routes,
@@ -130,6 +131,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         app.state.read_lane = ReadLane(settings.history_reads, settings.history_reads_per_domain)
         replicas = [replica_engine(url) for url in settings.read_database_urls()]
         app.state.read_engines = ReadEngines(app.state.engine, replicas, settings.replica_down_seconds)
+        freed_memory.keep()  # a big body reuses the last one's memory (no page faults on the loop)
         write_process.start()  # its imports take a second or two: not on the first big write
         try:
             yield

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from ..errors import ServiceUnavailable
+from . import freed_memory
 
 if TYPE_CHECKING:
     from sqlalchemy import Engine
@@ -164,6 +165,7 @@ def _start_child() -> None:
         signal.signal(stop, signal.SIG_IGN)
     threading.Thread(target=_exit_with_parent, daemon=True).start()
     _yield_to_interactive_work()
+    freed_memory.keep()
 
 
 def _yield_to_interactive_work() -> None:
