@@ -9,7 +9,6 @@ makes the next body reuse it (no faults). Elsewhere than glibc this does nothing
 """
 
 import ctypes
-import ctypes.util
 
 M_TRIM_THRESHOLD = -1  # glibc's mallopt parameters (malloc.h)
 M_MMAP_THRESHOLD = -3
@@ -19,12 +18,9 @@ TRIM_BYTES = 64 * 1024 * 1024  # free memory the heap's top keeps before it is h
 
 def keep() -> None:
     """Tune this process's allocator (once at start-up: the server's workers, the write process)."""
-    name = ctypes.util.find_library("c")
-    if name is None:
-        return
     try:
-        mallopt = ctypes.CDLL(name).mallopt
-    except (OSError, AttributeError):  # not glibc
+        mallopt = ctypes.CDLL(None).mallopt  # the C library the interpreter runs on
+    except (OSError, AttributeError):  # not one with mallopt
         return
     mallopt(M_MMAP_THRESHOLD, MMAP_BYTES)
     mallopt(M_TRIM_THRESHOLD, TRIM_BYTES)

@@ -10,8 +10,8 @@ its own interpreter and its own engine on the same database: the same transactio
 idempotency, the same errors (they come back pickled, details included). The server only
 hands the body over and the answer back, waiting with the GIL released. Small bodies stay in
 the thread pool, where their work costs less than the hand-over. The child keeps the
-server's CPU priority: at `nice` 10 a loaded machine's other processes starved it (one
-50,000-row write in 6 s).
+server's CPU priority (at `nice` 10 a loaded machine's other processes starved it: one
+50,000-row write in 6 s) but runs as `SCHED_BATCH`, so its wake-ups do not preempt the reads.
 
 The child's counters are not the server's: it runs without the workers' shared metrics
 folder, and what it counted is sent back with the answer and counted here.
