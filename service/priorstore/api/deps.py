@@ -11,6 +11,7 @@ from sqlalchemy import Engine
 
 from ..errors import InvalidInput
 from ..settings import Limits, Settings
+from .write_process import CHILD_BODY_BYTES, Body, BodyPieces
 
 
 async def get_settings(request: Request) -> Settings:
@@ -46,8 +47,20 @@ async def read_body(request: Request) -> bytes:
     return await request.body()
 
 
+async def read_write_body(request: Request) -> Body:
+    """A write's raw body: joined when it is small, as the pieces it arrived in when the write
+    process will take it (`write_process.BodyPieces`)."""
+    pieces: list[bytes] = []
+    async for piece in request.stream():
+        if piece:
+            pieces.append(piece)
+    body = BodyPieces(pieces)
+    return body if body.size > CHILD_BODY_BYTES else body.joined()
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 EngineDep = Annotated[Engine, Depends(get_engine)]
 LimitsDep = Annotated[Limits, Depends(get_limits)]
 IdempotencyKeyDep = Annotated[str | None, Depends(get_idempotency_key)]
 BodyDep = Annotated[bytes, Depends(read_body)]
+WriteBodyDep = Annotated[Body, Depends(read_write_body)]

@@ -10,13 +10,14 @@ its own interpreter and its own engine on the same database: the same transactio
 idempotency, the same errors (they come back pickled, details included). The server only
 hands the body over and the answer back, waiting with the GIL released. Small bodies stay in
 the thread pool, where their work costs less than the hand-over. The child keeps the
-server's CPU priority: at `nice` 10 a loaded machine's other processes starved it (one
-50,000-row write in 6 s).
+server's CPU priority (at `nice` 10 a loaded machine's other processes starved it: one
+50,000-row write in 6 s) but runs as `SCHED_BATCH`, so its wake-ups do not preempt the reads.
 
 The child's counters are not the server's: it runs without the workers' shared metrics
 folder, and what it counted is sent back with the answer and counted here.
 """
 
+import contextlib
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -30,6 +31,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from ..errors import ServiceUnavailable
+from . import freed_memory
 
 if TYPE_CHECKING:
     from sqlalchemy import Engine
@@ -38,6 +40,7 @@ CHILD_BODY_BYTES = 256 * 1024  # bodies larger than this are written by the chil
 WRITE_PROCESSES = 1  # writes queue on the domain's row and SQLite's one writer anyway
 BODY_FOLDER = "/dev/shm"  # a body handed to the child is a file here (memory), else in the temp folder
 CHILD_ENGINES = 4  # engines a child keeps open (one per database it has written to)
+IOV_MAX = 1024  # pieces one `writev` takes on Linux
 
 T = TypeVar("T")
 Counted = dict[tuple[str, tuple[tuple[str, str], ...]], float]
@@ -47,22 +50,41 @@ _pool: ProcessPoolExecutor | None = None
 _busy_timeouts: dict[str, int] = {}
 
 
-def run(engine: "Engine", body: bytes, work: Callable[..., T], *args: Any) -> T:
+class BodyPieces:
+    """A big write's body as the pieces it arrived in (uvloop reads up to 256 KB at a time),
+    never joined in the server: joining a 1.8 MB body took fresh memory, with the GIL held, on
+    the event loop that answers the reads. The thread that hands the body to the write process
+    copies the pieces into its file in one `writev`, the GIL released."""
+
+    def __init__(self, pieces: list[bytes]) -> None:
+        self.pieces = pieces
+        self.size = sum(map(len, pieces))
+
+    def joined(self) -> bytes:
+        return b"".join(self.pieces)
+
+
+Body = bytes | BodyPieces
+
+
+def run(engine: "Engine", body: Body, work: Callable[..., T], *args: Any) -> T:
     """`work(engine, body, *args)`, in the write process when the body is big and the database
     is one another process can open (not an in-memory SQLite).
 
-    The body goes over as a file in memory (`/dev/shm` where there is one): one `write` that
-    copies it with the GIL released. Pickling it to the child's pipe held the GIL for about
-    100 ms a body of 35 MB."""
-    if len(body) <= CHILD_BODY_BYTES or engine.url.database in (None, "", ":memory:"):
-        return work(engine, body, *args)
+    The body goes over as a file in memory (`/dev/shm` where there is one), written with the
+    GIL released. Pickling it to the child's pipe held the GIL for about 100 ms a body of 35 MB."""
+    size = len(body) if isinstance(body, bytes) else body.size
+    if size <= CHILD_BODY_BYTES or engine.url.database in (None, "", ":memory:"):
+        return work(engine, body if isinstance(body, bytes) else body.joined(), *args)
     url = engine.url.render_as_string(hide_password=False)
     handle, path = tempfile.mkstemp(
         prefix="priorstore-body-", dir=BODY_FOLDER if os.path.isdir(BODY_FOLDER) else None
     )
     try:
-        with os.fdopen(handle, "wb") as file:
-            file.write(body)
+        try:
+            _write_all(handle, [body] if isinstance(body, bytes) else body.pieces)
+        finally:
+            os.close(handle)
         task = _executor().submit(_in_child, url, _busy_timeout(engine), path, work, args)
         result, counted = task.result()
     except BrokenProcessPool:
@@ -72,6 +94,18 @@ def run(engine: "Engine", body: bytes, work: Callable[..., T], *args: Any) -> T:
         Path(path).unlink(missing_ok=True)
     _count(counted)
     return result
+
+
+def _write_all(handle: int, pieces: list[bytes]) -> None:
+    """`writev` until every byte is written (a write may stop short)."""
+    views = [memoryview(piece) for piece in pieces if piece]
+    while views:
+        written = os.writev(handle, views[:IOV_MAX])
+        while written and views:
+            if written >= len(views[0]):
+                written -= len(views.pop(0))
+            else:
+                views[0], written = views[0][written:], 0
 
 
 def start() -> None:
@@ -130,6 +164,17 @@ def _start_child() -> None:
     for stop in (signal.SIGINT, signal.SIGTERM):
         signal.signal(stop, signal.SIG_IGN)
     threading.Thread(target=_exit_with_parent, daemon=True).start()
+    _yield_to_interactive_work()
+    freed_memory.keep()
+
+
+def _yield_to_interactive_work() -> None:
+    """`SCHED_BATCH`: unlike `nice`, the child keeps its full share of the CPU (at `nice` 10 a
+    loaded machine starved it), but the scheduler takes it for the batch work it is: its
+    wake-ups (each new write) do not preempt the processes answering reads."""
+    if hasattr(os, "sched_setscheduler"):
+        with contextlib.suppress(OSError):  # a system without it: the default policy
+            os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
 
 
 def _exit_with_parent() -> None:
