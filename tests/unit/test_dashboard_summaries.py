@@ -9,7 +9,7 @@ import pytest
 
 from priorstore.reads.history import CountsTable
 from priorstore.store.delta import Delta
-from priorstore.ui import summaries, tables
+from priorstore.ui import key_merge, summaries, tables
 from priorstore.ui.split_tables import SplitTable
 
 N_ACTIONS = 4
@@ -137,7 +137,7 @@ def test_the_sorted_union_and_its_rows_are_numpys(seed: int) -> None:
     pool = np.array([f"k{i:0{rng.integers(1, 4)}d}" for i in range(60)])
     first = np.unique(rng.choice(pool, rng.integers(0, 40)))
     second = np.unique(rng.choice(pool, rng.integers(0, 40))).astype("U8")  # wider keys too
-    source, rows_first, rows_second = summaries.sorted_union(first, second)
+    source, rows_first, rows_second = key_merge.sorted_union(first, second)
     union = np.concatenate([first, second])[source]
     assert union.tolist() == np.union1d(first, second).tolist()
     assert union[rows_first].tolist() == first.tolist() and union[rows_second].tolist() == second.tolist()

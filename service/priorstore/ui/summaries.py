@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..reads.history import CountsTable
+from .key_merge import merged
 from .split_tables import SplitTable
 
 ENTROPY_BINS = 10
@@ -226,48 +227,44 @@ def diff(
     top: int,
 ) -> tuple[int, list[Moved]]:
     """The observations whose mean moved most between two reads (total variation distance),
-    and how many moved at all; a key one read lacks has the pseudocount there."""
-    source, rows_before, rows_after = sorted_union(before.keys, after.keys)
-    a = np.zeros((source.shape[0], before.counts.shape[1]))
-    b = np.zeros_like(a)
-    a[rows_before] = before.counts
-    b[rows_after] = after.counts
+    and how many moved at all; a key one read lacks has the pseudocount there. Ties fall by
+    the keys' order, as in one table of their sorted union."""
+    meeting = merged(before.keys, after.keys)
+    shared = np.flatnonzero(meeting.match >= 0)
+    in_before = np.zeros(after.keys.shape[0], dtype=bool)
+    in_before[meeting.match[shared]] = True
     if np.array_equal(pseudocount_before, pseudocount_after):
         # A row with the same counts in both has the same mean, to the bit: only the others
         # are compared (two past reads share most of their rows).
-        rows = np.flatnonzero(row_sums(a != b))
-        source, a, b = source[rows], a[rows], b[rows]
+        shared = shared[row_sums(before.counts[shared] != after.counts[meeting.match[shared]])]
+    only_before = np.flatnonzero(meeting.match < 0)
+    only_after = np.flatnonzero(~in_before)
+    none_before = np.zeros((only_after.shape[0], before.counts.shape[1]))
+    none_after = np.zeros((only_before.shape[0], after.counts.shape[1]))
+    a = np.concatenate([before.counts[shared], before.counts[only_before], none_before])
+    b = np.concatenate([after.counts[meeting.match[shared]], none_after, after.counts[only_after]])
     a += pseudocount_before
     b += pseudocount_after
-    mean_a = a / row_sums(a)[:, None]
-    mean_b = b / row_sums(b)[:, None]
-    distance = 0.5 * row_sums(np.abs(mean_a - mean_b))
+    total_a, total_b = row_sums(a), row_sums(b)
+    # Column by column, as row_sums adds them: the means of the rows shown only are kept.
+    distance = np.abs(a[:, 0] / total_a - b[:, 0] / total_b)
+    for column in range(1, a.shape[1]):
+        distance += np.abs(a[:, column] / total_a - b[:, column] / total_b)
+    distance *= 0.5
     moved = int(np.count_nonzero(distance > 1e-12))
+    place = np.concatenate(
+        [meeting.place_first[shared], meeting.place_first[only_before], meeting.place_second[only_after]]
+    )
+    source = np.concatenate([shared, only_before, before.keys.shape[0] + only_after])
     return moved, [
         Moved(
             _key_at(before.keys, after.keys, int(source[i])),
             float(distance[i]),
-            mean_a[i].tolist(),
-            mean_b[i].tolist(),
+            (a[i] / total_a[i]).tolist(),
+            (b[i] / total_b[i]).tolist(),
         )
-        for i in largest_first(distance, min(top, moved))
+        for i in largest_first(distance, min(top, moved), place)
     ]
-
-
-def sorted_union(first: np.ndarray, second: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The sorted union of two sorted arrays of distinct keys, as where each of its keys is in
-    `first` then `second` end to end (the union itself is that array taken at these, which
-    a diff does only for the few rows it shows), and where each array's keys sit in it. A
-    stable sort of the two end to end merges two runs in linear time (60 ms for 1.5e6 keys),
-    where a binary search of one in the other compared strings 20 times a key (0.9 s)."""
-    both = np.concatenate([first, second])
-    order = np.argsort(both, kind="stable")  # a key in both: the first's copy just before
-    ordered = both[order]
-    starts = np.ones(both.shape[0], dtype=bool)
-    np.not_equal(ordered[1:], ordered[:-1], out=starts[1:])
-    rows = np.empty(both.shape[0], dtype=np.int64)
-    rows[order] = np.cumsum(starts) - 1
-    return order[starts], rows[: first.shape[0]], rows[first.shape[0] :]
 
 
 def _key_at(first: np.ndarray, second: np.ndarray, at: int) -> str:
@@ -275,17 +272,25 @@ def _key_at(first: np.ndarray, second: np.ndarray, at: int) -> str:
     return str(first[at] if at < first.shape[0] else second[at - first.shape[0]])
 
 
-def largest_first(values: np.ndarray, count: int) -> np.ndarray:
-    """The indices of the `count` largest values, largest first and ties by index, as a stable
-    argsort of `-values` orders them, without sorting all of them."""
+def largest_first(values: np.ndarray, count: int, ties: np.ndarray | None = None) -> np.ndarray:
+    """The indices of the `count` largest values, largest first and ties by `ties` (default:
+    by index), as a stable argsort of `-values` orders them, without sorting all of them
+    (half a million rows of a diff can share one distance: only as many as `count` are
+    sorted)."""
     if count <= 0:
         return np.zeros(0, dtype=np.int64)
+    order = np.arange(values.shape[0]) if ties is None else ties
     if count < values.shape[0]:
         threshold = np.partition(values, values.shape[0] - count)[values.shape[0] - count]
-        candidates = np.flatnonzero(values >= threshold)
+        above = np.flatnonzero(values > threshold)
+        tied = np.flatnonzero(values == threshold)
+        need = count - above.shape[0]
+        if tied.shape[0] > need:  # the first of them in `order`
+            tied = tied[np.argpartition(order[tied], need - 1)[:need]]
+        candidates = np.concatenate([above, tied])
     else:
         candidates = np.arange(values.shape[0])
-    return candidates[np.lexsort((candidates, -values[candidates]))][:count]
+    return candidates[np.lexsort((order[candidates], -values[candidates]))][:count]
 
 
 def diff_of_keys(
