@@ -135,6 +135,8 @@ def main() -> None:
             "observation, a past version": f"{obs}&as_of={middle}",
             "diff, a task left out": f"/ui/domains/{DOMAIN}/diff?from={version}&exclude_tag=task:7",
             "diff, two versions": f"/ui/domains/{DOMAIN}/diff?from={middle}",
+            # The keeper computes no diff ahead for this pair: the page computes it.
+            "diff, two versions, not now": f"/ui/domains/{DOMAIN}/diff?from={middle}&as_of={version - 1}",
             "map": f"/ui/domains/{DOMAIN}/map?world=actionpriors/NoiseMaze-v1&seed=1",
         }
         print(

@@ -9,7 +9,7 @@ import pytest
 
 from priorstore.reads.history import CountsTable
 from priorstore.store.delta import Delta
-from priorstore.ui import key_merge, summaries, tables
+from priorstore.ui import summaries, tables
 from priorstore.ui.split_tables import SplitTable
 
 N_ACTIONS = 4
@@ -132,24 +132,15 @@ def test_a_diff_over_the_changed_keys_is_the_diff_over_every_key() -> None:
 
 
 @pytest.mark.parametrize("seed", range(20))
-def test_the_sorted_union_and_its_rows_are_numpys(seed: int) -> None:
-    rng = np.random.default_rng(seed)
-    pool = np.array([f"k{i:0{rng.integers(1, 4)}d}" for i in range(60)])
-    first = np.unique(rng.choice(pool, rng.integers(0, 40)))
-    second = np.unique(rng.choice(pool, rng.integers(0, 40))).astype("U8")  # wider keys too
-    source, rows_first, rows_second = key_merge.sorted_union(first, second)
-    union = np.concatenate([first, second])[source]
-    assert union.tolist() == np.union1d(first, second).tolist()
-    assert union[rows_first].tolist() == first.tolist() and union[rows_second].tolist() == second.tolist()
-
-
-@pytest.mark.parametrize("seed", range(20))
 def test_the_largest_come_first_as_a_stable_sort_orders_them(seed: int) -> None:
     rng = np.random.default_rng(seed)
     values = rng.integers(0, 6, rng.integers(0, 50)) / 5  # many ties
     for count in (0, 1, 3, 12, values.shape[0], values.shape[0] + 2):
         expected = np.argsort(-values, kind="stable")[:count]
         assert summaries.largest_first(values, count).tolist() == expected.tolist()
+        ties = rng.permutation(values.shape[0])  # ties by another order: a diff's keys
+        expected = np.lexsort((ties, -values))[:count]
+        assert summaries.largest_first(values, count, ties).tolist() == expected.tolist()
 
 
 def test_a_result_asked_for_while_it_is_computed_is_computed_once() -> None:

@@ -30,22 +30,21 @@ class Merged:
 
 
 def merged(first: np.ndarray, second: np.ndarray) -> Merged:
-    codes = order_codes(first, second)
-    if codes is None:
+    """Two sorted arrays of distinct keys, or of their codes (`order_codes`), merged."""
+    if first.dtype.kind != "u":
         return _merged_strings(first, second)
-    a, b = codes
-    below = np.searchsorted(b, a)  # how many of the second's keys sort before each first key
-    equal = below < b.shape[0]
-    equal[equal] = b[below[equal]] == a[equal]
-    match = np.full(a.shape[0], -1, dtype=np.int64)
+    below = np.searchsorted(second, first)  # how many of the second's sort before each first one
+    equal = below < second.shape[0]
+    equal[equal] = second[below[equal]] == first[equal]
+    match = np.full(first.shape[0], -1, dtype=np.int64)
     match[equal] = below[equal]
-    hit = np.zeros(b.shape[0], dtype=bool)
+    hit = np.zeros(second.shape[0], dtype=bool)
     hit[below[equal]] = True
     # A key's place: the keys of either before it, less those of both (counted twice). The
     # first's keys up to the second's j-th are those with at most j of the second's below.
-    place_first = np.arange(a.shape[0]) + below - _before(equal)
-    up_to = np.cumsum(np.bincount(below, minlength=b.shape[0] + 1)[: b.shape[0]])
-    place_second = np.arange(b.shape[0]) + up_to - hit - _before(hit)
+    place_first = np.arange(first.shape[0]) + below - _before(equal)
+    up_to = np.cumsum(np.bincount(below, minlength=second.shape[0] + 1)[: second.shape[0]])
+    place_second = np.arange(second.shape[0]) + up_to - hit - _before(hit)
     return Merged(place_first, place_second, match)
 
 
@@ -56,15 +55,15 @@ def _before(flags: np.ndarray) -> np.ndarray:
     return counted
 
 
-def order_codes(first: np.ndarray, second: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """Each key of both as an integer in the keys' order (see above), or None when the
-    keys after their common prefix do not fit one."""
-    if first.dtype.kind != "U" or second.dtype.kind != "U" or not first.size or not second.size:
+def order_codes(*arrays: np.ndarray) -> list[np.ndarray] | None:
+    """Each key of every array (each sorted) as an integer in the keys' order (see above), or
+    None when the keys after the prefix common to all of them do not fit one."""
+    if any(a.dtype.kind != "U" for a in arrays) or not any(a.size for a in arrays):
         return None
-    width = max(first.itemsize, second.itemsize) // 4
-    points = [_points(a, width) for a in (first, second)]
+    width = max(a.itemsize for a in arrays) // 4
+    points = [_points(a, width) for a in arrays]
     # Every key of a sorted array lies between its first and last, so shares their prefix.
-    ends = np.stack([p[i] for p in points for i in (0, -1)])
+    ends = np.concatenate([p[[0, -1]] for p in points if p.shape[0]])
     differs = np.flatnonzero((ends != ends[0]).any(axis=0))
     prefix = int(differs[0]) if differs.size else width
     if width - prefix > WORD:
@@ -72,7 +71,7 @@ def order_codes(first: np.ndarray, second: np.ndarray) -> tuple[np.ndarray, np.n
     tails = [p[:, prefix:] for p in points]
     if any(t.size and int(t.max()) > 0xFF for t in tails):
         return None
-    return _packed(tails[0]), _packed(tails[1])
+    return [_packed(t) for t in tails]
 
 
 def _points(keys: np.ndarray, width: int) -> np.ndarray:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..reads.history import CountsTable
-from .key_merge import merged
+from .key_merge import merged, order_codes
 from .split_tables import SplitTable
 
 ENTROPY_BINS = 10
@@ -227,22 +227,53 @@ def diff(
     top: int,
 ) -> tuple[int, list[Moved]]:
     """The observations whose mean moved most between two reads (total variation distance),
-    and how many moved at all; a key one read lacks has the pseudocount there. Ties fall by
-    the keys' order, as in one table of their sorted union."""
-    meeting = merged(before.keys, after.keys)
+    and how many moved at all; a key one read lacks has the pseudocount there."""
+    return diff_of_tables(
+        SplitTable.of(before), pseudocount_before, SplitTable.of(after), pseudocount_after, top
+    )
+
+
+def diff_of_tables(
+    before: SplitTable,
+    pseudocount_before: np.ndarray,
+    after: SplitTable,
+    pseudocount_after: np.ndarray,
+    top: int,
+) -> tuple[int, list[Moved]]:
+    """`diff` of two split tables, without the copy of every key and count that merging
+    each into one sorted table makes (a page's fresh 100 MB cost more than the diff did).
+    Ties fall by the keys' order, as in one table of their sorted union."""
+    codes = order_codes(before.main.keys, before.side.keys, after.main.keys, after.side.keys)
+    if codes is None:  # keys compared as strings, in one sorted table each
+        before, after = SplitTable.of(before.merged()), SplitTable.of(after.merged())
+        keys_before, rows_before = before.main.keys, np.arange(before.n_main)
+        keys_after, rows_after = after.main.keys, np.arange(after.n_main)
+    else:
+        keys_before, rows_before = _in_order(before, codes[0], codes[1])
+        keys_after, rows_after = _in_order(after, codes[2], codes[3])
+    meeting = merged(keys_before, keys_after)
     shared = np.flatnonzero(meeting.match >= 0)
-    in_before = np.zeros(after.keys.shape[0], dtype=bool)
+    in_before = np.zeros(keys_after.shape[0], dtype=bool)
     in_before[meeting.match[shared]] = True
     if np.array_equal(pseudocount_before, pseudocount_after):
         # A row with the same counts in both has the same mean, to the bit: only the others
         # are compared (two past reads share most of their rows).
-        shared = shared[row_sums(before.counts[shared] != after.counts[meeting.match[shared]])]
+        differs = _counts(before, rows_before[shared]) != _counts(after, rows_after[meeting.match[shared]])
+        shared = shared[row_sums(differs)]
     only_before = np.flatnonzero(meeting.match < 0)
     only_after = np.flatnonzero(~in_before)
-    none_before = np.zeros((only_after.shape[0], before.counts.shape[1]))
-    none_after = np.zeros((only_before.shape[0], after.counts.shape[1]))
-    a = np.concatenate([before.counts[shared], before.counts[only_before], none_before])
-    b = np.concatenate([after.counts[meeting.match[shared]], none_after, after.counts[only_after]])
+    none_before = np.zeros((only_after.shape[0], before.main.counts.shape[1]))
+    none_after = np.zeros((only_before.shape[0], after.main.counts.shape[1]))
+    a = np.concatenate(
+        [_counts(before, rows_before[shared]), _counts(before, rows_before[only_before]), none_before]
+    )
+    b = np.concatenate(
+        [
+            _counts(after, rows_after[meeting.match[shared]]),
+            none_after,
+            _counts(after, rows_after[only_after]),
+        ]
+    )
     a += pseudocount_before
     b += pseudocount_after
     total_a, total_b = row_sums(a), row_sums(b)
@@ -255,21 +286,45 @@ def diff(
     place = np.concatenate(
         [meeting.place_first[shared], meeting.place_first[only_before], meeting.place_second[only_after]]
     )
-    source = np.concatenate([shared, only_before, before.keys.shape[0] + only_after])
+    n_shown = shared.shape[0] + only_before.shape[0]
+
+    def key(i: int) -> str:
+        if i < shared.shape[0]:
+            return before.key_at(int(rows_before[shared[i]]))
+        if i < n_shown:
+            return before.key_at(int(rows_before[only_before[i - shared.shape[0]]]))
+        return after.key_at(int(rows_after[only_after[i - n_shown]]))
+
     return moved, [
-        Moved(
-            _key_at(before.keys, after.keys, int(source[i])),
-            float(distance[i]),
-            (a[i] / total_a[i]).tolist(),
-            (b[i] / total_b[i]).tolist(),
-        )
+        Moved(key(int(i)), float(distance[i]), (a[i] / total_a[i]).tolist(), (b[i] / total_b[i]).tolist())
         for i in largest_first(distance, min(top, moved), place)
     ]
 
 
-def _key_at(first: np.ndarray, second: np.ndarray, at: int) -> str:
-    """The key at `at` of `first` and `second` end to end."""
-    return str(first[at] if at < first.shape[0] else second[at - first.shape[0]])
+def _in_order(
+    table: SplitTable, main_codes: np.ndarray, side_codes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """A table's live rows in key order: their keys' codes, and their rows as `key_at`
+    numbers them (main's, then side's after n_main)."""
+    rows = np.flatnonzero(~table.dead) if table.n_dead else np.arange(table.n_main)
+    codes = main_codes[rows] if table.n_dead else main_codes
+    if not side_codes.shape[0]:
+        return codes, rows
+    at = np.searchsorted(codes, side_codes)
+    return np.insert(codes, at, side_codes), np.insert(
+        rows, at, table.n_main + np.arange(side_codes.shape[0])
+    )
+
+
+def _counts(table: SplitTable, rows: np.ndarray) -> np.ndarray:
+    """The counts of rows numbered as `key_at` numbers them: main's taken at once, then the
+    few of side's put in (masks over every row cost five times as much)."""
+    if not table.n_main:
+        return table.side.counts[rows]
+    counts = table.main.counts[np.minimum(rows, table.n_main - 1)]
+    in_side = np.flatnonzero(rows >= table.n_main)
+    counts[in_side] = table.side.counts[rows[in_side] - table.n_main]
+    return counts
 
 
 def largest_first(values: np.ndarray, count: int, ties: np.ndarray | None = None) -> np.ndarray:

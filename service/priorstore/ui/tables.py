@@ -199,8 +199,8 @@ class TableCache:
             pseudocounts = (before.record.pseudocount, after.record.pseudocount)
             keys = differing_keys(before, after)
             if keys is None:
-                return summaries.diff(
-                    before.table.merged(), pseudocounts[0], after.table.merged(), pseudocounts[1], DIFF_TOP
+                return summaries.diff_of_tables(
+                    before.table, pseudocounts[0], after.table, pseudocounts[1], DIFF_TOP
                 )
             return summaries.diff_of_keys(
                 before.table, pseudocounts[0], after.table, pseudocounts[1], keys, DIFF_TOP
