@@ -183,7 +183,7 @@ def test_past_figures_replayed_from_a_kept_checkpoint_are_the_history_reads_to_t
     # The keeper diffs the newest far past read against the live one before a page asks.
     cache.build_ahead(state.engine, every)
     live = cache.live(state.engine, "maze", every)
-    monkeypatch.setattr(summaries, "diff", lambda *args: pytest.fail("computed again"))
+    monkeypatch.setattr(summaries, "diff_of_tables", lambda *args: pytest.fail("computed again"))
     assert cache.diff(reads[5], live)[0] > 0
 
 
