@@ -34,12 +34,14 @@ def merged(first: np.ndarray, second: np.ndarray) -> Merged:
     if first.dtype.kind != "u":
         return _merged_strings(first, second)
     below = np.searchsorted(second, first)  # how many of the second's sort before each first one
-    equal = below < second.shape[0]
-    equal[equal] = second[below[equal]] == first[equal]
+    inside = np.flatnonzero(below < second.shape[0])  # rows, not masks: a third of the time
+    found = inside[second[below[inside]] == first[inside]]
     match = np.full(first.shape[0], -1, dtype=np.int64)
-    match[equal] = below[equal]
+    match[found] = below[found]
+    equal = np.zeros(first.shape[0], dtype=bool)
+    equal[found] = True
     hit = np.zeros(second.shape[0], dtype=bool)
-    hit[below[equal]] = True
+    hit[below[found]] = True
     # A key's place: the keys of either before it, less those of both (counted twice). The
     # first's keys up to the second's j-th are those with at most j of the second's below.
     place_first = np.arange(first.shape[0]) + below - _before(equal)

@@ -240,9 +240,9 @@ def diff_of_tables(
     pseudocount_after: np.ndarray,
     top: int,
 ) -> tuple[int, list[Moved]]:
-    """`diff` of two split tables, without the copy of every key and count that merging
-    each into one sorted table makes (a page's fresh 100 MB cost more than the diff did).
-    Ties fall by the keys' order, as in one table of their sorted union."""
+    """`diff` of two split tables, without merging either into one sorted copy of its keys
+    and counts (for a live table with dead rows, that copy alone took 40-200 ms). Ties fall
+    by the keys' order, as in one table of their sorted union."""
     codes = order_codes(before.main.keys, before.side.keys, after.main.keys, after.side.keys)
     if codes is None:  # keys compared as strings, in one sorted table each
         before, after = SplitTable.of(before.merged()), SplitTable.of(after.merged())
@@ -277,7 +277,8 @@ def diff_of_tables(
     a += pseudocount_before
     b += pseudocount_after
     total_a, total_b = row_sums(a), row_sums(b)
-    # Column by column, as row_sums adds them: the means of the rows shown only are kept.
+    # Column by column in row_sums' order, so the bits of one table's means: only the rows
+    # shown get their means made.
     distance = np.abs(a[:, 0] / total_a - b[:, 0] / total_b)
     for column in range(1, a.shape[1]):
         distance += np.abs(a[:, column] / total_a - b[:, column] / total_b)
@@ -318,10 +319,11 @@ def _in_order(
 
 def _counts(table: SplitTable, rows: np.ndarray) -> np.ndarray:
     """The counts of rows numbered as `key_at` numbers them: main's taken at once, then the
-    few of side's put in (masks over every row cost five times as much)."""
+    few of side's put in (masks over every row cost five times as much, and `take` a third
+    of what indexing with the rows costs)."""
     if not table.n_main:
         return table.side.counts[rows]
-    counts = table.main.counts[np.minimum(rows, table.n_main - 1)]
+    counts = np.take(table.main.counts, np.minimum(rows, table.n_main - 1), axis=0)
     in_side = np.flatnonzero(rows >= table.n_main)
     counts[in_side] = table.side.counts[rows[in_side] - table.n_main]
     return counts
