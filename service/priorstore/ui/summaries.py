@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..reads.history import CountsTable
+from .key_merge import merged, order_codes
 from .split_tables import SplitTable
 
 ENTROPY_BINS = 10
@@ -227,65 +228,126 @@ def diff(
 ) -> tuple[int, list[Moved]]:
     """The observations whose mean moved most between two reads (total variation distance),
     and how many moved at all; a key one read lacks has the pseudocount there."""
-    source, rows_before, rows_after = sorted_union(before.keys, after.keys)
-    a = np.zeros((source.shape[0], before.counts.shape[1]))
-    b = np.zeros_like(a)
-    a[rows_before] = before.counts
-    b[rows_after] = after.counts
+    return diff_of_tables(
+        SplitTable.of(before), pseudocount_before, SplitTable.of(after), pseudocount_after, top
+    )
+
+
+def diff_of_tables(
+    before: SplitTable,
+    pseudocount_before: np.ndarray,
+    after: SplitTable,
+    pseudocount_after: np.ndarray,
+    top: int,
+) -> tuple[int, list[Moved]]:
+    """`diff` of two split tables, without merging either into one sorted copy of its keys
+    and counts (for a live table with dead rows, that copy alone took 40-200 ms). Ties fall
+    by the keys' order, as in one table of their sorted union."""
+    codes = order_codes(before.main.keys, before.side.keys, after.main.keys, after.side.keys)
+    if codes is None:  # keys compared as strings, in one sorted table each
+        before, after = SplitTable.of(before.merged()), SplitTable.of(after.merged())
+        keys_before, rows_before = before.main.keys, np.arange(before.n_main)
+        keys_after, rows_after = after.main.keys, np.arange(after.n_main)
+    else:
+        keys_before, rows_before = _in_order(before, codes[0], codes[1])
+        keys_after, rows_after = _in_order(after, codes[2], codes[3])
+    meeting = merged(keys_before, keys_after)
+    shared = np.flatnonzero(meeting.match >= 0)
+    in_before = np.zeros(keys_after.shape[0], dtype=bool)
+    in_before[meeting.match[shared]] = True
     if np.array_equal(pseudocount_before, pseudocount_after):
         # A row with the same counts in both has the same mean, to the bit: only the others
         # are compared (two past reads share most of their rows).
-        rows = np.flatnonzero(row_sums(a != b))
-        source, a, b = source[rows], a[rows], b[rows]
+        differs = _counts(before, rows_before[shared]) != _counts(after, rows_after[meeting.match[shared]])
+        shared = shared[row_sums(differs)]
+    only_before = np.flatnonzero(meeting.match < 0)
+    only_after = np.flatnonzero(~in_before)
+    none_before = np.zeros((only_after.shape[0], before.main.counts.shape[1]))
+    none_after = np.zeros((only_before.shape[0], after.main.counts.shape[1]))
+    a = np.concatenate(
+        [_counts(before, rows_before[shared]), _counts(before, rows_before[only_before]), none_before]
+    )
+    b = np.concatenate(
+        [
+            _counts(after, rows_after[meeting.match[shared]]),
+            none_after,
+            _counts(after, rows_after[only_after]),
+        ]
+    )
     a += pseudocount_before
     b += pseudocount_after
-    mean_a = a / row_sums(a)[:, None]
-    mean_b = b / row_sums(b)[:, None]
-    distance = 0.5 * row_sums(np.abs(mean_a - mean_b))
+    total_a, total_b = row_sums(a), row_sums(b)
+    # Column by column in row_sums' order, so the bits of one table's means: only the rows
+    # shown get their means made.
+    distance = np.abs(a[:, 0] / total_a - b[:, 0] / total_b)
+    for column in range(1, a.shape[1]):
+        distance += np.abs(a[:, column] / total_a - b[:, column] / total_b)
+    distance *= 0.5
     moved = int(np.count_nonzero(distance > 1e-12))
+    place = np.concatenate(
+        [meeting.place_first[shared], meeting.place_first[only_before], meeting.place_second[only_after]]
+    )
+    n_shown = shared.shape[0] + only_before.shape[0]
+
+    def key(i: int) -> str:
+        if i < shared.shape[0]:
+            return before.key_at(int(rows_before[shared[i]]))
+        if i < n_shown:
+            return before.key_at(int(rows_before[only_before[i - shared.shape[0]]]))
+        return after.key_at(int(rows_after[only_after[i - n_shown]]))
+
     return moved, [
-        Moved(
-            _key_at(before.keys, after.keys, int(source[i])),
-            float(distance[i]),
-            mean_a[i].tolist(),
-            mean_b[i].tolist(),
-        )
-        for i in largest_first(distance, min(top, moved))
+        Moved(key(int(i)), float(distance[i]), (a[i] / total_a[i]).tolist(), (b[i] / total_b[i]).tolist())
+        for i in largest_first(distance, min(top, moved), place)
     ]
 
 
-def sorted_union(first: np.ndarray, second: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The sorted union of two sorted arrays of distinct keys, as where each of its keys is in
-    `first` then `second` end to end (the union itself is that array taken at these, which
-    a diff does only for the few rows it shows), and where each array's keys sit in it. A
-    stable sort of the two end to end merges two runs in linear time (60 ms for 1.5e6 keys),
-    where a binary search of one in the other compared strings 20 times a key (0.9 s)."""
-    both = np.concatenate([first, second])
-    order = np.argsort(both, kind="stable")  # a key in both: the first's copy just before
-    ordered = both[order]
-    starts = np.ones(both.shape[0], dtype=bool)
-    np.not_equal(ordered[1:], ordered[:-1], out=starts[1:])
-    rows = np.empty(both.shape[0], dtype=np.int64)
-    rows[order] = np.cumsum(starts) - 1
-    return order[starts], rows[: first.shape[0]], rows[first.shape[0] :]
+def _in_order(
+    table: SplitTable, main_codes: np.ndarray, side_codes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """A table's live rows in key order: their keys' codes, and their rows as `key_at`
+    numbers them (main's, then side's after n_main)."""
+    rows = np.flatnonzero(~table.dead) if table.n_dead else np.arange(table.n_main)
+    codes = main_codes[rows] if table.n_dead else main_codes
+    if not side_codes.shape[0]:
+        return codes, rows
+    at = np.searchsorted(codes, side_codes)
+    return np.insert(codes, at, side_codes), np.insert(
+        rows, at, table.n_main + np.arange(side_codes.shape[0])
+    )
 
 
-def _key_at(first: np.ndarray, second: np.ndarray, at: int) -> str:
-    """The key at `at` of `first` and `second` end to end."""
-    return str(first[at] if at < first.shape[0] else second[at - first.shape[0]])
+def _counts(table: SplitTable, rows: np.ndarray) -> np.ndarray:
+    """The counts of rows numbered as `key_at` numbers them: main's taken at once, then the
+    few of side's put in (masks over every row cost five times as much, and `take` a third
+    of what indexing with the rows costs)."""
+    if not table.n_main:
+        return table.side.counts[rows]
+    counts = np.take(table.main.counts, np.minimum(rows, table.n_main - 1), axis=0)
+    in_side = np.flatnonzero(rows >= table.n_main)
+    counts[in_side] = table.side.counts[rows[in_side] - table.n_main]
+    return counts
 
 
-def largest_first(values: np.ndarray, count: int) -> np.ndarray:
-    """The indices of the `count` largest values, largest first and ties by index, as a stable
-    argsort of `-values` orders them, without sorting all of them."""
+def largest_first(values: np.ndarray, count: int, ties: np.ndarray | None = None) -> np.ndarray:
+    """The indices of the `count` largest values, largest first and ties by `ties` (default:
+    by index), as a stable argsort of `-values` orders them, without sorting all of them
+    (half a million rows of a diff can share one distance: only as many as `count` are
+    sorted)."""
     if count <= 0:
         return np.zeros(0, dtype=np.int64)
+    order = np.arange(values.shape[0]) if ties is None else ties
     if count < values.shape[0]:
         threshold = np.partition(values, values.shape[0] - count)[values.shape[0] - count]
-        candidates = np.flatnonzero(values >= threshold)
+        above = np.flatnonzero(values > threshold)
+        tied = np.flatnonzero(values == threshold)
+        need = count - above.shape[0]
+        if tied.shape[0] > need:  # the first of them in `order`
+            tied = tied[np.argpartition(order[tied], need - 1)[:need]]
+        candidates = np.concatenate([above, tied])
     else:
         candidates = np.arange(values.shape[0])
-    return candidates[np.lexsort((candidates, -values[candidates]))][:count]
+    return candidates[np.lexsort((order[candidates], -values[candidates]))][:count]
 
 
 def diff_of_keys(
