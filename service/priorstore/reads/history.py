@@ -172,9 +172,12 @@ def read(
     `keys`: only these are wanted (a look-up), so a decayed read of a domain that records
     which contributions touched each key (one with a half-life) decodes only theirs.
     `writer`: where missing checkpoints are stored when `engine` is a read-only replica."""
-    loaded = domains.load(engine, domain_name)
-    if decay.used_half_life(loaded, half_life) is None:  # a decayed read sums live deltas only
-        ensure_checkpoints(engine, domain_name, target_version(loaded, ledger_filter), every, writer)
+    # A decayed read sums live deltas only: it needs no checkpoints, nor the domain read twice.
+    asked_to_decay = half_life is not None and half_life != decay.NO_DECAY
+    if not asked_to_decay:
+        loaded = domains.load(engine, domain_name)
+        if decay.used_half_life(loaded, half_life) is None:
+            ensure_checkpoints(engine, domain_name, target_version(loaded, ledger_filter), every, writer)
     with read_transaction(engine, snapshot=True) as conn:
         record = domains.find(conn, domain_name)  # newer, or even re-created: check again
         record.check_readable()
