@@ -88,14 +88,7 @@ def npz_priors(result: priors.Priors, mode: str) -> bytes:
         "priors": result.priors,
         "known": result.known,
     }
-    if result.excluded is not None:
-        arrays["excluded"] = np.asarray(result.excluded, dtype=np.int64)
-    if result.half_life is not None:
-        arrays["half_life"] = np.float64(result.half_life)
-        arrays["effective_counts"] = result.effective_counts
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    return buffer.getvalue()
+    return _npz(arrays, result.excluded, result.half_life, result.effective_counts)
 
 
 def priors_response(result: priors.Priors, mode: str, format: str, **headers: str) -> Response:
@@ -115,11 +108,16 @@ def npz_snapshot(snapshot: priors.Snapshot) -> bytes:
         "version": np.int64(snapshot.record.version),
         "encoder": np.asarray(snapshot.record.encoder or "", dtype=str),
     }
-    if snapshot.excluded is not None:
-        arrays["excluded"] = np.asarray(snapshot.excluded, dtype=np.int64)
-    if snapshot.half_life is not None:
-        arrays["half_life"] = np.float64(snapshot.half_life)
-        arrays["effective_counts"] = snapshot.effective_counts
+    return _npz(arrays, snapshot.excluded, snapshot.half_life, snapshot.effective_counts)
+
+
+def _npz(arrays: dict[str, Any], excluded: Any, half_life: float | None, effective_counts: Any) -> bytes:
+    """`arrays` as npz, with the members a filtered or decayed read adds (as its JSON has them)."""
+    if excluded is not None:
+        arrays["excluded"] = np.asarray(excluded, dtype=np.int64)
+    if half_life is not None:
+        arrays["half_life"] = np.float64(half_life)
+        arrays["effective_counts"] = effective_counts
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     return buffer.getvalue()
