@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 import orjson
-from sqlalchemy import Connection, Text, cast, delete, func, insert, select, update
+from sqlalchemy import Connection, Text, cast, delete, func, insert, select, union, update
 
 from .delta import Delta
 from .models import contributions_table, utcnow
@@ -185,11 +185,12 @@ def n_live(conn: Connection, domain_id: int) -> int:
 def last_write(conn: Connection, domain_id: int) -> datetime | None:
     """When the domain's ledger last changed: its newest contribution or retraction."""
     mine = contributions_table.c.domain_id == domain_id
-    created, retracted = conn.execute(
-        select(
-            func.max(contributions_table.c.created_at), func.max(contributions_table.c.retracted_at)
-        ).where(mine)
-    ).one()
+    # One aggregate a statement: each is then one probe of its index (revision 0012); two in
+    # one SELECT scanned the ledger.
+    created, retracted = (
+        conn.execute(select(func.max(column)).where(mine)).scalar()
+        for column in (contributions_table.c.created_at, contributions_table.c.retracted_at)
+    )
     times = [t for t in (created, retracted) if t is not None]
     return max(times) if times else None
 
@@ -290,15 +291,15 @@ def changes(conn: Connection, domain_id: int, since: int, until: int) -> list[Co
     """The contributions applied or retracted after `since` and at or before `until` (tags
     left out): what replaying from one version to another needs, not the whole ledger."""
     c = contributions_table.c
-    rows = conn.execute(
-        select(c.id, c.version, c.retracted_version)
-        .where(
-            c.domain_id == domain_id,
-            ((c.version > since) & (c.version <= until))
-            | ((c.retracted_version > since) & (c.retracted_version <= until)),
+    # A union of two range reads, each on its index (revision 0012): the OR of the two ranges
+    # in one WHERE scanned the ledger.
+    applied, retracted = (
+        select(c.id, c.version, c.retracted_version).where(
+            c.domain_id == domain_id, column > since, column <= until
         )
-        .order_by(c.id)
-    ).all()
+        for column in (c.version, c.retracted_version)
+    )
+    rows = conn.execute(union(applied, retracted).order_by("id")).all()
     return [ContributionVersions(row.id, row.version, row.retracted_version, {}) for row in rows]
 
 

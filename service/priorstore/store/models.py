@@ -130,6 +130,12 @@ class Contribution(Base):
         UniqueConstraint("domain_id", "idempotency_key", name="uq_contributions_domain_key"),
         UniqueConstraint("domain_id", "uid", name="uq_contributions_domain_uid"),
         Index("ix_contributions_domain_id", "domain_id", "id"),
+        # Revision 0012: what changed between versions, how many are live, the last write
+        # (`ledger.changes`, `n_live`, `last_write`), without a scan of the deltas' rows.
+        Index("ix_contributions_domain_version", "domain_id", "version"),
+        Index("ix_contributions_domain_retracted_version", "domain_id", "retracted_version"),
+        Index("ix_contributions_domain_created_at", "domain_id", "created_at"),
+        Index("ix_contributions_domain_retracted_at", "domain_id", "retracted_at"),
     )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
