@@ -7,6 +7,7 @@ import pytest
 
 from priorstore.reads.history import CountsTable
 from priorstore.ui import key_merge, summaries
+from priorstore.ui.split_tables import SplitTable
 
 N_ACTIONS = 3
 
@@ -102,3 +103,33 @@ def test_the_sorted_union_and_its_rows_are_numpys(seed: int) -> None:
     union = np.concatenate([first, second])[source]
     assert union.tolist() == np.union1d(first, second).tolist()
     assert union[rows_first].tolist() == first.tolist() and union[rows_second].tolist() == second.tolist()
+
+
+def _split(rng: np.random.Generator, pool: list[str]) -> SplitTable:
+    """A split table as a live one is after writes: some main rows dead, some keys aside."""
+    base = _table(rng, pool)
+    table = SplitTable.of(base)
+    if base.keys.shape[0] and rng.random() < 0.7:
+        gone = np.unique(rng.choice(base.keys.astype(str), rng.integers(1, base.keys.shape[0] + 1)))
+        rows = np.searchsorted(base.keys.astype(str), gone)
+        table = table.changed([], [CountsTable(base.keys[rows], base.counts[rows]).to_delta()])
+    if rng.random() < 0.7:
+        extra = _table(rng, pool)
+        table = table.changed([extra.to_delta()], [])
+    return table
+
+
+@pytest.mark.parametrize("pool", POOLS)
+@pytest.mark.parametrize("seed", range(15))
+def test_a_diff_of_split_tables_is_the_diff_of_their_merged_tables(pool: str, seed: int) -> None:
+    """Dead main rows are no key, and side rows are keys between main's, whichever way the
+    keys meet: the diff is that of each table merged into one sorted table first."""
+    rng = np.random.default_rng(200 + seed)
+    before, after = _split(rng, POOLS[pool]), _split(rng, POOLS[pool])
+    pb = np.full(N_ACTIONS, 0.5)
+    pa = pb if seed % 3 else np.array([0.5, 1.0, 0.5])
+    top = int(rng.integers(0, 15))
+    moved, rows = summaries.diff_of_tables(before, pb, after, pa, top)
+    assert (moved, [(m.key, m.distance, m.before, m.after) for m in rows]) == _reference_diff(
+        before.merged(), pb, after.merged(), pa, top
+    )

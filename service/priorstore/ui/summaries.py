@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..reads.history import CountsTable
-from .key_merge import merged, order_codes
+from . import key_merge
 from .split_tables import SplitTable
 
 ENTROPY_BINS = 10
@@ -242,79 +242,71 @@ def diff_of_tables(
 ) -> tuple[int, list[Moved]]:
     """`diff` of two split tables, without merging either into one sorted copy of its keys
     and counts (for a live table with dead rows, that copy alone took 40-200 ms). Ties fall
-    by the keys' order, as in one table of their sorted union."""
-    codes = order_codes(before.main.keys, before.side.keys, after.main.keys, after.side.keys)
-    if codes is None:  # keys compared as strings, in one sorted table each
-        before, after = SplitTable.of(before.merged()), SplitTable.of(after.merged())
-        keys_before, rows_before = before.main.keys, np.arange(before.n_main)
-        keys_after, rows_after = after.main.keys, np.arange(after.n_main)
-    else:
-        keys_before, rows_before = _in_order(before, codes[0], codes[1])
-        keys_after, rows_after = _in_order(after, codes[2], codes[3])
-    meeting = merged(keys_before, keys_after)
+    by the keys' order, as in one table of their sorted union. A key one read lacks has the
+    pseudocount alone there: one mean for all such rows, not a matrix of pseudocounts."""
+    meeting = key_merge.meeting(before, after)
+    before, after = meeting.first, meeting.second
     shared = np.flatnonzero(meeting.match >= 0)
-    in_before = np.zeros(keys_after.shape[0], dtype=bool)
-    in_before[meeting.match[shared]] = True
     if np.array_equal(pseudocount_before, pseudocount_after):
         # A row with the same counts in both has the same mean, to the bit: only the others
         # are compared (two past reads share most of their rows).
-        differs = _counts(before, rows_before[shared]) != _counts(after, rows_after[meeting.match[shared]])
+        differs = _counts(before, meeting.rows_first[shared]) != _counts(after, meeting.match[shared])
         shared = shared[row_sums(differs)]
     only_before = np.flatnonzero(meeting.match < 0)
-    only_after = np.flatnonzero(~in_before)
-    none_before = np.zeros((only_after.shape[0], before.main.counts.shape[1]))
-    none_after = np.zeros((only_before.shape[0], after.main.counts.shape[1]))
-    a = np.concatenate(
-        [_counts(before, rows_before[shared]), _counts(before, rows_before[only_before]), none_before]
-    )
-    b = np.concatenate(
+    # The rows compared: those of both, then those of `before` alone, then of `after` alone.
+    rows_before = meeting.rows_first[np.concatenate([shared, only_before])]
+    rows_after = np.concatenate([meeting.match[shared], meeting.only_second])
+    n_shared, n_before = shared.shape[0], rows_before.shape[0]
+    alone_before, alone_after = pseudocount_before[None, :], pseudocount_after[None, :]
+    distance = np.concatenate(
         [
-            _counts(after, rows_after[meeting.match[shared]]),
-            none_after,
-            _counts(after, rows_after[only_after]),
+            _distance(
+                _counts(before, rows_before[:n_shared]) + pseudocount_before,
+                _counts(after, rows_after[:n_shared]) + pseudocount_after,
+            ),
+            _distance(_counts(before, rows_before[n_shared:]) + pseudocount_before, alone_after),
+            _distance(alone_before, _counts(after, rows_after[n_shared:]) + pseudocount_after),
         ]
+    )
+    moved = int(np.count_nonzero(distance > 1e-12))
+    order = np.concatenate(
+        [meeting.order_first[shared], meeting.order_first[only_before], meeting.order_only_second]
+    )
+    chosen = largest_first(distance, min(top, moved), order)
+    # The chosen rows' counts (none where a read lacks the key), summed with the pseudocount
+    # as their distances were.
+    in_before, in_after = chosen[chosen < n_before], chosen[(chosen < n_shared) | (chosen >= n_before)]
+    a = np.zeros((chosen.shape[0], before.main.counts.shape[1]))
+    b = np.zeros((chosen.shape[0], after.main.counts.shape[1]))
+    a[chosen < n_before] = _counts(before, rows_before[in_before])
+    b[(chosen < n_shared) | (chosen >= n_before)] = _counts(
+        after, rows_after[np.where(in_after < n_shared, in_after, in_after - n_before + n_shared)]
     )
     a += pseudocount_before
     b += pseudocount_after
+    mean_a, mean_b = a / row_sums(a)[:, None], b / row_sums(b)[:, None]
+
+    def key(row: int) -> str:
+        if row < n_before:
+            return before.key_at(int(rows_before[row]))
+        return after.key_at(int(rows_after[row - n_before + n_shared]))
+
+    return moved, [
+        Moved(key(row), float(distance[row]), mean_a[i].tolist(), mean_b[i].tolist())
+        for i, row in enumerate(chosen.tolist())
+    ]
+
+
+def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Total variation between the means of rows of counts (pseudocount included); either
+    may be one row, for every row of the other. Column by column in `row_sums`' order, so
+    each mean has the bits of that row's mean in one table of the union."""
     total_a, total_b = row_sums(a), row_sums(b)
-    # Column by column in row_sums' order, so the bits of one table's means: only the rows
-    # shown get their means made.
     distance = np.abs(a[:, 0] / total_a - b[:, 0] / total_b)
     for column in range(1, a.shape[1]):
         distance += np.abs(a[:, column] / total_a - b[:, column] / total_b)
     distance *= 0.5
-    moved = int(np.count_nonzero(distance > 1e-12))
-    place = np.concatenate(
-        [meeting.place_first[shared], meeting.place_first[only_before], meeting.place_second[only_after]]
-    )
-    n_shown = shared.shape[0] + only_before.shape[0]
-
-    def key(i: int) -> str:
-        if i < shared.shape[0]:
-            return before.key_at(int(rows_before[shared[i]]))
-        if i < n_shown:
-            return before.key_at(int(rows_before[only_before[i - shared.shape[0]]]))
-        return after.key_at(int(rows_after[only_after[i - n_shown]]))
-
-    return moved, [
-        Moved(key(int(i)), float(distance[i]), (a[i] / total_a[i]).tolist(), (b[i] / total_b[i]).tolist())
-        for i in largest_first(distance, min(top, moved), place)
-    ]
-
-
-def _in_order(
-    table: SplitTable, main_codes: np.ndarray, side_codes: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """A table's live rows in key order: their keys' codes, and their rows as `key_at`
-    numbers them (main's, then side's after n_main)."""
-    rows = np.flatnonzero(~table.dead) if table.n_dead else np.arange(table.n_main)
-    codes = main_codes[rows] if table.n_dead else main_codes
-    if not side_codes.shape[0]:
-        return codes, rows
-    at = np.searchsorted(codes, side_codes)
-    return np.insert(codes, at, side_codes), np.insert(
-        rows, at, table.n_main + np.arange(side_codes.shape[0])
-    )
+    return distance
 
 
 def _counts(table: SplitTable, rows: np.ndarray) -> np.ndarray:
