@@ -89,15 +89,16 @@ def meeting(first: SplitTable, second: SplitTable) -> Meeting:
 def _found(codes: np.ndarray, main: np.ndarray, table: SplitTable, side: np.ndarray) -> np.ndarray:
     """Each code's live row in `table` (whose main and side keys have codes `main`, `side`),
     or -1. A key is in main or side, never both (side holds only keys main lacks)."""
-    match = np.full(codes.shape[0], -1, dtype=np.int64)
-    rest = np.arange(codes.shape[0])
     if main.shape[0]:
-        at = np.minimum(np.searchsorted(main, codes), main.shape[0] - 1)
-        found = main[at] == codes
+        match = np.searchsorted(main, codes)
+        np.minimum(match, main.shape[0] - 1, out=match)
+        found = main[match] == codes
         if table.n_dead:
-            found &= ~table.dead[at]
-        match[found] = at[found]
+            found &= ~table.dead[match]
         rest = np.flatnonzero(~found)
+        match[rest] = -1
+    else:
+        match, rest = np.full(codes.shape[0], -1, dtype=np.int64), np.arange(codes.shape[0])
     if side.shape[0] and rest.shape[0]:
         at = np.minimum(np.searchsorted(side, codes[rest]), side.shape[0] - 1)
         found = side[at] == codes[rest]

@@ -261,11 +261,11 @@ def diff_of_tables(
     distance = np.concatenate(
         [
             _distance(
-                _counts(before, rows_before[:n_shared]) + pseudocount_before,
-                _counts(after, rows_after[:n_shared]) + pseudocount_after,
+                _alpha(before, rows_before[:n_shared], pseudocount_before),
+                _alpha(after, rows_after[:n_shared], pseudocount_after),
             ),
-            _distance(_counts(before, rows_before[n_shared:]) + pseudocount_before, alone_after),
-            _distance(alone_before, _counts(after, rows_after[n_shared:]) + pseudocount_after),
+            _distance(_alpha(before, rows_before[n_shared:], pseudocount_before), alone_after),
+            _distance(alone_before, _alpha(after, rows_after[n_shared:], pseudocount_after)),
         ]
     )
     moved = int(np.count_nonzero(distance > 1e-12))
@@ -300,13 +300,23 @@ def diff_of_tables(
 def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Total variation between the means of rows of counts (pseudocount included); either
     may be one row, for every row of the other. Column by column in `row_sums`' order, so
-    each mean has the bits of that row's mean in one table of the union."""
+    each mean has the bits of that row's mean in one table of the union (into two buffers:
+    fresh arrays of half a million rows cost more in page faults than in arithmetic)."""
     total_a, total_b = row_sums(a), row_sums(b)
-    distance = np.abs(a[:, 0] / total_a - b[:, 0] / total_b)
-    for column in range(1, a.shape[1]):
-        distance += np.abs(a[:, column] / total_a - b[:, column] / total_b)
+    distance = np.zeros(np.broadcast_shapes(total_a.shape, total_b.shape))
+    term = np.empty_like(distance)
+    for column in range(a.shape[1]):
+        np.subtract(a[:, column] / total_a, np.divide(b[:, column], total_b), out=term)
+        distance += np.abs(term, out=term)
     distance *= 0.5
     return distance
+
+
+def _alpha(table: SplitTable, rows: np.ndarray, pseudocount: np.ndarray) -> np.ndarray:
+    """The counts of rows (as `_counts`) plus the pseudocount."""
+    counts = _counts(table, rows)
+    counts += pseudocount
+    return counts
 
 
 def _counts(table: SplitTable, rows: np.ndarray) -> np.ndarray:
@@ -315,7 +325,7 @@ def _counts(table: SplitTable, rows: np.ndarray) -> np.ndarray:
     of what indexing with the rows costs)."""
     if not table.n_main:
         return table.side.counts[rows]
-    counts = np.take(table.main.counts, np.minimum(rows, table.n_main - 1), axis=0)
+    counts = np.take(table.main.counts, rows, axis=0, mode="clip")  # side's rows: put in below
     in_side = np.flatnonzero(rows >= table.n_main)
     counts[in_side] = table.side.counts[rows[in_side] - table.n_main]
     return counts
