@@ -14,7 +14,7 @@ weights and tie splits).
 
 import dataclasses
 from collections.abc import Hashable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import closing, contextmanager
 from dataclasses import dataclass
 from threading import Lock
 
@@ -22,11 +22,11 @@ import numpy as np
 from sqlalchemy import Connection, Engine
 from sqlalchemy.exc import IntegrityError
 
-from ..counting.deltas import restricted, sum_deltas
+from ..counting.deltas import sum_deltas
 from ..errors import InvalidInput
 from ..store import checkpoints, decay_keys, domains, ledger
 from ..store.counts import ZERO_TOLERANCE
-from ..store.db import read_transaction, write_transaction
+from ..store.db import dbapi_read, read_transaction, write_transaction
 from ..store.delta import Delta
 from ..store.key_arrays import key_array
 from . import decay
@@ -175,11 +175,15 @@ def read(
     # A decayed read sums live deltas only: it needs no checkpoints, nor the domain read twice.
     asked_to_decay = half_life is not None and half_life != decay.NO_DECAY
     if not asked_to_decay:
-        loaded = domains.load(engine, domain_name)
+        with dbapi_read(engine) as cursor:  # the driver's cursor: a tenth of SQLAlchemy's cost
+            loaded = domains.current_record(engine, cursor, domain_name)
         if decay.used_half_life(loaded, half_life) is None:
             ensure_checkpoints(engine, domain_name, target_version(loaded, ledger_filter), every, writer)
     with read_transaction(engine, snapshot=True) as conn:
-        record = domains.find(conn, domain_name)  # newer, or even re-created: check again
+        # Newer, or even re-created: check again (on the driver's cursor: SQLAlchemy's
+        # statement was a tenth of a decayed look-up).
+        with closing(conn.connection.cursor()) as cursor:
+            record = domains.current_record(engine, cursor, domain_name)
         record.check_readable()
         version = target_version(record, ledger_filter)
         check_known(
@@ -218,21 +222,22 @@ def _decayed(
     version = record.version
     wanted = None if keys is None or record.half_life is None else key_array(sorted(set(keys)))
     if wanted is None:
-        entries = ledger.changes(conn, record.id, 0, version)
+        live = [(e.id, e.version) for e in ledger.changes(conn, record.id, 0, version) if e.live_at(version)]
     else:
-        touching = decay_keys.contributions(conn, record.id, wanted.tolist())
-        entries = ledger.versions_of(conn, record.id, sorted(touching))
-    live = [entry for entry in entries if entry.live_at(version)]
+        touching = decay_keys.live_touching(conn, record.id, wanted.tolist(), version)
+        live = [(contribution_id, applied) for contribution_id, applied, _ in touching]
     excluded: list[int] | None = None
     if ledger_filter.excludes:
         tagged = ledger.live_tags(conn, record.id, version)
         excluded = [i for i, tags in tagged if not ledger_filter.keeps(i, tags)]
         left_out = set(excluded)
-        live = [entry for entry in live if entry.id not in left_out]
-    share = decay.weights(np.array([entry.version for entry in live], dtype=np.int64), version, half_life)
-    deltas = ledger.deltas(conn, [entry.id for entry in live])
-    if wanted is not None:
-        deltas = [restricted(delta, wanted) for delta in deltas]
+        live = [entry for entry in live if entry[0] not in left_out]
+    share = decay.weights(np.array([applied for _, applied in live], dtype=np.int64), version, half_life)
+    if wanted is None:
+        deltas = ledger.deltas(conn, [contribution_id for contribution_id, _ in live])
+    else:
+        kept = {contribution_id for contribution_id, _ in live}
+        deltas = [Delta.cells_from_bytes(blob, wanted) for i, _, blob in touching if i in kept]
     weighted = [
         Delta(delta.keys, delta.key_index, delta.action, delta.count * weight)
         for delta, weight in zip(deltas, share, strict=True)

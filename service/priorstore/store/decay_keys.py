@@ -46,6 +46,33 @@ def contributions(conn: Connection, domain_id: int, keys: Sequence[str]) -> set[
     return found
 
 
+def live_touching(
+    conn: Connection, domain_id: int, keys: Sequence[str], version: int
+) -> list[tuple[int, int, bytes]]:
+    """(id, version, delta) of each contribution live right after `version` that touched any of
+    `keys`, in id order: one statement that reads these keys' rows and then only the ledger
+    rows they name (a decayed look-up of a few keys replays just those). The unary `+` keeps
+    SQLite from searching the ledger's (domain, version) index instead: without statistics
+    it would rather scan every version up to `version` than look the few ids up."""
+    found: dict[int, tuple[int, int, bytes]] = {}
+    distinct = sorted(set(keys))
+    for start in range(0, len(distinct), SQLITE_IN_LIMIT):
+        part = distinct[start : start + SQLITE_IN_LIMIT]
+        if conn.dialect.name == "sqlite":
+            mark, wanted, parameters = "?", f"IN ({','.join('?' * len(part))})", (domain_id, *part)
+        else:
+            mark, wanted, parameters = "%s", "= ANY(%s)", (domain_id, part)
+        sql = (
+            f"SELECT id, version, delta FROM contributions WHERE id IN "
+            f"(SELECT contribution_id FROM decay_keys WHERE domain_id = {mark} AND obs_key {wanted}) "
+            f"AND +domain_id = {mark} AND +version <= {mark} "
+            f"AND (retracted_version IS NULL OR retracted_version > {mark})"
+        )
+        for row in conn.exec_driver_sql(sql, (*parameters, domain_id, version, version)):
+            found[row[0]] = (row[0], row[1], row[2])
+    return [found[i] for i in sorted(found)]
+
+
 def forget_domain(conn: Connection, domain_id: int) -> None:
     """Delete a domain's rows (`domains.remove`, under its lock)."""
     mark = "?" if conn.dialect.name == "sqlite" else "%s"

@@ -1,6 +1,7 @@
 """A change of counts as the store keeps it: sparse cells, and their npz bytes (ledger rows,
 checkpoints and exports all hold a delta this way)."""
 
+import bisect
 import io
 import zipfile
 from dataclasses import dataclass
@@ -8,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import npz_fast
-from .key_arrays import loaded_keys, stored_keys
+from .key_arrays import ENDS, UTF8, loaded_keys, stored_keys
 
 DELTA_COMPRESSLEVEL = 1
 
@@ -56,3 +57,48 @@ class Delta:
     def from_bytes(cls, blob: bytes) -> "Delta":
         data = npz_fast.load_1d(blob)
         return cls(loaded_keys(data), data[STORED_INDEX], data["action"], data["count"])
+
+    @classmethod
+    def cells_from_bytes(cls, blob: bytes, wanted: np.ndarray) -> "Delta":
+        """Only the cells of the `wanted` keys (sorted, distinct), in the delta's order: what a
+        look-up of a few keys needs of a large delta, without building its every key."""
+        data = npz_fast.load_1d(blob)
+        found, keys = _wanted_positions(data, wanted)
+        index = np.full(_n_keys(data), -1, dtype=np.int64)
+        index[found] = np.arange(found.shape[0])
+        rows = index[data[STORED_INDEX]]
+        inside = rows >= 0
+        return cls(keys, rows[inside].astype(np.int32), data["action"][inside], data["count"][inside])
+
+
+def _n_keys(data: dict[str, np.ndarray]) -> int:
+    return int(data[ENDS].shape[0]) if "keys" not in data and UTF8 in data else int(data["keys"].shape[0])
+
+
+def _wanted_positions(data: dict[str, np.ndarray], wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the `wanted` keys the delta holds are among its keys, and those keys. UTF-8 keys
+    are searched as bytes (their order is the keys' code point order), so only the few found
+    are decoded."""
+    if "keys" in data or UTF8 not in data:
+        stored = data["keys"]
+        position = np.searchsorted(stored, wanted)
+        known = position < stored.shape[0]
+        known[known] = stored[position[known]] == wanted[known]
+        return position[known], wanted[known]
+    raw, ends = data[UTF8].tobytes(), data[ENDS].astype(np.int64)
+    if ends.size and (ends[-1] != len(raw) or (np.diff(ends, prepend=0) < 0).any()):
+        raise ValueError("keys_end does not divide keys_utf8")
+    starts = np.concatenate(([0], ends[:-1]))
+
+    def stored_key(i: int) -> bytes:
+        return raw[int(starts[i]) : int(ends[i])]
+
+    found: list[int] = []
+    for key in wanted.tolist():
+        encoded = key.encode()
+        i = bisect.bisect_left(range(ends.size), encoded, key=stored_key)
+        if i < ends.size and stored_key(i) == encoded:
+            found.append(i)
+    keys = np.empty(len(found), dtype=object)
+    keys[:] = [stored_key(i).decode() for i in found]
+    return np.array(found, dtype=np.int64), keys
