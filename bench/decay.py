@@ -5,6 +5,8 @@ Two domains hold the same N_CONTRIBUTIONS contributions of KEYS_EACH distinct ob
 each (1e4 x 100 = 1e6 observations in a full run), each loaded in one import: `plain`
 without a half-life, `decay` with half_life=HALF_LIFE, which keeps forward-decayed counts at
 write time (`counting.forward_decay`). Each read is timed cold: the snapshot cache is off.
+The look-ups are timed in rounds that take each in turn (`LOOK_UPS` of them), so their
+ratios hold on a loaded machine.
 
 - own half-life: a live read of `decay` by its own half-life reads its decayed counts;
 - another half-life, or as of a past version: the ledger is replayed (`history.read`).
@@ -28,6 +30,7 @@ from priorstore.settings import Settings
 
 HALF_LIFE = 1000.0
 KEYS = {"obs": ["o00000-000", "o00001-000", "nowhere"]}
+LOOK_UPS = 200  # rounds of the four look-ups
 
 
 def _median(read: Callable[[], object], repeats: int) -> float:
@@ -37,6 +40,19 @@ def _median(read: Callable[[], object], repeats: int) -> float:
         read()
         times.append(time.perf_counter() - start)
     return statistics.median(times)
+
+
+def _interleaved(reads: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    """Each read's median over `repeats` rounds that take every read in turn, after one round
+    unmeasured: a change of load on the machine lands on all of them alike, not on one."""
+    times: dict[str, list[float]] = {name: [] for name in reads}
+    for round_ in range(repeats + 1):
+        for name, read in reads.items():
+            start = time.perf_counter()
+            read()
+            if round_:
+                times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(measured) for name, measured in times.items()}
 
 
 def _imported(http: TestClient, document: bytes) -> float:
@@ -84,10 +100,14 @@ def main(quick: bool) -> None:
                     f"(ratio {own / base:.2f}); half_life={HALF_LIFE / 2:g} (replayed) {other:.2f} s "
                     f"(ratio {other / base:.2f})"
                 )
-            base = _median(get("priors", "plain", **KEYS), 50)
-            own = _median(get("priors", "decay", **KEYS), 50)
-            other = _median(get("priors", "decay", **KEYS, half_life=HALF_LIFE / 2), 50)
-            past = _median(get("priors", "decay", **KEYS, as_of=version - 1), 50)
+            look_ups = {
+                "base": get("priors", "plain", **KEYS),
+                "own": get("priors", "decay", **KEYS),
+                "other": get("priors", "decay", **KEYS, half_life=HALF_LIFE / 2),
+                "past": get("priors", "decay", **KEYS, as_of=version - 1),
+            }
+            times = _interleaved(look_ups, LOOK_UPS)
+            base, own, other, past = (times[name] for name in ("base", "own", "other", "past"))
             print(
                 f"look-up of 3 keys: undecayed {base * 1e3:.2f} ms; own half-life {own * 1e3:.2f} ms "
                 f"(ratio {own / base:.2f}); half_life={HALF_LIFE / 2:g} {other * 1e3:.1f} ms "
