@@ -8,7 +8,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import State
 
 from ..reads import decay, history, priors
-from ..reads.inline_reads import INLINE_KEYS, small_read
+from ..reads.inline_reads import INLINE_KEYS, inline_only, small_read
 from ..reads.ledger_filters import LedgerFilter
 from ..reads.read_lane import ReadLane
 from ..reads.replica_reads import Needed, check_reached, check_version, routed
@@ -85,11 +85,17 @@ async def _answer(
     # A decayed read replays only the deltas that touched these keys (`history.read`): it is
     # shared with concurrent reads of the same keys only.
     wanted = None if decays is None else keys
-    past = await lane.run(
-        name,
-        ("past", tag, None if wanted is None else tuple(wanted)),
-        lambda: history.read(engine, name, ledger_filter, every, half_life, wanted, primary),
-    )
+    # A decayed look-up that few small deltas answer is bounded in cost: it is answered inline.
+    past = None
+    if wanted is not None:
+        look_up = history.few_deltas_look_up
+        past = inline_only(engine, len(keys), look_up, name, ledger_filter, half_life, keys)
+    if past is None:
+        past = await lane.run(
+            name,
+            ("past", tag, None if wanted is None else tuple(wanted)),
+            lambda: history.read(engine, name, ledger_filter, every, half_life, wanted, primary),
+        )
     if len(keys) <= INLINE_KEYS:
         result = priors.past_priors(past, keys, mode, seed)
     else:

@@ -13,10 +13,11 @@ weights and tie splits).
 """
 
 import dataclasses
-from collections.abc import Hashable, Iterator, Sequence
-from contextlib import closing, contextmanager
+from collections.abc import Callable, Hashable, Iterator, Sequence
+from contextlib import AbstractContextManager, closing, contextmanager
 from dataclasses import dataclass
 from threading import Lock
+from typing import Any
 
 import numpy as np
 from sqlalchemy import Connection, Engine
@@ -26,11 +27,14 @@ from ..counting.deltas import sum_deltas
 from ..errors import InvalidInput
 from ..store import checkpoints, decay_keys, domains, ledger
 from ..store.counts import ZERO_TOLERANCE
-from ..store.db import dbapi_read, read_transaction, write_transaction
+from ..store.db import dbapi_read, is_sqlite, read_transaction, write_transaction
 from ..store.delta import Delta
 from ..store.key_arrays import key_array
 from . import decay
 from .ledger_filters import LedgerFilter
+
+#: Where a small read gets its DBAPI cursor (as `priors.Reader`).
+Reader = Callable[[Engine], AbstractContextManager[Any]]
 
 
 @dataclass(frozen=True)
@@ -232,18 +236,63 @@ def _decayed(
         excluded = [i for i, tags in tagged if not ledger_filter.keeps(i, tags)]
         left_out = set(excluded)
         live = [entry for entry in live if entry[0] not in left_out]
-    share = decay.weights(np.array([applied for _, applied in live], dtype=np.int64), version, half_life)
     if wanted is None:
         deltas = ledger.deltas(conn, [contribution_id for contribution_id, _ in live])
     else:
         kept = {contribution_id for contribution_id, _ in live}
         deltas = [Delta.cells_from_bytes(blob, wanted) for i, _, blob in touching if i in kept]
+    table = _weighted_sum(deltas, [applied for _, applied in live], version, half_life, record.n_actions)
+    return Past(record, table, excluded, half_life)
+
+
+def _weighted_sum(
+    deltas: Sequence[Delta], applied: Sequence[int], version: int, half_life: float, n_actions: int
+) -> CountsTable:
+    """The deltas (in id order), each weighted by its age at `version`, summed."""
+    share = decay.weights(np.array(applied, dtype=np.int64), version, half_life)
     weighted = [
         Delta(delta.keys, delta.key_index, delta.action, delta.count * weight)
         for delta, weight in zip(deltas, share, strict=True)
     ]
-    table = CountsTable.from_delta(sum_deltas(weighted, record.n_actions), record.n_actions)
-    return Past(record, table, excluded, half_life)
+    return CountsTable.from_delta(sum_deltas(weighted, n_actions), n_actions)
+
+
+#: A decayed look-up is answered inline (`few_deltas_look_up`) when its keys name at most
+#: this many contributions and their live deltas are stored in at most INLINE_DELTA_BYTES.
+INLINE_DELTAS = 8
+INLINE_DELTA_BYTES = 64 * 1024
+
+
+def few_deltas_look_up(
+    engine: Engine,
+    domain_name: str,
+    ledger_filter: LedgerFilter,
+    half_life: float | None,
+    keys: Sequence[str],
+    reader: Reader = dbapi_read,
+) -> Past | None:
+    """`read`'s decayed look-up of `keys`, when it is small enough to answer without the read
+    lane (on the event loop's connection, `inline_reads`): a domain with a half-life, no
+    exclusions, and few small deltas touching the keys. Its cost is bounded (at most
+    INLINE_DELTAS deltas of INLINE_DELTA_BYTES in all are read and decoded), so a burst of
+    them cannot hold up the store as unbounded replays in the lane would; the answer is the
+    lane's to the bit (the same deltas, summed in the same order). None: the lane reads it."""
+    with reader(engine) as cursor:
+        record = domains.current_record(engine, cursor, domain_name)
+        record.check_readable()
+        version = target_version(record, ledger_filter)
+        used = decay.used_half_life(record, half_life)
+        if used is None or record.half_life is None or ledger_filter.excludes:
+            return None
+        wanted = key_array(sorted(set(keys)))
+        touching = decay_keys.few_live_touching(
+            cursor, is_sqlite(engine), record.id, wanted.tolist(), version, INLINE_DELTAS, INLINE_DELTA_BYTES
+        )
+    if touching is None:
+        return None
+    deltas = [Delta.cells_from_bytes(blob, wanted) for _, _, blob in touching]
+    table = _weighted_sum(deltas, [applied for _, applied, _ in touching], version, used, record.n_actions)
+    return Past(dataclasses.replace(record, version=version), table, None, used)
 
 
 def decayed_live_table(conn: Connection, record: domains.DomainRecord) -> CountsTable:

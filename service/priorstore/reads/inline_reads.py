@@ -62,3 +62,12 @@ async def small_read(engine: Engine, n_keys: int, read: Callable[..., T], *args:
     if n_keys <= INLINE_KEYS and is_sqlite(engine):
         return read(engine, *args, reader=inline_read)
     return await anyio.to_thread.run_sync(functools.partial(read, engine, *args))
+
+
+def inline_only(engine: Engine, n_keys: int, read: Callable[..., T | None], *args: Any) -> T | None:
+    """`read` on the event loop's connection where `small_read` would run it inline; None
+    elsewhere, as from a `read` that declines because it could cost more than an inline read
+    may (the caller then reads in the lane)."""
+    if n_keys <= INLINE_KEYS and is_sqlite(engine):
+        return read(engine, *args, reader=inline_read)
+    return None

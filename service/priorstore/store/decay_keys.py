@@ -2,6 +2,7 @@
 half-life, which contributions touched each observation key (`models.DecayKey`)."""
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from sqlalchemy import Connection
@@ -71,6 +72,51 @@ def live_touching(
         for row in conn.exec_driver_sql(sql, (*parameters, domain_id, version, version)):
             found[row[0]] = (row[0], row[1], row[2])
     return [found[i] for i in sorted(found)]
+
+
+def few_live_touching(
+    cursor: Any,
+    sqlite: bool,
+    domain_id: int,
+    keys: Sequence[str],
+    version: int,
+    most: int,
+    most_bytes: int,
+) -> list[tuple[int, int, bytes]] | None:
+    """`live_touching` on a DBAPI cursor, when it is small: None when the keys' rows name
+    more than `most` contributions (live or not), or their live deltas are stored in more than
+    `most_bytes` in all. Neither is read past those bounds, so its cost is bounded too."""
+    keys = sorted(set(keys))
+    if not keys or len(keys) > SQLITE_IN_LIMIT:
+        return None if keys else []
+    mark = "?" if sqlite else "%s"
+    parameters: tuple[Any, ...]
+    if sqlite:
+        wanted, parameters = f"IN ({','.join('?' * len(keys))})", tuple(keys)
+    else:
+        wanted, parameters = "= ANY(%s)", (list(keys),)
+    # Each contribution has one row per key, so among `most` x len(keys) + 1 rows there are
+    # more than `most` contributions: reading no more tells whether there are.
+    cursor.execute(
+        f"SELECT contribution_id FROM decay_keys WHERE domain_id = {mark} AND obs_key {wanted} "
+        f"LIMIT {int(most) * len(keys) + 1:d}",
+        (domain_id, *parameters),
+    )
+    ids = sorted({int(row[0]) for row in cursor.fetchall()})
+    if len(ids) > most:
+        return None
+    if not ids:
+        return []
+    cursor.execute(
+        f"SELECT id, version, CASE WHEN length(delta) <= {mark} THEN delta END, length(delta) "
+        f"FROM contributions WHERE id IN ({','.join([mark] * len(ids))}) AND +domain_id = {mark} "
+        f"AND +version <= {mark} AND (retracted_version IS NULL OR retracted_version > {mark}) ORDER BY id",
+        (most_bytes, *ids, domain_id, version, version),
+    )
+    rows = cursor.fetchall()
+    if sum(row[3] for row in rows) > most_bytes:
+        return None
+    return [(row[0], row[1], row[2]) for row in rows]
 
 
 def forget_domain(conn: Connection, domain_id: int) -> None:
