@@ -259,7 +259,7 @@ def _weighted_sum(
 
 #: A decayed look-up is answered inline (`few_deltas_look_up`) when its keys name at most
 #: this many contributions and their live deltas are stored in at most INLINE_DELTA_BYTES:
-#: 0.5 ms on the event loop for 8 deltas of 400 keys (22 KB), about 0.7 ms at the bound.
+#: 8 deltas of 400 to 570 keys (22 to 29 KB) took 0.5 to 0.7 ms on the event loop.
 INLINE_DELTAS = 8
 INLINE_DELTA_BYTES = 32 * 1024
 
