@@ -13,24 +13,28 @@ weights and tie splits).
 """
 
 import dataclasses
-from collections.abc import Hashable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Hashable, Iterator, Sequence
+from contextlib import AbstractContextManager, closing, contextmanager
 from dataclasses import dataclass
 from threading import Lock
+from typing import Any
 
 import numpy as np
 from sqlalchemy import Connection, Engine
 from sqlalchemy.exc import IntegrityError
 
-from ..counting.deltas import restricted, sum_deltas
+from ..counting.deltas import sum_deltas
 from ..errors import InvalidInput
 from ..store import checkpoints, decay_keys, domains, ledger
 from ..store.counts import ZERO_TOLERANCE
-from ..store.db import read_transaction, write_transaction
+from ..store.db import dbapi_read, is_sqlite, read_transaction, write_transaction
 from ..store.delta import Delta
 from ..store.key_arrays import key_array
 from . import decay
 from .ledger_filters import LedgerFilter
+
+#: Where a small read gets its DBAPI cursor (as `priors.Reader`).
+Reader = Callable[[Engine], AbstractContextManager[Any]]
 
 
 @dataclass(frozen=True)
@@ -175,11 +179,15 @@ def read(
     # A decayed read sums live deltas only: it needs no checkpoints, nor the domain read twice.
     asked_to_decay = half_life is not None and half_life != decay.NO_DECAY
     if not asked_to_decay:
-        loaded = domains.load(engine, domain_name)
+        with dbapi_read(engine) as cursor:  # the driver's cursor: a tenth of SQLAlchemy's cost
+            loaded = domains.current_record(engine, cursor, domain_name)
         if decay.used_half_life(loaded, half_life) is None:
             ensure_checkpoints(engine, domain_name, target_version(loaded, ledger_filter), every, writer)
     with read_transaction(engine, snapshot=True) as conn:
-        record = domains.find(conn, domain_name)  # newer, or even re-created: check again
+        # Newer, or even re-created: check again (on the driver's cursor: SQLAlchemy's
+        # statement was a tenth of a decayed look-up).
+        with closing(conn.connection.cursor()) as cursor:
+            record = domains.current_record(engine, cursor, domain_name)
         record.check_readable()
         version = target_version(record, ledger_filter)
         check_known(
@@ -218,27 +226,74 @@ def _decayed(
     version = record.version
     wanted = None if keys is None or record.half_life is None else key_array(sorted(set(keys)))
     if wanted is None:
-        entries = ledger.changes(conn, record.id, 0, version)
+        live = [(e.id, e.version) for e in ledger.changes(conn, record.id, 0, version) if e.live_at(version)]
     else:
-        touching = decay_keys.contributions(conn, record.id, wanted.tolist())
-        entries = ledger.versions_of(conn, record.id, sorted(touching))
-    live = [entry for entry in entries if entry.live_at(version)]
+        touching = decay_keys.live_touching(conn, record.id, wanted.tolist(), version)
+        live = [(contribution_id, applied) for contribution_id, applied, _ in touching]
     excluded: list[int] | None = None
     if ledger_filter.excludes:
         tagged = ledger.live_tags(conn, record.id, version)
         excluded = [i for i, tags in tagged if not ledger_filter.keeps(i, tags)]
         left_out = set(excluded)
-        live = [entry for entry in live if entry.id not in left_out]
-    share = decay.weights(np.array([entry.version for entry in live], dtype=np.int64), version, half_life)
-    deltas = ledger.deltas(conn, [entry.id for entry in live])
-    if wanted is not None:
-        deltas = [restricted(delta, wanted) for delta in deltas]
+        live = [entry for entry in live if entry[0] not in left_out]
+    if wanted is None:
+        deltas = ledger.deltas(conn, [contribution_id for contribution_id, _ in live])
+    else:
+        kept = {contribution_id for contribution_id, _ in live}
+        deltas = [Delta.cells_from_bytes(blob, wanted) for i, _, blob in touching if i in kept]
+    table = _weighted_sum(deltas, [applied for _, applied in live], version, half_life, record.n_actions)
+    return Past(record, table, excluded, half_life)
+
+
+def _weighted_sum(
+    deltas: Sequence[Delta], applied: Sequence[int], version: int, half_life: float, n_actions: int
+) -> CountsTable:
+    """The deltas (in id order), each weighted by its age at `version`, summed."""
+    share = decay.weights(np.array(applied, dtype=np.int64), version, half_life)
     weighted = [
         Delta(delta.keys, delta.key_index, delta.action, delta.count * weight)
         for delta, weight in zip(deltas, share, strict=True)
     ]
-    table = CountsTable.from_delta(sum_deltas(weighted, record.n_actions), record.n_actions)
-    return Past(record, table, excluded, half_life)
+    return CountsTable.from_delta(sum_deltas(weighted, n_actions), n_actions)
+
+
+#: A decayed look-up is answered inline (`few_deltas_look_up`) when its keys name at most
+#: this many contributions and their live deltas are stored in at most INLINE_DELTA_BYTES:
+#: 8 deltas of 400 to 570 keys (22 to 29 KB) took 0.5 to 0.7 ms on the event loop.
+INLINE_DELTAS = 8
+INLINE_DELTA_BYTES = 32 * 1024
+
+
+def few_deltas_look_up(
+    engine: Engine,
+    domain_name: str,
+    ledger_filter: LedgerFilter,
+    half_life: float | None,
+    keys: Sequence[str],
+    reader: Reader = dbapi_read,
+) -> Past | None:
+    """`read`'s decayed look-up of `keys`, when it is small enough to answer without the read
+    lane (on the event loop's connection, `inline_reads`): a domain with a half-life, no
+    exclusions, and few small deltas touching the keys. Its cost is bounded (at most
+    INLINE_DELTAS deltas of INLINE_DELTA_BYTES in all are read and decoded), so a burst of
+    them cannot hold up the store as unbounded replays in the lane would; the answer is the
+    lane's to the bit (the same deltas, summed in the same order). None: the lane reads it."""
+    with reader(engine) as cursor:
+        record = domains.current_record(engine, cursor, domain_name)
+        record.check_readable()
+        version = target_version(record, ledger_filter)
+        used = decay.used_half_life(record, half_life)
+        if used is None or record.half_life is None or ledger_filter.excludes:
+            return None
+        wanted = key_array(sorted(set(keys)))
+        touching = decay_keys.few_live_touching(
+            cursor, is_sqlite(engine), record.id, wanted.tolist(), version, INLINE_DELTAS, INLINE_DELTA_BYTES
+        )
+    if touching is None:
+        return None
+    deltas = [Delta.cells_from_bytes(blob, wanted) for _, _, blob in touching]
+    table = _weighted_sum(deltas, [applied for _, applied, _ in touching], version, used, record.n_actions)
+    return Past(dataclasses.replace(record, version=version), table, None, used)
 
 
 def decayed_live_table(conn: Connection, record: domains.DomainRecord) -> CountsTable:
