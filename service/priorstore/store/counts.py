@@ -228,56 +228,82 @@ def decayed_for_keys(
 ) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
     """`counts_for_keys` of the forward-decayed column, and the (version, base) the stored
     values are as of (None when no key has any)."""
-    matrix, known, rows = _cells_for_keys(
+    matrix, known, row = _cells_for_keys(
         cursor, sqlite, _DECAYED_COLUMNS, _DECAYED_JOIN, domain_id, keys, n_actions
     )
-    return matrix, known, (int(rows[0][3]), int(rows[0][4])) if rows else None
+    return matrix, known, None if row is None else (int(row[1]), int(row[2]))
 
 
-#: SQLite gets the keys as one JSON array, and each row names its key's position in it: rows
-#: map back to keys in numpy, with no dict look-up per row (10,000 keys: 17 ms against 27 ms
-#: for `IN (?, ...)` and a dict), and no statement comes near the limit on parameters.
-#: CROSS JOIN keeps the keys the outer loop, each one a probe of the primary key.
+#: SQLite gets the keys as one JSON array, and each row names its cell, its key's position in
+#: it times A plus its action: rows map back to keys in numpy, with no dict look-up per row
+#: (10,000 keys: 17 ms against 27 ms for `IN (?, ...)` and a dict), and no statement comes
+#: near the limit on parameters. CROSS JOIN keeps the keys the outer loop, each one a probe of
+#: the primary key.
 _SQLITE_CELLS = (
-    "SELECT j.key, c.action, {columns} FROM json_each(?) j CROSS JOIN counts c {join} "
+    "SELECT j.key * {n_actions:d} + c.action, {columns} FROM json_each(?) j CROSS JOIN counts c {join} "
     "WHERE c.domain_id = ? AND c.obs_key = j.value"
 )
 _PG_CELLS = (
     "SELECT c.obs_key, c.action, {columns} FROM counts c {join} "
     "WHERE c.domain_id = %s AND c.obs_key = ANY(%s)"
 )
+#: SQLite rows become arrays this many at a time, so a big look-up's row tuples never pile
+#: up. 10,000 at once set off ~14 of the garbage collector's young passes in one request, and
+#: every few requests one of those grew into a full pass over the server's ~150,000
+#: long-lived objects (~100 ms, most of the look-up's mean time in a server).
+ROW_CHUNK = 500
 
 
 def _cells_for_keys(
     cursor: Any, sqlite: bool, columns: str, join: str, domain_id: int, keys: list[str], n_actions: int
-) -> tuple[np.ndarray, np.ndarray, list[Any]]:
-    """The cells of `keys`' rows, and the rows as the statement gave them (position or key,
-    action, then `columns`)."""
+) -> tuple[np.ndarray, np.ndarray, tuple[Any, ...] | None]:
+    """The cells of `keys`' rows, and the `columns` of one of the rows (None if none matched)."""
     distinct = list(dict.fromkeys(keys))
     repeated = len(distinct) < len(keys)
     position = {key: i for i, key in enumerate(distinct)} if repeated or not sqlite else {}
-    if sqlite:  # as text: SQLite 3.45 and later read a BLOB argument as its binary JSONB
-        cursor.execute(
-            _SQLITE_CELLS.format(columns=columns, join=join), (orjson.dumps(distinct).decode(), domain_id)
-        )
+    if sqlite:
+        cells, values, row = _sqlite_cells(cursor, columns, join, domain_id, distinct, n_actions)
     else:
         cursor.execute(_PG_CELLS.format(columns=columns, join=join), (domain_id, distinct))
-    rows = cursor.fetchall()
-    matrix = np.zeros((len(distinct), n_actions), dtype=np.float64)
+        rows = cursor.fetchall()
+        keys_of, actions, values_of = list(zip(*rows, strict=True))[:3] if rows else ((), (), ())
+        places = np.fromiter(map(position.__getitem__, keys_of), np.int64, len(rows))
+        cells = places * n_actions + np.asarray(actions, dtype=np.int64)
+        values = np.asarray(values_of, dtype=np.float64)
+        row = tuple(rows[0][2:]) if rows else None
+    matrix = np.zeros(len(distinct) * n_actions, dtype=np.float64)
+    matrix[cells] = values
+    matrix = matrix.reshape(len(distinct), n_actions)
     known = np.zeros(len(distinct), dtype=bool)
-    if rows:
-        places, actions, values = list(zip(*rows, strict=True))[:3]
-        index = (
-            np.asarray(places, dtype=np.int64)
-            if sqlite
-            else np.fromiter(map(position.__getitem__, places), np.int64, len(rows))
-        )
-        matrix[index, np.asarray(actions)] = values
-        known[index] = True
+    known[cells // n_actions] = True
     if repeated:  # a repeated key shares the first one's row
         first = np.array([position[o] for o in keys])
         matrix, known = matrix[first], known[first]
-    return matrix, known, rows
+    return matrix, known, row
+
+
+def _sqlite_cells(
+    cursor: Any, columns: str, join: str, domain_id: int, distinct: list[str], n_actions: int
+) -> tuple[np.ndarray, np.ndarray, tuple[Any, ...] | None]:
+    """The cell and first column of every row, as arrays, and the `columns` of the first row.
+    The keys go as text: SQLite 3.45 and later read a BLOB argument as its binary JSONB."""
+    cursor.execute(
+        _SQLITE_CELLS.format(n_actions=n_actions, columns=columns, join=join),
+        (orjson.dumps(distinct).decode(), domain_id),
+    )
+    row_type = np.dtype(
+        [("cell", np.int64), ("value", np.float64)]
+        + [(f"column{i}", object) for i in range(2, len(cursor.description))]
+    )
+    parts = [np.zeros(0, dtype=row_type)]
+    row = None
+    while chunk := cursor.fetchmany(ROW_CHUNK):
+        if row is None:
+            row = tuple(chunk[0][1:])
+        parts.append(np.array(chunk, dtype=row_type))
+        del chunk
+    rows = np.concatenate(parts)
+    return rows["cell"], rows["value"], row
 
 
 def all_counts(conn: Connection, domain_id: int, n_actions: int) -> tuple[list[str], np.ndarray]:
