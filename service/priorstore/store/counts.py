@@ -271,9 +271,8 @@ def _cells_for_keys(
         cells = places * n_actions + np.asarray(actions, dtype=np.int64)
         values = np.asarray(values_of, dtype=np.float64)
         row = tuple(rows[0][2:]) if rows else None
-    matrix = np.zeros(len(distinct) * n_actions, dtype=np.float64)
-    matrix[cells] = values
-    matrix = matrix.reshape(len(distinct), n_actions)
+    matrix = np.zeros((len(distinct), n_actions), dtype=np.float64)
+    matrix.flat[cells] = values
     known = np.zeros(len(distinct), dtype=bool)
     known[cells // n_actions] = True
     if repeated:  # a repeated key shares the first one's row
