@@ -5,6 +5,7 @@ A domain with a half-life keeps two more columns per cell beside the count: its 
 decayed count and a bound on that one's rounding error (`counting.forward_decay` computes
 what goes in them; here they are only stored, summed and read)."""
 
+import functools
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -290,19 +291,24 @@ def _sqlite_cells(
         _SQLITE_CELLS.format(n_actions=n_actions, columns=columns, join=join),
         (orjson.dumps(distinct).decode(), domain_id),
     )
-    row_type = np.dtype(
-        [("cell", np.int64), ("value", np.float64)]
-        + [(f"column{i}", object) for i in range(2, len(cursor.description))]
-    )
-    parts = [np.zeros(0, dtype=row_type)]
-    row = None
+    row_type = _row_type(len(cursor.description))
+    parts = []
     while chunk := cursor.fetchmany(ROW_CHUNK):
-        if row is None:
-            row = tuple(chunk[0][1:])
         parts.append(np.array(chunk, dtype=row_type))
+        if len(chunk) < ROW_CHUNK:
+            break  # the last one: no need to ask again
         del chunk
-    rows = np.concatenate(parts)
-    return rows["cell"], rows["value"], row
+    if not parts:
+        return np.zeros(0, dtype=np.int64), np.zeros(0), None
+    rows = parts[0] if len(parts) == 1 else np.concatenate(parts)  # joining costs 6 us, a one-key read's half
+    return rows["cell"], rows["value"], tuple(rows[0].tolist()[1:])
+
+
+@functools.cache
+def _row_type(n_columns: int) -> np.dtype:
+    """A look-up row: its cell, its value, then any other columns as they are."""
+    others = [(f"column{i}", object) for i in range(2, n_columns)]
+    return np.dtype([("cell", np.int64), ("value", np.float64), *others])
 
 
 def all_counts(conn: Connection, domain_id: int, n_actions: int) -> tuple[list[str], np.ndarray]:
