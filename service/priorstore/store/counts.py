@@ -235,11 +235,11 @@ def decayed_for_keys(
     return matrix, known, None if row is None else (int(row[1]), int(row[2]))
 
 
-#: SQLite gets the keys as one JSON array, and each row names its cell, its key's position in
-#: it times A plus its action: rows map back to keys in numpy, with no dict look-up per row
-#: (10,000 keys: 17 ms against 27 ms for `IN (?, ...)` and a dict), and no statement comes
-#: near the limit on parameters. CROSS JOIN keeps the keys the outer loop, each one a probe of
-#: the primary key.
+#: SQLite gets the keys as one JSON array, and each row names its cell in one column (its
+#: key's position in it times A, plus its action): rows map back to keys in numpy, with no
+#: dict look-up per row (10,000 keys: 17 ms against 27 ms for `IN (?, ...)` and a dict), and
+#: no statement comes near the limit on parameters. CROSS JOIN keeps the keys the outer loop,
+#: each one a probe of the primary key.
 _SQLITE_CELLS = (
     "SELECT j.key * {n_actions:d} + c.action, {columns} FROM json_each(?) j CROSS JOIN counts c {join} "
     "WHERE c.domain_id = ? AND c.obs_key = j.value"
@@ -249,9 +249,9 @@ _PG_CELLS = (
     "WHERE c.domain_id = %s AND c.obs_key = ANY(%s)"
 )
 #: SQLite rows become arrays this many at a time, so a big look-up's row tuples never pile
-#: up. 10,000 at once set off ~14 of the garbage collector's young passes in one request, and
-#: every few requests one of those grew into a full pass over the server's ~150,000
-#: long-lived objects (~100 ms, most of the look-up's mean time in a server).
+#: up: 10,000 at once set off ~14 of the garbage collector's young passes, and in a server,
+#: every ~15 such look-ups, a full pass over its ~150,000 long-lived objects (~100 ms: most of
+#: the 10,000-key look-up's mean time there, and why it ran slower in a server than alone).
 ROW_CHUNK = 500
 
 
@@ -285,7 +285,7 @@ def _cells_for_keys(
 def _sqlite_cells(
     cursor: Any, columns: str, join: str, domain_id: int, distinct: list[str], n_actions: int
 ) -> tuple[np.ndarray, np.ndarray, tuple[Any, ...] | None]:
-    """The cell and first column of every row, as arrays, and the `columns` of the first row.
+    """Every row's cell and value (the first of `columns`) as arrays, and its first row's `columns`.
     The keys go as text: SQLite 3.45 and later read a BLOB argument as its binary JSONB."""
     cursor.execute(
         _SQLITE_CELLS.format(n_actions=n_actions, columns=columns, join=join),
@@ -300,7 +300,7 @@ def _sqlite_cells(
         del chunk
     if not parts:
         return np.zeros(0, dtype=np.int64), np.zeros(0), None
-    rows = parts[0] if len(parts) == 1 else np.concatenate(parts)  # joining costs 6 us, a one-key read's half
+    rows = parts[0] if len(parts) == 1 else np.concatenate(parts)  # ~6 us: most of a one-key read
     return rows["cell"], rows["value"], tuple(rows[0].tolist()[1:])
 
 
