@@ -221,14 +221,14 @@ def batched_lookup(config: Config) -> list[Row]:
         client.create_domain("look", ACTIONS)
         client.submit_q_function("look", q, observations)
         client.priors("look", asked, mode="sample", seed=0)  # warm
-        seconds = median(
-            [timed(lambda r=r: client.priors("look", asked, mode="sample", seed=r)) for r in range(15)]
-        )
+        samples = [timed(lambda r=r: client.priors("look", asked, mode="sample", seed=r)) for r in range(15)]
+    seconds = median(samples)
     return [
         Row(
             "priors/query, 10,000 keys, mode=sample",
             "<= 1.2x floor",
-            f"{seconds * 1e3:.1f} ms",
+            # The mean shows the stalls a median hides (a garbage collection's full pass: ~100 ms).
+            f"{seconds * 1e3:.1f} ms (mean {statistics.mean(samples) * 1e3:.1f} ms)",
             f"floor {json_floor * 1e3:.1f} ms (with IN: {floor * 1e3:.1f} ms)",
             f"{seconds / json_floor:.2f}x floor ({seconds / floor:.2f}x the IN one)",
             seconds <= 1.2 * json_floor,
