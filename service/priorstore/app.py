@@ -111,8 +111,20 @@ def _openapi_with_raw_bodies(app: FastAPI) -> dict[str, Any]:
             model_schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
             components.update(model_schema.pop("$defs", {}))
             components[model.__name__] = model_schema
+        _document_long_urls(schema)
         app.openapi_schema = schema
     return app.openapi_schema
+
+
+def _document_long_urls(schema: dict[str, Any]) -> None:
+    """Every operation can answer 414: the limits refuse an over-long URL before any route."""
+    too_long = {
+        "description": "The URL is longer than MAX_URL_BYTES.",
+        "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorOut"}}},
+    }
+    for operations in schema["paths"].values():
+        for operation in operations.values():
+            operation.setdefault("responses", {}).setdefault("414", too_long)
 
 
 def create_app(settings: Settings | None = None, *, migrate: bool = True) -> FastAPI:
