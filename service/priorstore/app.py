@@ -1,5 +1,6 @@
 """The application factory: the engine lives on app.state, nothing heavy happens at import."""
 
+import gc
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -133,9 +134,13 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         app.state.read_engines = ReadEngines(app.state.engine, replicas, settings.replica_down_seconds)
         freed_memory.keep()  # a big body reuses the last one's memory (no page faults on the loop)
         write_process.start()  # its imports take a second or two: not on the first big write
+        # What start-up made lives as long as the app: the collector's full passes skip it.
+        gc.collect()
+        gc.freeze()
         try:
             yield
         finally:
+            gc.unfreeze()
             inline_reads.release(app.state.engine)
             app.state.read_engines.dispose()
             app.state.engine.dispose()

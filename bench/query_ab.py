@@ -1,0 +1,113 @@
+"""The 10,000-key sampled query (issue 25) against its floor, request by request, in one run.
+
+Each round takes one floor (`floors.sqlite_lookup_json`), then one request of every server,
+so the machine's load hits all alike; each repeat prints medians and means. Beside the SDK's
+figure it prints the HTTP floor: the same request and answer sizes through the same uvicorn
+to a route that does nothing (`trivial_app.py`'s ``/echo``), and the service's own request
+without the SDK's decoding. ``--before DIR`` adds a second service from another checkout's
+``service/`` folder (an A/B of a change).
+
+Run: ``.venv/bin/python bench/query_ab.py --repeats 3 --rounds 21 [--before OTHER/service]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from contextlib import ExitStack
+
+import httpx
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import figures
+import floors
+import harness
+from actionpriors.client import PriorClient
+from actionpriors.client.priors import priors_calls
+from actionpriors.embedded import free_port
+
+STORED, ASKED = 100_000, 10_000
+
+
+def _served(stack: ExitStack, env: dict[str, str]) -> str:
+    """A `priorstore serve` (this checkout's, or the one `env` points PYTHONPATH at)."""
+    db = stack.enter_context(harness.sqlite_store())
+    port = free_port()
+    command = [sys.executable, "-m", "priorstore", "serve", "--port", str(port), "--database-url", db]
+    url, _ = stack.enter_context(harness._process(command, port, env))
+    return url
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--rounds", type=int, default=21)
+    parser.add_argument("--before", help="another checkout's service/ folder, measured beside this one")
+    args = parser.parse_args()
+    observations, q = figures.many_key_q(STORED, prefix="k")
+    asked = observations[:ASKED]
+    call = priors_calls("look", asked, "sample", 0)[0]
+    with ExitStack() as stack:
+        folder = stack.enter_context(tempfile.TemporaryDirectory())
+        floor_db = f"{folder}/floor.sqlite"
+        floors.sqlite_ingest(floor_db, observations, q)
+        servers = {"after": {}} if args.before is None else {"before": {"PYTHONPATH": args.before}, "after": {}}
+        clients, urls = {}, {}
+        for name, env in servers.items():
+            urls[name] = _served(stack, env)
+            client = stack.enter_context(PriorClient(base_url=urls[name]))
+            client.create_domain("look", figures.ACTIONS)
+            client.submit_q_function("look", q, observations)
+            client.priors("look", asked, mode="sample", seed=0)  # warm
+            clients[name] = client
+        answers = [c.priors("look", asked, mode="sample", seed=3) for c in clients.values()]
+        assert all(np.array_equal(a.priors, answers[0].priors) for a in answers), "the answers differ"
+        raw_url = stack.enter_context(harness.trivial_server())[0]
+        http = stack.enter_context(httpx.Client(base_url=raw_url))
+        service_http = stack.enter_context(httpx.Client(base_url=urls["after"]))
+        answer_bytes = len(service_http.post(call.path, content=call.content, headers=call.headers).content)
+        print(f"request {len(call.content):,} bytes, answer {answer_bytes:,} bytes; load {os.getloadavg()[0]:.1f}")
+        measures: dict[str, Callable[[int], object]] = {
+            "floor": lambda r: floors.sqlite_lookup_json(floor_db, asked, 4, r),
+            "http floor": lambda r: http.post(
+                "/echo", params={"size": answer_bytes}, content=call.content, headers=call.headers
+            ).content,
+            "service, no SDK": lambda r: service_http.post(call.path, content=call.content, headers=call.headers),
+            **{
+                name: (lambda r, c=c: c.priors("look", asked, mode="sample", seed=r))
+                for name, c in clients.items()
+            },
+        }
+        for repeat in range(args.repeats):
+            times: dict[str, list[float]] = {name: [] for name in measures}
+            for r in range(args.rounds):
+                for name, measure in measures.items():
+                    times[name].append(
+                        measure(r) if name == "floor" else _timed(lambda m=measure, r=r: m(r))  # type: ignore[misc]
+                    )
+            floor = statistics.median(times["floor"])
+            cells = [f"floor {floor * 1e3:.1f} ms"] + [
+                f"{name} {statistics.median(t) * 1e3:.1f} ms = {statistics.median(t) / floor:.2f}x "
+                f"(mean {statistics.mean(t) * 1e3:.1f})"
+                for name, t in times.items()
+                if name != "floor"
+            ]
+            print(f"repeat {repeat}: " + " | ".join(cells), flush=True)
+    return 0
+
+
+def _timed(call: Callable[[], object]) -> float:
+    started = time.perf_counter()
+    call()
+    return time.perf_counter() - started
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
