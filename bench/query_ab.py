@@ -58,30 +58,33 @@ def main() -> int:
         folder = stack.enter_context(tempfile.TemporaryDirectory())
         floor_db = f"{folder}/floor.sqlite"
         floors.sqlite_ingest(floor_db, observations, q)
-        servers = {"after": {}} if args.before is None else {"before": {"PYTHONPATH": args.before}, "after": {}}
-        clients, urls = {}, {}
-        for name, env in servers.items():
-            urls[name] = _served(stack, env)
-            client = stack.enter_context(PriorClient(base_url=urls[name]))
+        servers: dict[str, dict[str, str]] = {"after": {}}
+        if args.before is not None:
+            servers = {"before": {"PYTHONPATH": args.before}, **servers}
+        urls = {name: _served(stack, env) for name, env in servers.items()}
+        clients = {name: stack.enter_context(PriorClient(base_url=url)) for name, url in urls.items()}
+        for client in clients.values():
             client.create_domain("look", figures.ACTIONS)
             client.submit_q_function("look", q, observations)
             client.priors("look", asked, mode="sample", seed=0)  # warm
-            clients[name] = client
         answers = [c.priors("look", asked, mode="sample", seed=3) for c in clients.values()]
         assert all(np.array_equal(a.priors, answers[0].priors) for a in answers), "the answers differ"
-        raw_url = stack.enter_context(harness.trivial_server())[0]
-        http = stack.enter_context(httpx.Client(base_url=raw_url))
-        service_http = stack.enter_context(httpx.Client(base_url=urls["after"]))
-        answer_bytes = len(service_http.post(call.path, content=call.content, headers=call.headers).content)
-        print(f"request {len(call.content):,} bytes, answer {answer_bytes:,} bytes; load {os.getloadavg()[0]:.1f}")
-        measures: dict[str, Callable[[int], object]] = {
+        trivial = stack.enter_context(httpx.Client(base_url=stack.enter_context(harness.trivial_server())[0]))
+        service = stack.enter_context(httpx.Client(base_url=urls["after"]))
+        answer_bytes = len(service.post(call.path, content=call.content, headers=call.headers).content)
+        load = os.getloadavg()[0]
+        print(f"request {len(call.content):,} bytes, answer {answer_bytes:,} bytes; load {load:.1f}")
+        echo = {"size": answer_bytes}
+        measures: dict[str, Callable[[int], float]] = {  # each gives one request's seconds
             "floor": lambda r: floors.sqlite_lookup_json(floor_db, asked, 4, r),
-            "http floor": lambda r: http.post(
-                "/echo", params={"size": answer_bytes}, content=call.content, headers=call.headers
-            ).content,
-            "service, no SDK": lambda r: service_http.post(call.path, content=call.content, headers=call.headers),
+            "http floor": lambda r: _timed(
+                lambda: trivial.post("/echo", params=echo, content=call.content, headers=call.headers)
+            ),
+            "service, no SDK": lambda r: _timed(
+                lambda: service.post(call.path, content=call.content, headers=call.headers)
+            ),
             **{
-                name: (lambda r, c=c: c.priors("look", asked, mode="sample", seed=r))
+                name: (lambda r, c=c: _timed(lambda: c.priors("look", asked, mode="sample", seed=r)))
                 for name, c in clients.items()
             },
         }
@@ -89,15 +92,12 @@ def main() -> int:
             times: dict[str, list[float]] = {name: [] for name in measures}
             for r in range(args.rounds):
                 for name, measure in measures.items():
-                    times[name].append(
-                        measure(r) if name == "floor" else _timed(lambda m=measure, r=r: m(r))  # type: ignore[misc]
-                    )
-            floor = statistics.median(times["floor"])
+                    times[name].append(measure(r))
+            floor = statistics.median(times.pop("floor"))
             cells = [f"floor {floor * 1e3:.1f} ms"] + [
                 f"{name} {statistics.median(t) * 1e3:.1f} ms = {statistics.median(t) / floor:.2f}x "
                 f"(mean {statistics.mean(t) * 1e3:.1f})"
                 for name, t in times.items()
-                if name != "floor"
             ]
             print(f"repeat {repeat}: " + " | ".join(cells), flush=True)
     return 0

@@ -2,6 +2,8 @@
 caching headers of past answers (`prior_routes` has the batched query, `prior_read_routes`
 the hot GET reads)."""
 
+import functools
+
 from fastapi import Response
 from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
@@ -11,7 +13,7 @@ from ..reads import decay, history, priors
 from ..reads.inline_reads import INLINE_KEYS, inline_only, small_read
 from ..reads.ledger_filters import LedgerFilter
 from ..reads.read_lane import ReadLane
-from ..reads.replica_reads import Needed, check_reached, check_version, routed
+from ..reads.replica_reads import Needed, check_reached, routed
 from .payloads import check_query_keys
 from .responses import priors_response
 
@@ -77,8 +79,9 @@ async def _answer(
             return priors_response(result, mode, format)
         except decay.DecayedDomain:
             pass  # no decayed counts are kept for this half-life: its prior comes from the ledger
-    await check_version(engine, name, at_least)
-    tag, decays = await small_read(engine, 1, priors.past_read, name, ledger_filter, half_life)
+    # One read of the domain's row gives the tag and checks min_version (`check_reached`).
+    reached = functools.partial(check_reached, min_version=at_least)
+    tag, decays = await small_read(engine, 1, priors.past_read, name, ledger_filter, half_life, reached)
     every = state.settings.checkpoint_every
     lane: ReadLane = state.read_lane
     primary = state.engine

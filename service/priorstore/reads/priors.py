@@ -147,7 +147,7 @@ def past_tag(
     reader: Reader = dbapi_read,
 ) -> str:
     """The ETag of a filtered or decayed snapshot, without computing it (for revalidation)."""
-    return past_read(engine, domain_name, ledger_filter, half_life, reader)[0]
+    return past_read(engine, domain_name, ledger_filter, half_life, reader=reader)[0]
 
 
 def past_read(
@@ -155,11 +155,15 @@ def past_read(
     domain_name: str,
     ledger_filter: LedgerFilter,
     half_life: float | None = decay.NO_DECAY,
+    reached: Callable[[int], None] | None = None,
     reader: Reader = dbapi_read,
 ) -> tuple[str, float | None]:
-    """`past_tag`, and the half-life the read decays by (None: it does not)."""
+    """`past_tag`, and the half-life the read decays by (None: it does not). `reached` is
+    given the domain's version first (a min_version check), from the same read of its row."""
     with reader(engine) as cursor:
         record = domains.current_record(engine, cursor, domain_name)
+        if reached is not None:
+            reached(record.version)
         record.check_readable()
         version = history.target_version(record, ledger_filter)  # a 422 comes before any 304
         unknown = ledger.unknown_ids(cursor, is_sqlite(engine), record.id, ledger_filter.exclude)
