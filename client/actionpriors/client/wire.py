@@ -18,6 +18,7 @@ import httpx
 import numpy as np
 import orjson
 
+from actionpriors.client import npz_members
 from actionpriors.client.types import (
     ApiKey,
     Contribution,
@@ -158,26 +159,25 @@ def parse_priors(response: httpx.Response) -> Priors:
 
 def _npz_priors(content: bytes) -> Priors:
     """The npz answer, as `parse_priors` makes the JSON one: the same types, to the bit."""
-    with np.load(io.BytesIO(content), allow_pickle=False) as data:
-        files = set(data.files)
-        return Priors(
-            domain=str(data["domain"]),
-            version=int(data["version"]),
-            mode=str(data["mode"]),  # type: ignore[arg-type]  # the server's, one of PriorMode
-            actions=data["actions"].tolist(),
-            observations=_npz_keys(data, "observations"),
-            priors=data["priors"],
-            known=data["known"],
-            excluded=data["excluded"].tolist() if "excluded" in files else None,
-            half_life=float(data["half_life"]) if "half_life" in files else None,
-            effective_counts=data["effective_counts"] if "effective_counts" in files else None,
-        )
+    data = npz_members.load(content)
+    return Priors(
+        domain=str(data["domain"]),
+        version=int(data["version"]),
+        mode=str(data["mode"]),  # type: ignore[arg-type]  # the server's, one of PriorMode
+        actions=data["actions"].tolist(),
+        observations=_npz_keys(data, "observations"),
+        priors=data["priors"],
+        known=data["known"],
+        excluded=data["excluded"].tolist() if "excluded" in data else None,
+        half_life=float(data["half_life"]) if "half_life" in data else None,
+        effective_counts=data.get("effective_counts"),
+    )
 
 
-def _npz_keys(data: Any, name: str) -> list[str]:
+def _npz_keys(data: Mapping[str, np.ndarray], name: str) -> list[str]:
     """Keys sent as one fixed-width array (`name`), or, when one long key would have padded
     all the others, as their UTF-8 bytes back to back (`name`_utf8) and where each ends."""
-    if name in data.files:
+    if name in data:
         return list(data[name].tolist())
     raw, ends = data[f"{name}_utf8"].tobytes(), data[f"{name}_end"].tolist()
     return [raw[start:end].decode() for start, end in zip([0, *ends[:-1]], ends, strict=True)]
