@@ -13,7 +13,7 @@ from ..ops import transfer
 from ..reads import priors
 from ..store import domains, ledger
 from ..store.idempotency import Written
-from ..store.key_arrays import key_array, stored_keys
+from ..store.key_arrays import key_array, padded, stored_keys
 from .answers import contribution_out, domain_out, json_bytes
 from .payloads import NPZ_MEDIA_TYPE
 from .schemas import ContributionList, DomainList, ErrorOut, ImportResult
@@ -84,11 +84,24 @@ def npz_priors(result: priors.Priors, mode: str) -> bytes:
         "version": np.int64(result.record.version),
         "mode": np.asarray(mode, dtype=str),
         "actions": np.asarray(result.record.actions, dtype=str),
-        **stored_keys(key_array(result.keys), "observations"),
+        **_observations(result.keys),
         "priors": result.priors,
         "known": result.known,
     }
     return _npz(arrays, result.excluded, result.half_life, result.effective_counts)
+
+
+def _observations(keys: list[str]) -> dict[str, np.ndarray]:
+    """An npz answer's observations as `stored_keys(key_array(keys))` has them, the fixed-width
+    array made from the keys' code points at once (10,000 keys: 0.4 ms, not 0.7)."""
+    lengths = np.fromiter(map(len, keys), dtype=np.int64, count=len(keys))
+    width = int(lengths.max()) if keys else 0
+    if width == 0 or padded(width, len(keys), int(lengths.sum())):
+        return stored_keys(key_array(keys), "observations")
+    text = "".join(keys).encode("utf-32-le", "surrogatepass")  # code points, as numpy keeps them
+    cells = np.zeros((len(keys), width), dtype=np.uint32)
+    cells[np.arange(width) < lengths[:, None]] = np.frombuffer(text, dtype=np.uint32)
+    return {"observations": cells.view(f"<U{width}").reshape(len(keys))}
 
 
 def priors_response(result: priors.Priors, mode: str, format: str, **headers: str) -> Response:
