@@ -121,7 +121,7 @@ def main() -> None:
         )
         time.sleep(args.settle)  # a store that has been up a while: the keeper's work is done
         version = http.get(f"/v1/domains/{DOMAIN}").json()["version"]
-        middle = version // 2
+        middle, quarter = version // 2, version // 4
         api_domain = _warm(http, f"/v1/domains/{DOMAIN}")
         api_snapshot = _warm(http, f"/v1/domains/{DOMAIN}/snapshot?format=npz")
         obs = f"/ui/domains/{DOMAIN}/observations?key=state.v1:123"
@@ -137,6 +137,8 @@ def main() -> None:
             "diff, two versions": f"/ui/domains/{DOMAIN}/diff?from={middle}",
             # The keeper computes no diff ahead for this pair: the page computes it.
             "diff, two versions, not now": f"/ui/domains/{DOMAIN}/diff?from={middle}&as_of={version - 1}",
+            # Neither version was drawn before: the page decodes two checkpoints first.
+            "diff, two far versions": f"/ui/domains/{DOMAIN}/diff?from={quarter}&as_of={3 * quarter}",
             "map": f"/ui/domains/{DOMAIN}/map?world=actionpriors/NoiseMaze-v1&seed=1",
         }
         print(
