@@ -128,6 +128,16 @@ def _document_long_urls(schema: dict[str, Any]) -> None:
             operation.setdefault("responses", {}).setdefault("414", too_long)
 
 
+def _freeze_start_up() -> None:
+    """What the first start-up in a process made lives as long as the process: the collector's
+    full passes skip it (one over ~145,000 objects cost a 10,000-key query 96-183 ms). Once a
+    process: a test process starts hundreds of apps, and a collection at each start doubled
+    their time."""
+    if gc.get_freeze_count() == 0:
+        gc.collect()
+        gc.freeze()
+
+
 def create_app(settings: Settings | None = None, *, migrate: bool = True) -> FastAPI:
     """Build an app for one database; `migrate` brings its schema to head at start-up."""
     settings = settings or Settings()
@@ -146,13 +156,10 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         app.state.read_engines = ReadEngines(app.state.engine, replicas, settings.replica_down_seconds)
         freed_memory.keep()  # a big body reuses the last one's memory (no page faults on the loop)
         write_process.start()  # its imports take a second or two: not on the first big write
-        # What start-up made lives as long as the app: the collector's full passes skip it.
-        gc.collect()
-        gc.freeze()
+        _freeze_start_up()
         try:
             yield
         finally:
-            gc.unfreeze()
             inline_reads.release(app.state.engine)
             app.state.read_engines.dispose()
             app.state.engine.dispose()
