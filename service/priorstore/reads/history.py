@@ -13,11 +13,10 @@ weights and tie splits).
 """
 
 import dataclasses
-from collections.abc import Callable, Hashable, Iterator, Sequence
-from contextlib import AbstractContextManager, closing, contextmanager
+from collections.abc import Hashable, Iterator, Sequence
+from contextlib import closing, contextmanager
 from dataclasses import dataclass
 from threading import Lock
-from typing import Any
 
 import numpy as np
 from sqlalchemy import Connection, Engine
@@ -27,14 +26,11 @@ from ..counting.deltas import sum_deltas
 from ..errors import InvalidInput
 from ..store import checkpoints, decay_keys, domains, ledger
 from ..store.counts import ZERO_TOLERANCE
-from ..store.db import dbapi_read, is_sqlite, read_transaction, write_transaction
+from ..store.db import Reader, dbapi_read, is_sqlite, read_transaction, write_transaction
 from ..store.delta import Delta
 from ..store.key_arrays import key_array
 from . import decay
 from .ledger_filters import LedgerFilter
-
-#: Where a small read gets its DBAPI cursor (as `priors.Reader`).
-Reader = Callable[[Engine], AbstractContextManager[Any]]
 
 
 @dataclass(frozen=True)

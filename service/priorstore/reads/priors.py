@@ -2,22 +2,16 @@
 
 import dataclasses
 from collections.abc import Callable
-from contextlib import AbstractContextManager
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from sqlalchemy import Engine
 
 from ..counting.dirichlet import transform
 from ..store import counts, domains, ledger
-from ..store.db import dbapi_read, is_sqlite, read_transaction
+from ..store.db import Reader, dbapi_read, is_sqlite, read_transaction
 from . import decay, history
 from .ledger_filters import LedgerFilter
-
-#: Where a small read gets its DBAPI cursor: the pool (`db.dbapi_read`), or the event
-#: loop's own connection (`inline_reads.inline_read`).
-Reader = Callable[[Engine], AbstractContextManager[Any]]
 
 
 @dataclass(frozen=True)

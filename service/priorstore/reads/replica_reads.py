@@ -21,10 +21,9 @@ from sqlalchemy.exc import SQLAlchemyError
 
 from ..errors import Conflict, InvalidInput, NotFound
 from ..store import domains
-from ..store.db import dbapi_read
+from ..store.db import Reader, dbapi_read
 from ..store.replicas import ReadEngines
 from .inline_reads import small_read
-from .priors import Reader
 
 T = TypeVar("T")
 #: What a replica may answer only because it is behind: an unknown domain or contribution, an

@@ -2,8 +2,8 @@
 
 import sqlite3
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -78,6 +78,11 @@ def write_transaction(engine: Engine) -> Iterator[Connection]:
     """A transaction that writes: on SQLite it holds the write lock from its first statement."""
     with engine.connect().execution_options(**{WRITE_OPTION: True}) as conn, conn.begin():
         yield conn
+
+
+#: Where a small read gets its DBAPI cursor: the pool (`dbapi_read`), or the event loop's
+#: own connection (`reads.inline_reads.inline_read`).
+Reader = Callable[[Engine], AbstractContextManager[Any]]
 
 
 @contextmanager

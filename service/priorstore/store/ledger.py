@@ -303,23 +303,6 @@ def changes(conn: Connection, domain_id: int, since: int, until: int) -> list[Co
     return [ContributionVersions(row.id, row.version, row.retracted_version, {}) for row in rows]
 
 
-def versions_of(
-    conn: Connection, domain_id: int, contribution_ids: Sequence[int]
-) -> list[ContributionVersions]:
-    """`changes` of only these contributions (tags left out), in id order."""
-    c = contributions_table.c
-    found: list[ContributionVersions] = []
-    ids = sorted(contribution_ids)
-    for start in range(0, len(ids), 10_000):
-        rows = conn.execute(
-            select(c.id, c.version, c.retracted_version)
-            .where(c.domain_id == domain_id, c.id.in_(ids[start : start + 10_000]))
-            .order_by(c.id)
-        )
-        found.extend(ContributionVersions(row.id, row.version, row.retracted_version, {}) for row in rows)
-    return found
-
-
 def live_tags(conn: Connection, domain_id: int, version: int) -> list[tuple[int, dict[str, str]]]:
     """Each contribution live right after `version`, with its tags, in id order. The tags
     come as text and are parsed by orjson: the JSON type's own parsing was most of the time."""
