@@ -9,7 +9,10 @@ The look-ups are timed in rounds that take each in turn (`LOOK_UPS` of them), so
 ratios hold on a loaded machine.
 
 - own half-life: a live read of `decay` by its own half-life reads its decayed counts;
-- another half-life, or as of a past version: the ledger is replayed (`history.read`).
+- another half-life, or as of a past version: the ledger is replayed (`history.read`);
+- a half-life asked of `plain`: the first such look-ups replay the whole ledger while they
+  fill in its key index (`reads.key_index`); each is timed until it is complete, then the
+  look-up is timed with the others.
 
 Run: ``python bench/decay.py [--quick]``; prints the medians and their ratios to the
 undecayed read (the issue's bound is 2x), and what the decayed counts cost an import.
@@ -23,6 +26,7 @@ from collections.abc import Callable
 
 import orjson
 from fastapi.testclient import TestClient
+from sqlalchemy import text
 
 from harness import tagged_export
 from priorstore.app import create_app
@@ -100,20 +104,40 @@ def main(quick: bool) -> None:
                     f"(ratio {own / base:.2f}); half_life={HALF_LIFE / 2:g} (replayed) {other:.2f} s "
                     f"(ratio {other / base:.2f})"
                 )
+            asked = get("priors", "plain", **KEYS, half_life=HALF_LIFE / 2)
+            filling = []
+            while not filling or _keys_pending(http, "plain") != 0:
+                filling.append(_median(asked, 1))
+            print(
+                f"look-up of 3 keys, half_life={HALF_LIFE / 2:g} asked of the domain without one: "
+                f"{len(filling)} look-ups filled its key index in "
+                f"{', '.join(f'{t:.2f}' for t in filling)} s"
+            )
             look_ups = {
+                "asked": asked,
                 "base": get("priors", "plain", **KEYS),
                 "own": get("priors", "decay", **KEYS),
                 "other": get("priors", "decay", **KEYS, half_life=HALF_LIFE / 2),
                 "past": get("priors", "decay", **KEYS, as_of=version - 1),
             }
             times = _interleaved(look_ups, LOOK_UPS)
-            base, own, other, past = (times[name] for name in ("base", "own", "other", "past"))
+            base, own, other, past, asked_time = (
+                times[name] for name in ("base", "own", "other", "past", "asked")
+            )
             print(
                 f"look-up of 3 keys: undecayed {base * 1e3:.2f} ms; own half-life {own * 1e3:.2f} ms "
                 f"(ratio {own / base:.2f}); half_life={HALF_LIFE / 2:g} {other * 1e3:.1f} ms "
                 f"(ratio {other / base:.2f}); as_of={version - 1} {past * 1e3:.1f} ms "
-                f"(ratio {past / base:.2f})"
+                f"(ratio {past / base:.2f}); half_life={HALF_LIFE / 2:g} asked of the domain "
+                f"without one, indexed {asked_time * 1e3:.1f} ms (ratio {asked_time / base:.2f})"
             )
+
+
+def _keys_pending(http: TestClient, domain: str) -> int | None:
+    """How far the domain's key index is (`models.Domain.keys_pending`), read off its database."""
+    with http.app.state.engine.connect() as conn:
+        query = text("SELECT keys_pending FROM domains WHERE name = :name")
+        return conn.execute(query, {"name": domain}).scalar()
 
 
 if __name__ == "__main__":

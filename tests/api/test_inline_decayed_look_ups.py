@@ -3,35 +3,11 @@ the read lane; more deltas, or larger ones, go to the lane. Either way the answe
 whole replay's (the snapshot's), to the bit."""
 
 import pytest
-from fastapi.testclient import TestClient
 
-from priorstore.app import create_app
 from priorstore.reads import history
-from priorstore.settings import Settings
 
 ACTIONS = ["N", "S", "E", "W"]
 REPLAYED = [{"as_of": 7}, {"half_life": 0.5}, {"as_of": 6, "half_life": 4}]
-
-
-@pytest.fixture
-def store(database_url):
-    with TestClient(create_app(Settings(database_url=database_url, snapshot_cache_bytes=0))) as http:
-        yield http
-
-
-@pytest.fixture
-def lane_runs(store, monkeypatch):
-    """The keys of the reads that took the lane."""
-    lane = store.app.state.read_lane
-    runs: list = []
-    run = lane.run
-
-    async def counted(domain, key, work):
-        runs.append(key)
-        return await run(domain, key, work)
-
-    monkeypatch.setattr(lane, "run", counted)
-    return runs
 
 
 def fill(http, touched_by_each):
@@ -67,37 +43,26 @@ def look_ups_in_lane(runs):
 
 
 @pytest.mark.parametrize("params", REPLAYED)
-def test_keys_few_deltas_touched_are_answered_inline(store, lane_runs, params, database_url):
-    fill(store, lambda i: [f"k{i}", f"k{i + 1}", "shared"] if i < 6 else [f"k{i}"])
-    assert_the_whole_replays(store, params, ["k2", "k3", "k9", "nowhere"])
+def test_keys_few_deltas_touched_are_answered_inline(uncached_store, lane_runs, params, database_url):
+    fill(uncached_store, lambda i: [f"k{i}", f"k{i + 1}", "shared"] if i < 6 else [f"k{i}"])
+    assert_the_whole_replays(uncached_store, params, ["k2", "k3", "k9", "nowhere"])
     # PostgreSQL's look-ups take the pool, not the event loop: they keep the lane.
     assert len(look_ups_in_lane(lane_runs)) == (0 if database_url.startswith("sqlite") else 1)
 
 
 @pytest.mark.parametrize("params", REPLAYED)
-def test_a_key_more_deltas_touched_is_read_in_the_lane(store, lane_runs, params):
-    fill(store, lambda i: [f"k{i}", "shared"])  # 12 > INLINE_DELTAS touched "shared"
-    assert_the_whole_replays(store, params, ["shared", "k1"])
+def test_a_key_more_deltas_touched_is_read_in_the_lane(uncached_store, lane_runs, params):
+    fill(uncached_store, lambda i: [f"k{i}", "shared"])  # 12 > INLINE_DELTAS touched "shared"
+    assert_the_whole_replays(uncached_store, params, ["shared", "k1"])
     assert len(look_ups_in_lane(lane_runs)) == 1
 
 
-def test_larger_deltas_are_read_in_the_lane(store, lane_runs, monkeypatch, database_url):
-    fill(store, lambda i: [f"k{i}", f"k{i + 1}"])
+def test_larger_deltas_are_read_in_the_lane(uncached_store, lane_runs, monkeypatch, database_url):
+    fill(uncached_store, lambda i: [f"k{i}", f"k{i + 1}"])
     bound = history.INLINE_DELTA_BYTES
     monkeypatch.setattr(history, "INLINE_DELTA_BYTES", 100)  # smaller than any stored delta
-    assert_the_whole_replays(store, {"half_life": 0.5}, ["k2"])
+    assert_the_whole_replays(uncached_store, {"half_life": 0.5}, ["k2"])
     assert len(look_ups_in_lane(lane_runs)) == 1
     monkeypatch.setattr(history, "INLINE_DELTA_BYTES", bound)
-    assert_the_whole_replays(store, {"half_life": 0.5}, ["k5"])
+    assert_the_whole_replays(uncached_store, {"half_life": 0.5}, ["k5"])
     assert len(look_ups_in_lane(lane_runs)) == (1 if database_url.startswith("sqlite") else 2)
-
-
-def test_a_domain_without_a_half_life_keeps_the_lane(store, lane_runs):
-    assert (
-        store.post("/v1/domains", json={"name": "fade", "actions": ACTIONS, "pseudocount": 1.0}).status_code
-        == 201
-    )
-    body = {"observations": ["a"], "q": [[1.0, 0.0, 0.0, 0.0]]}
-    assert store.post("/v1/domains/fade/q-functions", json=body).status_code == 201
-    assert_the_whole_replays(store, {"half_life": 3}, ["a"])
-    assert len(look_ups_in_lane(lane_runs)) == 1

@@ -46,7 +46,8 @@ def routed(primary_url: str, standby: Standby) -> Iterator[TestClient]:
     """The app with the standby as its one replica, a domain `maze` at version 1 replayed."""
     engine = create_engine(primary_url)
     with engine.begin() as conn:
-        conn.execute(text("TRUNCATE api_keys, counts, contributions, domains RESTART IDENTITY CASCADE"))
+        tables = "api_keys, counts, decay_keys, contributions, domains"
+        conn.execute(text(f"TRUNCATE {tables} RESTART IDENTITY CASCADE"))
     engine.dispose()
     settings = Settings(
         database_url=primary_url,
@@ -143,6 +144,25 @@ def test_history_reads_on_the_replica_store_their_checkpoints_through_the_primar
     with engines.primary.connect() as conn:
         stored = conn.execute(text("SELECT version FROM checkpoints ORDER BY version")).scalars().all()
     assert stored == [2]  # checkpoint_every=2: built from the replica's ledger, kept by the primary
+
+
+def test_a_decayed_look_up_on_the_replica_indexes_the_keys_through_the_primary(routed, standby):
+    for key in ("two", "one"):
+        submit(routed, key)
+    standby.wait_caught_up()
+    params = {"obs": ["one", "two"], "half_life": 2, "mode": "alpha"}
+    replayed = routed.get("/v1/domains/maze/priors", params=params)
+    assert replayed.status_code == 200, replayed.text
+    engines = routed.app.state.read_engines  # type: ignore[attr-defined]
+    assert engines.in_turn() == engines.replicas  # the replica answered, and was not marked down
+    with engines.primary.connect() as conn:
+        assert conn.execute(text("SELECT keys_pending FROM domains")).scalar() == 0
+        indexed = conn.execute(text("SELECT count(*) FROM decay_keys")).scalar()
+    assert indexed == 3  # "one" by two contributions, "two" by one
+    standby.wait_caught_up()
+    indexed_read = routed.get("/v1/domains/maze/priors", params=params)  # the replica's index
+    assert indexed_read.json()["priors"] == replayed.json()["priors"]
+    assert indexed_read.json()["effective_counts"] == replayed.json()["effective_counts"]
 
 
 def test_a_stopped_replica_fails_no_read_and_is_used_again_once_back(routed, standby):

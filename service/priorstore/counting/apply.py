@@ -6,7 +6,9 @@ for them), adds or subtracts the delta in the counts table, moves the domain's v
 writes the ledger, in that order and in one transaction: counts and ledger never disagree.
 A domain with a half-life also keeps its forward-decayed counts here, in the same statements
 (`forward_decay`): every way a contribution comes or goes keeps them exact. (A domain's
-half-life is set when it is created and never changes, so nothing else moves them.)
+half-life is set when it is created and never changes, so nothing else moves them.) Its
+writes, and those of a domain a decayed look-up asked to index (`reads.key_index`), record
+which keys each contribution touched (`decay_keys`).
 """
 
 from collections.abc import Sequence
@@ -95,7 +97,7 @@ def apply(
             )
             ledger.add(conn, record.id, [new])
             row = ledger.by_uid(conn, record.id, uid)
-            if scale is not None:
+            if scale is not None or domains.keys_pending(conn, record.id) is not None:
                 decay_keys.add(conn, record.id, [(row.id, contribution.delta.keys)])
             first = answer(ledger.contribution(row, record.name))
             if contribution.idempotency_key is not None:
@@ -174,6 +176,10 @@ def apply_imported(
             counts.add_delta(conn, record.id, live)
         if contributions:
             ledger.add(conn, record.id, contributions)
+            if domains.keys_pending(conn, record.id) is not None:
+                _record_keys(
+                    conn, record.id, contributions, [Delta.from_bytes(new.delta) for new in contributions]
+                )
         return
     deltas = [Delta.from_bytes(new.delta) for new in contributions]
     kept = [
@@ -188,9 +194,16 @@ def apply_imported(
         counts.add_delta(conn, record.id, live, decayed)
     if contributions:
         ledger.add(conn, record.id, contributions)
-        ids = ledger.ids_by_uid(conn, record.id, [new.uid for new in contributions])
-        decay_keys.add(
-            conn,
-            record.id,
-            [(ids[new.uid], delta.keys) for new, delta in zip(contributions, deltas, strict=True)],
-        )
+        _record_keys(conn, record.id, contributions, deltas)
+
+
+def _record_keys(
+    conn: Connection, domain_id: int, contributions: Sequence[ledger.NewContribution], deltas: Sequence[Delta]
+) -> None:
+    """The keys of a batch of imported contributions, just added to the ledger."""
+    ids = ledger.ids_by_uid(conn, domain_id, [new.uid for new in contributions])
+    decay_keys.add(
+        conn,
+        domain_id,
+        [(ids[new.uid], delta.keys) for new, delta in zip(contributions, deltas, strict=True)],
+    )

@@ -13,10 +13,9 @@ weights and tie splits).
 """
 
 import dataclasses
-from collections.abc import Hashable, Iterator, Sequence
-from contextlib import closing, contextmanager
+from collections.abc import Sequence
+from contextlib import closing
 from dataclasses import dataclass
-from threading import Lock
 
 import numpy as np
 from sqlalchemy import Connection, Engine
@@ -29,7 +28,8 @@ from ..store.counts import ZERO_TOLERANCE
 from ..store.db import Reader, dbapi_read, is_sqlite, read_transaction, write_transaction
 from ..store.delta import Delta
 from ..store.key_arrays import key_array
-from . import decay
+from . import decay, key_index
+from .keyed_locks import KeyedLocks
 from .ledger_filters import LedgerFilter
 
 
@@ -170,7 +170,8 @@ def read(
     """The counts right after `ledger_filter.as_of` (default: now) without the contributions it
     excludes, decayed by the half-life asked for (`half_life`) or the domain's (`decay`).
     `keys`: only these are wanted (a look-up), so a decayed read of a domain that records
-    which contributions touched each key (one with a half-life) decodes only theirs.
+    which contributions touched each key (`key_index`) decodes only theirs; one that does not
+    yet is replayed whole, then fills in a batch of its index.
     `writer`: where missing checkpoints are stored when `engine` is a read-only replica."""
     # A decayed read sums live deltas only: it needs no checkpoints, nor the domain read twice.
     asked_to_decay = half_life is not None and half_life != decay.NO_DECAY
@@ -192,17 +193,26 @@ def read(
         at_version = dataclasses.replace(record, version=version)
         used = decay.used_half_life(record, half_life)
         if used is not None:
-            return _decayed(conn, at_version, ledger_filter, used, keys)
-        if not ledger_filter.excludes:
-            return Past(at_version, _replayed(conn, record, version), None)
-        live = ledger.live_tags(conn, record.id, version)
-        kept = [i for i, tags in live if ledger_filter.keeps(i, tags)]
-        excluded = [i for i, tags in live if not ledger_filter.keeps(i, tags)]
-        if len(kept) < len(excluded):
-            table = CountsTable.empty(record.n_actions).changed(ledger.deltas(conn, kept), [])
+            past = _decayed(conn, at_version, ledger_filter, used, keys)
+        elif not ledger_filter.excludes:
+            past = Past(at_version, _replayed(conn, record, version), None)
         else:
-            table = _replayed(conn, record, version).changed([], ledger.deltas(conn, excluded))
-    return Past(at_version, table, excluded)
+            past = Past(at_version, *_filtered(conn, record, ledger_filter, version))
+    if used is not None and keys is not None and not record.keys_indexed:
+        key_index.fill(writer or engine, domain_name)  # the next such look-up decodes less
+    return past
+
+
+def _filtered(
+    conn: Connection, record: domains.DomainRecord, ledger_filter: LedgerFilter, version: int
+) -> tuple[CountsTable, list[int]]:
+    """The undecayed counts at `version` without the contributions the filter excludes, and those."""
+    live = ledger.live_tags(conn, record.id, version)
+    kept = [i for i, tags in live if ledger_filter.keeps(i, tags)]
+    excluded = [i for i, tags in live if not ledger_filter.keeps(i, tags)]
+    if len(kept) < len(excluded):
+        return CountsTable.empty(record.n_actions).changed(ledger.deltas(conn, kept), []), excluded
+    return _replayed(conn, record, version).changed([], ledger.deltas(conn, excluded)), excluded
 
 
 def _decayed(
@@ -216,11 +226,11 @@ def _decayed(
     each weighted by its age in versions. Only live deltas are summed (a retracted one is
     simply left out), so nothing cancels and no cell is dropped for coming back near zero: a
     key any kept contribution touched stays known, however small its decayed count. With
-    `keys`, for a domain with a half-life, only the contributions that touched them are
+    `keys`, for a domain whose keys are indexed, only the contributions that touched them are
     decoded, and only their cells of those keys summed (with a filter, the tags of the live
     ledger are still read whole: the answer lists every exclusion)."""
     version = record.version
-    wanted = None if keys is None or record.half_life is None else key_array(sorted(set(keys)))
+    wanted = None if keys is None or not record.keys_indexed else key_array(sorted(set(keys)))
     if wanted is None:
         live = [(e.id, e.version) for e in ledger.changes(conn, record.id, 0, version) if e.live_at(version)]
     else:
@@ -269,8 +279,8 @@ def few_deltas_look_up(
     reader: Reader = dbapi_read,
 ) -> Past | None:
     """`read`'s decayed look-up of `keys`, when it is small enough to answer without the read
-    lane (on the event loop's connection, `inline_reads`): a domain with a half-life, no
-    exclusions, and few small deltas touching the keys. Its cost is bounded (at most
+    lane (on the event loop's connection, `inline_reads`): a domain whose keys are indexed,
+    no exclusions, and few small deltas touching the keys. Its cost is bounded (at most
     INLINE_DELTAS deltas of INLINE_DELTA_BYTES in all are read and decoded), so a burst of
     them cannot hold up the store as unbounded replays in the lane would; the answer is the
     lane's to the bit (the same deltas, summed in the same order). None: the lane reads it."""
@@ -279,7 +289,7 @@ def few_deltas_look_up(
         record.check_readable()
         version = target_version(record, ledger_filter)
         used = decay.used_half_life(record, half_life)
-        if used is None or record.half_life is None or ledger_filter.excludes:
+        if used is None or not record.keys_indexed or ledger_filter.excludes:
             return None
         wanted = key_array(sorted(set(keys)))
         touching = decay_keys.few_live_touching(
@@ -341,31 +351,7 @@ def build_all_checkpoints(engine: Engine, domain_name: str, every: int) -> None:
         pass
 
 
-class _KeyedLocks:
-    """One lock per key, forgotten when no thread holds or waits for it."""
-
-    def __init__(self) -> None:
-        self._guard = Lock()
-        self._locks: dict[Hashable, tuple[Lock, int]] = {}
-
-    @contextmanager
-    def held(self, key: Hashable) -> Iterator[None]:
-        with self._guard:
-            lock, users = self._locks.get(key, (Lock(), 0))
-            self._locks[key] = (lock, users + 1)
-        try:
-            with lock:
-                yield
-        finally:
-            with self._guard:
-                lock, users = self._locks[key]
-                if users == 1:
-                    del self._locks[key]
-                else:
-                    self._locks[key] = (lock, users - 1)
-
-
-_BUILDING = _KeyedLocks()
+_BUILDING = KeyedLocks()
 
 
 def _store_checkpoints(

@@ -59,10 +59,16 @@ class DomainRecord:
     importing: bool = False  # an import that keeps versions has not finished
     half_life: float | None = None  # in versions: its prior reads decay by it (`reads.decay`)
     features: dict[str, Any] | None = None  # the layout of its structured keys (`reads.features`)
+    keys_pending: int | None = None  # `models.Domain.keys_pending`: how far its key index is
 
     @property
     def n_actions(self) -> int:
         return len(self.actions)
+
+    @property
+    def keys_indexed(self) -> bool:
+        """Whether `decay_keys` names every contribution that touched each of its keys."""
+        return self.keys_pending == 0
 
     def check_readable(self) -> None:
         """Refuse to read a ledger that an import is still filling in (409)."""
@@ -104,6 +110,7 @@ def _record(row: Any) -> DomainRecord:
         importing=bool(row.importing),
         half_life=row.half_life,
         features=row.features,
+        keys_pending=row.keys_pending,
     )
 
 
@@ -125,6 +132,7 @@ _DOMAIN_COLUMNS = (
     "epoch",
     "version",
     "importing",
+    "keys_pending",
     "created_at",
     "name",
     "actions",
@@ -141,10 +149,10 @@ _records: "weakref.WeakKeyDictionary[Engine, dict[tuple[Any, Any], DomainRecord]
 
 
 def current_record(engine: Engine, cursor: Any, name: str) -> DomainRecord:
-    """`domains.find` on a DBAPI cursor. Only the version (and the import flag) of a domain
-    row ever change under one epoch, so the decoded record is cached by the row's identity
-    (id, epoch) and those are taken fresh; decoding through the column types keeps it the
-    same as `find`."""
+    """`domains.find` on a DBAPI cursor. Only the version, the import flag and how far its
+    keys are indexed ever change under one epoch, so the decoded record is cached by the
+    row's identity (id, epoch) and those are taken fresh; decoding through the column types
+    keeps it the same as `find`."""
     mark = "?" if is_sqlite(engine) else "%s"
     cursor.execute(f"SELECT {', '.join(_DOMAIN_COLUMNS)} FROM domains WHERE name = {mark}", (name,))
     row = cursor.fetchone()
@@ -164,10 +172,10 @@ def current_record(engine: Engine, cursor: Any, name: str) -> DomainRecord:
             process = impl.result_processor(engine.dialect, None)
             decoded[column] = process(value) if process is not None and value is not None else value
         record = cache[(row[0], row[1])] = _record(SimpleNamespace(**decoded))
-    importing = bool(row[3])
-    if record.version == row[2] and record.importing == importing:
+    importing, keys_pending = bool(row[3]), row[4]
+    if record.version == row[2] and record.importing == importing and record.keys_pending == keys_pending:
         return record
-    return dataclasses.replace(record, version=row[2], importing=importing)
+    return dataclasses.replace(record, version=row[2], importing=importing, keys_pending=keys_pending)
 
 
 def find_or_create(conn: Connection, spec: DomainSpec) -> DomainRecord:
@@ -270,6 +278,20 @@ def decay_state(conn: Connection, domain_id: int) -> tuple[float | None, int | N
     return row.half_life, row.decay_base
 
 
+def keys_pending(conn: Connection, domain_id: int) -> int | None:
+    """How far back the domain's key index may lack rows, as its row holds it now (read under
+    `hold`; `models.Domain.keys_pending`): None when its writes do not record their keys."""
+    pending = conn.execute(
+        select(domains_table.c.keys_pending).where(domains_table.c.id == domain_id)
+    ).scalar()
+    return None if pending is None else int(pending)
+
+
+def set_keys_pending(conn: Connection, domain_id: int, pending: int) -> None:
+    """Record how far back the domain's key index may still lack rows (under `hold`)."""
+    conn.execute(update(domains_table).where(domains_table.c.id == domain_id).values(keys_pending=pending))
+
+
 def set_decay_base(conn: Connection, domain_id: int, base: int) -> None:
     """Move the base of the forward-decayed counts (a rebase), in the transaction that rescales them."""
     conn.execute(update(domains_table).where(domains_table.c.id == domain_id).values(decay_base=base))
@@ -333,6 +355,7 @@ def insert_new(
             half_life=spec.half_life,
             features=spec.features,
             decay_base=None if spec.half_life is None else 0,  # `counting.forward_decay`
+            keys_pending=None if spec.half_life is None else 0,  # `decay_keys`
             version=0,
             epoch=new_epoch(),
             idempotency_key=idempotency_key,

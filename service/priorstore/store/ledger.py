@@ -366,6 +366,29 @@ def deltas(conn: Connection, contribution_ids: Sequence[int]) -> list[Delta]:
     return found
 
 
+def last_id(conn: Connection, domain_id: int) -> int:
+    """The domain's newest contribution id; 0 when it has none."""
+    newest = conn.execute(
+        select(func.max(contributions_table.c.id)).where(contributions_table.c.domain_id == domain_id)
+    ).scalar()
+    return int(newest or 0)
+
+
+def stored_deltas_down_from(
+    conn: Connection, domain_id: int, newest: int, limit: int
+) -> list[tuple[int, bytes]]:
+    """(id, stored delta) of at most `limit` of the domain's contributions with ids up to
+    `newest`, newest first, retracted ones too (`reads.key_index` walks the ledger back)."""
+    c = contributions_table.c
+    rows = conn.execute(
+        select(c.id, c.delta)
+        .where(c.domain_id == domain_id, c.id <= newest)
+        .order_by(c.id.desc())
+        .limit(limit)
+    )
+    return [(int(row.id), row.delta) for row in rows]
+
+
 def live_deltas(conn: Connection, domain_id: int) -> list[Delta]:
     """The deltas of every contribution that is not retracted."""
     blobs = conn.execute(

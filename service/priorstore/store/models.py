@@ -72,6 +72,10 @@ class Domain(Base):
     # Revision 0011: the base version B of its forward-decayed counts (`counts.decayed`), for
     # a domain with a half-life; NULL for one without.
     decay_base: Mapped[int | None] = mapped_column(BigInteger)
+    # Revision 0013: whether its writes record their keys (`decay_keys`) and how far back
+    # rows may be missing: NULL: not recorded; N: contributions with ids <= N may lack them;
+    # 0: complete (always, for a domain with a half-life).
+    keys_pending: Mapped[int | None] = mapped_column(BigInteger)
     version: Mapped[int] = mapped_column(BigInteger, default=0)  # revision 0007: BIGINT
     idempotency_key: Mapped[str | None] = mapped_column(String(256), unique=True)
     request_digest: Mapped[str | None] = mapped_column(String(64))
@@ -109,9 +113,10 @@ class Count(Base):
 
 
 class DecayKey(Base):
-    """Revision 0011, for a domain with a half-life only: which contributions (live or
-    retracted) touched each observation key, so a decayed read of a few keys that replays the
-    ledger decodes only their deltas. Like counts, no foreign key (checked per row); writes
+    """Revision 0011, for a domain with a half-life (and, since 0013, one a decayed look-up
+    asked to index, `Domain.keys_pending`): which contributions (live or retracted) touched
+    each observation key, so a decayed read of a few keys that replays the ledger decodes
+    only their deltas. Like counts, no foreign key (checked per row); writes
     and `domains.remove` lock the domain row instead."""
 
     __tablename__ = "decay_keys"

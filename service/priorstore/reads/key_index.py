@@ -1,0 +1,55 @@
+"""The key index of a domain without a half-life, made when a decayed look-up first asks.
+
+A decayed look-up of a few keys decodes only the deltas that touched them when the domain
+records, per key, which contributions touched it (`decay_keys`); a domain with a half-life
+always does. One without pays nothing for it until a look-up asks for a half-life: from
+then on its writes record their keys (as a decaying domain's do, costing its writes the
+same), and that look-up and the next fill in the older contributions, newest first, a
+bounded batch each, so no request pays for a long ledger at once. Until the index is
+complete a look-up replays the whole ledger; the answers are the same either way.
+"""
+
+from sqlalchemy import Engine
+
+from ..errors import NotFound
+from ..store import decay_keys, domains, ledger
+from ..store.db import write_transaction
+from ..store.delta import Delta
+from .keyed_locks import KeyedLocks
+
+#: Contributions one transaction indexes: 250 of 100 keys each held SQLite's writer lock
+#: for about 50 ms.
+BATCH = 250
+#: Batches one look-up indexes at most after its answer is computed.
+BATCHES_PER_READ = 8
+
+_FILLING = KeyedLocks()
+
+
+def fill(engine: Engine, domain_name: str) -> bool:
+    """Start recording the domain's keys if its writes do not yet, and index up to
+    BATCHES_PER_READ batches of its older contributions; True when its index is complete. Each batch is one
+    write transaction under the domain's row lock, which the domain's writers take too, so
+    a contribution is indexed by its writer or by a batch, never by both or neither."""
+    with _FILLING.held((id(engine), domain_name)):  # concurrent look-ups fill it once
+        for _ in range(BATCHES_PER_READ):
+            with write_transaction(engine) as conn:
+                try:
+                    record = domains.find(conn, domain_name)
+                except NotFound:
+                    return False  # deleted since the look-up read it
+                if not domains.hold_if_same(conn, record.id, record.epoch):
+                    return False  # an import is filling its ledger in: later
+                pending = domains.keys_pending(conn, record.id)
+                if pending == 0:
+                    return True
+                if pending is None:  # writes from now on record their own keys
+                    pending = ledger.last_id(conn, record.id)
+                if pending:
+                    older = ledger.stored_deltas_down_from(conn, record.id, pending, BATCH)
+                    decay_keys.add(conn, record.id, [(i, Delta.from_bytes(blob).keys) for i, blob in older])
+                    pending = older[-1][0] - 1 if len(older) == BATCH else 0
+                domains.set_keys_pending(conn, record.id, pending)
+            if pending == 0:
+                return True
+    return False
