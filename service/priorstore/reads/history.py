@@ -339,7 +339,7 @@ def ensure_checkpoints(
             built = []
             for at in range(since + every, until + 1, every):
                 table = replay(conn, table, entries, since, at)
-                built.append((at, table.to_delta().to_bytes()))
+                built.append((at, table.to_delta().to_bytes(narrow_keys=True)))
                 since = at
         return _store_checkpoints(writer or engine, record, built)
 

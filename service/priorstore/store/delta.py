@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import npz_fast
-from .key_arrays import ENDS, UTF8, loaded_keys, stored_keys
+from .key_arrays import ASCII, ENDS, UTF8, loaded_keys, stored_keys
 
 DELTA_COMPRESSLEVEL = 1
 
@@ -37,12 +37,13 @@ class Delta:
     def negated(self) -> "Delta":
         return Delta(self.keys, self.key_index, self.action, -self.count)
 
-    def to_bytes(self) -> bytes:
+    def to_bytes(self, narrow_keys: bool = False) -> bytes:
         """An npz, deflated at level 1: numpy's default level took 7x as long (0.43 s for
-        250k keys) to save 12% of the size."""
+        250k keys) to save 12% of the size. `narrow_keys`: ASCII keys one byte a character
+        (`stored_keys`; checkpoints only: ledger rows and exports keep the format others read)."""
         buffer = io.BytesIO()
         arrays = {
-            **stored_keys(self.keys),
+            **stored_keys(self.keys, narrow=narrow_keys),
             STORED_INDEX: self.key_index,
             "action": self.action,
             "count": self.count,
@@ -72,7 +73,9 @@ class Delta:
 
 
 def _n_keys(data: dict[str, np.ndarray]) -> int:
-    return int(data[ENDS].shape[0]) if "keys" not in data and UTF8 in data else int(data["keys"].shape[0])
+    if "keys" in data:
+        return int(data["keys"].shape[0])
+    return int(data[ENDS].shape[0]) if UTF8 in data else int(data[ASCII].shape[0])
 
 
 def _wanted_positions(data: dict[str, np.ndarray], wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -80,7 +83,7 @@ def _wanted_positions(data: dict[str, np.ndarray], wanted: np.ndarray) -> tuple[
     are searched as bytes (their order is the keys' code point order), so only the few found
     are decoded."""
     if "keys" in data or UTF8 not in data:
-        stored = data["keys"]
+        stored = loaded_keys(data)
         position = np.searchsorted(stored, wanted)
         known = position < stored.shape[0]
         known[known] = stored[position[known]] == wanted[known]
