@@ -52,7 +52,7 @@ def test_look_ups_fill_the_index_a_batch_each_and_writes_meanwhile_index_themsel
     uncached_store, monkeypatch
 ):
     monkeypatch.setattr(key_index, "BATCH", 3)
-    monkeypatch.setattr(key_index, "BATCHES_PER_READ", 1)
+    monkeypatch.setattr(key_index, "MOST_BATCHES", 1)
     fill_flat(uncached_store)
     assert keys_pending(uncached_store) is None
     seen = []

@@ -13,6 +13,7 @@ weights and tie splits).
 """
 
 import dataclasses
+import time
 from collections.abc import Sequence
 from contextlib import closing
 from dataclasses import dataclass
@@ -192,6 +193,7 @@ def read(
         )
         at_version = dataclasses.replace(record, version=version)
         used = decay.used_half_life(record, half_life)
+        started = time.perf_counter()
         if used is not None:
             past = _decayed(conn, at_version, ledger_filter, used, keys)
         elif not ledger_filter.excludes:
@@ -199,7 +201,8 @@ def read(
         else:
             past = Past(at_version, *_filtered(conn, record, ledger_filter, version))
     if used is not None and keys is not None and not record.keys_indexed:
-        key_index.fill(writer or engine, domain_name)  # the next such look-up decodes less
+        # As long again on its index as on the replay: the next such look-up decodes less.
+        key_index.fill(writer or engine, domain_name, time.perf_counter() - started)
     return past
 
 

@@ -4,10 +4,13 @@ A decayed look-up of a few keys decodes only the deltas that touched them when t
 records, per key, which contributions touched it (`decay_keys`); a domain with a half-life
 always does. One without pays nothing for it until a look-up asks for a half-life: from
 then on its writes record their keys (as a decaying domain's do, costing its writes the
-same), and that look-up and the next fill in the older contributions, newest first, a
-bounded batch each, so no request pays for a long ledger at once. Until the index is
-complete a look-up replays the whole ledger; the answers are the same either way.
+same), and that look-up and the next fill in the older contributions, newest first, each
+for about as long as its replay took: none pays more than twice what it would have, and a
+long ledger is indexed in as few slow look-ups as a short one. Until the index is complete
+a look-up replays the whole ledger; the answers are the same either way.
 """
+
+import time
 
 from sqlalchemy import Engine
 
@@ -20,19 +23,22 @@ from .keyed_locks import KeyedLocks
 #: Contributions one transaction indexes: 250 of 100 keys each held SQLite's writer lock
 #: for about 50 ms.
 BATCH = 250
-#: Batches one look-up indexes at most after its answer is computed.
-BATCHES_PER_READ = 8
+#: Batches one look-up indexes at most, however slow its replay was.
+MOST_BATCHES = 400
 
 _FILLING = KeyedLocks()
 
 
-def fill(engine: Engine, domain_name: str) -> bool:
-    """Start recording the domain's keys if its writes do not yet, and index up to
-    BATCHES_PER_READ batches of its older contributions; True when its index is complete. Each batch is one
-    write transaction under the domain's row lock, which the domain's writers take too, so
-    a contribution is indexed by its writer or by a batch, never by both or neither."""
+def fill(engine: Engine, domain_name: str, seconds: float) -> bool:
+    """Start recording the domain's keys if its writes do not yet, and index batches of its
+    older contributions for about `seconds` (a look-up's replay time: it pays at most twice
+    what it would have, and a long ledger takes as few slow look-ups as a short one), one at
+    least; True when its index is complete. Each batch is one write transaction under the
+    domain's row lock, which the domain's writers take too, so a contribution is indexed by
+    its writer or by a batch, never by both or neither."""
+    started = time.perf_counter()
     with _FILLING.held((id(engine), domain_name)):  # concurrent look-ups fill it once
-        for _ in range(BATCHES_PER_READ):
+        for _ in range(MOST_BATCHES):
             with write_transaction(engine) as conn:
                 try:
                     record = domains.find(conn, domain_name)
@@ -52,4 +58,6 @@ def fill(engine: Engine, domain_name: str) -> bool:
                 domains.set_keys_pending(conn, record.id, pending)
             if pending == 0:
                 return True
+            if time.perf_counter() - started >= seconds:
+                return False
     return False
