@@ -4,8 +4,10 @@ Each round takes one floor (`floors.sqlite_lookup_json`), then one request of ev
 so the machine's load hits all alike; each repeat prints medians and means. Beside the SDK's
 figure it prints the HTTP floor: the same request and answer sizes through the same uvicorn
 to a route that does nothing (`trivial_app.py`'s ``/echo``), and the service's own request
-without the SDK's decoding. ``--before DIR`` adds a second service from another checkout's
-``service/`` folder (an A/B of a change).
+without the SDK's decoding, and the SDK against the same service keeping no counts tables
+in memory (`HOT_TABLE_BYTES=0`: every look-up reads the database, as the first ones after a
+write do). ``--before DIR`` adds a service from another checkout's ``service/`` folder (an
+A/B of a change).
 
 Run: ``.venv/bin/python bench/query_ab.py --repeats 3 --rounds 21 [--before OTHER/service]``.
 """
@@ -58,7 +60,9 @@ def main() -> int:
         folder = stack.enter_context(tempfile.TemporaryDirectory())
         floor_db = f"{folder}/floor.sqlite"
         floors.sqlite_ingest(floor_db, observations, q)
-        servers: dict[str, dict[str, str]] = {"after": {}}
+        # The same code with no counts tables kept in memory (`reads.hot_tables`): what a
+        # look-up costs at a version it is the first to ask for (a write just moved it).
+        servers: dict[str, dict[str, str]] = {"after": {}, "after, no tables": {"HOT_TABLE_BYTES": "0"}}
         if args.before is not None:
             servers = {"before": {"PYTHONPATH": args.before}, **servers}
         urls = {name: _served(stack, env) for name, env in servers.items()}

@@ -36,6 +36,7 @@ from .api.schemas import PriorQueryIn, QFunctionIn, TrajectoriesIn
 from .errors import PriorStoreError
 from .ops.export_format import ExportDocument
 from .reads import inline_reads
+from .reads.hot_tables import HotTables
 from .reads.read_lane import ReadLane
 from .reads.snapshot_cache import SnapshotCache
 from .settings import Limits, Settings
@@ -151,6 +152,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         key_engine = make_engine(settings.database_url, settings.sqlite_busy_timeout_ms, pool_size=1)
         app.state.key_cache = KeyCache(key_engine, settings.auth_cache_seconds)
         app.state.snapshot_cache = SnapshotCache(settings.snapshot_cache_bytes)
+        app.state.hot_tables = HotTables(settings.hot_table_bytes)
         app.state.read_lane = ReadLane(settings.history_reads, settings.history_reads_per_domain)
         replicas = [replica_engine(url) for url in settings.read_database_urls()]
         app.state.read_engines = ReadEngines(app.state.engine, replicas, settings.replica_down_seconds)
@@ -164,6 +166,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             app.state.read_engines.dispose()
             app.state.engine.dispose()
             app.state.key_cache.close()
+            app.state.hot_tables.close()
 
     # Swagger UI and ReDoc from assets in an installed package, so /docs works offline.
     app = FastAPIOffline(

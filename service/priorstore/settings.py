@@ -77,6 +77,8 @@ class Settings(BaseSettings):
     auth_cache_seconds: float = Field(1.0, ge=0)
     # Encoded snapshots kept per process, by ETag (a body larger than this is not kept).
     snapshot_cache_bytes: int = Field(64 * 1024 * 1024, ge=0)
+    # Whole counts tables kept per process for look-ups of many keys (`reads.hot_tables`); 0: none.
+    hot_table_bytes: int = Field(128 * 1024 * 1024, ge=0)
     # The dashboard loads every domain's live table in the background, not only those it was
     # asked about, so no first view waits on a load; it shares the GIL with the API (`ui.keeper`).
     ui_preload: bool = False

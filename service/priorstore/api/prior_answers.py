@@ -74,7 +74,8 @@ async def _answer(
     one replays in the read lane, where concurrent reads of the same past (one ETag) share the replay."""
     if plain(ledger_filter):
         try:
-            result = await small_read(engine, len(keys), priors.query, name, keys, mode, seed, half_life)
+            query = (name, keys, mode, seed, half_life, state.hot_tables)
+            result = await small_read(engine, len(keys), priors.query, *query)
             check_reached(result.record.version, at_least)
             return priors_response(result, mode, format)
         except decay.DecayedDomain:

@@ -11,6 +11,7 @@ from ..counting.dirichlet import transform
 from ..store import counts, domains, ledger
 from ..store.db import Reader, dbapi_read, is_sqlite, read_transaction
 from . import decay, history
+from .hot_tables import HotTables
 from .ledger_filters import LedgerFilter
 
 
@@ -42,19 +43,21 @@ def query(
     mode: str,
     seed: int | None,
     half_life: float | None = decay.NO_DECAY,
+    hot: HotTables | None = None,
     reader: Reader = dbapi_read,
 ) -> Priors:
     """Priors for a batch of observation keys; unseen keys get the pseudocount and known=False.
     `half_life=None` (the domain's own) or the domain's own reads its decayed counts; another
     raises `DecayedDomain`: that prior is read from the ledger (`history.read`); the default
-    reads the counts undecayed."""
+    reads the counts undecayed, from `hot`'s table of the domain when it has one at its version."""
     with reader(engine) as cursor:
         # The version is read before the counts, so counts are never older than the version.
         record = domains.current_record(engine, cursor, domain_name)
         record.check_readable()
         used = decay.live_half_life(record, half_life)
         if used is None:
-            found, known = counts.counts_for_keys(
+            kept = None if hot is None else hot.look_up(engine, record, keys)
+            found, known = kept or counts.counts_for_keys(
                 cursor, is_sqlite(engine), record.id, keys, record.n_actions
             )
             return Priors(record, keys, transform(found + record.pseudocount, mode, seed), known)

@@ -1,0 +1,117 @@
+"""A domain's whole counts table kept in memory while its version stands, so that a look-up of
+many keys is a binary search instead of a statement that probes the database once a key.
+
+SQLite's look-up of 10,000 keys costs about 2 us a key (the query's floor,
+`bench/floors.py`); a search of the keys in memory a tenth of that. A table is the counts as
+one snapshot read them at version V (`counts.all_counts_arrays`), so a look-up at V reads
+from it exactly what the statement would; a write moves the version, and a table of an
+older one is never read again. A domain's table is loaded in the background the second
+time a look-up of many keys finds none at one version: a domain written between every such
+look-up never pays for a load. Tables are kept least recently used first out, within
+`max_bytes`; a domain whose table is larger is not loaded again.
+"""
+
+import logging
+from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from threading import Lock
+
+import numpy as np
+from sqlalchemy import Engine
+
+from ..store import counts, domains
+from ..store.db import read_transaction
+from ..store.key_arrays import key_lengths
+from .history import CountsTable
+
+#: Look-ups of at least this many keys read a kept table (fewer cost the database little).
+MANY_KEYS = 256
+
+log = logging.getLogger(__name__)
+Domain = tuple[int, str]  # (id, epoch): a domain's history
+
+
+@dataclass(frozen=True)
+class _Table:
+    version: int
+    counts: CountsTable
+    size: int  # bytes
+
+
+class HotTables:
+    """Counts tables by domain, each at one version, loaded on this process's own thread."""
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes = max_bytes
+        self._lock = Lock()
+        self._tables: OrderedDict[Domain, _Table] = OrderedDict()
+        self._size = 0
+        self._missed: dict[Domain, int] = {}  # the version of each domain's last miss
+        self._loading: set[Domain] = set()
+        self._too_big: set[Domain] = set()
+        self._loader = ThreadPoolExecutor(1, thread_name_prefix="hot-tables") if max_bytes else None
+
+    def look_up(
+        self, engine: Engine, record: domains.DomainRecord, keys: list[str]
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The counts of `keys` at `record.version` from the kept table, or None (the caller
+        reads the database; a second miss at one version has a table loaded)."""
+        if self._loader is None or len(keys) < MANY_KEYS:
+            return None
+        domain = (record.id, record.epoch)
+        with self._lock:
+            table = self._tables.get(domain)
+            if table is not None and table.version == record.version:
+                self._tables.move_to_end(domain)
+            else:
+                table = None
+                if self._missed.get(domain) != record.version:
+                    self._missed[domain] = record.version
+                elif domain not in self._loading and domain not in self._too_big:
+                    self._loading.add(domain)
+                    self._loader.submit(self._load, engine, record.name, domain)
+        return None if table is None else table.counts.lookup(keys)
+
+    def version_kept(self, record: domains.DomainRecord) -> int | None:
+        """The version of the domain's kept table, if one is kept."""
+        with self._lock:
+            table = self._tables.get((record.id, record.epoch))
+            return None if table is None else table.version
+
+    def close(self) -> None:
+        if self._loader is not None:
+            self._loader.shutdown(wait=True, cancel_futures=True)
+
+    def _load(self, engine: Engine, name: str, domain: Domain) -> None:
+        try:
+            with read_transaction(engine, snapshot=True) as conn:  # the version and its counts
+                record = domains.find(conn, name)
+                if (record.id, record.epoch) != domain or record.importing:
+                    return
+                keys, found = counts.all_counts_arrays(conn, record.id, record.n_actions)
+            self._keep(domain, _Table(record.version, CountsTable(keys, found), _bytes(keys, found)))
+        except Exception:  # a table only saves time: the look-ups read the database meanwhile
+            log.exception("loading the counts of domain %r into memory failed", name)
+        finally:
+            with self._lock:
+                self._loading.discard(domain)
+
+    def _keep(self, domain: Domain, table: _Table) -> None:
+        with self._lock:
+            if table.size > self.max_bytes:
+                self._too_big.add(domain)
+                return
+            previous = self._tables.pop(domain, None)
+            if previous is not None:
+                self._size -= previous.size
+            self._tables[domain] = table
+            self._size += table.size
+            while self._size > self.max_bytes:
+                self._size -= self._tables.popitem(last=False)[1].size
+
+
+def _bytes(keys: np.ndarray, found: np.ndarray) -> int:
+    """What a table holds: object keys count their strings too (about 50 bytes and one a character)."""
+    strings = int(key_lengths(keys).sum()) + 50 * keys.size if keys.dtype.kind == "O" else 0
+    return int(keys.nbytes + found.nbytes) + strings

@@ -1,0 +1,120 @@
+"""Look-ups of many keys from a domain's counts table kept in memory: the second such look-up
+at one version loads it in the background, later ones at that version read it, and the
+answers are the database's, to the bit, before and after, across writes and retractions."""
+
+import time
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from priorstore.app import create_app
+from priorstore.reads import hot_tables
+from priorstore.settings import Settings
+from priorstore.store import domains
+
+ACTIONS = ["N", "S", "E", "W"]
+KEYS = [f"k{i:04d}" for i in range(1000)]
+ASKED = [*KEYS[::3], "nowhere", "k9999"]  # 334 known keys and two never seen
+
+
+def store(database_url, **settings):
+    return TestClient(create_app(Settings(database_url=database_url, **settings)))
+
+
+def submit(http, keys, seed, name="big"):
+    q = np.random.default_rng(seed).normal(size=(len(keys), len(ACTIONS))).tolist()
+    made = http.post(f"/v1/domains/{name}/q-functions", json={"observations": keys, "q": q, "weight": 0.7})
+    assert made.status_code == 201, made.text
+    return made.json()["id"]
+
+
+def query(http, name="big"):
+    body = {"observations": ASKED, "mode": "alpha"}
+    answer = http.post(f"/v1/domains/{name}/priors/query", json=body)
+    assert answer.status_code == 200, answer.text
+    return answer.json()
+
+
+def kept_version(http, name="big"):
+    with http.app.state.engine.connect() as conn:
+        record = domains.find(conn, name)
+    return http.app.state.hot_tables.version_kept(record)
+
+
+def wait_kept(http, version, name="big"):
+    deadline = time.monotonic() + 10
+    while kept_version(http, name) != version:
+        assert time.monotonic() < deadline, "the table was not loaded"
+        time.sleep(0.02)
+
+
+@pytest.fixture
+def http(database_url):
+    with store(database_url) as client:
+        assert client.post("/v1/domains", json={"name": "big", "actions": ACTIONS}).status_code == 201
+        yield client
+
+
+def test_the_second_look_up_at_a_version_loads_the_table_and_the_answers_stay_the_databases(http):
+    submit(http, KEYS, 0)
+    submit(http, KEYS[:500], 1)
+    first = query(http)  # the database's answer; no table yet
+    assert kept_version(http) is None
+    assert query(http) == first  # a second miss at version 2: loading
+    wait_kept(http, 2)
+    assert query(http) == first  # from the table
+    assert first["known"] == [True] * 334 + [False, False]
+
+
+def test_a_write_or_a_retraction_moves_past_the_table_and_the_next_version_is_loaded_in_turn(http):
+    made = submit(http, KEYS, 0)
+    query(http)
+    query(http)
+    wait_kept(http, 1)
+    submit(http, KEYS[200:700], 2)
+    moved = query(http)  # version 2: the table of version 1 is not read
+    assert moved["version"] == 2 and kept_version(http) == 1
+    assert query(http) == moved
+    wait_kept(http, 2)
+    assert query(http) == moved
+    assert http.delete(f"/v1/domains/big/contributions/{made}").status_code == 200
+    retracted = query(http)
+    assert retracted["version"] == 3 and retracted != moved
+    assert query(http) == retracted
+    wait_kept(http, 3)
+    assert query(http) == retracted
+    assert retracted["known"][:67] == [False] * 67  # KEYS[:200] came only from the retracted one
+
+
+def test_a_few_keys_and_a_decaying_domains_own_reads_never_load_one(http):
+    submit(http, KEYS, 0)
+    for _ in range(3):
+        few = http.get("/v1/domains/big/priors", params={"obs": KEYS[:5]})
+        assert few.status_code == 200
+    assert (
+        http.post("/v1/domains", json={"name": "fade", "actions": ACTIONS, "half_life": 4}).status_code == 201
+    )
+    submit(http, KEYS, 0, name="fade")
+    for _ in range(3):
+        query(http, "fade")
+    time.sleep(0.2)
+    assert kept_version(http) is None and kept_version(http, "fade") is None
+
+
+def test_a_table_over_the_bound_is_not_kept_nor_loaded_again(database_url, monkeypatch):
+    loads = []
+    load = hot_tables.HotTables._load
+    monkeypatch.setattr(hot_tables.HotTables, "_load", lambda self, *args: loads.append(load(self, *args)))
+    with store(database_url, hot_table_bytes=1024) as http:
+        assert http.post("/v1/domains", json={"name": "big", "actions": ACTIONS}).status_code == 201
+        submit(http, KEYS, 0)
+        answers = [query(http) for _ in range(2)]
+        deadline = time.monotonic() + 10
+        while not loads:
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        answers += [query(http) for _ in range(3)]
+        time.sleep(0.2)
+        assert len(loads) == 1 and kept_version(http) is None
+        assert all(answer == answers[0] for answer in answers)
