@@ -95,13 +95,16 @@ def export_document(
 
 
 @contextmanager
-def scratch_postgres_database(admin_url: str, prefix: str, migrated: bool) -> Iterator[str]:
+def scratch_postgres_database(
+    admin_url: str, prefix: str, migrated: bool, options: str = ""
+) -> Iterator[str]:
     """A PostgreSQL database of its own on `admin_url`'s server, dropped (even with open
-    connections) afterwards: the tests' and the benchmarks' one way to get one."""
+    connections) afterwards: the tests' and the benchmarks' one way to get one. `options`:
+    the rest of its CREATE DATABASE (a collation, say)."""
     name = f"{prefix}_{uuid.uuid4().hex[:10]}"
     admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
     with admin.connect() as conn:
-        conn.execute(text(f'CREATE DATABASE "{name}"'))
+        conn.execute(text(f'CREATE DATABASE "{name}" {options}'))
     url = admin_url.rsplit("/", 1)[0] + f"/{name}"
     try:
         if migrated:
@@ -114,11 +117,11 @@ def scratch_postgres_database(admin_url: str, prefix: str, migrated: bool) -> It
 
 
 @contextmanager
-def new_postgres_database(migrated: bool = True) -> Iterator[str]:
+def new_postgres_database(migrated: bool = True, options: str = "") -> Iterator[str]:
     """A test's own PostgreSQL database (skipped under PRIORSTORE_TEST_PG=skip)."""
     if PG_SKIPPED:
         pytest.skip("PRIORSTORE_TEST_PG=skip: the PostgreSQL half does not run")
-    with scratch_postgres_database(PG_ADMIN_URL, "priorstore_test", migrated) as url:
+    with scratch_postgres_database(PG_ADMIN_URL, "priorstore_test", migrated, options) as url:
         yield url
 
 

@@ -162,11 +162,11 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         try:
             yield
         finally:
+            app.state.hot_tables.close()  # a load in flight ends before its engine goes
             inline_reads.release(app.state.engine)
             app.state.read_engines.dispose()
             app.state.engine.dispose()
             app.state.key_cache.close()
-            app.state.hot_tables.close()
 
     # Swagger UI and ReDoc from assets in an installed package, so /docs works offline.
     app = FastAPIOffline(

@@ -13,6 +13,8 @@ from priorstore.reads import hot_tables
 from priorstore.settings import Settings
 from priorstore.store import domains
 
+from ..support import new_postgres_database
+
 ACTIONS = ["N", "S", "E", "W"]
 KEYS = [f"k{i:04d}" for i in range(1000)]
 ASKED = [*KEYS[::3], "nowhere", "k9999"]  # 334 known keys and two never seen
@@ -118,3 +120,23 @@ def test_a_table_over_the_bound_is_not_kept_nor_loaded_again(database_url, monke
         time.sleep(0.2)
         assert len(loads) == 1 and kept_version(http) is None
         assert all(answer == answers[0] for answer in answers)
+
+
+def test_a_postgresql_collation_that_is_not_code_point_order_gives_the_same_answers():
+    """en-US orders "a A a-c ab B": the table (and the snapshot) come back in code-point order,
+    so a search of them finds every key the database has."""
+    mixed = sorted({*KEYS, "a", "A", "a-c", "ab", "B", "Zed", "zed", "é"})
+    icu = "TEMPLATE template0 LOCALE_PROVIDER icu ICU_LOCALE 'en-US'"
+    with new_postgres_database(options=icu) as url, store(url) as http:
+        assert http.post("/v1/domains", json={"name": "big", "actions": ACTIONS}).status_code == 201
+        submit(http, mixed, 0)
+        snapshot = http.get("/v1/domains/big/snapshot").json()
+        assert snapshot["observations"] == mixed  # code-point order: "A" < "B" < "Zed" < "a"
+        body = {"observations": [*mixed, "nowhere"], "mode": "alpha"}
+        answers = [http.post("/v1/domains/big/priors/query", json=body).json() for _ in range(2)]
+        wait_kept(http, 1)
+        answers.append(http.post("/v1/domains/big/priors/query", json=body).json())
+        assert all(answer == answers[0] for answer in answers)
+        assert answers[0]["known"] == [True] * len(mixed) + [False]
+        alpha = dict(zip(snapshot["observations"], snapshot["alpha"], strict=True))
+        assert answers[0]["priors"][: len(mixed)] == [alpha[key] for key in mixed]

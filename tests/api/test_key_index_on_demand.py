@@ -4,6 +4,8 @@ complete, a look-up of a few keys decodes only the deltas that touched them (inl
 SQLite). Contributions written while it fills are indexed by their writers. The answers are
 the whole replay's (the decayed snapshot's), to the bit, at every step."""
 
+import sqlite3
+
 from fastapi.testclient import TestClient
 from sqlalchemy import text
 
@@ -102,3 +104,33 @@ def test_an_import_merged_into_an_indexed_domain_indexes_its_contributions(uncac
     assert merged.status_code in (200, 201), merged.text
     assert keys_pending(uncached_store) == 0
     assert_the_whole_replays(uncached_store, {"half_life": 2.0})
+
+
+def test_a_batch_is_bounded_by_its_cells_one_contribution_at_least(uncached_store, monkeypatch):
+    monkeypatch.setattr(key_index, "BATCH_CELLS", 3)  # each contribution has 2 cells
+    monkeypatch.setattr(key_index, "MOST_BATCHES", 1)
+    fill_flat(uncached_store)
+    seen = []
+    for _ in range(3):
+        assert_the_whole_replays(uncached_store, {"half_life": 3.0})
+        seen.append(keys_pending(uncached_store))
+    assert seen == [11, 10, 9]
+
+
+def test_an_index_that_cannot_be_written_leaves_the_answer_alone(tmp_path):
+    """SQLite's writer lock held by another connection past the busy timeout: the look-up
+    answers, and a later one indexes."""
+    url = f"sqlite:///{tmp_path / 'store.sqlite'}"
+    settings = Settings(database_url=url, snapshot_cache_bytes=0, sqlite_busy_timeout_ms=50)
+    with TestClient(create_app(settings)) as http:
+        fill_flat(http)
+        holder = sqlite3.connect(tmp_path / "store.sqlite", isolation_level=None)
+        holder.execute("BEGIN IMMEDIATE")
+        try:
+            assert_the_whole_replays(http, {"half_life": 3.0})
+            assert keys_pending(http) is None
+        finally:
+            holder.execute("ROLLBACK")
+            holder.close()
+        assert_the_whole_replays(http, {"half_life": 3.0})
+        assert keys_pending(http) == 0

@@ -202,7 +202,7 @@ def read(
             past = Past(at_version, *_filtered(conn, record, ledger_filter, version))
     if used is not None and keys is not None and not record.keys_indexed:
         # As long again on its index as on the replay: the next such look-up decodes less.
-        key_index.fill(writer or engine, domain_name, time.perf_counter() - started)
+        key_index.fill_if_possible(writer or engine, domain_name, time.perf_counter() - started)
     return past
 
 

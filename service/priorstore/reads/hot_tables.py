@@ -8,7 +8,8 @@ from it exactly what the statement would; a write moves the version, and a table
 older one is never read again. A domain's table is loaded in the background the second
 time a look-up of many keys finds none at one version: a domain written between every such
 look-up never pays for a load. Tables are kept least recently used first out, within
-`max_bytes`; a domain whose table is larger is not loaded again.
+`max_bytes`; a domain whose rows would take more is not read (its size is asked first), nor
+asked again until its history changes.
 """
 
 import logging
@@ -27,6 +28,8 @@ from .history import CountsTable
 
 #: Look-ups of at least this many keys read a kept table (fewer cost the database little).
 MANY_KEYS = 256
+#: Domains whose last miss is remembered (past it, all are forgotten: a miss more each).
+MISSES_KEPT = 4096
 
 log = logging.getLogger(__name__)
 Domain = tuple[int, str]  # (id, epoch): a domain's history
@@ -49,8 +52,9 @@ class HotTables:
         self._size = 0
         self._missed: dict[Domain, int] = {}  # the version of each domain's last miss
         self._loading: set[Domain] = set()
-        self._too_big: set[Domain] = set()
+        self._too_big: dict[int, str] = {}  # domain id -> the epoch whose table did not fit
         self._loader = ThreadPoolExecutor(1, thread_name_prefix="hot-tables") if max_bytes else None
+        self._closed = False
 
     def look_up(
         self, engine: Engine, record: domains.DomainRecord, keys: list[str]
@@ -67,11 +71,17 @@ class HotTables:
             else:
                 table = None
                 if self._missed.get(domain) != record.version:
+                    if len(self._missed) >= MISSES_KEPT:
+                        self._missed.clear()
                     self._missed[domain] = record.version
-                elif domain not in self._loading and domain not in self._too_big:
+                elif self._may_load(domain):
                     self._loading.add(domain)
                     self._loader.submit(self._load, engine, record.name, domain)
         return None if table is None else table.counts.lookup(keys)
+
+    def _may_load(self, domain: Domain) -> bool:
+        """Under the lock: not closed, not loading it already, and not known to be too big."""
+        return not (self._closed or domain in self._loading or self._too_big.get(domain[0]) == domain[1])
 
     def version_kept(self, record: domains.DomainRecord) -> int | None:
         """The version of the domain's kept table, if one is kept."""
@@ -80,6 +90,9 @@ class HotTables:
             return None if table is None else table.version
 
     def close(self) -> None:
+        """Stop loading: a load under way ends first (it holds a connection of the engine)."""
+        with self._lock:
+            self._closed = True
         if self._loader is not None:
             self._loader.shutdown(wait=True, cancel_futures=True)
 
@@ -88,6 +101,10 @@ class HotTables:
             with read_transaction(engine, snapshot=True) as conn:  # the version and its counts
                 record = domains.find(conn, name)
                 if (record.id, record.epoch) != domain or record.importing:
+                    return
+                if counts.rows_bytes(conn, record.id) > self.max_bytes:  # never read whole
+                    with self._lock:
+                        self._too_big[record.id] = record.epoch
                     return
                 keys, found = counts.all_counts_arrays(conn, record.id, record.n_actions)
             self._keep(domain, _Table(record.version, CountsTable(keys, found), _bytes(keys, found)))
@@ -100,7 +117,7 @@ class HotTables:
     def _keep(self, domain: Domain, table: _Table) -> None:
         with self._lock:
             if table.size > self.max_bytes:
-                self._too_big.add(domain)
+                self._too_big[domain[0]] = domain[1]
                 return
             previous = self._tables.pop(domain, None)
             if previous is not None:

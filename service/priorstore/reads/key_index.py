@@ -10,23 +10,38 @@ long ledger is indexed in as few slow look-ups as a short one. Until the index i
 a look-up replays the whole ledger; the answers are the same either way.
 """
 
+import logging
 import time
 
 from sqlalchemy import Engine
+from sqlalchemy.exc import SQLAlchemyError
 
-from ..errors import NotFound
+from ..errors import NotFound, PriorStoreError
 from ..store import decay_keys, domains, ledger
 from ..store.db import write_transaction
 from ..store.delta import Delta
 from .keyed_locks import KeyedLocks
 
-#: Contributions one transaction indexes: 250 of 100 keys each held SQLite's writer lock
-#: for about 50 ms.
+#: Contributions one transaction indexes, and their cells at most (one contribution at
+#: least): 250 of 100 keys each held SQLite's writer lock for about 50 ms.
 BATCH = 250
+BATCH_CELLS = 50_000
 #: Batches one look-up indexes at most, however slow its replay was.
 MOST_BATCHES = 400
 
 _FILLING = KeyedLocks()
+log = logging.getLogger(__name__)
+
+
+def fill_if_possible(engine: Engine, domain_name: str, seconds: float) -> None:
+    """`fill`, after a look-up's answer: a failure (the primary down, SQLite's writer lock
+    busy past its timeout) is logged and left for the next look-up, never the answer's."""
+    try:
+        fill(engine, domain_name, seconds)
+    except (SQLAlchemyError, PriorStoreError):
+        log.warning(
+            "indexing the keys of domain %r failed; a later look-up tries again", domain_name, exc_info=True
+        )
 
 
 def fill(engine: Engine, domain_name: str, seconds: float) -> bool:
@@ -52,9 +67,9 @@ def fill(engine: Engine, domain_name: str, seconds: float) -> bool:
                 if pending is None:  # writes from now on record their own keys
                     pending = ledger.last_id(conn, record.id)
                 if pending:
-                    older = ledger.stored_deltas_down_from(conn, record.id, pending, BATCH)
+                    older = ledger.stored_deltas_down_from(conn, record.id, pending, BATCH, BATCH_CELLS)
                     decay_keys.add(conn, record.id, [(i, Delta.from_bytes(blob).keys) for i, blob in older])
-                    pending = older[-1][0] - 1 if len(older) == BATCH else 0
+                    pending = older[-1][0] - 1 if older else 0  # none left: older is empty
                 domains.set_keys_pending(conn, record.id, pending)
             if pending == 0:
                 return True

@@ -322,25 +322,18 @@ def all_counts_arrays(
 ) -> tuple[np.ndarray, np.ndarray]:
     """`all_counts` as arrays, for snapshots of millions of keys: numpy turns each
     chunk of the driver's rows into a structured array in C (only one chunk of row objects
-    lives at once), and the rows come sorted by key, so keys need no sort, only a comparison.
+    lives at once), and the rows come grouped by key, so keys need no sort, only a
+    comparison. Keys come back in code-point order, which binary searches of them rely on:
+    SQLite's order is that; a PostgreSQL database's collation may not be (`en_US`: "a A
+    a-c ab B"), and then the keys are sorted here (a check of 1e6 keys costs ~10 ms).
     `decayed`: the forward-decayed column instead (the caller's transaction reads its base)."""
     column = "decayed" if decayed else "count"
-    length = "length" if conn.dialect.name == "sqlite" else "char_length"
     cursor = conn.connection.cursor()
     try:
-        cursor.execute(
-            _param(
-                f"SELECT max({length}(obs_key)), sum({length}(obs_key)), count(*) FROM counts"
-                " WHERE domain_id = {}",
-                conn,
-            ),
-            (domain_id,),
-        )
-        width, total, n_rows = cursor.fetchone()  # type: ignore[misc]  # an aggregate always has a row
-        if width is None:
+        rows_of = _snapshot_rows(conn, cursor, domain_id)
+        if rows_of is None:
             return np.array([], dtype=str), np.zeros((0, n_actions))
-        key_type = object if padded(int(width), int(n_rows), int(total)) else f"U{width}"  # one long key
-        row_type = np.dtype([("key", key_type), ("action", np.int64), ("count", np.float64)])
+        row_type = rows_of[0]
         cursor.execute(
             _param(
                 f"SELECT obs_key, action, {column} FROM counts WHERE domain_id = {{}} ORDER BY obs_key", conn
@@ -361,7 +354,41 @@ def all_counts_arrays(
     keys = rows["key"][starts]
     matrix = np.zeros((keys.shape[0], n_actions))
     matrix[np.cumsum(starts) - 1, rows["action"]] = rows["count"]
+    if conn.dialect.name != "sqlite" and not bool(np.all(keys[1:] > keys[:-1])):
+        order = np.argsort(keys, kind="stable")
+        keys, matrix = keys[order], matrix[order]
     return keys, matrix
+
+
+def _snapshot_rows(conn: Connection, cursor: Any, domain_id: int) -> tuple[np.dtype, int] | None:
+    """The structured dtype `all_counts_arrays` reads the domain's rows into, its keys
+    fixed-width unless one long key would pad all the others, and how many rows it has
+    (None: none)."""
+    length = "length" if conn.dialect.name == "sqlite" else "char_length"
+    cursor.execute(
+        _param(
+            f"SELECT max({length}(obs_key)), sum({length}(obs_key)), count(*)"
+            " FROM counts WHERE domain_id = {}",
+            conn,
+        ),
+        (domain_id,),
+    )
+    width, total, n_rows = cursor.fetchone()  # an aggregate always has a row
+    if width is None:
+        return None
+    key_type = object if padded(int(width), int(n_rows), int(total)) else f"U{width}"
+    return np.dtype([("key", key_type), ("action", np.int64), ("count", np.float64)]), int(n_rows)
+
+
+def rows_bytes(conn: Connection, domain_id: int) -> int:
+    """The memory `all_counts_arrays` takes for the domain's rows while it reads them (its
+    table takes no more): what a load checks against its bound before it reads them."""
+    cursor = conn.connection.cursor()
+    try:
+        rows = _snapshot_rows(conn, cursor, domain_id)
+    finally:
+        cursor.close()
+    return 0 if rows is None else rows[1] * rows[0].itemsize
 
 
 def n_observations(conn: Connection, domain_id: int) -> int:

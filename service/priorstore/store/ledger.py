@@ -375,17 +375,29 @@ def last_id(conn: Connection, domain_id: int) -> int:
 
 
 def stored_deltas_down_from(
-    conn: Connection, domain_id: int, newest: int, limit: int
+    conn: Connection, domain_id: int, newest: int, limit: int, most_cells: int
 ) -> list[tuple[int, bytes]]:
-    """(id, stored delta) of at most `limit` of the domain's contributions with ids up to
-    `newest`, newest first, retracted ones too (`reads.key_index` walks the ledger back)."""
+    """(id, stored delta) of the domain's contributions with ids up to `newest`, newest first,
+    retracted ones too (`reads.key_index` walks the ledger back): at most `limit` of them and
+    `most_cells` cells in all, one at least. Their sizes are read first, so a batch of large
+    deltas is never fetched whole."""
     c = contributions_table.c
-    rows = conn.execute(
-        select(c.id, c.delta)
+    sizes = conn.execute(
+        select(c.id, c.n_cells)
         .where(c.domain_id == domain_id, c.id <= newest)
         .order_by(c.id.desc())
         .limit(limit)
-    )
+    ).all()
+    wanted: list[int] = []
+    cells = 0
+    for contribution_id, n_cells in sizes:
+        if wanted and cells + n_cells > most_cells:
+            break
+        wanted.append(int(contribution_id))
+        cells += n_cells
+    if not wanted:
+        return []
+    rows = conn.execute(select(c.id, c.delta).where(c.id.in_(wanted)).order_by(c.id.desc()))
     return [(int(row.id), row.delta) for row in rows]
 
 
