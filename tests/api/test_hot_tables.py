@@ -69,21 +69,19 @@ def test_the_second_look_up_at_a_version_loads_the_table_and_the_answers_stay_th
     assert first["known"] == [True] * 334 + [False, False]
 
 
-def test_a_write_or_a_retraction_moves_past_the_table_and_the_next_version_is_loaded_in_turn(http):
+def test_after_a_write_or_a_retraction_the_first_look_up_loads_the_next_version(http):
     made = submit(http, KEYS, 0)
     query(http)
     query(http)
     wait_kept(http, 1)
     submit(http, KEYS[200:700], 2)
-    moved = query(http)  # version 2: the table of version 1 is not read
-    assert moved["version"] == 2 and kept_version(http) == 1
-    assert query(http) == moved
+    moved = query(http)  # version 2: the table of version 1 is not read, and version 2 loads
+    assert moved["version"] == 2
     wait_kept(http, 2)
     assert query(http) == moved
     assert http.delete(f"/v1/domains/big/contributions/{made}").status_code == 200
     retracted = query(http)
     assert retracted["version"] == 3 and retracted != moved
-    assert query(http) == retracted
     wait_kept(http, 3)
     assert query(http) == retracted
     assert retracted["known"][:67] == [False] * 67  # KEYS[:200] came only from the retracted one

@@ -6,8 +6,9 @@ SQLite's look-up of 10,000 keys costs about 2 us a key (the query's floor,
 one snapshot read them at version V (`counts.all_counts_arrays`), so a look-up at V reads
 from it exactly what the statement would; a write moves the version, and a table of an
 older one is never read again. A domain's table is loaded in the background the second
-time a look-up of many keys finds none at one version: a domain written between every such
-look-up never pays for a load. Tables are kept least recently used first out, within
+time a look-up of many keys finds none at one version (a domain written between every such
+look-up never pays for a load), and, once it has had a table, at the first look-up after
+each write. Tables are kept least recently used first out, within
 `max_bytes`; a domain whose rows would take more is not read (its size is asked first), nor
 asked again until its history changes.
 """
@@ -69,8 +70,11 @@ class HotTables:
             if table is not None and table.version == record.version:
                 self._tables.move_to_end(domain)
             else:
+                # A domain kept at an older version was asked for often: its next version is
+                # loaded at its first miss. Any other at its second, at one version.
+                again = table is not None or self._missed.get(domain) == record.version
                 table = None
-                if self._missed.get(domain) != record.version:
+                if not again:
                     if len(self._missed) >= MISSES_KEPT:
                         self._missed.clear()
                     self._missed[domain] = record.version
