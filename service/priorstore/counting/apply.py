@@ -76,7 +76,7 @@ def apply(
             replay = _replay(conn, record, contribution, answer)
             if replay is not None:
                 return Written(replay, replayed=True)
-            domains.hold(conn, record.id)
+            keys_pending = domains.hold(conn, record.id)
             version = domains.bump_version(conn, record.id)
             scale = forward_decay.held_scale(conn, record.id, version)
             decayed = None if scale is None else scale.decayed(contribution.delta, version)
@@ -97,7 +97,7 @@ def apply(
             )
             ledger.add(conn, record.id, [new])
             row = ledger.by_uid(conn, record.id, uid)
-            if scale is not None or domains.keys_pending(conn, record.id) is not None:
+            if scale is not None or keys_pending is not None:
                 decay_keys.add(conn, record.id, [(row.id, contribution.delta.keys)])
             first = answer(ledger.contribution(row, record.name))
             if contribution.idempotency_key is not None:

@@ -69,7 +69,7 @@ def fill(engine: Engine, domain_name: str, seconds: float) -> bool:
                 if pending:
                     older = ledger.stored_deltas_down_from(conn, record.id, pending, BATCH, BATCH_CELLS)
                     decay_keys.add(conn, record.id, [(i, Delta.from_bytes(blob).keys) for i, blob in older])
-                    pending = older[-1][0] - 1 if older else 0  # none left: older is empty
+                    pending = older[-1][0] - 1 if older else 0  # below this batch; none left: done
                 domains.set_keys_pending(conn, record.id, pending)
             if pending == 0:
                 return True

@@ -381,8 +381,8 @@ def _snapshot_rows(conn: Connection, cursor: Any, domain_id: int) -> tuple[np.dt
 
 
 def rows_bytes(conn: Connection, domain_id: int) -> int:
-    """The memory `all_counts_arrays` takes for the domain's rows while it reads them (its
-    table takes no more): what a load checks against its bound before it reads them."""
+    """The memory `all_counts_arrays` takes for the domain's rows while it reads them: what a
+    load checks against its bound before it reads them (the table it makes is checked too)."""
     cursor = conn.connection.cursor()
     try:
         rows = _snapshot_rows(conn, cursor, domain_id)

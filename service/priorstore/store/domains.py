@@ -202,8 +202,10 @@ def load(engine: Engine, name: str) -> DomainRecord:
         return find(conn, name)
 
 
-def hold(conn: Connection, domain_id: int) -> None:
-    """Lock the domain row for this write's transaction, before anything else it writes.
+def hold(conn: Connection, domain_id: int) -> int | None:
+    """Lock the domain row for this write's transaction, before anything else it writes, and
+    return its `keys_pending` as the lock read it (`keys_pending`: not None when its writes
+    record their keys), so a write needs no second statement for it.
 
     PostgreSQL's FOR NO KEY UPDATE: writes to one domain queue on it (writes to different
     domains do not), and `remove` queues behind them fairly, so no count is ever written
@@ -211,10 +213,13 @@ def hold(conn: Connection, domain_id: int) -> None:
     a stream of writers starve `remove`. SQLite serialises its writers anyway.
     """
     held = conn.execute(
-        select(domains_table.c.id).where(domains_table.c.id == domain_id).with_for_update(key_share=True)
+        select(domains_table.c.id, domains_table.c.keys_pending)
+        .where(domains_table.c.id == domain_id)
+        .with_for_update(key_share=True)
     ).first()
     if held is None:
         raise NotFound("the domain was deleted while the request ran")
+    return None if held.keys_pending is None else int(held.keys_pending)
 
 
 def hold_if_same(conn: Connection, domain_id: int, epoch: str) -> bool:
