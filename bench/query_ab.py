@@ -5,9 +5,10 @@ so the machine's load hits all alike; each repeat prints medians and means. Besi
 figure it prints the HTTP floor: the same request and answer sizes through the same uvicorn
 to a route that does nothing (`trivial_app.py`'s ``/echo``), and the service's own request
 without the SDK's decoding, and the SDK against the same service keeping no counts tables
-in memory (`HOT_TABLE_BYTES=0`: every look-up reads the database, as the first ones after a
-write do). ``--before DIR`` adds a service from another checkout's ``service/`` folder (an
-A/B of a change).
+in memory (`HOT_TABLE_BYTES=0`: every look-up reads the database), and the SDK against a
+service that takes a small write (100 observations, one of them new) before each look-up,
+untimed, so that every look-up is the first at its version. ``--before DIR`` adds a service
+from another checkout's ``service/`` folder (an A/B of a change).
 
 Run: ``.venv/bin/python bench/query_ab.py --repeats 3 --rounds 21 [--before OTHER/service]``.
 """
@@ -15,6 +16,7 @@ Run: ``.venv/bin/python bench/query_ab.py --repeats 3 --rounds 21 [--before OTHE
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import statistics
 import sys
@@ -36,6 +38,7 @@ from actionpriors.client.priors import priors_calls
 from actionpriors.embedded import free_port
 
 STORED, ASKED = 100_000, 10_000
+_FRESH = itertools.count()  # the new observation of each small write
 
 
 def _served(stack: ExitStack, env: dict[str, str]) -> str:
@@ -62,7 +65,11 @@ def main() -> int:
         floors.sqlite_ingest(floor_db, observations, q)
         # The same code with no counts tables kept in memory (`reads.hot_tables`): what a
         # look-up costs at a version it is the first to ask for (a write just moved it).
-        servers: dict[str, dict[str, str]] = {"after": {}, "after, no tables": {"HOT_TABLE_BYTES": "0"}}
+        servers: dict[str, dict[str, str]] = {
+            "after": {},
+            "after, no tables": {"HOT_TABLE_BYTES": "0"},
+            "after, each just written": {},
+        }
         if args.before is not None:
             servers = {"before": {"PYTHONPATH": args.before}, **servers}
         urls = {name: _served(stack, env) for name, env in servers.items()}
@@ -92,6 +99,9 @@ def main() -> int:
                 for name, c in clients.items()
             },
         }
+        written = clients["after, each just written"]
+        look_up = measures["after, each just written"]
+        measures["after, each just written"] = lambda r: _written(written, observations, q, r) or look_up(r)
         for repeat in range(args.repeats):
             times: dict[str, list[float]] = {name: [] for name in measures}
             for r in range(args.rounds):
@@ -105,6 +115,13 @@ def main() -> int:
             ]
             print(f"repeat {repeat}: " + " | ".join(cells), flush=True)
     return 0
+
+
+def _written(client: PriorClient, observations: list[str], q: np.ndarray, r: int) -> None:
+    """A small write, so the next look-up is the first at a new version."""
+    start = (r * 100) % (len(observations) - 100)
+    fresh = f"new{next(_FRESH)}"
+    client.submit_q_function("look", q[start : start + 101], [*observations[start : start + 100], fresh])
 
 
 def _timed(call: Callable[[], object]) -> float:

@@ -69,22 +69,55 @@ def test_the_second_look_up_at_a_version_loads_the_table_and_the_answers_stay_th
     assert first["known"] == [True] * 334 + [False, False]
 
 
-def test_after_a_write_or_a_retraction_the_first_look_up_loads_the_next_version(http):
-    made = submit(http, KEYS, 0)
+def test_after_writes_and_retractions_the_first_look_up_moves_the_table_forward_to_the_bit(
+    http, database_url
+):
+    """Each look-up at a new version replays the writes since onto the kept table at once (no
+    load); its answers are those of a store that keeps no tables, i.e. the database's."""
+    made = [submit(http, KEYS, 0)]
     query(http)
     query(http)
     wait_kept(http, 1)
-    submit(http, KEYS[200:700], 2)
-    moved = query(http)  # version 2: the table of version 1 is not read, and version 2 loads
-    assert moved["version"] == 2
-    wait_kept(http, 2)
-    assert query(http) == moved
-    assert http.delete(f"/v1/domains/big/contributions/{made}").status_code == 200
-    retracted = query(http)
-    assert retracted["version"] == 3 and retracted != moved
-    wait_kept(http, 3)
-    assert query(http) == retracted
-    assert retracted["known"][:67] == [False] * 67  # KEYS[:200] came only from the retracted one
+    rng = np.random.default_rng(5)
+    with store(database_url, hot_table_bytes=0) as database:
+        for step in range(12):
+            if step % 4 == 3:  # a retraction of an earlier write, keys it alone held included
+                gone = made.pop(int(rng.integers(len(made))))
+                assert http.delete(f"/v1/domains/big/contributions/{gone}").status_code == 200
+            else:
+                start = int(rng.integers(0, 900))
+                made.append(submit(http, [*KEYS[start : start + 150], f"new{step}"], 10 + step))
+            moved = query(http)
+            assert kept_version(http) == moved["version"]  # moved forward, not loaded
+            assert moved == query(database)
+        first = made[0]
+        assert http.delete(f"/v1/domains/big/contributions/{first}").status_code == 200
+        retracted = query(http)
+        assert retracted == query(database)
+    assert retracted["known"].count(False) > 2  # keys only the first write held are gone
+
+
+def test_writes_an_import_adds_are_not_replayed_the_next_version_is_loaded(http, database_url):
+    """An import sums its batches before it adds them to the counts: a look-up after one reads
+    the database and has that version loaded, so the table never drifts from it by rounding."""
+    submit(http, KEYS, 0)
+    query(http)
+    query(http)
+    wait_kept(http, 1)
+    with store(database_url) as source:
+        assert source.post("/v1/domains", json={"name": "other", "actions": ACTIONS}).status_code == 201
+        for seed in range(3):
+            submit(source, KEYS[seed * 100 : seed * 100 + 400], 20 + seed, name="other")
+        exported = source.get("/v1/domains/other/export").json()
+    exported["domain"]["name"] = "big"
+    imported = http.post("/v1/import", json=exported)
+    assert imported.status_code == 200, imported.text
+    after = query(http)
+    assert after["version"] == 4
+    wait_kept(http, 4)
+    assert query(http) == after
+    with store(database_url, hot_table_bytes=0) as database:
+        assert query(database) == after
 
 
 def test_a_few_keys_and_a_decaying_domains_own_reads_never_load_one(http):

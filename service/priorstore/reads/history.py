@@ -80,13 +80,22 @@ class CountsTable:
 
     def lookup(self, keys: list[str]) -> tuple[np.ndarray, np.ndarray]:
         """Counts (len(keys) x A) and which keys have any, as `counts_for_keys`."""
-        wanted = key_array(keys)
-        position = np.searchsorted(self.keys, wanted)
-        known = position < self.keys.shape[0]
-        known[known] = self.keys[position[known]] == wanted[known]
+        return self.lookup_array(key_array(keys))
+
+    def lookup_array(self, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`lookup` of keys already in an array."""
+        position, known = positions(self.keys, wanted)
         counts = np.zeros((wanted.shape[0], self.counts.shape[1]))
         counts[known] = self.counts[position[known]]
         return counts, known
+
+
+def positions(sorted_keys: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where each wanted key is in `sorted_keys`, and whether it is there at all."""
+    at = np.searchsorted(sorted_keys, wanted)
+    there = at < sorted_keys.shape[0]
+    there[there] = sorted_keys[at[there]] == wanted[there]
+    return at, there
 
 
 @dataclass(frozen=True)

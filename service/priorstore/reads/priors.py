@@ -56,7 +56,7 @@ def query(
         record.check_readable()
         used = decay.live_half_life(record, half_life)
         if used is None:
-            kept = None if hot is None else hot.look_up(engine, record, keys)
+            kept = None if hot is None else hot.look_up(engine, cursor, record, keys)
             found, known = kept or counts.counts_for_keys(
                 cursor, is_sqlite(engine), record.id, keys, record.n_actions
             )

@@ -303,6 +303,50 @@ def changes(conn: Connection, domain_id: int, since: int, until: int) -> list[Co
     return [ContributionVersions(row.id, row.version, row.retracted_version, {}) for row in rows]
 
 
+@dataclass(frozen=True)
+class Step:
+    """What one version did to the counts: a contribution's delta added (+1) or taken away (-1)."""
+
+    version: int
+    contribution_id: int
+    sign: int
+
+
+def steps(
+    cursor: Any, sqlite: bool, domain_id: int, since: int, until: int, most_cells: int
+) -> list[Step] | None:
+    """On a DBAPI cursor (the look-up's own read): the writes from right after `since` to
+    right after `until`, in version order, when each of those versions is one submission or
+    one retraction, which `counting.apply` adds to the counts one at a time; None when one is
+    not (an import adds its batches summed) or their deltas pass `most_cells` cells in all."""
+    if until - since > most_cells:  # every write has a cell at least
+        return None
+    mark = "?" if sqlite else "%s"
+    columns = "SELECT id, version, retracted_version, n_cells, request_digest FROM contributions"
+    ranges = (
+        f"{columns} WHERE domain_id = {mark} AND {c} > {mark} AND {c} <= {mark}"
+        for c in ("version", "retracted_version")
+    )
+    cursor.execute(" UNION ".join(ranges), (domain_id, since, until) * 2)
+    rows = cursor.fetchall()
+    if sum(row[3] for row in rows) > most_cells or any(row[4] == IMPORTED_DIGEST for row in rows):
+        return None
+    found = [Step(version, id_, 1) for id_, version, *_ in rows if since < version <= until]
+    found += [Step(gone, id_, -1) for id_, _, gone, *_ in rows if gone is not None and since < gone <= until]
+    found.sort(key=lambda step: step.version)
+    return found if [step.version for step in found] == list(range(since + 1, until + 1)) else None
+
+
+def deltas_on(cursor: Any, sqlite: bool, contribution_ids: Sequence[int]) -> dict[int, Delta]:
+    """The deltas of these contributions by id, on a DBAPI cursor (at most a few thousand ids)."""
+    if not contribution_ids:
+        return {}
+    mark = "?" if sqlite else "%s"
+    marks = ", ".join([mark] * len(contribution_ids))
+    cursor.execute(f"SELECT id, delta FROM contributions WHERE id IN ({marks})", tuple(contribution_ids))
+    return {int(id_): Delta.from_bytes(bytes(blob)) for id_, blob in cursor.fetchall()}
+
+
 def live_tags(conn: Connection, domain_id: int, version: int) -> list[tuple[int, dict[str, str]]]:
     """Each contribution live right after `version`, with its tags, in id order. The tags
     come as text and are parsed by orjson: the JSON type's own parsing was most of the time."""
