@@ -21,8 +21,11 @@ the same run; last, the memory the dashboard keeps.
 from __future__ import annotations
 
 import argparse
+import os
 import re
+import sqlite3
 import time
+from contextlib import closing
 
 import httpx
 import numpy as np
@@ -178,6 +181,16 @@ def main() -> None:
             line(name, max(times), float(np.median(times)))
         kept = re.search(r'data-bytes="(\d+)"', http.get("/ui").text)
         print(f"\nthe dashboard keeps {int(kept.group(1)) / 2**20:.0f} MiB of tables" if kept else "")
+        _print_disk(db.removeprefix("sqlite:///"))
+
+
+def _print_disk(path: str) -> None:
+    """What the checkpoints past pages start from take on disk, beside the whole database."""
+    with closing(sqlite3.connect(path)) as conn:
+        sizes = "SELECT count(*), coalesce(sum(length(counts)), 0) FROM checkpoints"
+        n, size = conn.execute(sizes).fetchone()
+    whole = os.path.getsize(path)
+    print(f"{n} checkpoints take {size / 2**20:.0f} MiB of the database's {whole / 2**20:.0f} MiB")
 
 
 if __name__ == "__main__":

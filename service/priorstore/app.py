@@ -25,6 +25,7 @@ from .api import (
     prior_read_routes,
     prior_routes,
     transfer_routes,
+    ui_forward,
     ui_routes,
     write_process,
 )
@@ -139,8 +140,11 @@ def _freeze_start_up() -> None:
         gc.freeze()
 
 
-def create_app(settings: Settings | None = None, *, migrate: bool = True) -> FastAPI:
-    """Build an app for one database; `migrate` brings its schema to head at start-up."""
+def create_app(
+    settings: Settings | None = None, *, migrate: bool = True, write_process_too: bool = True
+) -> FastAPI:
+    """Build an app for one database; `migrate` brings its schema to head at start-up, and
+    `write_process_too` starts the process big writes are done in (`api.write_process`)."""
     settings = settings or Settings()
 
     @asynccontextmanager
@@ -157,7 +161,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         replicas = [replica_engine(url) for url in settings.read_database_urls()]
         app.state.read_engines = ReadEngines(app.state.engine, replicas, settings.replica_down_seconds)
         freed_memory.keep()  # a big body reuses the last one's memory (no page faults on the loop)
-        write_process.start()  # its imports take a second or two: not on the first big write
+        if write_process_too:
+            write_process.start()  # its imports take a second or two: not on the first big write
         _freeze_start_up()
         try:
             yield
@@ -167,6 +172,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             app.state.read_engines.dispose()
             app.state.engine.dispose()
             app.state.key_cache.close()
+            if settings.ui_socket is not None:
+                await ui_forward.close(app)
 
     # Swagger UI and ReDoc from assets in an installed package, so /docs works offline.
     app = FastAPIOffline(
@@ -200,7 +207,10 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         health_routes,
     ):
         app.include_router(module.router)
-    ui_routes.mount(app)  # the read-only dashboard at /ui, outside the API's description
+    if settings.ui_socket is not None:  # the read-only dashboard at /ui, outside the API's description
+        ui_forward.mount(app, settings.ui_socket)
+    else:
+        ui_routes.mount(app)
     app.openapi = lambda: _openapi_with_raw_bodies(app)  # type: ignore[method-assign]
     return app
 
@@ -209,3 +219,12 @@ def create_served_app() -> FastAPI:
     """The factory `priorstore serve` hands to uvicorn: settings from the environment, and
     the schema already migrated once by the parent process (so workers never race on it)."""
     return create_app(Settings(), migrate=False)
+
+
+def create_dashboard_app() -> FastAPI:
+    """The factory of the dashboard's own process (`ops.dashboard_process`): only its pages
+    are asked for, so it starts no write process; it loads every domain unless told not to."""
+    settings = Settings(ui_socket=None)
+    if settings.ui_preload is None:
+        settings = settings.model_copy(update={"ui_preload": True})
+    return create_app(settings, migrate=False, write_process_too=False)

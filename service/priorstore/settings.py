@@ -79,9 +79,14 @@ class Settings(BaseSettings):
     snapshot_cache_bytes: int = Field(64 * 1024 * 1024, ge=0)
     # Whole counts tables kept per process for look-ups of many keys (`reads.hot_tables`); 0: none.
     hot_table_bytes: int = Field(128 * 1024 * 1024, ge=0)
+    # `priorstore serve` draws the dashboard in a process of its own, beside the API's workers,
+    # which forward /ui to it over the Unix socket named in `ui_socket` (`api.ui_forward`).
+    ui_process: bool = True
+    ui_socket: str | None = None
     # The dashboard loads every domain's live table in the background, not only those it was
-    # asked about, so no first view waits on a load; it shares the GIL with the API (`ui.keeper`).
-    ui_preload: bool = False
+    # asked about, so no first view waits on a load (`ui.keeper`). None: in a process of its
+    # own, yes; in the API's (`UI_PROCESS=false`, or an app built in process), no.
+    ui_preload: bool | None = None
     access_log: bool = True
     # Access lines: short text on a terminal (errors only, unless LOG_LEVEL=debug), JSON
     # otherwise; `json` or `text` chooses one everywhere.

@@ -78,7 +78,7 @@ def mount(app: FastAPI) -> None:
         async with inner(app) as state:
             settings = app.state.settings
             engine = make_engine(settings.database_url, settings.sqlite_busy_timeout_ms, pool_size=1)
-            keeper = Keeper(engine, app.state.ui_tables, settings.checkpoint_every, settings.ui_preload)
+            keeper = Keeper(engine, app.state.ui_tables, settings.checkpoint_every, bool(settings.ui_preload))
             keeper.start()
             try:
                 yield state

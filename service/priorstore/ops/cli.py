@@ -179,20 +179,32 @@ def _serve(settings: "Settings", host: str, port: int, graceful_timeout: float) 
     typer.echo(about.startup_block(facts, f"http://{host}:{port}"), err=True)
     if settings.workers > 1 and "PROMETHEUS_MULTIPROC_DIR" not in os.environ:
         os.environ["PROMETHEUS_MULTIPROC_DIR"] = tempfile.mkdtemp(prefix="priorstore-metrics-")
-    # The app and the protocol by name: uvicorn imports them in each worker, and this layer
-    # never imports the HTTP one.
-    uvicorn.run(
-        "priorstore.app:create_served_app",
-        factory=True,
-        host=host,
-        port=port,
-        workers=settings.workers,
-        timeout_graceful_shutdown=int(graceful_timeout),
-        log_level=settings.log_level,
-        access_log=False,
-        proxy_headers=False,
-        http="priorstore.api.slow_clients:BoundedHttpToolsProtocol",  # bounds the request head: pace, size
-    )
+    dashboard = None
+    if settings.ui_process:  # one for all the workers, which forward /ui to it
+        from .dashboard_process import Dashboard, exit_on_signals
+
+        exit_on_signals()  # uvicorn raises the signal it stopped for again: this stops the dashboard too
+        dashboard = Dashboard()
+        dashboard.start()
+        os.environ["UI_SOCKET"] = dashboard.socket_path
+    try:
+        # The app and the protocol by name: uvicorn imports them in each worker, and this
+        # layer never imports the HTTP one.
+        uvicorn.run(
+            "priorstore.app:create_served_app",
+            factory=True,
+            host=host,
+            port=port,
+            workers=settings.workers,
+            timeout_graceful_shutdown=int(graceful_timeout),
+            log_level=settings.log_level,
+            access_log=False,
+            proxy_headers=False,
+            http="priorstore.api.slow_clients:BoundedHttpToolsProtocol",  # bounds the request head
+        )
+    finally:
+        if dashboard is not None:
+            dashboard.stop()
 
 
 @app.command()

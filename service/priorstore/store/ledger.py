@@ -347,6 +347,18 @@ def deltas_on(cursor: Any, sqlite: bool, contribution_ids: Sequence[int]) -> dic
     return {int(id_): Delta.from_bytes(bytes(blob)) for id_, blob in cursor.fetchall()}
 
 
+def changed_cells(conn: Connection, domain_id: int, since: int, until: int) -> int:
+    """The cells of the contributions applied or retracted after `since` and at or before
+    `until`: what moving a table across those versions would add up."""
+    c = contributions_table.c
+    applied, retracted = (
+        select(c.id, c.n_cells).where(c.domain_id == domain_id, column > since, column <= until)
+        for column in (c.version, c.retracted_version)
+    )
+    both = union(applied, retracted).subquery()
+    return int(conn.execute(select(func.coalesce(func.sum(both.c.n_cells), 0))).scalar() or 0)
+
+
 def live_tags(conn: Connection, domain_id: int, version: int) -> list[tuple[int, dict[str, str]]]:
     """Each contribution live right after `version`, with its tags, in id order. The tags
     come as text and are parsed by orjson: the JSON type's own parsing was most of the time."""

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..counting.deltas import sum_deltas
-from ..reads.history import CountsTable
+from ..reads.history import CountsTable, positions
 from ..store.counts import ZERO_TOLERANCE
 from ..store.delta import Delta
 from ..store.key_arrays import key_array
@@ -62,10 +62,10 @@ class SplitTable:
     def aligned(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Counts (len(keys) x A, zeros where none) and which keys have any."""
         counts = np.zeros((keys.shape[0], self.main.counts.shape[1]))
-        main_rows, in_main = _rows(self.main.keys, keys)
+        main_rows, in_main = positions(self.main.keys, keys)
         in_main[in_main] = ~self.dead[main_rows[in_main]]
         counts[in_main] = self.main.counts[main_rows[in_main]]
-        side_rows, in_side = _rows(self.side.keys, keys)
+        side_rows, in_side = positions(self.side.keys, keys)
         counts[in_side] = self.side.counts[side_rows[in_side]]
         return counts, in_main | in_side
 
@@ -78,7 +78,7 @@ class SplitTable:
         if not added and not removed:
             return self
         change = sum_deltas([*added, *(d.negated() for d in removed)], self.main.counts.shape[1])
-        position, found = _rows(self.main.keys, change.keys)
+        position, found = positions(self.main.keys, change.keys)
         in_main = found[change.key_index]
         counts, dead, n_dead = self.main.counts, self.dead, self.n_dead
         if in_main.any():
@@ -129,11 +129,3 @@ class SplitTable:
 
     def compacted(self) -> "SplitTable":
         return SplitTable.of(self.merged())
-
-
-def _rows(keys: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each wanted key's row in `keys` (sorted), and whether it is there."""
-    position = np.searchsorted(keys, wanted)
-    found = position < keys.shape[0]
-    found[found] = keys[position[found]] == wanted[found]
-    return position, found

@@ -21,6 +21,7 @@ plus the ledger after it, summed as `history.read` sums them: the API's counts t
 Pages that print a prior's digits (observation, map) read the history itself.
 """
 
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -50,6 +51,11 @@ TABLE_CACHE_BYTES = 512 * 1024 * 1024
 RESULT_CACHE_ENTRIES = 512
 #: The most versions a kept live table is moved forward by; further behind, it is read again.
 MAX_CATCH_UP = 1000
+#: ... and by at most this many cells, or its observations if more: past that, reading it
+#: again costs less than adding every delta (a stream of big writes).
+MAX_CATCH_UP_CELLS = 200_000
+#: A domain a page asked about this recently is kept moving at every round of the keeper.
+WATCHED_SECONDS = 600.0
 #: The most contributions whose deltas a figure's read is moved by; past that, the history
 #: is replayed from its checkpoints instead.
 MAX_MOVED = 20_000
@@ -100,6 +106,7 @@ class TableCache:
         self._recent_past: OrderedDict[tuple[str, LedgerFilter], None] = OrderedDict()  # for `build_ahead`
         self._pending: dict[Hashable, Future[Any]] = {}
         self._running: dict[tuple[str, ...], Future[Any]] = {}  # `result`s being computed
+        self._asked: dict[str, float] = {}  # domain -> when a page last asked about it
 
     def soon(self, key: Hashable, compute: Callable[[], T], wait: float) -> T | None:
         """`compute()` in the background, waited for `wait` seconds: its value, or None while
@@ -134,8 +141,14 @@ class TableCache:
         """What the kept tables and their summaries hold."""
         return self._size
 
-    def read(self, engine: Engine, name: str, ledger_filter: LedgerFilter, every: int) -> Read:
-        """The counts of `name` as `ledger_filter` reads them, from the cache when this read was made."""
+    def read(
+        self, engine: Engine, name: str, ledger_filter: LedgerFilter, every: int, asked: bool = True
+    ) -> Read:
+        """The counts of `name` as `ledger_filter` reads them, from the cache when this read
+        was made; `asked`: for a page (not the keeper), which `watched` remembers."""
+        if asked:
+            with self._lock:
+                self._asked[name] = time.monotonic()
         tag = read_tag(engine, name, ledger_filter)
         found = self._get(tag)
         if found is not None:
@@ -346,6 +359,10 @@ class TableCache:
             if (record.id, record.epoch) != (base.record.id, base.record.epoch):
                 return None
             since = base.record.version
+            if ledger.changed_cells(conn, record.id, since, record.version) > max(
+                MAX_CATCH_UP_CELLS, base.table.n_observations
+            ):
+                return None
             entries = ledger.changes(conn, record.id, since, record.version)
             added, removed = history.between(entries, since, record.version)
             table, keys = _moved_table(conn, base.table, added, removed)
@@ -359,9 +376,14 @@ class TableCache:
 
     def live(self, engine: Engine, name: str, every: int) -> Read:
         """The live read with its summary: what the keeper keeps ready for the pages."""
-        read = self.read(engine, name, LedgerFilter(), every)
+        read = self.read(engine, name, LedgerFilter(), every, asked=False)
         self.summary(read)
         return read
+
+    def watched(self, name: str) -> bool:
+        """Whether a page asked about this domain within the last `WATCHED_SECONDS`."""
+        with self._lock:
+            return time.monotonic() - self._asked.get(name, -WATCHED_SECONDS) < WATCHED_SECONDS
 
     def is_kept(self, record: domains.DomainRecord) -> bool:
         """Whether a live read of this domain's history is kept (at any version)."""
