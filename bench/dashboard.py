@@ -5,9 +5,10 @@ The domain is loaded through `POST /v1/import` (1e5 requests one by one would me
 ingest, not the pages): CONTRIBUTIONS contributions of KEYS_EACH distinct state keys each,
 tagged task = i % 100, then RETRACTIONS of them retracted through the API. Each page is
 timed cold (its first request: the read behind its figures is moved from the live table the
-dashboard's keeper loaded in the background after the import (`UI_PRELOAD=true`), or replayed
-from the checkpoints it built, given `--settle` seconds; with `--no-preload` the first view
-loads it in the background and answers 202 meanwhile: both times are printed) and warm
+dashboard's process loaded in the background after the import, as `priorstore serve` does by
+default, or replayed from the checkpoints it built, given `--settle` seconds; with
+`--no-preload` the first view loads it in the background and answers 202 meanwhile: both
+times are printed) and warm
 (the median of REPEATS more: the summaries are kept by the read's ETag), and the live pages
 after each of REPEATS new writes (cold: the slowest; warm: the median), each judged against
 300 ms and against the API's own `GET /v1/domains/{name}` and current snapshot measured in
@@ -15,7 +16,7 @@ the same run; last, the memory the dashboard keeps.
 
     .venv/bin/python bench/dashboard.py                # 1e5 x 10 = 1e6 observations
     .venv/bin/python bench/dashboard.py --contributions 10000 --keys-each 10   # a quick run
-    .venv/bin/python bench/dashboard.py --no-preload --settle 30   # the default UI_PRELOAD=false
+    .venv/bin/python bench/dashboard.py --no-preload --settle 30   # UI_PRELOAD=false
 """
 
 from __future__ import annotations
@@ -103,17 +104,14 @@ def main() -> None:
     parser.add_argument(
         "--no-preload",
         action="store_true",
-        help="the default UI_PRELOAD=false: no domain is loaded before a page asks for it",
+        help="UI_PRELOAD=false: no domain is loaded before a page asks for it",
     )
     args = parser.parse_args()
     n, keys_each = args.contributions, args.keys_each
-    preload = "false" if args.no_preload else "true"
+    preload = {"UI_PRELOAD": "false"} if args.no_preload else {}
     with (
         harness.sqlite_store() as db,
-        harness.priorstore(db, ACCESS_LOG="false", MAX_BODY_BYTES=str(1 << 30), UI_PRELOAD=preload) as (
-            url,
-            _,
-        ),
+        harness.priorstore(db, ACCESS_LOG="false", MAX_BODY_BYTES=str(1 << 30), **preload) as (url, _),
         httpx.Client(base_url=url, timeout=3600) as http,
     ):
         started = time.perf_counter()

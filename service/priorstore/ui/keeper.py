@@ -75,18 +75,20 @@ class Keeper:
             try:
                 record = domains.load(self.engine, name)
                 kept = self.cache.is_kept(record)
-                if kept and self._rests(name):
+                if not (kept or (self.preload and self._has_room())):
+                    self._seen[name] = version
                     continue
-                if kept or (self.preload and self._has_room()):
+                resting = kept and self._rests(name)
+                if not resting:
                     self._moved_at[name] = time.monotonic()
                     self.cache.live(self.engine, name, self.every)
                     ids, _, _ = self.cache.timeline(self.engine, record)
                     with read_transaction(self.engine) as conn:
                         self.cache.tag_index(conn, record, int(ids[-1]) if ids.size else 0)
-                    # A past version's figures start from the checkpoint before it, as the
-                    # API's history read builds them: built here, no page waits on that.
-                    if history.ensure_checkpoints(self.engine, name, version, self.every):
-                        continue  # a bounded batch a round: the next round builds on
+                # A past version's figures start from the checkpoint before it, as the API's
+                # history read builds them: built here, no page waits on that.
+                if history.ensure_checkpoints(self.engine, name, version, self.every) or resting:
+                    continue  # a bounded batch a round, the next builds on; or moved later
             except PriorStoreError:
                 continue  # deleted, or importing: seen again when it moves
             self._seen[name] = version
