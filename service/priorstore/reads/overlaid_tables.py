@@ -50,11 +50,13 @@ class OverlaidTable:
         then drops its keys' cells left within tolerance of zero (`counts.remove_delta`)."""
         if not steps:
             return self
-        keys = np.unique(np.concatenate([self.changed.keys, *(delta.keys for delta, _ in steps)]))
-        counts, _ = self.base.lookup_array(keys)
-        if self.n_changed:
-            at = np.searchsorted(keys, self.changed.keys)
-            counts[at] = self.changed.counts
+        touched = np.unique(np.concatenate([delta.keys for delta, _ in steps]))
+        at, known = positions(self.changed.keys, touched)
+        fresh = touched[~known]  # keys no write touched before: their counts come from the base
+        fresh_counts, _ = self.base.lookup_array(fresh)
+        dtype = np.result_type(self.changed.keys.dtype, fresh.dtype)  # a wider key is not cut
+        keys = np.insert(self.changed.keys.astype(dtype), at[~known], fresh)
+        counts = np.insert(self.changed.counts, at[~known], fresh_counts, axis=0)  # a copy: others read it
         for delta, sign in steps:
             rows = np.searchsorted(keys, delta.keys)
             np.add.at(
