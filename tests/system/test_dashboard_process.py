@@ -69,6 +69,12 @@ def test_the_pages_come_from_one_dashboard_process_that_loads_unopened_domains(t
             assert "default-src 'self'" in page.headers["content-security-policy"]
             assert len(page.headers.get_list("date")) == 1
             assert http.get("/", follow_redirects=False).headers["location"] == "/ui"
+            # The query as sent, escapes and all: `k%31` is `k1`, a known key.
+            escaped = http.get("/ui/domains/maze/observations?key=k%31&seed=2")
+            assert escaped.status_code == 200 and 'data-known="true"' in escaped.text
+            plain = http.get("/ui/domains/maze/observations", params={"key": "k1", "seed": 2})
+            means = re.findall(r'data-mean="([^"]+)"', plain.text)
+            assert len(means) == 4 and re.findall(r'data-mean="([^"]+)"', escaped.text) == means
             missing = http.get("/ui/domains/nowhere")
             assert missing.status_code == 404 and "text/html" in missing.headers["content-type"]
         assert len(dashboards_of(server.process.pid)) == 1
@@ -86,12 +92,16 @@ def test_a_dashboard_that_dies_is_started_again_and_the_api_never_waits_for_it(t
         assert second != first
 
 
-def test_the_dashboard_never_outlives_its_server(tmp_path: Path):
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])
+def test_the_dashboard_never_outlives_its_server(tmp_path: Path, how):
     server_log = tmp_path / "log"
     with serving(f"sqlite:///{tmp_path / 's.sqlite'}", server_log) as server:
         ((dashboard, command),) = wait_for(lambda: dashboards_of(server.process.pid))
         folder = Path(command[-1]).parent  # the socket's
         assert folder.is_dir() and httpx.get(f"{server.base_url}/ui", timeout=30).status_code == 200
-        server.kill()  # SIGKILL: no shutdown code of the server runs
+        if how == "SIGTERM":  # the server stops it, and ends as a terminated process does
+            assert server.stop() == -signal.SIGTERM
+        else:
+            server.kill()  # no shutdown code of the server runs: the dashboard sees it gone
         wait_for(lambda: not alive(dashboard), seconds=15)
         wait_for(lambda: not folder.exists(), seconds=10)

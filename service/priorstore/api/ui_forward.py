@@ -55,13 +55,12 @@ def mount(app: FastAPI, socket_path: str) -> None:
         headers.append(("x-forwarded-proto", request.url.scheme))
         if request.client is not None:
             headers.append(("x-forwarded-for", request.client.host))
-        outgoing = client.build_request(
-            request.method,
-            request.url.path,
-            params=request.url.query,
-            headers=headers,
-            content=await request.body(),
-        )
+        # The path and query as the caller sent them, escapes and all: the page parses them.
+        target = request.scope.get("raw_path") or request.url.path.encode()
+        if request.scope["query_string"]:
+            target += b"?" + request.scope["query_string"]
+        url = httpx.URL("http://dashboard", raw_path=target)
+        outgoing = client.build_request(request.method, url, headers=headers, content=await request.body())
         try:
             answer = await _sent(client, outgoing)
         except httpx.HTTPError as exc:

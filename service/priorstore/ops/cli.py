@@ -181,11 +181,11 @@ def _serve(settings: "Settings", host: str, port: int, graceful_timeout: float) 
         os.environ["PROMETHEUS_MULTIPROC_DIR"] = tempfile.mkdtemp(prefix="priorstore-metrics-")
     dashboard = None
     if settings.ui_process:  # one for all the workers, which forward /ui to it
-        from .dashboard_process import Dashboard, exit_on_signals
+        from .dashboard_process import Dashboard, clean_up_on_signals
 
-        exit_on_signals()  # uvicorn raises the signal it stopped for again: this stops the dashboard too
         dashboard = Dashboard()
         dashboard.start()
+        clean_up_on_signals(dashboard.stop)  # a server stopped by a signal stops it too
         os.environ["UI_SOCKET"] = dashboard.socket_path
     try:
         # The app and the protocol by name: uvicorn imports them in each worker, and this

@@ -18,6 +18,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 #: How long a dashboard process that ended is waited for before the next one starts.
@@ -34,6 +35,7 @@ class Dashboard:
         self.socket_path = str(Path(self._folder) / "dashboard.sock")
         self._process: subprocess.Popen[bytes] | None = None
         self._stopping = threading.Event()
+        self._lock = threading.Lock()
         self._watcher = threading.Thread(target=self._keep_running, name="dashboard", daemon=True)
 
     def start(self) -> None:
@@ -41,8 +43,9 @@ class Dashboard:
         self._watcher.start()
 
     def stop(self) -> None:
-        self._stopping.set()
-        process = self._process
+        with self._lock:  # no new process starts after this
+            self._stopping.set()
+            process = self._process
         if process is not None and process.poll() is None:
             process.terminate()
             try:
@@ -66,16 +69,22 @@ class Dashboard:
             self._process.wait()
             if self._stopping.wait(RESTART_SECONDS):
                 return
-            Path(self.socket_path).unlink(missing_ok=True)
-            self._process = self._spawn()
+            with self._lock:
+                if self._stopping.is_set():
+                    return
+                Path(self.socket_path).unlink(missing_ok=True)
+                self._process = self._spawn()
 
 
-def exit_on_signals() -> None:
-    """SIGTERM and SIGINT end the process by SystemExit, so its `finally` blocks run: uvicorn
-    handles them while it serves, then raises the one it stopped for again."""
+def clean_up_on_signals(clean_up: Callable[[], None]) -> None:
+    """On SIGTERM or SIGINT, `clean_up()`, then end by that signal as if it had not been
+    caught. uvicorn handles both while it serves, then raises the one it stopped for again:
+    this runs then, after its shutdown."""
 
     def leave(signum: int, _: object) -> None:
-        raise SystemExit(128 + signum)
+        clean_up()
+        signal.signal(signum, signal.SIG_DFL)
+        signal.raise_signal(signum)
 
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, leave)
@@ -107,7 +116,12 @@ def main(socket_path: str) -> None:
     _yield_the_cores()
     server_pid = int(os.environ.get("PRIORSTORE_SERVER_PID", os.getppid()))
     threading.Thread(target=_exit_with_server, args=(server_pid,), daemon=True).start()
-    exit_on_signals()
+
+    def clean_up() -> None:
+        if os.getppid() != server_pid:  # nobody is left to clear its folder
+            shutil.rmtree(Path(socket_path).parent, ignore_errors=True)
+
+    clean_up_on_signals(clean_up)
     try:
         uvicorn.run(
             "priorstore.app:create_dashboard_app",
@@ -120,8 +134,7 @@ def main(socket_path: str) -> None:
             forwarded_allow_ips="*",  # only the workers reach its socket: their X-Forwarded-Proto holds
         )
     finally:
-        if os.getppid() != server_pid:  # nobody is left to clear its folder
-            shutil.rmtree(Path(socket_path).parent, ignore_errors=True)
+        clean_up()
 
 
 if __name__ == "__main__":
