@@ -174,10 +174,10 @@ class HotTables:
                 self._too_big[domain[0]] = domain[1]
                 return
             previous = self._tables.get(domain)
-            if previous is not None and previous.version > table.version:
-                return  # a look-up moved it past what this load read
-            previous = self._tables.pop(domain, None)
             if previous is not None:
+                if previous.version > table.version:
+                    return  # a look-up moved it past what this load read
+                del self._tables[domain]
                 self._size -= previous.size
             self._tables[domain] = table
             self._size += table.size

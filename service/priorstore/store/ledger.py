@@ -264,6 +264,7 @@ class ContributionVersions:
     version: int
     retracted_version: int | None
     tags: dict[str, str]
+    n_cells: int = 0  # its delta's cells (`changes` reads them; `history` does not)
 
     def live_at(self, version: int) -> bool:
         """Applied at or before `version`, and not retracted at or before it."""
@@ -289,18 +290,18 @@ def history(conn: Connection, domain_id: int) -> list[ContributionVersions]:
 
 def changes(conn: Connection, domain_id: int, since: int, until: int) -> list[ContributionVersions]:
     """The contributions applied or retracted after `since` and at or before `until` (tags
-    left out): what replaying from one version to another needs, not the whole ledger."""
+    left out, sizes in): what replaying from one version to another needs, not the whole ledger."""
     c = contributions_table.c
     # A union of two range reads, each on its index (revision 0012): the OR of the two ranges
     # in one WHERE scanned the ledger.
     applied, retracted = (
-        select(c.id, c.version, c.retracted_version).where(
+        select(c.id, c.version, c.retracted_version, c.n_cells).where(
             c.domain_id == domain_id, column > since, column <= until
         )
         for column in (c.version, c.retracted_version)
     )
     rows = conn.execute(union(applied, retracted).order_by("id")).all()
-    return [ContributionVersions(row.id, row.version, row.retracted_version, {}) for row in rows]
+    return [ContributionVersions(row.id, row.version, row.retracted_version, {}, row.n_cells) for row in rows]
 
 
 @dataclass(frozen=True)
@@ -345,18 +346,6 @@ def deltas_on(cursor: Any, sqlite: bool, contribution_ids: Sequence[int]) -> dic
     marks = ", ".join([mark] * len(contribution_ids))
     cursor.execute(f"SELECT id, delta FROM contributions WHERE id IN ({marks})", tuple(contribution_ids))
     return {int(id_): Delta.from_bytes(bytes(blob)) for id_, blob in cursor.fetchall()}
-
-
-def changed_cells(conn: Connection, domain_id: int, since: int, until: int) -> int:
-    """The cells of the contributions applied or retracted after `since` and at or before
-    `until`: what moving a table across those versions would add up."""
-    c = contributions_table.c
-    applied, retracted = (
-        select(c.id, c.n_cells).where(c.domain_id == domain_id, column > since, column <= until)
-        for column in (c.version, c.retracted_version)
-    )
-    both = union(applied, retracted).subquery()
-    return int(conn.execute(select(func.coalesce(func.sum(both.c.n_cells), 0))).scalar() or 0)
 
 
 def live_tags(conn: Connection, domain_id: int, version: int) -> list[tuple[int, dict[str, str]]]:

@@ -359,11 +359,9 @@ class TableCache:
             if (record.id, record.epoch) != (base.record.id, base.record.epoch):
                 return None
             since = base.record.version
-            if ledger.changed_cells(conn, record.id, since, record.version) > max(
-                MAX_CATCH_UP_CELLS, base.table.n_observations
-            ):
-                return None
             entries = ledger.changes(conn, record.id, since, record.version)
+            if sum(e.n_cells for e in entries) > max(MAX_CATCH_UP_CELLS, base.table.n_observations):
+                return None
             added, removed = history.between(entries, since, record.version)
             table, keys = _moved_table(conn, base.table, added, removed)
         summary = None
