@@ -398,9 +398,12 @@ def test_a_revoked_key_stops_working_within_the_cache_time(tmp_path) -> None:  #
         headers = {"Authorization": f"Bearer {key}"}
         assert client.get("/v1/domains", headers=headers).status_code == 200
         api_keys.revoke(client.app.state.engine, info.prefix)  # type: ignore[attr-defined]
-        deadline = time.monotonic() + 2.0
-        while client.get("/v1/domains", headers=headers).status_code == 200:
-            assert time.monotonic() < deadline, "the revoked key still worked after 2 s"
+        revoked_at = time.monotonic()
+        while True:
+            asked_at = time.monotonic()  # a stalled machine may hold an answer that began in time
+            if client.get("/v1/domains", headers=headers).status_code != 200:
+                break
+            assert asked_at - revoked_at < 2.0, "the revoked key still worked 2 s after its revocation"
             time.sleep(0.05)
         assert_error(client.get("/v1/domains", headers=headers), 401, "unauthorized")
 
