@@ -103,6 +103,33 @@ def test_moved_summaries_equal_summaries_from_scratch(seed: int) -> None:
             )
 
 
+@pytest.mark.parametrize("seed", range(20))
+def test_figures_moved_from_a_ranking_equal_those_of_every_row(seed: int, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """A filtered read's top lists come from the live table's ranked rows and the rows of the
+    keys the filter changes, not from ranking every row: the same lists, ties in the same
+    order; when those keys held too many ranked rows the answer is None (rank them all)."""
+    monkeypatch.setattr(summaries, "TOP", 2)
+    rng = np.random.default_rng(seed)
+    deltas = [_delta(rng) for _ in range(25)]
+    table = SplitTable.of(CountsTable.empty(N_ACTIONS).changed(deltas[:15], []))
+    table = table.changed(deltas[15:], deltas[:3])  # new keys aside, some rows emptied
+    summary = summaries.LiveSummary.of(table, PSEUDOCOUNT)
+    ranking = summary.ranking(table, 5, 5)  # fewer than the table's rows
+    assert not ranking.complete
+    answered = 0
+    for _ in range(10):
+        left_out = [deltas[3 + i] for i in rng.choice(22, int(rng.integers(1, 3)), replace=False)]
+        filtered = table.changed([], left_out)
+        keys = np.unique(np.concatenate([d.keys for d in left_out]))
+        found = summary.moved_figures(ranking, table, filtered, keys, PSEUDOCOUNT)
+        if found is None:
+            continue
+        answered += 1
+        assert found == summary.moved(table, filtered, keys, PSEUDOCOUNT).informativeness(filtered)
+        _same(found, _reference(filtered.merged()))
+    assert answered
+
+
 def test_a_split_table_looks_keys_up_as_the_sorted_one_does() -> None:
     rng = np.random.default_rng(3)
     deltas = [_delta(rng) for _ in range(30)]

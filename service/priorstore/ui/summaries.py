@@ -5,7 +5,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..reads.history import CountsTable
+from ..reads.history import CountsTable, positions
+from ..store.key_arrays import key_array
 from . import key_merge
 from .split_tables import SplitTable
 
@@ -54,6 +55,86 @@ def row_sums(values: np.ndarray) -> np.ndarray:
 #: The counts histogram's edges, as many as any total needs: [0, 1), [1, 2), [2, 4), ... A page
 #: shows the first bins up to the largest total; kept counts per bin move with the changed keys.
 COUNT_EDGES = np.concatenate([[0.0], 2.0 ** np.arange(0, 1024)])
+#: The rows a `Ranking` keeps in each order: a read moved from its table by a few keys finds
+#: its top lists among these and those keys' new rows, unless the keys held more of them.
+CANDIDATES = 512
+
+
+@dataclass(frozen=True)
+class Ranked:
+    """Rows of a table in one of the orders the figures rank them by."""
+
+    keys: np.ndarray
+    entropy: np.ndarray
+    totals: np.ndarray
+
+    def take(self, index: np.ndarray | slice) -> "Ranked":
+        return Ranked(self.keys[index], self.entropy[index], self.totals[index])
+
+    def without(self, keys: np.ndarray) -> "Ranked":
+        """These rows but those of `keys` (sorted), in the same order."""
+        return self.take(~_isin_sorted(self.keys, keys))
+
+    def joined(self, other: "Ranked") -> "Ranked":
+        return Ranked(
+            np.concatenate([self.keys, other.keys]),
+            np.concatenate([self.entropy, other.entropy]),
+            np.concatenate([self.totals, other.totals]),
+        )
+
+
+@dataclass(frozen=True)
+class Ranking:
+    """A table's first CANDIDATES live rows as each figure ranks them (most certain, least
+    certain, largest total), ties in key order; `complete` when those are all its rows."""
+
+    most: Ranked
+    least: Ranked
+    largest: Ranked
+    complete: bool
+
+
+def _most_first(rows: Ranked) -> np.ndarray:
+    """Lowest entropy, then the most counts, then the key."""
+    by_key = np.argsort(rows.keys, kind="stable")
+    return by_key[np.lexsort((-rows.totals[by_key], rows.entropy[by_key]))]
+
+
+def _least_first(rows: Ranked) -> np.ndarray:
+    by_key = np.argsort(rows.keys, kind="stable")
+    return by_key[np.lexsort((rows.totals[by_key], -rows.entropy[by_key]))]
+
+
+def _largest_first(rows: Ranked) -> np.ndarray:
+    by_key = np.argsort(rows.keys, kind="stable")
+    return by_key[np.argsort(-rows.totals[by_key], kind="stable")]
+
+
+def figures(
+    n_observations: int, entropy_counts: np.ndarray, count_counts: np.ndarray, ranking: Ranking
+) -> "Informativeness":
+    """The informativeness figures from a table's bins and its ranked rows."""
+    largest = ranking.largest.totals
+    top = max(1.0, float(largest[0])) if largest.size else 1.0
+    n_bins = int(np.ceil(np.log2(top))) + 2
+
+    def certain(rows: Ranked) -> list[Certainty]:
+        return [
+            Certainty(str(key), float(entropy), float(total))
+            for key, entropy, total in zip(
+                rows.keys[:TOP].tolist(), rows.entropy[:TOP], rows.totals[:TOP], strict=True
+            )
+        ]
+
+    return Informativeness(
+        n_observations=n_observations,
+        entropy_edges=np.linspace(0.0, 1.0, ENTROPY_BINS + 1).tolist(),
+        entropy_counts=entropy_counts.tolist(),
+        count_edges=COUNT_EDGES[: n_bins + 1].tolist(),
+        count_counts=count_counts[:n_bins].tolist(),
+        most_certain=certain(ranking.most),
+        least_certain=certain(ranking.least),
+    )
 
 
 @dataclass(frozen=True)
@@ -97,17 +178,69 @@ class LiveSummary:
         new ones join theirs, and every other main row keeps its entropy and total."""
         if after.main.keys is not before.main.keys:
             return LiveSummary.of(after, pseudocount)
-        rows = _rows_of(after.main.keys, keys)
-        was_alive, is_alive = ~before.dead[rows], ~after.dead[rows]
-        entropy_new, totals_new = _rows_summary(after.main.counts[rows], after.dead[rows], pseudocount)
+        change = self._change(before, after, keys, pseudocount)
         entropy, totals = self.entropy.copy(), self.totals.copy()
-        entropy[rows], totals[rows] = entropy_new, totals_new
-        side_entropy, side_totals = self.side_entropy, self.side_totals
-        if after.side is not before.side:
-            side_entropy, side_totals = _rows_summary(after.side.counts, None, pseudocount)
+        entropy[change.rows], totals[change.rows] = change.entropy, change.totals
         return LiveSummary(
             entropy,
             totals,
+            change.side_entropy,
+            change.side_totals,
+            change.entropy_counts,
+            change.count_counts,
+        )
+
+    def moved_figures(
+        self,
+        ranking: Ranking,
+        before: SplitTable,
+        after: SplitTable,
+        keys: np.ndarray,
+        pseudocount: np.ndarray,
+    ) -> "Informativeness | None":
+        """The figures of `after` as `moved(...).informativeness(after)` draws them, from the
+        rows of `keys` and the rows `ranking` holds of `before` alone, not every row ranked
+        again; None when the keys held too many of those (or `after` has other main keys)."""
+        if after.main.keys is not before.main.keys:
+            return None
+        change = self._change(before, after, keys, pseudocount)
+        alive = ~after.dead[change.rows]
+        side_rows, in_side = positions(after.side.keys, keys)
+        new = Ranked(
+            np.concatenate([after.main.keys[change.rows[alive]], after.side.keys[side_rows[in_side]]]),
+            np.concatenate([change.entropy[alive], change.side_entropy[side_rows[in_side]]]),
+            np.concatenate([change.totals[alive], change.side_totals[side_rows[in_side]]]),
+        )
+        ranked = []
+        for rows, order, k in [
+            (ranking.most, _most_first, TOP),
+            (ranking.least, _least_first, TOP),
+            (ranking.largest, _largest_first, 1),
+        ]:
+            # An unchanged row that is not ranked comes after every ranked one, before and after.
+            kept = rows.without(keys)
+            if not ranking.complete and kept.keys.shape[0] < k:
+                return None
+            pool = kept.take(slice(k)).joined(new)
+            ranked.append(pool.take(order(pool)[:k]))
+        moved = Ranking(ranked[0], ranked[1], ranked[2], complete=False)
+        return figures(after.n_observations, change.entropy_counts, change.count_counts, moved)
+
+    def _change(
+        self, before: SplitTable, after: SplitTable, keys: np.ndarray, pseudocount: np.ndarray
+    ) -> "_Change":
+        """What `keys` change between this summary of `before` and one of `after`, which
+        shares its main keys: their main rows' new entropies and totals, the side's, and the bins."""
+        rows = _rows_of(after.main.keys, keys)
+        was_alive, is_alive = ~before.dead[rows], ~after.dead[rows]
+        entropy_new, totals_new = _rows_summary(after.main.counts[rows], after.dead[rows], pseudocount)
+        side_entropy, side_totals = self.side_entropy, self.side_totals
+        if after.side is not before.side:
+            side_entropy, side_totals = _rows_summary(after.side.counts, None, pseudocount)
+        return _Change(
+            rows,
+            entropy_new,
+            totals_new,
             side_entropy,
             side_totals,
             self.entropy_counts
@@ -134,7 +267,10 @@ class LiveSummary:
             self.count_counts,
         )
 
-    def informativeness(self, table: SplitTable) -> "Informativeness":
+    def ranking(self, table: SplitTable, size: int = CANDIDATES, largest: int = CANDIDATES) -> Ranking:
+        """The table's first `size` live rows as each top list ranks them and its `largest`
+        largest totals (`Ranking`), in linear time (a page lists TOP of them; a read moved
+        from this one by a few keys ranks its own from them)."""
         entropy = np.concatenate([self.entropy, self.side_entropy])
         totals = np.concatenate([self.totals, self.side_totals])
         rows = np.arange(entropy.shape[0])
@@ -142,22 +278,32 @@ class LiveSummary:
             # The live rows in key order, so that ties fall as they do in the one sorted table.
             rows = table.merged_rows(rows[: table.n_main], rows[table.n_main :])
             entropy, totals = entropy[rows], totals[rows]
-        top = max(1.0, float(totals.max())) if totals.size else 1.0
-        n_bins = int(np.ceil(np.log2(top))) + 2
 
-        def certain(index: np.ndarray) -> list[Certainty]:
-            return [Certainty(table.key_at(int(rows[i])), float(entropy[i]), float(totals[i])) for i in index]
+        def ranked(index: np.ndarray) -> Ranked:
+            keys = key_array([table.key_at(int(row)) for row in rows[index]])
+            return Ranked(keys, entropy[index], totals[index])
 
-        return Informativeness(
-            n_observations=table.n_observations,
-            entropy_edges=np.linspace(0.0, 1.0, ENTROPY_BINS + 1).tolist(),
-            entropy_counts=self.entropy_counts.tolist(),
-            count_edges=COUNT_EDGES[: n_bins + 1].tolist(),
-            count_counts=self.count_counts[:n_bins].tolist(),
+        return Ranking(
             # Most certain: lowest entropy, then the most counts; least certain the other way round.
-            most_certain=certain(smallest(entropy, -totals, TOP)),
-            least_certain=certain(smallest(-entropy, totals, TOP)),
+            most=ranked(smallest(entropy, -totals, size)),
+            least=ranked(smallest(-entropy, totals, size)),
+            largest=ranked(largest_first(totals, largest)),
+            complete=entropy.shape[0] <= min(size, largest),
         )
+
+    def informativeness(self, table: SplitTable) -> "Informativeness":
+        return figures(table.n_observations, self.entropy_counts, self.count_counts, self.ranking(table))
+
+
+@dataclass(frozen=True)
+class _Change:
+    rows: np.ndarray  # the main rows of the changed keys
+    entropy: np.ndarray  # theirs, after
+    totals: np.ndarray
+    side_entropy: np.ndarray  # the side's, after
+    side_totals: np.ndarray
+    entropy_counts: np.ndarray
+    count_counts: np.ndarray
 
 
 def _rows_summary(
@@ -169,6 +315,14 @@ def _rows_summary(
     if dead is not None and dead.any():
         entropy[dead], totals[dead] = np.nan, 0.0
     return entropy, totals
+
+
+def _isin_sorted(values: np.ndarray, sorted_keys: np.ndarray) -> np.ndarray:
+    """Which of `values` are among `sorted_keys` (sorted, distinct), by binary search."""
+    if not sorted_keys.shape[0]:
+        return np.zeros(values.shape[0], dtype=bool)
+    position = np.minimum(np.searchsorted(sorted_keys, values), sorted_keys.shape[0] - 1)
+    return np.asarray(sorted_keys[position] == values, dtype=bool)
 
 
 def _rows_of(keys: np.ndarray, wanted: np.ndarray) -> np.ndarray:
@@ -338,6 +492,8 @@ def largest_first(values: np.ndarray, count: int, ties: np.ndarray | None = None
     sorted)."""
     if count <= 0:
         return np.zeros(0, dtype=np.int64)
+    if count == 1 and ties is None and values.shape[0]:
+        return np.array([np.argmax(values)])  # the first of the largest
     order = np.arange(values.shape[0]) if ties is None else ties
     if count < values.shape[0]:
         threshold = np.partition(values, values.shape[0] - count)[values.shape[0] - count]

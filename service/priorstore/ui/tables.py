@@ -42,7 +42,7 @@ from ..store.delta import Delta
 from ..store.models import Count
 from . import summaries
 from .split_tables import SplitTable
-from .summaries import Informativeness, LiveSummary, Moved
+from .summaries import Informativeness, LiveSummary, Moved, Ranking
 from .tag_index import TagIndex
 
 #: Tables kept in process; a table larger than this is used once and not kept.
@@ -235,23 +235,48 @@ class TableCache:
         self.diff(self.figures(engine, name, ledger_filter, every), self.live(engine, name, every))
 
     def summary(self, read: Read) -> Informativeness:
-        """The informativeness figures of a read, kept with it (moved from its base's, when
-        that read was moved from a kept one: the base's are computed and kept first, so that
-        the next read moved from it pays only for the keys it changes)."""
-        found = read.summary
-        if found is None:
+        """The informativeness figures of a read. One moved from a kept read (its base) is
+        drawn from the base's summary and ranking (computed and kept first) and the keys it
+        changes alone; any other keeps its own summary, which the next version moves from."""
+
+        def compute() -> Informativeness:
             base = self._get(read.base) if read.base is not None else None
-            if base is not None and read.changed is not None:
-                kept = base.summary
-                if kept is None:
-                    kept = LiveSummary.of(base.table, base.record.pseudocount)
-                    self._replace(replace(base, summary=kept))
-                found = kept.moved(base.table, read.table, read.changed, read.record.pseudocount)
-            else:
-                found = LiveSummary.of(read.table, read.record.pseudocount)
-            read = replace(read, summary=found)
-            self._replace(read)
-        return self.result(("informativeness", read.tag), lambda: found.informativeness(read.table))
+            if base is None or read.changed is None:
+                kept = self._summary_of(read)
+                return summaries.figures(
+                    read.table.n_observations,
+                    kept.entropy_counts,
+                    kept.count_counts,
+                    self._ranking(read, kept),
+                )
+            kept = self._summary_of(base)
+            pseudocount = read.record.pseudocount
+            found = kept.moved_figures(
+                self._ranking(base, kept), base.table, read.table, read.changed, pseudocount
+            )
+            if found is None:  # its keys pushed the base's ranked rows out: rank them all
+                found = kept.moved(base.table, read.table, read.changed, pseudocount).informativeness(
+                    read.table
+                )
+            return found
+
+        return self.result(("informativeness", read.tag), compute)
+
+    def _summary_of(self, read: Read) -> LiveSummary:
+        """The read's summary, computed once and kept with it."""
+        if read.summary is not None:
+            return read.summary
+        kept = self._get(read.tag)
+        if kept is not None and kept.summary is not None:
+            return kept.summary
+        summary = LiveSummary.of(read.table, read.record.pseudocount)
+        self._replace(replace(read, summary=summary))
+        return summary
+
+    def _ranking(self, read: Read, summary: LiveSummary) -> Ranking:
+        """What a page of this read lists, and what the reads moved from it are ranked from
+        (`LiveSummary.moved_figures`): the keeper computes it with the live read's summary."""
+        return self.result(("ranking", read.tag), lambda: summary.ranking(read.table))
 
     def _moved(
         self, engine: Engine, live: Read, ledger_filter: LedgerFilter, tag: str, every: int
