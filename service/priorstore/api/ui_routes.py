@@ -295,7 +295,7 @@ def _loaded(request: Request, viewer: Viewer, build: Build) -> tuple[str, dict[s
     cache: TableCache = state.ui_tables
     record = domains.load(state.engine, name)
     kept = cache.is_kept(record)
-    if (kept and is_plain(_filter(request))) or not tables.is_big(state.engine, record):
+    if (kept and is_plain(_filter(request))) or not cache.is_big(state.engine, record):
         return build(request, viewer)
     key = (request.url.path, request.url.query, viewer)
     found = cache.soon(key, lambda: build(request, viewer), SLOW_VIEW_WAIT if kept else FIRST_VIEW_WAIT)

@@ -413,6 +413,15 @@ class TableCache:
         with self._lock:
             return self._live.get((record.id, record.epoch), "") in self._tables
 
+    def is_big(self, engine: Engine, record: domains.DomainRecord) -> bool:
+        """`is_big`, from the domain's kept live table when there is one (its rows, no query:
+        a filtered page of a kept domain asks on every view)."""
+        with self._lock:
+            live = self._tables.get(self._live.get((record.id, record.epoch), ""))
+        if live is None:
+            return is_big(engine, record)
+        return live.table.n_observations * record.n_actions >= BIG_LOAD_ROWS
+
     def kept_live(self, record: domains.DomainRecord) -> Read | None:
         """The kept live read of this domain at exactly `record.version`, if any."""
         return self._get(priors.etag(record, record.version))
