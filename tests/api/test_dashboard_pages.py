@@ -107,10 +107,11 @@ def test_the_live_figures_follow_writes_and_equal_a_fresh_read(client: TestClien
 
 
 def test_filtered_and_past_figures_moved_from_the_live_table_equal_the_history_read(
-    client: TestClient,
+    client: TestClient, monkeypatch
 ) -> None:
     """A filtered or past read's figures come from the kept live table moved by the deltas of
     the contributions between; they must be the figures of the API's own replayed read."""
+    monkeypatch.setattr(tables, "CHECKPOINT_COST_PER_KEY", 1e6)  # every past read moves from now
     _fill(client)
     state = client.app.state  # type: ignore[attr-defined]
     cache: tables.TableCache = state.ui_tables
@@ -127,6 +128,8 @@ def test_filtered_and_past_figures_moved_from_the_live_table_equal_the_history_r
     ]:
         moved = cache.figures(state.engine, "maze", ledger_filter, every)
         exact = tables.load(state.engine, "maze", ledger_filter, every)
+        if not ledger_filter.excludes:
+            assert moved.base == cache.live(state.engine, "maze", every).tag
         assert moved.tag.lstrip("~") == exact.tag and moved.record.version == exact.record.version
         assert moved.table.merged().keys.tolist() == exact.table.merged().keys.tolist()
         assert np.allclose(moved.table.merged().counts, exact.table.merged().counts, rtol=0, atol=1e-12)
@@ -155,7 +158,7 @@ def test_past_figures_replayed_from_a_kept_checkpoint_are_the_history_reads_to_t
         body = {"observations": keys, "q": rng.normal(size=(6, 4)).tolist(), "tags": {"task": str(task)}}
         assert client.post("/v1/domains/maze/q-functions", json=body).status_code == 201
     assert client.delete("/v1/domains/maze/contributions/6").status_code == 200
-    monkeypatch.setattr(tables, "CHECKPOINT_COST", 0)  # as if a checkpoint were cheap to decode
+    monkeypatch.setattr(tables, "CHECKPOINT_COST_PER_KEY", 0)  # as if a checkpoint were cheap to decode
     cache, every = tables.TableCache(), 4
     cache.live(state.engine, "maze", every)
     reads = {}

@@ -66,9 +66,10 @@ RECENT_PAST = 4
 #: Count rows (observation, action) from which a domain's first load takes long enough
 #: (about 0.1 s) for a page to leave it to the background (`TableCache.soon`).
 BIG_LOAD_ROWS = 250_000
-#: What decoding a checkpoint costs, in deltas read (a 5e5-key checkpoint decodes in about the
-#: time 1e3 deltas do): a past read moves from the live table only when that reads fewer.
-CHECKPOINT_COST = 2_000
+#: What decoding a checkpoint costs, in deltas read, per observation of the live table (a
+#: 5e5-key checkpoint decodes in about the time 2e3 deltas do, one of 1e4 keys in that of a
+#: few): a past read moves from the live table only when that reads fewer deltas.
+CHECKPOINT_COST_PER_KEY = 1 / 250
 
 T = TypeVar("T")
 
@@ -296,7 +297,8 @@ class TableCache:
             added, removed = between(timeline, record.version, version)
             # From the checkpoint before `version`: its decoding, and a delta at most for each
             # version after it (one contribution or retraction each).
-            if not ledger_filter.excludes and len(added) + len(removed) > version % every + CHECKPOINT_COST:
+            checkpoint_cost = CHECKPOINT_COST_PER_KEY * live.table.n_observations
+            if not ledger_filter.excludes and len(added) + len(removed) > version % every + checkpoint_cost:
                 return None
             if ledger_filter.excludes:
                 ids, versions, retracted = timeline
