@@ -213,7 +213,8 @@ async def _page(request: Request, build: Any, *args: Any) -> Response:
     viewer = None
     try:
         viewer = await run_in_threadpool(_viewer, request)
-        template, context = await run_in_threadpool(build, request, viewer, *args)
+        with request.app.state.ui_tables.drawing():
+            template, context = await run_in_threadpool(build, request, viewer, *args)
     except PriorStoreError as exc:
         return _error(request, exc, viewer)
     status = context.pop("status", 200)

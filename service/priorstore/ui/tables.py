@@ -23,8 +23,9 @@ Pages that print a prior's digits (observation, map) read the history itself.
 
 import time
 from collections import OrderedDict
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Hashable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from datetime import datetime
 from threading import Lock
@@ -63,6 +64,10 @@ MAX_MOVED = 20_000
 DIFF_TOP = 12
 #: The past reads far from the live one whose diff with it the keeper computes ahead.
 RECENT_PAST = 4
+#: ... once no page has been drawn for this long: a diff computed ahead while a page is drawn
+#: shares the CPU and the GIL with it (py-spy over six far diffs, one after the other: a third
+#: of the process's busy samples were the keeper's diffs ahead, run beside the pages).
+QUIET_SECONDS = 1.0
 #: Count rows (observation, action) from which a domain's first load takes long enough
 #: (about 0.1 s) for a page to leave it to the background (`TableCache.soon`).
 BIG_LOAD_ROWS = 250_000
@@ -108,6 +113,8 @@ class TableCache:
         self._pending: dict[Hashable, Future[Any]] = {}
         self._running: dict[tuple[str, ...], Future[Any]] = {}  # `result`s being computed
         self._asked: dict[str, float] = {}  # domain -> when a page last asked about it
+        self._drawing = 0  # pages being drawn now (`drawing`)
+        self._drawn_at = -QUIET_SECONDS  # when the last one was done
 
     def soon(self, key: Hashable, compute: Callable[[], T], wait: float) -> T | None:
         """`compute()` in the background, waited for `wait` seconds: its value, or None while
@@ -119,7 +126,7 @@ class TableCache:
                 self._workers = ThreadPoolExecutor(max_workers=2, thread_name_prefix="dashboard-load")
             future = self._pending.get(key)
             if future is None:
-                future = self._pending[key] = self._workers.submit(compute)
+                future = self._pending[key] = self._workers.submit(self._drawn, compute)
         try:
             value = future.result(timeout=wait)
         except TimeoutError:
@@ -129,6 +136,27 @@ class TableCache:
                 with self._lock:
                     self._pending.pop(key, None)
         return value
+
+    @contextmanager
+    def drawing(self) -> Iterator[None]:
+        """A page being drawn: the diffs computed ahead wait until none is (`quiet`)."""
+        with self._lock:
+            self._drawing += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._drawing -= 1
+                self._drawn_at = time.monotonic()
+
+    def _drawn(self, compute: Callable[[], T]) -> T:
+        with self.drawing():
+            return compute()
+
+    def quiet(self) -> bool:
+        """Whether no page is being drawn, nor was in the last QUIET_SECONDS."""
+        with self._lock:
+            return self._drawing == 0 and time.monotonic() - self._drawn_at >= QUIET_SECONDS
 
     def close(self) -> None:
         """Let the background computations finish, and start no more."""
@@ -225,7 +253,10 @@ class TableCache:
     def build_ahead(self, engine: Engine, every: int) -> None:
         """The diff of the newest past read a page drew against the domain's live read now,
         which its diff page compares it with by default: a diff of two distant versions
-        compares every key of both (a second, for a million), so the keeper does it first."""
+        compares every key of both (a second, for a million), so the keeper does it first,
+        between pages (`quiet`)."""
+        if not self.quiet():
+            return  # the next round tries again
         with self._lock:
             if not self._recent_past:
                 return
