@@ -4,13 +4,15 @@ observations and 1e5 contributions.
 The domain is loaded through `POST /v1/import` (1e5 requests one by one would measure
 ingest, not the pages): CONTRIBUTIONS contributions of KEYS_EACH distinct state keys each,
 tagged task = i % 100, then RETRACTIONS of them retracted through the API. Each page is
-timed cold (its first request: the read behind its figures is moved from the live table the
-dashboard's process loaded in the background after the import, as `priorstore serve` does by
-default, or replayed from the checkpoints it built, given `--settle` seconds; with
-`--no-preload` the first view loads it in the background and answers 202 meanwhile: both
-times are printed) and warm
-(the median of REPEATS more: the summaries are kept by the read's ETag), and the live pages
-after each of REPEATS new writes (cold: the slowest; warm: the median), each judged against
+timed cold, as VARIANTS first views (another task left out, another version, another key:
+none drawn before), of which the median and the worst are printed: one cold view on this
+shared machine is as much its noise as the page. Cold, the read behind a page's figures is
+moved from the live table the dashboard's process loaded in the background after the
+import, as `priorstore serve` does by default, or replayed from the checkpoints it built,
+given `--settle` seconds; with `--no-preload` the first view loads it in the background and
+answers 202 meanwhile (both times are printed). Warm is the median of REPEATS more views of
+the first variant (the summaries are kept by the read's ETag). The live pages are timed
+after each of REPEATS new writes (the median and the worst). Each figure is judged against
 300 ms and against the API's own `GET /v1/domains/{name}` and current snapshot measured in
 the same run; last, the memory the dashboard keeps.
 
@@ -39,6 +41,7 @@ DOMAIN = "big"
 IMPORT_CHUNK = 20_000
 RETRACTIONS = 100
 REPEATS = 5
+VARIANTS = 5
 LIMIT_MS = 300.0
 
 
@@ -122,50 +125,34 @@ def main() -> None:
         )
         time.sleep(args.settle)  # a store that has been up a while: the keeper's work is done
         version = http.get(f"/v1/domains/{DOMAIN}").json()["version"]
-        middle, quarter = version // 2, version // 4
         api_domain = _warm(http, f"/v1/domains/{DOMAIN}")
         api_snapshot = _warm(http, f"/v1/domains/{DOMAIN}/snapshot?format=npz")
-        obs = f"/ui/domains/{DOMAIN}/observations?key=state.v1:123"
-        pages = {
-            "store": "/ui",
-            "domain": f"/ui/domains/{DOMAIN}",
-            "domain, ledger by tag": f"/ui/domains/{DOMAIN}?tag=task:7",
-            "domain, a task left out": f"/ui/domains/{DOMAIN}?exclude_tag=task:7",
-            "domain, a past version": f"/ui/domains/{DOMAIN}?as_of={middle}",
-            "observation": f"{obs}&seed=1",
-            "observation, a past version": f"{obs}&as_of={middle}",
-            "diff, a task left out": f"/ui/domains/{DOMAIN}/diff?from={version}&exclude_tag=task:7",
-            "diff, two versions": f"/ui/domains/{DOMAIN}/diff?from={middle}",
-            # The keeper computes no diff ahead for this pair: the page computes it.
-            "diff, two versions, not now": f"/ui/domains/{DOMAIN}/diff?from={middle}&as_of={version - 1}",
-            # Neither version was drawn before: the page decodes two checkpoints first.
-            "diff, two far versions": f"/ui/domains/{DOMAIN}/diff?from={quarter}&as_of={3 * quarter}",
-            "map": f"/ui/domains/{DOMAIN}/map?world=actionpriors/NoiseMaze-v1&seed=1",
-        }
         print(
             f"\nbaseline: GET /v1/domains/{DOMAIN} {api_domain:.0f} ms, "
             f"current npz snapshot {api_snapshot:.0f} ms"
         )
         print(
-            f"{'page':32} {'cold ms':>9} {'warm ms':>9} {'cold/domain':>12} {'cold/snapshot':>14}  "
-            f"<= {LIMIT_MS:.0f} ms cold, warm"
+            f"{'page':32} {'cold ms':>9} {'worst':>7} {'warm ms':>9} {'cold/domain':>12} "
+            f"{'cold/snapshot':>14}  <= {LIMIT_MS:.0f} ms cold, worst, warm"
         )
 
-        def line(name: str, cold: float, warm: float) -> None:
-            verdict = " ".join("yes" if t <= LIMIT_MS else "NO" for t in (cold, warm))
+        def line(name: str, cold: float, worst: float, warm: float) -> None:
+            verdict = " ".join("yes" if t <= LIMIT_MS else "NO" for t in (cold, worst, warm))
             print(
-                f"{name:32} {cold:9.0f} {warm:9.0f} {cold / api_domain:11.2f}x "
+                f"{name:32} {cold:9.0f} {worst:7.0f} {warm:9.0f} {cold / api_domain:11.2f}x "
                 f"{cold / api_snapshot:13.2f}x  {verdict}"
             )
 
-        for name, path in pages.items():
-            first, cold = _view(http, path)
-            line(name, cold, _warm(http, path))
+        for name, paths in _pages(version).items():
+            views = [_view(http, path) for path in paths]
+            colds = [cold for _, cold in views]
+            line(name, float(np.median(colds)), max(colds), _warm(http, paths[0]))
+            first, cold = views[0]
             if first < cold * 0.9:
                 print(f"{'':32} {first:9.0f}  first answer: 202, the page reloads until its load is over")
         # The live view of a domain being written: each view follows one new contribution.
         for name, path in {
-            "domain, after each write": pages["domain"],
+            "domain, after each write": f"/ui/domains/{DOMAIN}",
             "store, after each write": "/ui",
         }.items():
             times = []
@@ -176,10 +163,44 @@ def main() -> None:
                 }
                 http.post(f"/v1/domains/{DOMAIN}/q-functions", json=body).raise_for_status()
                 times.append(_ms(http, path))
-            line(name, max(times), float(np.median(times)))
+            line(name, float(np.median(times)), max(times), float(np.median(times)))
         kept = re.search(r'data-bytes="(\d+)"', http.get("/ui").text)
         print(f"\nthe dashboard keeps {int(kept.group(1)) / 2**20:.0f} MiB of tables" if kept else "")
         _print_disk(db.removeprefix("sqlite:///"))
+
+
+def _pages(version: int) -> dict[str, list[str]]:
+    """Each page, as VARIANTS views none of which was drawn before (another task left out,
+    another version, another key), so that each is a first view; one for the store and the
+    domain, whose first view is the only one."""
+    middle, quarter = version // 2, version // 4
+    tasks = [7 + 10 * i for i in range(VARIANTS)]
+    step = version // (3 * VARIANTS)  # versions apart: each past read decodes a checkpoint of its own
+    pasts = [middle + step * (i - VARIANTS // 2) for i in range(VARIANTS)]
+    keys = [f"state.v1:{123 + 200_003 * i}" for i in range(VARIANTS)]
+    obs = f"/ui/domains/{DOMAIN}/observations"
+    diff = f"/ui/domains/{DOMAIN}/diff"
+    return {
+        "store": ["/ui"],
+        "domain": [f"/ui/domains/{DOMAIN}"],
+        "domain, ledger by tag": [f"/ui/domains/{DOMAIN}?tag=task:{t}" for t in tasks],
+        "domain, a task left out": [f"/ui/domains/{DOMAIN}?exclude_tag=task:{t}" for t in tasks],
+        "domain, a past version": [f"/ui/domains/{DOMAIN}?as_of={v}" for v in pasts],
+        "observation": [f"{obs}?key={k}&seed=1" for k in keys],
+        "observation, a past version": [f"{obs}?key={k}&as_of={middle}" for k in keys],
+        "diff, a task left out": [f"{diff}?from={version}&exclude_tag=task:{t}" for t in tasks],
+        "diff, two versions": [f"{diff}?from={v}" for v in pasts],
+        # Nothing computes this pair ahead: the page computes it.
+        "diff, two versions, not now": [f"{diff}?from={v}&as_of={version - 1}" for v in pasts],
+        # Neither version was drawn before: the page decodes two checkpoints first.
+        "diff, two far versions": [
+            f"{diff}?from={quarter + step // 7 * i}&as_of={3 * quarter + step // 7 * i}"
+            for i in range(VARIANTS)
+        ],
+        "map": [
+            f"/ui/domains/{DOMAIN}/map?world=actionpriors/NoiseMaze-v1&seed={i + 1}" for i in range(VARIANTS)
+        ],
+    }
 
 
 def _print_disk(path: str) -> None:
