@@ -2,6 +2,7 @@
 at one version loads it in the background, later ones at that version read it, and the
 answers are the database's, to the bit, before and after, across writes and retractions."""
 
+import dataclasses
 import time
 
 import numpy as np
@@ -95,6 +96,25 @@ def test_after_writes_and_retractions_the_first_look_up_moves_the_table_forward_
         retracted = query(http)
         assert retracted == query(database)
     assert retracted["known"].count(False) > 2  # keys only the first write held are gone
+
+
+def test_a_read_behind_the_kept_table_reads_the_database_and_keeps_the_table(http):
+    """A replica behind the primary reads an older version than the table kept: that look-up
+    is the replica's own (None here: the caller reads its database), and the newer table
+    stays kept, neither reloaded nor replaced, for the reads that are at its version."""
+    submit(http, KEYS, 0)
+    submit(http, KEYS[:500], 1)
+    query(http)
+    query(http)
+    wait_kept(http, 2)
+    tables = http.app.state.hot_tables
+    with http.app.state.engine.connect() as conn:
+        now = domains.find(conn, "big")
+    behind = dataclasses.replace(now, version=1)
+    for _ in range(3):  # a second miss at one version would load a table, were none kept
+        assert tables.look_up(http.app.state.engine, None, behind, ASKED) is None
+    assert kept_version(http) == 2 and not tables._loading
+    assert tables.look_up(http.app.state.engine, None, now, ASKED) is not None
 
 
 def test_writes_an_import_adds_are_not_replayed_the_next_version_is_loaded(http, database_url):
