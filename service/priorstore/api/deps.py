@@ -10,12 +10,8 @@ from fastapi import Depends, Header, Request
 from sqlalchemy import Engine
 
 from ..errors import InvalidInput
-from ..settings import Limits, Settings
+from ..settings import Limits
 from .write_process import CHILD_BODY_BYTES, Body, BodyPieces
-
-
-async def get_settings(request: Request) -> Settings:
-    return request.app.state.settings
 
 
 async def get_engine(request: Request) -> Engine:
@@ -58,7 +54,6 @@ async def read_write_body(request: Request) -> Body:
     return body if body.size > CHILD_BODY_BYTES else body.joined()
 
 
-SettingsDep = Annotated[Settings, Depends(get_settings)]
 EngineDep = Annotated[Engine, Depends(get_engine)]
 LimitsDep = Annotated[Limits, Depends(get_limits)]
 IdempotencyKeyDep = Annotated[str | None, Depends(get_idempotency_key)]
