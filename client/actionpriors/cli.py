@@ -10,7 +10,8 @@ from typing import TYPE_CHECKING, Annotated, NoReturn, cast
 
 import typer
 
-from actionpriors.errors import NotFoundError, PriorStoreError
+from actionpriors.errors import AuthenticationError, NotFoundError, PriorStoreError
+from actionpriors.extras import MissingExtraError, require_extra
 
 if TYPE_CHECKING:
     from actionpriors.client import PriorClient
@@ -133,12 +134,19 @@ def experiment(
         _fail(f"unknown prior use {prior_use!r}; known: {', '.join(PRIOR_USES)}")
     if pseudocount_per_action is not None and not pseudocount_per_action > 0:
         _fail(f"--pseudocount-per-action must be positive, not {pseudocount_per_action:g}")
+    try:
+        for extra in chosen.extras:
+            require_extra(extra, f"the {name} experiment")
+    except MissingExtraError as exc:
+        _fail(str(exc))
     started = time.perf_counter()
     with ExitStack() as stack:
         url = store_url or stack.enter_context(embedded_store())
         client = stack.enter_context(PriorClient(base_url=url, api_key=api_key))
         if recorded is not None:
             _check_reachable(client)
+        elif store_url:
+            _check_store(client)
         context = Context(
             client,
             out or Path("results") / name,
@@ -157,6 +165,8 @@ def experiment(
             _fail(f"cannot replay {replay}: {exc}")
         except SizesError as exc:
             _fail(f"{name}: {exc}")
+        except PriorStoreError as exc:  # a store that refuses the run's key, or stops answering
+            _fail(f"{name}: the store at {client.base_url} refused the run: {exc}")
     typer.echo(report.table)
     typer.echo(f"\n{name} took {time.perf_counter() - started:.1f} s; wrote:")
     for path in report.files:
@@ -183,6 +193,17 @@ def _check_reachable(client: PriorClient) -> None:
             f"the store that served the recorded priors, {client.base_url}, does not answer ({exc}); "
             "pass --store-url to replay against a copy of it"
         )
+
+
+def _check_store(client: PriorClient) -> None:
+    """Refuse a --store-url that does not answer, or refuses the key, before the run starts."""
+    try:
+        client.info()
+    except AuthenticationError as exc:
+        hint = "pass one with --api-key or PRIORSTORE_API_KEY"
+        _fail(f"the store at {client.base_url} refused the key ({exc}); {hint}")
+    except PriorStoreError as exc:
+        _fail(f"the store at {client.base_url} does not answer ({exc}); is it running?")
 
 
 def _delete_domains(client: PriorClient, names: list[str]) -> None:

@@ -30,13 +30,27 @@ SERVER_MODULES = (
 )
 
 
-class MissingServerExtraError(ImportError):
+class MissingExtraError(ImportError):
+    """A piece that needs an optional extra was used without it; the message names the extra."""
+
+
+class MissingServerExtraError(MissingExtraError):
     """A piece that needs the server extra was used without it."""
 
 
 def missing_server_modules() -> list[str]:
     """The server extra's modules this interpreter cannot import (none once it is installed)."""
     return [module for module in SERVER_MODULES if find_spec(module) is None]
+
+
+#: The optional extras a piece checks for before it starts, by the module each installs.
+EXTRA_MODULES = {"minigrid": "minigrid"}
+
+
+def require_extra(extra: str, what: str) -> None:
+    """Raise `MissingExtraError`, naming the extra to install, unless it is installed."""
+    if find_spec(EXTRA_MODULES[extra]) is None:
+        raise MissingExtraError(f"{what} needs the {extra} extra: pip install 'action-priors[{extra}]'")
 
 
 def require_server(what: str) -> None:

@@ -7,9 +7,11 @@ import os
 import socket
 import sqlite3
 import subprocess
+import sys
 from contextlib import closing
 from pathlib import Path
 
+import httpx
 import pytest
 from fastapi.testclient import TestClient
 
@@ -17,7 +19,14 @@ from priorstore.app import create_app
 from priorstore.ops import cli_errors
 from priorstore.settings import Settings
 
-from ..support import PRIORSTORE, cli_in_process, free_port, new_postgres_database, one_line_error
+from ..support import (
+    PRIORSTORE,
+    cli_in_process,
+    free_port,
+    new_postgres_database,
+    one_line_error,
+    running_server,
+)
 from ..support import priorstore_cli as run
 
 DATABASE_COMMANDS = [
@@ -157,6 +166,7 @@ def test_usage_errors_are_one_line(files, tmp_path: Path) -> None:
     fails(files, tmp_path, ["verify", "--bogus"], cli_errors.EXIT_USAGE, "--bogus")
     fails(files, tmp_path, ["keys", "create"], cli_errors.EXIT_USAGE, "--role")
     fails(files, tmp_path, ["serve", "--port", "x"], cli_errors.EXIT_USAGE, "--port")
+    fails(files, tmp_path, ["serve", "--port", "99999"], cli_errors.EXIT_USAGE, "--port")
 
 
 @pytest.mark.parametrize("command", READ_ONLY, ids=ids(READ_ONLY))
@@ -271,18 +281,50 @@ ACTIONPRIORS = PRIORSTORE.parent / "actionpriors"
         ["experiment", "lattice", "--prior-use", "sometimes"],  # no such prior use
         ["experiment", "lattice", "--pseudocount-per-action", "0"],
         ["experiment", "lattice", "--replay", "missing.json"],
+        ["experiment", "lattice", "--quick", "--store-url", "http://127.0.0.1:9"],  # nothing listens
+        ["experiment", "lattice", "--quick", "--store-url", "notaurl"],
     ],
 )
 def test_every_actionpriors_failure_is_one_error_line_with_exit_code_2(
     args: list[str], tmp_path: Path
 ) -> None:
-    done = subprocess.run(
-        [str(ACTIONPRIORS), *args], capture_output=True, text=True, cwd=tmp_path, timeout=60
-    )
+    actionpriors_fails([str(ACTIONPRIORS), *args], tmp_path)
+
+
+def actionpriors_fails(command: list[str], cwd: Path) -> str:
+    """Run an `actionpriors` command that must fail: one `error:` line, exit code 2, nothing written."""
+    done = subprocess.run(command, capture_output=True, text=True, cwd=cwd, timeout=60)
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), done.stderr
-    assert not list(tmp_path.iterdir())  # nothing written: no results, no store
+    assert not list(cwd.iterdir())  # nothing written: no results, no store
+    return lines[0]
+
+
+def test_a_store_that_refuses_the_key_stops_a_run_before_it_writes(tmp_path: Path) -> None:
+    database_url = f"sqlite:///{tmp_path / 'store.sqlite'}"
+    assert run("migrate", "--database-url", database_url, cwd=tmp_path).returncode == 0
+    created = run("keys", "create", "--role", "admin", "--database-url", database_url, cwd=tmp_path)
+    admin = created.stdout.strip()
+    cwd = tmp_path / "run"
+    cwd.mkdir()
+    with running_server(database_url) as url:
+        experiment = [str(ACTIONPRIORS), "experiment", "lattice", "--quick", "--store-url", url]
+        for key in ([], ["--api-key", "ps_not_a_key"]):
+            assert "refused the key" in actionpriors_fails([*experiment, *key], cwd)
+        listed = httpx.get(f"{url}/v1/domains", headers={"Authorization": f"Bearer {admin}"})
+        assert listed.status_code == 200 and listed.json()["domains"] == []
+
+
+@pytest.mark.parametrize("name", ["features", "backoff", "transfer"])
+def test_an_experiment_without_its_extra_names_the_extra_in_one_line(name: str, tmp_path: Path) -> None:
+    """As on an interpreter without MiniGrid: its import fails, as an uninstalled package's does."""
+    hide_minigrid = (
+        "import sys; sys.modules['minigrid'] = None; sys.argv = ['actionpriors', *sys.argv[1:]]; "
+        "from actionpriors.__main__ import main; main()"
+    )
+    command = [sys.executable, "-c", hide_minigrid, "experiment", name, "--quick"]
+    assert "pip install 'action-priors[minigrid]'" in actionpriors_fails(command, tmp_path)
 
 
 def test_the_cli_fails_in_one_line_with_a_code_per_failure(

@@ -24,15 +24,15 @@ from gymnasium import spaces
 from actionpriors.adapters.minigrid_model import LayoutObjects, LayoutState, build_model, goal_reward
 from actionpriors.adapters.minigrid_model import observations as layout_observations
 from actionpriors.encoders import Encoder
+from actionpriors.extras import require_extra
 from actionpriors.features import FeatureLayout
 from actionpriors.tabular import TabularModel
 from actionpriors.tasks import TaskEnv, reachable
 
-try:
-    import minigrid  # noqa: F401  (registers the MiniGrid ids)
-    from minigrid.core.constants import OBJECT_TO_IDX
-except ImportError as exc:  # pragma: no cover - depends on the extra
-    raise ImportError("install the minigrid extra: pip install 'action-priors[minigrid]'") from exc
+require_extra("minigrid", "actionpriors.adapters.minigrid")
+
+import minigrid  # noqa: E402, F401  (registers the MiniGrid ids)
+from minigrid.core.constants import OBJECT_TO_IDX  # noqa: E402
 
 #: The object-type indices a view cell can show (MiniGrid's ``OBJECT_TO_IDX``).
 OBJECT_INDICES = tuple(range(max(OBJECT_TO_IDX.values()) + 1))

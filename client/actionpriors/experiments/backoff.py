@@ -289,4 +289,5 @@ EXPERIMENT = Experiment(
     NAME,
     "Small and rich structured views, with and without back-off, on held-out layouts",
     run,
+    extras=("minigrid",),
 )

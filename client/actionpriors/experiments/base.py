@@ -27,3 +27,4 @@ class Experiment:
     summary: str
     run: Callable[[Context], Report]
     options: frozenset[str] = PRIOR_OPTIONS  # which of PRIOR_OPTIONS the run honours
+    extras: tuple[str, ...] = ()  # the optional extras it needs (`actionpriors.extras.EXTRA_MODULES`)

@@ -96,4 +96,5 @@ EXPERIMENT = Experiment(  # no learner: only the pseudocount applies
     "Which features of occ8 and MiniGrid ego-view keys the counts depend on",
     run,
     frozenset({"--pseudocount-per-action"}),
+    extras=("minigrid",),
 )

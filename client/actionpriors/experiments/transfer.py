@@ -300,4 +300,5 @@ EXPERIMENT = Experiment(
     "Every prior use on FrozenLake, MiniGrid and the project's worlds, held-out layouts",
     run,
     frozenset({"--pseudocount-per-action"}),
+    extras=("minigrid",),
 )
