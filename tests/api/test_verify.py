@@ -69,8 +69,10 @@ def test_the_counts_match_the_ledger_after_writes_and_retractions(busy, engine):
     assert grid.n_observations == busy.get("/v1/domains/grid").json()["n_observations"] == 4  # x y z w
 
 
-def test_an_empty_store_and_an_empty_domain_verify(client, engine):
+def test_an_empty_store_and_an_empty_domain_verify(client, engine, database_url):
     assert check_all(engine) == []
+    said = CliRunner().invoke(cli, ["verify", "--database-url", database_url])
+    assert said.exit_code == 0 and said.stdout == "no domains: nothing to verify\n"  # not silence
     post(client, "/v1/domains", {"name": "grid", "actions": ACTIONS})
     contribution = post(client, "/v1/domains/grid/q-functions", {"observations": ["x"], "q": [[1, 0, 0, 0]]})
     client.delete(f"/v1/domains/grid/contributions/{contribution['id']}")

@@ -49,6 +49,16 @@ class StoreSummary:
     def empty(self) -> bool:
         return self.domains == 0 and self.contributions == 0 and self.api_keys == 0
 
+    @property
+    def contents(self) -> str:
+        """What it holds, as a report says it: "1 domain, 3 contributions and 0 API keys"."""
+        domains, contributions = counted(self.domains, "domain"), counted(self.contributions, "contribution")
+        return f"{domains}, {contributions} and {counted(self.api_keys, 'API key')}"
+
+
+def counted(count: int, noun: str) -> str:
+    return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
+
 
 def _sqlite_file(database_url: str) -> Path:
     if not database_url.startswith("sqlite"):
@@ -178,8 +188,7 @@ def restore(source: Path, database_url: str, *, force: bool = False) -> StoreSum
             existing = _summary(target, target_path)
             if not existing.empty and not force:
                 raise TargetRefused(
-                    f"the store at {target_path} is not empty ({existing.domains} domains, "
-                    f"{existing.contributions} contributions, {existing.api_keys} API keys); "
+                    f"the store at {target_path} is not empty ({existing.contents}); "
                     "pass --force to replace it with the backup"
                 )
             _staged_copy(backup_conn, staged)

@@ -121,14 +121,10 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
-def _plural(count: int, noun: str) -> str:
-    return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
-
-
 @app.command()
 def serve(
     host: Annotated[str, typer.Option(help="Address to bind.")] = "127.0.0.1",
-    port: Annotated[int, typer.Option(help="Port to bind.")] = 8000,
+    port: Annotated[int, typer.Option(min=1, max=65535, help="Port to bind.")] = 8000,
     workers: Annotated[int, typer.Option(min=1, help="uvicorn worker processes.")] = 1,
     database_url: DatabaseUrl = None,
     require_auth: Annotated[
@@ -223,20 +219,26 @@ def verify(
         bool, typer.Option("--repair", help="Rebuild checkpoints that differ from the ledger.")
     ] = False,
 ) -> None:
-    """Recompute every domain's counts and checkpoints from its ledger; exit 1 on any
-    mismatch left (with --repair, bad checkpoints are rebuilt and checked again)."""
+    """Recompute every domain's counts and checkpoints from its ledger; exit 1 on a mismatch.
+
+    With --repair, bad checkpoints are rebuilt and checked again.
+    """
+    from .backup import counted
     from .verify import check_all, check_domain, repair_checkpoints
 
     settings = _settings(database_url)
     engine = _existing_store(settings)
     failed = []
-    for check in check_all(engine):
+    checks = check_all(engine)
+    if not checks:
+        typer.echo("no domains: nothing to verify")
+    for check in checks:
         if repair and not check.checkpoints_ok:
             repair_checkpoints(engine, check.domain, settings.checkpoint_every)
             typer.echo(f"{check.domain}: checkpoints rebuilt from the ledger")
             check = check_domain(engine, check.domain)
         status = "ok" if check.ok else "MISMATCH"
-        typer.echo(f"{check.domain}: {status} ({_plural(check.n_observations, 'observation')})")
+        typer.echo(f"{check.domain}: {status} ({counted(check.n_observations, 'observation')})")
         for problem in check.mismatches:
             typer.echo(f"  {problem}")
         if not check.ok:
@@ -368,8 +370,10 @@ def keys_revoke(prefix: str, database_url: DatabaseUrl = None) -> None:
 
 @app.command("renew-epochs")
 def renew_epochs_command(database_url: DatabaseUrl = None) -> None:
-    """Give every domain a new epoch, so no ETag served before matches again: run it after
-    bringing back a PostgreSQL dump (pg_restore) into a store a server uses."""
+    """Give every domain a new epoch, so no ETag served before matches again.
+
+    Run it after bringing back a PostgreSQL dump (pg_restore) into a store a server uses.
+    """
     from ..store.db import write_transaction
     from ..store.domains import renew_all_epochs
 
@@ -392,10 +396,7 @@ def backup_command(
     from . import backup as backups
 
     summary = backups.backup(_settings(database_url).database_url, path, force=force)
-    typer.echo(
-        f"backed up {summary.domains} domains, {summary.contributions} contributions and "
-        f"{summary.api_keys} API keys to {summary.path} ({summary.size_bytes} bytes)"
-    )
+    typer.echo(f"backed up {summary.contents} to {summary.path} ({summary.size_bytes} bytes)")
 
 
 @app.command("restore")
@@ -415,10 +416,7 @@ def restore_command(
     failed = [check.domain for check in check_all(engine) if not check.ok]
     engine.dispose()
     verdict = f"MISMATCH in {', '.join(failed)}" if failed else "ok"
-    typer.echo(
-        f"restored {summary.domains} domains, {summary.contributions} contributions and "
-        f"{summary.api_keys} API keys into {summary.path}; verify: {verdict}"
-    )
+    typer.echo(f"restored {summary.contents} into {summary.path}; verify: {verdict}")
     if failed:
         raise Refused(f"the restored store does not verify: counts differ in {', '.join(failed)}")
 

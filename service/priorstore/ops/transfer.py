@@ -416,12 +416,12 @@ def import_document(engine: Engine, document: ExportDocument, limits: Limits) ->
 
 
 def _not_an_export(exc: ValidationError | ijson.JSONError | ValueError, where: str) -> InvalidInput:
-    details = (
-        exc.errors(include_url=False, include_context=False, include_input=False)
-        if isinstance(exc, ValidationError)
-        else str(exc)
-    )
-    return InvalidInput(f"the file is not a priorstore export ({where})", details=details)
+    if isinstance(exc, ValidationError):
+        problem = f"its {where} does not match the export format"
+        details: object = exc.errors(include_url=False, include_context=False, include_input=False)
+    else:
+        problem, details = f"it is not JSON where its {where} should be", str(exc)
+    return InvalidInput(f"the file is not a priorstore export: {problem}", details=details)
 
 
 def _file_member(path: Path, prefix: str) -> object:
