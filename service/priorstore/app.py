@@ -45,7 +45,10 @@ from .store.db import make_engine
 from .store.migrate import head_revision, upgrade_to_head
 from .store.replicas import ReadEngines, replica_engine
 
+#: FastAPI's 400 for a JSON body it cannot decode.
+UNDECODED_BODY = "There was an error parsing the body"
 HTTP_ERROR_TYPES = {
+    400: "bad_request",
     404: "not_found",
     405: "method_not_allowed",
     408: "request_timeout",
@@ -76,10 +79,16 @@ def _install_error_handlers(app: FastAPI) -> None:
             {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")}
             for e in exc.errors()
         ]
+        if details and all(d["loc"][:1] == ["body"] for d in details):  # as `parse_json` says it
+            for detail in details:
+                detail["loc"] = detail["loc"][1:]
+            return _error(422, "invalid_input", "the request body does not match the schema", details)
         return _error(422, "invalid_input", "the request does not match the schema", details)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(_: Request, exc: StarletteHTTPException) -> Response:
+        if exc.detail == UNDECODED_BODY:  # a JSON body that is not UTF-8: a body that does not hold
+            return _error(422, "invalid_input", "the request body is not JSON (it must be UTF-8)")
         error_type = HTTP_ERROR_TYPES.get(exc.status_code, "http_error")
         response = _error(exc.status_code, error_type, str(exc.detail), getattr(exc, "details", None))
         response.headers.update(exc.headers or {})  # e.g. the Allow header of a 405

@@ -348,7 +348,19 @@ def test_schema_errors_say_where_the_problem_is(store: TestClient) -> None:
     [problem] = response.json()["error"]["details"]
     assert problem["loc"] == ["q", 0, 2]
     response = store.post("/v1/domains", json={"name": "x", "actions": ["a", "b"], "tie_policy": "random"})
-    assert response.json()["error"]["details"][0]["loc"] == ["body", "tie_policy"]
+    assert_refused(response, 422, "invalid_input")
+    error = response.json()["error"]
+    assert error["message"] == "the request body does not match the schema"  # as every write says it
+    assert error["details"][0]["loc"] == ["tie_policy"]
+
+
+@pytest.mark.parametrize("path", ["/v1/domains", "/v1/keys", QF])
+def test_a_body_that_is_not_utf8_is_refused_as_invalid_input(store: TestClient, path: str) -> None:
+    before = state(store)
+    not_utf8 = b'\xff\xfe{"name": "x"}'
+    response = store.post(path, content=not_utf8, headers={"Content-Type": "application/json"})
+    assert_refused(response, 422, "invalid_input")
+    assert state(store) == before
 
 
 def test_a_bad_submission_in_an_idempotent_retry_is_not_recorded(store: TestClient) -> None:

@@ -108,9 +108,11 @@ def read(
 
 def layout_of(record: DomainRecord) -> dict[str, Any]:
     if record.features is None:
+        encoder = record.encoder
+        why = "it names no encoder" if encoder is None else f"its encoder {encoder!r} declares none"
         raise NotStructured(
-            f"domain {record.name!r} records no feature layout (its encoder "
-            f"{record.encoder!r} declares none): its keys cannot be split into features",
+            f"domain {record.name!r} records no feature layout ({why}): its keys cannot be split "
+            "into features",
             details={"domain": record.name, "encoder": record.encoder},
         )
     return record.features
