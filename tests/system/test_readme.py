@@ -46,7 +46,8 @@ def run_example(
 def test_the_readme_python_example_runs_twice(tmp_path, capsys):
     """As a newcomer does: run it, then run it again on the same store (no 409 the second time)."""
     run_example(tmp_path, "", times=2)
-    assert capsys.readouterr().out.count("mean return over the first 30 episodes:") == 2
+    printed = [line for line in capsys.readouterr().out.splitlines() if "mean return" in line]
+    assert len(printed) == 2 and printed[0] == printed[1]  # the second run counted nothing again
 
 
 def normalised(output: str) -> list[str]:
