@@ -6,6 +6,7 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import FastAPI, Request, Response
+from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi_offline import FastAPIOffline
@@ -150,10 +151,18 @@ def _freeze_start_up() -> None:
 
 
 def create_app(
-    settings: Settings | None = None, *, migrate: bool = True, write_process_too: bool = True
+    settings: Settings | None = None,
+    *,
+    migrate: bool = True,
+    write_process_too: bool = True,
+    owns_write_process: bool = False,
 ) -> FastAPI:
     """Build an app for one database; `migrate` brings its schema to head at start-up, and
-    `write_process_too` starts the process big writes are done in (`api.write_process`)."""
+    `write_process_too` starts the process big writes are done in (`api.write_process`).
+
+    `owns_write_process` (a server process's one app) stops that process when the app ends,
+    so a server that then ends by its signal leaves none of it behind; the apps of a test
+    process, hundreds, share one."""
     settings = settings or Settings()
 
     @asynccontextmanager
@@ -183,6 +192,8 @@ def create_app(
             app.state.key_cache.close()
             if settings.ui_socket is not None:
                 await ui_forward.close(app)
+            if owns_write_process:
+                await run_in_threadpool(write_process.stop)
 
     # Swagger UI and ReDoc from assets in an installed package, so /docs works offline.
     app = FastAPIOffline(
@@ -227,7 +238,7 @@ def create_app(
 def create_served_app() -> FastAPI:
     """The factory `priorstore serve` hands to uvicorn: settings from the environment, and
     the schema already migrated once by the parent process (so workers never race on it)."""
-    return create_app(Settings(), migrate=False)
+    return create_app(Settings(), migrate=False, owns_write_process=True)
 
 
 def create_dashboard_app() -> FastAPI:

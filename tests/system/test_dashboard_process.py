@@ -31,6 +31,20 @@ def dashboards_of(server_pid: int) -> list[tuple[int, list[str]]]:
     return found
 
 
+def resource_trackers_in(session: int) -> list[int]:
+    """The multiprocessing resource trackers of a session: each reports what it cleans up."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        try:
+            in_session = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[3]) == session
+            command = (entry / "cmdline").read_bytes()
+        except (OSError, ValueError, IndexError):
+            continue
+        if in_session and b"resource_tracker" in command:
+            found.append(int(entry.name))
+    return found
+
+
 def alive(pid: int) -> bool:
     try:
         return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
@@ -99,9 +113,14 @@ def test_the_dashboard_never_outlives_its_server(tmp_path: Path, how):
         ((dashboard, command),) = wait_for(lambda: dashboards_of(server.process.pid))
         folder = Path(command[-1]).parent  # the socket's
         assert folder.is_dir() and httpx.get(f"{server.base_url}/ui", timeout=30).status_code == 200
+        trackers = resource_trackers_in(session=server.process.pid)
+        assert trackers  # the write process's spawn started one
         if how == "SIGTERM":  # the server stops it, and ends as a terminated process does
             assert server.stop() == -signal.SIGTERM
         else:
             server.kill()  # no shutdown code of the server runs: the dashboard sees it gone
         wait_for(lambda: not alive(dashboard), seconds=15)
         wait_for(lambda: not folder.exists(), seconds=10)
+        if how == "SIGTERM":  # and the write process's queues and locks with it
+            wait_for(lambda: not any(alive(pid) for pid in trackers), seconds=15)
+            assert "leaked" not in server.log()  # what the tracker says of any left behind

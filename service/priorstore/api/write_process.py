@@ -113,6 +113,16 @@ def start() -> None:
     _executor().submit(os.getpid)
 
 
+def stop() -> None:
+    """Stop the write process, after the write it is doing: its pool's queues and locks are
+    released, which a server that ends by a signal (no exit handlers) would leave behind."""
+    global _pool
+    with _lock:
+        pool, _pool = _pool, None
+    if pool is not None:
+        pool.shutdown(wait=True)
+
+
 def _executor() -> ProcessPoolExecutor:
     global _pool
     with _lock:
