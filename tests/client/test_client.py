@@ -5,6 +5,9 @@ SQLite file. The only fakes are transport faults: a dropped connection or a thro
 in front of the real app.
 """
 
+import functools
+import http.server
+import threading
 from collections.abc import Callable, Iterator
 
 import httpx
@@ -301,7 +304,7 @@ def test_api_keys_and_roles(tmp_path) -> None:  # type: ignore[no-untyped-def]
         with pytest.raises(AuthenticationError):
             PriorClient(http_client=app, api_key="ps_not-a-key").list_domains()
         PriorClient(http_client=app, api_key=admin).create_domain("maze", ACTIONS, pseudocount=1.0)
-        as_reader = PriorClient(http_client=app, api_key=reader)
+        as_reader = PriorClient(http_client=app, api_key=f"{reader}\n")  # as read from a key file
         assert [d.name for d in as_reader.list_domains()] == ["maze"]
         with pytest.raises(PermissionDeniedError) as denied:
             as_reader.submit_q_function("maze", np.ones((1, 4)), ["a"])
@@ -408,6 +411,13 @@ def test_too_long_retry_after_and_final_errors_are_not_retried(app: TestClient) 
     assert len(transport.seen) == before + 1 and sleeps == []
 
 
+def test_a_key_no_header_can_carry_is_refused_without_showing_it() -> None:
+    secret = "ps_0123abcd_secret\x00part"
+    with pytest.raises(ValueError) as refused:
+        PriorClient(base_url="http://127.0.0.1:9", api_key=secret)
+    assert "secret" not in str(refused.value)
+
+
 def test_unreachable_server_raises_connection_error() -> None:
     sleeps = Sleeps()
     client = PriorClient(base_url="http://127.0.0.1:9", max_retries=2, timeout=2.0, sleep=sleeps)
@@ -415,6 +425,21 @@ def test_unreachable_server_raises_connection_error() -> None:
         client.health()
     assert len(sleeps) == 2 and down.value.status is None
     assert not isinstance(down.value, APITimeoutError)
+    assert "http://127.0.0.1:9" in str(down.value)  # which store it could not reach
+
+
+def test_an_answer_that_is_not_a_stores_is_named_not_pasted(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """A URL that reaches some other web server: its page is summarised, not dumped into the error."""
+    (tmp_path / "index.html").write_text("<!DOCTYPE html><html>" + "x" * 5000 + "</html>")
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(tmp_path))
+    with http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler) as other:
+        threading.Thread(target=other.serve_forever, daemon=True).start()
+        url = f"http://127.0.0.1:{other.server_address[1]}"
+        with PriorClient(base_url=url) as client, pytest.raises(NotFoundError) as found:
+            client.get_domain("maze")
+        other.shutdown()
+    message = str(found.value)
+    assert "<html" not in message and len(message) < 300 and "not as a prior store does" in message
 
 
 def test_a_failed_chunk_reports_what_was_applied(app: TestClient) -> None:

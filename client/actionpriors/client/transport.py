@@ -96,6 +96,18 @@ def _retry_after_seconds(value: str | None) -> float | None:
         return None
 
 
+def _clean_key(key: str | None) -> str | None:
+    """The key as `priorstore keys create` printed it: a file's or a paste's surrounding
+    whitespace (a trailing newline) dropped; a key no header can carry is refused here, without
+    echoing the secret, rather than as a connection error that prints it."""
+    if key is None:
+        return None
+    key = key.strip()
+    if not key.isascii() or not key.isprintable() or " " in key:
+        raise ValueError("the API key holds characters no key has (spaces, control or non-ASCII ones)")
+    return key
+
+
 def write_headers(content_type: str | None = JSON_MEDIA_TYPE) -> dict[str, str]:
     headers = {"Idempotency-Key": str(uuid.uuid4())}
     if content_type:
@@ -128,7 +140,7 @@ class BaseClient(Generic[HttpT]):
         ).rstrip("/")
         self._owns_http = http_client is None
         self._http: HttpT = http_client if http_client is not None else new_http()
-        self.api_key = api_key if api_key is not None else os.environ.get("PRIORSTORE_API_KEY")
+        self.api_key = _clean_key(api_key if api_key is not None else os.environ.get("PRIORSTORE_API_KEY"))
         self.retry = RetryPolicy(max_retries=max_retries)
         self.chunk_rows = chunk_rows
         self._headers = {"Accept": "application/json", "User-Agent": "actionpriors-client"}
@@ -166,16 +178,17 @@ class BaseClient(Generic[HttpT]):
             error = wire.json_body(response)["error"]
             kind, message, details = error["type"], error["message"], error.get("details")
         except (ValueError, KeyError, TypeError):  # not our error shape, e.g. a proxy's page
-            kind, message, details = "http_error", response.text[:500], None
+            kind, details = "http_error", None
+            content_type = response.headers.get("content-type", "no content type")
+            message = f"{response.url} answered {status} ({content_type}), not as a prior store does"
         raise error_for_status(response, kind, message, details)
 
-    @staticmethod
-    def _transport_error(exc: httpx.TransportError) -> PriorStoreError:
+    def _transport_error(self, exc: httpx.TransportError) -> PriorStoreError:
         error: PriorStoreError
         if isinstance(exc, httpx.TimeoutException):
-            error = APITimeoutError(f"the request timed out: {exc!r}")
+            error = APITimeoutError(f"the request to {self.base_url} timed out: {exc!r}")
         else:
-            error = APIConnectionError(f"the request got no answer: {exc!r}")
+            error = APIConnectionError(f"the request to {self.base_url} got no answer: {exc!r}")
         error.__cause__ = exc
         return error
 
