@@ -115,6 +115,11 @@ def __getattr__(name: str) -> Any:
     return value
 
 
+def __dir__() -> list[str]:
+    """The public names too, before their first use: what completion in a REPL offers."""
+    return sorted({*globals(), *_HOMES})
+
+
 __all__ = [
     "APIConnectionError",
     "APIStatusError",

@@ -21,7 +21,7 @@ def test_every_public_name_of_the_package_imports_lazily_from_its_home() -> None
 
     import actionpriors
 
-    assert set(actionpriors.__all__) == set(actionpriors._HOMES)
+    assert set(actionpriors.__all__) == set(actionpriors._HOMES) <= set(dir(actionpriors))  # completion
     for name in actionpriors.__all__:
         assert getattr(actionpriors, name) is getattr(
             importlib.import_module(actionpriors._HOMES[name]), name
