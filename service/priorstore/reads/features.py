@@ -108,11 +108,9 @@ def read(
 
 def layout_of(record: DomainRecord) -> dict[str, Any]:
     if record.features is None:
-        encoder = record.encoder
-        why = "it names no encoder" if encoder is None else f"its encoder {encoder!r} declares none"
         raise NotStructured(
-            f"domain {record.name!r} records no feature layout ({why}): its keys cannot be split "
-            "into features",
+            f"domain {record.name!r} records no feature layout (it was created without `features`): "
+            "its keys cannot be split into features",
             details={"domain": record.name, "encoder": record.encoder},
         )
     return record.features
