@@ -284,3 +284,5 @@ def test_a_bad_url_gets_the_error_page_with_the_apis_status(client: TestClient) 
         assert f'data-status="{expected}"' in response.text
     assert client.get("/ui/domains/maze/map?world=nowhere").status_code == 422
     assert client.get("/ui/no-such-page").status_code == 404
+    later = client.get("/ui/domains/maze/diff?from=500")  # named as the API names a later as_of
+    assert later.status_code == 422 and "from 500 is beyond the domain&#39;s current version" in later.text

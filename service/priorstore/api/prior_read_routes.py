@@ -133,7 +133,10 @@ def _domain_name(request: Request) -> str:
     name: str = request.path_params["name"]
     if len(name) > MAX_NAME or _name.fullmatch(name) is None:
         raise _invalid(
-            "path", "name", f"a domain name is 1..{MAX_NAME} of [A-Za-z0-9_.-]", "string_pattern_mismatch"
+            "path",
+            "name",
+            f"a domain name is 1..{MAX_NAME} of [A-Za-z0-9_.-], the first a letter or digit",
+            "string_pattern_mismatch",
         )
     return name
 

@@ -154,7 +154,10 @@ def _filter(request: Request) -> LedgerFilter:
 def _name(request: Request) -> str:
     name: str = request.path_params["name"]
     if len(name) > MAX_NAME or re.fullmatch(NAME_PATTERN, name) is None:
-        raise InvalidInput(f"a domain name is 1..{MAX_NAME} of [A-Za-z0-9_.-]", details={"domain": name[:80]})
+        raise InvalidInput(
+            f"a domain name is 1..{MAX_NAME} of [A-Za-z0-9_.-], the first a letter or digit",
+            details={"domain": name[:80]},
+        )
     return name
 
 
@@ -424,6 +427,11 @@ def _diff(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     since = _int(request, "from", MAX_VERSION)
     after_version = ledger_filter.as_of if ledger_filter.as_of is not None else current.record.version
     since = max(0, after_version - 1) if since is None else since
+    if since > current.record.version:
+        raise InvalidInput(
+            f"from {since} is beyond the domain's current version {current.record.version}",
+            details={"from": since, "version": current.record.version},
+        )
     before_filter = LedgerFilter(as_of=since)
     every = state.settings.checkpoint_every
     before = tables.figures(state.engine, name, before_filter, every)
