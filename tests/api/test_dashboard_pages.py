@@ -106,6 +106,20 @@ def test_the_live_figures_follow_writes_and_equal_a_fresh_read(client: TestClien
     assert np.allclose(kept.table.merged().counts, fresh.table.merged().counts, rtol=0, atol=1e-12)
 
 
+def test_the_ledger_marks_the_contributions_a_read_sums(client: TestClient) -> None:
+    """Tasks 0, 1 and 2 at versions 1-3, the first retracted at version 4."""
+    _fill(client)
+    expected = {
+        "": {1: "no", 2: "yes", 3: "yes"},
+        "?as_of=2": {1: "yes", 2: "yes", 3: "no"},
+        "?exclude_tag=task:1": {1: "no", 2: "no", 3: "yes"},
+    }
+    for query, counted in expected.items():
+        page = client.get(f"/ui/domains/maze{query}").text
+        marked = dict(re.findall(r'<tr data-id="(\d+)" data-counted="(yes|no)"', page))
+        assert {int(i): c for i, c in marked.items()} == counted, query
+
+
 def test_filtered_and_past_figures_moved_from_the_live_table_equal_the_history_read(
     client: TestClient, monkeypatch
 ) -> None:

@@ -318,6 +318,14 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     wanted = [parse_term(t) for t in tag_terms]
     after = _int(request, "after", MAX_ID)
     page = contributions.list_page(state.engine, name, after, PAGE_SIZE, wanted)
+    version = read.record.version
+    counted = {  # the page's contributions this read sums, as `history.read` picks them
+        c.id
+        for c in page.contributions
+        if c.version <= version
+        and (c.retracted_version is None or c.retracted_version > version)
+        and ledger_filter.keeps(c.id, c.tags)
+    }
     starts, applied, retracted = _activity(tables, state.engine, current.record)
     entropy_labels = [f"{lo:.1f}" for lo in info.entropy_edges[:-1]]
     count_labels = ["<1"] + [f"{int(lo)}+" for lo in info.count_edges[1:-1]]
@@ -329,6 +337,7 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
         "fq": fq,
         "info": info,
         "ledger": page,
+        "counted": counted,
         "tag_terms": tag_terms,
         "next": _query(request, after=page.next_after) if page.next_after else None,
         "activity_svg": charts.activity(
