@@ -13,7 +13,7 @@ from fastapi.testclient import TestClient
 
 from priorstore.api import ui_routes
 from priorstore.reads.ledger_filters import LedgerFilter
-from priorstore.ui import summaries, tables
+from priorstore.ui import charts, summaries, tables
 
 ACTIONS = ["N", "S", "E", "W"]
 KEYS = ["occ8.v1:00000000", "occ8.v1:01100010", "occ8.v1:11111110"]
@@ -118,6 +118,14 @@ def test_the_ledger_marks_the_contributions_a_read_sums(client: TestClient) -> N
         page = client.get(f"/ui/domains/maze{query}").text
         marked = dict(re.findall(r'<tr data-id="(\d+)" data-counted="(yes|no)"', page))
         assert {int(i): c for i, c in marked.items()} == counted, query
+
+
+def test_the_map_shades_the_cells_whose_observation_the_prior_has_not_seen(client: TestClient) -> None:
+    _fill(client)
+    page = client.get("/ui/domains/maze/map?world=actionpriors/RandomMaze-v0&seed=4").text
+    known = int(re.search(r'data-known="(\d+)"', page).group(1))
+    seen, unseen = page.count('fill="#fff" stroke'), page.count(f'fill="{charts.UNSEEN_CELL}"')
+    assert seen == known > 0 and unseen > 0
 
 
 def test_filtered_and_past_figures_moved_from_the_live_table_equal_the_history_read(

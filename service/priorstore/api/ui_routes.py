@@ -493,6 +493,7 @@ def _map(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
         read = state.ui_tables.read(state.engine, name, ledger_filter, state.settings.checkpoint_every)
         counts, known = read.table.lookup(world.keys)
         means, version = transform(counts + read.record.pseudocount, "mean", None), read.record.version
+    unseen = {cell for cell, seen in zip(world.cells, known, strict=True) if not seen}
     index = [record.actions.index(m) for m in moves]
     by_cell = {
         cell: {m: float(means[i, j]) for m, j in zip(moves, index, strict=True)}
@@ -507,7 +508,7 @@ def _map(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
         "version": version,
         "n_known": int(known.sum()),
         "min_arrow": charts.MIN_ARROW,
-        "map_svg": charts.grid_map(world.blocked, by_cell, f"{world_id} seed {seed}"),
+        "map_svg": charts.grid_map(world.blocked, by_cell, unseen, f"{world_id} seed {seed}"),
     }
 
 

@@ -94,15 +94,21 @@ def activity(
 
 #: A move whose mean is below this gets no arrow: its head alone would blot the cell.
 MIN_ARROW = 0.2
+UNSEEN_CELL = "#e4e4e4"  # a free cell whose observation the prior has not seen
 #: Arrow directions (dx, dy) of the moves the map draws, by action name.
 ARROWS = {"N": (0, -1), "S": (0, 1), "E": (1, 0), "W": (-1, 0)}
 
 
 def grid_map(
-    blocked: Sequence[Sequence[bool]], means: dict[int, dict[str, float]], label: str, cell: int = 24
+    blocked: Sequence[Sequence[bool]],
+    means: dict[int, dict[str, float]],
+    unseen: set[int],
+    label: str,
+    cell: int = 24,
 ) -> Markup:
     """A grid world with the prior's mean as arrows in each free cell (the paper's Figure 1):
-    an arrow's length is the mean of its move (below `MIN_ARROW`, none); blocked cells are dark."""
+    an arrow's length is the mean of its move (below `MIN_ARROW`, none); blocked cells are dark,
+    and `unseen` ones (their observation has no counts: the pseudocount's mean) are shaded."""
     rows, cols = len(blocked), len(blocked[0])
     body = [
         '<defs><marker id="head" viewBox="0 0 6 6" refX="3" refY="3" markerWidth="3" markerHeight="3" '
@@ -114,7 +120,8 @@ def grid_map(
             if blocked[r][c]:
                 body.append(f'<rect x="{x}" y="{y}" width="{cell}" height="{cell}" fill="#333"/>')
                 continue
-            body.append(f'<rect x="{x}" y="{y}" width="{cell}" height="{cell}" fill="#fff" stroke="#ddd"/>')
+            fill = UNSEEN_CELL if r * cols + c in unseen else "#fff"
+            body.append(f'<rect x="{x}" y="{y}" width="{cell}" height="{cell}" fill="{fill}" stroke="#ddd"/>')
             cx, cy = x + cell / 2, y + cell / 2
             for move, p in means.get(r * cols + c, {}).items():
                 dx, dy = ARROWS[move]
