@@ -120,6 +120,20 @@ def test_the_ledger_marks_the_contributions_a_read_sums(client: TestClient) -> N
         assert {int(i): c for i, c in marked.items()} == counted, query
 
 
+def test_a_forms_empty_fields_leave_the_url_by_a_redirect(client: TestClient) -> None:
+    _fill(client)
+    for asked, clean in [
+        ("/ui/domains/maze?as_of=&exclude_tag=&only_tag=", "/ui/domains/maze"),
+        (
+            "/ui/domains/maze/diff?from=1&as_of=&exclude_tag=task%3A1&only_tag=",
+            "/ui/domains/maze/diff?from=1&exclude_tag=task%3A1",
+        ),
+    ]:
+        response = client.get(asked, follow_redirects=False)
+        assert response.status_code == 303 and response.headers["location"] == clean
+        assert client.get(clean, follow_redirects=False).status_code == 200
+
+
 def test_the_map_shades_the_cells_whose_observation_the_prior_has_not_seen(client: TestClient) -> None:
     _fill(client)
     page = client.get("/ui/domains/maze/map?world=actionpriors/RandomMaze-v0&seed=4").text

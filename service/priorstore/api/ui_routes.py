@@ -212,7 +212,14 @@ Build = Callable[[Request, "Viewer"], tuple[str, dict[str, Any]]]
 
 
 async def _page(request: Request, build: Any, *args: Any) -> Response:
-    """Run a page's reads in the pool; a store error becomes the error page, with its status."""
+    """Run a page's reads in the pool; a store error becomes the error page, with its status.
+    A form's empty fields are dropped first, by a redirect: the URL to share names only what
+    the view sets."""
+    pairs = request.query_params.multi_items()
+    if any(value == "" for _, value in pairs):
+        kept = urlencode([(name, value) for name, value in pairs if value != ""])
+        target = request.url.path + (f"?{kept}" if kept else "")
+        return RedirectResponse(target, status_code=303, headers=HEADERS)
     viewer = None
     try:
         viewer = await run_in_threadpool(_viewer, request)
