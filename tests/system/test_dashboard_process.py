@@ -92,6 +92,9 @@ def test_the_pages_come_from_one_dashboard_process_that_loads_unopened_domains(t
             missing = http.get("/ui/domains/nowhere")
             assert missing.status_code == 404 and "text/html" in missing.headers["content-type"]
         assert len(dashboards_of(server.process.pid)) == 1
+        # To the user there is one server: the dashboard's own start-up lines are not shown.
+        assert "unix socket" not in server.log()
+        assert server.log().count("Started server process") == workers
 
 
 def test_a_dashboard_that_dies_is_started_again_and_the_api_never_waits_for_it(tmp_path: Path):

@@ -110,6 +110,12 @@ def _exit_with_server(server_pid: int) -> None:
     os.kill(os.getpid(), signal.SIGTERM)
 
 
+def _log_level(server_level: str) -> str:
+    """At the server's `info`, its own start and stop lines (a second "Started server process",
+    a unix socket) would read as a second server to start: they show from `debug`."""
+    return "warning" if server_level.lower() == "info" else server_level
+
+
 def main(socket_path: str) -> None:
     import uvicorn
 
@@ -128,7 +134,7 @@ def main(socket_path: str) -> None:
             factory=True,
             uds=socket_path,
             workers=1,
-            log_level=os.environ.get("LOG_LEVEL", "info"),
+            log_level=_log_level(os.environ.get("LOG_LEVEL", "info")),
             access_log=False,
             proxy_headers=True,
             forwarded_allow_ips="*",  # only the workers reach its socket: their X-Forwarded-Proto holds
