@@ -63,7 +63,7 @@ HEADERS = {
 templates = Jinja2Templates(directory=UI / "templates")
 templates.env.filters["num"] = lambda x: f"{float(x):.4g}"
 templates.env.filters["exact"] = lambda x: repr(float(x))
-templates.env.filters["when"] = lambda t: "" if t is None else t.strftime("%Y-%m-%d %H:%M:%S")
+templates.env.filters["when"] = lambda t: "" if t is None else t.strftime("%Y-%m-%d %H:%M:%S UTC")
 router = APIRouter(include_in_schema=False)
 
 
