@@ -74,6 +74,7 @@ def test_the_version_plot_counts_the_ledger_and_search_matches_names_literally(c
     for version in (1, 2, 3):
         assert f"from version {version}: 1 applied" in page
     assert "from version 4: 1 retracted" in page
+    assert ">version 1</text>" in page and ">version 4</text>" in page  # a bar a version: no "4+"
     found = client.get("/ui?q=a_b").text  # `_` is a character here, not a wildcard
     assert 'data-domain="a_b"' in found and 'data-domain="axb"' not in found
     assert 'data-domain="maze"' in client.get("/ui?q=MAZ").text  # search ignores case

@@ -78,10 +78,9 @@ def activity(
                 f'fill="{RETRACTED}"><title>from version {start}: {down} retracted</title></rect>'
             )
     if starts:
+        last = f"version {starts[-1]}" + ("+" if len(starts) > 1 and starts[1] - starts[0] > 1 else "")
         body.append(f'<text x="{left}" y="{height - 4}" {FONT}>version {starts[0]}</text>')
-        body.append(
-            f'<text x="{width - 10}" y="{height - 4}" text-anchor="end" {FONT}>version {starts[-1]}+</text>'
-        )
+        body.append(f'<text x="{width - 10}" y="{height - 4}" text-anchor="end" {FONT}>{last}</text>')
     if marker is not None and starts:
         span = max(1, (starts[-1] - starts[0]) + (starts[1] - starts[0] if len(starts) > 1 else 1))
         x = left + (marker - starts[0] + 1) / span * (width - left - 10)  # right after `marker`
