@@ -5,6 +5,6 @@ COPY pyproject.toml README.md alembic.ini ./
 COPY service ./service
 COPY client ./client
 COPY migrations ./migrations
-RUN pip install --no-cache-dir .
+RUN pip install --no-cache-dir '.[server]'
 EXPOSE 8000
 CMD ["priorstore", "serve", "--host", "0.0.0.0", "--port", "8000", "--require-auth"]

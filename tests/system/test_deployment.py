@@ -2,8 +2,10 @@
 run directly against the local PostgreSQL."""
 
 import json
+import shlex
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import yaml
@@ -88,3 +90,12 @@ def test_the_image_runs_priorstore_serve_on_every_interface():
     cmd = json.loads(next(line for line in dockerfile if line.startswith("CMD ")).removeprefix("CMD "))
     assert cmd[:2] == ["priorstore", "serve"] and cmd[cmd.index("--host") + 1] == "0.0.0.0"
     assert "EXPOSE 8000" in dockerfile
+
+
+def test_the_image_installs_the_server_extra_its_command_needs():
+    """`pip install .` alone gives the SDK, whose `priorstore` only says it needs the extra."""
+    [install] = [line for line in (ROOT / "Dockerfile").read_text().splitlines() if "pip install" in line]
+    target = shlex.split(install)[-1]
+    extras = set(target.removeprefix(".[").removesuffix("]").split(",")) if target.startswith(".[") else set()
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert "server" in extras and extras <= set(declared), install
