@@ -162,6 +162,24 @@ def test_a_bad_setting_names_itself_and_its_value(files, tmp_path: Path, name: s
     fails(files, tmp_path, ["keys", "list"], cli_errors.EXIT_USAGE, f"{name}='{value}'", {name: value})
 
 
+@pytest.mark.parametrize(
+    ("env", "needle"),
+    [
+        ({"READ_DATABASE_URL": "postgresql://u:hunter2@h/db,mysql://u:hunter2@h/db"}, "READ_DATABASE_URL"),
+        (
+            {"READ_DATABASE_URL": "postgresql://u:hunter2@h/db"},
+            "needs DATABASE_URL on PostgreSQL",
+        ),  # a check across
+        ({"METRICS_TOKEN": "hunter2"}, "METRICS_TOKEN"),
+    ],
+)
+def test_a_bad_secret_setting_is_named_but_never_shown(files, tmp_path: Path, env, needle: str) -> None:
+    line = fails(
+        files, tmp_path, ["keys", "list", "--database-url", "sqlite:///{root}/store.sqlite"], 2, needle, env
+    )
+    assert "hunter2" not in line
+
+
 def test_usage_errors_are_one_line(files, tmp_path: Path) -> None:
     fails(files, tmp_path, ["verify", "--bogus"], cli_errors.EXIT_USAGE, "--bogus")
     fails(files, tmp_path, ["keys", "create"], cli_errors.EXIT_USAGE, "--role")

@@ -73,15 +73,20 @@ def _missing_schema(exc: Exception) -> bool:
     return "no such table" in text or ("relation" in text and "does not exist" in text)
 
 
+#: Settings whose values are never shown: a database URL may carry a password.
+SECRET_SETTINGS = frozenset({"DATABASE_URL", "READ_DATABASE_URL", "METRICS_TOKEN"})
+
+
 def _settings_message(exc: Any) -> str:
-    """A pydantic ValidationError as `NAME=value: what is wrong`, never a database URL's value
-    (it may carry a password)."""
+    """A pydantic ValidationError as `NAME=value: what is wrong`; a secret's value, or the
+    whole settings a check across them was given, is never shown."""
     parts = []
     for error in exc.errors():
-        name = "_".join(str(part) for part in error.get("loc", ())).upper() or "a setting"
-        shown = "" if name == "DATABASE_URL" else f"={error.get('input')!r}"
-        parts.append(f"{name}{shown}: {error.get('msg', '').removeprefix('Value error, ')}")
-    return "bad setting " + "; ".join(parts)
+        name = "_".join(str(part) for part in error.get("loc", ())).upper()
+        shown = "" if not name or name in SECRET_SETTINGS else f"={error.get('input')!r}"
+        message = error.get("msg", "").removeprefix("Value error, ")
+        parts.append(f"{name}{shown}: {message}" if name else message)
+    return "bad setting: " + "; ".join(parts)
 
 
 def exit_for(exc: Exception) -> tuple[int, str] | None:
