@@ -51,3 +51,12 @@ def test_the_design_has_the_sections_the_code_cites() -> None:
 def test_the_slugs_follow_github() -> None:
     assert slug("The paper's three claims (`claims`)") == "the-papers-three-claims-claims"
     assert slug("What is guaranteed, and how it is tested") == "what-is-guaranteed-and-how-it-is-tested"
+
+
+def test_every_setting_a_user_sets_has_a_row_in_the_settings_table() -> None:
+    """`UI_SOCKET` and `WORKERS` are set by `priorstore serve` for its own processes."""
+    from priorstore.settings import Settings
+
+    table = (ROOT / "docs" / "operations.md").read_text()
+    names = {name.upper() for name in Settings.model_fields} - {"UI_SOCKET", "WORKERS"}
+    assert not {name for name in names if f"| `{name}` |" not in table}

@@ -27,7 +27,7 @@ from .store_files import check_target, store_files
 STORE_TABLES = ("domains", "contributions", "api_keys")
 POSTGRES_HINT = (
     "backup and restore here are for SQLite stores; for PostgreSQL use pg_dump and pg_restore "
-    "(e.g. `pg_dump -Fc -f store.dump DBNAME`, then `pg_restore --clean -d DBNAME store.dump`)"
+    "(e.g. `pg_dump -Fc -f store.dump DBNAME`, then `pg_restore --clean --if-exists -d DBNAME store.dump`)"
 )
 
 
