@@ -324,6 +324,7 @@ def test_info_shows_where_the_database_is_only_to_keys_for_every_domain(store: S
     for name in ("writer of this domain", "admin of another domain"):
         info = store.http.get("/v1/info", headers={"Authorization": store.callers[name].authorization or ""})
         assert info.status_code == 200 and info.json()["database"] is None
+        assert info.json()["read_replicas"] == []
 
 
 def test_a_scraper_reads_metrics_with_the_metrics_token_and_nothing_else(tmp_path) -> None:

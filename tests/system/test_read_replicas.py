@@ -19,6 +19,7 @@ from sqlalchemy import create_engine, text
 
 from actionpriors.client import AsyncPriorClient, PriorClient
 from priorstore.app import create_app
+from priorstore.ops import about
 from priorstore.settings import Settings
 
 from ..replica_support import Standby
@@ -194,6 +195,8 @@ def test_the_sdks_read_their_own_writes_through_a_lagging_replica_over_http(prim
     env = {**os.environ, "READ_DATABASE_URL": standby.url(primary_url), "ACCESS_LOG": "false"}
     with running_process(command, f"http://127.0.0.1:{port}", env=env) as base_url:
         with PriorClient(base_url=base_url) as sdk:
+            # Where reads go is stated, without the password a URL may carry.
+            assert sdk.info().read_replicas == [about.database_label(standby.url(primary_url))]
             sdk.ensure_domain("sdk", list("abc"))
             written = sdk.submit_q_function("sdk", [[0.0, 2.0, 0.0]], ["seen"])[0]
             assert sdk.priors("sdk", ["seen"]).known.tolist() == [True]

@@ -131,6 +131,7 @@ class StoreInfo:
     auth: bool
     auth_reason: str
     workers: int
+    read_replicas: list[str] = field(default_factory=list)  # empty when the key is limited to one domain
 
 
 @dataclass(frozen=True)

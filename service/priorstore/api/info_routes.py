@@ -19,6 +19,6 @@ async def info(request: Request, key: ReaderDep) -> Response:
     state = request.app.state
     facts = await run_in_threadpool(about.describe, state.engine, state.settings, state.schema_head)
     if key is not None and key.domain is not None:
-        facts = replace(facts, database=None)
+        facts = replace(facts, database=None, read_replicas=())
     url = str(request.base_url).rstrip("/")
     return json_response(InfoOut(url=url, docs=f"{url}/docs", **asdict(facts)))

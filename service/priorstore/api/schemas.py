@@ -201,6 +201,10 @@ class InfoOut(BaseModel):
     auth: bool = Field(description="Whether callers must send an API key.")
     auth_reason: str
     workers: int = Field(description="uvicorn worker processes serving this store.")
+    read_replicas: list[str] = Field(
+        description="The PostgreSQL streaming replicas reads go to (READ_DATABASE_URL), labelled as "
+        "`database` is; empty to a key limited to one domain."
+    )
 
 
 class ImportResult(BaseModel):

@@ -26,6 +26,8 @@ class StoreFacts:
     auth: bool
     auth_reason: str
     workers: int
+    #: The streaming replicas that answer reads (`READ_DATABASE_URL`), labelled as `database`.
+    read_replicas: tuple[str, ...] = ()
 
 
 def package_version() -> str:
@@ -63,6 +65,7 @@ def describe(engine: Engine, settings: Settings, schema_head: str | None) -> Sto
         auth=auth,
         auth_reason=reason,
         workers=settings.workers,
+        read_replicas=tuple(database_label(url) for url in settings.read_database_urls()),
     )
 
 
@@ -78,4 +81,6 @@ def startup_block(facts: StoreFacts, base_url: str) -> str:
         f"  auth      {facts.auth_reason}",
         f"  workers   {facts.workers}",
     ]
+    if facts.read_replicas:
+        lines.append(f"  replicas  {', '.join(facts.read_replicas)}")
     return "\n".join(lines)
