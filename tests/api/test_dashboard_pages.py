@@ -111,14 +111,15 @@ def test_the_ledger_marks_the_contributions_a_read_sums(client: TestClient) -> N
     """Tasks 0, 1 and 2 at versions 1-3, the first retracted at version 4."""
     _fill(client)
     expected = {
-        "": {1: "no", 2: "yes", 3: "yes"},
-        "?as_of=2": {1: "yes", 2: "yes", 3: "no"},
-        "?exclude_tag=task:1": {1: "no", 2: "no", 3: "yes"},
+        "": {1: "no: retracted", 2: "yes", 3: "yes"},
+        "?as_of=2": {1: "yes", 2: "yes", 3: "no: later"},
+        "?exclude_tag=task:1": {1: "no: retracted", 2: "no: filtered out", 3: "yes"},
     }
-    for query, counted in expected.items():
+    row = re.compile(r'<tr data-id="(\d+)" data-counted="(yes|no)".*?<td>(yes|no: [a-z ]+)</td>', re.S)
+    for query, in_read in expected.items():
         page = client.get(f"/ui/domains/maze{query}").text
-        marked = dict(re.findall(r'<tr data-id="(\d+)" data-counted="(yes|no)"', page))
-        assert {int(i): c for i, c in marked.items()} == counted, query
+        marked = {int(i): (counted, said) for i, counted, said in row.findall(page)}
+        assert marked == {i: ("yes" if said == "yes" else "no", said) for i, said in in_read.items()}, query
 
 
 def test_a_forms_empty_fields_leave_the_url_by_a_redirect(client: TestClient) -> None:

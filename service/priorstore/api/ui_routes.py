@@ -33,6 +33,7 @@ from ..store import domains
 from ..store.api_keys import KeyInfo
 from ..store.db import make_engine
 from ..store.domains import MAX_NAME, NAME_PATTERN
+from ..store.ledger import ContributionSummary
 from ..store.models import MAX_ID, MAX_VERSION
 from ..ui import charts, tables, worlds
 from ..ui.keeper import Keeper
@@ -325,14 +326,7 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
     wanted = [parse_term(t) for t in tag_terms]
     after = _int(request, "after", MAX_ID)
     page = contributions.list_page(state.engine, name, after, PAGE_SIZE, wanted)
-    version = read.record.version
-    counted = {  # the page's contributions this read sums, as `history.read` picks them
-        c.id
-        for c in page.contributions
-        if c.version <= version
-        and (c.retracted_version is None or c.retracted_version > version)
-        and ledger_filter.keeps(c.id, c.tags)
-    }
+    in_read = {c.id: _in_read(c, read.record.version, ledger_filter) for c in page.contributions}
     starts, applied, retracted = _activity(tables, state.engine, current.record)
     entropy_labels = [f"{lo:.1f}" for lo in info.entropy_edges[:-1]]
     count_labels = ["<1"] + [f"{int(lo)}+" for lo in info.count_edges[1:-1]]
@@ -344,7 +338,7 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
         "fq": fq,
         "info": info,
         "ledger": page,
-        "counted": counted,
+        "in_read": in_read,
         "tag_terms": tag_terms,
         "next": _query(request, after=page.next_after) if page.next_after else None,
         "activity_svg": charts.activity(
@@ -355,6 +349,15 @@ def _domain(request: Request, viewer: Viewer) -> tuple[str, dict[str, Any]]:
         ),
         "counts_svg": charts.histogram(info.count_counts, count_labels, "observations by their total count"),
     }
+
+
+def _in_read(contribution: ContributionSummary, version: int, ledger_filter: LedgerFilter) -> str:
+    """Whether a read at `version` sums the contribution, as `history.read` picks them, or why not."""
+    if contribution.version > version:
+        return "no: later"
+    if contribution.retracted_version is not None and contribution.retracted_version <= version:
+        return "no: retracted"
+    return "yes" if ledger_filter.keeps(contribution.id, contribution.tags) else "no: filtered out"
 
 
 def _activity(tables: TableCache, engine: Any, record: domains.DomainRecord) -> tuple[list[int], ...]:
