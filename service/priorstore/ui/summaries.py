@@ -73,7 +73,7 @@ class Ranked:
 
     def without(self, keys: np.ndarray) -> "Ranked":
         """These rows but those of `keys` (sorted), in the same order."""
-        return self.take(~_isin_sorted(self.keys, keys))
+        return self.take(~positions(keys, self.keys)[1])
 
     def joined(self, other: "Ranked") -> "Ranked":
         return Ranked(
@@ -315,14 +315,6 @@ def _rows_summary(
     if dead is not None and dead.any():
         entropy[dead], totals[dead] = np.nan, 0.0
     return entropy, totals
-
-
-def _isin_sorted(values: np.ndarray, sorted_keys: np.ndarray) -> np.ndarray:
-    """Which of `values` are among `sorted_keys` (sorted, distinct), by binary search."""
-    if not sorted_keys.shape[0]:
-        return np.zeros(values.shape[0], dtype=bool)
-    position = np.minimum(np.searchsorted(sorted_keys, values), sorted_keys.shape[0] - 1)
-    return np.asarray(sorted_keys[position] == values, dtype=bool)
 
 
 def _rows_of(keys: np.ndarray, wanted: np.ndarray) -> np.ndarray:
