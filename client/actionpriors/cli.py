@@ -143,10 +143,8 @@ def experiment(
     with ExitStack() as stack:
         url = store_url or stack.enter_context(embedded_store())
         client = stack.enter_context(PriorClient(base_url=url, api_key=api_key))
-        if recorded is not None:
-            _check_reachable(client)
-        elif store_url:
-            _check_store(client)
+        if store_url or recorded is not None:
+            _check_store(client, replaying=recorded is not None)
         context = Context(
             client,
             out or Path("results") / name,
@@ -185,24 +183,19 @@ def _recorded_run(path: Path, name: str) -> dict:
     return recorded
 
 
-def _check_reachable(client: PriorClient) -> None:
-    try:
-        client.health()
-    except PriorStoreError as exc:
-        _fail(
-            f"the store that served the recorded priors, {client.base_url}, does not answer ({exc}); "
-            "pass --store-url to replay against a copy of it"
-        )
-
-
-def _check_store(client: PriorClient) -> None:
-    """Refuse a --store-url that does not answer, or refuses the key, before the run starts."""
+def _check_store(client: PriorClient, replaying: bool) -> None:
+    """Refuse a store that does not answer, or refuses the key, before the run starts."""
     try:
         client.info()
     except AuthenticationError as exc:
         hint = "pass one with --api-key or PRIORSTORE_API_KEY"
         _fail(f"the store at {client.base_url} refused the key ({exc}); {hint}")
     except PriorStoreError as exc:
+        if replaying:
+            _fail(
+                f"the store that served the recorded priors, {client.base_url}, does not answer "
+                f"({exc}); pass --store-url to replay against a copy of it"
+            )
         _fail(f"the store at {client.base_url} does not answer ({exc}); is it running?")
 
 
