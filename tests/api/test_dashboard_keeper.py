@@ -59,6 +59,7 @@ def test_a_diff_is_computed_ahead_only_between_pages(client, monkeypatch):
     with cache.drawing():
         cache.build_ahead(engine, every)
     assert not diffs  # a page was being drawn
+    monkeypatch.setattr(tables, "QUIET_SECONDS", 60.0)  # "just now", however slow the machine
     cache.build_ahead(engine, every)
     assert not diffs  # one was drawn just now
     monkeypatch.setattr(tables, "QUIET_SECONDS", 0.0)
